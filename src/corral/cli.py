@@ -1,0 +1,180 @@
+"""The ``corral`` command: ``list``, ``check`` and ``run``.
+
+Exit codes: 0 success; 2 a user's mistake (bad scenario, failed assumptions,
+bad arguments), one line on stderr and nothing written; 1 a run that diverged
+(what was computed is written); 130 interrupted by Ctrl-C (what was computed is
+written, marked partial).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _clean(o: Any) -> Any:
+    """JSON-safe copy: non-finite floats become null."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_clean(v) for v in o]
+    return o
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="corral", description="Group coordinated control of networked mobile robots.")
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="list the built-in scenarios")
+    c = sub.add_parser("check", help="check a scenario's assumptions and show the design")
+    c.add_argument("scenario", help="a scenario file or a built-in name")
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")
+    r = sub.add_parser("run", help="simulate a scenario and write its results")
+    r.add_argument("scenario", help="a scenario file or a built-in name")
+    r.add_argument("--out", type=Path, default=None, help="output folder (default runs/NAME)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+    r.add_argument("--law", choices=("continuous", "discontinuous"), help="override controller.law")
+    r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    return p
+
+
+def _err(msg: str) -> None:
+    print(f"corral: error: {msg}", file=sys.stderr)
+
+
+def cmd_list() -> int:
+    from .scenario import builtin_names, load
+
+    for name in builtin_names():
+        sc = load(name)
+        print(f"{name:16s} {sc.description}")
+    return EXIT_OK
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from .problem import assemble
+    from .report import check_report, format_report
+    from .scenario import load
+
+    pb = assemble(load(args.scenario, args.set))
+    rep = check_report(pb)
+    if args.json:
+        print(json.dumps(_clean(rep), indent=2))
+    else:
+        print(format_report(rep))
+    return EXIT_OK if rep["ok"] else EXIT_USAGE
+
+
+def _progress(quiet: bool) -> tuple[Any, Any]:
+    if quiet or not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=1, unit="step", delay=1.0, file=sys.stderr, leave=False)
+
+    def update(k: int, steps: int) -> None:
+        bar.total = steps
+        bar.n = k
+        bar.refresh()
+
+    return update, bar
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from . import io
+    from .engine import simulate
+    from .problem import assemble
+    from .scenario import dump_toml, load
+
+    overrides = list(args.set) + ([f"controller.law={args.law}"] if args.law else [])
+    sc = load(args.scenario, overrides)
+    pb = assemble(sc)
+    d = pb.require()
+    out: Path = args.out if args.out is not None else Path("runs") / sc.name
+    if not args.quiet:
+        print(
+            f"corral: simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots",
+            file=sys.stderr,
+        )
+    update, bar = _progress(args.quiet)
+    try:
+        res = simulate(pb, progress=update)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    resolved = replace(sc, controller=replace(sc.controller, c=d.c))
+    io.write_text(out / "scenario.toml", dump_toml(resolved))
+    arrays: dict[str, Any] = {"t": res.t, "x": res.x, "ref": res.ref, "u": res.u, "xi": res.xi}
+    if res.pose is not None:
+        arrays["pose"] = res.pose
+    io.write_npz(out / "run.npz", **arrays)
+    summary = res.metrics() | {"scenario": sc.name, "c": d.c, "theorem2_bound": d.theorem2}
+    io.write_json(out / "summary.json", _clean(summary))
+    if len(res.t) > 1:
+        for fname, fig in (("trajectories.png", res.plot_trajectories()), ("error.png", res.plot_error())):
+            io.write_with(out / fname, partial(_savefig, fig))
+    if not args.quiet:
+        print(_paragraph(summary, out))
+    if res.status == "diverged":
+        _err(f"{res.error} (partial results in {out})")
+        return EXIT_DIVERGED
+    if res.status == "interrupted":
+        _err(f"{res.error}; partial results in {out}")
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
+def _savefig(fig: Any, fh: Any) -> None:
+    fig.savefig(fh, format="png", dpi=120)
+
+
+def _paragraph(s: dict[str, Any], out: Path) -> str:
+    tc = s["convergence_time"]
+    conv = (
+        f"converged (max error below {s['tolerance']:g} m) at t = {tc:.2f} s"
+        if tc is not None
+        else f"did not converge to within {s['tolerance']:g} m"
+    )
+    state = "" if s["status"] == "complete" else f" [{s['status'].upper()}: partial]"
+    md = s["min_distance"]
+    return (
+        f"{s['scenario']}{state}: {s['dynamics']} robots, {s['law']} law, c = {s['c']:.4g}; "
+        f"{s['steps']} steps ({s['simulated_time']:.2f} s simulated) in {s['wall_time_s']:.2f} s. "
+        f"The formation {conv}; final error {s['final_error']:.3g} m, final |xi_F| {s['xi_norm_final']:.3g}; "
+        f"closest robots {md if md is None else f'{md:.3f}'} m apart; {s['saturated_steps']} saturated steps. "
+        f"Results in {out}/."
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from .errors import CorralError
+
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "list":
+            return cmd_list()
+        if args.command == "check":
+            return cmd_check(args)
+        return cmd_run(args)
+    except CorralError as e:
+        _err(str(e))
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

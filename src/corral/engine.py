@@ -1,0 +1,194 @@
+"""The closed-loop simulator.
+
+One loop, four pluggable pieces (see the README's architecture section):
+
+* the **plant** (:mod:`corral.plants`) advanced by RK4 at ``dt``;
+* the **controller**, sampled at ``control_rate`` with zero-order hold, here
+  :class:`GroupController` around the shared :class:`~corral.law.ControlLaw`;
+* the **targets** (:mod:`corral.targets`), evaluated in closed form;
+* the **recorder**, which keeps every ``log_every``-th step (plus the last) so
+  memory stays bounded on long runs.
+
+:func:`simulate` never raises for a run that goes wrong: a non-finite state or a
+Ctrl-C ends the loop and the :class:`~corral.result.Result` carries what was
+computed, with ``status`` saying why it stopped.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import SimulationError
+from .law import ControlLaw, local_errors
+from .metrics import min_pairwise_distance
+from .plants import Plant, plant_for
+from .problem import Problem
+from .result import Result
+
+Array = NDArray[np.float64]
+
+ProgressFn = Callable[[int, int], None]
+
+
+class Controller(Protocol):
+    """Maps what the followers observe at a sampling instant to their inputs."""
+
+    def __call__(self, t: float, x_F: Array, x_E: Array) -> tuple[Array, Array]:
+        """Returns ``(u, xi)``: (M, 2) inputs and (M, 4) local errors."""
+        ...
+
+
+@dataclass(frozen=True)
+class GroupController:
+    """All followers' law evaluated at once: ``xi_F`` from L1, L2 (eq. 11), then
+    ``u = c K xi + gamma - mu f(xi)``.  A safety filter or a networked version
+    wraps or replaces this object; the law itself is shared."""
+
+    problem: Problem
+    law: ControlLaw
+
+    @classmethod
+    def for_problem(cls, pb: Problem, law: str | None = None) -> GroupController:
+        return cls(pb, ControlLaw.from_design(pb.require(), law))
+
+    def __call__(self, t: float, x_F: Array, x_E: Array) -> tuple[Array, Array]:
+        net, f = self.problem.network, self.problem.formation
+        h = f.h(t)
+        xi = local_errors(net.L1, net.L2, x_F - h, x_E)
+        return self.law(xi, f.gamma(t)), xi
+
+
+class Recorder:
+    """Preallocated logs of every ``every``-th step and of the final step."""
+
+    def __init__(self, steps: int, every: int, M: int, n_targets: int, pose: bool) -> None:
+        idx = list(range(0, steps + 1, every))
+        if idx[-1] != steps:
+            idx.append(steps)
+        self.slots = {k: i for i, k in enumerate(idx)}
+        n = len(idx)
+        N = M + n_targets
+        self.t = np.zeros(n)
+        self.x = np.zeros((n, N, 4))
+        self.ref = np.zeros((n, M, 4))
+        self.u = np.zeros((n, M, 2))
+        self.xi = np.zeros((n, M, 4))
+        self.pose = np.zeros((n, M, 3)) if pose else None
+        self.count = 0
+
+    def wants(self, k: int) -> bool:
+        return k in self.slots
+
+    def record(
+        self, k: int, t: float, x_F: Array, x_E: Array, ref: Array, u: Array, xi: Array, pose: Array | None
+    ) -> None:
+        i = self.slots[k]
+        self.t[i] = t
+        M = len(x_F)
+        self.x[i, :M] = x_F
+        self.x[i, M:] = x_E
+        self.ref[i] = ref
+        self.u[i] = u
+        self.xi[i] = xi
+        if self.pose is not None and pose is not None:
+            self.pose[i] = pose
+        self.count = i + 1
+
+
+def simulate(
+    pb: Problem,
+    *,
+    plant: Plant | None = None,
+    controller: Controller | None = None,
+    law: str | None = None,
+    progress: ProgressFn | None = None,
+) -> Result:
+    """Run the closed loop of ``pb`` for its duration.
+
+    plant : defaults to the scenario's dynamics; controller : defaults to
+    :class:`GroupController` with the scenario's law (or ``law``).
+    Returns a :class:`Result`; ``status`` is ``"complete"``, ``"diverged"`` or
+    ``"interrupted"`` (KeyboardInterrupt), with the arrays up to that point.
+    """
+    sc = pb.scenario
+    plant = plant_for(pb) if plant is None else plant
+    ctrl = GroupController.for_problem(pb, law) if controller is None else controller
+    law_name = law or sc.controller.law
+    if isinstance(ctrl, GroupController):
+        law_name = ctrl.law.law
+    steps, hold, dt = sc.steps, sc.hold, sc.dt
+    M, names = pb.network.M, pb.network.followers
+    rec = Recorder(steps, sc.log_every, M, pb.network.n_targets, plant.pose(plant.initial_state(pb)) is not None)
+
+    s = plant.initial_state(pb)
+    u = np.zeros((M, 2))
+    xi = np.zeros((M, 4))
+    effort = 0.0
+    variation = 0.0
+    saturated = 0
+    min_dist = min_pairwise_distance(plant.centres(s))
+    status, error = "complete", None
+    k = 0
+    t = 0.0
+    every = max(1, steps // 200)
+    start = time.perf_counter()
+    try:
+        for k in range(steps + 1):
+            t = k * dt
+            x_F = plant.head(s)
+            if k % hold == 0 or k == steps:
+                x_E = pb.targets.states(t)
+                u_new, xi = ctrl(t, x_F, x_E)
+                bad = ~np.isfinite(u_new).all(axis=1)
+                if bad.any():
+                    raise SimulationError(t, names[int(np.flatnonzero(bad)[0])], "control input")
+                if k > 0:
+                    variation += float(np.sqrt(((u_new - u) ** 2).sum(axis=1)).sum())
+                u = u_new
+            if rec.wants(k):
+                x_E_now = pb.targets.states(t)
+                rec.record(k, t, x_F, x_E_now, pb.reference(t, x_E_now), u, xi, plant.pose(s))
+            if k == steps:
+                break
+            s, sat = plant.step(s, u, dt)
+            saturated += int(sat)
+            effort += float((u * u).sum()) * dt
+            finite = np.isfinite(s).all(axis=1)
+            if not finite.all():
+                raise SimulationError(t + dt, names[int(np.flatnonzero(~finite)[0])])
+            min_dist = min(min_dist, min_pairwise_distance(plant.centres(s)))
+            if progress is not None and k % every == 0:
+                progress(k, steps)
+    except SimulationError as e:
+        status, error = "diverged", str(e)
+    except KeyboardInterrupt:
+        status, error = "interrupted", f"interrupted at t = {t:.6g} s"
+    wall = time.perf_counter() - start
+    if progress is not None and status == "complete":
+        progress(steps, steps)
+    n = rec.count
+    return Result(
+        problem=pb,
+        t=rec.t[:n].copy(),
+        x=rec.x[:n].copy(),
+        ref=rec.ref[:n].copy(),
+        u=rec.u[:n].copy(),
+        xi=rec.xi[:n].copy(),
+        pose=None if rec.pose is None else rec.pose[:n].copy(),
+        law=law_name,
+        dynamics=plant.name,
+        steps=k,
+        status=status,
+        error=error,
+        wall_time_s=wall,
+        effort=effort,
+        variation=variation,
+        saturated_steps=saturated,
+        min_distance=min_dist,
+    )

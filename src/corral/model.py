@@ -1,0 +1,121 @@
+"""Robot model: the linearised head-point dynamics and the unicycle it comes from.
+
+Conventions (gcc-math.md section 2): SI units, radians.  The linear state of a
+robot is its head point ``[hx, hx', hy, hy']`` (shape ``(4,)`` per robot, ``(M, 4)``
+stacked); a unicycle state is ``[px, py, th, v, w]`` (``(M, 5)``).
+
+The paper prints ``B`` as 2 x 2 and the second row of the inverse input map with
+the wrong sign on ``v w cos th``; both are corrected here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+#: Per-robot drift, eq. (6): two decoupled double integrators, state [hx, hx', hy, hy'].
+A: Array = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+A.flags.writeable = False
+#: Input matrix, 4 x 2 (the paper prints a 2 x 2 matrix).
+B: Array = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+B.flags.writeable = False
+#: Left annihilator of B (``BBAR @ B == 0``): picks the position entries.
+BBAR: Array = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+BBAR.flags.writeable = False
+#: Left inverse of B, ``(B'B)^-1 B'``: picks the velocity entries.  Used in gamma.
+BTILDE: Array = np.asarray(np.linalg.solve(B.T @ B, B.T), dtype=float)
+BTILDE.flags.writeable = False
+
+POS = (0, 2)  #: indices of the position entries of a linear state
+VEL = (1, 3)  #: indices of the velocity entries
+
+
+def wrap_angle(theta: NDArray[np.float64] | float) -> NDArray[np.float64]:
+    """Wrap angles to ``[-pi, pi)``; the one helper used everywhere."""
+    return (np.asarray(theta, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def head_state(pose_vel: Array, head_offset: Array | float) -> Array:
+    """Linear head-point state of unicycles.
+
+    pose_vel : (M, 5) ``[px, py, th, v, w]``; head_offset : scalar or (M,).
+    Returns (M, 4) ``[hx, hx', hy, hy']`` (eq. 5 and its derivative).
+    """
+    s = np.asarray(pose_vel, dtype=float)
+    px, py, th, v, w = s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4]
+    c, sn = np.cos(th), np.sin(th)
+    l = np.broadcast_to(np.asarray(head_offset, dtype=float), px.shape)
+    return np.stack([px + l * c, v * c - l * w * sn, py + l * sn, v * sn + l * w * c], axis=1)
+
+
+def centre_from_head(head_xy: Array, heading: Array, head_offset: Array | float) -> Array:
+    """Robot centre ``(M, 2)`` from head point ``(M, 2)`` and heading ``(M,)``."""
+    l = np.asarray(head_offset, dtype=float)
+    return np.stack([head_xy[:, 0] - l * np.cos(heading), head_xy[:, 1] - l * np.sin(heading)], axis=1)
+
+
+def inverse_input_map(
+    pose_vel: Array,
+    u: Array,
+    head_offset: Array | float,
+    mass: Array | float,
+    inertia: Array | float,
+) -> Array:
+    """Force and torque that make the head point accelerate by ``u``.
+
+    pose_vel : (M, 5); u : (M, 2) head-point accelerations.  Returns (M, 2) ``[f, tau]``.
+    Corrected eq. (6) map (gcc-math.md section 2)::
+
+        [cos/m  -l sin/J] [f  ]   [u_x + v w sin + l w^2 cos]
+        [sin/m   l cos/J] [tau] = [u_y - v w cos + l w^2 sin]
+    """
+    acc = unicycle_accelerations(pose_vel, u, head_offset)
+    return np.stack(
+        [np.asarray(mass, dtype=float) * acc[:, 0], np.asarray(inertia, dtype=float) * acc[:, 1]],
+        axis=1,
+    )
+
+
+def unicycle_accelerations(pose_vel: Array, u: Array, head_offset: Array | float) -> Array:
+    """``[v', w']`` (M, 2) that realise head-point acceleration ``u`` (M, 2).
+
+    ``v' = u_x cos th + u_y sin th + l w^2``, ``w' = (u_y cos th - u_x sin th - v w) / l``:
+    the inverse input map with mass and inertia divided out.
+    """
+    s = np.asarray(pose_vel, dtype=float)
+    th, v, w = s[:, 2], s[:, 3], s[:, 4]
+    c, sn = np.cos(th), np.sin(th)
+    l = np.asarray(head_offset, dtype=float)
+    ux, uy = u[:, 0], u[:, 1]
+    return np.stack([ux * c + uy * sn + l * w * w, (uy * c - ux * sn - v * w) / l], axis=1)
+
+
+def unicycle_rhs(pose_vel: Array, force_torque: Array, mass: Array | float, inertia: Array | float) -> Array:
+    """Time derivative of the unicycle state, eq. (4).
+
+    pose_vel : (M, 5); force_torque : (M, 2).  Returns (M, 5).
+    """
+    s = np.asarray(pose_vel, dtype=float)
+    th, v, w = s[:, 2], s[:, 3], s[:, 4]
+    return np.stack(
+        [
+            v * np.cos(th),
+            v * np.sin(th),
+            w,
+            force_torque[:, 0] / np.asarray(mass, dtype=float),
+            force_torque[:, 1] / np.asarray(inertia, dtype=float),
+        ],
+        axis=1,
+    )
+
+
+def linear_rhs(x: Array, u: Array) -> Array:
+    """``x' = A x + B u`` for stacked states x : (M, 4), u : (M, 2)."""
+    out = np.empty_like(x)
+    out[:, 0] = x[:, 1]
+    out[:, 1] = u[:, 0]
+    out[:, 2] = x[:, 3]
+    out[:, 3] = u[:, 1]
+    return out

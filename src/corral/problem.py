@@ -1,0 +1,191 @@
+"""Assembly: a validated :class:`~corral.scenario.Scenario` becomes a GCC problem
+(network, assumption findings, steady state, design, formations, targets and
+initial states).  Pure; the engine, the check report and the agents all start here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .design import Design, design
+from .errors import AssumptionError, CorralError
+from .formation import Formation, Offsets, Ring, TeamFormation, check_feasible
+from .graph import (
+    Edge,
+    Network,
+    SteadyState,
+    block_permutation,
+    build_network,
+    check_assumptions,
+    steady_state,
+)
+from .scenario import FormationSpec, Scenario, TargetSpec
+from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
+
+Array = NDArray[np.float64]
+
+
+def _frozen(a: ArrayLike) -> NDArray[np.float64]:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True)
+class Robots:
+    """Per-follower physical parameters, each (M,); limits are +inf when off."""
+
+    radius: Array
+    head_offset: Array
+    mass: Array
+    inertia: Array
+    max_speed: Array
+    max_angular_speed: Array
+    max_force: Array
+    max_torque: Array
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Everything needed to simulate or run a scenario.
+
+    violations : typed errors per assumption ("1", "2", "3"); empty lists hold.
+    steady / design : None when L1 is singular (Assumption 1 fails).
+    x0 : (M, 4) initial head-point states; pose0 : (M, 3) initial centre poses.
+    """
+
+    scenario: Scenario
+    network: Network
+    violations: dict[str, list[AssumptionError]]
+    steady: SteadyState | None
+    design: Design | None
+    formation: TeamFormation
+    targets: TargetSet
+    robots: Robots
+    x0: Array = field(repr=False)
+    pose0: Array = field(repr=False)
+
+    @property
+    def assumptions_hold(self) -> bool:
+        return not any(self.violations.values())
+
+    def require(self) -> Design:
+        """The design, or the first reason there is none (an :class:`AssumptionError`)."""
+        for errs in self.violations.values():
+            if errs:
+                raise errs[0]
+        if self.design is None:  # pragma: no cover - implied by the assumptions
+            raise CorralError("no design: L1 is singular")
+        return self.design
+
+    def reference(self, t: float, x_E: Array) -> Array:
+        """(M, 4) each follower's reference ``h_i + (S (x) I4) x_E`` (eq. 19)."""
+        if self.steady is None:
+            raise CorralError("no steady state: L1 is singular")
+        return np.asarray(self.formation.h(t) + self.steady.S @ x_E)
+
+
+def target_motion(t: TargetSpec) -> TargetMotion:
+    if t.motion == "waypoints":
+        assert t.speed is not None and t.max_accel is not None  # validated by scenario
+        return Waypoints(t.position, t.waypoints, t.speed, t.max_accel)
+    return ConstantVelocity(t.position, t.velocity)
+
+
+def shape(spec: FormationSpec, n: int) -> Formation:
+    if spec.shape in ("circle", "polygon"):
+        return Ring(n, spec.radius, spec.angular_speed, spec.rotation)
+    if spec.shape == "offsets":
+        return Offsets(spec.offsets)
+    return Offsets.zeros(n)
+
+
+def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Problem:
+    """Build the problem.  ``formations`` replaces a subgroup's file formation by a
+    Python one (e.g. :class:`~corral.formation.CallableFormation`), keyed by subgroup id.
+
+    Raises :class:`AssumptionError` for structural graph errors and
+    :class:`~corral.errors.FeasibilityError` for an infeasible formation; the
+    Assumptions 1-3 are reported in ``violations``, not raised.
+    """
+    followers = tuple(f.id for f in sc.followers)
+    fgroup = tuple(f.subgroup for f in sc.followers)
+    owner = {t: g.id for g in sc.subgroups for t in g.targets}
+    targets = tuple(t.id for t in sc.targets)
+    net = build_network(
+        followers,
+        fgroup,
+        targets,
+        tuple(owner[t] for t in targets),
+        tuple(g.id for g in sc.subgroups),
+        tuple(Edge(e.source, e.sink, e.weight) for e in sc.edges),
+    )
+    violations = check_assumptions(net)
+
+    parts = []
+    for g in sc.subgroups:
+        idx = net.members(g.id)
+        f = (formations or {}).get(g.id) or shape(g.formation, len(idx))
+        if f.size != len(idx):
+            raise CorralError(f"formation of subgroup {g.id} has {f.size} slots for {len(idx)} followers")
+        check_feasible(f, [followers[i] for i in idx], sc.duration)
+        parts.append((idx, f))
+    team = TeamFormation(len(followers), tuple(parts))
+    tset = TargetSet(tuple(target_motion(t) for t in sc.targets))
+
+    steady = des = None
+    if not violations["1"]:
+        steady = steady_state(net)
+        if not violations["2"]:
+            perm = block_permutation(net)
+            order: list[str] = []
+            for i in perm:
+                if net.follower_group[i] not in order:
+                    order.append(net.follower_group[i])
+            blocks = tuple(net.members(gid) for gid in order)
+        else:
+            blocks = tuple(net.members(gid) for gid in net.groups)
+        c = sc.controller
+        try:
+            des = design(
+                np.array(c.Q),
+                np.array(c.R),
+                net.L1,
+                blocks,
+                net.target_weights(),
+                c=c.c,
+                mu=c.mu,
+                kappa=c.kappa,
+                law=c.law,
+                sigma=tset.sigma,
+                c_safety=c.c_safety,
+            )
+        except ValueError:
+            des = None
+
+    rob = [f.robot for f in sc.followers]
+
+    def col(name: str) -> Array:
+        return _frozen([np.inf if getattr(r, name) is None else getattr(r, name) for r in rob])
+
+    robots = Robots(*(col(k) for k in Robots.__dataclass_fields__))
+    pose0 = np.array([f.pose for f in sc.followers], dtype=float)
+    l = np.asarray(robots.head_offset)
+    x0 = np.zeros((len(followers), 4))
+    x0[:, 0] = pose0[:, 0] + l * np.cos(pose0[:, 2])
+    x0[:, 2] = pose0[:, 1] + l * np.sin(pose0[:, 2])
+    return Problem(
+        scenario=sc,
+        network=net,
+        violations=violations,
+        steady=steady,
+        design=des,
+        formation=team,
+        targets=tset,
+        robots=robots,
+        x0=_frozen(x0),
+        pose0=_frozen(pose0),
+    )

@@ -1,0 +1,1 @@
+"""Built-in scenario files, shipped with the package (``corral list`` shows them)."""
