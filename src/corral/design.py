@@ -156,6 +156,26 @@ def theorem2_bound(ric: Riccati, phi: PhiChoice, target_weights: Array, sigma: f
     return num / den
 
 
+def sampled_spectral_radius(L1: Array, K_eff: Array, period: float, A: Array = A_HEAD, B: Array = B_HEAD) -> float:
+    """Spectral radius of the sampled-data loop of the linear part of the law.
+
+    With zero-order hold over ``period`` the local errors obey
+    ``xi_{k+1} = (I (x) Ad + L1 (x) Bd K_eff) xi_k``; its eigenvalues are those of
+    ``Ad + lambda Bd K_eff`` for the eigenvalues lambda of L1.  Below 1 the
+    sampled loop is stable; the continuous-time theorems say nothing about it.
+    """
+    n, m = B.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = A
+    aug[:n, n:] = B
+    E = scipy.linalg.expm(aug * period)
+    Ad, Bd = E[:n, :n], E[:n, n:]
+    rho = 0.0
+    for lam in np.linalg.eigvals(np.asarray(L1, dtype=float)):
+        rho = max(rho, float(np.abs(np.linalg.eigvals(Ad + lam * (Bd @ K_eff))).max()))
+    return rho
+
+
 @dataclass(frozen=True)
 class Design:
     """Every gain the controller uses, and what the theory promises.
@@ -177,6 +197,8 @@ class Design:
     sigma: float
     beta: float
     theorem2: float | None
+    period: float
+    sampled_radius: float
 
     @property
     def K(self) -> Array:
@@ -209,13 +231,23 @@ def design(
     law: str,
     sigma: float,
     c_safety: float = DEFAULT_C_SAFETY,
+    period: float = 0.0,
 ) -> Design:
-    """Full design.  ``c=None`` means "auto": ``c_safety * max(theorem1, margin)``."""
+    """Full design.  ``c=None`` means "auto": ``c_safety * max(theorem1, margin)``.
+
+    ``period`` is the control period (s) of a sampled implementation; when positive
+    the spectral radius of the sampled linear loop is computed (for the continuous
+    law inside the boundary layer, where the gain is largest: ``cK - (mu/kappa) B'P``).
+    """
     ric = riccati_gain(Q, R)
     phi = lyapunov_phi(L1, blocks)
     bounds = coupling_bounds(L1, phi)
     c_used = bounds.auto(c_safety) if c is None else float(c)
     t2 = theorem2_bound(ric, phi, target_weights, sigma, kappa) if law == "continuous" else None
+    K_eff = c_used * ric.K
+    if law == "continuous" and kappa > 0:
+        K_eff = K_eff - (mu / kappa) * (B_HEAD.T @ ric.P)
+    rho = sampled_spectral_radius(L1, K_eff, period) if period > 0 else 0.0
     return Design(
         riccati=ric,
         phi=phi,
@@ -229,4 +261,6 @@ def design(
         sigma=float(sigma),
         beta=beta(ric),
         theorem2=t2,
+        period=float(period),
+        sampled_radius=rho,
     )

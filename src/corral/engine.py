@@ -19,9 +19,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
+import scipy.sparse
 from numpy.typing import NDArray
 
 from .errors import SimulationError
@@ -44,23 +45,35 @@ class Controller(Protocol):
         ...
 
 
+#: From this many followers on, L1 and L2 are applied as sparse matrices.
+SPARSE_FROM = 64
+
+
 @dataclass(frozen=True)
 class GroupController:
     """All followers' law evaluated at once: ``xi_F`` from L1, L2 (eq. 11), then
     ``u = c K xi + gamma - mu f(xi)``.  A safety filter or a networked version
-    wraps or replaces this object; the law itself is shared."""
+    wraps or replaces this object; the law itself is shared.
+
+    L1, L2 : dense arrays, or scipy sparse matrices for large teams."""
 
     problem: Problem
     law: ControlLaw
+    L1: Any
+    L2: Any
 
     @classmethod
     def for_problem(cls, pb: Problem, law: str | None = None) -> GroupController:
-        return cls(pb, ControlLaw.from_design(pb.require(), law))
+        net = pb.network
+        L1: Any = net.L1
+        L2: Any = net.L2
+        if net.M >= SPARSE_FROM:
+            L1, L2 = scipy.sparse.csr_array(L1), scipy.sparse.csr_array(L2)
+        return cls(pb, ControlLaw.from_design(pb.require(), law), L1, L2)
 
     def __call__(self, t: float, x_F: Array, x_E: Array) -> tuple[Array, Array]:
-        net, f = self.problem.network, self.problem.formation
-        h = f.h(t)
-        xi = local_errors(net.L1, net.L2, x_F - h, x_E)
+        f = self.problem.formation
+        xi = local_errors(self.L1, self.L2, x_F - f.h(t), x_E)
         return self.law(xi, f.gamma(t)), xi
 
 

@@ -8,6 +8,7 @@ about plants, engines or transports.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,10 +21,11 @@ Array = NDArray[np.float64]
 LAWS = ("continuous", "discontinuous")
 
 
-def local_errors(L1: Array, L2: Array, z_F: Array, x_E: Array) -> Array:
+def local_errors(L1: Any, L2: Any, z_F: Array, x_E: Array) -> Array:
     """``xi_F = (L1 (x) I4) z_F + (L2 (x) I4) x_E`` (eq. 11) as (M, 4).
 
-    z_F : (M, 4) ``x_i - h_i``; x_E : (T, 4) target states.
+    L1 : (M, M), L2 : (M, T), dense or scipy sparse; z_F : (M, 4) ``x_i - h_i``;
+    x_E : (T, 4) target states.
     """
     return np.asarray(L1 @ z_F + L2 @ x_E)
 

@@ -29,6 +29,11 @@ def min_pairwise_distance(p: Array) -> float:
     """Smallest distance between any two of the points p (M, 2); inf for M < 2."""
     if len(p) < 2:
         return float("inf")
+    if len(p) > 32:
+        from scipy.spatial import cKDTree
+
+        dist_k, _ = cKDTree(p).query(p, k=2)
+        return float(dist_k[:, 1].min())
     d = p[:, None, :] - p[None, :, :]
     dist = np.sqrt((d * d).sum(-1))
     dist[np.diag_indices(len(p))] = np.inf

@@ -162,6 +162,7 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
                 law=c.law,
                 sigma=tset.sigma,
                 c_safety=c.c_safety,
+                period=1.0 / sc.control_rate,
             )
         except ValueError:
             des = None

@@ -69,7 +69,18 @@ def check_report(pb: Problem) -> dict[str, Any]:
             "beta": d.beta,
             "theorem2_bound": d.theorem2,
             "mu_exceeds_sigma": d.mu_exceeds_sigma,
+            "sampled_data": {
+                "control_period": d.period,
+                "spectral_radius": d.sampled_radius,
+                "stable": d.sampled_radius < 1.0,
+            },
         }
+        if d.sampled_radius >= 1.0:
+            warnings.append(
+                f"the sampled loop is unstable at control_rate {1 / d.period:g} Hz (spectral radius "
+                f"{d.sampled_radius:.3g} >= 1 for c = {d.c:.4g}): raise control_rate or lower c"
+                + (" or mu/kappa" if d.law == "continuous" else "")
+            )
         if not d.mu_exceeds_sigma:
             warnings.append(
                 f"mu = {d.mu:g} does not exceed sigma = {d.sigma:g} (the largest target acceleration): "
@@ -97,7 +108,7 @@ def check_report(pb: Problem) -> dict[str, Any]:
 
 
 def _fmt_row(vals: list[float]) -> str:
-    return "[" + ", ".join(f"{v:8.4f}" for v in vals) + "]"
+    return "[" + ", ".join(f"{v + 0.0:8.4f}" if abs(v) >= 5e-5 else f"{0.0:8.4f}" for v in vals) + "]"
 
 
 def format_report(r: dict[str, Any]) -> str:
@@ -129,6 +140,11 @@ def format_report(r: dict[str, Any]) -> str:
             + (f", kappa = {r['kappa']:g}" if r["law"] == "continuous" else "")
         )
         lines.append(f"  beta = {r['beta']:.4g}")
+        sd = r["sampled_data"]
+        lines.append(
+            f"  sampled loop at {1 / sd['control_period']:g} Hz: spectral radius {sd['spectral_radius']:.4f} "
+            f"({'stable' if sd['stable'] else 'UNSTABLE'})"
+        )
         if r["theorem2_bound"] is not None:
             lines.append(f"  Theorem 2 bound on |xi_F|^2: {r['theorem2_bound']:.4g}")
     if r["steady_state"] is not None:
