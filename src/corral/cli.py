@@ -85,8 +85,7 @@ def _progress(quiet: bool) -> tuple[Any, Any]:
 
     def update(k: int, steps: int) -> None:
         bar.total = steps
-        bar.n = k
-        bar.refresh()
+        bar.update(k - bar.n)
 
     return update, bar
 
@@ -170,6 +169,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return cmd_run(args)
     except CorralError as e:
         _err(str(e))
+        return EXIT_USAGE
+    except OSError as e:
+        _err(f"{e.filename or ''}: {e.strerror or e}")
         return EXIT_USAGE
     except KeyboardInterrupt:
         _err("interrupted")
