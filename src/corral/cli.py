@@ -101,6 +101,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     pb = assemble(sc)
     d = pb.require()
     out: Path = args.out if args.out is not None else Path("runs") / sc.name
+    out.mkdir(parents=True, exist_ok=True)  # fail before simulating, not after
     if not args.quiet:
         print(
             f"corral: simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots",
