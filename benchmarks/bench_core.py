@@ -114,7 +114,8 @@ def main() -> None:
         t = best_of(lambda pbr=pbr: corral.simulate(pbr), repeat=2)
         per = t / (pbr.scenario.steps * M) * 1e6
         base = per if base is None else base
-        print(f"{'engine ring M=' + str(M) + ' (us/robot-step) vs M=10':44s} {per:12.3f} {base:12.3f} {per / base:8.2f}")
+        label = f"engine ring M={M} (us/robot-step) vs M=10"
+        print(f"{label:44s} {per:12.3f} {base:12.3f} {per / base:8.2f}")
 
 
 if __name__ == "__main__":

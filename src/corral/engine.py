@@ -161,7 +161,7 @@ def simulate(
                 bad = ~np.isfinite(u_new).all(axis=1)
                 if bad.any():
                     raise SimulationError(t, names[int(np.flatnonzero(bad)[0])], "control input")
-                if 0 < k and k % hold == 0:
+                if k > 0 and k % hold == 0:
                     variation += float(np.sqrt(((u_new - u) ** 2).sum(axis=1)).sum())
                 u = u_new
             if rec.wants(k):

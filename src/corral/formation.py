@@ -153,17 +153,22 @@ def check_feasible(
     """Check eq. (7) numerically over ``[0, horizon]``, whatever ``hdot`` claims.
 
     The velocity entries of h must equal the time derivative of its position
-    entries, estimated by a central difference.  Raises :class:`FeasibilityError`
-    naming the first follower and time where they differ.
+    entries, estimated by a Richardson-extrapolated central difference (error
+    O(step^4)).  Raises :class:`FeasibilityError` naming the first follower and
+    time where they differ by more than ``rtol * (1 + max |h|)``.
     """
     ts = np.linspace(0.0, max(horizon, 0.0), samples)
-    e = 1e-5 * max(1.0, horizon)
+    e = 1e-4
+
+    def central(t: float, step: float) -> Array:
+        return (formation.h(t + step)[:, [0, 2]] - formation.h(t - step)[:, [0, 2]]) / (2 * step)
+
     for t in ts:
         h = formation.h(float(t))
-        dpos = (formation.h(float(t) + e)[:, [0, 2]] - formation.h(float(t) - e)[:, [0, 2]]) / (2 * e)
+        dpos = (4.0 * central(float(t), e) - central(float(t), 2 * e)) / 3.0
         res = np.abs(h[:, [1, 3]] - dpos).max(axis=1)
         scale = 1.0 + np.abs(h).max()
-        bad = np.flatnonzero(res > rtol * 1e3 * scale)
+        bad = np.flatnonzero(res > rtol * scale)
         if bad.size:
             i = int(bad[0])
             raise FeasibilityError(names[i], float(t), float(res[i]))

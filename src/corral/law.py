@@ -71,12 +71,14 @@ class ControlLaw:
         law = d.law if law is None else law
         if law not in LAWS:
             raise ValueError(f"unknown law {law!r}; expected one of {LAWS}")
+        if law == "continuous" and not d.kappa > 0:
+            raise ValueError(f"the continuous law needs kappa > 0, got {d.kappa:g}")
         return cls(K=d.K, BtP=np.asarray(B.T @ d.P), c=d.c, mu=d.mu, kappa=d.kappa, law=law)
 
     def switching(self, xi: Array) -> Array:
         """f(xi) for stacked xi (M, 4); returns (M, 2), finite everywhere."""
         s = np.asarray(xi) @ self.BtP.T
-        n = np.sqrt(np.einsum("ij,ij->i", s, s))[:, None]
+        n = np.hypot(s[:, 0], s[:, 1])[:, None]  # no underflow for tiny s
         if self.law == "continuous":
             return np.asarray(s / np.maximum(n, self.kappa))
         return np.asarray(np.divide(s, n, out=np.zeros_like(s), where=n > 0))

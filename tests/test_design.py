@@ -1,0 +1,265 @@
+"""Gain design (gcc-math.md sections 3 and 4): the Riccati solution, gamma, Phi,
+the c bounds, beta and the Theorem 2 ball, each against closed forms, scipy or
+the defining inequality."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from conftest import is_hurwitz, is_pd
+from corral.design import (
+    DEFAULT_C_SAFETY,
+    beta,
+    coupling_bounds,
+    design,
+    lyapunov_phi,
+    riccati_gain,
+    theorem2_bound,
+)
+from corral.formation import Ring, TeamFormation, gamma
+from corral.model import BBAR, A, B
+
+SQ3 = np.sqrt(3.0)
+
+
+def random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
+    g = rng.normal(size=(n, n))
+    return g @ g.T + 0.1 * np.eye(n)
+
+
+def are_residual(P: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    return P @ A + A.T @ P - P @ B @ np.linalg.inv(R) @ B.T @ P + Q
+
+
+def mmatrix_phi(L: np.ndarray) -> np.ndarray:
+    one = np.ones(len(L))
+    return np.linalg.solve(L.T, one) / np.linalg.solve(L, one)
+
+
+def sym(phi: np.ndarray, L1: np.ndarray) -> np.ndarray:
+    Phi = np.diag(phi)
+    return Phi @ L1 + L1.T @ Phi
+
+
+# Two subgroups: G1 = {0, 1, 2} (0 hears two targets, weight 2 in total), G2 = {3, 4, 5}
+# (3 hears one target); follower 3 listens to 0 and 1 with +0.5 and -0.5 (zero row sum).
+W_FF_SIGNED = np.zeros((6, 6))
+for i, j, w in [(1, 0, 1), (2, 0, 1), (2, 1, 1), (4, 3, 1), (5, 3, 1), (5, 4, 1), (3, 0, 0.5), (3, 1, -0.5)]:
+    W_FF_SIGNED[i, j] = w
+TARGET_W = np.array([2.0, 0, 0, 1.0, 0, 0])
+
+
+def laplacian_block(W_ff: np.ndarray, target_w: np.ndarray) -> np.ndarray:
+    """L1 = diag(row sums of W incl. targets) - W_ff."""
+    return np.diag(W_ff.sum(axis=1) + target_w) - W_ff
+
+
+L1_SIGNED = laplacian_block(W_FF_SIGNED, TARGET_W)
+L1_UNSIGNED = laplacian_block(np.where(W_FF_SIGNED > 0, W_FF_SIGNED, 0) * (np.arange(6)[:, None] != 3), TARGET_W)
+BLOCKS = ((0, 1, 2), (3, 4, 5))
+
+
+# --------------------------------------------------------------------------- Riccati
+
+
+def test_riccati_identity_weights_closed_form() -> None:
+    ric = riccati_gain(np.eye(4), np.eye(2))
+    p_axis = np.array([[SQ3, 1.0], [1.0, SQ3]])
+    k_axis = -np.array([[1.0, SQ3]])
+    # state layout [hx, hx', hy, hy']: one block per axis
+    np.testing.assert_allclose(ric.P, np.kron(np.eye(2), p_axis), atol=1e-10)
+    np.testing.assert_allclose(ric.K, np.kron(np.eye(2), k_axis), atol=1e-10)
+    assert ric.K.shape == (2, 4)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_riccati_properties(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    Q, R = random_spd(rng, 4), random_spd(rng, 2)
+    ric = riccati_gain(Q, R)
+    P = ric.P
+    np.testing.assert_allclose(P, P.T, atol=0)  # exactly symmetric
+    assert is_pd(P)
+    res = are_residual(P, Q, R)
+    assert np.abs(res).max() < 1e-8 * max(1.0, np.abs(P).max()) ** 2
+    assert ric.residual == pytest.approx(np.abs(res).max(), abs=1e-9)
+    np.testing.assert_allclose(P, scipy.linalg.solve_continuous_are(A, B, Q, R), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(ric.K, -np.linalg.solve(R, B.T @ P), atol=1e-12)
+    assert is_hurwitz(A + B @ ric.K)
+
+
+def test_riccati_result_is_frozen() -> None:
+    ric = riccati_gain(np.eye(4), np.eye(2))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ric.residual = 1.0  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        ric.P[0, 0] = 5.0
+
+
+# --------------------------------------------------------------------------- gamma
+
+
+@pytest.mark.parametrize(("n", "r", "w", "rot"), [(3, 0.25, 0.15, 0.0), (5, 0.18, -0.4, 0.7), (1, 1.0, 2.0, 0.1)])
+def test_typo_gamma_uses_left_inverse(n: int, r: float, w: float, rot: float) -> None:
+    """gamma_i = B~ (h_i' - A h_i) is the formation's own acceleration [hx'', hy''];
+    the paper prints B-bar in its place, which gives identically zero."""
+    ring = Ring(n, r, w, rot)
+    for t in (0.0, 1.3, 17.0):
+        h, hdot = ring.h(t), ring.hdot(t)
+        a = rot + 2 * np.pi * np.arange(n) / n + w * t
+        expected = -(w**2) * r * np.column_stack([np.cos(a), np.sin(a)])
+        np.testing.assert_allclose(gamma(h, hdot), expected, atol=1e-12)
+        assert np.abs(expected).max() > 1e-3  # not a vacuous check
+        # the paper's version: B-bar (h' - A h) vanishes for every feasible formation
+        paper = (hdot - h @ A.T) @ BBAR.T
+        np.testing.assert_allclose(paper, 0.0, atol=1e-12)
+        team = TeamFormation(n, ((tuple(range(n)), ring),))
+        np.testing.assert_allclose(team.gamma(t), expected, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- Phi
+
+
+def test_phi_mmatrix_formula() -> None:
+    L1 = L1_UNSIGNED
+    choice = lyapunov_phi(L1, BLOCKS)
+    assert choice.method == "m-matrix"
+    np.testing.assert_allclose(choice.phi, mmatrix_phi(L1), rtol=1e-12)
+    assert np.all(choice.phi > 0)
+    assert is_pd(sym(np.asarray(choice.phi), L1))
+    assert choice.min_eig == pytest.approx(np.linalg.eigvalsh(sym(np.asarray(choice.phi), L1)).min())
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_phi_mmatrix_random(seed: int) -> None:
+    """Random nonsingular M-matrices (a spanning tree from a target plus random extras)."""
+    rng = np.random.default_rng(seed)
+    M = int(rng.integers(2, 8))
+    W = np.zeros((M, M))
+    for i in range(1, M):
+        W[i, rng.integers(0, i)] = rng.uniform(0.2, 2)
+    extra = rng.random((M, M)) < 0.3
+    W += np.where(extra & ~np.eye(M, dtype=bool), rng.uniform(0.1, 1, (M, M)), 0)
+    perm = rng.permutation(M)
+    W = W[np.ix_(perm, perm)]
+    tw = np.zeros(M)
+    tw[int(np.argsort(perm)[0])] = rng.uniform(0.5, 2)  # the tree root, node 0 before permuting
+    L1 = laplacian_block(W, tw)
+    choice = lyapunov_phi(L1, (tuple(range(M)),))
+    assert choice.method == "m-matrix"
+    assert np.all(choice.phi > 0)
+    assert is_pd(sym(np.asarray(choice.phi), L1))
+
+
+def test_phi_signed_weights_block_scaled() -> None:
+    """With signed inter-subgroup weights the plain formula fails (here it gives a
+    zero entry and an indefinite Phi L1 + L1' Phi); the block-scaled Phi works."""
+    L1 = L1_SIGNED
+    naive = mmatrix_phi(L1)
+    assert naive.min() <= 1e-12 or np.linalg.eigvalsh(sym(naive, L1)).min() <= 0
+    choice = lyapunov_phi(L1, BLOCKS)
+    assert choice.method == "block-scaled"
+    phi = np.asarray(choice.phi)
+    assert np.all(phi > 0)
+    assert is_pd(sym(phi, L1))
+    assert 0 < choice.eps <= 1
+    # block i is the per-block formula scaled by eps^(i-1) (upstream block unscaled)
+    b0, b1 = list(BLOCKS[0]), list(BLOCKS[1])
+    np.testing.assert_allclose(phi[b0], mmatrix_phi(L1[np.ix_(b0, b0)]), rtol=1e-10)
+    np.testing.assert_allclose(phi[b1], choice.eps * mmatrix_phi(L1[np.ix_(b1, b1)]), rtol=1e-10)
+
+
+def test_phi_signed_three_subgroups_needs_small_eps() -> None:
+    """A strong downstream coupling forces eps < 1; the result is still PD."""
+    W = np.zeros((6, 6))
+    # G1 = {0, 1}, G2 = {2, 3}, G3 = {4, 5}; chains inside; strong signed pairs downstream
+    for i, j, w in [(1, 0, 1), (3, 2, 1), (5, 4, 1), (2, 0, 20), (2, 1, -20), (4, 2, 20), (4, 3, -20)]:
+        W[i, j] = w
+    tw = np.array([1.0, 0, 1.0, 0, 1.0, 0])
+    L1 = laplacian_block(W, tw)
+    blocks = ((0, 1), (2, 3), (4, 5))
+    choice = lyapunov_phi(L1, blocks)
+    phi = np.asarray(choice.phi)
+    assert choice.method == "block-scaled"
+    assert np.all(phi > 0)
+    assert is_pd(sym(phi, L1))
+    # unscaled per-block formula is not enough here
+    base = np.concatenate([mmatrix_phi(L1[np.ix_(b, b)]) for b in map(list, blocks)])
+    assert np.linalg.eigvalsh(sym(base, L1)).min() <= 0
+    assert choice.eps < 1
+
+
+# --------------------------------------------------------------------------- c bounds, beta, Theorem 2
+
+
+def test_coupling_bounds_formulas() -> None:
+    for L1 in (L1_UNSIGNED, L1_SIGNED):
+        choice = lyapunov_phi(L1, BLOCKS)
+        phi = np.asarray(choice.phi)
+        b = coupling_bounds(L1, choice)
+        assert b.theorem1 == pytest.approx(phi.max() / np.linalg.eigvalsh(sym(phi, L1)).min(), rel=1e-10)
+        assert b.margin == pytest.approx(1.0 / (2.0 * np.linalg.eigvals(L1).real.min()), rel=1e-10)
+        assert b.auto() == pytest.approx(DEFAULT_C_SAFETY * max(b.theorem1, b.margin))
+        assert b.auto(2.0) == pytest.approx(2.0 * max(b.theorem1, b.margin))
+
+
+def test_beta_identity_weights() -> None:
+    ric = riccati_gain(np.eye(4), np.eye(2))
+    # eigenvalues of [[sqrt3, 1], [1, sqrt3]] are sqrt3 +- 1
+    assert beta(ric) == pytest.approx(1.0 / (SQ3 + 1.0), rel=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_beta_is_paper_definition(seed: int) -> None:
+    """Paper: beta = -lambda_max(PA + A'P - PBR^-1B'P) / lambda_max(P) = lambda_min(Q)/lambda_max(P)."""
+    rng = np.random.default_rng(100 + seed)
+    Q, R = random_spd(rng, 4), random_spd(rng, 2)
+    ric = riccati_gain(Q, R)
+    P = np.asarray(ric.P)
+    gam = P @ B @ np.linalg.inv(R) @ B.T @ P
+    paper = -np.linalg.eigvalsh(P @ A + A.T @ P - gam).max() / np.linalg.eigvalsh(P).max()
+    assert beta(ric) == pytest.approx(paper, rel=1e-7)
+    assert beta(ric) == pytest.approx(np.linalg.eigvalsh(Q).min() / np.linalg.eigvalsh(P).max(), rel=1e-10)
+
+
+def test_theorem2_bound_by_hand() -> None:
+    ric = riccati_gain(np.eye(4), np.eye(2))
+    choice = lyapunov_phi(L1_UNSIGNED, BLOCKS)
+    phi = np.asarray(choice.phi)
+    sigma, kappa = 0.3, 0.01
+    # lambda(P) = sqrt3 +- 1, beta = 1 / (sqrt3 + 1)
+    hand = 2 * sigma * kappa * float(phi @ TARGET_W) / ((1 / (SQ3 + 1)) * phi.min() * (SQ3 - 1))
+    assert theorem2_bound(ric, choice, TARGET_W, sigma, kappa) == pytest.approx(hand, rel=1e-10)
+    assert theorem2_bound(ric, choice, TARGET_W, 0.0, kappa) == 0.0
+
+
+def test_design_auto_and_given_c() -> None:
+    kw = {"mu": 0.2, "kappa": 0.01, "sigma": 0.1}
+    d = design(np.eye(4), np.eye(2), L1_SIGNED, BLOCKS, TARGET_W, c=None, law="continuous", **kw)
+    assert d.c_auto
+    assert d.c == pytest.approx(DEFAULT_C_SAFETY * max(d.bounds.theorem1, d.bounds.margin))
+    assert d.c >= d.bounds.theorem1 and d.c >= d.bounds.margin
+    assert d.c_satisfies_theorem1
+    assert d.mu_exceeds_sigma
+    assert d.theorem2 is not None and d.theorem2 > 0
+    assert d.beta == pytest.approx(1 / (SQ3 + 1))
+    # the stacked closed loop I (x) A + c L1 (x) BK is Hurwitz
+    assert is_hurwitz(np.kron(np.eye(6), A) + d.c * np.kron(L1_SIGNED, B @ np.asarray(d.K)))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        d.c = 1.0  # type: ignore[misc]
+
+    d2 = design(np.eye(4), np.eye(2), L1_SIGNED, BLOCKS, TARGET_W, c=0.01, law="discontinuous", **kw)
+    assert not d2.c_auto
+    assert d2.c == 0.01
+    assert not d2.c_satisfies_theorem1
+    assert d2.theorem2 is None
+
+
+def test_design_mu_sigma() -> None:
+    kw = {"kappa": 0.01, "law": "continuous", "c": None}
+    assert not design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, mu=0.1, sigma=0.1, **kw).mu_exceeds_sigma
+    assert design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, mu=0.0, sigma=0.0, **kw).mu_exceeds_sigma
