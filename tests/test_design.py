@@ -155,7 +155,7 @@ def test_phi_mmatrix_random(seed: int) -> None:
     assert is_pd(sym(np.asarray(choice.phi), L1))
 
 
-def test_phi_signed_weights_block_scaled() -> None:
+def test_typo_gain_condition_signed_weights() -> None:
     """With signed inter-subgroup weights the plain formula fails (here it gives a
     zero entry and an indefinite Phi L1 + L1' Phi); the block-scaled Phi works."""
     L1 = L1_SIGNED
