@@ -16,7 +16,13 @@ from collections.abc import Sequence
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from .errors import AssumptionError, CorralError
+
+if TYPE_CHECKING:
+    from .problem import Problem
+    from .scenario import Scenario
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -53,6 +59,16 @@ def _err(msg: str) -> None:
     print(f"corral: error: {msg}", file=sys.stderr)
 
 
+def _assemble(sc: Scenario) -> Problem:
+    """Assemble, naming the file when the graph itself is malformed."""
+    from .problem import assemble
+
+    try:
+        return assemble(sc)
+    except AssumptionError as e:
+        raise CorralError(f"{sc.source}: edges: {e.problem}") from None
+
+
 def cmd_list() -> int:
     from .scenario import builtin_names, load
 
@@ -63,11 +79,10 @@ def cmd_list() -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from .problem import assemble
     from .report import check_report, format_report
     from .scenario import load
 
-    pb = assemble(load(args.scenario, args.set))
+    pb = _assemble(load(args.scenario, args.set))
     rep = check_report(pb)
     if args.json:
         print(json.dumps(_clean(rep), indent=2))
@@ -76,43 +91,55 @@ def cmd_check(args: argparse.Namespace) -> int:
     return EXIT_OK if rep["ok"] else EXIT_USAGE
 
 
-def _progress(quiet: bool) -> tuple[Any, Any]:
-    if quiet or not sys.stderr.isatty():
-        return None, None
-    from tqdm import tqdm
+class _Progress:
+    """Prints the start line on the engine's first call (inside its Ctrl-C
+    protection, so an interrupt from then on always writes partial results) and
+    drives a tqdm bar when stderr is a terminal and the run lasts over a second."""
 
-    bar = tqdm(total=1, unit="step", delay=1.0, file=sys.stderr, leave=False)
+    def __init__(self, quiet: bool, banner: str) -> None:
+        self.quiet, self.banner = quiet, banner
+        self.bar: Any = None
+        self.started = False
 
-    def update(k: int, steps: int) -> None:
-        bar.total = steps
-        bar.update(k - bar.n)
+    def __call__(self, k: int, steps: int) -> None:
+        if not self.started:
+            self.started = True
+            if self.quiet:
+                return
+            print(self.banner, file=sys.stderr, flush=True)
+            if sys.stderr.isatty():
+                from tqdm import tqdm
 
-    return update, bar
+                self.bar = tqdm(total=steps, unit="step", delay=1.0, file=sys.stderr, leave=False)
+        if self.bar is not None:
+            self.bar.update(k - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from . import io
     from .engine import simulate
-    from .problem import assemble
     from .scenario import dump_toml, load
 
     overrides = list(args.set) + ([f"controller.law={args.law}"] if args.law else [])
     sc = load(args.scenario, overrides)
-    pb = assemble(sc)
-    d = pb.require()
+    pb = _assemble(sc)
+    try:
+        d = pb.require()
+    except AssumptionError as e:
+        raise CorralError(f"{sc.source}: {e}") from None
     out: Path = args.out if args.out is not None else Path("runs") / sc.name
     out.mkdir(parents=True, exist_ok=True)  # fail before simulating, not after
-    if not args.quiet:
-        print(
-            f"corral: simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots",
-            file=sys.stderr,
-        )
-    update, bar = _progress(args.quiet)
+    progress = _Progress(
+        args.quiet, f"corral: simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots"
+    )
     try:
-        res = simulate(pb, progress=update)
+        res = simulate(pb, progress=progress)
     finally:
-        if bar is not None:
-            bar.close()
+        progress.close()
 
     resolved = replace(sc, controller=replace(sc.controller, c=d.c))
     io.write_text(out / "scenario.toml", dump_toml(resolved))
@@ -149,18 +176,20 @@ def _paragraph(s: dict[str, Any], out: Path) -> str:
     )
     state = "" if s["status"] == "complete" else f" [{s['status'].upper()}: partial]"
     md = s["min_distance"]
+
+    def g3(v: float | None) -> str:
+        return "n/a" if v is None else f"{v:.3g}"
+
     return (
         f"{s['scenario']}{state}: {s['dynamics']} robots, {s['law']} law, c = {s['c']:.4g}; "
         f"{s['steps']} steps ({s['simulated_time']:.2f} s simulated) in {s['wall_time_s']:.2f} s. "
-        f"The formation {conv}; final error {s['final_error']:.3g} m, final |xi_F| {s['xi_norm_final']:.3g}; "
+        f"The formation {conv}; final error {g3(s['final_error'])} m, final |xi_F| {g3(s['xi_norm_final'])}; "
         f"closest robots {md if md is None else f'{md:.3f}'} m apart; {s['saturated_steps']} saturated steps. "
         f"Results in {out}/."
     )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .errors import CorralError
-
     args = _parser().parse_args(argv)
     try:
         if args.command == "list":

@@ -81,11 +81,8 @@ class Recorder:
     """Preallocated logs of every ``every``-th step and of the final step."""
 
     def __init__(self, steps: int, every: int, M: int, n_targets: int, pose: bool) -> None:
-        idx = list(range(0, steps + 1, every))
-        if idx[-1] != steps:
-            idx.append(steps)
-        self.slots = {k: i for i, k in enumerate(idx)}
-        n = len(idx)
+        self.steps, self.every = steps, every
+        n = steps // every + 1 + (steps % every != 0)
         N = M + n_targets
         self.t = np.zeros(n)
         self.x = np.zeros((n, N, 4))
@@ -96,12 +93,12 @@ class Recorder:
         self.count = 0
 
     def wants(self, k: int) -> bool:
-        return k in self.slots
+        return k % self.every == 0 or k == self.steps
 
     def record(
         self, k: int, t: float, x_F: Array, x_E: Array, ref: Array, u: Array, xi: Array, pose: Array | None
     ) -> None:
-        i = self.slots[k]
+        i = -(-k // self.every)  # ceil: the final step takes the slot after the last multiple
         self.t[i] = t
         M = len(x_F)
         self.x[i, :M] = x_F
@@ -151,37 +148,40 @@ def simulate(
     t = 0.0
     every = max(1, steps // 200)
     start = time.perf_counter()
-    try:
-        for k in range(steps + 1):
-            t = k * dt
-            x_F = plant.head(s)
-            if k % hold == 0 or k == steps:
-                x_E = pb.targets.states(t)
-                u_new, xi = ctrl(t, x_F, x_E)
-                bad = ~np.isfinite(u_new).all(axis=1)
-                if bad.any():
-                    raise SimulationError(t, names[int(np.flatnonzero(bad)[0])], "control input")
-                if k > 0 and k % hold == 0:
-                    variation += float(np.sqrt(((u_new - u) ** 2).sum(axis=1)).sum())
-                u = u_new
-            if rec.wants(k):
-                x_E_now = pb.targets.states(t)
-                rec.record(k, t, x_F, x_E_now, pb.reference(t, x_E_now), u, xi, plant.pose(s))
-            if k == steps:
-                break
-            s, sat = plant.step(s, u, dt)
-            saturated += int(sat)
-            effort += float((u * u).sum()) * dt
-            finite = np.isfinite(s).all(axis=1)
-            if not finite.all():
-                raise SimulationError(t + dt, names[int(np.flatnonzero(~finite)[0])])
-            min_dist = min(min_dist, min_pairwise_distance(plant.centres(s)))
-            if progress is not None and k % every == 0:
-                progress(k, steps)
-    except SimulationError as e:
-        status, error = "diverged", str(e)
-    except KeyboardInterrupt:
-        status, error = "interrupted", f"interrupted at t = {t:.6g} s"
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
+        try:
+            if progress is not None:
+                progress(0, steps)
+            for k in range(steps + 1):
+                t = k * dt
+                x_F = plant.head(s)
+                if k % hold == 0 or k == steps:
+                    x_E = pb.targets.states(t)
+                    u_new, xi = ctrl(t, x_F, x_E)
+                    bad = ~np.isfinite(u_new).all(axis=1)
+                    if bad.any():
+                        raise SimulationError(t, names[int(np.flatnonzero(bad)[0])], "control input")
+                    if k > 0 and k % hold == 0:
+                        variation += float(np.sqrt(((u_new - u) ** 2).sum(axis=1)).sum())
+                    u = u_new
+                if rec.wants(k):
+                    x_E_now = pb.targets.states(t)
+                    rec.record(k, t, x_F, x_E_now, pb.reference(t, x_E_now), u, xi, plant.pose(s))
+                if k == steps:
+                    break
+                s, sat = plant.step(s, u, dt)
+                saturated += int(sat)
+                effort += float((u * u).sum()) * dt
+                finite = np.isfinite(s).all(axis=1)
+                if not finite.all():
+                    raise SimulationError(t + dt, names[int(np.flatnonzero(~finite)[0])])
+                min_dist = min(min_dist, min_pairwise_distance(plant.centres(s)))
+                if progress is not None and k % every == 0:
+                    progress(k, steps)
+        except SimulationError as e:
+            status, error = "diverged", str(e)
+        except KeyboardInterrupt:
+            status, error = "interrupted", f"interrupted at t = {t:.6g} s"
     wall = time.perf_counter() - start
     if progress is not None and status == "complete":
         progress(steps, steps)

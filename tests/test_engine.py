@@ -1,0 +1,407 @@
+"""The closed-loop simulator (issue 3, Tests): closed forms, plant equivalence,
+convergence of every built-in scenario, the two laws, logging, saturation and the
+ways a run can stop early.  Nothing here times anything."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from corral.engine import GroupController, simulate
+from corral.plants import DoubleIntegrator, Unicycle
+from corral.problem import Problem, Robots, assemble
+from corral.result import Result
+from corral.scenario import Scenario, builtin_names, load
+
+# Independent of the package: eq. (6) and the Q = I, R = I Riccati gain of
+# gcc-math.md section 3 (per axis K = -[1, sqrt 3]).
+A = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+B = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+K = -np.array([[1.0, np.sqrt(3.0), 0.0, 0.0], [0.0, 0.0, 1.0, np.sqrt(3.0)]])
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def problem(name: str, *overrides: str) -> Problem:
+    return assemble(load(name, list(overrides)))
+
+
+def run(name: str, *overrides: str, law: str | None = None) -> Result:
+    return simulate(problem(name, *overrides), law=law)
+
+
+def laplacian(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """L1, L2 built straight from the scenario's edges (followers, then targets)."""
+    ids = [f.id for f in sc.followers] + [t.id for t in sc.targets]
+    W = np.zeros((len(ids), len(ids)))
+    for e in sc.edges:
+        W[ids.index(e.sink), ids.index(e.source)] = e.weight
+    L = np.diag(W.sum(axis=1)) - W
+    M = len(sc.followers)
+    return L[:M, :M], L[:M, M:]
+
+
+def constant_formation(sc: Scenario) -> np.ndarray:
+    """(M, 4) h for the constant shapes ("none" and "offsets")."""
+    h = np.zeros((len(sc.followers), 4))
+    for g in sc.subgroups:
+        idx = [i for i, f in enumerate(sc.followers) if f.subgroup == g.id]
+        assert g.formation.shape in ("none", "offsets")
+        for j, i in enumerate(idx):
+            if g.formation.shape == "offsets":
+                h[i, [0, 2]] = g.formation.offsets[j]
+    return h
+
+
+def static_targets(sc: Scenario) -> np.ndarray:
+    assert all(t.motion == "static" for t in sc.targets)
+    return np.array([[t.position[0], 0.0, t.position[1], 0.0] for t in sc.targets])
+
+
+def zoh(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of (A, B) over dt."""
+    aug = np.zeros((6, 6))
+    aug[:4, :4] = A
+    aug[:4, 4:] = B
+    E = scipy.linalg.expm(aug * dt)
+    return E[:4, :4], E[:4, 4:]
+
+
+def entry_time(t: np.ndarray, inside: np.ndarray) -> float | None:
+    """First time after which ``inside`` holds at every later sample."""
+    out = np.flatnonzero(~inside)
+    if out.size == 0:
+        return float(t[0])
+    k = int(out[-1]) + 1
+    return float(t[k]) if k < len(t) else None
+
+
+# ----------------------------------------------------------------------------- closed forms
+
+LINEAR = ["dynamics=double-integrator", "controller.mu=0", "log_every=1"]
+
+
+@pytest.mark.parametrize(
+    ("name", "rate"),
+    [("rendezvous", 20.0), ("formation", 25.0), ("cluster", 20.0), ("cluster", 100.0)],
+)
+def test_double_integrator_consensus_matches_sampled_data_closed_form(name: str, rate: float) -> None:
+    """With mu = 0, static targets and a constant formation, z = x_F - h - S x_E obeys
+    a linear sampled-data loop: per control period Tc,
+    ``z+ = (I (x) Ad + c L1 (x) Bd K) z`` with ``[Ad Bd] = expm([[A, B], [0, 0]] Tc)``;
+    in between, the held input drives ``expm`` sub-steps.  The engine (RK4 is exact
+    for this nilpotent A) must agree to round-off at every logged step."""
+    pb = problem(name, *LINEAR, f"control_rate={rate:g}", "duration=6")
+    sc = pb.scenario
+    res = simulate(pb)
+    assert res.status == "complete"
+    M = len(sc.followers)
+    L1, L2 = laplacian(sc)
+    S = -np.linalg.solve(L1, L2)
+    ref = constant_formation(sc) + S @ static_targets(sc)
+    np.testing.assert_allclose(res.ref, np.broadcast_to(ref, res.ref.shape), rtol=0, atol=1e-12)
+    c = pb.require().c
+
+    # one control period as a single matrix on the stacked (row-major) state
+    Tc = sc.hold * sc.dt
+    Ad, Bd = zoh(Tc)
+    F = np.kron(np.eye(M), Ad) + c * np.kron(L1, Bd @ K)
+    z0 = (res.x[0, :M] - ref).ravel()
+    np.testing.assert_allclose(z0.reshape(M, 4), pb.x0 - ref, rtol=0, atol=1e-15)
+    scale = max(1.0, float(np.abs(z0).max()))
+    for j, k in enumerate(range(0, sc.steps + 1, sc.hold)):
+        zj = np.linalg.matrix_power(F, j) @ z0
+        np.testing.assert_allclose(res.x[k, :M].ravel() - ref.ravel(), zj, rtol=0, atol=1e-9 * scale)
+
+    # every step, inputs included; u and xi are what the controller last sampled
+    ad, bd = zoh(sc.dt)
+    z = res.x[0, :M] - ref
+    for k in range(len(res.t)):
+        if k % sc.hold == 0 or k == sc.steps:
+            xi = L1 @ z
+            U = c * xi @ K.T
+        np.testing.assert_allclose(res.x[k, :M] - ref, z, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(res.u[k], U, rtol=0, atol=1e-9 * scale * c)
+        np.testing.assert_allclose(res.xi[k], xi, rtol=0, atol=1e-9 * scale)
+        z = z @ ad.T + U @ bd.T
+    # targets stay put and the loop converges
+    np.testing.assert_array_equal(res.x[:, M:], np.broadcast_to(static_targets(sc), res.x[:, M:].shape))
+    assert np.abs(res.x[-1, :M] - ref).max() < np.abs(z0).max()
+
+
+def test_fast_sampling_approaches_continuous_closed_form() -> None:
+    """With control_rate = 1/dt the sampled loop tends to the continuous one,
+    ``z(t) = expm((I (x) A + c L1 (x) B K) t) z0``, at first order in the period."""
+    errs = []
+    for rate in (100.0, 200.0):
+        pb = problem("rendezvous", *LINEAR, f"dt={1 / rate!r}", f"control_rate={rate:g}", "duration=3")
+        sc, res = pb.scenario, simulate(pb)
+        assert sc.hold == 1
+        M = len(sc.followers)
+        L1, L2 = laplacian(sc)
+        ref = -np.linalg.solve(L1, L2) @ static_targets(sc)
+        Acl = np.kron(np.eye(M), A) + pb.require().c * np.kron(L1, B @ K)
+        z0 = (res.x[0, :M] - ref).ravel()
+        err = max(
+            float(np.abs(scipy.linalg.expm(Acl * t) @ z0 - (res.x[k, :M] - ref).ravel()).max())
+            for k, t in enumerate(res.t)
+        )
+        errs.append(err)
+    assert errs[0] < 0.05 * np.abs(z0).max()
+    assert 1.6 < errs[0] / errs[1] < 2.4  # first order in the control period
+
+
+# ----------------------------------------------------------------------------- plants
+
+
+def _robots(l: Sequence[float]) -> Robots:
+    M = len(l)
+    inf = np.full(M, np.inf)
+    return Robots(
+        radius=np.full(M, 0.04),
+        head_offset=np.asarray(l, dtype=float),
+        mass=np.array([0.2, 0.3, 0.25])[:M],
+        inertia=np.array([1.6e-4, 2.0e-4, 1.0e-4])[:M],
+        max_speed=inf,
+        max_angular_speed=inf,
+        max_force=inf,
+        max_torque=inf,
+    )
+
+
+def test_unicycle_head_point_equals_double_integrator_under_same_inputs() -> None:
+    """The corrected inverse input map makes the head point a double integrator:
+    the same input sequence drives both plants to the same head states within
+    1e-8 over 20 s (inputs of lab-robot size, held over each step)."""
+    rob = _robots([0.03, 0.05, 0.02])
+    uni, di = Unicycle(rob), DoubleIntegrator()
+    dt, T = 0.005, 20.0
+    s = np.zeros((3, 5))
+    s[:, :3] = [[0.1, 0.2, 0.3], [1.0, 0.5, -2.0], [0.5, 0.9, 2.5]]
+    s[:, 3:] = [[0.05, 0.0], [0.0, 0.5], [-0.03, -0.2]]  # moving at t = 0 too
+    x = uni.head(s).copy()
+    x_start = x.copy()
+    i = np.arange(3)
+    worst = 0.0
+    for k in range(round(T / dt)):
+        t = k * dt
+        u = 0.08 * np.stack([np.sin(0.7 * t + i), np.cos(0.5 * t + 2 * i) * np.sign(np.sin(0.3 * t + i))], axis=1)
+        s, sat_u = uni.step(s, u, dt)
+        x, sat_d = di.step(x, u, dt)
+        assert not sat_u and not sat_d
+        worst = max(worst, float(np.abs(uni.head(s) - x).max()))
+    assert worst < 1e-8
+    # the robots did move and turn
+    assert np.abs(x[:, [0, 2]] - x_start[:, [0, 2]]).max() > 0.1
+    assert np.ptp(s[:, 2]) > 1.0
+
+
+def test_unicycle_and_double_integrator_closed_loops_agree() -> None:
+    """The same scenario run with either plant gives the same head-point trajectories
+    (to RK4 truncation of the unicycle's fast initial turns, here < 1e-6 m)."""
+    a = run("enclosing", "duration=20", "dynamics=unicycle")
+    b = run("enclosing", "duration=20", "dynamics=double-integrator")
+    assert a.x.shape == b.x.shape
+    assert np.abs(a.x - b.x).max() < 1e-6
+    assert b.pose is None and a.pose is not None
+    # the pose is the robot centre, l behind the head point along the heading
+    l = a.problem.robots.head_offset
+    hx = a.pose[:, :, 0] + l * np.cos(a.pose[:, :, 2])
+    hy = a.pose[:, :, 1] + l * np.sin(a.pose[:, :, 2])
+    np.testing.assert_allclose(hx, a.x_F[:, :, 0], atol=1e-12)
+    np.testing.assert_allclose(hy, a.x_F[:, :, 2], atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- built-in scenarios
+
+
+def test_builtin_scenarios_are_the_five_of_issue_3() -> None:
+    assert {"enclosing", "rendezvous", "formation", "cluster", "moving-targets"} <= set(builtin_names())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", builtin_names())
+def test_builtin_scenario_converges(name: str) -> None:
+    """Static targets: final error below 1e-3 m.  Moving targets with the continuous
+    law: |xi_F|^2 enters the Theorem 2 ball while the targets still move, and stays."""
+    pb = problem(name)
+    sc, d = pb.scenario, pb.require()
+    assert pb.assumptions_hold
+    res = simulate(pb)
+    m = res.metrics()
+    assert res.status == "complete", res.error
+    assert res.steps == sc.steps
+    assert res.t[0] == 0.0
+    assert res.t[-1] == pytest.approx(sc.duration)
+    assert np.isfinite(res.x).all() and np.isfinite(res.u).all()
+    assert m["convergence_time"] is not None
+    assert m["convergence_time"] < sc.duration / 2
+    sigma = pb.targets.sigma
+    if sigma == 0.0:
+        assert m["final_error"] < 1e-3
+        assert m["xi_norm_final"] < 1e-3
+    else:
+        assert sc.controller.law == "continuous"
+        assert d.mu > sigma
+        assert d.theorem2 is not None and d.theorem2 > 0
+        inside = res.xi_norm**2 <= d.theorem2
+        t_in = entry_time(res.t, inside)
+        assert t_in is not None, "never settles inside the Theorem 2 ball"
+        late = res.t >= m["convergence_time"]
+        assert inside[late].all()
+        # the claim is not vacuous: targets are still moving after entry
+        speeds = np.hypot(res.x_E[:, :, 1], res.x_E[:, :, 3])
+        assert speeds[res.t >= t_in].max() > 0.01
+        assert speeds[res.t >= m["convergence_time"]].max() > 0.01
+
+
+# ----------------------------------------------------------------------------- the two laws
+
+
+def _band(res: Result, t_from: float) -> float:
+    """Largest |xi_i| of any follower at t >= t_from."""
+    return float(np.sqrt((res.xi**2).sum(axis=2))[res.t >= t_from].max())
+
+
+def test_discontinuous_law_converges_to_a_band_and_chatters_more() -> None:
+    """eq. (10) under a zero-order hold: xi stays in a band of order mu Tc (it does
+    not vanish, and it scales with mu); the boundary layer (22) chatters less."""
+    base = ("formation", "duration=20")
+    cont = run(*base, law="continuous")
+    disc = run(*base, law="discontinuous")
+    disc2 = run(*base, "controller.mu=0.1", law="discontinuous")
+    sc = disc.problem.scenario
+    mu, Tc = sc.controller.mu, 1.0 / sc.control_rate
+    assert (cont.law, disc.law) == ("continuous", "discontinuous")
+    for r in (cont, disc, disc2):
+        assert r.status == "complete"
+        assert r.metrics()["final_error"] < 1e-3
+    band = _band(disc, 15.0)
+    assert 0.5 * mu * Tc < band < 20 * mu * Tc
+    assert 1.5 < _band(disc2, 15.0) / band < 2.5  # proportional to mu
+    assert _band(cont, 15.0) < band
+    mc, md = cont.metrics()["chattering"], disc.metrics()["chattering"]
+    assert md > 5 * mc
+    assert disc2.metrics()["chattering"] > md
+
+
+def test_law_argument_overrides_scenario_law() -> None:
+    pb = problem("rendezvous", "duration=0.5")
+    assert simulate(pb).law == pb.scenario.controller.law == "continuous"
+    assert simulate(pb, law="discontinuous").law == "discontinuous"
+
+
+# ----------------------------------------------------------------------------- logging
+
+
+@pytest.mark.parametrize(("every", "duration"), [(1, 2.0), (5, 2.0), (7, 2.0), (10, 1.23), (2000, 1.0)])
+def test_log_every_bounds_the_number_of_samples(every: int, duration: float) -> None:
+    res = run("cluster", f"log_every={every}", f"duration={duration}")
+    steps = res.problem.scenario.steps
+    assert res.steps == steps
+    T = steps // every + (1 if steps % every == 0 else 2)
+    assert len(res.t) == T
+    for a in (res.x, res.ref, res.u, res.xi):
+        assert a.shape[0] == T
+    assert res.t[0] == 0.0
+    assert res.t[-1] == pytest.approx(steps * res.problem.scenario.dt)
+    assert np.all(np.diff(res.t) > 0)
+    np.testing.assert_allclose(res.t[: steps // every + 1], np.arange(steps // every + 1) * every * 0.01)
+
+
+def test_logged_arrays_have_documented_shapes() -> None:
+    res = run("enclosing", "duration=1", "log_every=10")
+    M, n_t = 6, 3
+    T = len(res.t)
+    assert res.x.shape == (T, M + n_t, 4)
+    assert res.ref.shape == (T, M, 4)
+    assert res.u.shape == (T, M, 2)
+    assert res.xi.shape == (T, M, 4)
+    assert res.pose is not None and res.pose.shape == (T, M, 3)
+    np.testing.assert_allclose(res.pose[0], res.problem.pose0)
+    np.testing.assert_allclose(res.x[0, :M], res.problem.x0)
+
+
+# ----------------------------------------------------------------------------- saturation
+
+
+def test_low_speed_limit_is_counted_as_saturation() -> None:
+    res = run("formation", "duration=3", "robot.max_speed=0.05")
+    assert res.status == "complete"
+    assert res.saturated_steps > 0
+    assert res.metrics()["saturated_steps"] == res.saturated_steps
+    free = run("formation", "duration=3")
+    assert free.saturated_steps == 0
+
+
+def test_force_limit_is_counted_as_saturation() -> None:
+    res = run("rendezvous", "duration=2", "robot.max_force=0.05", "robot.max_torque=1e-4")
+    assert res.status == "complete"
+    assert res.saturated_steps > 0
+
+
+def test_double_integrator_never_saturates() -> None:
+    assert run("formation", "duration=2", "dynamics=double-integrator", "robot.max_speed=0.01").saturated_steps == 0
+
+
+# ----------------------------------------------------------------------------- early stops
+
+
+def test_non_finite_state_stops_the_run_with_partial_result() -> None:
+    """A huge gain overflows; simulate returns (never raises) what it computed,
+    naming the time and the robot."""
+    res = run("enclosing", "controller.c=1e200", "duration=5", "log_every=1")
+    assert res.status == "diverged"
+    assert res.partial
+    assert res.error is not None and "t = " in res.error and "robot R" in res.error
+    assert 1 <= len(res.t) < 501
+    assert np.isfinite(res.t).all()
+    m = res.metrics()
+    assert m["partial"] is True and m["status"] == "diverged"
+
+
+class _InterruptAfter:
+    """A controller that behaves like the real one, then raises KeyboardInterrupt."""
+
+    def __init__(self, inner: GroupController, calls: int) -> None:
+        self.inner, self.calls = inner, calls
+
+    def __call__(self, t: float, x_F: np.ndarray, x_E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.calls == 0:
+            raise KeyboardInterrupt
+        self.calls -= 1
+        return self.inner(t, x_F, x_E)
+
+
+def test_keyboard_interrupt_returns_what_was_computed() -> None:
+    pb = problem("formation", "duration=10", "log_every=1")
+    ctrl = _InterruptAfter(GroupController.for_problem(pb), calls=30)
+    res = simulate(pb, controller=ctrl)
+    assert res.status == "interrupted"
+    assert res.partial
+    hold = pb.scenario.hold
+    # 30 control updates done, the 31st interrupted: samples 0 .. 30*hold - 1 logged
+    assert len(res.t) == 30 * hold
+    ref = simulate(problem("formation", f"duration={30 * hold * pb.scenario.dt!r}", "log_every=1"))
+    np.testing.assert_array_equal(res.x, ref.x[: len(res.t)])
+
+
+def test_interrupt_before_the_first_sample_gives_empty_partial_result() -> None:
+    pb = problem("formation", "duration=1")
+    res = simulate(pb, controller=_InterruptAfter(GroupController.for_problem(pb), calls=0))
+    assert res.status == "interrupted"
+    assert len(res.t) == 0
+    m = res.metrics()
+    assert m["partial"] is True
+    assert m["final_error"] is None and m["convergence_time"] is None
+
+
+def test_progress_callback_reaches_the_end() -> None:
+    seen: list[tuple[int, int]] = []
+    simulate(problem("cluster", "duration=1"), progress=lambda k, n: seen.append((k, n)))
+    assert seen and seen[-1] == (100, 100)
+    assert [k for k, _ in seen] == sorted(k for k, _ in seen)
