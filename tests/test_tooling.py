@@ -46,3 +46,20 @@ def test_public_names_documented() -> None:
 
 def test_py_typed_shipped() -> None:
     assert (Path(corral.__file__).parent / "py.typed").exists()
+
+
+def test_exports_match_their_modules() -> None:
+    """The lazy ``corral.X`` names resolve to the objects their modules define."""
+    import importlib
+
+    for name in corral.__all__:
+        module = importlib.import_module(f"corral.{corral._EXPORTS[name]}")
+        assert getattr(corral, name) is getattr(module, name)
+    assert sorted(corral.__all__) == sorted(corral._EXPORTS)
+
+
+def test_cli_start_does_not_import_the_maths() -> None:
+    """``corral --help`` must not pay for numpy/scipy/matplotlib (argparse only)."""
+    code = "import sys, corral.cli; print(any(m in sys.modules for m in ('scipy', 'matplotlib', 'numpy')))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "False"

@@ -10,21 +10,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import ArrayLike, NDArray
 
+from ._arrays import Array, frozen
 from .model import A as A_HEAD
 from .model import B as B_HEAD
 
-Array = NDArray[np.float64]
-
 #: Factor applied to the larger c bound when ``c = "auto"``.
 DEFAULT_C_SAFETY = 1.5
-
-
-def _frozen(a: ArrayLike) -> NDArray[np.float64]:
-    a = np.array(a, dtype=float)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True)
@@ -49,7 +41,7 @@ def riccati_gain(Q: Array, R: Array, A: Array = A_HEAD, B: Array = B_HEAD) -> Ri
     P = 0.5 * (P + P.T)
     K = -np.linalg.solve(R, B.T @ P)
     res = P @ A + A.T @ P - P @ B @ np.linalg.solve(R, B.T @ P) + Q
-    return Riccati(P=_frozen(P), K=_frozen(K), Q=_frozen(Q), R=_frozen(R), residual=float(np.abs(res).max()))
+    return Riccati(P=frozen(P), K=frozen(K), Q=frozen(Q), R=frozen(R), residual=float(np.abs(res).max()))
 
 
 @dataclass(frozen=True)
@@ -101,7 +93,7 @@ def lyapunov_phi(L1: Array, blocks: tuple[tuple[int, ...], ...]) -> PhiChoice:
     if np.all(off <= 0):
         phi = _mmatrix_phi(L1)
         if np.all(phi > 0) and (lam := _sym_min_eig(phi, L1)) > 0:
-            return PhiChoice(phi=_frozen(phi), method="m-matrix", eps=1.0, min_eig=lam)
+            return PhiChoice(phi=frozen(phi), method="m-matrix", eps=1.0, min_eig=lam)
     base = np.empty(M)
     level = np.empty(M)
     for b, idx in enumerate(blocks):
@@ -117,7 +109,7 @@ def lyapunov_phi(L1: Array, blocks: tuple[tuple[int, ...], ...]) -> PhiChoice:
     if best is None:
         raise ValueError("no block-scaled Phi makes Phi L1 + L1' Phi positive definite")
     _, eps_best, phi = best
-    return PhiChoice(phi=_frozen(phi), method="block-scaled", eps=eps_best, min_eig=_sym_min_eig(phi, L1))
+    return PhiChoice(phi=frozen(phi), method="block-scaled", eps=eps_best, min_eig=_sym_min_eig(phi, L1))
 
 
 @dataclass(frozen=True)

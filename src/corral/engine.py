@@ -23,16 +23,14 @@ from typing import Any, Protocol
 
 import numpy as np
 import scipy.sparse
-from numpy.typing import NDArray
 
+from ._arrays import Array
 from .errors import SimulationError
 from .law import ControlLaw, local_errors
 from .metrics import min_pairwise_distance
 from .plants import Plant, plant_for
 from .problem import Problem
 from .result import Result
-
-Array = NDArray[np.float64]
 
 ProgressFn = Callable[[int, int], None]
 

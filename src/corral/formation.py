@@ -14,12 +14,10 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ._arrays import Array
 from .errors import FeasibilityError
 from .model import BBAR, BTILDE, A
-
-Array = NDArray[np.float64]
 
 
 class Formation(Protocol):

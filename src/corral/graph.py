@@ -14,20 +14,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
+from ._arrays import Array, frozen
 from .errors import AssumptionError
-
-Array = NDArray[np.float64]
 
 #: Relative tolerance for "zero row sum" and "rows of S agree".
 ZERO_TOL = 1e-9
-
-
-def _frozen(a: ArrayLike) -> NDArray[np.float64]:
-    a = np.array(a, dtype=float)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True)
@@ -147,8 +139,8 @@ def build_network(
         follower_group=tuple(follower_group),
         target_group=tuple(target_group),
         edges=tuple(edges),
-        W=_frozen(W),
-        L=_frozen(L),
+        W=frozen(W),
+        L=frozen(L),
     )
 
 
@@ -346,4 +338,4 @@ def steady_state(net: Network) -> SteadyState:
                 f"follower {net.followers[i]} (subgroup {net.follower_group[i]}) tracks targets of another "
                 f"subgroup{neg}: {desc}; the upstream followers do not agree on one reference"
             )
-    return SteadyState(S=_frozen(S), warnings=tuple(warnings))
+    return SteadyState(S=frozen(S), warnings=tuple(warnings))

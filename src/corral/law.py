@@ -11,12 +11,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ._arrays import Array
 from .design import Design
 from .model import B
-
-Array = NDArray[np.float64]
 
 LAWS = ("continuous", "discontinuous")
 

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+from ._arrays import Array
 
 
 def formation_error(x_F: Array, ref: Array) -> Array:

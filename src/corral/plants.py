@@ -13,12 +13,10 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ._arrays import Array
 from .model import head_state, linear_rhs, unicycle_accelerations, unicycle_rhs
 from .problem import Problem, Robots
-
-Array = NDArray[np.float64]
 
 
 def rk4(f: Callable[[Array], Array], s: Array, dt: float) -> Array:

@@ -8,8 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
+from ._arrays import Array, frozen
 from .design import Design, design
 from .errors import AssumptionError, CorralError
 from .formation import Formation, Offsets, Ring, TeamFormation, check_feasible
@@ -24,14 +24,6 @@ from .graph import (
 )
 from .scenario import FormationSpec, Scenario, TargetSpec
 from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
-
-Array = NDArray[np.float64]
-
-
-def _frozen(a: ArrayLike) -> NDArray[np.float64]:
-    a = np.array(a, dtype=float)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True)
@@ -170,7 +162,7 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     rob = [f.robot for f in sc.followers]
 
     def col(name: str) -> Array:
-        return _frozen([np.inf if getattr(r, name) is None else getattr(r, name) for r in rob])
+        return frozen([np.inf if getattr(r, name) is None else getattr(r, name) for r in rob])
 
     robots = Robots(*(col(k) for k in Robots.__dataclass_fields__))
     pose0 = np.array([f.pose for f in sc.followers], dtype=float)
@@ -187,6 +179,6 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
         formation=team,
         targets=tset,
         robots=robots,
-        x0=_frozen(x0),
-        pose0=_frozen(pose0),
+        x0=frozen(x0),
+        pose0=frozen(pose0),
     )

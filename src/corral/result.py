@@ -9,7 +9,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .metrics import convergence_time, formation_error
 
@@ -18,7 +17,7 @@ if TYPE_CHECKING:
 
     from .problem import Problem
 
-Array = NDArray[np.float64]
+from ._arrays import Array
 
 
 @dataclass(frozen=True)

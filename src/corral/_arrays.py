@@ -1,0 +1,16 @@
+"""Array conventions shared by every module: the float array type and read-only copies
+for the frozen result objects."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+def frozen(a: ArrayLike) -> Array:
+    """A read-only float copy of ``a``, for fields of frozen dataclasses."""
+    out = np.array(a, dtype=float)
+    out.flags.writeable = False
+    return out
