@@ -35,7 +35,6 @@ _EXPORTS = {
     "assemble": "problem",
     "build_network": "graph",
     "check_assumptions": "graph",
-    "design": "design",
     "load": "scenario",
     "loads": "scenario",
     "local_error": "law",
@@ -64,7 +63,6 @@ __all__ = [
     "assemble",
     "build_network",
     "check_assumptions",
-    "design",
     "load",
     "loads",
     "local_error",
@@ -76,7 +74,7 @@ __all__ = [
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
-    from .design import Design, design, riccati_gain
+    from .design import Design, riccati_gain
     from .engine import GroupController, simulate
     from .errors import AssumptionError, CorralError, FeasibilityError, ScenarioError, SimulationError
     from .formation import CallableFormation, Offsets, Ring
