@@ -524,3 +524,20 @@ def test_failed_npz_write_keeps_previous_results(tmp_path: Path) -> None:
     with np.load(tmp_path / "run.npz") as z:
         assert np.array_equal(z["t"], np.arange(3.0))
     assert listing(tmp_path) == {"run.npz"}
+
+
+def test_deferred_interrupt_holds_sigint_until_the_block_ends() -> None:
+    """A SIGINT inside the block is recorded, not raised; the old handler returns after."""
+    import os
+    import signal
+
+    from corral import io
+
+    before = signal.getsignal(signal.SIGINT)
+    with io.deferred_interrupt() as got:
+        os.kill(os.getpid(), signal.SIGINT)
+        reached = True  # no KeyboardInterrupt was raised at the kill
+    assert reached and got == [True]
+    assert signal.getsignal(signal.SIGINT) is before
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)  # the default handler again: raises at once

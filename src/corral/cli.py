@@ -142,16 +142,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         progress.close()
 
     resolved = replace(sc, controller=replace(sc.controller, c=d.c))
-    io.write_text(out / "scenario.toml", dump_toml(resolved))
-    arrays: dict[str, Any] = {"t": res.t, "x": res.x, "ref": res.ref, "u": res.u, "xi": res.xi}
-    if res.pose is not None:
-        arrays["pose"] = res.pose
-    io.write_npz(out / "run.npz", **arrays)
     summary = res.metrics() | {"scenario": sc.name, "c": d.c, "theorem2_bound": d.theorem2}
-    io.write_json(out / "summary.json", _clean(summary))
-    if len(res.t) > 1:
-        for fname, fig in (("trajectories.png", res.plot_trajectories()), ("error.png", res.plot_error())):
-            io.write_with(out / fname, partial(_savefig, fig))
+    with io.deferred_interrupt() as interrupted:  # a Ctrl-C now waits until every file is written
+        io.write_text(out / "scenario.toml", dump_toml(resolved))
+        arrays: dict[str, Any] = {"t": res.t, "x": res.x, "ref": res.ref, "u": res.u, "xi": res.xi}
+        if res.pose is not None:
+            arrays["pose"] = res.pose
+        io.write_npz(out / "run.npz", **arrays)
+        io.write_json(out / "summary.json", _clean(summary))
+        if len(res.t) > 1:
+            for fname, fig in (("trajectories.png", res.plot_trajectories()), ("error.png", res.plot_error())):
+                io.write_with(out / fname, partial(_savefig, fig))
+    if interrupted[0] and res.status == "complete":
+        _err(f"interrupted while writing; the complete results are in {out}")
+        return EXIT_INTERRUPTED
     if not args.quiet:
         print(_paragraph(summary, out))
     if res.status == "diverged":
