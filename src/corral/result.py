@@ -26,7 +26,8 @@ class Result:
 
     t : (T,); x : (T, N, 4) linear states, followers (file order) then targets;
     ref : (T, M, 4) references ``h_i + (S x_E)_i``; u : (T, M, 2); xi : (T, M, 4);
-    pose : (T, M, 3) robot centres and headings, unicycle only.
+    pose : (T, M, 3) robot centres and headings, unicycle only.  ``u`` and ``xi``
+    are the values the controller holds at each logged time (zero-order hold).
     effort : integral of |u|^2 dt over all followers; variation : total
     variation of u (sum over control updates and followers of |u_k - u_{k-1}|).
     """
