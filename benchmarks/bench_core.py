@@ -9,6 +9,7 @@ Rows:
 - plant: one RK4 step of the unicycle plant vs the double-integrator baseline;
 - engine: closed-loop robot-steps per second on the built-in enclosing scenario
   (unicycle) vs the same scenario as double integrators;
+- assemble: checks and design (dense eigenvalue problems) on a ring of M followers;
 - scale: engine cost per robot-step on a ring of M followers around one target.
 """
 
@@ -107,6 +108,14 @@ def main() -> None:
         f"{tu / td:8.1f}"
     )
     print(f"{'engine enclosing 60 s, unicycle (s per run)':44s} {tu:12.3f}")
+
+    base = None
+    for M in (10, 100, 1000):
+        sc = corral.loads(ring_scenario(M))
+        t = best_of(lambda sc=sc: corral.assemble(sc), repeat=2)
+        base = t if base is None else base
+        label = f"assemble ring M={M} (ms) vs M=10"
+        print(f"{label:44s} {t * 1e3:12.2f} {base * 1e3:12.2f} {t / base:8.1f}")
 
     base = None
     for M in (10, 100, 1000):

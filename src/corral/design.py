@@ -124,9 +124,11 @@ class CouplingBounds:
         return safety * max(self.theorem1, self.margin)
 
 
-def coupling_bounds(L1: Array, phi: PhiChoice) -> CouplingBounds:
+def coupling_bounds(L1: Array, phi: PhiChoice, eigs: Array | None = None) -> CouplingBounds:
+    """Both lower bounds on c; ``eigs`` are the eigenvalues of L1 if already known."""
     L1 = np.asarray(L1, dtype=float)
-    min_re = float(np.linalg.eigvals(L1).real.min())
+    lam = np.linalg.eigvals(L1) if eigs is None else np.asarray(eigs)
+    min_re = float(lam.real.min())
     margin = 1.0 / (2.0 * min_re) if min_re > 0 else float("inf")
     return CouplingBounds(theorem1=_theorem1(np.asarray(phi.phi), L1), margin=margin)
 
@@ -148,7 +150,9 @@ def theorem2_bound(ric: Riccati, phi: PhiChoice, target_weights: Array, sigma: f
     return num / den
 
 
-def sampled_spectral_radius(L1: Array, K_eff: Array, period: float, A: Array = A_HEAD, B: Array = B_HEAD) -> float:
+def sampled_spectral_radius(
+    L1: Array, K_eff: Array, period: float, A: Array = A_HEAD, B: Array = B_HEAD, eigs: Array | None = None
+) -> float:
     """Spectral radius of the sampled-data loop of the linear part of the law.
 
     With zero-order hold over ``period`` the local errors obey
@@ -163,7 +167,8 @@ def sampled_spectral_radius(L1: Array, K_eff: Array, period: float, A: Array = A
     E = scipy.linalg.expm(aug * period)
     Ad, Bd = E[:n, :n], E[:n, n:]
     rho = 0.0
-    for lam in np.linalg.eigvals(np.asarray(L1, dtype=float)):
+    lam_all = np.linalg.eigvals(np.asarray(L1, dtype=float)) if eigs is None else np.asarray(eigs)
+    for lam in np.unique(np.round(lam_all, 12)):  # repeated eigenvalues give the same modes
         rho = max(rho, float(np.abs(np.linalg.eigvals(Ad + lam * (Bd @ K_eff))).max()))
     return rho
 
@@ -233,13 +238,14 @@ def design(
     """
     ric = riccati_gain(Q, R)
     phi = lyapunov_phi(L1, blocks)
-    bounds = coupling_bounds(L1, phi)
+    eigs = np.linalg.eigvals(np.asarray(L1, dtype=float))
+    bounds = coupling_bounds(L1, phi, eigs)
     c_used = bounds.auto(c_safety) if c is None else float(c)
     t2 = theorem2_bound(ric, phi, target_weights, sigma, kappa) if law == "continuous" else None
     K_eff = c_used * ric.K
     if law == "continuous" and kappa > 0:
         K_eff = K_eff - (mu / kappa) * (B_HEAD.T @ ric.P)
-    rho = sampled_spectral_radius(L1, K_eff, period) if period > 0 else 0.0
+    rho = sampled_spectral_radius(L1, K_eff, period, eigs=eigs) if period > 0 else 0.0
     return Design(
         riccati=ric,
         phi=phi,

@@ -150,11 +150,10 @@ def build_network(
 def _quotient(net: Network) -> dict[str, set[str]]:
     """Subgroup quotient graph: ``q[a]`` holds every b != a that some follower of a listens to."""
     q: dict[str, set[str]] = {g: set() for g in net.groups}
-    M = net.M
-    for i in range(M):
-        for j in range(M):
-            if net.W[i, j] != 0 and net.follower_group[i] != net.follower_group[j]:
-                q[net.follower_group[i]].add(net.follower_group[j])
+    grp = np.array([net.groups.index(g) for g in net.follower_group], dtype=int)
+    rows, cols = np.nonzero(net.W[: net.M, : net.M])
+    for a, b in {(int(grp[i]), int(grp[j])) for i, j in zip(rows, cols, strict=True) if grp[i] != grp[j]}:
+        q[net.groups[a]].add(net.groups[b])
     return q
 
 
