@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import is_hurwitz, is_pd
-from corral.design import design
+from corral.design import Design, design
 from corral.errors import AssumptionError
 from corral.graph import (
     Edge,
@@ -141,6 +141,22 @@ def blocks_in_order(net: Network) -> tuple[tuple[int, ...], ...]:
     return tuple(net.members(g) for g in subgroup_order(net))
 
 
+def auto_design(net: Network) -> Design:
+    """The design with c = "auto", Q = I, R = I and the continuous law."""
+    return design(
+        np.eye(4),
+        np.eye(2),
+        np.asarray(net.L1),
+        blocks_in_order(net),
+        net.target_weights(),
+        c=None,
+        mu=0.1,
+        kappa=0.01,
+        law="continuous",
+        sigma=0.0,
+    )
+
+
 def add_weight(g: Graph, src: str, sink: str, w: float) -> None:
     g.weights[(src, sink)] = g.weights.get((src, sink), 0.0) + w
 
@@ -208,18 +224,7 @@ def test_steady_state_nonnegative_for_nonnegative_weights(g: Graph) -> None:
 def test_auto_c_stabilises_every_mode(g: Graph) -> None:
     net = g.network()
     L1 = np.asarray(net.L1)
-    d = design(
-        np.eye(4),
-        np.eye(2),
-        L1,
-        blocks_in_order(net),
-        net.target_weights(),
-        c=None,
-        mu=0.1,
-        kappa=0.01,
-        law="continuous",
-        sigma=0.0,
-    )
+    d = auto_design(net)
     K = np.asarray(d.K)
     lams = np.linalg.eigvals(L1)
     assert lams.real.min() > 0
@@ -404,18 +409,7 @@ def test_auto_c_stabilises_complex_modes() -> None:
     net = build_network(fs, ["G1"] * 4, ["T1"], ["G1"], ["G1"], edges)
     lams = np.linalg.eigvals(net.L1)
     assert np.abs(lams.imag).max() > 1.0
-    d = design(
-        np.eye(4),
-        np.eye(2),
-        np.asarray(net.L1),
-        blocks_in_order(net),
-        net.target_weights(),
-        c=None,
-        mu=0.1,
-        kappa=0.01,
-        law="continuous",
-        sigma=0.0,
-    )
+    d = auto_design(net)
     for lam in lams:
         assert is_hurwitz(A.astype(complex) + d.c * lam * (B @ np.asarray(d.K)))
 
