@@ -117,16 +117,16 @@ def test_double_integrator_consensus_matches_sampled_data_closed_form(name: str,
         zj = np.linalg.matrix_power(F, j) @ z0
         np.testing.assert_allclose(res.x[k, :M].ravel() - ref.ravel(), zj, rtol=0, atol=1e-9 * scale)
 
-    # every step, inputs included; u and xi are what the controller last sampled
+    # every step, inputs included: u is what the controller holds (sampled at the
+    # last control instant, none at the final step), xi is the error as it is now
     ad, bd = zoh(sc.dt)
     z = res.x[0, :M] - ref
     for k in range(len(res.t)):
-        if k % sc.hold == 0 or k == sc.steps:
-            xi = L1 @ z
-            U = c * xi @ K.T
+        if k % sc.hold == 0 and k < sc.steps:
+            U = c * (L1 @ z) @ K.T
         np.testing.assert_allclose(res.x[k, :M] - ref, z, rtol=0, atol=1e-9 * scale)
         np.testing.assert_allclose(res.u[k], U, rtol=0, atol=1e-9 * scale * c)
-        np.testing.assert_allclose(res.xi[k], xi, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(res.xi[k], L1 @ z, rtol=0, atol=1e-9 * scale)
         z = z @ ad.T + U @ bd.T
     # targets stay put and the loop converges
     np.testing.assert_array_equal(res.x[:, M:], np.broadcast_to(static_targets(sc), res.x[:, M:].shape))
@@ -370,7 +370,7 @@ class _InterruptAfter:
     def __init__(self, inner: GroupController, calls: int) -> None:
         self.inner, self.calls = inner, calls
 
-    def __call__(self, t: float, x_F: np.ndarray, x_E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, t: float, x_F: np.ndarray, x_E: np.ndarray) -> np.ndarray:
         if self.calls == 0:
             raise KeyboardInterrupt
         self.calls -= 1
@@ -405,3 +405,29 @@ def test_progress_callback_reaches_the_end() -> None:
     simulate(problem("cluster", "duration=1"), progress=lambda k, n: seen.append((k, n)))
     assert seen and seen[-1] == (100, 100)
     assert [k for k, _ in seen] == sorted(k for k, _ in seen)
+
+
+def test_logged_xi_is_the_error_at_the_logged_time() -> None:
+    """With a hold of 2 and log_every 5, half the logged samples fall between
+    control instants: xi must still be eq. (11) of the logged states, and u the
+    input held since the last instant."""
+    pb = problem("enclosing", "duration=3")
+    sc = pb.scenario
+    assert sc.hold == 2 and sc.log_every == 5
+    res = simulate(pb)
+    L1, L2 = np.asarray(pb.network.L1), np.asarray(pb.network.L2)
+    for k, t in enumerate(res.t):
+        xi = L1 @ (res.x_F[k] - pb.formation.h(float(t))) + L2 @ res.x_E[k]
+        np.testing.assert_allclose(res.xi[k], xi, rtol=0, atol=1e-12)
+    # u changes only at control instants: logged samples at odd plant steps repeat the held value
+    ctrl = GroupController.for_problem(pb)
+    k5 = 5  # plant step 5 is between the instants 4 and 6; the logged u is the one sampled at step 4
+    assert res.t[1] == k5 * sc.dt
+    assert not np.array_equal(res.u[1], ctrl(float(res.t[1]), res.x_F[1], res.x_E[1]))
+
+
+def test_non_finite_input_at_t0_still_logs_the_initial_state() -> None:
+    res = run("enclosing", "controller.c=1e308", "controller.mu=0", "duration=1", "log_every=1")
+    assert res.status == "diverged"
+    assert len(res.t) >= 1 and res.t[0] == 0.0
+    np.testing.assert_array_equal(res.x[0, : res.M], res.problem.x0)

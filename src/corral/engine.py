@@ -28,6 +28,7 @@ from ._arrays import Array
 from .errors import SimulationError
 from .law import ControlLaw, local_errors
 from .metrics import min_pairwise_distance
+from .model import wrap_angle
 from .plants import Plant, plant_for
 from .problem import Problem
 from .result import Result
@@ -38,8 +39,8 @@ ProgressFn = Callable[[int, int], None]
 class Controller(Protocol):
     """Maps what the followers observe at a sampling instant to their inputs."""
 
-    def __call__(self, t: float, x_F: Array, x_E: Array) -> tuple[Array, Array]:
-        """Returns ``(u, xi)``: (M, 2) inputs and (M, 4) local errors."""
+    def __call__(self, t: float, x_F: Array, x_E: Array) -> Array:
+        """(M, 2) inputs from x_F : (M, 4) follower and x_E : (T, 4) target states."""
         ...
 
 
@@ -48,31 +49,43 @@ SPARSE_FROM = 64
 
 
 @dataclass(frozen=True)
-class GroupController:
-    """All followers' law evaluated at once: ``xi_F`` from L1, L2 (eq. 11), then
-    ``u = c K xi + gamma - mu f(xi)``.  A safety filter or a networked version
-    wraps or replaces this object; the law itself is shared.
+class LocalErrors:
+    """``xi_F(t)`` of eq. (11) for the whole team.
 
     L1, L2 : dense arrays, or scipy sparse matrices for large teams."""
 
     problem: Problem
-    law: ControlLaw
     L1: Any
     L2: Any
 
     @classmethod
-    def for_problem(cls, pb: Problem, law: str | None = None) -> GroupController:
-        net = pb.network
-        L1: Any = net.L1
-        L2: Any = net.L2
-        if net.M >= SPARSE_FROM:
+    def for_problem(cls, pb: Problem) -> LocalErrors:
+        L1: Any = pb.network.L1
+        L2: Any = pb.network.L2
+        if pb.network.M >= SPARSE_FROM:
             L1, L2 = scipy.sparse.csr_array(L1), scipy.sparse.csr_array(L2)
-        return cls(pb, ControlLaw.from_design(pb.require(), law), L1, L2)
+        return cls(pb, L1, L2)
 
-    def __call__(self, t: float, x_F: Array, x_E: Array) -> tuple[Array, Array]:
-        f = self.problem.formation
-        xi = local_errors(self.L1, self.L2, x_F - f.h(t), x_E)
-        return self.law(xi, f.gamma(t)), xi
+    def __call__(self, t: float, x_F: Array, x_E: Array) -> Array:
+        """(M, 4) local errors."""
+        return local_errors(self.L1, self.L2, x_F - self.problem.formation.h(t), x_E)
+
+
+@dataclass(frozen=True)
+class GroupController:
+    """All followers' law evaluated at once: ``xi_F`` (eq. 11), then
+    ``u = c K xi + gamma - mu f(xi)``.  A safety filter or a networked version
+    wraps or replaces this object; the law itself is shared."""
+
+    errors: LocalErrors
+    law: ControlLaw
+
+    @classmethod
+    def for_problem(cls, pb: Problem, law: str | None = None) -> GroupController:
+        return cls(LocalErrors.for_problem(pb), ControlLaw.from_design(pb.require(), law))
+
+    def __call__(self, t: float, x_F: Array, x_E: Array) -> Array:
+        return self.law(self.errors(t, x_F, x_E), self.errors.problem.formation.gamma(t))
 
 
 class Recorder:
@@ -105,7 +118,8 @@ class Recorder:
         self.u[i] = u
         self.xi[i] = xi
         if self.pose is not None and pose is not None:
-            self.pose[i] = pose
+            self.pose[i, :, :2] = pose[:, :2]
+            self.pose[i, :, 2] = wrap_angle(pose[:, 2])
         self.count = i + 1
 
 
@@ -127,16 +141,14 @@ def simulate(
     sc = pb.scenario
     plant = plant_for(pb) if plant is None else plant
     ctrl = GroupController.for_problem(pb, law) if controller is None else controller
-    law_name = law or sc.controller.law
-    if isinstance(ctrl, GroupController):
-        law_name = ctrl.law.law
+    law_name = ctrl.law.law if isinstance(ctrl, GroupController) else law or sc.controller.law
+    observe = ctrl.errors if isinstance(ctrl, GroupController) else LocalErrors.for_problem(pb)
     steps, hold, dt = sc.steps, sc.hold, sc.dt
     M, names = pb.network.M, pb.network.followers
     rec = Recorder(steps, sc.log_every, M, pb.network.n_targets, plant.pose(plant.initial_state(pb)) is not None)
 
     s = plant.initial_state(pb)
     u = np.zeros((M, 2))
-    xi = np.zeros((M, 4))
     effort = 0.0
     variation = 0.0
     saturated = 0
@@ -152,19 +164,19 @@ def simulate(
                 progress(0, steps)
             for k in range(steps + 1):
                 t = k * dt
-                x_F = plant.head(s)
-                if k % hold == 0 or k == steps:
-                    x_E = pb.targets.states(t)
-                    u_new, xi = ctrl(t, x_F, x_E)
-                    bad = ~np.isfinite(u_new).all(axis=1)
-                    if bad.any():
-                        raise SimulationError(t, names[int(np.flatnonzero(bad)[0])], "control input")
-                    if k > 0 and k % hold == 0:
+                update = k % hold == 0 and k < steps  # sample, then hold over the control period
+                log = rec.wants(k)
+                if update or log:
+                    x_F, x_E = plant.head(s), pb.targets.states(t)
+                if update:
+                    u_new = ctrl(t, x_F, x_E)
+                    if k > 0:
                         variation += float(np.sqrt(((u_new - u) ** 2).sum(axis=1)).sum())
                     u = u_new
-                if rec.wants(k):
-                    x_E_now = pb.targets.states(t)
-                    rec.record(k, t, x_F, x_E_now, pb.reference(t, x_E_now), u, xi, plant.pose(s))
+                if log:  # xi as it is now, u as it is held now
+                    rec.record(k, t, x_F, x_E, pb.reference(t, x_E), u, observe(t, x_F, x_E), plant.pose(s))
+                if update and not (finite_u := np.isfinite(u).all(axis=1)).all():
+                    raise SimulationError(t, names[int(np.flatnonzero(~finite_u)[0])], "control input")
                 if k == steps:
                     break
                 s, sat = plant.step(s, u, dt)
