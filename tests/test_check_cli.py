@@ -411,3 +411,43 @@ def test_rows_follow_file_order_and_order_is_derived(capsys: pytest.CaptureFixtu
     np.testing.assert_allclose(np.array(r["steady_state"]), S, atol=1e-12)
     assert r["subgroup_order"] == ["G1", "G2"]
     assert r["assumptions"] == {"1": True, "2": True, "3": True}
+
+
+def test_failed_design_is_reported_as_such_not_as_an_assumption(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A badly scaled R makes scipy's ARE solver fail: check says the assumptions
+    hold but no controller could be designed (exit 2), run names the controller."""
+    path = write_scenario(tmp_path, MINIMAL_TEXT)
+    code, rep = run_json(capsys, str(path), "--set", "controller.R=[1e-300,1e-300]")
+    assert code == 2
+    assert rep["assumptions"] == {"1": True, "2": True, "3": True}
+    assert "design failed" in rep["design_error"]
+    assert main(["check", str(path), "--set", "controller.R=[1e-300,1e-300]"]) == 2
+    assert "no controller could be designed" in capsys.readouterr().out
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--set", "controller.R=[1e-300,1e-300]"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(path) in err[0] and "controller: the gain design failed" in err[0]
+    assert not out.exists()
+
+
+def test_unheard_target_is_warned(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text = mutate(
+        MINIMAL_TEXT,
+        ('[[subgroups]]\nid = "G1"\ntargets = ["T1"]', '[[subgroups]]\nid = "G1"\ntargets = ["T1", "T9"]'),
+        ("[[subgroups]]", '[[targets]]\nid = "T9"\nposition = [3.0, 3.0]\n\n[[subgroups]]'),
+    )
+    code, rep = run_json(capsys, str(write_scenario(tmp_path, text)))
+    assert code == 0
+    assert any("T9" in w and "heard by no follower" in w for w in rep["warnings"])
+    # and its column of S is indeed zero
+    assert all(row[1] == 0.0 for row in rep["steady_state"])
+
+
+def test_infeasible_formation_names_file_and_subgroup(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write_scenario(tmp_path, ENCLOSING_TEXT)
+    assert main(["check", str(path), "--set", "subgroups.G2.formation.angular_speed=1e300"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert f"{path}: subgroups[G2].formation:" in err[0] and "infeasible" in err[0] and "R4" in err[0]

@@ -148,6 +148,26 @@ BAD_INPUT: list[tuple[str, list[tuple[str, str]], str, str]] = [
     # edges
     ("duplicate-edge", [(EDGE_R1_R2, 'from = "T1"\nto = "R1"\nweight = 2.0')], "edges[1].from", "duplicate edge"),
     ("zero-weight", [("weight = 1.0", "weight = 0.0")], "edges[0].weight", "non-zero"),
+    # sizes and names that cannot be run
+    ("dt-too-small", [("dt = 0.01", "dt = 1e-300")], "dt", "steps"),
+    ("duration-not-whole-steps", [("duration = 2.0", "duration = 2.005")], "duration", "whole number of steps"),
+    (
+        "control-period-over-duration",
+        [('dynamics = "double-integrator"', 'dynamics = "double-integrator"\ncontrol_rate = 0.25')],
+        "control_rate",
+        "must not exceed duration",
+    ),
+    ("name-path", [('name = "minimal"', 'name = "../escape"')], "name", "output folder"),
+    ("name-absolute", [('name = "minimal"', 'name = "/tmp/x"')], "name", "output folder"),
+    (
+        "log-too-big",
+        [
+            ("duration = 2.0", "duration = 900000.0"),
+            ('dynamics = "double-integrator"', 'dynamics = "double-integrator"'),
+        ],
+        "log_every",
+        "GiB",
+    ),
 ]
 
 
@@ -332,3 +352,14 @@ def test_loads_and_builtins() -> None:
     assert sc.source == "x.toml"
     assert dataclasses.replace(sc, source="enclosing") == load("enclosing")
     assert len(sc.followers) == 6 and len(sc.targets) == 3 and len(sc.subgroups) == 2
+
+
+def test_override_with_an_empty_key_part_is_named() -> None:
+    with pytest.raises(ScenarioError, match="empty part"):
+        apply_overrides({"name": "x"}, [".=1"], "f.toml")
+
+
+def test_override_into_an_array_says_to_set_it_whole() -> None:
+    raw = tomllib.loads(MINIMAL_TEXT)
+    with pytest.raises(ScenarioError, match="set it whole"):
+        apply_overrides(raw, ["targets.T1.position.0=5"], "f.toml")

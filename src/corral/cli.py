@@ -18,7 +18,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .errors import AssumptionError, CorralError
+from .errors import AssumptionError, CorralError, FeasibilityError
 
 if TYPE_CHECKING:
     from .problem import Problem
@@ -39,6 +39,8 @@ def _clean(o: Any) -> Any:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from .law import LAWS
+
     p = argparse.ArgumentParser(prog="corral", description="Group coordinated control of networked mobile robots.")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="list the built-in scenarios")
@@ -50,7 +52,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="a scenario file or a built-in name")
     r.add_argument("--out", type=Path, default=None, help="output folder (default runs/NAME)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
-    r.add_argument("--law", choices=("continuous", "discontinuous"), help="override controller.law")
+    r.add_argument("--law", choices=LAWS, help="override controller.law")
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     return p
 
@@ -67,6 +69,8 @@ def _assemble(sc: Scenario) -> Problem:
         return assemble(sc)
     except AssumptionError as e:
         raise CorralError(f"{sc.source}: edges: {e.problem}") from None
+    except FeasibilityError as e:
+        raise CorralError(f"{sc.source}: subgroups[{e.subgroup}].formation: {e}") from None
 
 
 def cmd_list() -> int:
@@ -129,7 +133,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     pb = _assemble(sc)
     try:
         d = pb.require()
-    except AssumptionError as e:
+    except CorralError as e:
         raise CorralError(f"{sc.source}: {e}") from None
     out: Path = args.out if args.out is not None else Path("runs") / sc.name
     out.mkdir(parents=True, exist_ok=True)  # fail before simulating, not after
@@ -179,7 +183,7 @@ def _paragraph(s: dict[str, Any], out: Path) -> str:
         else f"did not converge to within {s['tolerance']:g} m"
     )
     state = "" if s["status"] == "complete" else f" [{s['status'].upper()}: partial]"
-    md = s["min_distance"]
+    md = s["min_distance"] if s["min_distance"] is not None and math.isfinite(s["min_distance"]) else None
 
     def g3(v: float | None) -> str:
         return "n/a" if v is None else f"{v:.3g}"
@@ -188,7 +192,7 @@ def _paragraph(s: dict[str, Any], out: Path) -> str:
         f"{s['scenario']}{state}: {s['dynamics']} robots, {s['law']} law, c = {s['c']:.4g}; "
         f"{s['steps']} steps ({s['simulated_time']:.2f} s simulated) in {s['wall_time_s']:.2f} s. "
         f"The formation {conv}; final error {g3(s['final_error'])} m, final |xi_F| {g3(s['xi_norm_final'])}; "
-        f"closest robots {md if md is None else f'{md:.3f}'} m apart; {s['saturated_steps']} saturated steps. "
+        f"closest robots {'n/a' if md is None else f'{md:.3f} m'} apart; {s['saturated_steps']} saturated steps. "
         f"Results in {out}/."
     )
 

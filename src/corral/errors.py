@@ -41,10 +41,11 @@ class AssumptionError(CorralError, ValueError):
 class FeasibilityError(CorralError, ValueError):
     """A formation violates the feasibility condition, eq. (7)."""
 
-    def __init__(self, follower: str, time: float, residual: float) -> None:
+    def __init__(self, follower: str, time: float, residual: float, subgroup: str | None = None) -> None:
         self.follower = follower
         self.time = time
         self.residual = residual
+        self.subgroup = subgroup
         super().__init__(
             f"formation of follower {follower} is infeasible (eq. 7) at t = {time:.6g} s: "
             f"its velocity entries differ from the time derivative of its position "

@@ -70,13 +70,6 @@ class Network:
     def L2(self) -> Array:
         return self.L[: self.M, self.M :]
 
-    def index(self, node: str) -> int:
-        return self.nodes.index(node)
-
-    def group_of(self, node: str) -> str:
-        i = self.index(node)
-        return self.follower_group[i] if i < self.M else self.target_group[i - self.M]
-
     def members(self, group: str) -> tuple[int, ...]:
         """Follower indices (into ``followers``) of ``group``."""
         return tuple(i for i, g in enumerate(self.follower_group) if g == group)
@@ -287,13 +280,6 @@ def check_assumptions(net: Network) -> dict[str, list[AssumptionError]]:
     return {"1": check_assumption1(net), "2": check_assumption2(net), "3": check_assumption3(net)}
 
 
-def require_assumptions(net: Network) -> None:
-    """Raise the first violation of Assumptions 1-3, if any."""
-    for errs in check_assumptions(net).values():
-        if errs:
-            raise errs[0]
-
-
 # --------------------------------------------------------------------------- steady state
 
 
@@ -310,16 +296,18 @@ class SteadyState:
 
 def steady_state(net: Network) -> SteadyState:
     """Compute S and the warnings of gcc-math.md section 4.  Needs L1 nonsingular."""
-    L1 = net.L1
-    if np.linalg.matrix_rank(L1) < net.M:
-        raise AssumptionError("1", "L1 is singular: some follower is not reached by any target", ())
-    S = -np.linalg.solve(L1, net.L2)
+    try:
+        S = -np.linalg.solve(net.L1, net.L2)
+    except np.linalg.LinAlgError:
+        raise AssumptionError("1", "L1 is singular: some follower is not reached by any target", ()) from None
+    if not np.isfinite(S).all():
+        raise AssumptionError("1", "L1 is numerically singular (badly scaled weights)", ())
     warnings: list[str] = []
     for g in net.groups:
         mem = net.members(g)
         if len(mem) > 1:
             rows = S[list(mem)]
-            if np.abs(rows - rows[0]).max() > 1e-9:
+            if np.abs(rows - rows[0]).max() > ZERO_TOL:
                 warnings.append(
                     f"followers of subgroup {g} ({', '.join(net.followers[i] for i in mem)}) track different "
                     "combinations of targets (their rows of S differ): the formation is distorted"
@@ -328,7 +316,7 @@ def steady_state(net: Network) -> SteadyState:
         foreign = [
             (net.targets[k], S[i, k])
             for k in range(net.n_targets)
-            if net.target_group[k] != net.follower_group[i] and abs(S[i, k]) > 1e-9
+            if net.target_group[k] != net.follower_group[i] and abs(S[i, k]) > ZERO_TOL
         ]
         if foreign:
             desc = ", ".join(f"{t} ({w:+.3g})" for t, w in foreign)

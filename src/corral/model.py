@@ -50,12 +50,6 @@ def head_state(pose_vel: Array, head_offset: Array | float) -> Array:
     return np.stack([px + l * c, v * c - l * w * sn, py + l * sn, v * sn + l * w * c], axis=1)
 
 
-def centre_from_head(head_xy: Array, heading: Array, head_offset: Array | float) -> Array:
-    """Robot centre ``(M, 2)`` from head point ``(M, 2)`` and heading ``(M,)``."""
-    l = np.asarray(head_offset, dtype=float)
-    return np.stack([head_xy[:, 0] - l * np.cos(heading), head_xy[:, 1] - l * np.sin(heading)], axis=1)
-
-
 def inverse_input_map(
     pose_vel: Array,
     u: Array,

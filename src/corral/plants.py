@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from ._arrays import Array
-from .model import head_state, linear_rhs, unicycle_accelerations, unicycle_rhs
+from .model import head_state, inverse_input_map, linear_rhs, unicycle_rhs
 from .problem import Problem, Robots
 
 
@@ -110,8 +110,7 @@ class Unicycle:
 
         def f(x: Array) -> Array:
             nonlocal sat
-            acc = unicycle_accelerations(x, u, r.head_offset)
-            ft = np.stack([r.mass * acc[:, 0], r.inertia * acc[:, 1]], axis=1)
+            ft = inverse_input_map(x, u, r.head_offset, r.mass, r.inertia)
             lim = np.stack([r.max_force, r.max_torque], axis=1)
             if np.any(np.abs(ft) > lim):
                 sat = True

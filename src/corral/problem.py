@@ -11,17 +11,18 @@ import numpy as np
 
 from ._arrays import Array, frozen
 from .design import Design, design
-from .errors import AssumptionError, CorralError
+from .errors import AssumptionError, CorralError, FeasibilityError
 from .formation import Formation, Offsets, Ring, TeamFormation, check_feasible
 from .graph import (
     Edge,
     Network,
     SteadyState,
-    block_permutation,
     build_network,
     check_assumptions,
     steady_state,
+    subgroup_order,
 )
+from .model import head_state
 from .scenario import FormationSpec, Scenario, TargetSpec
 from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
 
@@ -45,15 +46,19 @@ class Problem:
     """Everything needed to simulate or run a scenario.
 
     violations : typed errors per assumption ("1", "2", "3"); empty lists hold.
-    steady / design : None when L1 is singular (Assumption 1 fails).
+    order : subgroup order, upstream first (None when Assumption 2 fails).
+    steady / design : None when L1 is singular (Assumption 1 fails); design is
+    also None when the numerical design fails, with the reason in design_error.
     x0 : (M, 4) initial head-point states; pose0 : (M, 3) initial centre poses.
     """
 
     scenario: Scenario
     network: Network
     violations: dict[str, list[AssumptionError]]
+    order: tuple[str, ...] | None
     steady: SteadyState | None
     design: Design | None
+    design_error: str | None
     formation: TeamFormation
     targets: TargetSet
     robots: Robots
@@ -69,8 +74,8 @@ class Problem:
         for errs in self.violations.values():
             if errs:
                 raise errs[0]
-        if self.design is None:  # pragma: no cover - implied by the assumptions
-            raise CorralError("no design: L1 is singular")
+        if self.design is None:
+            raise CorralError(f"controller: {self.design_error or 'no design'}")
         return self.design
 
     def reference(self, t: float, x_E: Array) -> Array:
@@ -123,23 +128,23 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
         f = (formations or {}).get(g.id) or shape(g.formation, len(idx))
         if f.size != len(idx):
             raise CorralError(f"formation of subgroup {g.id} has {f.size} slots for {len(idx)} followers")
-        check_feasible(f, [followers[i] for i in idx], sc.duration)
+        try:
+            check_feasible(f, [followers[i] for i in idx], sc.duration)
+        except FeasibilityError as e:
+            raise FeasibilityError(e.follower, e.time, e.residual, subgroup=g.id) from None
         parts.append((idx, f))
     team = TeamFormation(len(followers), tuple(parts))
     tset = TargetSet(tuple(target_motion(t) for t in sc.targets))
 
-    steady = des = None
+    order = None if violations["2"] else subgroup_order(net)
+    steady = des = design_error = None
     if not violations["1"]:
-        steady = steady_state(net)
-        if not violations["2"]:
-            perm = block_permutation(net)
-            order: list[str] = []
-            for i in perm:
-                if net.follower_group[i] not in order:
-                    order.append(net.follower_group[i])
-            blocks = tuple(net.members(gid) for gid in order)
-        else:
-            blocks = tuple(net.members(gid) for gid in net.groups)
+        try:
+            steady = steady_state(net)
+        except AssumptionError as e:
+            violations["1"].append(e)
+    if steady is not None:
+        blocks = tuple(net.members(gid) for gid in (order or net.groups))
         c = sc.controller
         try:
             des = design(
@@ -156,8 +161,11 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
                 c_safety=c.c_safety,
                 period=1.0 / sc.control_rate,
             )
-        except ValueError:
-            des = None
+            gains = (des.P, des.K, des.c, des.bounds.theorem1, des.bounds.margin, des.beta, des.sampled_radius)
+            if not all(np.isfinite(g).all() for g in gains):
+                raise ValueError("the gains are not finite (Q, R or the weights are too badly scaled)")
+        except (ValueError, np.linalg.LinAlgError) as e:  # LinAlgError from scipy's ARE solver too
+            des, design_error = None, f"the gain design failed: {e}"
 
     rob = [f.robot for f in sc.followers]
 
@@ -166,16 +174,15 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
 
     robots = Robots(*(col(k) for k in Robots.__dataclass_fields__))
     pose0 = np.array([f.pose for f in sc.followers], dtype=float)
-    l = np.asarray(robots.head_offset)
-    x0 = np.zeros((len(followers), 4))
-    x0[:, 0] = pose0[:, 0] + l * np.cos(pose0[:, 2])
-    x0[:, 2] = pose0[:, 1] + l * np.sin(pose0[:, 2])
+    x0 = head_state(np.hstack([pose0, np.zeros((len(pose0), 2))]), robots.head_offset)  # at rest
     return Problem(
         scenario=sc,
         network=net,
         violations=violations,
+        order=order,
         steady=steady,
         design=des,
+        design_error=design_error,
         formation=team,
         targets=tset,
         robots=robots,

@@ -49,10 +49,13 @@ def check_report(pb: Problem) -> dict[str, Any]:
         "guarantee": None,
         "warnings": warnings,
     }
-    if not pb.violations["2"]:
-        from .graph import subgroup_order
-
-        out["subgroup_order"] = list(subgroup_order(net))
+    if pb.order is not None:
+        out["subgroup_order"] = list(pb.order)
+    if pb.design_error is not None:
+        out["design_error"] = pb.design_error
+    unheard = [tid for k, tid in enumerate(net.targets) if not np.any(net.W[: net.M, net.M + k])]
+    if unheard:
+        warnings.append(f"target(s) {', '.join(unheard)} are heard by no follower: they have no effect")
     if d is not None:
         out |= {
             "P": _mat(d.P),
@@ -156,5 +159,12 @@ def format_report(r: dict[str, Any]) -> str:
         lines.append(f"  {r['guarantee']}")
     for w in r["warnings"]:
         lines.append(f"warning: {w}")
-    lines.append("result: all assumptions hold" if r["ok"] else "result: the assumptions do not hold")
+    if "design_error" in r:
+        lines.append(f"design: {r['design_error']}")
+    if r["ok"]:
+        lines.append("result: all assumptions hold")
+    elif all(r["assumptions"].values()):
+        lines.append("result: the assumptions hold, but no controller could be designed")
+    else:
+        lines.append("result: the assumptions do not hold")
     return "\n".join(lines)

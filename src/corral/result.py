@@ -110,12 +110,6 @@ class Result:
             "wall_time_s": self.wall_time_s,
         }
 
-    def raise_for_status(self) -> None:
-        if self.status != "complete":
-            from .errors import CorralError
-
-            raise CorralError(self.error or self.status)
-
     # plotting delegates ------------------------------------------------------------
     def plot_trajectories(self, ax: Any = None) -> Figure:
         from .plotting import plot_trajectories

@@ -10,6 +10,7 @@ that :func:`dump_toml` writes (reloading it reproduces the same scenario).
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -20,10 +21,11 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from .design import DEFAULT_C_SAFETY
 from .errors import ScenarioError
+from .law import LAWS
 
 DYNAMICS = ("unicycle", "double-integrator")
-LAWS = ("continuous", "discontinuous")
 MOTIONS = ("static", "constant-velocity", "waypoints")
 SHAPES = ("circle", "polygon", "offsets", "none")
 ROBOT_KEYS = (
@@ -37,6 +39,11 @@ ROBOT_KEYS = (
     "max_torque",
 )
 LIST_TABLES = ("targets", "subgroups", "followers", "edges")
+#: Largest number of plant steps a scenario may ask for.
+MAX_STEPS = 10**8
+#: Largest size of the logged arrays (bytes); ``log_every`` bounds it.
+MAX_LOG_BYTES = 4 * 2**30
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 # ----------------------------------------------------------------------------- typed data
 
@@ -45,7 +52,7 @@ LIST_TABLES = ("targets", "subgroups", "followers", "edges")
 class ControllerSpec:
     law: str = "continuous"
     c: float | None = None  #: None means "auto"
-    c_safety: float = 1.5
+    c_safety: float = DEFAULT_C_SAFETY
     mu: float = 0.1
     kappa: float = 0.01
     Q: tuple[tuple[float, ...], ...] = tuple(tuple(float(i == j) for j in range(4)) for i in range(4))
@@ -138,9 +145,6 @@ class Scenario:
     def hold(self) -> int:
         """Plant steps per control update, ``1 / (control_rate dt)``."""
         return round(1.0 / (self.control_rate * self.dt))
-
-    def with_law(self, law: str) -> Scenario:
-        return replace(self, controller=replace(self.controller, law=law))
 
     def to_dict(self) -> dict[str, Any]:
         """Fully explicit plain data (every default written out), TOML-ready."""
@@ -306,6 +310,13 @@ def _ident(v: Any, k: str = "") -> str:
     return s
 
 
+def _name(v: Any, k: str = "") -> str:
+    s = _str(v)
+    if not _NAME.fullmatch(s):
+        raise _Bad(f"must be letters, digits, '.', '_' or '-' (it names the output folder), got {s!r}")
+    return s
+
+
 def _choice(options: Sequence[str]) -> Callable[[Any, str], str]:
     def conv(v: Any, k: str = "") -> str:
         s = _str(v)
@@ -397,10 +408,7 @@ def _robot(t: _Table, base: RobotSpec, only_present: bool) -> RobotSpec:
         if only_present and not t.has(k):
             t.used.add(k)
             continue
-        if k in ("radius", "head_offset", "mass", "inertia"):
-            vals[k] = t.get(k, _pos, getattr(base, k))
-        else:
-            vals[k] = t.get(k, _pos, getattr(base, k))
+        vals[k] = t.get(k, _pos, getattr(base, k))
     return replace(base, **vals)
 
 
@@ -417,12 +425,17 @@ def _unique(tables: Iterable[_Table], what: str) -> list[str]:
 def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     """Validate plain data (as parsed from TOML) into a :class:`Scenario`."""
     top = _Table(data, source, "")
-    name = top.get("name", _ident, required=True)
+    name = top.get("name", _name, required=True)
     description = top.get("description", _str, "")
     duration = top.get("duration", _pos, required=True)
     dt = top.get("dt", _pos, required=True)
     if dt > duration:
         top.fail("dt", f"must not exceed duration ({duration:g} s), got {dt:g}")
+    n_steps = duration / dt
+    if n_steps > MAX_STEPS:
+        top.fail("dt", f"gives {n_steps:.3g} steps over duration {duration:g} s; at most {MAX_STEPS:.0e} are allowed")
+    if abs(n_steps - round(n_steps)) > 1e-6 * max(1.0, n_steps):
+        top.fail("duration", f"must be a whole number of steps dt = {dt:g} s, got {n_steps:.6g} steps")
     control_rate = top.get("control_rate", _pos, 1.0 / dt)
     ratio = 1.0 / (control_rate * dt)
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
@@ -430,6 +443,10 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
             "control_rate",
             f"1/(control_rate*dt) = {ratio:.6g} must be a whole number >= 1 "
             f"(control_rate {control_rate:g} Hz, dt {dt:g} s)",
+        )
+    if 1.0 / control_rate > duration * (1 + 1e-9):
+        top.fail(
+            "control_rate", f"one control period ({1 / control_rate:g} s) must not exceed duration ({duration:g} s)"
         )
     dynamics = top.get("dynamics", _choice(DYNAMICS), required=True)
     seed = top.get("seed", _int, 0)
@@ -441,7 +458,7 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     controller = ControllerSpec(
         law=law,
         c=ct.get("c", _c, None),
-        c_safety=ct.get("c_safety", _pos, 1.5),
+        c_safety=ct.get("c_safety", _pos, DEFAULT_C_SAFETY),
         mu=ct.get("mu", _nonneg, 0.1),
         kappa=ct.get("kappa", _pos if law == "continuous" else _nonneg, 0.01),
         Q=ct.get("Q", _spd(4), ControllerSpec.Q),
@@ -546,6 +563,14 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
         e.done()
         edges.append(EdgeSpec(a, b, w))
     top.done()
+    n_logged = round(n_steps) // log_every + 2
+    log_bytes = 8 * n_logged * (4 * (len(followers) + len(targets)) + 13 * len(followers))
+    if log_bytes > MAX_LOG_BYTES:
+        top.fail(
+            "log_every",
+            f"{log_every} keeps {n_logged} samples, about {log_bytes / 2**30:.1f} GiB of logs "
+            f"(at most {MAX_LOG_BYTES / 2**30:.0f} GiB): raise log_every",
+        )
 
     return Scenario(
         name=name,
@@ -665,6 +690,8 @@ def apply_overrides(raw: dict[str, Any], overrides: Sequence[str], source: str) 
         if not sep or not key:
             raise ScenarioError(source, key or item, "override must look like KEY=VALUE")
         parts = key.split(".")
+        if not all(parts):
+            raise ScenarioError(source, key, "override key has an empty part")
         node: Any = raw
         where: list[str] = []
         for i, part in enumerate(parts[:-1]):
@@ -681,6 +708,8 @@ def apply_overrides(raw: dict[str, Any], overrides: Sequence[str], source: str) 
             node = node[part]
         last = parts[-1]
         if isinstance(node, list):
+            if node and not isinstance(node[0], dict):
+                raise ScenarioError(source, key, f"{'.'.join(parts[:-1])} is an array: set it whole, e.g. [x, y]")
             raise ScenarioError(source, key, "address a field of one entry, e.g. followers.R1.pose")
         if not isinstance(node, dict):
             raise ScenarioError(source, key, f"{'.'.join(parts[:-1])} is not a table")
