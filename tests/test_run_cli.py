@@ -108,7 +108,7 @@ def test_run_writes_every_output(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert s["partial"] is False and s["status"] == "complete"
     assert s["steps"] == 200
     assert s["law"] == "continuous" and s["dynamics"] == "unicycle"
-    assert s["saturated_steps"] == 0
+    assert s["saturated_steps"] > 0  # enclosing's 0.2 m/s limit acts in the first seconds
     assert s["wall_time_s"] >= 0
     assert s["final_error"] == pytest.approx(
         np.linalg.norm(a["x"][-1, :M][:, [0, 2]] - a["ref"][-1][:, [0, 2]], axis=1).max()

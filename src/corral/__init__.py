@@ -3,7 +3,7 @@
 Layers, imports pointing down only::
 
     cli, io, plotting            (I/O and pictures)
-    engine, plants, result       (simulation)
+    engine, plants, result, metrics   (simulation)
     problem, report              (assembly of a scenario into maths)
     scenario                     (typed data)
     law, design, formation, targets, graph, model   (the mathematics)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -208,6 +209,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CorralError as e:
         _err(str(e))
         return EXIT_USAGE
+    except BrokenPipeError:  # e.g. `corral check x | head`: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except OSError as e:
         _err(f"{e.filename or ''}: {e.strerror or e}")
         return EXIT_USAGE

@@ -163,8 +163,9 @@ def check_feasible(
 
     for t in ts:
         h = formation.h(float(t))
-        dpos = (4.0 * central(float(t), e) - central(float(t), 2 * e)) / 3.0
-        res = np.abs(h[:, [1, 3]] - dpos).max(axis=1)
+        numeric = np.zeros_like(h)  # only the position entries of h' enter eq. (7)
+        numeric[:, [0, 2]] = (4.0 * central(float(t), e) - central(float(t), 2 * e)) / 3.0
+        res = np.abs(feasibility_residual(h, numeric)).max(axis=1)
         scale = 1.0 + np.abs(h).max()
         bad = np.flatnonzero(res > rtol * scale)
         if bad.size:
