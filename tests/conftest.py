@@ -69,6 +69,73 @@ weight = 1.0
 """
 
 
+#: Upstream G1 (R1 hears T1, R2 hears T2: they disagree); downstream R3 listens to
+#: R1 and R2 with +1 and -1: its row of S takes in T1 and T2 (with a negative weight).
+SIGNED_DISAGREE_TEXT = """\
+name = "signed-disagree"
+duration = 1.0
+dt = 0.01
+dynamics = "double-integrator"
+
+[[targets]]
+id = "T1"
+position = [0.0, 0.0]
+
+[[targets]]
+id = "T2"
+position = [0.5, 0.0]
+
+[[targets]]
+id = "T3"
+position = [2.0, 0.0]
+
+[[subgroups]]
+id = "G1"
+targets = ["T1", "T2"]
+
+[[subgroups]]
+id = "G2"
+targets = ["T3"]
+
+[[followers]]
+id = "R1"
+subgroup = "G1"
+pose = [0.0, 0.0, 0.0]
+
+[[followers]]
+id = "R2"
+subgroup = "G1"
+pose = [0.5, 0.0, 0.0]
+
+[[followers]]
+id = "R3"
+subgroup = "G2"
+pose = [2.0, 0.0, 0.0]
+
+[[edges]]
+from = "T1"
+to = "R1"
+
+[[edges]]
+from = "T2"
+to = "R2"
+
+[[edges]]
+from = "T3"
+to = "R3"
+
+[[edges]]
+from = "R1"
+to = "R3"
+weight = 1.0
+
+[[edges]]
+from = "R2"
+to = "R3"
+weight = -1.0
+"""
+
+
 def minimal_scenario(*pairs: tuple[str, str]) -> str:
     """``MINIMAL_TEXT`` with each ``(old, new)`` text replacement applied (see :func:`mutate`)."""
     return mutate(MINIMAL_TEXT, *pairs)

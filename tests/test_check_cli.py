@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -12,10 +13,14 @@ import numpy as np
 import pytest
 import tomli_w
 
-from conftest import ENCLOSING_TEXT, MINIMAL_TEXT, mutate, write_scenario
+from conftest import ENCLOSING_TEXT, MINIMAL_TEXT, SIGNED_DISAGREE_TEXT, mutate, write_scenario
 from corral.cli import main
 
 SQ3 = np.sqrt(3.0)
+# Independent of the package: eq. (6) and the Q = I, R = I gain (gcc-math.md section 3).
+A = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+B = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+K = np.kron(np.eye(2), [[-1.0, -SQ3]])
 
 #: Two subgroups of two; information flows both ways through zero-sum pairs, so
 #: Assumptions 1 and 3 hold and Assumption 2 fails.
@@ -106,72 +111,6 @@ DISTORTED_TEXT = mutate(
     ('from = "R1"\nto = "R2"', 'from = "T2"\nto = "R2"'),
 )
 
-#: Upstream G1 (R1 hears T1, R2 hears T2: they disagree); downstream R3 listens to
-#: R1 and R2 with +1 and -1: its row of S takes in T1 and T2 (with a negative weight).
-SIGNED_DISAGREE_TEXT = """\
-name = "signed-disagree"
-duration = 1.0
-dt = 0.01
-dynamics = "double-integrator"
-
-[[targets]]
-id = "T1"
-position = [0.0, 0.0]
-
-[[targets]]
-id = "T2"
-position = [0.5, 0.0]
-
-[[targets]]
-id = "T3"
-position = [2.0, 0.0]
-
-[[subgroups]]
-id = "G1"
-targets = ["T1", "T2"]
-
-[[subgroups]]
-id = "G2"
-targets = ["T3"]
-
-[[followers]]
-id = "R1"
-subgroup = "G1"
-pose = [0.0, 0.0, 0.0]
-
-[[followers]]
-id = "R2"
-subgroup = "G1"
-pose = [0.5, 0.0, 0.0]
-
-[[followers]]
-id = "R3"
-subgroup = "G2"
-pose = [2.0, 0.0, 0.0]
-
-[[edges]]
-from = "T1"
-to = "R1"
-
-[[edges]]
-from = "T2"
-to = "R2"
-
-[[edges]]
-from = "T3"
-to = "R3"
-
-[[edges]]
-from = "R1"
-to = "R3"
-weight = 1.0
-
-[[edges]]
-from = "R2"
-to = "R3"
-weight = -1.0
-"""
-
 
 def steady_state_from_toml(text: str) -> tuple[list[str], list[str], np.ndarray]:
     """S = -L1^-1 L2 straight from the file's edges, independently of corral."""
@@ -185,6 +124,18 @@ def steady_state_from_toml(text: str) -> tuple[list[str], list[str], np.ndarray]
     L = np.diag(W.sum(axis=1)) - W
     M = len(fs)
     return fs, ts, -np.linalg.solve(L[:M, :M], L[:M, M:])
+
+
+def laplacian_from_toml(text: str) -> np.ndarray:
+    """L1 straight from the file's edges, independently of corral."""
+    raw = tomllib.loads(text)
+    fs = [f["id"] for f in raw["followers"]]
+    nodes = fs + [t["id"] for t in raw["targets"]]
+    W = np.zeros((len(nodes), len(nodes)))
+    for e in raw.get("edges", []):
+        W[nodes.index(e["to"]), nodes.index(e["from"])] += e.get("weight", 1.0)
+    L = np.diag(W.sum(axis=1)) - W
+    return L[: len(fs), : len(fs)]
 
 
 def run_json(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict]:
@@ -208,6 +159,17 @@ def test_check_enclosing_text(capsys: pytest.CaptureFixture[str]) -> None:
     assert "all assumptions hold" in out
     for word in ("P", "K", "c =", "beta", "Theorem 2", "S ="):
         assert word in out
+    # the numbers in the text are those of the JSON report
+    rc, r = run_json(capsys, "enclosing")
+    assert "subgroup order G1 -> G2" in out
+    assert f"c = {r['c']['chosen']:.4g} (auto" in out
+    assert f"Theorem 1 {r['c']['theorem1']:.4g}" in out and f"{r['c']['margin']:.4g}" in out
+    assert f"beta = {r['beta']:.3g}" in out
+    rows = {ln.split()[0]: ln.split("[", 1)[1] for ln in out.splitlines() if re.match(r"\s+R\d+ \[", ln)}
+    assert list(rows) == r["followers"]
+    for f, row in zip(r["followers"], r["steady_state"], strict=True):
+        printed = [float(x) for x in rows[f].rstrip("]").split(",")]
+        np.testing.assert_allclose(printed, row, atol=5e-5)
 
 
 def test_check_enclosing_subprocess() -> None:
@@ -236,8 +198,22 @@ def test_check_enclosing_json(capsys: pytest.CaptureFixture[str]) -> None:
 
     c = r["c"]
     assert {"theorem1", "margin", "chosen"} <= set(c)
-    assert c["chosen"] >= c["theorem1"] > 0
-    assert c["chosen"] >= c["margin"] > 0
+    # the bounds recomputed from the file's graph and the reported Phi
+    L1 = laplacian_from_toml(ENCLOSING_TEXT)
+    lams = np.linalg.eigvals(L1)
+    assert c["margin"] == pytest.approx(1 / (2 * lams.real.min()), rel=1e-10)
+    phi = np.array(r["phi"]["diagonal"])
+    assert phi.min() > 0
+    sym = np.diag(phi) @ L1 + L1.T @ np.diag(phi)
+    assert np.linalg.eigvalsh(sym).min() > 0  # Phi L1 + L1' Phi positive definite
+    assert c["theorem1"] == pytest.approx(phi.max() / np.linalg.eigvalsh(sym).min(), rel=1e-10)
+    assert r["phi"]["method"] == "block-scaled"  # enclosing couples its subgroups with signed weights
+    # "auto": the stated safety factor times the larger bound; it stabilises every mode
+    assert c["auto"] is True and c["safety_factor"] == 1.5
+    assert c["chosen"] == pytest.approx(1.5 * max(c["theorem1"], c["margin"]), rel=1e-12)
+    for lam in lams:
+        closed = A.astype(complex) + c["chosen"] * lam * (B @ K)
+        assert np.linalg.eigvals(closed).real.max() < 0
     assert r["beta"] == pytest.approx(1 / (1 + SQ3))
     # static targets: sigma = 0, so the Theorem 2 ball shrinks to a point
     assert r["theorem2_bound"] == pytest.approx(0.0, abs=1e-15)
@@ -270,8 +246,18 @@ def test_check_theorem2_bound_moving_targets(capsys: pytest.CaptureFixture[str],
     )
     rc, r = run_json(capsys, str(write_scenario(tmp_path, text)))
     assert rc == 0
-    assert r["theorem2_bound"] > 0
     assert r["sigma"] == 0.05
+    # by hand: L1 = [[1, 0], [-1, 1]] (T1 -> R1 -> R2), non-negative weights, so
+    # p = L1^-1 1 = (1, 2), q = L1'^-1 1 = (2, 1), Phi = diag(q / p) = diag(2, 0.5);
+    # sum_i phi_i sum_k w_ik = 2; beta = 1 / (sqrt3 + 1), lambda_min(P) = sqrt3 - 1.
+    assert r["phi"]["method"] == "m-matrix"
+    np.testing.assert_allclose(r["phi"]["diagonal"], [2.0, 0.5], rtol=1e-12)
+    sigma, kappa = 0.05, 0.01
+    hand = 2 * sigma * kappa * 2.0 / ((1 / (SQ3 + 1)) * 0.5 * (SQ3 - 1))
+    assert r["theorem2_bound"] == pytest.approx(hand, rel=1e-10)
+    # Phi L1 + L1' Phi = [[4, -0.5], [-0.5, 1]]; margin 1 / (2 * 1)
+    assert r["c"]["theorem1"] == pytest.approx(2.0 / np.linalg.eigvalsh([[4.0, -0.5], [-0.5, 1.0]]).min())
+    assert r["c"]["margin"] == pytest.approx(0.5)
 
 
 # --------------------------------------------------------------------------- failures
@@ -451,3 +437,110 @@ def test_infeasible_formation_names_file_and_subgroup(tmp_path: Path, capsys: py
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
     assert f"{path}: subgroups[G2].formation:" in err[0] and "infeasible" in err[0] and "R4" in err[0]
+
+
+# --------------------------------------------------------------------------- design warnings
+
+
+def test_c_below_the_bounds_is_warned(capsys: pytest.CaptureFixture[str]) -> None:
+    rc, r = run_json(capsys, "enclosing", "--set", "controller.c=0.01")
+    assert rc == 0
+    assert r["c"]["chosen"] == 0.01 and r["c"]["auto"] is False
+    (hit,) = [w for w in r["warnings"] if "below the Theorem 1 bound" in w]
+    assert f"{r['c']['theorem1']:.4g}" in hit and f"gain-margin bound {r['c']['margin']:.4g}" in hit
+    assert r["guarantee"] is None  # no theorem applies
+    # above the margin but below Theorem 1: only Theorem 1 is named
+    rc, r = run_json(capsys, "enclosing", "--set", "controller.c=1.0")
+    (hit,) = [w for w in r["warnings"] if "below the Theorem 1 bound" in w]
+    assert "gain-margin" not in hit
+    # at the auto value nothing is said
+    rc, r = run_json(capsys, "enclosing")
+    assert not [w for w in r["warnings"] if "below the" in w]
+    assert r["guarantee"] is not None
+
+
+def test_mu_not_above_sigma_is_warned(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """Theorem 1 asks mu > sigma (sigma = max_accel of the waypoint target, 0.05)."""
+    text = mutate(
+        MINIMAL_TEXT,
+        (
+            "position = [0.0, 0.0]",
+            'position = [0.0, 0.0]\nmotion = "waypoints"\nwaypoints = [[1, 0]]\nspeed = 0.1\nmax_accel = 0.05',
+        ),
+    )
+    path = write_scenario(tmp_path, text)
+    for mu, warned in ((0.05, True), (0.01, True), (0.06, False)):
+        rc, r = run_json(capsys, str(path), "--set", f"controller.mu={mu}")
+        assert rc == 0
+        assert r["mu_exceeds_sigma"] is (not warned)
+        hits = [w for w in r["warnings"] if "does not exceed sigma" in w]
+        assert len(hits) == int(warned), (mu, r["warnings"])
+        assert (r["guarantee"] is None) is warned
+
+
+def test_unstable_sampled_loop_is_reported(capsys: pytest.CaptureFixture[str]) -> None:
+    """The reported spectral radius is that of the stacked sampled loop
+    ``I (x) Ad + L1 (x) Bd (c K - (mu / kappa) B'P)`` built here from the file's
+    graph; at 10 Hz it exceeds 1 for enclosing and the report says so."""
+    L1 = laplacian_from_toml(ENCLOSING_TEXT)
+    P = np.kron(np.eye(2), [[SQ3, 1.0], [1.0, SQ3]])
+    for rate, stable in ((10, False), (50, True)):
+        rc, r = run_json(capsys, "enclosing", "--set", f"control_rate={rate}")
+        assert rc == 0
+        T = 1.0 / rate
+        Ad = np.kron(np.eye(2), [[1.0, T], [0.0, 1.0]])
+        Bd = np.kron(np.eye(2), [[T * T / 2], [T]])
+        K_eff = r["c"]["chosen"] * K - (r["mu"] / r["kappa"]) * (B.T @ P)
+        F = np.kron(np.eye(len(L1)), Ad) + np.kron(L1, Bd @ K_eff)
+        rho = float(np.abs(np.linalg.eigvals(F)).max())
+        sd = r["sampled_data"]
+        assert sd["control_period"] == pytest.approx(T)
+        assert sd["spectral_radius"] == pytest.approx(rho, rel=1e-9)
+        assert sd["stable"] is stable and (rho < 1) is stable
+        hits = [w for w in r["warnings"] if "sampled loop is unstable" in w]
+        assert len(hits) == int(not stable)
+
+
+# --------------------------------------------------------------------------- subgroup order
+
+
+def chain3_text(file_order: list[int], w: float = 2.0) -> str:
+    """Three subgroups G1 -> G2 -> G3 (two followers each, a chain inside, one target
+    each) coupled by strong zero-sum pairs, listed in ``file_order``.  The plain
+    per-block Phi is not enough here; each downstream block must be scaled down."""
+    parts = ['name = "chain3"\nduration = 1.0\ndt = 0.01\ndynamics = "double-integrator"\n']
+    parts += [f'[[targets]]\nid = "T{g}"\nposition = [{g - 1}.0, 0.0]\n' for g in (1, 2, 3)]
+    parts += [f'[[subgroups]]\nid = "G{g}"\ntargets = ["T{g}"]\n' for g in file_order]
+    for g in file_order:
+        for j in (1, 2):
+            parts.append(f'[[followers]]\nid = "R{2 * g - 2 + j}"\nsubgroup = "G{g}"\npose = [{g}.0, {j}.0, 0.0]\n')
+    edges = [("T1", "R1", 1), ("R1", "R2", 1), ("T2", "R3", 1), ("R3", "R4", 1), ("T3", "R5", 1), ("R5", "R6", 1)]
+    edges += [("R1", "R3", w), ("R2", "R3", -w), ("R3", "R5", w), ("R4", "R5", -w)]
+    parts += [f'[[edges]]\nfrom = "{a}"\nto = "{b}"\nweight = {x}\n' for a, b, x in edges]
+    return "\n".join(parts)
+
+
+@pytest.mark.parametrize("file_order", [[3, 2, 1], [2, 3, 1]])
+def test_design_uses_the_derived_subgroup_order_not_the_file_order(
+    file_order: list[int], capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """Listing the subgroups against the information flow changes nothing: the
+    order is derived from the graph, Phi is block-scaled in that order (upstream
+    unscaled) and the design is the one of the file listed in flow order."""
+    rc, ref = run_json(capsys, str(write_scenario(tmp_path, chain3_text([1, 2, 3]), "flow.toml")))
+    assert rc == 0
+    text = chain3_text(file_order)
+    rc, r = run_json(capsys, str(write_scenario(tmp_path, text, "shuffled.toml")))
+    assert rc == 0, r.get("design_error")
+    assert r["subgroup_order"] == ["G1", "G2", "G3"]
+    assert r["phi"]["method"] == "block-scaled" and 0 < r["phi"]["eps"] < 1
+    phi = dict(zip(r["followers"], r["phi"]["diagonal"], strict=True))
+    phi_ref = dict(zip(ref["followers"], ref["phi"]["diagonal"], strict=True))
+    for f in phi:
+        assert phi[f] == pytest.approx(phi_ref[f], rel=1e-9)
+    for k in ("theorem1", "margin", "chosen"):
+        assert r["c"][k] == pytest.approx(ref["c"][k], rel=1e-9)
+    # and the reported Phi really works for this file's L1
+    L1 = laplacian_from_toml(text)
+    p = np.array(r["phi"]["diagonal"])
+    assert np.linalg.eigvalsh(np.diag(p) @ L1 + L1.T @ np.diag(p)).min() > 0

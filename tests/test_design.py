@@ -263,3 +263,54 @@ def test_design_mu_sigma() -> None:
     kw = {"kappa": 0.01, "law": "continuous", "c": None}
     assert not design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, mu=0.1, sigma=0.1, **kw).mu_exceeds_sigma
     assert design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, mu=0.0, sigma=0.0, **kw).mu_exceeds_sigma
+
+
+# --------------------------------------------------------------------------- sampled-data loop
+
+
+def zoh_closed_form(T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order hold of the two double integrators over T, by hand."""
+    ad = np.array([[1.0, T], [0.0, 1.0]])
+    bd = np.array([[T * T / 2], [T]])
+    return np.kron(np.eye(2), ad), np.kron(np.eye(2), bd)
+
+
+#: A directed ring of four followers (one hears the target): L1 has complex eigenvalues.
+L1_RING = np.array([[3.2, 0, 0, -3.0], [-3.0, 3.0, 0, 0], [0, -3.0, 3.0, 0], [0, 0, -3.0, 3.0]])
+
+
+@pytest.mark.parametrize("law", ["continuous", "discontinuous"])
+@pytest.mark.parametrize("period", [0.01, 0.05, 0.2])
+@pytest.mark.parametrize(
+    ("L1", "blocks", "tw"),
+    [(L1_SIGNED, BLOCKS, TARGET_W), (L1_UNSIGNED, BLOCKS, TARGET_W), (L1_RING, ((0, 1, 2, 3),), np.eye(4)[0] * 0.2)],
+    ids=["signed", "unsigned", "ring"],
+)
+def test_sampled_radius_is_that_of_the_stacked_sampled_loop(
+    L1: np.ndarray, blocks, tw: np.ndarray, period: float, law: str
+) -> None:
+    """Under a zero-order hold of period T the linear part of the law gives
+    ``z+ = (I (x) Ad + L1 (x) Bd K_eff) z``; the reported radius is its spectral
+    radius, with ``K_eff = c K - (mu / kappa) B'P`` for the continuous law (inside
+    the boundary layer) and ``c K`` for the discontinuous one."""
+    mu, kappa = 0.05, 0.01
+    d = design(np.eye(4), np.eye(2), L1, blocks, tw, c=None, mu=mu, kappa=kappa, law=law, sigma=0.0, period=period)
+    P = np.kron(np.eye(2), [[SQ3, 1.0], [1.0, SQ3]])
+    K = np.kron(np.eye(2), [[-1.0, -SQ3]])
+    K_eff = d.c * K - ((mu / kappa) * (B.T @ P) if law == "continuous" else 0.0)
+    Ad, Bd = zoh_closed_form(period)
+    M = len(L1)
+    F = np.kron(np.eye(M), Ad) + np.kron(L1, Bd @ K_eff)
+    rho = float(np.abs(np.linalg.eigvals(F)).max())
+    assert d.sampled_radius == pytest.approx(rho, rel=1e-9)
+    assert d.period == period
+
+
+def test_sampled_radius_crosses_one_where_the_sampled_loop_goes_unstable() -> None:
+    """A slow loop with a large c is unstable (radius > 1), a fast one is not;
+    without a period the radius is not computed (0)."""
+    kw = {"c": 20.0, "mu": 0.0, "kappa": 0.01, "law": "continuous", "sigma": 0.0}
+    slow = design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, period=0.5, **kw)
+    fast = design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, period=0.001, **kw)
+    assert slow.sampled_radius > 1.0 > fast.sampled_radius
+    assert design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, period=0.0, **kw).sampled_radius == 0.0

@@ -5,11 +5,13 @@ ways a run can stop early.  Nothing here times anything."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.linalg
 
+from conftest import MINIMAL_TEXT, SIGNED_DISAGREE_TEXT, mutate, write_scenario
 from corral.engine import GroupController, simulate
 from corral.plants import DoubleIntegrator, Unicycle
 from corral.problem import Problem, Robots, assemble
@@ -84,18 +86,62 @@ def entry_time(t: np.ndarray, inside: np.ndarray) -> float | None:
 
 LINEAR = ["dynamics=double-integrator", "controller.mu=0", "log_every=1"]
 
+#: One subgroup, two targets, constant offsets: R1 hears T1 only, R2 hears T2 and R1.
+#: S = [[1, 0], [0.5, 0.5]], whereas the paper's (20) gives [0.5, 0.5] to both.
+DISTORTED_OFFSETS_TEXT = mutate(
+    MINIMAL_TEXT,
+    ('targets = ["T1"]', 'targets = ["T1", "T2"]'),
+    ("[[subgroups]]", '[[targets]]\nid = "T2"\nposition = [1.0, 0.4]\n\n[[subgroups]]'),
+    (
+        'formation = { shape = "circle", radius = 0.2, angular_speed = 0.1 }',
+        'formation = { shape = "offsets", offsets = [[0.1, 0.0], [-0.1, 0.05]] }',
+    ),
+    (
+        'from = "R1"\nto = "R2"\nweight = 1.0',
+        'from = "R1"\nto = "R2"\nweight = 1.0\n\n[[edges]]\nfrom = "T2"\nto = "R2"',
+    ),
+)
+#: Scenarios given as text (not built in) for the closed-form test.
+TEXT_SCENARIOS = {"distorted": DISTORTED_OFFSETS_TEXT, "signed-disagree": SIGNED_DISAGREE_TEXT}
+
+
+def eq20_weights(sc: Scenario) -> np.ndarray:
+    """The paper's (20): every follower of a subgroup gets ``b_k / sum b`` over the
+    target weights of the whole subgroup (wrong in general; see gcc-math.md section 4)."""
+    ids = [t.id for t in sc.targets]
+    out = np.zeros((len(sc.followers), len(ids)))
+    for g in sc.subgroups:
+        b = np.zeros(len(ids))
+        for e in sc.edges:
+            if e.source in ids and any(f.id == e.sink and f.subgroup == g.id for f in sc.followers):
+                b[ids.index(e.source)] += e.weight
+        for i, f in enumerate(sc.followers):
+            if f.subgroup == g.id:
+                out[i] = b / b.sum()
+    return out
+
 
 @pytest.mark.parametrize(
     ("name", "rate"),
-    [("rendezvous", 20.0), ("formation", 25.0), ("cluster", 20.0), ("cluster", 100.0)],
+    [
+        ("rendezvous", 20.0),
+        ("formation", 25.0),
+        ("cluster", 20.0),
+        ("cluster", 100.0),
+        ("distorted", 20.0),
+        ("signed-disagree", 20.0),
+    ],
 )
-def test_double_integrator_consensus_matches_sampled_data_closed_form(name: str, rate: float) -> None:
+def test_double_integrator_consensus_matches_sampled_data_closed_form(name: str, rate: float, tmp_path: Path) -> None:
     """With mu = 0, static targets and a constant formation, z = x_F - h - S x_E obeys
     a linear sampled-data loop: per control period Tc,
     ``z+ = (I (x) Ad + c L1 (x) Bd K) z`` with ``[Ad Bd] = expm([[A, B], [0, 0]] Tc)``;
     in between, the held input drives ``expm`` sub-steps.  The engine (RK4 is exact
-    for this nilpotent A) must agree to round-off at every logged step."""
-    pb = problem(name, *LINEAR, f"control_rate={rate:g}", "duration=6")
+    for this nilpotent A) must agree to round-off at every logged step.  The two text
+    scenarios have S different from the paper's (20): the logged reference and the
+    trajectory must follow S (eq. 19)."""
+    source = str(write_scenario(tmp_path, TEXT_SCENARIOS[name])) if name in TEXT_SCENARIOS else name
+    pb = problem(source, *LINEAR, f"control_rate={rate:g}", "duration=6")
     sc = pb.scenario
     res = simulate(pb)
     assert res.status == "complete"
@@ -104,6 +150,9 @@ def test_double_integrator_consensus_matches_sampled_data_closed_form(name: str,
     S = -np.linalg.solve(L1, L2)
     ref = constant_formation(sc) + S @ static_targets(sc)
     np.testing.assert_allclose(res.ref, np.broadcast_to(ref, res.ref.shape), rtol=0, atol=1e-12)
+    if name in TEXT_SCENARIOS:  # not vacuous: (20) would put some follower elsewhere
+        ref20 = constant_formation(sc) + eq20_weights(sc) @ static_targets(sc)
+        assert np.abs(ref20 - ref)[:, [0, 2]].max() > 0.1
     c = pb.require().c
 
     # one control period as a single matrix on the stacked (row-major) state
@@ -346,6 +395,69 @@ def test_force_limit_is_counted_as_saturation() -> None:
     assert res.saturated_steps > 0
 
 
+def _limited(**limits: float) -> Robots:
+    """Two robots (l = 0.03 m, m = 0.2 kg, J = 1.6e-4 kg m^2) with the given limits."""
+    base = _robots([0.03, 0.03])
+    two = {k: np.full(2, v) for k, v in limits.items()}
+    return Robots(**{**base.__dict__, "mass": np.full(2, 0.2), "inertia": np.full(2, 1.6e-4), **two})
+
+
+def test_unicycle_speed_limits_are_enforced_not_only_counted() -> None:
+    """With max_speed and max_angular_speed the robot's v and w never leave the
+    limits, a step is reported saturated exactly when a limit would be exceeded,
+    and the limits are reached (the check is not vacuous)."""
+    vmax, wmax = 0.1, 2.0
+    plant = Unicycle(_limited(max_speed=vmax, max_angular_speed=wmax))
+    s = np.zeros((2, 5))
+    s[1, 2] = 1.0
+    u = np.array([[1.0, 0.5], [-0.3, 1.0]])  # large head-point accelerations
+    free = Unicycle(_robots([0.03, 0.03]))
+    hit = []
+    for _ in range(200):
+        unclipped, _ = free.step(s.copy(), u, 0.01)
+        s, sat = plant.step(s, u, 0.01)
+        exceeds = bool(np.any(np.abs(unclipped[:, 3]) > vmax) or np.any(np.abs(unclipped[:, 4]) > wmax))
+        assert sat == exceeds
+        assert np.all(np.abs(s[:, 3]) <= vmax) and np.all(np.abs(s[:, 4]) <= wmax)
+        hit.append(sat)
+    assert any(hit)
+    assert np.abs(s[:, 3]).max() == pytest.approx(vmax)
+
+
+def test_unicycle_force_and_torque_limits_bound_the_accelerations() -> None:
+    """|f| <= max_force and |tau| <= max_torque inside every RK4 stage, so over one
+    step |dv| <= dt max_force / m and |dw| <= dt max_torque / J (the RK4 weights
+    sum to 1); a large input drives dv to that bound."""
+    fmax, tmax, m, J, dt = 0.02, 1e-5, 0.2, 1.6e-4, 0.01
+    plant = Unicycle(_limited(max_force=fmax, max_torque=tmax))
+    s = np.zeros((2, 5))
+    s[1, 2] = -2.0
+    u = np.array([[2.0, 0.0], [0.5, -3.0]])
+    dvs = []
+    for _ in range(50):
+        s1, sat = plant.step(s, u, dt)
+        assert sat
+        dv, dw = np.abs(s1[:, 3] - s[:, 3]), np.abs(s1[:, 4] - s[:, 4])
+        assert np.all(dv <= dt * fmax / m * (1 + 1e-12))
+        assert np.all(dw <= dt * tmax / J * (1 + 1e-12))
+        dvs.append(dv.max())
+        s = s1
+    assert max(dvs) == pytest.approx(dt * fmax / m, rel=1e-9)
+
+
+def test_logged_headings_are_wrapped() -> None:
+    """The logged pose heading is the robot's heading wrapped to [-pi, pi): a robot
+    that starts at 7 rad is logged at 7 - 2 pi, and no heading leaves the range."""
+    res = run("enclosing", "duration=2", "log_every=1", "followers.R1.pose=[0.8, 0.95, 7.0]")
+    assert res.pose is not None
+    assert res.pose[0, 0, 2] == pytest.approx(7.0 - 2 * np.pi, abs=1e-12)
+    assert np.all(res.pose[:, :, 2] >= -np.pi) and np.all(res.pose[:, :, 2] < np.pi)
+    # the heading is unchanged as an angle: the head point is l ahead along it
+    l = res.problem.robots.head_offset
+    np.testing.assert_allclose(res.pose[:, :, 0] + l * np.cos(res.pose[:, :, 2]), res.x_F[:, :, 0], atol=1e-12)
+    np.testing.assert_allclose(res.pose[:, :, 1] + l * np.sin(res.pose[:, :, 2]), res.x_F[:, :, 2], atol=1e-12)
+
+
 def test_double_integrator_never_saturates() -> None:
     assert run("formation", "duration=2", "dynamics=double-integrator", "robot.max_speed=0.01").saturated_steps == 0
 
@@ -364,6 +476,27 @@ def test_non_finite_state_stops_the_run_with_partial_result() -> None:
     assert np.isfinite(res.t).all()
     m = res.metrics()
     assert m["partial"] is True and m["status"] == "diverged"
+
+
+def test_divergence_names_the_first_bad_time_and_robot() -> None:
+    """The error names the first time and the first robot (file order) at which
+    something turned non-finite.  A non-finite input is logged with the state it
+    came from; a non-finite state is the one after the last logged step."""
+    res = run("cluster", "controller.c=1e6", "control_rate=20", "duration=20", "log_every=1")
+    assert res.status == "diverged" and res.error is not None
+    assert np.isfinite(res.x).all() and np.isfinite(res.u[:-1]).all()
+    bad = np.flatnonzero(~np.isfinite(res.u[-1]).all(axis=1))
+    assert bad.size > 1  # several robots at once: the first in file order is named
+    robot = res.problem.network.followers[int(bad[0])]
+    assert f"control input of robot {robot} at t = {res.t[-1]:.6g} s" in res.error
+    assert res.steps == round(res.t[-1] / res.problem.scenario.dt)
+
+    res = run("enclosing", "controller.c=1e200", "duration=5", "log_every=1")
+    assert res.status == "diverged" and res.error is not None
+    assert np.isfinite(res.x).all()
+    dt = res.problem.scenario.dt
+    assert "non-finite state of robot R" in res.error
+    assert f"at t = {res.t[-1] + dt:.6g} s" in res.error
 
 
 class _InterruptAfter:

@@ -242,11 +242,26 @@ def test_waypoint_trapezoid_timing() -> None:
 
 
 def test_target_set_sigma_is_max() -> None:
-    ts = TargetSet((ConstantVelocity((0, 0), (1, 0)), Waypoints((0, 0), [(1, 1)], 0.2, 0.3), ConstantVelocity((1, 1))))
+    motions = (ConstantVelocity((0, 0), (1, 0)), Waypoints((0, 0), [(1, 1)], 0.2, 0.3), ConstantVelocity((1, 1)))
+    ts = TargetSet(motions)
     assert ts.sigma == 0.3
-    assert ts.states(1.0).shape == (3, 4)
-    assert ts.accels(1.0).shape == (3, 2)
+    for t in (0.0, 1.0, 4.0):  # rows in file order, each the motion's own state and input
+        np.testing.assert_array_equal(ts.states(t), np.stack([m.state(t) for m in motions]))
+        np.testing.assert_array_equal(ts.accels(t), np.stack([m.accel(t) for m in motions]))
+    np.testing.assert_allclose(ts.states(2.0)[0], [2.0, 1.0, 0.0, 0.0])
     assert TargetSet(()).sigma == 0.0
+    assert TargetSet(()).states(0.0).shape == (0, 4)
+
+
+def test_waypoints_that_never_move_have_zero_sigma() -> None:
+    """Waypoints equal to the start: the target never accelerates, so the computed
+    bound is 0 (tight), not max_accel."""
+    m = Waypoints((0.3, 0.4), [(0.3, 0.4), (0.3, 0.4)], 0.2, 0.5)
+    assert m.arrival_time == 0.0
+    assert m.sigma == 0.0
+    for t in (0.0, 1.0):
+        np.testing.assert_array_equal(m.state(t), [0.3, 0.0, 0.4, 0.0])
+        np.testing.assert_array_equal(m.accel(t), [0.0, 0.0])
 
 
 # --------------------------------------------------------------------------- control law

@@ -80,8 +80,9 @@ def test_typo_B_is_4x2() -> None:
     assert np.linalg.matrix_rank(B) == 2  # full column rank
     # (A, B) controllable: [B, AB] has rank 4
     assert np.linalg.matrix_rank(np.hstack([B, A @ B])) == 4
-    paper_b = np.array([[1.0, 0.0], [0.0, 0.0]])
-    assert paper_b.shape != B.shape
+    # each input drives one axis as a double integrator: x'' = u
+    x, u = np.array([1.0, 2.0, 3.0, 4.0]), np.array([5.0, -7.0])
+    np.testing.assert_array_equal(A @ (A @ x + B @ u), [5.0, 0.0, -7.0, 0.0])
 
 
 def test_bbar_annihilates_b() -> None:

@@ -21,6 +21,8 @@ import pytest
 import corral.engine
 from corral import io
 from corral.cli import main
+from corral.engine import simulate
+from corral.problem import assemble
 from corral.scenario import builtin_names, load
 
 CORRAL = Path(sys.executable).with_name("corral")
@@ -357,6 +359,11 @@ def test_diverging_run_exits_1_names_time_and_robot_and_writes_partial(tmp_path:
     a = arrays(out)
     assert 1 <= len(a["t"]) < 101
     assert "DIVERGED" in p.stdout
+    # what was written is what was computed: the same run in-process
+    res = simulate(assemble(load("enclosing", ["controller.c=1e200", "duration=5"])))
+    assert res.status == "diverged" and s["error"] == res.error
+    for k in ("t", "x", "ref", "u", "xi", "pose"):
+        assert np.array_equal(a[k], getattr(res, k), equal_nan=True), k
 
 
 def test_diverging_run_slow_loop_huge_gain(tmp_path: Path) -> None:
@@ -433,6 +440,14 @@ def _check_interrupted(p: subprocess.Popen[str], out: Path) -> None:
     assert s["steps"] < 10_000_000
     assert (out / "scenario.toml").exists()
     assert not any(n.endswith(".tmp") for n in listing(out))
+    if len(a["t"]) > 1:  # the samples written are those of the trajectory, up to the stop
+        T = float(a["t"][-1])
+        res = simulate(assemble(load("enclosing", [f"duration={T!r}"])))
+        assert len(res.t) == len(a["t"])
+        for k in ("t", "x", "xi", "pose"):
+            assert np.array_equal(a[k], getattr(res, k)), k
+        # u is the input held at each sample; the complete run computes none at its final step
+        assert np.array_equal(a["u"][:-1], res.u[:-1])
 
 
 def test_ctrl_c_right_after_start_writes_partial_results(tmp_path: Path, child: list[subprocess.Popen[str]]) -> None:
@@ -444,10 +459,12 @@ def test_ctrl_c_right_after_start_writes_partial_results(tmp_path: Path, child: 
 
 
 def test_ctrl_c_during_the_loop_writes_partial_results(tmp_path: Path, child: list[subprocess.Popen[str]]) -> None:
-    """SIGINT once the loop has been running a while (a delay, not a measurement)."""
+    """SIGINT once the loop has been running a while.  The start line is printed
+    from inside the loop, so after reading it any pause lets a few steps run (5000
+    steps take about a second; 5 are needed); the pause is a delay, not a measurement."""
     out = tmp_path / "int2"
     p = _start_long_run(out, child)
-    time.sleep(3.0)
+    time.sleep(0.5)
     p.send_signal(signal.SIGINT)
     _check_interrupted(p, out)
     assert len(arrays(out)["t"]) > 1
