@@ -95,17 +95,24 @@ def check_report(pb: Problem) -> dict[str, Any]:
                 + ("" if d.c >= d.bounds.margin else f" and the gain-margin bound {d.bounds.margin:.4g}")
             )
         if out["ok"] and d.mu_exceeds_sigma and d.c_satisfies_theorem1:
+            sampled = (
+                " (a continuous-time result; the sampled loop above is stable)"
+                if d.sampled_radius < 1.0
+                else " (in continuous time only: the sampled loop above is UNSTABLE)"
+            )
             if d.law == "discontinuous":
-                out["guarantee"] = "Theorem 1: xi_F -> 0, so every follower converges to h_i(t) + (S x_E(t))_i"
+                out["guarantee"] = (
+                    "Theorem 1: xi_F -> 0, so every follower converges to h_i(t) + (S x_E(t))_i" + sampled
+                )
             elif d.sigma == 0.0:
                 out["guarantee"] = (
                     "Theorem 2 with static targets (sigma = 0): xi_F -> 0 exponentially, rate at least "
-                    f"exp(-{d.beta:.3g} t); every follower converges to h_i(t) + (S x_E(t))_i"
+                    f"exp(-{d.beta:.3g} t); every follower converges to h_i(t) + (S x_E(t))_i" + sampled
                 )
             else:
                 out["guarantee"] = (
                     f"Theorem 2: |xi_F|^2 <= {d.theorem2:.3g} (|xi_F| <= {np.sqrt(d.theorem2 or 0):.3g}) "
-                    f"for all large t, approached at rate exp(-{d.beta:.3g} t)"
+                    f"for all large t, approached at rate exp(-{d.beta:.3g} t)" + sampled
                 )
     return out
 
