@@ -145,9 +145,8 @@ def simulate(
     observe = ctrl.errors if isinstance(ctrl, GroupController) else LocalErrors.for_problem(pb)
     steps, hold, dt = sc.steps, sc.hold, sc.dt
     M, names = pb.network.M, pb.network.followers
-    rec = Recorder(steps, sc.log_every, M, pb.network.n_targets, plant.pose(plant.initial_state(pb)) is not None)
-
     s = plant.initial_state(pb)
+    rec = Recorder(steps, sc.log_every, M, pb.network.n_targets, plant.pose(s) is not None)
     u = np.zeros((M, 2))
     effort = 0.0
     variation = 0.0
