@@ -12,11 +12,14 @@ import pytest
 import scipy.linalg
 
 from conftest import MINIMAL_TEXT, SIGNED_DISAGREE_TEXT, mutate, write_scenario
-from corral.engine import GroupController, simulate
-from corral.plants import DoubleIntegrator, Unicycle
+from corral.law import ControlLaw, team_step
 from corral.problem import Problem, Robots, assemble
-from corral.result import Result
 from corral.scenario import Scenario, builtin_names, load
+from corral.sim.engine import simulate
+from corral.sim.gcc import GroupController
+from corral.sim.plants import DoubleIntegrator, Unicycle
+from corral.sim.result import Result
+from corral.sim.stages import Observation
 
 # Independent of the package: eq. (6) and the Q = I, R = I Riccati gain of
 # gcc-math.md section 3 (per axis K = -[1, sqrt 3]).
@@ -227,22 +230,22 @@ def test_unicycle_head_point_equals_double_integrator_under_same_inputs() -> Non
     the same input sequence drives both plants to the same head states within
     1e-8 over 20 s (inputs of lab-robot size, held over each step)."""
     rob = _robots([0.03, 0.05, 0.02])
-    uni, di = Unicycle(rob), DoubleIntegrator()
+    uni, di = Unicycle(rob), DoubleIntegrator(rob)
     dt, T = 0.005, 20.0
     s = np.zeros((3, 5))
     s[:, :3] = [[0.1, 0.2, 0.3], [1.0, 0.5, -2.0], [0.5, 0.9, 2.5]]
     s[:, 3:] = [[0.05, 0.0], [0.0, 0.5], [-0.03, -0.2]]  # moving at t = 0 too
-    x = uni.head(s).copy()
+    x = uni.sense(s).heads.copy()
     x_start = x.copy()
     i = np.arange(3)
     worst = 0.0
     for k in range(round(T / dt)):
         t = k * dt
         u = 0.08 * np.stack([np.sin(0.7 * t + i), np.cos(0.5 * t + 2 * i) * np.sign(np.sin(0.3 * t + i))], axis=1)
-        s, sat_u = uni.step(s, u, dt)
-        x, sat_d = di.step(x, u, dt)
+        s, sat_u = uni.step(s, u, dt, uni.actuator())
+        x, sat_d = di.step(x, u, dt, di.actuator())
         assert not sat_u and not sat_d
-        worst = max(worst, float(np.abs(uni.head(s) - x).max()))
+        worst = max(worst, float(np.abs(uni.sense(s).heads - x).max()))
     assert worst < 1e-8
     # the robots did move and turn
     assert np.abs(x[:, [0, 2]] - x_start[:, [0, 2]]).max() > 0.1
@@ -260,7 +263,7 @@ def test_unicycle_and_double_integrator_closed_loops_agree() -> None:
     assert np.abs(a.x - b.x).max() < 1e-6
     assert b.pose is None and a.pose is not None
     # the pose is the robot centre, l behind the head point along the heading
-    l = a.problem.robots.head_offset
+    l = problem("enclosing").robots.head_offset
     hx = a.pose[:, :, 0] + l * np.cos(a.pose[:, :, 2])
     hy = a.pose[:, :, 1] + l * np.sin(a.pose[:, :, 2])
     np.testing.assert_allclose(hx, a.x_F[:, :, 0], atol=1e-12)
@@ -325,7 +328,7 @@ def test_discontinuous_law_converges_to_a_band_and_chatters_more() -> None:
     cont = run(*base, law="continuous")
     disc = run(*base, law="discontinuous")
     disc2 = run(*base, "controller.mu=0.1", law="discontinuous")
-    sc = disc.problem.scenario
+    sc = disc.scenario
     mu, Tc = sc.controller.mu, 1.0 / sc.control_rate
     assert (cont.law, disc.law) == ("continuous", "discontinuous")
     for r in (cont, disc, disc2):
@@ -352,14 +355,14 @@ def test_law_argument_overrides_scenario_law() -> None:
 @pytest.mark.parametrize(("every", "duration"), [(1, 2.0), (5, 2.0), (7, 2.0), (10, 1.23), (2000, 1.0)])
 def test_log_every_bounds_the_number_of_samples(every: int, duration: float) -> None:
     res = run("cluster", f"log_every={every}", f"duration={duration}")
-    steps = res.problem.scenario.steps
+    steps = res.scenario.steps
     assert res.steps == steps
     T = steps // every + (1 if steps % every == 0 else 2)
     assert len(res.t) == T
     for a in (res.x, res.ref, res.u, res.xi):
         assert a.shape[0] == T
     assert res.t[0] == 0.0
-    assert res.t[-1] == pytest.approx(steps * res.problem.scenario.dt)
+    assert res.t[-1] == pytest.approx(steps * res.scenario.dt)
     assert np.all(np.diff(res.t) > 0)
     np.testing.assert_allclose(res.t[: steps // every + 1], np.arange(steps // every + 1) * every * 0.01)
 
@@ -373,8 +376,8 @@ def test_logged_arrays_have_documented_shapes() -> None:
     assert res.u.shape == (T, M, 2)
     assert res.xi.shape == (T, M, 4)
     assert res.pose is not None and res.pose.shape == (T, M, 3)
-    np.testing.assert_allclose(res.pose[0], res.problem.pose0)
-    np.testing.assert_allclose(res.x[0, :M], res.problem.x0)
+    np.testing.assert_allclose(res.pose[0], problem("enclosing").pose0)
+    np.testing.assert_allclose(res.x[0, :M], problem("enclosing").x0)
 
 
 # ----------------------------------------------------------------------------- saturation
@@ -414,8 +417,8 @@ def test_unicycle_speed_limits_are_enforced_not_only_counted() -> None:
     free = Unicycle(_robots([0.03, 0.03]))
     hit = []
     for _ in range(200):
-        unclipped, _ = free.step(s.copy(), u, 0.01)
-        s, sat = plant.step(s, u, 0.01)
+        unclipped, _ = free.step(s.copy(), u, 0.01, free.actuator())
+        s, sat = plant.step(s, u, 0.01, plant.actuator())
         exceeds = bool(np.any(np.abs(unclipped[:, 3]) > vmax) or np.any(np.abs(unclipped[:, 4]) > wmax))
         assert sat == exceeds
         assert np.all(np.abs(s[:, 3]) <= vmax) and np.all(np.abs(s[:, 4]) <= wmax)
@@ -435,7 +438,7 @@ def test_unicycle_force_and_torque_limits_bound_the_accelerations() -> None:
     u = np.array([[2.0, 0.0], [0.5, -3.0]])
     dvs = []
     for _ in range(50):
-        s1, sat = plant.step(s, u, dt)
+        s1, sat = plant.step(s, u, dt, plant.actuator())
         assert sat
         dv, dw = np.abs(s1[:, 3] - s[:, 3]), np.abs(s1[:, 4] - s[:, 4])
         assert np.all(dv <= dt * fmax / m * (1 + 1e-12))
@@ -453,7 +456,7 @@ def test_logged_headings_are_wrapped() -> None:
     assert res.pose[0, 0, 2] == pytest.approx(7.0 - 2 * np.pi, abs=1e-12)
     assert np.all(res.pose[:, :, 2] >= -np.pi) and np.all(res.pose[:, :, 2] < np.pi)
     # the heading is unchanged as an angle: the head point is l ahead along it
-    l = res.problem.robots.head_offset
+    l = problem("enclosing").robots.head_offset
     np.testing.assert_allclose(res.pose[:, :, 0] + l * np.cos(res.pose[:, :, 2]), res.x_F[:, :, 0], atol=1e-12)
     np.testing.assert_allclose(res.pose[:, :, 1] + l * np.sin(res.pose[:, :, 2]), res.x_F[:, :, 2], atol=1e-12)
 
@@ -487,14 +490,14 @@ def test_divergence_names_the_first_bad_time_and_robot() -> None:
     assert np.isfinite(res.x).all() and np.isfinite(res.u[:-1]).all()
     bad = np.flatnonzero(~np.isfinite(res.u[-1]).all(axis=1))
     assert bad.size > 1  # several robots at once: the first in file order is named
-    robot = res.problem.network.followers[int(bad[0])]
+    robot = res.followers[int(bad[0])]
     assert f"control input of robot {robot} at t = {res.t[-1]:.6g} s" in res.error
-    assert res.steps == round(res.t[-1] / res.problem.scenario.dt)
+    assert res.steps == round(res.t[-1] / res.scenario.dt)
 
     res = run("enclosing", "controller.c=1e200", "duration=5", "log_every=1")
     assert res.status == "diverged" and res.error is not None
     assert np.isfinite(res.x).all()
-    dt = res.problem.scenario.dt
+    dt = res.scenario.dt
     assert "non-finite state of robot R" in res.error
     assert f"at t = {res.t[-1] + dt:.6g} s" in res.error
 
@@ -504,12 +507,13 @@ class _InterruptAfter:
 
     def __init__(self, inner: GroupController, calls: int) -> None:
         self.inner, self.calls = inner, calls
+        self.law = inner.law
 
-    def __call__(self, t: float, x_F: np.ndarray, x_E: np.ndarray) -> np.ndarray:
+    def __call__(self, obs: Observation) -> np.ndarray:
         if self.calls == 0:
             raise KeyboardInterrupt
         self.calls -= 1
-        return self.inner(t, x_F, x_E)
+        return self.inner(obs)
 
 
 def test_keyboard_interrupt_returns_what_was_computed() -> None:
@@ -555,14 +559,16 @@ def test_logged_xi_is_the_error_at_the_logged_time() -> None:
         xi = L1 @ (res.x_F[k] - pb.formation.h(float(t))) + L2 @ res.x_E[k]
         np.testing.assert_allclose(res.xi[k], xi, rtol=0, atol=1e-12)
     # u changes only at control instants: logged samples at odd plant steps repeat the held value
-    ctrl = GroupController.for_problem(pb)
+    law = ControlLaw.from_design(pb.require())
     k5 = 5  # plant step 5 is between the instants 4 and 6; the logged u is the one sampled at step 4
     assert res.t[1] == k5 * sc.dt
-    assert not np.array_equal(res.u[1], ctrl(float(res.t[1]), res.x_F[1], res.x_E[1]))
+    t5 = float(res.t[1])
+    _, u_now = team_step(law, L1, L2, res.x_F[1], pb.formation.h(t5), pb.formation.gamma(t5), res.x_E[1])
+    assert not np.array_equal(res.u[1], u_now)
 
 
 def test_non_finite_input_at_t0_still_logs_the_initial_state() -> None:
     res = run("enclosing", "controller.c=1e308", "controller.mu=0", "duration=1", "log_every=1")
     assert res.status == "diverged"
     assert len(res.t) >= 1 and res.t[0] == 0.0
-    np.testing.assert_array_equal(res.x[0, : res.M], res.problem.x0)
+    np.testing.assert_array_equal(res.x[0, : res.M], problem("enclosing").x0)

@@ -7,8 +7,9 @@ import pytest
 from scipy.spatial.distance import pdist
 
 import corral
-from corral.engine import GroupController
-from corral.metrics import convergence_time, formation_error, min_pairwise_distance
+from corral.sim.gcc import GroupController
+from corral.sim.metrics import convergence_time, formation_error, min_pairwise_distance
+from corral.sim.stages import Observation
 
 
 def test_formation_error_is_head_point_distance() -> None:
@@ -47,10 +48,11 @@ class _Recording:
 
     def __init__(self, inner: GroupController) -> None:
         self.inner, self.inputs = inner, []  # type: list[np.ndarray]
+        self.law = inner.law
 
-    def __call__(self, t: float, x_F: np.ndarray, x_E: np.ndarray) -> np.ndarray:
-        u = self.inner(t, x_F, x_E)
-        self.inputs.append(u.copy())
+    def __call__(self, obs: Observation) -> np.ndarray:
+        u = self.inner(obs)
+        self.inputs.append(u[0].copy())  # the engine runs a batch of one copy
         return u
 
 

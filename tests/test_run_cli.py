@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-import corral.engine
+import corral.sim.engine
 from corral import io
 from corral.cli import main
-from corral.engine import simulate
 from corral.problem import assemble
 from corral.scenario import builtin_names, load
+from corral.sim.engine import simulate
 
 CORRAL = Path(sys.executable).with_name("corral")
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -475,15 +475,15 @@ def test_interrupt_before_first_sample_still_writes_partial(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Ctrl-C before anything was logged: still exit 130 with a partial summary."""
-    real = corral.engine.simulate
+    real = corral.sim.engine.simulate
 
     def interrupted(pb: Any, **kw: Any) -> Any:
-        def ctrl(t: float, x_F: Any, x_E: Any) -> Any:
+        def ctrl(obs: Any) -> Any:
             raise KeyboardInterrupt
 
         return real(pb, controller=ctrl, **{k: v for k, v in kw.items() if k != "controller"})
 
-    monkeypatch.setattr(corral.engine, "simulate", interrupted)
+    monkeypatch.setattr(corral.sim.engine, "simulate", interrupted)
     out = tmp_path / "early"
     code, _, stderr = cli(capsys, "run", "formation", "--out", str(out))
     assert code == 130, stderr

@@ -1,12 +1,19 @@
 """corral: group coordinated control (GCC) of networked mobile robots.
 
-Layers, imports pointing down only::
+Layers, imports pointing down only (the README's architecture section; a test
+reads the imports and enforces it)::
 
-    cli, io, plotting            (I/O and pictures)
-    engine, plants, result, metrics   (simulation)
-    problem, report              (assembly of a scenario into maths)
-    scenario                     (typed data)
-    law, design, formation, targets, graph, model   (the mathematics)
+    cli                          the command line
+    runs                         run folders: save and load results
+    viz                          pictures (matplotlib)
+    sim                          the closed-loop simulator: stages, plants, engine, result
+    problem, report              a scenario assembled into maths; the check report
+    law                          the control law as pure functions
+    design                       gains and bounds
+    formation, targets, graph    formations, target motion, the network
+    model                        robot model
+    scenario                     typed scenario data (imports no maths)
+    io, errors, _arrays          atomic files, typed errors, array conventions
 """
 
 from __future__ import annotations
@@ -23,11 +30,12 @@ _EXPORTS = {
     "CorralError": "errors",
     "Design": "design",
     "FeasibilityError": "errors",
-    "GroupController": "engine",
+    "GroupController": "sim.gcc",
+    "Observation": "sim.stages",
     "Network": "graph",
     "Offsets": "formation",
     "Problem": "problem",
-    "Result": "result",
+    "Result": "sim.result",
     "Ring": "formation",
     "Scenario": "scenario",
     "ScenarioError": "errors",
@@ -40,7 +48,10 @@ _EXPORTS = {
     "local_error": "law",
     "local_errors": "law",
     "riccati_gain": "design",
-    "simulate": "engine",
+    "robot_step": "law",
+    "simulate": "sim.engine",
+    "simulate_batch": "sim.engine",
+    "team_step": "law",
     "steady_state": "graph",
 }
 
@@ -53,6 +64,7 @@ __all__ = [
     "FeasibilityError",
     "GroupController",
     "Network",
+    "Observation",
     "Offsets",
     "Problem",
     "Result",
@@ -68,21 +80,26 @@ __all__ = [
     "local_error",
     "local_errors",
     "riccati_gain",
+    "robot_step",
     "simulate",
+    "simulate_batch",
     "steady_state",
+    "team_step",
 ]
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
     from .design import Design, riccati_gain
-    from .engine import GroupController, simulate
     from .errors import AssumptionError, CorralError, FeasibilityError, ScenarioError, SimulationError
     from .formation import CallableFormation, Offsets, Ring
     from .graph import Network, build_network, check_assumptions, steady_state
-    from .law import ControlLaw, local_error, local_errors
+    from .law import ControlLaw, local_error, local_errors, robot_step, team_step
     from .problem import Problem, assemble
-    from .result import Result
     from .scenario import Scenario, load, loads
+    from .sim.engine import simulate, simulate_batch
+    from .sim.gcc import GroupController
+    from .sim.result import Result
+    from .sim.stages import Observation
 
 
 def __getattr__(name: str) -> Any:

@@ -7,6 +7,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
+#: Boolean masks (e.g. which copies of a batch are still running).
+Mask = NDArray[np.bool_]
 
 
 def frozen(a: ArrayLike) -> Array:

@@ -14,8 +14,6 @@ import math
 import os
 import sys
 from collections.abc import Sequence
-from dataclasses import replace
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,17 +24,6 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-
-
-def _clean(o: Any) -> Any:
-    """JSON-safe copy: non-finite floats become null."""
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_clean(v) for v in o]
-    return o
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -88,9 +75,11 @@ def cmd_check(args: argparse.Namespace) -> int:
     from .scenario import load
 
     pb = _assemble(load(args.scenario, args.set))
+    from .io import clean
+
     rep = check_report(pb)
     if args.json:
-        print(json.dumps(_clean(rep), indent=2))
+        print(json.dumps(clean(rep), indent=2))
     else:
         print(format_report(rep))
     return EXIT_OK if rep["ok"] else EXIT_USAGE
@@ -125,15 +114,15 @@ class _Progress:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from . import io
-    from .engine import simulate
-    from .scenario import dump_toml, load
+    from . import io, runs
+    from .scenario import load
+    from .sim.engine import simulate
 
     overrides = list(args.set) + ([f"controller.law={args.law}"] if args.law else [])
     sc = load(args.scenario, overrides)
     pb = _assemble(sc)
     try:
-        d = pb.require()
+        pb.require()
     except CorralError as e:
         raise CorralError(f"{sc.source}: {e}") from None
     out: Path = args.out if args.out is not None else Path("runs") / sc.name
@@ -146,23 +135,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         progress.close()
 
-    resolved = replace(sc, controller=replace(sc.controller, c=d.c))
-    summary = res.metrics() | {"scenario": sc.name, "c": d.c, "theorem2_bound": d.theorem2}
     with io.deferred_interrupt() as interrupted:  # a Ctrl-C now waits until every file is written
-        io.write_text(out / "scenario.toml", dump_toml(resolved))
-        arrays: dict[str, Any] = {"t": res.t, "x": res.x, "ref": res.ref, "u": res.u, "xi": res.xi}
-        if res.pose is not None:
-            arrays["pose"] = res.pose
-        io.write_npz(out / "run.npz", **arrays)
-        io.write_json(out / "summary.json", _clean(summary))
-        if len(res.t) > 1:
-            for fname, fig in (("trajectories.png", res.plot_trajectories()), ("error.png", res.plot_error())):
-                io.write_with(out / fname, partial(_savefig, fig))
+        runs.save(res, out)
     if interrupted[0] and res.status == "complete":
         _err(f"interrupted while writing; the complete results are in {out}")
         return EXIT_INTERRUPTED
     if not args.quiet:
-        print(_paragraph(summary, out))
+        print(_paragraph(io.clean(res.summary()), out))
     if res.status == "diverged":
         _err(f"{res.error} (partial results in {out})")
         return EXIT_DIVERGED
@@ -170,10 +149,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         _err(f"{res.error}; partial results in {out}")
         return EXIT_INTERRUPTED
     return EXIT_OK
-
-
-def _savefig(fig: Any, fh: Any) -> None:
-    fig.savefig(fh, format="png", dpi=120)
 
 
 def _paragraph(s: dict[str, Any], out: Path) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import tempfile
@@ -53,6 +54,17 @@ def deferred_interrupt() -> Iterator[list[bool]]:
         yield got
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def clean(o: Any) -> Any:
+    """JSON-safe copy: non-finite floats become null."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: clean(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [clean(v) for v in o]
+    return o
 
 
 def write_text(path: str | Path, text: str) -> None:

@@ -1,14 +1,18 @@
 """Robot model: the linearised head-point dynamics and the unicycle it comes from.
 
 Conventions (gcc-math.md section 2): SI units, radians.  The linear state of a
-robot is its head point ``[hx, hx', hy, hy']`` (shape ``(4,)`` per robot, ``(M, 4)``
-stacked); a unicycle state is ``[px, py, th, v, w]`` (``(M, 5)``).
+robot is its head point ``[hx, hx', hy, hy']`` (shape ``(..., 4)``); a unicycle
+state is ``[px, py, th, v, w]`` (``(..., 5)``).  Every function here works on the
+last axis and treats all leading axes (robots, batch copies) alike, so
+``f(X)[b] == f(X[b])``.
 
 The paper prints ``B`` as 2 x 2 and the second row of the inverse input map with
 the wrong sign on ``v w cos th``; both are corrected here.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +32,21 @@ BBAR.flags.writeable = False
 BTILDE: Array = np.asarray(np.linalg.solve(B.T @ B, B.T), dtype=float)
 BTILDE.flags.writeable = False
 
+
+@dataclass(frozen=True)
+class Robots:
+    """Per-follower physical parameters, each (M,); limits are +inf when off."""
+
+    radius: Array
+    head_offset: Array
+    mass: Array
+    inertia: Array
+    max_speed: Array
+    max_angular_speed: Array
+    max_force: Array
+    max_torque: Array
+
+
 POS = (0, 2)  #: indices of the position entries of a linear state
 VEL = (1, 3)  #: indices of the velocity entries
 
@@ -40,14 +59,15 @@ def wrap_angle(theta: NDArray[np.float64] | float) -> NDArray[np.float64]:
 def head_state(pose_vel: Array, head_offset: Array | float) -> Array:
     """Linear head-point state of unicycles.
 
-    pose_vel : (M, 5) ``[px, py, th, v, w]``; head_offset : scalar or (M,).
-    Returns (M, 4) ``[hx, hx', hy, hy']`` (eq. 5 and its derivative).
+    pose_vel : (..., 5) ``[px, py, th, v, w]``; head_offset : scalar or broadcastable
+    to ``pose_vel.shape[:-1]`` (e.g. (M,)).  Returns (..., 4) ``[hx, hx', hy, hy']``
+    (eq. 5 and its derivative).
     """
     s = np.asarray(pose_vel, dtype=float)
-    px, py, th, v, w = s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4]
+    px, py, th, v, w = s[..., 0], s[..., 1], s[..., 2], s[..., 3], s[..., 4]
     c, sn = np.cos(th), np.sin(th)
-    l = np.broadcast_to(np.asarray(head_offset, dtype=float), px.shape)
-    return np.stack([px + l * c, v * c - l * w * sn, py + l * sn, v * sn + l * w * c], axis=1)
+    l = np.asarray(head_offset, dtype=float)
+    return np.stack([px + l * c, v * c - l * w * sn, py + l * sn, v * sn + l * w * c], axis=-1)
 
 
 def inverse_input_map(
@@ -59,7 +79,8 @@ def inverse_input_map(
 ) -> Array:
     """Force and torque that make the head point accelerate by ``u``.
 
-    pose_vel : (M, 5); u : (M, 2) head-point accelerations.  Returns (M, 2) ``[f, tau]``.
+    pose_vel : (..., 5); u : (..., 2) head-point accelerations; the parameters are
+    scalars or broadcast against the leading axes.  Returns (..., 2) ``[f, tau]``.
     Corrected eq. (6) map (gcc-math.md section 2)::
 
         [cos/m  -l sin/J] [f  ]   [u_x + v w sin + l w^2 cos]
@@ -67,49 +88,49 @@ def inverse_input_map(
     """
     acc = unicycle_accelerations(pose_vel, u, head_offset)
     return np.stack(
-        [np.asarray(mass, dtype=float) * acc[:, 0], np.asarray(inertia, dtype=float) * acc[:, 1]],
-        axis=1,
+        [np.asarray(mass, dtype=float) * acc[..., 0], np.asarray(inertia, dtype=float) * acc[..., 1]],
+        axis=-1,
     )
 
 
 def unicycle_accelerations(pose_vel: Array, u: Array, head_offset: Array | float) -> Array:
-    """``[v', w']`` (M, 2) that realise head-point acceleration ``u`` (M, 2).
+    """``[v', w']`` (..., 2) that realise head-point acceleration ``u`` (..., 2).
 
     ``v' = u_x cos th + u_y sin th + l w^2``, ``w' = (u_y cos th - u_x sin th - v w) / l``:
     the inverse input map with mass and inertia divided out.
     """
     s = np.asarray(pose_vel, dtype=float)
-    th, v, w = s[:, 2], s[:, 3], s[:, 4]
+    th, v, w = s[..., 2], s[..., 3], s[..., 4]
     c, sn = np.cos(th), np.sin(th)
     l = np.asarray(head_offset, dtype=float)
-    ux, uy = u[:, 0], u[:, 1]
-    return np.stack([ux * c + uy * sn + l * w * w, (uy * c - ux * sn - v * w) / l], axis=1)
+    ux, uy = u[..., 0], u[..., 1]
+    return np.stack([ux * c + uy * sn + l * w * w, (uy * c - ux * sn - v * w) / l], axis=-1)
 
 
 def unicycle_rhs(pose_vel: Array, force_torque: Array, mass: Array | float, inertia: Array | float) -> Array:
     """Time derivative of the unicycle state, eq. (4).
 
-    pose_vel : (M, 5); force_torque : (M, 2).  Returns (M, 5).
+    pose_vel : (..., 5); force_torque : (..., 2).  Returns (..., 5).
     """
     s = np.asarray(pose_vel, dtype=float)
-    th, v, w = s[:, 2], s[:, 3], s[:, 4]
+    th, v, w = s[..., 2], s[..., 3], s[..., 4]
     return np.stack(
         [
             v * np.cos(th),
             v * np.sin(th),
             w,
-            force_torque[:, 0] / np.asarray(mass, dtype=float),
-            force_torque[:, 1] / np.asarray(inertia, dtype=float),
+            force_torque[..., 0] / np.asarray(mass, dtype=float),
+            force_torque[..., 1] / np.asarray(inertia, dtype=float),
         ],
-        axis=1,
+        axis=-1,
     )
 
 
 def linear_rhs(x: Array, u: Array) -> Array:
-    """``x' = A x + B u`` for stacked states x : (M, 4), u : (M, 2)."""
+    """``x' = A x + B u`` for states x : (..., 4) and inputs u : (..., 2)."""
     out = np.empty_like(x)
-    out[:, 0] = x[:, 1]
-    out[:, 1] = u[:, 0]
-    out[:, 2] = x[:, 3]
-    out[:, 3] = u[:, 1]
+    out[..., 0] = x[..., 1]
+    out[..., 1] = u[..., 0]
+    out[..., 2] = x[..., 3]
+    out[..., 3] = u[..., 1]
     return out

@@ -22,23 +22,9 @@ from .graph import (
     steady_state,
     subgroup_order,
 )
-from .model import head_state
+from .model import Robots, head_state
 from .scenario import FormationSpec, Scenario, TargetSpec
 from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
-
-
-@dataclass(frozen=True)
-class Robots:
-    """Per-follower physical parameters, each (M,); limits are +inf when off."""
-
-    radius: Array
-    head_offset: Array
-    mass: Array
-    inertia: Array
-    max_speed: Array
-    max_angular_speed: Array
-    max_force: Array
-    max_torque: Array
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._arrays import Array
+from .._arrays import Array
 
 
 def formation_error(x_F: Array, ref: Array) -> Array:

@@ -1,0 +1,279 @@
+"""The closed-loop simulator: one loop over the stages of :mod:`corral.sim.stages`.
+
+:func:`run_loop` is the loop; it knows no GCC, no plant and no file format.
+:func:`build_loop` wires the GCC stages of an assembled problem, and
+:func:`simulate` / :func:`simulate_batch` are the conveniences on top.
+
+Bookkeeping lives here once: the zero-order hold of the controller over
+``hold`` plant steps, logging every ``log_every``-th step (and the last), the
+accumulated measures (control effort, input variation, saturation, closest
+robots), and per-copy status.  A copy whose sensed state or input turns
+non-finite stops as ``"diverged"`` while the other copies of a batch go on; a
+Ctrl-C ends every copy still running as ``"interrupted"``.  The loop never
+raises for a run that goes wrong: the results carry what was computed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .._arrays import Array, Mask
+from ..errors import SimulationError
+from ..model import wrap_angle
+from ..problem import Problem
+from .gcc import ClosedFormTargets, GroupController, GroupObserver, ReferenceProbe
+from .metrics import min_pairwise_distance
+from .plants import plant_for
+from .record import Recorder
+from .result import Result
+from .stages import Actuator, Controller, Filter, Observation, Observer, Plant, Sensed, TargetSource
+
+ProgressFn = Callable[[int, int], None]
+Probe = Callable[[Observation], Mapping[str, Array]]
+
+
+@dataclass(frozen=True)
+class Loop:
+    """The wired stages of one closed loop and its timing.
+
+    steps : plant steps; dt : plant step (s); hold : plant steps per control
+    update; log_every : keep every n-th step; names : follower ids (for messages);
+    probes : extra channels computed from the observation at logged steps.
+    """
+
+    plant: Plant
+    actuator: Actuator
+    targets: TargetSource
+    observer: Observer
+    controller: Controller
+    steps: int
+    dt: float
+    hold: int
+    log_every: int
+    names: tuple[str, ...]
+    law: str = ""
+    filters: tuple[Filter, ...] = ()
+    probes: tuple[Probe, ...] = ()
+
+
+@dataclass
+class Copies:
+    """Per-copy outcome of :func:`run_loop`: every field is indexed by copy."""
+
+    recorder: Recorder
+    status: list[str]
+    error: list[str | None]
+    steps: Any
+    effort: Array
+    variation: Array
+    saturated: Any
+    min_distance: Array
+    wall_time_s: float = 0.0
+    alive: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+
+def _min_distances(centres: Array) -> Array:
+    return np.array([min_pairwise_distance(c) for c in centres])
+
+
+def _logged(loop: Loop, obs: Observation, u: Array) -> dict[str, Array]:
+    """The standard channels at a logged step: states, held input, local errors, probes, pose."""
+    values = {"x": np.concatenate([obs.heads, obs.targets], axis=-2), "u": u, "xi": obs.xi}
+    for probe in loop.probes:
+        values |= probe(obs)
+    if obs.pose is not None:
+        values["pose"] = np.concatenate([obs.pose[..., :2], wrap_angle(obs.pose[..., 2:3])], axis=-1)
+    return values
+
+
+def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Copies:
+    """Run ``loop`` from the centre poses ``pose0`` (B, M, 3), at rest.
+
+    observe -> control -> filters -> (actuate inside) the plant step -> record,
+    with the controller sampled every ``hold`` steps and held in between.
+    """
+    pose0 = np.asarray(pose0, dtype=float)
+    B, M = pose0.shape[0], pose0.shape[1]
+    steps, hold, dt = loop.steps, loop.hold, loop.dt
+    plant = loop.plant
+    s = plant.initial_state(pose0)
+    ts = loop.targets.initial(B)
+    sensed: Sensed = plant.sense(s)
+    rec = Recorder(steps, loop.log_every, B)
+    out = Copies(
+        recorder=rec,
+        status=["complete"] * B,
+        error=[None] * B,
+        steps=np.full(B, steps),
+        effort=np.zeros(B),
+        variation=np.zeros(B),
+        saturated=np.zeros(B, dtype=int),
+        min_distance=_min_distances(sensed.centres),
+        alive=np.ones(B, dtype=bool),
+    )
+    alive = out.alive
+    u = np.zeros((B, M, 2))
+    obs: Observation | None = None
+    k = 0
+    t = 0.0
+    every = max(1, steps // 200)
+
+    def diverge(bad: Mask, when: float, what: str, k_end: int) -> None:
+        """Stop the copies with a non-finite row in ``bad`` (B, M)."""
+        for b in np.flatnonzero(bad.any(axis=1) & alive):
+            robot = loop.names[int(np.flatnonzero(bad[b])[0])]
+            out.status[b], out.error[b] = "diverged", str(SimulationError(when, robot, what))
+            out.steps[b] = k_end
+            alive[b] = False
+
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # every standard channel exists, even if empty
+        rec.declare(_logged(loop, loop.observer(0.0, sensed, loop.targets.states(ts, 0.0, sensed)), u))
+    start = time.perf_counter()
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
+        try:
+            if progress is not None:
+                progress(0, steps)
+            for k in range(steps + 1):
+                t = k * dt
+                update = k % hold == 0 and k < steps  # sample, then hold over the control period
+                log = rec.wants(k)
+                if update or log:
+                    obs = loop.observer(t, sensed, loop.targets.states(ts, t, sensed))
+                channels: dict[str, Array] = {}
+                if update:
+                    assert obs is not None
+                    u_new = loop.controller(obs)
+                    for flt in loop.filters:
+                        u_new, logged = flt(obs, u_new)
+                        channels |= logged
+                    if k > 0:
+                        out.variation += np.where(alive, np.sqrt(((u_new - u) ** 2).sum(axis=-1)).sum(axis=-1), 0.0)
+                    u = u_new
+                if log:  # xi as it is now, u as it is held now
+                    assert obs is not None
+                    rec.record(k, t, _logged(loop, obs, u) | channels, alive)
+                if update:
+                    diverge(np.asarray(~np.isfinite(u).all(axis=-1)), t, "control input", k)
+                if k == steps or not alive.any():
+                    break
+                assert obs is not None
+                s, sat = plant.step(s, u, dt, loop.actuator)
+                ts = loop.targets.advance(ts, obs, dt)
+                out.saturated += np.asarray(sat) & alive
+                out.effort += np.where(alive, (u * u).sum(axis=(-2, -1)) * dt, 0.0)
+                sensed = plant.sense(s)
+                diverge(
+                    np.asarray(~(np.isfinite(sensed.heads).all(axis=-1) & np.isfinite(sensed.centres).all(axis=-1))),
+                    t + dt,
+                    "state",
+                    k,
+                )
+                if not alive.any():
+                    break
+                closest = _min_distances(sensed.centres)
+                out.min_distance = np.where(alive, np.minimum(out.min_distance, closest), out.min_distance)
+                if progress is not None and k % every == 0:
+                    progress(k, steps)
+        except KeyboardInterrupt:
+            for b in np.flatnonzero(alive):
+                out.status[b], out.error[b] = "interrupted", f"interrupted at t = {t:.6g} s"
+                out.steps[b] = k
+    out.wall_time_s = time.perf_counter() - start
+    if progress is not None and all(st == "complete" for st in out.status):
+        progress(steps, steps)
+    return out
+
+
+def build_loop(
+    pb: Problem,
+    *,
+    plant: Plant | None = None,
+    actuator: Actuator | None = None,
+    controller: Controller | None = None,
+    filters: Sequence[Filter] = (),
+    targets: TargetSource | None = None,
+    law: str | None = None,
+) -> Loop:
+    """The GCC loop of an assembled problem; every stage can be replaced."""
+    sc = pb.scenario
+    p: Any = plant_for(sc.dynamics, pb.robots) if plant is None else plant
+    ctrl: Controller = GroupController.for_problem(pb, law) if controller is None else controller
+    if actuator is None:
+        if not hasattr(p, "actuator"):
+            raise TypeError("a plant without a default actuator needs actuator=")
+        actuator = p.actuator()
+    return Loop(
+        plant=p,
+        actuator=actuator,
+        targets=ClosedFormTargets(pb.targets) if targets is None else targets,
+        observer=GroupObserver.for_problem(pb),
+        controller=ctrl,
+        steps=sc.steps,
+        dt=sc.dt,
+        hold=sc.hold,
+        log_every=sc.log_every,
+        names=pb.network.followers,
+        law=getattr(ctrl, "law", law or sc.controller.law),
+        filters=tuple(filters),
+        probes=(ReferenceProbe.for_problem(pb),),
+    )
+
+
+def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
+    d = pb.require()
+    sc = replace(pb.scenario, controller=replace(pb.scenario.controller, c=d.c))
+    return [
+        Result(
+            scenario=sc,
+            arrays=out.recorder.arrays(b),
+            law=loop.law,
+            dynamics=loop.plant.name,
+            steps=int(out.steps[b]),
+            status=out.status[b],
+            error=out.error[b],
+            wall_time_s=out.wall_time_s,
+            effort=float(out.effort[b]),
+            variation=float(out.variation[b]),
+            saturated_steps=int(out.saturated[b]),
+            min_distance=float(out.min_distance[b]),
+            c=d.c,
+            theorem2_bound=d.theorem2,
+        )
+        for b in range(len(out.status))
+    ]
+
+
+def simulate(
+    pb: Problem,
+    *,
+    plant: Plant | None = None,
+    actuator: Actuator | None = None,
+    controller: Controller | None = None,
+    filters: Sequence[Filter] = (),
+    targets: TargetSource | None = None,
+    law: str | None = None,
+    progress: ProgressFn | None = None,
+) -> Result:
+    """Run the closed loop of ``pb`` for its duration; every stage can be replaced.
+
+    Returns a :class:`Result`; ``status`` is ``"complete"``, ``"diverged"`` or
+    ``"interrupted"`` (KeyboardInterrupt), with the arrays up to that point.
+    """
+    loop = build_loop(
+        pb, plant=plant, actuator=actuator, controller=controller, filters=filters, targets=targets, law=law
+    )
+    return _results(pb, loop, run_loop(loop, np.asarray(pb.pose0)[None], progress))[0]
+
+
+def simulate_batch(
+    pb: Problem, pose0: Array, *, law: str | None = None, progress: ProgressFn | None = None
+) -> list[Result]:
+    """B copies of the closed loop of ``pb`` from the centre poses ``pose0`` (B, M, 3),
+    along a leading batch axis; each copy has its own status and result."""
+    loop = build_loop(pb, law=law)
+    return _results(pb, loop, run_loop(loop, pose0, progress))

@@ -1,0 +1,117 @@
+"""The GCC stages of the loop, built from an assembled problem: the observer
+(formation and local errors, eq. 11), the group controller (the shared
+:class:`~corral.law.ControlLaw` over all rows), the closed-form target source
+and the reference probe that the recorder logs."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse
+
+from .._arrays import Array
+from ..formation import TeamFormation
+from ..formation import gamma as feed_forward
+from ..law import ControlLaw, formation_state, local_errors
+from ..problem import Problem
+from ..targets import TargetSet
+from .stages import Observation, Sensed
+
+#: From this many followers on, L1 and L2 are applied as sparse matrices.
+SPARSE_FROM = 64
+
+
+def laplacian_blocks(pb: Problem) -> tuple[Any, Any]:
+    """``(L1, L2)`` of the problem, dense for small teams and sparse (CSR) from ``SPARSE_FROM`` on."""
+    L1: Any = pb.network.L1
+    L2: Any = pb.network.L2
+    if pb.network.M >= SPARSE_FROM:
+        L1, L2 = scipy.sparse.csr_array(L1), scipy.sparse.csr_array(L2)
+    return L1, L2
+
+
+@dataclass(frozen=True)
+class GroupObserver:
+    """Every follower's view at once: the formation at t and the local errors."""
+
+    L1: Any
+    L2: Any
+    formation: TeamFormation
+    radii: Array
+
+    @classmethod
+    def for_problem(cls, pb: Problem) -> GroupObserver:
+        L1, L2 = laplacian_blocks(pb)
+        return cls(L1, L2, pb.formation, pb.robots.radius)
+
+    def __call__(self, t: float, sensed: Sensed, targets: Array) -> Observation:
+        h, hdot = self.formation.h(t), self.formation.hdot(t)
+        xi = local_errors(self.L1, self.L2, formation_state(sensed.heads, h), targets)
+        return Observation(
+            t=t,
+            heads=sensed.heads,
+            targets=targets,
+            centres=sensed.centres,
+            radii=self.radii,
+            pose=sensed.pose,
+            h=h,
+            gamma=feed_forward(h, hdot),
+            xi=xi,
+            extra=sensed.extra,
+        )
+
+
+@dataclass(frozen=True)
+class GroupController:
+    """All followers' law at once: ``u = c K xi + gamma - mu f(xi)`` on the
+    observation's local errors.  A safety filter wraps its output; a per-robot
+    agent calls the same :class:`ControlLaw` on its own row."""
+
+    control_law: ControlLaw
+
+    @classmethod
+    def for_problem(cls, pb: Problem, law: str | None = None) -> GroupController:
+        return cls(ControlLaw.from_design(pb.require(), law))
+
+    @property
+    def law(self) -> str:
+        return self.control_law.law
+
+    def __call__(self, obs: Observation) -> Array:
+        return self.control_law(obs.xi, obs.gamma)
+
+
+@dataclass(frozen=True)
+class ClosedFormTargets:
+    """Targets moving by their motion models, independent of the run (no state)."""
+
+    targets: TargetSet
+
+    def initial(self, batch: int) -> Any:
+        return None
+
+    def states(self, ts: Any, t: float, sensed: Sensed) -> Array:
+        x = self.targets.states(t)
+        return np.broadcast_to(x, (*sensed.heads.shape[:-2], *x.shape))
+
+    def advance(self, ts: Any, obs: Observation, dt: float) -> Any:
+        return None
+
+
+@dataclass(frozen=True)
+class ReferenceProbe:
+    """Logs each follower's reference ``h_i + (S x_E)_i`` (eq. 19)."""
+
+    S: Array
+
+    @classmethod
+    def for_problem(cls, pb: Problem) -> ReferenceProbe:
+        if pb.steady is None:
+            raise ValueError("no steady state: L1 is singular")
+        return cls(pb.steady.S)
+
+    def __call__(self, obs: Observation) -> Mapping[str, Array]:
+        return {"ref": obs.h + np.matmul(self.S, obs.targets)}

@@ -1,0 +1,137 @@
+"""Plants: what the robots physically are, and their actuators.
+
+A plant describes dynamics and never changes while it runs; its state is a
+value the engine advances (Drake's System/Context split).  Both plants here are
+integrated with fixed-step RK4, hold the head-point acceleration u (B, M, 2)
+over the step and drive themselves through an :class:`~corral.sim.stages.Actuator`
+called inside every RK4 stage (the robot's own inner loop, which needs only its
+own state).  A rigid-body world (boxes pushed by contact) is another plant with
+the same three methods.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._arrays import Array, Mask
+from ..model import Robots, head_state, inverse_input_map, linear_rhs, unicycle_rhs
+from .stages import Actuator, Sensed
+
+
+def rk4(f: Callable[[Array], Array], s: Array, dt: float) -> Array:
+    """One classical Runge-Kutta step of ``s' = f(s)``."""
+    k1 = f(s)
+    k2 = f(s + 0.5 * dt * k1)
+    k3 = f(s + 0.5 * dt * k2)
+    k4 = f(s + dt * k3)
+    return np.asarray(s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
+
+
+def _at_rest(pose0: Array) -> Array:
+    """(B, M, 5) unicycle states at rest in the poses (B, M, 3)."""
+    pose0 = np.asarray(pose0, dtype=float)
+    s = np.zeros((*pose0.shape[:-1], 5))
+    s[..., :3] = pose0
+    return s
+
+
+@dataclass(frozen=True)
+class AccelerationActuator:
+    """The double integrator's actuator: the head acceleration is the input; no limits."""
+
+    def __call__(self, state: Array, u: Array) -> tuple[Array, Mask]:
+        return u, np.zeros(u.shape[:-2], dtype=bool)
+
+
+@dataclass(frozen=True)
+class HeadPointActuator:
+    """Force and torque through the corrected inverse input map (gcc-math.md s.2),
+    clipped to ``max_force`` / ``max_torque``."""
+
+    robots: Robots
+    limit: Array = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "limit", np.stack([self.robots.max_force, self.robots.max_torque], axis=-1))
+
+    def __call__(self, state: Array, u: Array) -> tuple[Array, Mask]:
+        r = self.robots
+        ft = inverse_input_map(state, u, r.head_offset, r.mass, r.inertia)
+        hit = (np.abs(ft) > self.limit).any(axis=(-2, -1))
+        if hit.any():
+            ft = np.clip(ft, -self.limit, self.limit)
+        return ft, np.asarray(hit)
+
+
+@dataclass(frozen=True)
+class DoubleIntegrator:
+    """Eq. (6): ``x' = A x + B u`` per robot; state (B, M, 4), the head points."""
+
+    robots: Robots
+    name: str = "double-integrator"
+
+    def initial_state(self, pose0: Array) -> Array:
+        return head_state(_at_rest(pose0), self.robots.head_offset)
+
+    def sense(self, state: Array) -> Sensed:
+        return Sensed(heads=state, centres=state[..., [0, 2]])
+
+    def step(self, state: Array, u: Array, dt: float, actuator: Actuator) -> tuple[Array, Mask]:
+        acc, hit = actuator(state, u)
+        return rk4(lambda x: linear_rhs(x, acc), state, dt), hit
+
+    def actuator(self) -> Actuator:
+        return AccelerationActuator()
+
+
+@dataclass(frozen=True)
+class Unicycle:
+    """Eq. (4) driven by force and torque; state (B, M, 5) ``[px, py, th, v, w]``.
+
+    The actuator is evaluated inside every RK4 stage, so without limits the head
+    point obeys the double integrator exactly.  After each step v and w are
+    clipped to ``max_speed``/``max_angular_speed``.  A step where any clipping
+    acted is reported as saturated.
+    """
+
+    robots: Robots
+    name: str = "unicycle"
+    speed_limit: Array = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        lim = np.stack([self.robots.max_speed, self.robots.max_angular_speed], axis=-1)
+        object.__setattr__(self, "speed_limit", lim)
+
+    def initial_state(self, pose0: Array) -> Array:
+        return _at_rest(pose0)
+
+    def sense(self, state: Array) -> Sensed:
+        return Sensed(heads=head_state(state, self.robots.head_offset), centres=state[..., :2], pose=state[..., :3])
+
+    def step(self, state: Array, u: Array, dt: float, actuator: Actuator) -> tuple[Array, Mask]:
+        r = self.robots
+        sat = np.zeros(state.shape[:-2], dtype=bool)
+
+        def f(x: Array) -> Array:
+            nonlocal sat
+            ft, hit = actuator(x, u)
+            sat = sat | hit
+            return unicycle_rhs(x, ft, r.mass, r.inertia)
+
+        out = rk4(f, state, dt)
+        vw = out[..., 3:5]
+        over = (np.abs(vw) > self.speed_limit).any(axis=(-2, -1))
+        if over.any():
+            out[..., 3:5] = np.clip(vw, -self.speed_limit, self.speed_limit)
+        return out, sat | over
+
+    def actuator(self) -> Actuator:
+        return HeadPointActuator(self.robots)
+
+
+def plant_for(dynamics: str, robots: Robots) -> DoubleIntegrator | Unicycle:
+    """The plant named by a scenario's ``dynamics``."""
+    return Unicycle(robots) if dynamics == "unicycle" else DoubleIntegrator(robots)

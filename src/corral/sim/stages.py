@@ -1,0 +1,130 @@
+"""The stages of the closed loop and the values that pass between them.
+
+One step of every engine (this reference loop, and any compiled or batched
+one) is, in order::
+
+    sense -> observe -> control -> filters -> actuate -> step the plant -> record
+
+* a :class:`Plant` (or a rigid-body world) holds its state as an opaque value
+  and reports what can be measured as a :class:`Sensed`;
+* a :class:`TargetSource` gives the target states (closed form, or from the
+  world, or paused by a hold-back rule: it has state of its own);
+* an :class:`Observer` turns both into the :class:`Observation` every later
+  stage sees (for GCC: the formation, its feed-forward and the local errors);
+* a :class:`Controller` maps the observation to head-point accelerations;
+* zero or more :class:`Filter` s correct them (e.g. a safety filter), each
+  able to log channels of its own;
+* an :class:`Actuator` is the robot's own low-level controller, turning a
+  head acceleration into what drives the plant (force and torque for the
+  unicycle); the plant calls it inside its integration, as a robot's inner
+  loop runs much faster than the distributed law.
+
+Arrays carry a leading batch axis ``B`` (copies of the run; ``B = 1`` for a
+single run): ``heads`` is (B, M, 4), per-robot parameters such as ``radii``
+are (M,).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from .._arrays import Array, Mask
+
+
+@dataclass(frozen=True)
+class Sensed:
+    """What a plant reports about its state.
+
+    heads : (B, M, 4) linear head-point states; centres : (B, M, 2) robot
+    centres; pose : (B, M, 3) ``[x, y, heading]`` of the centres, or None for a
+    plant without headings; extra : world-specific arrays (e.g. ``"boxes"``
+    (B, nb, 3)), which observers and target sources may read.
+    """
+
+    heads: Array
+    centres: Array
+    pose: Array | None = None
+    extra: Mapping[str, Array] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a stage may see at time ``t``.
+
+    heads : (B, M, 4); targets : (B, T, 4) target states; centres : (B, M, 2);
+    radii : (M,); pose : (B, M, 3) or None; h : (M, 4) formation vector and
+    gamma : (M, 2) its feed-forward at t; xi : (B, M, 4) local errors (eq. 11);
+    extra : world-specific arrays (boxes, obstacles).
+    """
+
+    t: float
+    heads: Array
+    targets: Array
+    centres: Array
+    radii: Array
+    pose: Array | None
+    h: Array
+    gamma: Array
+    xi: Array
+    extra: Mapping[str, Array] = field(default_factory=dict)
+
+
+class Plant(Protocol):
+    """Dynamics that never change while they run; the engine keeps the state."""
+
+    @property
+    def name(self) -> str: ...
+
+    def initial_state(self, pose0: Array) -> Any:
+        """The state at rest in the poses ``pose0`` (B, M, 3) of the robot centres."""
+        ...
+
+    def sense(self, state: Any) -> Sensed:
+        """What can be measured of ``state``."""
+        ...
+
+    def step(self, state: Any, u: Array, dt: float, actuator: Actuator) -> tuple[Any, Mask]:
+        """Advance by dt under head accelerations u (B, M, 2) held over the step,
+        driven through ``actuator``; returns the new state and (B,) whether a limit acted."""
+        ...
+
+
+class Actuator(Protocol):
+    """A robot's low-level controller: head acceleration to plant input."""
+
+    def __call__(self, state: Array, u: Array) -> tuple[Array, Mask]:
+        """Plant input from the plant's state rows and u (B, M, 2); and (B,) whether a limit acted."""
+        ...
+
+
+class TargetSource(Protocol):
+    """Target states over a run; may keep state (e.g. a paused virtual clock)."""
+
+    def initial(self, batch: int) -> Any: ...
+
+    def states(self, ts: Any, t: float, sensed: Sensed) -> Array:
+        """(B, T, 4) target states ``[x, vx, y, vy]`` at time t."""
+        ...
+
+    def advance(self, ts: Any, obs: Observation, dt: float) -> Any:
+        """The source's state after a step of dt; ``obs`` is the latest observation."""
+        ...
+
+
+class Observer(Protocol):
+    def __call__(self, t: float, sensed: Sensed, targets: Array) -> Observation: ...
+
+
+class Controller(Protocol):
+    """Maps an observation to head-point accelerations (B, M, 2)."""
+
+    def __call__(self, obs: Observation) -> Array: ...
+
+
+class Filter(Protocol):
+    """Corrects the inputs before the plant; returns them and channels to log
+    (e.g. ``{"u_nominal": u}``), each (B, ...)."""
+
+    def __call__(self, obs: Observation, u: Array) -> tuple[Array, Mapping[str, Array]]: ...
