@@ -4,6 +4,8 @@ what is wrong; --set overrides; the TOML round trip."""
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -363,3 +365,32 @@ def test_override_into_an_array_says_to_set_it_whole() -> None:
     raw = tomllib.loads(MINIMAL_TEXT)
     with pytest.raises(ScenarioError, match="set it whole"):
         apply_overrides(raw, ["targets.T1.position.0=5"], "f.toml")
+
+
+# --------------------------------------------------------------------------- the package stands alone
+
+
+def test_constants_equal_the_maths_they_mirror() -> None:
+    """The scenario package keeps its own copies so that reading a file needs no maths."""
+    from corral import scenario
+    from corral.design import DEFAULT_C_SAFETY
+    from corral.law import LAWS
+
+    assert tuple(LAWS) == scenario.LAW_NAMES
+    assert scenario.DEFAULT_C_SAFETY == DEFAULT_C_SAFETY
+    assert scenario.ControllerSpec().c_safety == DEFAULT_C_SAFETY
+
+
+def test_reading_and_dumping_import_no_maths() -> None:
+    """corral.scenario imports nothing of corral but errors (and _arrays), and neither
+    scipy nor matplotlib."""
+    code = (
+        "import sys, corral.scenario as s\n"
+        "s.dump_toml(s.load('enclosing', ['controller.mu=0.2']), 'enclosing')\n"
+        "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in ('corral', 'scipy', 'matplotlib'))))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    loaded = set(r.stdout.split())
+    allowed = {"corral", "corral.errors", "corral._arrays"}
+    assert {m for m in loaded if not m.startswith("corral.scenario")} <= allowed, loaded
+    assert "corral.scenario.spec" in loaded

@@ -1,0 +1,75 @@
+"""Scenario files: TOML in, typed and validated frozen objects out, and back.
+
+Every error is a :class:`~corral.errors.ScenarioError` naming the file, the field
+(list entries by id, e.g. ``followers[R2].pose``) and what is wrong.  Unknown keys
+are errors.
+
+- :mod:`.spec`: the frozen dataclasses (:class:`Scenario` and one spec per
+  section) and the constants naming what a file may say;
+- :mod:`.fields`: the validation toolkit (a table being read, value converters);
+- :mod:`.sections`: the one registry of sections, each a reader and a writer side
+  by side; :func:`from_dict` and :func:`to_dict` walk it;
+- :mod:`.files`: built-in names, paths, :func:`load` and :func:`loads`;
+- :mod:`.overrides`: ``--set KEY=VALUE`` on the raw data, before validation;
+- :mod:`.dump`: :func:`dump_toml`, TOML laid out like the built-in files.
+
+This package imports nothing of corral but :mod:`corral.errors` (no mathematics,
+no scipy or matplotlib).
+"""
+
+from __future__ import annotations
+
+from .dump import dump_toml
+from .files import builtin_names, load, loads, read_raw, resolve
+from .overrides import apply_overrides
+from .sections import LIST_TABLES, SECTIONS, Context, Section, from_dict, to_dict
+from .spec import (
+    DEFAULT_C_SAFETY,
+    DYNAMICS,
+    LAW_NAMES,
+    MAX_LOG_BYTES,
+    MAX_STEPS,
+    MOTIONS,
+    ROBOT_KEYS,
+    SHAPES,
+    ControllerSpec,
+    EdgeSpec,
+    FollowerSpec,
+    FormationSpec,
+    RobotSpec,
+    Scenario,
+    SubgroupSpec,
+    TargetSpec,
+)
+
+__all__ = [
+    "DEFAULT_C_SAFETY",
+    "DYNAMICS",
+    "LAW_NAMES",
+    "LIST_TABLES",
+    "MAX_LOG_BYTES",
+    "MAX_STEPS",
+    "MOTIONS",
+    "ROBOT_KEYS",
+    "SECTIONS",
+    "SHAPES",
+    "Context",
+    "ControllerSpec",
+    "EdgeSpec",
+    "FollowerSpec",
+    "FormationSpec",
+    "RobotSpec",
+    "Scenario",
+    "Section",
+    "SubgroupSpec",
+    "TargetSpec",
+    "apply_overrides",
+    "builtin_names",
+    "dump_toml",
+    "from_dict",
+    "load",
+    "loads",
+    "read_raw",
+    "resolve",
+    "to_dict",
+]

@@ -1,0 +1,508 @@
+"""The sections of a scenario file, each a reader and a writer side by side, and the
+one registry, :data:`SECTIONS`, that :func:`from_dict` and :func:`to_dict` walk.
+
+A section is one part of the file: the top-level keys, a table (``[controller]``)
+or an array of tables (``[[targets]]``).  Its *reader* takes the raw table (or the
+list of entry tables) and a :class:`Context` holding what the earlier sections
+produced (ids, tables, values) and returns the :class:`~.spec.Scenario` fields it
+produces; its *writer* takes a scenario and returns the plain data of its part of
+the file, every default written out.  Reading what a writer wrote gives the same
+scenario back (``tests/test_scenario_roundtrip.py`` checks it for every section).
+
+Adding a section (a future ``[world]``, ``[[boxes]]`` or ``[randomize]``) is a
+spec in :mod:`.spec`, a field of :class:`~.spec.Scenario`, and one
+:func:`table_section` or :func:`array_section` entry here.
+
+A reader that needs something a *later* section produces (a subgroup's
+formation needs its number of followers) finishes in a callback registered with
+:meth:`Context.after`; the callback runs as soon as that section has been read,
+so the checks run, and fail, in file order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Generic, Literal, TypeVar
+
+from .fields import (
+    Table,
+    c_value,
+    choice,
+    entries,
+    id_list,
+    ident,
+    integer,
+    nonnegative,
+    number,
+    points,
+    positive,
+    positive_integer,
+    run_name,
+    spd_matrix,
+    string,
+    unique_ids,
+    vector,
+)
+from .spec import (
+    DEFAULT_C_SAFETY,
+    DYNAMICS,
+    LAW_NAMES,
+    MAX_LOG_BYTES,
+    MAX_STEPS,
+    MOTIONS,
+    ROBOT_KEYS,
+    SHAPES,
+    ControllerSpec,
+    EdgeSpec,
+    FollowerSpec,
+    FormationSpec,
+    RobotSpec,
+    Scenario,
+    SubgroupSpec,
+    TargetSpec,
+)
+
+#: Scenario fields produced by a reader, by name.
+Fields = dict[str, Any]
+In = TypeVar("In")
+
+
+@dataclass
+class Context:
+    """What the sections read so far, for the cross-references of later ones."""
+
+    source: str
+    #: Scenario fields produced so far (``values["robot"]`` is the RobotSpec).
+    values: Fields = field(default_factory=dict)
+    #: Ids declared by each array section, in file order (``ids["targets"]``).
+    ids: dict[str, list[str]] = field(default_factory=dict)
+    #: Entry tables of each array section (to name an entry in a later check).
+    tables: dict[str, list[Table]] = field(default_factory=dict)
+    _after: dict[str, list[Callable[[], Fields]]] = field(default_factory=dict, init=False, repr=False)
+
+    def after(self, section: str, finish: Callable[[], Fields]) -> None:
+        """Run ``finish`` once ``section`` has been read; its fields join the scenario."""
+        self._after.setdefault(section, []).append(finish)
+
+    def finished(self, section: str) -> None:
+        """``section`` has been read: run what waited for it."""
+        for finish in self._after.pop(section, []):
+            self.values |= finish()
+
+    def close(self) -> None:
+        """Every section has been read; nothing may still be waiting."""
+        if self._after:
+            raise RuntimeError(f"readers waited for sections that are not registered: {sorted(self._after)}")
+
+
+@dataclass(frozen=True)
+class Section(Generic[In]):
+    """One part of a scenario file: where it is, how to read it, how to write it."""
+
+    #: The TOML key (``"controller"``, ``"targets"``); ``""`` for the top-level keys.
+    key: str
+    kind: Literal["root", "table", "array"]
+    #: The Scenario fields the reader produces.
+    produces: tuple[str, ...]
+    #: Raw input (the top table, a sub-table, the entry tables) from the top table.
+    take: Callable[[Table], In]
+    read: Callable[[In, Context], Fields]
+    #: Plain data of this part of the file, merged into the document.
+    write: Callable[[Scenario], dict[str, Any]]
+
+    def run(self, top: Table, ctx: Context) -> None:
+        """Read this section into ``ctx`` and run what waited for it."""
+        ctx.values |= self.read(self.take(top), ctx)
+        ctx.finished(self.key)
+
+
+def root_section(
+    produces: tuple[str, ...], read: Callable[[Table, Context], Fields], write: Callable[[Scenario], dict[str, Any]]
+) -> Section[Table]:
+    """The top-level keys (the unknown ones are rejected once every section ran)."""
+    return Section("", "root", produces, lambda top: top, read, write)
+
+
+def table_section(
+    key: str,
+    produces: tuple[str, ...],
+    read: Callable[[Table, Context], Fields],
+    write: Callable[[Scenario], dict[str, Any]],
+) -> Section[Table]:
+    """A ``[key]`` table (optional: absent is empty); its unknown keys are errors."""
+
+    def read_all(t: Table, ctx: Context) -> Fields:
+        out = read(t, ctx)
+        t.done()
+        return out
+
+    return Section(key, "table", produces, lambda top: top.table(key), read_all, write)
+
+
+def array_section(
+    key: str,
+    produces: tuple[str, ...],
+    read: Callable[[list[Table], Context], Fields],
+    write: Callable[[Scenario], dict[str, Any]],
+    required: bool = True,
+) -> Section[list[Table]]:
+    """A ``[[key]]`` array of tables (``required``: at least one entry).  The reader
+    calls :meth:`Table.done` on each entry itself, when that entry is complete."""
+
+    def read_all(ts: list[Table], ctx: Context) -> Fields:
+        ctx.tables[key] = ts
+        return read(ts, ctx)
+
+    return Section(key, "array", produces, lambda top: entries(top, key, required), read_all, write)
+
+
+# ----------------------------------------------------------------------------- top-level keys
+
+
+def read_root(top: Table, ctx: Context) -> Fields:
+    name = top.get("name", run_name, required=True)
+    description = top.get("description", string, "")
+    duration = top.get("duration", positive, required=True)
+    dt = top.get("dt", positive, required=True)
+    if dt > duration:
+        top.fail("dt", f"must not exceed duration ({duration:g} s), got {dt:g}")
+    n_steps = duration / dt
+    if n_steps > MAX_STEPS:
+        top.fail("dt", f"gives {n_steps:.3g} steps over duration {duration:g} s; at most {MAX_STEPS:.0e} are allowed")
+    if abs(n_steps - round(n_steps)) > 1e-6 * max(1.0, n_steps):
+        top.fail("duration", f"must be a whole number of steps dt = {dt:g} s, got {n_steps:.6g} steps")
+    control_rate = top.get("control_rate", positive, 1.0 / dt)
+    ratio = 1.0 / (control_rate * dt)
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+        top.fail(
+            "control_rate",
+            f"1/(control_rate*dt) = {ratio:.6g} must be a whole number >= 1 "
+            f"(control_rate {control_rate:g} Hz, dt {dt:g} s)",
+        )
+    if 1.0 / control_rate > duration * (1 + 1e-9):
+        top.fail(
+            "control_rate", f"one control period ({1 / control_rate:g} s) must not exceed duration ({duration:g} s)"
+        )
+    return {
+        "name": name,
+        "description": description,
+        "duration": duration,
+        "dt": dt,
+        "control_rate": control_rate,
+        "dynamics": top.get("dynamics", choice(DYNAMICS), required=True),
+        "seed": top.get("seed", integer, 0),
+        "log_every": top.get("log_every", positive_integer, 1),
+        "tolerance": top.get("tolerance", positive, 0.01),
+    }
+
+
+ROOT_KEYS = ("name", "description", "duration", "dt", "control_rate", "dynamics", "seed", "log_every", "tolerance")
+
+
+def write_root(sc: Scenario) -> dict[str, Any]:
+    return {k: getattr(sc, k) for k in ROOT_KEYS}
+
+
+# ----------------------------------------------------------------------------- [controller]
+
+
+def read_controller(t: Table, ctx: Context) -> Fields:
+    law = t.get("law", choice(LAW_NAMES), "continuous")
+    spec = ControllerSpec(
+        law=law,
+        c=t.get("c", c_value, None),
+        c_safety=t.get("c_safety", positive, DEFAULT_C_SAFETY),
+        mu=t.get("mu", nonnegative, 0.1),
+        kappa=t.get("kappa", positive if law == "continuous" else nonnegative, 0.01),
+        Q=t.get("Q", spd_matrix(4), ControllerSpec.Q),
+        R=t.get("R", spd_matrix(2), ControllerSpec.R),
+    )
+    return {"controller": spec}
+
+
+def _matrix(m: tuple[tuple[float, ...], ...]) -> list[Any]:
+    """A diagonal matrix as its diagonal (as the built-ins write it), else its rows."""
+    diagonal = all(x == 0 for i, row in enumerate(m) for j, x in enumerate(row) if i != j)
+    return [m[i][i] for i in range(len(m))] if diagonal else [list(r) for r in m]
+
+
+def write_controller(sc: Scenario) -> dict[str, Any]:
+    c = sc.controller
+    return {
+        "controller": {
+            "law": c.law,
+            "c": "auto" if c.c is None else c.c,
+            "c_safety": c.c_safety,
+            "mu": c.mu,
+            "kappa": c.kappa,
+            "Q": _matrix(c.Q),
+            "R": _matrix(c.R),
+        }
+    }
+
+
+# ----------------------------------------------------------------------------- [robot]
+
+
+def read_robot_keys(t: Table, base: RobotSpec, only_present: bool) -> RobotSpec:
+    """The :data:`~.spec.ROBOT_KEYS` of ``t`` over ``base`` (``only_present``: the
+    keys ``t`` has, for a follower's overrides)."""
+    vals: dict[str, Any] = {}
+    for k in ROBOT_KEYS:
+        if only_present and not t.has(k):
+            t.used.add(k)
+            continue
+        vals[k] = t.get(k, positive, getattr(base, k))
+    return replace(base, **vals)
+
+
+def robot_dict(r: RobotSpec) -> dict[str, Any]:
+    """The set robot keys (limits that are off are left out)."""
+    return {k: getattr(r, k) for k in ROBOT_KEYS if getattr(r, k) is not None}
+
+
+def read_robot(t: Table, ctx: Context) -> Fields:
+    return {"robot": read_robot_keys(t, RobotSpec(), only_present=False)}
+
+
+def write_robot(sc: Scenario) -> dict[str, Any]:
+    return {"robot": robot_dict(sc.robot)}
+
+
+# ----------------------------------------------------------------------------- [[targets]]
+
+
+def read_targets(ts: list[Table], ctx: Context) -> Fields:
+    ctx.ids["targets"] = unique_ids(ts, "target")
+    targets = []
+    for t in ts:
+        motion = t.get("motion", choice(MOTIONS), "static")
+        pos = t.get("position", vector(2), required=True)
+        vel = t.get("velocity", vector(2), (0.0, 0.0))
+        if motion == "static" and any(vel):
+            t.fail("velocity", 'must be [0, 0] for motion = "static" (use "constant-velocity")')
+        wps: tuple[tuple[float, float], ...] = ()
+        speed = max_accel = None
+        if motion == "waypoints":
+            wps = t.get("waypoints", points, required=True)
+            if not wps:
+                t.fail("waypoints", "must hold at least one [x, y] point")
+            speed = t.get("speed", positive, required=True)
+            max_accel = t.get("max_accel", positive, required=True)
+            if any(vel):
+                t.fail("velocity", 'must be [0, 0] for motion = "waypoints" (moves start at rest)')
+        else:
+            for k in ("waypoints", "speed", "max_accel"):
+                if t.has(k):
+                    t.fail(k, f'is only for motion = "waypoints", not {motion!r}')
+        t.done()
+        targets.append(TargetSpec(t.data["id"], pos, vel, motion, wps, speed, max_accel))
+    return {"targets": tuple(targets)}
+
+
+def write_targets(sc: Scenario) -> dict[str, Any]:
+    out = []
+    for t in sc.targets:
+        d: dict[str, Any] = {"id": t.id, "position": list(t.position), "velocity": list(t.velocity), "motion": t.motion}
+        if t.motion == "waypoints":
+            d |= {"waypoints": [list(w) for w in t.waypoints], "speed": t.speed, "max_accel": t.max_accel}
+        out.append(d)
+    return {"targets": out}
+
+
+# ----------------------------------------------------------------------------- [[subgroups]]
+
+
+def read_subgroups(gs: list[Table], ctx: Context) -> Fields:
+    group_ids = ctx.ids["subgroups"] = unique_ids(gs, "subgroup")
+    target_ids = ctx.ids["targets"]
+    owner: dict[str, str] = {}
+    raw: list[tuple[Table, tuple[str, ...], Table]] = []
+    for g in gs:
+        tg = g.get("targets", id_list, required=True)
+        for n_seen, tid in enumerate(tg):
+            if tid not in target_ids:
+                g.fail("targets", f"unknown target id {tid!r}")
+            if tid in owner:
+                g.fail("targets", f"target {tid!r} already belongs to subgroup {owner[tid]!r}")
+            if tid in tg[:n_seen]:
+                g.fail("targets", f"target {tid!r} listed twice")
+            owner[tid] = g.data["id"]
+        raw.append((g, tg, g.table("formation", {"shape": "none"})))
+    for t, tid in zip(ctx.tables["targets"], target_ids, strict=True):
+        if tid not in owner:
+            t.fail("id", f"target {tid!r} belongs to no subgroup (list it in one subgroup's targets)")
+
+    def finish() -> Fields:  # the formations need the followers of each subgroup
+        followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
+        subgroups = []
+        for (g, tg, ft), gid in zip(raw, group_ids, strict=True):
+            n = sum(1 for fo in followers if fo.subgroup == gid)
+            if n == 0:
+                g.fail("id", f"subgroup {gid!r} has no follower")
+            subgroups.append(SubgroupSpec(gid, tg, read_formation(ft, n)))
+            g.done()
+        return {"subgroups": tuple(subgroups)}
+
+    ctx.after("followers", finish)
+    return {}
+
+
+def read_formation(t: Table, n: int) -> FormationSpec:
+    """A subgroup's ``formation`` for its ``n`` followers."""
+    shape = t.get("shape", choice(SHAPES), required=True)
+    if shape == "circle":
+        spec = FormationSpec(
+            shape,
+            radius=t.get("radius", positive, required=True),
+            angular_speed=t.get("angular_speed", number, required=True),
+            rotation=t.get("rotation", number, 0.0),
+        )
+    elif shape == "polygon":
+        spec = FormationSpec(
+            shape,
+            radius=t.get("radius", positive, required=True),
+            angular_speed=t.get("angular_speed", number, 0.0),
+            rotation=t.get("rotation", number, 0.0),
+        )
+    elif shape == "offsets":
+        offs = t.get("offsets", points, required=True)
+        if len(offs) != n:
+            t.fail("offsets", f"must hold one [dx, dy] per follower of the subgroup ({n}), got {len(offs)}")
+        spec = FormationSpec(shape, offsets=offs)
+    else:
+        spec = FormationSpec("none")
+    t.done()
+    return spec
+
+
+def write_formation(f: FormationSpec) -> dict[str, Any]:
+    d: dict[str, Any] = {"shape": f.shape}
+    if f.shape in ("circle", "polygon"):
+        d |= {"radius": f.radius, "angular_speed": f.angular_speed, "rotation": f.rotation}
+    elif f.shape == "offsets":
+        d["offsets"] = [list(o) for o in f.offsets]
+    return d
+
+
+def write_subgroups(sc: Scenario) -> dict[str, Any]:
+    return {
+        "subgroups": [
+            {"id": g.id, "targets": list(g.targets), "formation": write_formation(g.formation)} for g in sc.subgroups
+        ]
+    }
+
+
+# ----------------------------------------------------------------------------- [[followers]]
+
+
+def read_followers(fs: list[Table], ctx: Context) -> Fields:
+    follower_ids = ctx.ids["followers"] = unique_ids(fs, "follower")
+    for fid, f in zip(follower_ids, fs, strict=True):
+        if fid in ctx.ids["targets"]:
+            f.fail("id", f"id {fid!r} is also a target id")
+    base: RobotSpec = ctx.values["robot"]
+    followers = []
+    for f in fs:
+        sg = f.get("subgroup", ident, required=True)
+        if sg not in ctx.ids["subgroups"]:
+            f.fail("subgroup", f"unknown subgroup id {sg!r}")
+        pose = f.get("pose", vector(3), required=True)
+        rob = read_robot_keys(f, base, only_present=True)
+        f.done()
+        followers.append(FollowerSpec(f.data["id"], sg, pose, rob))
+    return {"followers": tuple(followers)}
+
+
+def write_followers(sc: Scenario) -> dict[str, Any]:
+    base = robot_dict(sc.robot)
+    out = []
+    for fo in sc.followers:
+        d: dict[str, Any] = {"id": fo.id, "subgroup": fo.subgroup, "pose": list(fo.pose)}
+        d |= {k: v for k, v in robot_dict(fo.robot).items() if base.get(k) != v}
+        out.append(d)
+    return {"followers": out}
+
+
+# ----------------------------------------------------------------------------- [[edges]]
+
+
+def read_edges(es: list[Table], ctx: Context) -> Fields:
+    nodes = set(ctx.ids["followers"]) | set(ctx.ids["targets"])
+    edges: list[EdgeSpec] = []
+    seen: set[tuple[str, str]] = set()
+    for e in es:
+        a = e.get("from", ident, required=True)
+        b = e.get("to", ident, required=True)
+        w = e.get("weight", number, 1.0)
+        for k, v in (("from", a), ("to", b)):
+            if v not in nodes:
+                e.fail(k, f"unknown node id {v!r}")
+        if w == 0:
+            e.fail("weight", "must be non-zero (leave the edge out instead)")
+        if (a, b) in seen:
+            e.fail("from", f"duplicate edge {a} -> {b}")
+        seen.add((a, b))
+        e.done()
+        edges.append(EdgeSpec(a, b, w))
+    return {"edges": tuple(edges)}
+
+
+def write_edges(sc: Scenario) -> dict[str, Any]:
+    return {"edges": [{"from": e.source, "to": e.sink, "weight": e.weight} for e in sc.edges]}
+
+
+# ----------------------------------------------------------------------------- the registry
+
+#: Every section, in the order they are read (a reader sees what the earlier ones
+#: produced) and written.
+SECTIONS: tuple[Section[Any], ...] = (
+    root_section(ROOT_KEYS, read_root, write_root),
+    table_section("controller", ("controller",), read_controller, write_controller),
+    table_section("robot", ("robot",), read_robot, write_robot),
+    array_section("targets", ("targets",), read_targets, write_targets),
+    array_section("subgroups", ("subgroups",), read_subgroups, write_subgroups),
+    array_section("followers", ("followers",), read_followers, write_followers),
+    array_section("edges", ("edges",), read_edges, write_edges, required=False),
+)
+#: The arrays of tables, whose entries ``--set`` addresses by id or index.
+LIST_TABLES = tuple(s.key for s in SECTIONS if s.kind == "array")
+
+
+def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate plain data (as parsed from TOML) into a :class:`~.spec.Scenario`."""
+    top = Table(data, source, "")
+    ctx = Context(source)
+    for section in SECTIONS:
+        section.run(top, ctx)
+    ctx.close()
+    top.done()
+    _check_log_size(top, ctx.values)
+    return Scenario(**ctx.values, source=source)
+
+
+def _check_log_size(top: Table, v: Fields) -> None:
+    n_logged = round(v["duration"] / v["dt"]) // v["log_every"] + 2
+    n_followers, n_targets = len(v["followers"]), len(v["targets"])
+    log_bytes = 8 * n_logged * (4 * (n_followers + n_targets) + 13 * n_followers)
+    if log_bytes > MAX_LOG_BYTES:
+        top.fail(
+            "log_every",
+            f"{v['log_every']} keeps {n_logged} samples, about {log_bytes / 2**30:.1f} GiB of logs "
+            f"(at most {MAX_LOG_BYTES / 2**30:.0f} GiB): raise log_every",
+        )
+
+
+def to_dict(sc: Scenario) -> dict[str, Any]:
+    """Fully explicit plain data of a scenario (every default written out), in
+    section order: what :func:`from_dict` reads back into the same scenario."""
+    out: dict[str, Any] = {}
+    for section in SECTIONS:
+        out |= section.write(sc)
+    return out
+
+
+def scenario_fields() -> set[str]:
+    """The Scenario fields the sections must produce between them (all but ``source``)."""
+    return {f.name for f in fields(Scenario)} - {"source"}

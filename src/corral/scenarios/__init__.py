@@ -1,1 +1,0 @@
-"""Built-in scenario files, shipped with the package (``corral list`` shows them)."""

@@ -1,0 +1,376 @@
+"""Reading and writing cannot drift apart: load -> dump -> load gives the same
+scenario, for every built-in and for generated scenarios that use every section
+and every optional key; the dump is a fixed point; every registered section is
+written, read back and generated; the dump reads like the built-in files."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import tomllib
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import corral
+from corral.scenario import (
+    DYNAMICS,
+    LAW_NAMES,
+    LIST_TABLES,
+    MOTIONS,
+    ROBOT_KEYS,
+    SECTIONS,
+    SHAPES,
+    Scenario,
+    builtin_names,
+    dump_toml,
+    from_dict,
+    load,
+    loads,
+    to_dict,
+)
+from corral.scenario.sections import scenario_fields
+
+LONE_NUMBER = re.compile(r"\s*[-+]?[0-9.eE+-]+,?\s*")
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def assert_round_trip(sc: Scenario, origin: str | None = None) -> str:
+    """``loads(dump_toml(sc)) == sc`` (but ``source``), section by section, and the
+    dump of the reloaded scenario is the same text.  Returns the dump."""
+    text = dump_toml(sc, origin)
+    back = loads(text, "<dumped>")
+    assert back.source == "<dumped>"
+    for section in SECTIONS:
+        for name in section.produces:
+            assert getattr(back, name) == getattr(sc, name), f"section {section.key or '(top)'}: {name} changed"
+    assert dataclasses.replace(back, source=sc.source) == sc
+    assert dump_toml(back, origin) == text
+    assert tomllib.loads(text) == to_dict(sc)  # the emitter writes exactly the writers' data
+    assert not [ln for ln in text.splitlines() if LONE_NUMBER.fullmatch(ln)], "a number on its own line"
+    return text
+
+
+# ----------------------------------------------------------------------------- built-ins
+
+
+@pytest.mark.parametrize("name", builtin_names())
+def test_builtin_round_trip(name: str) -> None:
+    assert_round_trip(load(name), name)
+    assert_round_trip(load(name))
+
+
+# ----------------------------------------------------------------------------- generated scenarios
+
+ODD_TEXT = st.sampled_from(
+    [
+        'say "hi"',
+        "back\\slash \\n not a newline",
+        "tab\tnew\nline\rcr",
+        "\x00\x01\x1f\x7f control",
+        "é ü 漢字 🙂 μ = 0.1",
+        "zero\u200bwidth\u2028sep",
+        "'single' and \"double\"",
+        "# not a comment",
+        "[not] = a table",
+    ]
+)
+TEXT = st.text(st.characters(blacklist_categories=("Cs",)), max_size=12)
+ID = st.one_of(TEXT, ODD_TEXT, st.from_regex(r"[A-Z][0-9]{1,2}", fullmatch=True)).filter(lambda s: bool(s.strip()))
+FLOAT = st.floats(allow_nan=False, allow_infinity=False, width=64)
+SMALL = st.floats(-10.0, 10.0, allow_nan=False)
+POSITIVE = st.one_of(
+    st.floats(min_value=0.0, exclude_min=True, allow_infinity=False),
+    st.sampled_from([0.04, 0.03, 0.2, 1.6e-4, 0.1, 1e-300, 5e-324, 1e300]),
+)
+NONNEG = st.one_of(st.just(0.0), POSITIVE)
+NONZERO = FLOAT.filter(lambda w: w != 0)
+
+
+def maybe(draw: st.DrawFn, full: bool, out: dict[str, Any], key: str, strategy: st.SearchStrategy[Any]) -> None:
+    """Set ``out[key]`` to a drawn value, or leave the key out (the default applies);
+    ``full``: always set it."""
+    if full or draw(st.booleans()):
+        out[key] = draw(strategy)
+
+
+def point(n: int, elem: st.SearchStrategy[float] = FLOAT) -> st.SearchStrategy[list[float]]:
+    return st.lists(elem, min_size=n, max_size=n)
+
+
+@st.composite
+def spd(draw: st.DrawFn, n: int) -> list[Any]:
+    """A symmetric positive definite matrix as its diagonal or as its rows
+    (strictly diagonally dominant, exactly symmetric)."""
+    if draw(st.booleans()):
+        return draw(point(n, st.floats(1e-6, 1e6)))
+    m = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i):
+            m[i][j] = m[j][i] = draw(SMALL)
+    for i in range(n):
+        m[i][i] = sum(abs(x) for x in m[i]) + draw(st.floats(0.1, 10.0))
+    return m
+
+
+@st.composite
+def controllers(draw: st.DrawFn, full: bool) -> dict[str, Any]:
+    c: dict[str, Any] = {}
+    maybe(draw, full, c, "law", st.sampled_from(LAW_NAMES))
+    maybe(draw, full, c, "c", st.one_of(st.just("auto"), POSITIVE))
+    maybe(draw, full, c, "c_safety", POSITIVE)
+    maybe(draw, full, c, "mu", NONNEG)
+    maybe(draw, full, c, "kappa", NONNEG if c.get("law") == "discontinuous" else POSITIVE)
+    maybe(draw, full, c, "Q", spd(4))
+    maybe(draw, full, c, "R", spd(2))
+    return c
+
+
+@st.composite
+def robots(draw: st.DrawFn, full: bool) -> dict[str, Any]:
+    r: dict[str, Any] = {}
+    for k in ROBOT_KEYS:
+        maybe(draw, full, r, k, POSITIVE)
+    return r
+
+
+@st.composite
+def targets(draw: st.DrawFn, tid: str, full: bool) -> dict[str, Any]:
+    t: dict[str, Any] = {"id": tid, "position": draw(point(2))}
+    motion = draw(st.sampled_from((None, *MOTIONS)))
+    if motion is not None:
+        t["motion"] = motion
+    if motion == "constant-velocity":
+        maybe(draw, full, t, "velocity", point(2))
+    else:
+        maybe(draw, full, t, "velocity", st.sampled_from([[0.0, 0.0], [-0.0, 0]]))
+    if motion == "waypoints":
+        t["waypoints"] = draw(st.lists(point(2), min_size=1, max_size=3))
+        t["speed"] = draw(POSITIVE)
+        t["max_accel"] = draw(POSITIVE)
+    return t
+
+
+@st.composite
+def formations(draw: st.DrawFn, n: int, full: bool) -> dict[str, Any]:
+    shape = draw(st.sampled_from(SHAPES))
+    f: dict[str, Any] = {"shape": shape}
+    if shape == "circle":
+        f |= {"radius": draw(POSITIVE), "angular_speed": draw(FLOAT)}
+        maybe(draw, full, f, "rotation", FLOAT)
+    elif shape == "polygon":
+        f["radius"] = draw(POSITIVE)
+        maybe(draw, full, f, "angular_speed", FLOAT)
+        maybe(draw, full, f, "rotation", FLOAT)
+    elif shape == "offsets":
+        f["offsets"] = draw(st.lists(point(2), min_size=n, max_size=n))
+    return f
+
+
+@st.composite
+def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
+    """Plain data of a valid scenario (as parsed from TOML), optional keys drawn or
+    left out (``full``: every optional key drawn)."""
+    n_groups = draw(st.integers(1, 3))
+    group_ids = draw(st.lists(ID, min_size=n_groups, max_size=n_groups, unique=True))
+    sizes = draw(st.lists(st.integers(1, 3), min_size=n_groups, max_size=n_groups))
+    n_targets = draw(st.integers(1, 4))
+    n_nodes = n_targets + sum(sizes)
+    node_ids = draw(st.lists(ID, min_size=n_nodes, max_size=n_nodes, unique=True))
+    target_ids, follower_ids = node_ids[:n_targets], node_ids[n_targets:]
+
+    dt = draw(st.sampled_from([0.001, 0.005, 0.01, 0.02, 0.1, 0.25]))
+    steps = draw(st.integers(1, 3000))
+    raw: dict[str, Any] = {
+        "name": draw(st.from_regex(r"[A-Za-z0-9][A-Za-z0-9._-]{0,12}", fullmatch=True)),
+        "duration": steps * dt,
+        "dt": dt,
+        "dynamics": draw(st.sampled_from(DYNAMICS)),
+    }
+    maybe(draw, full, raw, "description", st.one_of(TEXT, ODD_TEXT))
+    maybe(draw, full, raw, "control_rate", st.integers(1, min(steps, 20)).map(lambda k: 1.0 / (k * dt)))
+    maybe(draw, full, raw, "seed", st.integers(-(2**63), 2**63 - 1))
+    maybe(draw, full, raw, "log_every", st.integers(1, 50))
+    maybe(draw, full, raw, "tolerance", POSITIVE)
+    maybe(draw, full, raw, "controller", controllers(full))
+    maybe(draw, full, raw, "robot", robots(full))
+
+    raw["targets"] = [draw(targets(t, full)) for t in target_ids]
+    owner = [draw(st.integers(0, n_groups - 1)) for _ in target_ids]
+    raw["subgroups"] = []
+    for g, (gid, n) in enumerate(zip(group_ids, sizes, strict=True)):
+        entry: dict[str, Any] = {"id": gid, "targets": [t for t, o in zip(target_ids, owner, strict=True) if o == g]}
+        maybe(draw, full, entry, "formation", formations(n, full))
+        raw["subgroups"].append(entry)
+
+    followers = []
+    it = iter(follower_ids)
+    for gid, n in zip(group_ids, sizes, strict=True):
+        for _ in range(n):
+            f: dict[str, Any] = {"id": next(it), "subgroup": gid, "pose": draw(point(3))}
+            if draw(st.booleans()):
+                f |= draw(robots(full))  # per-follower overrides of [robot]
+            followers.append(f)
+    raw["followers"] = draw(st.permutations(followers))  # file order need not follow the subgroups
+
+    if full or draw(st.booleans()):
+        pairs = draw(st.lists(st.tuples(st.sampled_from(node_ids), st.sampled_from(follower_ids)), unique=True))
+        raw["edges"] = []
+        for a, b in pairs:
+            e: dict[str, Any] = {"from": a, "to": b}
+            maybe(draw, full, e, "weight", NONZERO)
+            raw["edges"].append(e)
+    return raw
+
+
+@SETTINGS
+@given(st.one_of(raw_scenarios(), raw_scenarios(full=True)), st.one_of(st.none(), ID))
+def test_generated_round_trip(raw: dict[str, Any], origin: str | None) -> None:
+    assert_round_trip(from_dict(raw, "<generated>"), origin)
+
+
+# ----------------------------------------------------------------------------- the registry is covered
+
+
+def key_paths(data: Any, prefix: str = "") -> Iterator[str]:
+    """Dotted key paths of plain data; entries of arrays of tables share their array's path."""
+    if isinstance(data, dict):
+        for k, v in data.items():
+            yield prefix + k
+            yield from key_paths(v, f"{prefix}{k}.")
+    elif isinstance(data, list):
+        for v in data:
+            if isinstance(v, dict):
+                yield from key_paths(v, prefix)
+
+
+def test_sections_produce_every_scenario_field_once() -> None:
+    produced = [name for s in SECTIONS for name in s.produces]
+    assert sorted(produced) == sorted(scenario_fields())
+    keys = [s.key for s in SECTIONS if s.kind != "root"]
+    assert len(set(keys)) == len(keys)
+    assert LIST_TABLES == ("targets", "subgroups", "followers", "edges")
+
+
+def test_every_section_is_written_read_back_and_generated() -> None:
+    """Each registered section writes something, what it writes is in the dumps
+    (built-ins or generated), and the generator produces every key path the writers
+    write and every motion, shape, law and dynamics: a new section, or a new key of
+    one, without a writer or a generator fails here."""
+    generated: list[dict[str, Any]] = []
+
+    @settings(SETTINGS, derandomize=True, database=None)  # the same examples every time
+    @given(raw_scenarios(full=True))
+    def collect(raw: dict[str, Any]) -> None:
+        generated.append(raw)
+
+    collect()
+    scenarios = [load(n) for n in builtin_names()] + [from_dict(r, "<generated>") for r in generated]
+
+    written: set[str] = set()
+    for section in SECTIONS:
+        outputs = [section.write(sc) for sc in scenarios]
+        assert any(outputs), f"section {section.key or '(top)'} never writes anything"
+        expected_keys = set(section.produces) if section.kind == "root" else {section.key}
+        for sc, out in zip(scenarios, outputs, strict=True):
+            assert set(out) == expected_keys, f"section {section.key or '(top)'} writes {sorted(out)}"
+            dumped = tomllib.loads(dump_toml(sc))
+            assert all(dumped[k] == v for k, v in out.items())
+            written |= set(key_paths(out))
+
+    inputs = {p for raw in generated for p in key_paths(raw)}
+    assert written <= inputs, f"the generator never writes {sorted(written - inputs)}"
+
+    def values(path: str) -> set[Any]:
+        out = set()
+        for raw in generated:
+            node: list[Any] = [raw]
+            for part in path.split("."):
+                node = [x for n in node for x in (n if isinstance(n, list) else [n]) if isinstance(x, dict)]
+                node = [x[part] for x in node if part in x]
+            out |= {repr(v) if not isinstance(v, str) else v for v in node}
+        return out
+
+    assert set(MOTIONS) <= values("targets.motion")
+    assert set(SHAPES) <= values("subgroups.formation.shape")
+    assert set(LAW_NAMES) <= values("controller.law")
+    assert set(DYNAMICS) <= values("dynamics")
+    assert "auto" in values("controller.c") and len(values("controller.c")) > 1
+    for m in ("controller.Q", "controller.R"):
+        forms = {v.startswith("[[") for v in values(m)}
+        assert forms == {True, False}, f"{m}: diagonal and full matrices"
+    assert any(set(ROBOT_KEYS) & set(f) for raw in generated for f in raw["followers"])
+    assert any(raw["edges"] for raw in generated)
+
+
+# ----------------------------------------------------------------------------- the dump reads like the built-ins
+
+
+def test_dump_of_enclosing_reads_like_the_builtin() -> None:
+    text = dump_toml(load("enclosing"), "enclosing")
+    lines = text.splitlines()
+    assert not [ln for ln in lines if LONE_NUMBER.fullmatch(ln)], "a number on its own line"
+    assert "pose = [0.8, 0.95, -1.57]" in lines
+    assert "position = [0.55, 0.5]" in lines
+    assert "Q = [1.0, 1.0, 1.0, 1.0]" in lines and "R = [1.0, 1.0]" in lines
+    assert 'formation = { shape = "circle", radius = 0.25, angular_speed = 0.15, rotation = 0.0 }' in lines
+    assert lines[0] == f'# Generated by corral {corral.__version__} from "enclosing".'
+    assert lines[1].startswith("# Every value is written out, defaults included")
+    assert lines[2] == 'name = "enclosing"'
+    for header in ("[controller]", "[robot]", "[[targets]]", "[[subgroups]]", "[[followers]]", "[[edges]]"):
+        assert header in lines
+        assert lines[lines.index(header) - 1] == ""  # a blank line before every section
+    assert all(len(ln) <= 100 for ln in lines)
+
+
+def test_header_without_origin_names_the_scenario_and_is_a_fixed_point() -> None:
+    sc = load("enclosing")
+    text = dump_toml(sc)
+    assert text.splitlines()[0] == f'# Generated by corral {corral.__version__} for the scenario "enclosing".'
+    assert dump_toml(loads(text, "elsewhere/scenario.toml")) == text  # corral run's resolved file
+
+
+def test_full_matrix_is_written_one_row_per_line() -> None:
+    q = "Q = [[2.5, 0.5, 0.0, 0.0], [0.5, 2.5, 0.0, 0.0], [0.0, 0.0, 1.0, 0.25], [0.0, 0.0, 0.25, 1.0]]"
+    sc = load("enclosing", ["controller." + q.replace(" ", "")])
+    lines = dump_toml(sc).splitlines()
+    start = lines.index("Q = [")
+    assert lines[start + 1 : start + 6] == [
+        "    [2.5, 0.5, 0.0, 0.0],",
+        "    [0.5, 2.5, 0.0, 0.0],",
+        "    [0.0, 0.0, 1.0, 0.25],",
+        "    [0.0, 0.0, 0.25, 1.0],",
+        "]",
+    ]
+    assert_round_trip(sc)
+
+
+def test_numpy_floats_and_resolved_c_are_written_as_plain_numbers() -> None:
+    """``corral run`` writes c as the designed number, which may be a numpy float."""
+    sc = load("enclosing")
+    resolved = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, c=np.float64(5.695)))
+    text = dump_toml(resolved)
+    assert "c = 5.695" in text.splitlines()
+    assert loads(text).controller.c == 5.695
+
+
+def test_strings_are_escaped() -> None:
+    desc = 'a "quote", a \\ backslash, a\ttab, a\nnewline, \x00 \x7f \u2028 and é 漢 🙂'
+    sc = dataclasses.replace(load("enclosing"), description=desc)
+    text = assert_round_trip(sc, 'odd "origin"\nwith a newline')
+    (line,) = [ln for ln in text.splitlines() if ln.startswith("description = ")]
+    assert line == (
+        'description = "a \\"quote\\", a \\\\ backslash, a\\ttab, a\\nnewline, \\u0000 \\u007F \\u2028 and é 漢 🙂"'
+    )
+    assert text.splitlines()[0].endswith('from "odd \\"origin\\"\\nwith a newline".')
+    assert len(text.splitlines()[0:2]) == 2 and text.splitlines()[1].startswith("#")
+
+
+def test_to_dict_is_the_writers_output() -> None:
+    sc = load("moving-targets")
+    assert sc.to_dict() == to_dict(sc)
+    assert list(sc.to_dict())[:3] == ["name", "description", "duration"]
