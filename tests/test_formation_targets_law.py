@@ -340,7 +340,7 @@ def test_law_formula(name: str) -> None:
 
 def test_continuous_law_requires_positive_kappa() -> None:
     """A discontinuous design (kappa = 0 is valid there) reused with the continuous
-    law must not silently divide by zero: it is refused, or f(0) stays 0."""
+    law must not silently divide by zero: it is refused, naming kappa."""
     d = design(
         np.eye(4),
         np.eye(2),
@@ -353,13 +353,9 @@ def test_continuous_law_requires_positive_kappa() -> None:
         law="discontinuous",
         sigma=0.0,
     )
-    try:
-        law = ControlLaw.from_design(d, law="continuous")
-    except ValueError:
-        return
-    with np.errstate(all="raise"):
-        f = law.switching(np.zeros((1, 4)))
-    np.testing.assert_array_equal(f, 0.0)
+    with pytest.raises(ValueError, match=r"continuous law needs kappa > 0, got 0"):
+        ControlLaw.from_design(d, law="continuous")
+    assert ControlLaw.from_design(d).law == "discontinuous"  # the design's own law is fine
 
 
 def test_unknown_law_refused() -> None:

@@ -1,5 +1,6 @@
 """The progress bar: shown on a terminal for a run longer than about a second,
-never with --quiet or when stderr is not a terminal."""
+never with --quiet or when stderr is not a terminal.  The bar's one-second delay
+is injected as 0 (``CORRAL_PROGRESS_DELAY``) so the tests run short scenarios."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-LONG = ["enclosing", "--set", "duration=90"]  # about two seconds of simulation, over the bar's 1 s delay
+SHORT = ["rendezvous", "--set", "duration=2"]
+ENV = os.environ | {"CORRAL_PROGRESS_DELAY": "0"}
 
 
 def _run_on_pty(args: list[str]) -> str:
@@ -22,7 +24,11 @@ def _run_on_pty(args: list[str]) -> str:
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a terminal has a size
     proc = subprocess.Popen(
-        [sys.executable, "-m", "corral.cli", *args], stdout=subprocess.DEVNULL, stderr=slave, stdin=subprocess.DEVNULL
+        [sys.executable, "-m", "corral.cli", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=slave,
+        stdin=subprocess.DEVNULL,
+        env=ENV,
     )
     os.close(slave)
     chunks = []
@@ -47,17 +53,18 @@ def _run_on_pty(args: list[str]) -> str:
 
 @pytest.mark.parametrize("quiet", [False, True])
 def test_progress_bar_on_a_terminal_only_without_quiet(tmp_path: Path, quiet: bool) -> None:
-    shown = _run_on_pty(["run", *LONG, "--out", str(tmp_path / "o"), *(["--quiet"] if quiet else [])])
+    shown = _run_on_pty(["run", *SHORT, "--out", str(tmp_path / "o"), *(["--quiet"] if quiet else [])])
     assert ("step/s" in shown) is not quiet
     assert ("corral: simulating" in shown) is not quiet
 
 
 def test_no_progress_bar_when_stderr_is_not_a_terminal(tmp_path: Path) -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "corral.cli", "run", *LONG, "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "corral.cli", "run", *SHORT, "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
         timeout=120,
+        env=ENV,
     )
     assert r.returncode == 0
     assert "corral: simulating" in r.stderr

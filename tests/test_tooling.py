@@ -3,6 +3,8 @@ in pyproject.toml), and every public name is importable and documented."""
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import shutil
 import subprocess
 import sys
@@ -38,10 +40,36 @@ def test_mypy_clean() -> None:
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+def _written_doc(obj: object) -> str:
+    """The docstring someone wrote: a dataclass without one gets ``Name(field, ...)``
+    filled in automatically, which documents nothing."""
+    doc = inspect.getdoc(obj) or ""
+    name = getattr(obj, "__name__", "")
+    if dataclasses.is_dataclass(obj) and doc.startswith(f"{name}(") and "\n" not in doc:
+        return ""
+    return doc
+
+
 def test_public_names_documented() -> None:
     for name in corral.__all__:
         obj = getattr(corral, name)
-        assert obj.__doc__, f"corral.{name} has no docstring"
+        assert len(_written_doc(obj)) > 20, f"corral.{name} has no written docstring"
+
+
+def test_the_documentation_check_sees_auto_generated_docstrings() -> None:
+    @dataclasses.dataclass
+    class Bare:
+        x: int
+
+    @dataclasses.dataclass
+    class Written:
+        """A point on the line, in metres from the origin."""
+
+        x: int
+
+    assert Bare.__doc__  # filled in by dataclasses
+    assert _written_doc(Bare) == ""
+    assert _written_doc(Written)
 
 
 def test_py_typed_shipped() -> None:

@@ -104,7 +104,8 @@ class _Progress:
             if sys.stderr.isatty():
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=steps, unit="step", delay=1.0, file=sys.stderr, leave=False)
+                delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))  # tests set 0
+                self.bar = tqdm(total=steps, unit="step", delay=delay, file=sys.stderr, leave=False)
         if self.bar is not None:
             self.bar.update(k - self.bar.n)
 
