@@ -113,7 +113,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
         effort=np.zeros(B),
         variation=np.zeros(B),
         saturated=np.zeros(B, dtype=int),
-        min_distance=_min_distances(sensed.centres),
+        min_distance=np.full(B, np.inf),
         alive=np.ones(B, dtype=bool),
     )
     alive = out.alive
@@ -133,6 +133,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
 
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # every standard channel exists, even if empty
         rec.declare(_logged(loop, loop.observer(0.0, sensed, loop.targets.states(ts, 0.0, sensed)), u))
+        out.min_distance = _min_distances(sensed.centres)
     start = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
