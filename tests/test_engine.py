@@ -198,10 +198,12 @@ def test_fast_sampling_approaches_continuous_closed_form() -> None:
         ref = -np.linalg.solve(L1, L2) @ static_targets(sc)
         Acl = np.kron(np.eye(M), A) + pb.require().c * np.kron(L1, B @ K)
         z0 = (res.x[0, :M] - ref).ravel()
-        err = max(
-            float(np.abs(scipy.linalg.expm(Acl * t) @ z0 - (res.x[k, :M] - ref).ravel()).max())
-            for k, t in enumerate(res.t)
-        )
+        assert np.allclose(np.diff(res.t), res.t[1])  # uniform samples: z(t_k) = expm(Acl t_1)^k z0
+        step = scipy.linalg.expm(Acl * res.t[1])
+        exact, err = z0, 0.0
+        for k in range(len(res.t)):
+            err = max(err, float(np.abs(exact - (res.x[k, :M] - ref).ravel()).max()))
+            exact = step @ exact
         errs.append(err)
     assert errs[0] < 0.05 * np.abs(z0).max()
     assert 1.6 < errs[0] / errs[1] < 2.4  # first order in the control period
