@@ -22,7 +22,7 @@ import numpy as np
 
 import corral
 from corral.law import ControlLaw, local_error, local_errors
-from corral.plants import DoubleIntegrator, Unicycle
+from corral.sim.plants import DoubleIntegrator, Unicycle
 
 
 def best_of(fn: Callable[[], object], repeat: int = 5, number: int = 1) -> float:
@@ -91,11 +91,12 @@ def main() -> None:
     one = best_of(per_robot, number=200)
     print(f"{'xi, enclosing M=6 (us per call)':44s} {vec * 1e6:12.2f} {one * 1e6:12.2f} {one / vec:8.1f}")
 
-    uni, di = Unicycle(pb.robots), DoubleIntegrator()
-    su, sd = uni.initial_state(pb), di.initial_state(pb)
-    u = rng.normal(size=(net.M, 2)) * 0.01
-    tu = best_of(lambda: uni.step(su, u, 0.01), number=2000)
-    td = best_of(lambda: di.step(sd, u, 0.01), number=2000)
+    uni, di = Unicycle(pb.robots), DoubleIntegrator(pb.robots)
+    su, sd = uni.initial_state(pb.pose0[None]), di.initial_state(pb.pose0[None])
+    au, ad = uni.actuator(), di.actuator()
+    u = rng.normal(size=(1, net.M, 2)) * 0.01
+    tu = best_of(lambda: uni.step(su, u, 0.01, au), number=2000)
+    td = best_of(lambda: di.step(sd, u, 0.01, ad), number=2000)
     print(f"{'plant RK4 step, M=6 (us): unicycle vs DI':44s} {tu * 1e6:12.2f} {td * 1e6:12.2f} {tu / td:8.1f}")
 
     steps = pb.scenario.steps

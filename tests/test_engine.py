@@ -470,10 +470,15 @@ def test_double_integrator_never_saturates() -> None:
 # ----------------------------------------------------------------------------- early stops
 
 
+#: Reach a non-finite state: robots without speed limits (a limited unicycle stays
+#: finite under any force) and no growth test before the overflow.
+OVERFLOW = ("dynamics=double-integrator", "divergence.growth=1e308")
+
+
 def test_non_finite_state_stops_the_run_with_partial_result() -> None:
     """A huge gain overflows; simulate returns (never raises) what it computed,
     naming the time and the robot."""
-    res = run("enclosing", "controller.c=1e200", "duration=5", "log_every=1")
+    res = run("enclosing", *OVERFLOW, "controller.c=1e200", "duration=5", "log_every=1")
     assert res.status == "diverged"
     assert res.partial
     assert res.error is not None and "t = " in res.error and "robot R" in res.error
@@ -487,7 +492,7 @@ def test_divergence_names_the_first_bad_time_and_robot() -> None:
     """The error names the first time and the first robot (file order) at which
     something turned non-finite.  A non-finite input is logged with the state it
     came from; a non-finite state is the one after the last logged step."""
-    res = run("cluster", "controller.c=1e6", "control_rate=20", "duration=20", "log_every=1")
+    res = run("cluster", *OVERFLOW, "controller.c=1e6", "control_rate=20", "duration=20", "log_every=1")
     assert res.status == "diverged" and res.error is not None
     assert np.isfinite(res.x).all() and np.isfinite(res.u[:-1]).all()
     bad = np.flatnonzero(~np.isfinite(res.u[-1]).all(axis=1))
@@ -496,7 +501,8 @@ def test_divergence_names_the_first_bad_time_and_robot() -> None:
     assert f"control input of robot {robot} at t = {res.t[-1]:.6g} s" in res.error
     assert res.steps == round(res.t[-1] / res.scenario.dt)
 
-    res = run("enclosing", "controller.c=1e200", "duration=5", "log_every=1")
+    # unicycles without speed limits: the state overflows before the input does
+    res = run("rendezvous", "divergence.growth=1e308", "controller.c=1e200", "duration=5", "log_every=1")
     assert res.status == "diverged" and res.error is not None
     assert np.isfinite(res.x).all()
     dt = res.scenario.dt
@@ -570,7 +576,62 @@ def test_logged_xi_is_the_error_at_the_logged_time() -> None:
 
 
 def test_non_finite_input_at_t0_still_logs_the_initial_state() -> None:
-    res = run("enclosing", "controller.c=1e308", "controller.mu=0", "duration=1", "log_every=1")
+    res = run("enclosing", *OVERFLOW, "controller.c=1e308", "controller.mu=0", "duration=1", "log_every=1")
     assert res.status == "diverged"
     assert len(res.t) >= 1 and res.t[0] == 0.0
     np.testing.assert_array_equal(res.x[0, : res.M], problem("enclosing").x0)
+
+
+def test_a_growing_error_is_divergence() -> None:
+    """An unstable sampled loop (huge c, slow control) grows without overflowing
+    for a while: past 1000 x each robot's initial error and 1 m it stops as
+    diverged, naming the robot, with the state at that time logged."""
+    res = run("rendezvous", "dynamics=double-integrator", "dt=0.1", "control_rate=10", "controller.c=50")
+    assert res.status == "diverged" and res.error is not None
+    assert "formation error of robot" in res.error and "[divergence]" in res.error
+    assert np.isfinite(res.x).all()
+    e = res.error_norms
+    assert e[-1].max() > max(1.0, 1000 * e[0][np.argmax(e[-1])]) and e[-2].max() < e[-1].max()
+    assert res.t[-1] == pytest.approx(res.steps * res.scenario.dt)
+    # a wider bound lets the same run go on longer
+    later = run(
+        "rendezvous",
+        "dynamics=double-integrator",
+        "dt=0.1",
+        "control_rate=10",
+        "controller.c=50",
+        "divergence.min_error=1e6",
+    )
+    assert later.status == "diverged" and later.steps > res.steps
+
+
+def test_a_diverged_run_logs_its_last_finite_state_at_its_time() -> None:
+    """Logging every 5th step, a state that overflows between logged steps still
+    leaves the last finite state in the log, at its time; steps and the simulated
+    time agree with the error's time."""
+    res = run("rendezvous", *OVERFLOW, "dt=0.1", "control_rate=10", "controller.c=1000", "log_every=5")
+    assert res.status == "diverged" and res.error is not None
+    assert np.isfinite(res.x).all()
+    t_err = float(res.error.split("t = ")[1].split(" s")[0])
+    assert res.t[-1] == pytest.approx(t_err - 0.1)
+    assert res.steps == round(res.t[-1] / 0.1)
+    assert res.t[-1] not in res.t[:-1] and res.t[-1] % 0.5 != 0  # an off-grid sample, forced
+
+
+@pytest.mark.parametrize(
+    ("name", "limits"), [("enclosing", ()), ("rendezvous", ("robot.max_speed=1e-3", "robot.max_angular_speed=0.05"))]
+)
+def test_speed_limits_hold_in_the_logged_poses(name: str, limits: tuple[str, ...]) -> None:
+    """Logged every step, no robot centre moves faster than max_speed and no
+    heading turns faster than max_angular_speed (to rounding), and the limits
+    are met (not vacuous); the limited steps are counted."""
+    res = run(name, "duration=10", "log_every=1", *limits)
+    sc = res.scenario
+    vmax, wmax = sc.robot.max_speed, sc.robot.max_angular_speed
+    assert vmax is not None and wmax is not None and res.pose is not None
+    dt = np.diff(res.t)[:, None]
+    v = np.hypot(*np.diff(res.pose[:, :, :2], axis=0).transpose(2, 0, 1)) / dt
+    w = np.abs(np.angle(np.exp(1j * np.diff(res.pose[:, :, 2], axis=0)))) / dt
+    assert v.max() <= vmax * (1 + 1e-9) and w.max() <= wmax * (1 + 1e-9)
+    assert v.max() > 0.99 * vmax
+    assert res.saturated_steps > 0

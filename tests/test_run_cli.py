@@ -342,7 +342,9 @@ def test_bad_scenario_leaves_existing_out_untouched(tmp_path: Path, capsys: pyte
 def test_diverging_run_exits_1_names_time_and_robot_and_writes_partial(tmp_path: Path) -> None:
     out = tmp_path / "div"
     p = subprocess.run(
-        corral_cmd("run", "enclosing", "--set", "controller.c=1e200", "--set", "duration=5", "--out", str(out)),
+        corral_cmd(
+            "run", "enclosing", *OVERFLOW, "--set", "controller.c=1e200", "--set", "duration=5", "--out", str(out)
+        ),
         capture_output=True,
         text=True,
         timeout=120,
@@ -360,10 +362,18 @@ def test_diverging_run_exits_1_names_time_and_robot_and_writes_partial(tmp_path:
     assert 1 <= len(a["t"]) < 101
     assert "DIVERGED" in p.stdout
     # what was written is what was computed: the same run in-process
-    res = simulate(assemble(load("enclosing", ["controller.c=1e200", "duration=5"])))
+    res = simulate(
+        assemble(
+            load(
+                "enclosing",
+                ["dynamics=double-integrator", "divergence.growth=1e308", "controller.c=1e200", "duration=5"],
+            )
+        )
+    )
     assert res.status == "diverged" and s["error"] == res.error
-    for k in ("t", "x", "ref", "u", "xi", "pose"):
-        assert np.array_equal(a[k], getattr(res, k), equal_nan=True), k
+    assert set(a) == set(res.arrays)
+    for k in res.arrays:
+        assert np.array_equal(a[k], res.arrays[k], equal_nan=True), k
 
 
 def test_diverging_run_slow_loop_huge_gain(tmp_path: Path) -> None:
@@ -490,6 +500,10 @@ def test_interrupt_before_first_sample_still_writes_partial(
     s = summary(out)
     assert s["partial"] is True and s["status"] == "interrupted"
     assert len(arrays(out)["t"]) == 0
+
+
+#: A run that overflows: no speed limits (a limited unicycle stays finite) and no growth test first.
+OVERFLOW = ("--set", "dynamics=double-integrator", "--set", "divergence.growth=1e308")
 
 
 # ----------------------------------------------------------------------------- atomic writes

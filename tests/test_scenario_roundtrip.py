@@ -139,6 +139,14 @@ def robots(draw: st.DrawFn, full: bool) -> dict[str, Any]:
 
 
 @st.composite
+def divergences(draw: st.DrawFn, full: bool) -> dict[str, Any]:
+    d: dict[str, Any] = {}
+    maybe(draw, full, d, "growth", st.floats(1.5, 1e6))
+    maybe(draw, full, d, "min_error", POSITIVE)
+    return d
+
+
+@st.composite
 def targets(draw: st.DrawFn, tid: str, full: bool) -> dict[str, Any]:
     t: dict[str, Any] = {"id": tid, "position": draw(point(2))}
     motion = draw(st.sampled_from((None, *MOTIONS)))
@@ -198,6 +206,7 @@ def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
     maybe(draw, full, raw, "tolerance", POSITIVE)
     maybe(draw, full, raw, "controller", controllers(full))
     maybe(draw, full, raw, "robot", robots(full))
+    maybe(draw, full, raw, "divergence", divergences(full))
 
     raw["targets"] = [draw(targets(t, full)) for t in target_ids]
     owner = [draw(st.integers(0, n_groups - 1)) for _ in target_ids]

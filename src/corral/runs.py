@@ -79,4 +79,5 @@ def load(folder: str | Path) -> Result:
         min_distance=num("min_distance"),
         c=float(s["c"]),
         theorem2_bound=s.get("theorem2_bound"),
+        engine=s.get("engine", "reference"),
     )

@@ -32,7 +32,9 @@ from .spec import (
     MOTIONS,
     ROBOT_KEYS,
     SHAPES,
+    BoxSpec,
     ControllerSpec,
+    DivergenceSpec,
     EdgeSpec,
     FollowerSpec,
     FormationSpec,
@@ -40,6 +42,8 @@ from .spec import (
     Scenario,
     SubgroupSpec,
     TargetSpec,
+    TransportSpec,
+    WorldSpec,
 )
 
 __all__ = [
@@ -53,8 +57,10 @@ __all__ = [
     "ROBOT_KEYS",
     "SECTIONS",
     "SHAPES",
+    "BoxSpec",
     "Context",
     "ControllerSpec",
+    "DivergenceSpec",
     "EdgeSpec",
     "FollowerSpec",
     "FormationSpec",
@@ -63,6 +69,8 @@ __all__ = [
     "Section",
     "SubgroupSpec",
     "TargetSpec",
+    "TransportSpec",
+    "WorldSpec",
     "apply_overrides",
     "builtin_names",
     "dump_toml",

@@ -25,8 +25,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Generic, Literal, TypeVar
 
+from . import geometry
 from .fields import (
     Table,
+    boolean,
     c_value,
     choice,
     entries,
@@ -53,7 +55,9 @@ from .spec import (
     MOTIONS,
     ROBOT_KEYS,
     SHAPES,
+    BoxSpec,
     ControllerSpec,
+    DivergenceSpec,
     EdgeSpec,
     FollowerSpec,
     FormationSpec,
@@ -61,6 +65,8 @@ from .spec import (
     Scenario,
     SubgroupSpec,
     TargetSpec,
+    TransportSpec,
+    WorldSpec,
 )
 
 #: Scenario fields produced by a reader, by name.
@@ -110,6 +116,9 @@ class Section(Generic[In]):
     read: Callable[[In, Context], Fields]
     #: Plain data of this part of the file, merged into the document.
     write: Callable[[Scenario], dict[str, Any]]
+    #: Written only when the scenario has it (``[world]``, ``[[boxes]]``,
+    #: ``[transport]``), so that a scenario without it dumps as before.
+    optional: bool = False
 
     def run(self, top: Table, ctx: Context) -> None:
         """Read this section into ``ctx`` and run what waited for it."""
@@ -140,12 +149,34 @@ def table_section(
     return Section(key, "table", produces, lambda top: top.table(key), read_all, write)
 
 
+def optional_table_section(
+    key: str,
+    produces: tuple[str, ...],
+    read: Callable[[Table | None, Context], Fields],
+    write: Callable[[Scenario], dict[str, Any]],
+) -> Section[Table | None]:
+    """A ``[key]`` table whose absence means something (the reader gets None) and
+    whose writer writes nothing for a scenario without it."""
+
+    def read_all(t: Table | None, ctx: Context) -> Fields:
+        out = read(t, ctx)
+        if t is not None:
+            t.done()
+        return out
+
+    def take(top: Table) -> Table | None:
+        return top.table(key) if top.has(key) else None
+
+    return Section(key, "table", produces, take, read_all, write, optional=True)
+
+
 def array_section(
     key: str,
     produces: tuple[str, ...],
     read: Callable[[list[Table], Context], Fields],
     write: Callable[[Scenario], dict[str, Any]],
     required: bool = True,
+    optional: bool = False,
 ) -> Section[list[Table]]:
     """A ``[[key]]`` array of tables (``required``: at least one entry).  The reader
     calls :meth:`Table.done` on each entry itself, when that entry is complete."""
@@ -154,7 +185,7 @@ def array_section(
         ctx.tables[key] = ts
         return read(ts, ctx)
 
-    return Section(key, "array", produces, lambda top: entries(top, key, required), read_all, write)
+    return Section(key, "array", produces, lambda top: entries(top, key, required), read_all, write, optional)
 
 
 # ----------------------------------------------------------------------------- top-level keys
@@ -268,6 +299,23 @@ def read_robot(t: Table, ctx: Context) -> Fields:
 
 def write_robot(sc: Scenario) -> dict[str, Any]:
     return {"robot": robot_dict(sc.robot)}
+
+
+# ----------------------------------------------------------------------------- [divergence]
+
+
+def read_divergence(t: Table, ctx: Context) -> Fields:
+    growth = t.get("growth", positive, DivergenceSpec.growth)
+    if growth <= 1:
+        t.fail("growth", f"must be above 1 (a factor on each follower's initial error), got {growth:g}")
+    return {
+        "divergence": DivergenceSpec(growth=growth, min_error=t.get("min_error", positive, DivergenceSpec.min_error))
+    }
+
+
+def write_divergence(sc: Scenario) -> dict[str, Any]:
+    d = sc.divergence
+    return {"divergence": {"growth": d.growth, "min_error": d.min_error}}
 
 
 # ----------------------------------------------------------------------------- [[targets]]
@@ -453,6 +501,150 @@ def write_edges(sc: Scenario) -> dict[str, Any]:
     return {"edges": [{"from": e.source, "to": e.sink, "weight": e.weight} for e in sc.edges]}
 
 
+# ----------------------------------------------------------------------------- [world]
+
+
+def read_world(t: Table | None, ctx: Context) -> Fields:
+    """The arena; the followers must lie inside it and apart from each other (in a
+    world they are bodies)."""
+    if t is None:
+        return {"world": None}
+    spec = WorldSpec(
+        size=t.get("size", vector(2, positive), required=True),
+        walls=t.get("walls", boolean, True),
+        substep=t.get("substep", positive, WorldSpec.substep),
+        contact_friction=t.get("contact_friction", nonnegative, WorldSpec.contact_friction),
+    )
+    if ctx.values["dynamics"] != "unicycle":
+        t.fail("", f'drives unicycle robots: needs dynamics = "unicycle", got {ctx.values["dynamics"]!r}')
+    followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
+    tables = ctx.tables["followers"]
+    for f, ft in zip(followers, tables, strict=True):
+        _inside(ft, "pose", f"robot {f.id}", f.pose[:2], [f.pose[:2]], spec, margin=f.robot.radius)
+    for i, f in enumerate(followers):
+        for g in followers[:i]:
+            if geometry.discs_overlap(f.pose[:2], f.robot.radius, g.pose[:2], g.robot.radius):
+                tables[i].fail("pose", f"robot {f.id} overlaps robot {g.id}")
+    return {"world": spec}
+
+
+def _inside(
+    t: Table, key: str, what: str, centre: Any, outline: list[Any], world: WorldSpec, margin: float = 0.0
+) -> None:
+    """Fail on ``t.key`` when ``what`` (its ``centre``, and its ``outline`` points grown
+    by ``margin``) is not inside the arena: outside it, or across a wall or an edge."""
+    w, h = world.size
+    if not geometry.inside_arena(centre, world.size):
+        t.fail(key, f"{what} lies outside the arena [0, {w:g}] x [0, {h:g}]")
+    edge = geometry.outside_arena(outline, world.size, margin)
+    if edge is not None:
+        if world.walls:
+            t.fail(key, f"{what} overlaps the wall {edge}")
+        t.fail(key, f"{what} lies partly outside the arena [0, {w:g}] x [0, {h:g}] (across {edge})")
+
+
+def write_world(sc: Scenario) -> dict[str, Any]:
+    w = sc.world
+    if w is None:
+        return {}
+    return {
+        "world": {"size": list(w.size), "walls": w.walls, "substep": w.substep, "contact_friction": w.contact_friction}
+    }
+
+
+# ----------------------------------------------------------------------------- [[boxes]]
+
+
+def read_boxes(ts: list[Table], ctx: Context) -> Fields:
+    """Boxes lie in the world's arena, apart from the robots and from each other."""
+    ids = unique_ids(ts, "box")
+    boxes = []
+    for t in ts:
+        boxes.append(
+            BoxSpec(
+                id=t.data["id"],
+                size=t.get("size", vector(2, positive), required=True),
+                position=t.get("position", vector(2), required=True),
+                heading=t.get("heading", number, 0.0),
+                mass=t.get("mass", positive, required=True),
+                friction=t.get("friction", nonnegative, required=True),
+                goal=t.get("goal", vector(2), required=True),
+            )
+        )
+        t.done()
+    world: WorldSpec | None = ctx.values["world"]
+    if boxes and world is None:
+        ts[0].fail("", f"box {ids[0]} needs a world to lie in: add [world] with its size = [w, h]")
+    assert world is not None or not boxes
+    followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
+    corners = [geometry.box_corners(b.position, b.size, b.heading) for b in boxes]
+    for i, (b, t) in enumerate(zip(boxes, ts, strict=True)):
+        assert world is not None
+        _inside(t, "position", f"box {b.id}", b.position, corners[i], world)
+        if not geometry.inside_arena(b.goal, world.size):
+            w, h = world.size
+            t.fail("goal", f"the goal of box {b.id} lies outside the arena [0, {w:g}] x [0, {h:g}]")
+        for f in followers:
+            if geometry.disc_overlaps_box(f.pose[:2], f.robot.radius, b.position, b.size, b.heading):
+                t.fail("position", f"box {b.id} overlaps robot {f.id}")
+        for j in range(i):
+            if geometry.boxes_overlap(corners[i], corners[j]):
+                t.fail("position", f"box {b.id} overlaps box {boxes[j].id}")
+    return {"boxes": tuple(boxes)}
+
+
+def write_boxes(sc: Scenario) -> dict[str, Any]:
+    if not sc.boxes:
+        return {}
+    return {
+        "boxes": [
+            {
+                "id": b.id,
+                "size": list(b.size),
+                "position": list(b.position),
+                "heading": b.heading,
+                "mass": b.mass,
+                "friction": b.friction,
+                "goal": list(b.goal),
+            }
+            for b in sc.boxes
+        ]
+    }
+
+
+# ----------------------------------------------------------------------------- [transport]
+
+
+def read_transport(t: Table | None, ctx: Context) -> Fields:
+    if t is None:
+        return {"transport": TransportSpec()}
+    if not ctx.values["boxes"]:
+        t.fail("", "is only for scenarios with [[boxes]] (it sets how they are transported)")
+    d = TransportSpec()
+    return {
+        "transport": TransportSpec(
+            hold_back=t.get("hold_back", boolean, d.hold_back),
+            hold_threshold=t.get("hold_threshold", positive, d.hold_threshold),
+            deliver_tolerance=t.get("deliver_tolerance", positive, d.deliver_tolerance),
+            hold_ramp=t.get("hold_ramp", positive, d.hold_ramp),
+        )
+    }
+
+
+def write_transport(sc: Scenario) -> dict[str, Any]:
+    if not sc.boxes:
+        return {}
+    tr = sc.transport
+    return {
+        "transport": {
+            "hold_back": tr.hold_back,
+            "hold_threshold": tr.hold_threshold,
+            "deliver_tolerance": tr.deliver_tolerance,
+            "hold_ramp": tr.hold_ramp,
+        }
+    }
+
+
 # ----------------------------------------------------------------------------- the registry
 
 #: Every section, in the order they are read (a reader sees what the earlier ones
@@ -461,10 +653,14 @@ SECTIONS: tuple[Section[Any], ...] = (
     root_section(ROOT_KEYS, read_root, write_root),
     table_section("controller", ("controller",), read_controller, write_controller),
     table_section("robot", ("robot",), read_robot, write_robot),
+    table_section("divergence", ("divergence",), read_divergence, write_divergence),
     array_section("targets", ("targets",), read_targets, write_targets),
     array_section("subgroups", ("subgroups",), read_subgroups, write_subgroups),
     array_section("followers", ("followers",), read_followers, write_followers),
     array_section("edges", ("edges",), read_edges, write_edges, required=False),
+    optional_table_section("world", ("world",), read_world, write_world),
+    array_section("boxes", ("boxes",), read_boxes, write_boxes, required=False, optional=True),
+    optional_table_section("transport", ("transport",), read_transport, write_transport),
 )
 #: The arrays of tables, whose entries ``--set`` addresses by id or index.
 LIST_TABLES = tuple(s.key for s in SECTIONS if s.kind == "array")

@@ -117,6 +117,61 @@ class EdgeSpec:
 
 
 @dataclass(frozen=True)
+class DivergenceSpec:
+    """``[divergence]``: when a run whose error grows counts as diverged.  A follower
+    whose formation error exceeds both ``growth`` times its initial error and
+    ``min_error`` (m) stops the run as diverged (non-finite states always do)."""
+
+    growth: float = 1000.0
+    min_error: float = 1.0
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """``[world]``: the rigid-body world the robots drive in (top-down).
+
+    size : the arena (w, h), from (0, 0) to (w, h), m; walls : whether its edges
+    are walls; substep : the longest physics sub-step (s); contact_friction :
+    the Coulomb coefficient of every contact (robot-box, robot-robot, box-box,
+    walls)."""
+
+    size: tuple[float, float]
+    walls: bool = True
+    substep: float = 0.005
+    contact_friction: float = 0.3
+
+
+@dataclass(frozen=True)
+class BoxSpec:
+    """One ``[[boxes]]`` entry: a rigid box moved only by contact.  size (w, h)
+    along its own axes (m), centre position, heading (rad), mass (kg), ground
+    friction coefficient and the goal its centre is to be delivered to."""
+
+    id: str
+    size: tuple[float, float]
+    position: tuple[float, float]
+    mass: float
+    friction: float
+    goal: tuple[float, float]
+    heading: float = 0.0
+
+
+@dataclass(frozen=True)
+class TransportSpec:
+    """``[transport]``: the hold-back rule and the delivery criterion.
+
+    hold_back : pause the targets while the formation error is above
+    ``hold_threshold`` (m); hold_ramp : seconds the targets' clock takes to
+    slow from full speed to a stop (and back); deliver_tolerance : a box is
+    delivered when its centre ends within this distance of its goal (m)."""
+
+    hold_back: bool = True
+    hold_threshold: float = 0.03
+    deliver_tolerance: float = 0.05
+    hold_ramp: float = 1.0
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario.  ``source`` is where it came from (for messages)."""
 
@@ -135,6 +190,10 @@ class Scenario:
     seed: int = 0
     log_every: int = 1
     tolerance: float = 0.01
+    divergence: DivergenceSpec = DivergenceSpec()
+    world: WorldSpec | None = None
+    boxes: tuple[BoxSpec, ...] = ()
+    transport: TransportSpec = TransportSpec()
     source: str = "<scenario>"
 
     @property

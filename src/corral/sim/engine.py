@@ -15,6 +15,7 @@ raises for a run that goes wrong: the results carry what was computed.
 
 from __future__ import annotations
 
+import importlib
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -23,15 +24,16 @@ from typing import Any
 import numpy as np
 
 from .._arrays import Array, Mask
-from ..errors import SimulationError
+from ..errors import CorralError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
-from .gcc import ClosedFormTargets, GroupController, GroupObserver, ReferenceProbe
+from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
 from .metrics import min_pairwise_distance
 from .plants import plant_for
 from .record import Recorder
 from .result import Result
-from .stages import Actuator, Controller, Filter, Observation, Observer, Plant, Sensed, TargetSource
+from .stages import Actuator, Controller, Filter, Monitor, Observation, Observer, Plant, Sensed, TargetSource
+from .transport import loop_overrides
 
 ProgressFn = Callable[[int, int], None]
 Probe = Callable[[Observation], Mapping[str, Array]]
@@ -59,6 +61,7 @@ class Loop:
     law: str = ""
     filters: tuple[Filter, ...] = ()
     probes: tuple[Probe, ...] = ()
+    monitors: tuple[Monitor, ...] = ()
 
 
 @dataclass
@@ -74,6 +77,7 @@ class Copies:
     saturated: Any
     min_distance: Array
     wall_time_s: float = 0.0
+    engine: str = "reference"
     alive: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
@@ -95,7 +99,9 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
     """Run ``loop`` from the centre poses ``pose0`` (B, M, 3), at rest.
 
     observe -> control -> filters -> (actuate inside) the plant step -> record,
-    with the controller sampled every ``hold`` steps and held in between.
+    with the controller sampled every ``hold`` steps and held in between.  A copy
+    that diverges (a non-finite input or state, or a monitor's verdict) stops
+    with its last finite state logged at the time it was computed.
     """
     pose0 = np.asarray(pose0, dtype=float)
     B, M = pose0.shape[0], pose0.shape[1]
@@ -119,17 +125,29 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
     alive = out.alive
     u = np.zeros((B, M, 2))
     obs: Observation | None = None
+    monitor_state: list[Any] = []
     k = 0
     t = 0.0
     every = max(1, steps // 200)
 
-    def diverge(bad: Mask, when: float, what: str, k_end: int) -> None:
-        """Stop the copies with a non-finite row in ``bad`` (B, M)."""
-        for b in np.flatnonzero(bad.any(axis=1) & alive):
-            robot = loop.names[int(np.flatnonzero(bad[b])[0])]
-            out.status[b], out.error[b] = "diverged", str(SimulationError(when, robot, what))
-            out.steps[b] = k_end
+    def stop(stopped: Mask, k_end: int, reasons: Sequence[str], last: Observation, u_last: Array) -> None:
+        """End the ``stopped`` copies at step k_end, logging ``last`` for those whose
+        last sample is not already step k_end."""
+        force = np.array([bool(stopped[b]) and not rec.logged(b, k_end) for b in range(B)])
+        if force.any():
+            rec.record(k_end, k_end * dt, _logged(loop, last, u_last), force)
+        for b in np.flatnonzero(stopped):
+            out.status[b], out.error[b], out.steps[b] = "diverged", reasons[int(b)], k_end
             alive[b] = False
+
+    def non_finite(bad: Mask, when: float, what: str) -> tuple[Mask, list[str]]:
+        """(B,) copies with a non-finite row in ``bad`` (B, M) and the reason naming the first robot."""
+        hit = bad.any(axis=-1) & alive
+        reasons = [
+            str(SimulationError(when, loop.names[int(np.flatnonzero(bad[b])[0])], what)) if hit[b] else ""
+            for b in range(B)
+        ]
+        return np.asarray(hit), reasons
 
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # every standard channel exists, even if empty
         rec.declare(_logged(loop, loop.observer(0.0, sensed, loop.targets.states(ts, 0.0, sensed)), u))
@@ -157,25 +175,35 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
                     u = u_new
                 if log:  # xi as it is now, u as it is held now
                     assert obs is not None
-                    rec.record(k, t, _logged(loop, obs, u) | channels, alive)
+                    values = _logged(loop, obs, u) | channels
+                    rec.record(k, t, values, alive)
+                    for j, monitor in enumerate(loop.monitors):
+                        if k == 0:
+                            monitor_state.append(monitor.initial(values))
+                        grown, why = monitor.check(monitor_state[j], t, values)
+                        hit = grown.any(axis=-1) & alive
+                        if hit.any():
+                            stop(hit, k, why, obs, u)
                 if update:
-                    diverge(np.asarray(~np.isfinite(u).all(axis=-1)), t, "control input", k)
+                    assert obs is not None
+                    hit, why = non_finite(np.asarray(~np.isfinite(u).all(axis=-1)), t, "control input")
+                    if hit.any():
+                        stop(hit, k, why, obs, u)
                 if k == steps or not alive.any():
                     break
                 assert obs is not None
+                before, ts_before = sensed, ts
                 s, sat = plant.step(s, u, dt, loop.actuator)
                 ts = loop.targets.advance(ts, obs, dt)
                 out.saturated += np.asarray(sat) & alive
                 out.effort += np.where(alive, (u * u).sum(axis=(-2, -1)) * dt, 0.0)
                 sensed = plant.sense(s)
-                diverge(
-                    np.asarray(~(np.isfinite(sensed.heads).all(axis=-1) & np.isfinite(sensed.centres).all(axis=-1))),
-                    t + dt,
-                    "state",
-                    k,
-                )
-                if not alive.any():
-                    break
+                finite = np.isfinite(sensed.heads).all(axis=-1) & np.isfinite(sensed.centres).all(axis=-1)
+                hit, why = non_finite(np.asarray(~finite), t + dt, "state")
+                if hit.any():  # the last finite state is the one before this step
+                    stop(hit, k, why, loop.observer(t, before, loop.targets.states(ts_before, t, before)), u)
+                    if not alive.any():
+                        break
                 closest = _min_distances(sensed.centres)
                 out.min_distance = np.where(alive, np.minimum(out.min_distance, closest), out.min_distance)
                 if progress is not None and k % every == 0:
@@ -200,9 +228,12 @@ def build_loop(
     targets: TargetSource | None = None,
     law: str | None = None,
 ) -> Loop:
-    """The GCC loop of an assembled problem; every stage can be replaced."""
+    """The GCC loop of an assembled problem; every stage can be replaced.  A scenario
+    with a ``[world]`` gets the rigid-body world, its hold-back targets and its probe
+    (:func:`~corral.sim.transport.loop_overrides`)."""
     sc = pb.scenario
-    p: Any = plant_for(sc.dynamics, pb.robots) if plant is None else plant
+    world = loop_overrides(pb)
+    p: Any = (world.get("plant") or plant_for(sc.dynamics, pb.robots)) if plant is None else plant
     ctrl: Controller = GroupController.for_problem(pb, law) if controller is None else controller
     if actuator is None:
         if not hasattr(p, "actuator"):
@@ -211,7 +242,7 @@ def build_loop(
     return Loop(
         plant=p,
         actuator=actuator,
-        targets=ClosedFormTargets(pb.targets) if targets is None else targets,
+        targets=(world.get("targets") or ClosedFormTargets(pb.targets)) if targets is None else targets,
         observer=GroupObserver.for_problem(pb),
         controller=ctrl,
         steps=sc.steps,
@@ -221,8 +252,37 @@ def build_loop(
         names=pb.network.followers,
         law=getattr(ctrl, "law", law or sc.controller.law),
         filters=tuple(filters),
-        probes=(ReferenceProbe.for_problem(pb),),
+        probes=(ReferenceProbe.for_problem(pb), *world.get("probes", ())),
+        monitors=(GrowthMonitor.for_problem(pb),),
     )
+
+
+#: Engines :func:`simulate` can use: ``"auto"`` is the compiled one wherever it
+#: supports the problem and its stages, else this reference loop.
+ENGINES = ("auto", "compiled", "reference")
+
+
+def _run(pb: Problem, loop: Loop, pose0: Array, progress: ProgressFn | None, engine: str, custom: bool) -> Copies:
+    """Run with the engine asked for; returns the per-copy outcome and records which engine ran."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
+    if engine != "reference":
+        reason: str | None = "custom stages" if custom else None
+        compiled: Any = None
+        if reason is None:
+            try:
+                compiled = importlib.import_module("corral.sim.compiled")
+            except ImportError as e:
+                reason = f"the compiled engine is not available ({e})"
+        if reason is None:
+            reason = compiled.supports(pb, loop)
+        if reason is None:
+            out: Copies = compiled.run_compiled(pb, pose0, progress)
+            out.engine = "compiled"
+            return out
+        if engine == "compiled":
+            raise CorralError(f"the compiled engine cannot run this scenario: {reason}")
+    return run_loop(loop, pose0, progress)
 
 
 def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
@@ -244,6 +304,7 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
             min_distance=float(out.min_distance[b]),
             c=d.c,
             theorem2_bound=d.theorem2,
+            engine=out.engine,
         )
         for b in range(len(out.status))
     ]
@@ -259,22 +320,27 @@ def simulate(
     targets: TargetSource | None = None,
     law: str | None = None,
     progress: ProgressFn | None = None,
+    engine: str = "auto",
 ) -> Result:
     """Run the closed loop of ``pb`` for its duration; every stage can be replaced.
 
-    Returns a :class:`Result`; ``status`` is ``"complete"``, ``"diverged"`` or
-    ``"interrupted"`` (KeyboardInterrupt), with the arrays up to that point.
+    engine : ``"auto"`` (the compiled engine where it supports the problem and
+    the stages are the default ones, else the reference loop), ``"compiled"``
+    or ``"reference"`` (:data:`ENGINES`).  Returns a :class:`Result`; ``status``
+    is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (KeyboardInterrupt),
+    with the arrays up to that point; ``engine`` says which engine ran.
     """
     loop = build_loop(
         pb, plant=plant, actuator=actuator, controller=controller, filters=filters, targets=targets, law=law
     )
-    return _results(pb, loop, run_loop(loop, np.asarray(pb.pose0)[None], progress))[0]
+    custom = any(x is not None for x in (plant, actuator, controller, targets)) or bool(filters)
+    return _results(pb, loop, _run(pb, loop, np.asarray(pb.pose0)[None], progress, engine, custom))[0]
 
 
 def simulate_batch(
-    pb: Problem, pose0: Array, *, law: str | None = None, progress: ProgressFn | None = None
+    pb: Problem, pose0: Array, *, law: str | None = None, progress: ProgressFn | None = None, engine: str = "auto"
 ) -> list[Result]:
     """B copies of the closed loop of ``pb`` from the centre poses ``pose0`` (B, M, 3),
     along a leading batch axis; each copy has its own status and result."""
     loop = build_loop(pb, law=law)
-    return _results(pb, loop, run_loop(loop, pose0, progress))
+    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), progress, engine, False))

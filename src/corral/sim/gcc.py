@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
-from .._arrays import Array
+from .._arrays import Array, Mask
 from ..formation import TeamFormation
 from ..formation import gamma as feed_forward
 from ..law import ControlLaw, formation_state, local_errors
@@ -115,3 +115,46 @@ class ReferenceProbe:
 
     def __call__(self, obs: Observation) -> Mapping[str, Array]:
         return {"ref": obs.h + np.matmul(self.S, obs.targets)}
+
+
+@dataclass(frozen=True)
+class GrowthMonitor:
+    """Divergence without overflow: a follower whose formation error (head
+    position against its reference, the summary's error) exceeds both ``growth``
+    times its initial error and ``min_error`` (m).  From the scenario's
+    ``[divergence]`` table."""
+
+    growth: float
+    min_error: float
+    names: tuple[str, ...]
+
+    @classmethod
+    def for_problem(cls, pb: Problem) -> GrowthMonitor:
+        d = pb.scenario.divergence
+        return cls(d.growth, d.min_error, pb.network.followers)
+
+    @staticmethod
+    def errors(values: Mapping[str, Array]) -> Array:
+        """(B, M) formation errors from the logged ``x`` and ``ref``."""
+        M = values["ref"].shape[-2]
+        d = values["x"][..., :M, :][..., [0, 2]] - values["ref"][..., [0, 2]]
+        return np.asarray(np.hypot(d[..., 0], d[..., 1]))  # no overflow short of the largest float
+
+    def initial(self, values: Mapping[str, Array]) -> Array:
+        return np.maximum(self.growth * self.errors(values), self.min_error)
+
+    def check(self, state: Array, t: float, values: Mapping[str, Array]) -> tuple[Mask, list[str]]:
+        e = self.errors(values)
+        bad = e > state
+        reasons = []
+        for b in range(len(bad)):
+            if bad[b].any():
+                i = int(np.argmax(np.where(bad[b], e[b], -np.inf)))
+                reasons.append(
+                    f"the formation error of robot {self.names[i]} grew to {e[b, i]:.3g} m at t = {t:.6g} s "
+                    f"(over {self.growth:g} x its initial error and {self.min_error:g} m; see [divergence]); "
+                    "the run was stopped"
+                )
+            else:
+                reasons.append("")
+        return np.asarray(bad), reasons

@@ -92,18 +92,23 @@ class Unicycle:
     """Eq. (4) driven by force and torque; state (B, M, 5) ``[px, py, th, v, w]``.
 
     The actuator is evaluated inside every RK4 stage, so without limits the head
-    point obeys the double integrator exactly.  After each step v and w are
-    clipped to ``max_speed``/``max_angular_speed``.  A step where any clipping
-    acted is reported as saturated.
+    point obeys the double integrator exactly.  Speed limits hold at every
+    instant: inside every stage the robot moves and turns (and the actuator
+    sees it move) at v and w clipped to ``max_speed``/``max_angular_speed``, and
+    after each step v and w are clipped, so the logged poses never move faster
+    than the limits (the RK4 weights are positive and sum to one).  A step where
+    any limit acted is reported as saturated.
     """
 
     robots: Robots
     name: str = "unicycle"
     speed_limit: Array = field(init=False, repr=False)
+    limited: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         lim = np.stack([self.robots.max_speed, self.robots.max_angular_speed], axis=-1)
         object.__setattr__(self, "speed_limit", lim)
+        object.__setattr__(self, "limited", bool(np.isfinite(lim).any()))
 
     def initial_state(self, pose0: Array) -> Array:
         return _at_rest(pose0)
@@ -117,6 +122,13 @@ class Unicycle:
 
         def f(x: Array) -> Array:
             nonlocal sat
+            if self.limited:  # the wheels never turn faster than the limits, inside the step too
+                vw = x[..., 3:5]
+                over = (np.abs(vw) > self.speed_limit).any(axis=(-2, -1))
+                if over.any():
+                    sat = sat | over
+                    x = x.copy()
+                    x[..., 3:5] = np.clip(vw, -self.speed_limit, self.speed_limit)
             ft, hit = actuator(x, u)
             sat = sat | hit
             return unicycle_rhs(x, ft, r.mass, r.inertia)

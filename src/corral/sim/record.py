@@ -17,13 +17,12 @@ from .._arrays import Array, Mask
 
 
 class Recorder:
-    """Preallocated logs: channel ``name`` is (n, B, ...), ``t`` is (n,)."""
+    """Preallocated logs: channel ``name`` is (n, B, ...), ``t`` is (n, B)."""
 
     def __init__(self, steps: int, every: int, batch: int) -> None:
         self.steps, self.every, self.batch = steps, every, batch
         self.size = steps // every + 1 + (steps % every != 0)
-        self.t = np.zeros(self.size)
-        self.channels: dict[str, Array] = {}
+        self.channels: dict[str, Array] = {"t": np.zeros((self.size, batch))}
         self.count = np.zeros(batch, dtype=int)
 
     def wants(self, k: int) -> bool:
@@ -38,18 +37,25 @@ class Recorder:
             if name not in self.channels:
                 self.channels[name] = np.zeros((self.size, *np.shape(v)))
 
-    def record(self, k: int, t: float, values: Mapping[str, Array], alive: Mask) -> None:
-        """Store ``values`` (each (B, ...)) for step k; copies not ``alive`` are left as they were."""
+    def record(self, k: int, t: float, values: Mapping[str, Array], copies: Mask) -> None:
+        """Store ``values`` (each (B, ...)) for step k in the ``copies`` selected; the
+        others are left as they were (a stopped copy keeps its last samples)."""
         i = self.slot(k)
-        self.t[i] = t
         self.declare(values)
-        for name, v in values.items():
-            self.channels[name][i] = v
-        self.count[alive] = i + 1
+        every = bool(copies.all())
+        for name, v in (("t", np.full(self.batch, t)), *values.items()):
+            if every:
+                self.channels[name][i] = v
+            else:
+                self.channels[name][i, copies] = np.asarray(v)[copies]
+        self.count[copies] = i + 1
+
+    def logged(self, b: int, k: int) -> bool:
+        """Whether copy b's last sample is step k."""
+        return bool(self.count[b] == self.slot(k) + 1 and self.wants(k))
 
     def arrays(self, b: int) -> dict[str, Array]:
-        """Copy b's logs: ``t`` (T,) and every channel (T, ...)."""
+        """Copy b's logs: ``t`` (T,) and every channel (T, ...); views, not copies,
+        so a run's memory is its log once."""
         n = int(self.count[b])
-        out = {"t": self.t[:n].copy()}
-        out |= {name: buf[:n, b].copy() for name, buf in self.channels.items()}
-        return out
+        return {name: buf[:n, b] for name, buf in self.channels.items()}

@@ -53,6 +53,7 @@ class Result:
     min_distance: float
     c: float
     theorem2_bound: float | None = None
+    engine: str = "reference"
 
     # the standard channels -----------------------------------------------------------
     @property
@@ -114,8 +115,9 @@ class Result:
 
     @property
     def error_norms(self) -> Array:
-        """(T, M) formation error |e_i(t)| of every follower (m)."""
-        return formation_error(self.x_F, self.ref)
+        """(T, M) formation error |e_i(t)| of every follower (m; inf where it overflows)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return formation_error(self.x_F, self.ref)
 
     @property
     def max_error(self) -> Array:
@@ -125,8 +127,9 @@ class Result:
 
     @property
     def xi_norm(self) -> Array:
-        """(T,) |xi_F(t)|."""
-        return np.asarray(np.sqrt((self.xi**2).sum(axis=(1, 2))))
+        """(T,) |xi_F(t)| (inf where it overflows)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return np.asarray(np.sqrt((self.xi**2).sum(axis=(1, 2))))
 
     def metrics(self) -> dict[str, Any]:
         """Summary numbers (all on head points; SI units)."""
@@ -153,11 +156,19 @@ class Result:
             "chattering": self.variation / simulated if simulated > 0 else 0.0,
             "saturated_steps": self.saturated_steps,
             "wall_time_s": self.wall_time_s,
+            "engine": self.engine,
         }
 
     def summary(self) -> dict[str, Any]:
-        """What ``summary.json`` holds: :meth:`metrics` plus the scenario's name, c and the Theorem 2 bound."""
-        return self.metrics() | {"scenario": self.scenario.name, "c": self.c, "theorem2_bound": self.theorem2_bound}
+        """What ``summary.json`` holds: :meth:`metrics` plus the scenario's name, c and the
+        Theorem 2 bound, and for a scenario with boxes the delivery metrics of
+        :func:`~corral.sim.transport.transport_summary`."""
+        out = self.metrics() | {"scenario": self.scenario.name, "c": self.c, "theorem2_bound": self.theorem2_bound}
+        if self.scenario.boxes:
+            from .transport import transport_summary
+
+            out |= transport_summary(self)
+        return out
 
     # plotting delegates ------------------------------------------------------------
     def plot_trajectories(self, ax: Any = None) -> Figure:

@@ -123,6 +123,20 @@ class Controller(Protocol):
     def __call__(self, obs: Observation) -> Array: ...
 
 
+class Monitor(Protocol):
+    """Watches the logged values of a run for divergence that is not a non-finite
+    number (e.g. a formation error that keeps growing).  Its state (e.g. the
+    initial errors) is kept by the engine."""
+
+    def initial(self, values: Mapping[str, Array]) -> Any:
+        """The monitor's state from the first logged values."""
+        ...
+
+    def check(self, state: Any, t: float, values: Mapping[str, Array]) -> tuple[Mask, list[str]]:
+        """(B, M) which robots diverged, and per copy a one-line reason naming the first of them."""
+        ...
+
+
 class Filter(Protocol):
     """Corrects the inputs before the plant; returns them and channels to log
     (e.g. ``{"u_nominal": u}``), each (B, ...)."""

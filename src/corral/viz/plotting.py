@@ -74,7 +74,8 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
 def plot_error(res: Result, ax: Any = None) -> Figure:
     """|xi_i(t)| of every follower against time (the paper's Fig. 3b), log scale."""
     fig, ax = _axes(ax, (7.0, 4.0))
-    norms = np.sqrt((res.xi**2).sum(axis=2))
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run is drawn, not warned about
+        norms = np.sqrt((res.xi**2).sum(axis=2))
     for i, fid in enumerate(res.followers):
         ax.semilogy(res.t, np.maximum(norms[:, i], 1e-12), lw=1.0, label=fid)
     ax.set_xlabel("t (s)")
