@@ -394,3 +394,33 @@ def test_local_error_matches_vectorised(seed: int) -> None:
         np.testing.assert_allclose(row, by_hand, atol=1e-12)
     # a follower that hears nobody has zero local error
     np.testing.assert_array_equal(local_error(z_F[0], np.zeros((0, 4)), [], np.zeros((0, 4)), []), 0.0)
+
+
+@pytest.mark.parametrize(
+    "ring",
+    [Ring(3, 0.15, 0.1, 1e20), Ring(3, 0.15, 1000.0), Ring(6, 0.2, 0.2, 3.0), Ring(4, 1e-3, 1e4)],
+    ids=["rotation 1e20", "1000 rad/s", "plain", "tiny and fast"],
+)
+def test_builtin_shapes_are_feasible_at_any_time_rotation_or_speed(ring: Ring) -> None:
+    """Circles and polygons are feasible by construction: no finite-difference
+    artefact may reject them at large rotation, angular speed or time."""
+    names = [f"R{i}" for i in range(ring.size)]
+    check_feasible(ring, names, horizon=1e8)
+    check_feasible(Offsets(((1e5, -1e5),)), ["R0"], horizon=1e8)
+
+
+def test_numerical_check_scales_with_time_and_still_catches_lies() -> None:
+    """A callable circle is accepted far out in time (the step and tolerance scale
+    with t), and the same circle with its velocity entries zeroed is still refused there."""
+    r, w = 0.5, 0.3
+
+    def good(t: float) -> np.ndarray:
+        a = w * t
+        return np.array([[r * np.cos(a), -r * w * np.sin(a), r * np.sin(a), r * w * np.cos(a)]])
+
+    def lying(t: float) -> np.ndarray:
+        return good(t) * np.array([1.0, 0.0, 1.0, 0.0])
+
+    check_feasible(CallableFormation(1, good), ["A"], horizon=1e6)
+    with pytest.raises(FeasibilityError):
+        check_feasible(CallableFormation(1, lying), ["A"], horizon=1e6)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -57,6 +57,8 @@ class Ring:
     radius: float
     angular_speed: float = 0.0
     rotation: float = 0.0
+    #: ``hdot`` is the analytic derivative of ``h``: feasible by construction.
+    exact: ClassVar[bool] = True
 
     def _phase(self, t: float) -> Array:
         j = np.arange(self.size)
@@ -78,6 +80,8 @@ class Offsets:
     """Constant offsets ``[dx, dy]`` per follower; ``Offsets.zeros(n)`` is the ``none`` shape."""
 
     offsets: tuple[tuple[float, float], ...]
+    #: Constant: feasible by construction.
+    exact: ClassVar[bool] = True
 
     @classmethod
     def zeros(cls, n: int) -> Offsets:
@@ -148,26 +152,40 @@ def check_feasible(
     samples: int = 257,
     rtol: float = 1e-6,
 ) -> None:
-    """Check eq. (7) numerically over ``[0, horizon]``, whatever ``hdot`` claims.
+    """Check eq. (7) over ``[0, horizon]``.
 
-    The velocity entries of h must equal the time derivative of its position
-    entries, estimated by a Richardson-extrapolated central difference (error
-    O(step^4)).  Raises :class:`FeasibilityError` naming the first follower and
-    time where they differ by more than ``rtol * (1 + max |h|)``.
+    A formation whose ``hdot`` is the analytic derivative of its ``h`` (the
+    built-in :class:`Ring` and :class:`Offsets`, marked ``exact``) is feasible by
+    construction: its residual ``B-bar (A h - h')`` is evaluated from the two
+    closed forms, at any time, rotation or speed.  Anything else (a Python
+    callable) is checked numerically, whatever its ``hdot`` claims: the velocity
+    entries of h must equal the time derivative of its position entries,
+    estimated by a Richardson-extrapolated central difference (error O(step^4))
+    with a step scaled to the time and a tolerance that adds the rounding error
+    of the difference to ``rtol * (1 + max |h|)``.  Raises
+    :class:`FeasibilityError` naming the first follower and time where they differ.
     """
     ts = np.linspace(0.0, max(horizon, 0.0), samples)
-    e = 1e-4
-
-    def central(t: float, step: float) -> Array:
-        return (formation.h(t + step)[:, [0, 2]] - formation.h(t - step)[:, [0, 2]]) / (2 * step)
-
+    exact = getattr(formation, "exact", False)
     for t in ts:
-        h = formation.h(float(t))
-        numeric = np.zeros_like(h)  # only the position entries of h' enter eq. (7)
-        numeric[:, [0, 2]] = (4.0 * central(float(t), e) - central(float(t), 2 * e)) / 3.0
-        res = np.abs(feasibility_residual(h, numeric)).max(axis=1)
-        scale = 1.0 + np.abs(h).max()
-        bad = np.flatnonzero(res > rtol * scale)
+        t = float(t)
+        h = formation.h(t)
+        if exact:
+            res = np.abs(feasibility_residual(h, formation.hdot(t))).max(axis=1)
+            tol = 1e-12 * (1.0 + np.abs(h).max())
+        else:
+            e = 1e-4 * max(1.0, abs(t) * 1e-6)  # a step the time's own rounding cannot swamp
+            pos = [0, 2]
+
+            def central(step: float, t: float = t, pos: list[int] = pos) -> Array:
+                return (formation.h(t + step)[:, pos] - formation.h(t - step)[:, pos]) / (2 * step)
+
+            numeric = np.zeros_like(h)  # only the position entries of h' enter eq. (7)
+            numeric[:, pos] = (4.0 * central(e) - central(2 * e)) / 3.0
+            res = np.abs(feasibility_residual(h, numeric)).max(axis=1)
+            rounding = (np.spacing(max(abs(t), 1.0)) * np.abs(h).max() + np.spacing(np.abs(h).max())) / e
+            tol = rtol * (1.0 + np.abs(h).max()) + 100.0 * rounding
+        bad = np.flatnonzero(~(res <= tol))  # a NaN residual is infeasible too
         if bad.size:
             i = int(bad[0])
-            raise FeasibilityError(names[i], float(t), float(res[i]))
+            raise FeasibilityError(names[i], t, float(res[i]))
