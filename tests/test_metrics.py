@@ -79,3 +79,35 @@ def test_effort_chattering_and_min_distance_from_the_applied_inputs() -> None:
     assert tc is not None
     assert m["max_error_after_convergence"] == pytest.approx(float(res.max_error[res.t >= tc].max()))
     assert m["max_error_after_convergence"] < sc.tolerance
+
+
+def test_inside_hull_against_scipy() -> None:
+    """The triangle test agrees with scipy's Delaunay on random point sets (n = 3..12)."""
+    from scipy.spatial import Delaunay
+
+    from corral.sim.metrics import inside_hull
+
+    rng = np.random.default_rng(5)
+    for n in (3, 4, 6, 12):
+        pts = rng.uniform(-1, 1, size=(200, n, 2))
+        q = rng.uniform(-1, 1, size=(200, 2))
+        expect = np.array([Delaunay(p).find_simplex(x) >= 0 for p, x in zip(pts, q, strict=True)])
+        np.testing.assert_array_equal(inside_hull(pts, q), expect)
+        assert expect.any() and not expect.all()  # not vacuous
+
+
+def test_enclosing_encloses_every_target() -> None:
+    """Experiment 1's targets are inside their subgroup's robots' triangle for the
+    whole run after convergence (issue: T1 and T2 used to be outside ~60 % of the time)."""
+    res = corral.simulate(corral.assemble(corral.load("enclosing")))
+    m = res.metrics()
+    assert m["convergence_time"] is not None
+    assert m["enclosed_fraction"] == {"T1": 1.0, "T2": 1.0, "T3": 1.0}
+
+
+def test_enclosed_fraction_sees_a_target_outside() -> None:
+    """Moving T2 out of G1's circle gives a fraction below 1 (the metric can fail)."""
+    res = corral.simulate(corral.assemble(corral.load("enclosing", ["duration=20", "targets.T2.position=[1.2, 0.5]"])))
+    frac = res.metrics()["enclosed_fraction"]
+    assert frac["T2"] is not None and frac["T2"] < 0.5
+    assert frac["T3"] == 1.0

@@ -37,3 +37,54 @@ def min_pairwise_distance(p: Array) -> float:
     dist = np.sqrt((d * d).sum(-1))
     dist[np.diag_indices(len(p))] = np.inf
     return float(dist.min())
+
+
+def inside_hull(points: Array, q: Array) -> Array:
+    """Whether q lies in the convex hull of ``points`` (closed), per sample.
+
+    points : (T, n, 2); q : (T, 2).  Returns (T,) booleans.  In the plane a point
+    is in the hull exactly when it is in some triangle of three of the points
+    (Carathéodory), which is tested for every triple at once (n up to about 12);
+    beyond that, scipy's Delaunay triangulation per sample.
+    """
+    T, n = points.shape[0], points.shape[1]
+    if n < 3:
+        return np.zeros(T, dtype=bool)
+    if n > 12:
+        from scipy.spatial import Delaunay, QhullError
+
+        out = np.zeros(T, dtype=bool)
+        for k in range(T):
+            try:
+                out[k] = Delaunay(points[k]).find_simplex(q[k]) >= 0
+            except QhullError:  # all on a line: no area to be inside
+                out[k] = False
+        return out
+    from itertools import combinations
+
+    idx = np.array(list(combinations(range(n), 3)))  # (K, 3)
+    a, b, c = points[:, idx[:, 0]], points[:, idx[:, 1]], points[:, idx[:, 2]]  # (T, K, 2)
+    p = q[:, None, :]
+
+    def cross(o: Array, u: Array, v: Array) -> Array:
+        return np.asarray(
+            (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0])
+        )
+
+    d1, d2, d3 = cross(a, b, p), cross(b, c, p), cross(c, a, p)
+    area = cross(a, b, c)
+    scale = 1e-12 * np.maximum(np.abs(area), 1e-300)
+    inside = ((d1 >= -scale) & (d2 >= -scale) & (d3 >= -scale)) | ((d1 <= scale) & (d2 <= scale) & (d3 <= scale))
+    return np.asarray((inside & (np.abs(area) > 0)).any(axis=1))
+
+
+def enclosed_fraction(t: Array, robots: Array, target: Array, since: float | None) -> float | None:
+    """Share of the logged samples from ``since`` on at which ``target`` (T, 2) is
+    inside the convex hull of ``robots`` (T, n, 2); None if ``since`` is None
+    (never converged), if no sample is left, or with fewer than three robots."""
+    if since is None or robots.shape[1] < 3:
+        return None
+    keep = t >= since
+    if not keep.any():
+        return None
+    return float(inside_hull(robots[keep], target[keep]).mean())

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._arrays import Array
-from .metrics import convergence_time, formation_error
+from .metrics import convergence_time, enclosed_fraction, formation_error
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -54,6 +54,8 @@ class Result:
     c: float
     theorem2_bound: float | None = None
     engine: str = "reference"
+    #: What ``corral check`` warns about the scenario (mu <= sigma, c below a bound, ...).
+    warnings: tuple[str, ...] = ()
 
     # the standard channels -----------------------------------------------------------
     @property
@@ -157,13 +159,35 @@ class Result:
             "saturated_steps": self.saturated_steps,
             "wall_time_s": self.wall_time_s,
             "engine": self.engine,
+            "enclosed_fraction": self.enclosed_fractions(tc),
         }
+
+    def enclosed_fractions(self, since: float | None) -> dict[str, float | None]:
+        """Per target, the share of logged time from ``since`` (the convergence
+        time) on that the target is inside the convex hull of its subgroup's robots
+        (their centres; head points for the double integrator).  None where the
+        run never converged or the subgroup has fewer than three robots."""
+        if not len(self.t):
+            return {tid: None for tid in self.targets}
+        where = self.pose[..., :2] if self.pose is not None else self.x_F[..., [0, 2]]
+        owner = {tid: g.id for g in self.scenario.subgroups for tid in g.targets}
+        out: dict[str, float | None] = {}
+        for k, tid in enumerate(self.targets):
+            members = [i for i, g in enumerate(self.follower_groups) if g == owner[tid]]
+            target = self.x_E[:, k][:, [0, 2]]
+            out[tid] = enclosed_fraction(self.t, where[:, members], target, since)
+        return out
 
     def summary(self) -> dict[str, Any]:
         """What ``summary.json`` holds: :meth:`metrics` plus the scenario's name, c and the
         Theorem 2 bound, and for a scenario with boxes the delivery metrics of
         :func:`~corral.sim.transport.transport_summary`."""
-        out = self.metrics() | {"scenario": self.scenario.name, "c": self.c, "theorem2_bound": self.theorem2_bound}
+        out = self.metrics() | {
+            "scenario": self.scenario.name,
+            "c": self.c,
+            "theorem2_bound": self.theorem2_bound,
+            "warnings": list(self.warnings),
+        }
         if self.scenario.boxes:
             from .transport import transport_summary
 
