@@ -187,8 +187,9 @@ def test_check_enclosing_subprocess() -> None:
 def test_check_enclosing_json(capsys: pytest.CaptureFixture[str]) -> None:
     rc, r = run_json(capsys, "enclosing")
     assert rc == 0
-    assert r["assumptions"] == {"1": True, "2": True, "3": True}
+    assert r["assumptions"] == {"1": True, "2": True, "3": True, "1_paper": True}
     assert all(isinstance(v, bool) for v in r["assumptions"].values())
+    assert r["partially_informed"] == {}
 
     # Q = I, R = I in the file: closed forms of P and K
     P, K = np.array(r["P"]), np.array(r["K"])
@@ -207,16 +208,35 @@ def test_check_enclosing_json(capsys: pytest.CaptureFixture[str]) -> None:
     sym = np.diag(phi) @ L1 + L1.T @ np.diag(phi)
     assert np.linalg.eigvalsh(sym).min() > 0  # Phi L1 + L1' Phi positive definite
     assert c["theorem1"] == pytest.approx(phi.max() / np.linalg.eigvalsh(sym).min(), rel=1e-10)
-    assert r["phi"]["method"] == "block-scaled"  # enclosing couples its subgroups with signed weights
-    # "auto": the stated safety factor times the larger bound; it stabilises every mode
-    assert c["auto"] is True and c["safety_factor"] == 1.5
-    assert c["chosen"] == pytest.approx(1.5 * max(c["theorem1"], c["margin"]), rel=1e-12)
+    # enclosing couples its subgroups with signed weights: the SDP Phi, and the proven
+    # bound is the cascade's (the largest subgroup bound), never above Theorem 1's
+    assert r["signed_weights"] is True
+    assert r["phi"]["method"] == "sdp"
+    assert r["phi"]["compared"]["sdp"] <= r["phi"]["compared"]["block-scaled"]
+    assert c["proof"] == "cascade"
+    assert c["proven"] == c["cascade"] == max(c["subgroups"].values()) <= c["theorem1"]
+    for g, members in r["subgroups"].items():
+        idx = [r["followers"].index(f) for f in members]
+        Lkk = L1[np.ix_(idx, idx)]
+        one = np.ones(len(idx))
+        pk = np.linalg.solve(Lkk.T, one) / np.linalg.solve(Lkk, one)
+        formula = pk.max() / np.linalg.eigvalsh(np.diag(pk) @ Lkk + Lkk.T @ np.diag(pk)).min()
+        margin_k = 1 / (2 * np.linalg.eigvals(Lkk).real.min())
+        assert margin_k * (1 - 1e-9) <= c["subgroups"][g] <= formula * (1 + 1e-9)
+    assert c["c_star"] <= c["margin"]
+    # "auto": the stated safety factor times the proven bound, rounded up to 4 significant
+    # figures (the sampled loop at 50 Hz is stable there); it stabilises every mode
+    assert c["auto"] is True and c["safety_factor"] == 1.5 and c["stepped_down"] is False
+    assert c["chosen"] == c["proposed"] == float(f"{1.5 * c['proven']:.4g}") or (
+        1.5 * c["proven"] < c["chosen"] <= 1.5 * c["proven"] * (1 + 1e-3)
+    )
+    assert r["refusal"] is None and r["sampled_data"]["stable"] is True
     for lam in lams:
         closed = A.astype(complex) + c["chosen"] * lam * (B @ K)
         assert np.linalg.eigvals(closed).real.max() < 0
     assert r["beta"] == pytest.approx(1 / (1 + SQ3))
-    # static targets: sigma = 0, so the Theorem 2 ball shrinks to a point
-    assert r["theorem2_bound"] == pytest.approx(0.0, abs=1e-15)
+    # signed weights: the paper's Theorem 2 does not apply, so no ball is given
+    assert r["theorem2_bound"] is None
 
     fs, ts, S = steady_state_from_toml(ENCLOSING_TEXT)
     assert r["followers"] == fs == ["R1", "R2", "R3", "R4", "R5", "R6"]
@@ -247,17 +267,25 @@ def test_check_theorem2_bound_moving_targets(capsys: pytest.CaptureFixture[str],
     rc, r = run_json(capsys, str(write_scenario(tmp_path, text)))
     assert rc == 0
     assert r["sigma"] == 0.05
-    # by hand: L1 = [[1, 0], [-1, 1]] (T1 -> R1 -> R2), non-negative weights, so
-    # p = L1^-1 1 = (1, 2), q = L1'^-1 1 = (2, 1), Phi = diag(q / p) = diag(2, 0.5);
-    # sum_i phi_i sum_k w_ik = 2; beta = 1 / (sqrt3 + 1), lambda_min(P) = sqrt3 - 1.
-    assert r["phi"]["method"] == "m-matrix"
-    np.testing.assert_allclose(r["phi"]["diagonal"], [2.0, 0.5], rtol=1e-12)
+    # by hand: L1 = [[1, 0], [-1, 1]] (T1 -> R1 -> R2), non-negative weights.  The
+    # M-matrix formula, p = L1^-1 1 = (1, 2), q = L1'^-1 1 = (2, 1), Phi = diag(2, 0.5),
+    # gives Phi L1 + L1' Phi = [[4, -0.5], [-0.5, 1]] and the bound 2 / lambda_min = 2.18;
+    # the optimal Phi is I (Phi = diag(1, x): lambda_min = 1 + x - sqrt((1 - x)^2 + x^2)
+    # is largest at x = 1), with [[2, -1], [-1, 2]] and the bound 1.
+    formula = 2.0 / np.linalg.eigvalsh([[4.0, -0.5], [-0.5, 1.0]]).min()
+    assert r["phi"]["compared"]["m-matrix"] == pytest.approx(formula, rel=1e-12)
+    assert r["phi"]["method"] == "sdp"
+    np.testing.assert_allclose(r["phi"]["diagonal"], [1.0, 1.0], rtol=1e-5)
+    assert r["c"]["theorem1"] == pytest.approx(1.0, rel=1e-6)
+    # sum_i phi_i sum_k w_ik = 1; beta = 1 / (sqrt3 + 1), lambda_min(P) = sqrt3 - 1.
     sigma, kappa = 0.05, 0.01
-    hand = 2 * sigma * kappa * 2.0 / ((1 / (SQ3 + 1)) * 0.5 * (SQ3 - 1))
+    phi = r["phi"]["diagonal"]
+    hand = 2 * sigma * kappa * phi[0] / ((1 / (SQ3 + 1)) * min(phi) * (SQ3 - 1))
     assert r["theorem2_bound"] == pytest.approx(hand, rel=1e-10)
-    # Phi L1 + L1' Phi = [[4, -0.5], [-0.5, 1]]; margin 1 / (2 * 1)
-    assert r["c"]["theorem1"] == pytest.approx(2.0 / np.linalg.eigvalsh([[4.0, -0.5], [-0.5, 1.0]]).min())
+    assert r["theorem2_bound"] == pytest.approx(2 * sigma * kappa * (SQ3 + 1) / (SQ3 - 1), rel=1e-5)
     assert r["c"]["margin"] == pytest.approx(0.5)
+    (g,) = [g for g in r["guarantees"] if g["basis"] == "theorem"]
+    assert g["holds"] and g["statement"].startswith("Theorem 2:") and f"{r['theorem2_bound']:.3g}" in g["statement"]
 
 
 # --------------------------------------------------------------------------- failures
@@ -273,7 +301,7 @@ def test_assumption2_failure_exits_2(capsys: pytest.CaptureFixture[str], tmp_pat
     assert "cycle" in out and "GA" in out and "GB" in out
     rc, r = run_json(capsys, str(path))
     assert rc == 2
-    assert r["assumptions"] == {"1": True, "2": False, "3": True}
+    assert r["assumptions"] == {"1": True, "2": False, "3": True, "1_paper": True}
 
 
 def test_assumption3_failure_exits_2(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -396,7 +424,7 @@ def test_rows_follow_file_order_and_order_is_derived(capsys: pytest.CaptureFixtu
     assert r["targets"] == ts == ["T3", "T2", "T1"]
     np.testing.assert_allclose(np.array(r["steady_state"]), S, atol=1e-12)
     assert r["subgroup_order"] == ["G1", "G2"]
-    assert r["assumptions"] == {"1": True, "2": True, "3": True}
+    assert r["assumptions"] == {"1": True, "2": True, "3": True, "1_paper": True}
 
 
 def test_failed_design_is_reported_as_such_not_as_an_assumption(
@@ -407,7 +435,7 @@ def test_failed_design_is_reported_as_such_not_as_an_assumption(
     path = write_scenario(tmp_path, MINIMAL_TEXT)
     code, rep = run_json(capsys, str(path), "--set", "controller.R=[1e-300,1e-300]")
     assert code == 2
-    assert rep["assumptions"] == {"1": True, "2": True, "3": True}
+    assert rep["assumptions"] == {"1": True, "2": True, "3": True, "1_paper": True}
     assert "design failed" in rep["design_error"]
     assert main(["check", str(path), "--set", "controller.R=[1e-300,1e-300]"]) == 2
     assert "no controller could be designed" in capsys.readouterr().out
@@ -431,28 +459,39 @@ def test_unheard_target_is_warned(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert all(row[1] == 0.0 for row in rep["steady_state"])
 
 
-def test_infeasible_formation_names_file_and_subgroup(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_absurd_formation_speed_names_the_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Built-in formations are feasible by construction (eq. 7 holds in closed form);
+    an absurd angular speed is refused by the scenario validation, in one line
+    naming the field."""
     path = write_scenario(tmp_path, ENCLOSING_TEXT)
     assert main(["check", str(path), "--set", "subgroups.G2.formation.angular_speed=1e300"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
-    assert f"{path}: subgroups[G2].formation:" in err[0] and "infeasible" in err[0] and "R4" in err[0]
+    assert "subgroups[G2].formation.angular_speed" in err[0]
 
 
 # --------------------------------------------------------------------------- design warnings
 
 
 def test_c_below_the_bounds_is_warned(capsys: pytest.CaptureFixture[str]) -> None:
+    """A given c below the proven bound (for enclosing, with signed weights, the
+    cascade's) is a warning, not a refusal; no guarantee holds."""
     rc, r = run_json(capsys, "enclosing", "--set", "controller.c=0.01")
     assert rc == 0
     assert r["c"]["chosen"] == 0.01 and r["c"]["auto"] is False
-    (hit,) = [w for w in r["warnings"] if "below the Theorem 1 bound" in w]
-    assert f"{r['c']['theorem1']:.4g}" in hit and f"gain-margin bound {r['c']['margin']:.4g}" in hit
+    (hit,) = [w for w in r["warnings"] if "below the proven per-subgroup (cascade) bound" in w]
+    assert f"{r['c']['proven']:.4g}" in hit and f"gain-margin bound {r['c']['margin']:.4g}" in hit
     assert r["guarantee"] is None  # no theorem applies
-    # above the margin but below Theorem 1: only Theorem 1 is named
+    assert not [g for g in r["guarantees"] if g["holds"] and g["basis"] != "numerical"]
+    # above the margin but below the cascade bound: only the proven bound is named
     rc, r = run_json(capsys, "enclosing", "--set", "controller.c=1.0")
-    (hit,) = [w for w in r["warnings"] if "below the Theorem 1 bound" in w]
+    (hit,) = [w for w in r["warnings"] if "below the proven" in w]
     assert "gain-margin" not in hit
+    # between the cascade and the Theorem 1 bound: proven, so nothing is said
+    c = 0.5 * (r["c"]["cascade"] + r["c"]["theorem1"])
+    rc, r = run_json(capsys, "enclosing", "--set", f"controller.c={c}")
+    assert not [w for w in r["warnings"] if "below the" in w]
+    assert r["guarantee"] is not None and r["guarantee"].startswith("[corral-proof]")
     # at the auto value nothing is said
     rc, r = run_json(capsys, "enclosing")
     assert not [w for w in r["warnings"] if "below the" in w]
@@ -478,15 +517,78 @@ def test_mu_not_above_sigma_is_warned(capsys: pytest.CaptureFixture[str], tmp_pa
         assert (r["guarantee"] is None) is warned
 
 
+def sampled_radius(L1: np.ndarray, c: float, mu: float, kappa: float, rate: float) -> float:
+    """Spectral radius of ``I (x) Ad + L1 (x) Bd (c K - (mu / kappa) B'P)``, by hand."""
+    P = np.kron(np.eye(2), [[SQ3, 1.0], [1.0, SQ3]])
+    T = 1.0 / rate
+    Ad = np.kron(np.eye(2), [[1.0, T], [0.0, 1.0]])
+    Bd = np.kron(np.eye(2), [[T * T / 2], [T]])
+    F = np.kron(np.eye(len(L1)), Ad) + np.kron(L1, Bd @ (c * K - (mu / kappa) * (B.T @ P)))
+    return float(np.abs(np.linalg.eigvals(F)).max())
+
+
+def test_auto_c_refused_where_the_sampled_loop_is_unstable(capsys: pytest.CaptureFixture[str]) -> None:
+    """At 10 Hz no c between the proven bound and 1.5 x it keeps enclosing's sampled
+    loop stable: check refuses (exit 2), naming the control rate that would work,
+    and at that rate it accepts."""
+    L1 = laplacian_from_toml(ENCLOSING_TEXT)
+    rc, r = run_json(capsys, "enclosing", "--set", "control_rate=10")
+    assert rc == 2 and r["ok"] is False
+    assert all(v for k, v in r["assumptions"].items())
+    sd, c = r["sampled_data"], r["c"]
+    low = float(f"{c['proven']:.4g}")
+    low = low if low >= c["proven"] else low + 10 ** (np.floor(np.log10(c["proven"])) - 3)
+    assert sampled_radius(L1, c["proven"], r["mu"], r["kappa"], 10) >= 1
+    assert sampled_radius(L1, c["proposed"], r["mu"], r["kappa"], 10) >= 1
+    need = sd["required_rate"]
+    assert need is not None and need > 10
+    assert f"at least {need:g} Hz" in r["refusal"] and "10 Hz" in r["refusal"]
+    assert sampled_radius(L1, low, r["mu"], r["kappa"], need) < 1
+    assert sampled_radius(L1, low, r["mu"], r["kappa"], need * 0.99) >= 1  # the smallest, to 1 %
+    assert r["guarantee"] is None
+    assert main(["check", "enclosing", "--set", "control_rate=10"]) == 2
+    out = capsys.readouterr().out
+    assert "refused: " in out and "the design is refused" in out
+    # the rate it names works (dt made to divide the control period)
+    rc, r2 = run_json(capsys, "enclosing", "--set", f"control_rate={need}", "--set", f"dt={1 / need}")
+    assert rc == 0 and r2["refusal"] is None and r2["sampled_data"]["stable"]
+
+
+def test_auto_c_steps_down_for_the_control_rate(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """Where 1.5 x the bound is sampled-unstable but a smaller c down to the bound
+    is not, auto takes the largest such c from its descending sequence."""
+    L1 = laplacian_from_toml(ENCLOSING_TEXT)
+    rc, r = run_json(capsys, "enclosing", "--set", "control_rate=10")
+    need = r["sampled_data"]["required_rate"]
+    for rate in np.linspace(need, 3 * need, 25):
+        rc, r = run_json(
+            capsys, "enclosing", "--set", f"control_rate={rate:.6g}", "--set", f"dt={1 / float(f'{rate:.6g}')}"
+        )
+        if r["c"]["stepped_down"]:
+            break
+    else:
+        pytest.fail("no rate where auto c steps down")
+    assert rc == 0
+    c = r["c"]
+    assert c["proven"] <= c["chosen"] < c["proposed"]
+    assert sampled_radius(L1, c["chosen"], r["mu"], r["kappa"], rate) < 1
+    assert sampled_radius(L1, c["proposed"], r["mu"], r["kappa"], rate) >= 1
+    assert (
+        main(["check", "enclosing", "--set", f"control_rate={rate:.6g}", "--set", f"dt={1 / float(f'{rate:.6g}')}"])
+        == 0
+    )
+    assert "stepped down" in capsys.readouterr().out
+
+
 def test_unstable_sampled_loop_is_reported(capsys: pytest.CaptureFixture[str]) -> None:
     """The reported spectral radius is that of the stacked sampled loop
     ``I (x) Ad + L1 (x) Bd (c K - (mu / kappa) B'P)`` built here from the file's
-    graph; at 10 Hz it exceeds 1 for enclosing and the report says so."""
+    graph; with a given c at 10 Hz it exceeds 1 for enclosing: a warning, not a refusal."""
     L1 = laplacian_from_toml(ENCLOSING_TEXT)
     P = np.kron(np.eye(2), [[SQ3, 1.0], [1.0, SQ3]])
     for rate, stable in ((10, False), (50, True)):
-        rc, r = run_json(capsys, "enclosing", "--set", f"control_rate={rate}")
-        assert rc == 0
+        rc, r = run_json(capsys, "enclosing", "--set", f"control_rate={rate}", "--set", "controller.c=2.5")
+        assert rc == 0 and r["refusal"] is None
         T = 1.0 / rate
         Ad = np.kron(np.eye(2), [[1.0, T], [0.0, 1.0]])
         Bd = np.kron(np.eye(2), [[T * T / 2], [T]])
@@ -525,21 +627,22 @@ def test_design_uses_the_derived_subgroup_order_not_the_file_order(
     file_order: list[int], capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
     """Listing the subgroups against the information flow changes nothing: the
-    order is derived from the graph, Phi is block-scaled in that order (upstream
-    unscaled) and the design is the one of the file listed in flow order."""
+    order is derived from the graph and the design is, bit for bit, the one of the
+    file listed in flow order."""
     rc, ref = run_json(capsys, str(write_scenario(tmp_path, chain3_text([1, 2, 3]), "flow.toml")))
     assert rc == 0
     text = chain3_text(file_order)
     rc, r = run_json(capsys, str(write_scenario(tmp_path, text, "shuffled.toml")))
     assert rc == 0, r.get("design_error")
     assert r["subgroup_order"] == ["G1", "G2", "G3"]
-    assert r["phi"]["method"] == "block-scaled" and 0 < r["phi"]["eps"] < 1
+    assert r["phi"]["method"] == ref["phi"]["method"] == "sdp"
+    assert r["phi"]["compared"] == ref["phi"]["compared"]
     phi = dict(zip(r["followers"], r["phi"]["diagonal"], strict=True))
     phi_ref = dict(zip(ref["followers"], ref["phi"]["diagonal"], strict=True))
-    for f in phi:
-        assert phi[f] == pytest.approx(phi_ref[f], rel=1e-9)
-    for k in ("theorem1", "margin", "chosen"):
-        assert r["c"][k] == pytest.approx(ref["c"][k], rel=1e-9)
+    assert phi == phi_ref
+    for k in ("theorem1", "margin", "c_star", "cascade", "proven", "chosen"):
+        assert r["c"][k] == ref["c"][k]
+    assert r["c"]["subgroups"] == ref["c"]["subgroups"]
     # and the reported Phi really works for this file's L1
     L1 = laplacian_from_toml(text)
     p = np.array(r["phi"]["diagonal"])

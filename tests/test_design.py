@@ -10,10 +10,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+import corral.design as design_mod
 from conftest import is_hurwitz, is_pd
 from corral.design import (
     DEFAULT_C_SAFETY,
+    PHI_METHODS,
     beta,
+    ceil_sig,
     coupling_bounds,
     design,
     lyapunov_phi,
@@ -124,14 +127,34 @@ def test_typo_gamma_uses_left_inverse(n: int, r: float, w: float, rot: float) ->
 # --------------------------------------------------------------------------- Phi
 
 
+def bound_of(phi: np.ndarray, L1: np.ndarray) -> float:
+    return float(phi.max() / np.linalg.eigvalsh(sym(phi, L1)).min())
+
+
 def test_phi_mmatrix_formula() -> None:
+    """The M-matrix formula is always a candidate with non-negative weights; the
+    Phi kept is never worse than it (the SDP wins here: the formula is not optimal)."""
     L1 = L1_UNSIGNED
     choice = lyapunov_phi(L1, BLOCKS)
+    compared = dict(choice.compared)
+    assert compared["m-matrix"] == pytest.approx(bound_of(mmatrix_phi(L1), L1), rel=1e-12)
+    assert choice.bound <= compared["m-matrix"] * (1 + 1e-9)
+    assert choice.method in PHI_METHODS
+    phi = np.asarray(choice.phi)
+    assert np.all(phi > 0) and phi.max() == pytest.approx(1.0)
+    assert is_pd(sym(phi, L1))
+    assert choice.min_eig == pytest.approx(np.linalg.eigvalsh(sym(phi, L1)).min())
+    assert choice.bound == pytest.approx(bound_of(phi, L1), rel=1e-9)
+
+
+def test_phi_mmatrix_kept_when_it_is_optimal() -> None:
+    """One follower per subgroup (L1 diagonal): the formula is optimal and, as a
+    tie with the SDP, the closed form is kept."""
+    L1 = np.diag([1.0, 2.0, 0.5])
+    choice = lyapunov_phi(L1, ((0,), (1,), (2,)))
     assert choice.method == "m-matrix"
-    np.testing.assert_allclose(choice.phi, mmatrix_phi(L1), rtol=1e-12)
-    assert np.all(choice.phi > 0)
-    assert is_pd(sym(np.asarray(choice.phi), L1))
-    assert choice.min_eig == pytest.approx(np.linalg.eigvalsh(sym(np.asarray(choice.phi), L1)).min())
+    np.testing.assert_allclose(choice.phi, mmatrix_phi(L1) / mmatrix_phi(L1).max(), rtol=1e-12)
+    assert choice.bound == pytest.approx(1.0 / (2 * 0.5))
 
 
 @pytest.mark.parametrize("seed", range(10))
@@ -150,31 +173,57 @@ def test_phi_mmatrix_random(seed: int) -> None:
     tw[int(np.argsort(perm)[0])] = rng.uniform(0.5, 2)  # the tree root, node 0 before permuting
     L1 = laplacian_block(W, tw)
     choice = lyapunov_phi(L1, (tuple(range(M)),))
-    assert choice.method == "m-matrix"
     assert np.all(choice.phi > 0)
     assert is_pd(sym(np.asarray(choice.phi), L1))
+    assert choice.bound <= bound_of(mmatrix_phi(L1), L1) * (1 + 1e-9)
+    assert choice.method in ("m-matrix", "sdp")
 
 
 def test_typo_gain_condition_signed_weights() -> None:
     """With signed inter-subgroup weights the plain formula fails (here it gives a
-    zero entry and an indefinite Phi L1 + L1' Phi); the block-scaled Phi works."""
+    zero entry and an indefinite Phi L1 + L1' Phi); the optimised Phi works."""
     L1 = L1_SIGNED
     naive = mmatrix_phi(L1)
     assert naive.min() <= 1e-12 or np.linalg.eigvalsh(sym(naive, L1)).min() <= 0
     choice = lyapunov_phi(L1, BLOCKS)
-    assert choice.method == "block-scaled"
+    assert "m-matrix" not in dict(choice.compared)  # never tried with signed weights
+    assert choice.method in ("sdp", "block-scaled")
     phi = np.asarray(choice.phi)
     assert np.all(phi > 0)
     assert is_pd(sym(phi, L1))
-    assert 0 < choice.eps <= 1
-    # block i is the per-block formula scaled by eps^(i-1) (upstream block unscaled)
+    assert choice.bound <= dict(choice.compared)["block-scaled"] * (1 + 1e-9)
+
+
+def test_block_scaled_phi_is_the_schur_complement_choice(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without the SDP (a large team) Phi is each subgroup's formula, the downstream
+    level scaled by eps = 2 a m / (a^2 + 4 y^2) (a, m the smallest eigenvalues of
+    the blocks' Phi_k L_kk + L_kk' Phi_k, y the norm of the coupling Phi_2 L_21)."""
+    monkeypatch.setattr(design_mod, "SDP_MAX_FOLLOWERS", 0)
+    L1 = L1_SIGNED
+    choice = lyapunov_phi(L1, BLOCKS)
+    assert choice.method == "block-scaled"
+    assert "SDP not solved" in choice.note
+    phi = np.asarray(choice.phi)
     b0, b1 = list(BLOCKS[0]), list(BLOCKS[1])
-    np.testing.assert_allclose(phi[b0], mmatrix_phi(L1[np.ix_(b0, b0)]), rtol=1e-10)
-    np.testing.assert_allclose(phi[b1], choice.eps * mmatrix_phi(L1[np.ix_(b1, b1)]), rtol=1e-10)
+    p0 = mmatrix_phi(L1[np.ix_(b0, b0)])
+    p1 = mmatrix_phi(L1[np.ix_(b1, b1)])
+    p0, p1 = p0 / p0.max(), p1 / p1.max()
+    m = np.linalg.eigvalsh(sym(p0, L1[np.ix_(b0, b0)])).min()
+    a = np.linalg.eigvalsh(sym(p1, L1[np.ix_(b1, b1)])).min()
+    y = np.linalg.norm(p1[:, None] * L1[np.ix_(b1, b0)], 2)
+    eps = min(2 * a * m / (a * a + 4 * y * y), 1.0)
+    np.testing.assert_allclose(phi[b0], p0, rtol=1e-10)
+    np.testing.assert_allclose(phi[b1], eps * p1, rtol=1e-10)
+    assert choice.level_scales == pytest.approx((1.0, eps))
+    assert is_pd(sym(phi, L1))
+    # the Schur-complement bound it rests on: lambda_min >= the smaller eigenvalue of [[m, eps y], [eps y, eps a]]
+    g = np.linalg.eigvalsh([[m, eps * y], [eps * y, eps * a]]).min()
+    assert np.linalg.eigvalsh(sym(phi, L1)).min() >= g * (1 - 1e-9) > 0
 
 
-def test_phi_signed_three_subgroups_needs_small_eps() -> None:
-    """A strong downstream coupling forces eps < 1; the result is still PD."""
+def test_phi_signed_three_subgroups_needs_small_eps(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A strong downstream coupling forces the level scales below 1; the result is
+    still PD, and the SDP does better still."""
     W = np.zeros((6, 6))
     # G1 = {0, 1}, G2 = {2, 3}, G3 = {4, 5}; chains inside; strong signed pairs downstream
     for i, j, w in [(1, 0, 1), (3, 2, 1), (5, 4, 1), (2, 0, 20), (2, 1, -20), (4, 2, 20), (4, 3, -20)]:
@@ -182,6 +231,8 @@ def test_phi_signed_three_subgroups_needs_small_eps() -> None:
     tw = np.array([1.0, 0, 1.0, 0, 1.0, 0])
     L1 = laplacian_block(W, tw)
     blocks = ((0, 1), (2, 3), (4, 5))
+    optimal = lyapunov_phi(L1, blocks)
+    monkeypatch.setattr(design_mod, "SDP_MAX_FOLLOWERS", 0)
     choice = lyapunov_phi(L1, blocks)
     phi = np.asarray(choice.phi)
     assert choice.method == "block-scaled"
@@ -190,7 +241,8 @@ def test_phi_signed_three_subgroups_needs_small_eps() -> None:
     # unscaled per-block formula is not enough here
     base = np.concatenate([mmatrix_phi(L1[np.ix_(b, b)]) for b in map(list, blocks)])
     assert np.linalg.eigvalsh(sym(base, L1)).min() <= 0
-    assert choice.eps < 1
+    assert choice.level_scales[0] == 1.0 and all(e < 1 for e in choice.level_scales[1:])
+    assert optimal.method == "sdp" and optimal.bound < choice.bound
 
 
 # --------------------------------------------------------------------------- c bounds, beta, Theorem 2
@@ -203,8 +255,21 @@ def test_coupling_bounds_formulas() -> None:
         b = coupling_bounds(L1, choice)
         assert b.theorem1 == pytest.approx(phi.max() / np.linalg.eigvalsh(sym(phi, L1)).min(), rel=1e-10)
         assert b.margin == pytest.approx(1.0 / (2.0 * np.linalg.eigvals(L1).real.min()), rel=1e-10)
-        assert b.auto() == pytest.approx(DEFAULT_C_SAFETY * max(b.theorem1, b.margin))
-        assert b.auto(2.0) == pytest.approx(2.0 * max(b.theorem1, b.margin))
+        assert b.margin <= b.theorem1  # v*(Phi L1 + L1' Phi)v = 2 Re(lambda) v*Phi v for an eigenvector v
+        # auto: the factor times the proven bound, rounded up to 4 significant figures
+        assert b.auto() == ceil_sig(DEFAULT_C_SAFETY * b.proven)
+        assert b.auto(2.0) == ceil_sig(2.0 * b.proven)
+        assert b.proven == b.theorem1  # without subgroup bounds, the cascade is not available
+
+
+def test_ceil_sig() -> None:
+    assert ceil_sig(3.797) == 3.797
+    assert ceil_sig(3.79701) == 3.798
+    assert ceil_sig(0.000123456) == 0.0001235
+    assert ceil_sig(123456.0) == 123500.0
+    for x in np.random.default_rng(3).uniform(1e-3, 1e3, 200):
+        assert x <= ceil_sig(x) <= x * (1 + 1e-3)
+        assert len(f"{ceil_sig(x):.6e}".split("e")[0].rstrip("0").replace(".", "")) <= 4
 
 
 def test_beta_identity_weights() -> None:
@@ -238,14 +303,22 @@ def test_theorem2_bound_by_hand() -> None:
 
 
 def test_design_auto_and_given_c() -> None:
+    """Signed weights: auto c is c_safety times the cascade bound (the largest
+    subgroup bound), rounded up; no Theorem 2 ball (its proof needs non-negative
+    weights).  A given c below the bounds is warned about."""
     kw = {"mu": 0.2, "kappa": 0.01, "sigma": 0.1}
     d = design(np.eye(4), np.eye(2), L1_SIGNED, BLOCKS, TARGET_W, c=None, law="continuous", **kw)
-    assert d.c_auto
-    assert d.c == pytest.approx(DEFAULT_C_SAFETY * max(d.bounds.theorem1, d.bounds.margin))
-    assert d.c >= d.bounds.theorem1 and d.c >= d.bounds.margin
-    assert d.c_satisfies_theorem1
-    assert d.mu_exceeds_sigma
-    assert d.theorem2 is not None and d.theorem2 > 0
+    b = d.bounds
+    assert d.c_auto and b.signed and b.proof == "cascade"
+    per = [bound_of(mmatrix_phi(L1_SIGNED[np.ix_(k, k)]), L1_SIGNED[np.ix_(k, k)]) for k in map(list, BLOCKS)]
+    assert len(b.subgroups) == 2
+    for got, formula in zip(b.subgroups, per, strict=True):
+        assert got <= formula * (1 + 1e-9)
+    assert b.cascade == max(b.subgroups) <= b.theorem1
+    assert d.c == ceil_sig(DEFAULT_C_SAFETY * b.cascade) == d.c_proposed
+    assert d.c >= b.cascade and d.c >= b.margin >= b.c_star
+    assert d.c_proven and d.mu_exceeds_sigma
+    assert d.theorem2 is None and d.warnings == () and d.refusal is None
     assert d.beta == pytest.approx(1 / (SQ3 + 1))
     # the stacked closed loop I (x) A + c L1 (x) BK is Hurwitz
     assert is_hurwitz(np.kron(np.eye(6), A) + d.c * np.kron(L1_SIGNED, B @ np.asarray(d.K)))
@@ -255,8 +328,19 @@ def test_design_auto_and_given_c() -> None:
     d2 = design(np.eye(4), np.eye(2), L1_SIGNED, BLOCKS, TARGET_W, c=0.01, law="discontinuous", **kw)
     assert not d2.c_auto
     assert d2.c == 0.01
-    assert not d2.c_satisfies_theorem1
+    assert not d2.c_satisfies_theorem1 and not d2.c_proven
     assert d2.theorem2 is None
+    (w,) = d2.warnings
+    assert "below the proven per-subgroup (cascade) bound" in w and "gain-margin bound" in w
+
+    # non-negative weights: Theorem 1 is the proven bound, and the Theorem 2 ball is given
+    d3 = design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, c=None, law="continuous", **kw)
+    assert not d3.bounds.signed and d3.bounds.proof == "theorem"
+    assert d3.c == ceil_sig(DEFAULT_C_SAFETY * d3.bounds.theorem1)
+    assert d3.theorem2 is not None and d3.theorem2 > 0
+    # ... but not when c is below the Theorem 1 bound
+    d4 = design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, c=d3.bounds.theorem1 * 0.9, law="continuous", **kw)
+    assert d4.theorem2 is None
 
 
 def test_design_mu_sigma() -> None:

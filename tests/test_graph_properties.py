@@ -154,6 +154,7 @@ def auto_design(net: Network) -> Design:
         kappa=0.01,
         law="continuous",
         sigma=0.0,
+        labels=net.followers,
     )
 
 
@@ -242,10 +243,27 @@ def test_auto_c_stabilises_every_mode(g: Graph) -> None:
     margin = 1.0 / (2.0 * lams.real.min())
     assert d.bounds.theorem1 == pytest.approx(t1, rel=1e-8)
     assert d.bounds.margin == pytest.approx(margin, rel=1e-8)
-    assert d.c >= t1 * (1 - 1e-12)
+    # c covers the proven bound: Theorem 1 with non-negative weights, else the largest
+    # subgroup bound (the cascade), which is never above Theorem 1's
+    b = d.bounds
+    assert b.signed == g.signed
+    assert b.c_star <= margin * (1 + 1e-9) <= t1 * (1 + 1e-8)
+    assert b.cascade <= t1 * (1 + 1e-6)
+    assert b.proven == (b.cascade if g.signed else b.theorem1)
+    assert b.proof == ("cascade" if g.signed else "theorem")
+    assert d.c >= b.proven * (1 - 1e-12)
     assert d.c >= margin * (1 - 1e-12)
-    if not g.signed:
-        assert d.phi.method == "m-matrix"
+    # each subgroup bound is that subgroup's own Theorem 1 bound, no worse than its formula
+    for grp, sb in zip(subgroup_order(net), b.subgroups, strict=True):
+        idx = list(net.members(grp))
+        Lkk = L1[np.ix_(idx, idx)]
+        one = np.ones(len(idx))
+        pk = np.linalg.solve(Lkk.T, one) / np.linalg.solve(Lkk, one)
+        assert sb <= pk.max() / np.linalg.eigvalsh(np.diag(pk) @ Lkk + Lkk.T @ np.diag(pk)).min() * (1 + 1e-9)
+    if not g.signed:  # never worse than the M-matrix formula
+        one = np.ones(net.M)
+        pm = np.linalg.solve(L1.T, one) / np.linalg.solve(L1, one)
+        assert t1 <= pm.max() / np.linalg.eigvalsh(np.diag(pm) @ L1 + L1.T @ np.diag(pm)).min() * (1 + 1e-9)
 
 
 # --------------------------------------------------------------------------- invalid graphs

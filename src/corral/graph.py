@@ -10,6 +10,7 @@ Everything here is pure: :func:`build_network` returns a frozen :class:`Network`
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -95,7 +96,7 @@ def build_network(
     idx = {n: i for i, n in enumerate(nodes)}
     M = len(followers)
     group_of = dict(zip(followers, follower_group, strict=True)) | dict(zip(targets, target_group, strict=True))
-    W = np.zeros((len(nodes), len(nodes)))
+    parts: dict[tuple[int, int], list[float]] = {}
     for e in edges:
         for end in (e.source, e.sink):
             if end not in idx:
@@ -123,8 +124,19 @@ def build_network(
                 "allowed only on follower edges between subgroups",
                 (e.source, e.sink),
             )
-        W[idx[e.sink], idx[e.source]] += e.weight
-    L = np.diag(W.sum(axis=1)) - W
+        parts.setdefault((idx[e.sink], idx[e.source]), []).append(e.weight)
+    # exactly rounded sums (math.fsum): W and L are the same, bit for bit, whatever
+    # the order of the nodes and edges in the file, so the design is too
+    W = np.zeros((len(nodes), len(nodes)))
+    for (i, j), ws in parts.items():
+        W[i, j] = math.fsum(ws)
+    rows: dict[int, list[float]] = {}
+    for (i, _), ws in parts.items():
+        rows.setdefault(i, []).extend(ws)
+    D = np.zeros(len(nodes))
+    for i, ws in rows.items():
+        D[i] = math.fsum(ws)
+    L = np.diag(D) - W
     return Network(
         followers=tuple(followers),
         targets=tuple(targets),
@@ -242,6 +254,35 @@ def check_assumption1(net: Network) -> list[AssumptionError]:
     return errs
 
 
+def informed_targets(net: Network) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
+    """The partially informed followers: ``{follower: (hears, misses)}``, the targets
+    of its own subgroup it hears and those it does not, for every follower that
+    hears some but not all of them (file order throughout)."""
+    M = net.M
+    out: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}
+    for i, f in enumerate(net.followers):
+        own = [k for k, g in enumerate(net.target_group) if g == net.follower_group[i]]
+        hears = tuple(net.targets[k] for k in own if net.W[i, M + k] != 0)
+        misses = tuple(net.targets[k] for k in own if net.W[i, M + k] == 0)
+        if hears and misses:
+            out[f] = (hears, misses)
+    return out
+
+
+def check_assumption1_paper(net: Network) -> list[str]:
+    """The paper's Assumption 1, literally: every follower is well-informed (hears
+    every target of its subgroup) or uninformed (hears none), and every uninformed
+    one has a directed path from a well-informed one.  One message per partially
+    informed follower (corral's weaker reading, :func:`check_assumption1`, accepts
+    them; the steady state S then says what each follower tracks)."""
+    msgs = [
+        f"follower {f} hears {', '.join(h)} but not {', '.join(m)} of its subgroup's targets: it is neither "
+        "well-informed nor uninformed"
+        for f, (h, m) in informed_targets(net).items()
+    ]
+    return msgs + [str(e) for e in check_assumption1(net)]
+
+
 def check_assumption2(net: Network) -> list[AssumptionError]:
     try:
         subgroup_order(net)
@@ -294,12 +335,53 @@ class SteadyState:
     warnings: tuple[str, ...]
 
 
+def singular_cause(net: Network) -> AssumptionError:
+    """Why L1 is singular, as the assumption at fault.
+
+    With Assumptions 1 and 2 L1 is block-triangular with nonsingular M-matrix blocks,
+    so a singular L1 means a follower no target reaches (Assumption 1) or signed
+    weights around a cycle of subgroups (Assumption 2), e.g. two followers whose
+    rows of L1 coincide.
+    """
+    a1 = check_assumption1(net)
+    if a1:
+        return AssumptionError("1", f"L1 is singular: {a1[0].problem}", a1[0].culprits)
+    L1 = np.asarray(net.L1)
+    scale = max(1.0, float(np.abs(L1).max(initial=0.0)))
+    cycle = find_cycle(net)
+    where = (
+        f" (signed weights around the subgroup cycle {' -> '.join(cycle)}; every follower is reached by a target)"
+        if cycle
+        else ""
+    )
+    for i in range(net.M):
+        for j in range(i + 1, net.M):
+            if np.abs(L1[i] - L1[j]).max() <= ZERO_TOL * scale:
+                a, b = net.followers[i], net.followers[j]
+                return AssumptionError(
+                    "2" if cycle else "1",
+                    f"L1 is singular: followers {a} and {b} have the same row of L1 (their signed weights "
+                    f"combine the same follower errors){where}",
+                    (a, b),
+                )
+    _, sv, vt = np.linalg.svd(L1)
+    null = vt[-1]
+    names = tuple(net.followers[i] for i in np.flatnonzero(np.abs(null) > 1e-6 * np.abs(null).max()))
+    return AssumptionError(
+        "2" if cycle else "1",
+        f"L1 is singular (smallest singular value {sv[-1]:.3g}): the rows of followers {', '.join(names)} "
+        f"are linearly dependent{where}",
+        names,
+    )
+
+
 def steady_state(net: Network) -> SteadyState:
-    """Compute S and the warnings of gcc-math.md section 4.  Needs L1 nonsingular."""
+    """Compute S and the warnings of gcc-math.md section 4.  Needs L1 nonsingular;
+    otherwise raises :func:`singular_cause`'s error."""
     try:
         S = -np.linalg.solve(net.L1, net.L2)
     except np.linalg.LinAlgError:
-        raise AssumptionError("1", "L1 is singular: some follower is not reached by any target", ()) from None
+        raise singular_cause(net) from None
     if not np.isfinite(S).all():
         raise AssumptionError("1", "L1 is numerically singular (badly scaled weights)", ())
     warnings: list[str] = []

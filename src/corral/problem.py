@@ -19,6 +19,7 @@ from .graph import (
     SteadyState,
     build_network,
     check_assumptions,
+    informed_targets,
     steady_state,
     subgroup_order,
 )
@@ -54,6 +55,43 @@ class Problem:
     @property
     def assumptions_hold(self) -> bool:
         return not any(self.violations.values())
+
+    @property
+    def refusal(self) -> str | None:
+        """Why this problem must not be run although its assumptions hold (``c = "auto"``
+        found no c that is both proven and sampled-stable, and what would be), or None.
+        ``corral check`` exits 2 with it; ``run`` should too unless forced
+        (:meth:`require` does not look at it, so a forced run uses ``design.c``)."""
+        return None if self.design is None else self.design.refusal
+
+    @property
+    def partially_informed(self) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
+        """``{follower: (targets heard, targets missed)}`` of its own subgroup, for every
+        follower that is neither well-informed nor uninformed (the paper's Assumption 1
+        fails for it; corral's weaker reading accepts it)."""
+        return informed_targets(self.network)
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Every warning about this problem, one line each: the steady state (distorted
+        formations, foreign targets), unheard targets, the paper's Assumption 1, and
+        the design (a given c outside what the theory or the sampled loop allows,
+        mu not above sigma).  ``corral check`` prints them; ``run`` can too."""
+        net = self.network
+        out: list[str] = list(self.steady.warnings) if self.steady is not None else []
+        unheard = [tid for k, tid in enumerate(net.targets) if not np.any(net.W[: net.M, net.M + k])]
+        if unheard:
+            out.append(f"target(s) {', '.join(unheard)} are heard by no follower: they have no effect")
+        partial = self.partially_informed
+        if partial:
+            who = "; ".join(f"{f} hears {', '.join(h)}, not {', '.join(m)}" for f, (h, m) in partial.items())
+            out.append(
+                f"the paper's Assumption 1 fails (partially informed followers: {who}); corral's weaker "
+                "reading holds, and each follower tracks its row of S instead of the paper's eq. (20)"
+            )
+        if self.design is not None:
+            out += self.design.warnings
+        return tuple(out)
 
     def require(self) -> Design:
         """The design, or the first reason there is none (an :class:`AssumptionError`)."""
@@ -127,8 +165,8 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     if not violations["1"]:
         try:
             steady = steady_state(net)
-        except AssumptionError as e:
-            violations["1"].append(e)
+        except AssumptionError as e:  # "1" (a follower unreached) or "2" (signed weights around a cycle)
+            violations[e.assumption].append(e)
     if steady is not None:
         blocks = tuple(net.members(gid) for gid in (order or net.groups))
         c = sc.controller
@@ -146,6 +184,7 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
                 sigma=tset.sigma,
                 c_safety=c.c_safety,
                 period=1.0 / sc.control_rate,
+                labels=net.followers,
             )
             gains = (des.P, des.K, des.c, des.bounds.theorem1, des.bounds.margin, des.beta, des.sampled_radius)
             if not all(np.isfinite(g).all() for g in gains):

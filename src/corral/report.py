@@ -1,13 +1,22 @@
 """The ``corral check`` report: which assumptions hold, the gains, the bounds and
-what the theory guarantees.  :func:`check_report` builds plain data (the JSON
-form); :func:`format_report` turns it into words."""
+what is guaranteed, each guarantee with its basis.  :func:`check_report` builds
+plain data (the JSON form); :func:`format_report` turns it into words.
+
+A guarantee's ``basis`` is ``"theorem"`` (the paper's theorem, all of whose
+conditions are listed), ``"corral-proof"`` (an extension proven in the README,
+section "Signed inter-subgroup weights: why the cascade converges") or
+``"numerical"`` (an eigenvalue computation, not a proof about the nonlinear loop).
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
+from .design import Design
+from .graph import check_assumption1_paper
 from .problem import Problem
 
 ASSUMPTION_TITLES = {
@@ -15,23 +24,155 @@ ASSUMPTION_TITLES = {
     "2": "the subgroup partition is acyclic",
     "3": "every inter-subgroup block of L1 has zero row sums",
 }
+#: The paper's wording of Assumption 1, reported next to corral's weaker reading.
+PAPER_ASSUMPTION1 = (
+    "the paper's reading: every follower is well-informed (hears all its subgroup's targets) or uninformed"
+)
+CASCADE_REF = 'README, "Signed inter-subgroup weights: why the cascade converges"'
+BASES = ("theorem", "corral-proof", "numerical")
 
 
 def _mat(a: Any) -> list[list[float]]:
     return [[float(x) for x in row] for row in np.asarray(a)]
 
 
+def _cond(text: str, holds: bool) -> dict[str, Any]:
+    return {"text": text, "holds": bool(holds)}
+
+
+def _guarantee(statement: str, basis: str, reference: str, conditions: list[dict[str, Any]]) -> dict[str, Any]:
+    assert basis in BASES
+    return {
+        "statement": statement,
+        "basis": basis,
+        "reference": reference,
+        "conditions": conditions,
+        "holds": all(c["holds"] for c in conditions),
+    }
+
+
+def guarantees(pb: Problem) -> list[dict[str, Any]]:
+    """What is guaranteed for this problem, each with its basis and conditions.
+
+    Entries whose ``holds`` is false say which theorem does *not* cover the problem
+    and which of its conditions fails.  Empty when there is no design.
+    """
+    d = pb.design
+    if d is None:
+        return []
+    b = d.bounds
+    order = " -> ".join(pb.order) if pb.order else ""
+    assumptions = _cond("Assumptions 1-3 (corral's reading)", pb.assumptions_hold)
+    mu = _cond(
+        f"mu > sigma (mu = {d.mu:g}, sigma = {d.sigma:g})"
+        if d.sigma > 0
+        else f"mu >= 0 with sigma = 0 (mu = {d.mu:g})",
+        d.mu_exceeds_sigma,
+    )
+    rate = f"|xi_F(t)| <= {d.decay_constant:.3g} |xi_F(0)| exp(-{d.beta / 2:.3g} t)"
+    limit = "every follower converges to h_i(t) + (S x_E(t))_i"
+    out: list[dict[str, Any]] = []
+    if d.law == "discontinuous":
+        paper = ("Theorem 1", "Theorem 1, proof (14)-(18); the rate from V' <= -xi'(Phi (x) Q)xi <= -beta V")
+        claim = f"xi_F -> 0 and {rate} (V decays as exp(-{d.beta:.3g} t)); {limit}"
+    elif d.sigma == 0.0:
+        paper = ("Theorem 2 with sigma = 0", "Theorem 2, (35)-(36) with sigma = 0")
+        claim = f"xi_F -> 0 and {rate} (V decays as exp(-{d.beta:.3g} t)); {limit}"
+    else:
+        paper = ("Theorem 2", "Theorem 2, (23) and (35)-(36)")
+        r2 = d.theorem2 if d.theorem2 is not None else float("nan")
+        claim = (
+            f"|xi_F|^2 <= {r2:.3g} (|xi_F| <= {math.sqrt(r2):.3g}) for all large t, entered at rate "
+            f"exp(-{d.beta:.3g} t) in V (exp(-{d.beta / 2:.3g} t) in |xi_F|); "
+            "every follower stays near h_i(t) + (S x_E(t))_i"
+        )
+    nonneg = _cond("all weights non-negative (the paper's (15)/(26))", not b.signed)
+    c_t1 = _cond(f"c >= the Theorem 1 bound {b.theorem1:.4g} (c = {d.c:.4g})", d.c_satisfies_theorem1)
+    partial = pb.partially_informed
+    paper1 = _cond("the paper's Assumption 1 (no partially informed follower)", not partial)
+    if not b.signed:
+        if not partial:
+            out.append(_guarantee(f"{paper[0]}: {claim}", "theorem", paper[1], [nonneg, assumptions, mu, c_t1]))
+        else:
+            out.append(_guarantee(f"{paper[0]}: {claim}", "theorem", paper[1], [paper1, nonneg, assumptions, mu, c_t1]))
+            out.append(
+                _guarantee(
+                    f"{paper[0]} with corral's Assumption 1: {claim}, with corral's S (eq. 19), not eq. (20)",
+                    "corral-proof",
+                    f"{paper[1]}; the proof uses Assumption 1 only for L1 being a nonsingular M-matrix, "
+                    "which corral's reading ensures",
+                    [nonneg, assumptions, mu, c_t1],
+                )
+            )
+    else:
+        out.append(_guarantee(f"{paper[0]}: {claim}", "theorem", paper[1], [nonneg, assumptions, mu, c_t1]))
+        c_casc = _cond(
+            f"c >= the per-subgroup (cascade) bound {b.cascade:.4g} (c = {d.c:.4g})",
+            d.c >= b.cascade * (1 - 1e-12),
+        )
+        flow = f"over the subgroup order {order}" if order else "over the subgroup order"
+        if d.law == "continuous" and d.sigma == 0.0:
+            stmt = (
+                f"xi_F -> 0 by a cascade {flow}: each subgroup's error converges once those it hears have "
+                f"(exponentially once inside the boundary layer; no overall rate is proven); {limit}"
+            )
+        elif d.law == "continuous":
+            stmt = (
+                f"cascade {flow}: the errors of subgroups that hear no other enter their own Theorem 2 ball; "
+                "every downstream error is ultimately bounded (no radius is computed)"
+            )
+        else:
+            stmt = (
+                f"cascade {flow}: the errors of subgroups that hear no other converge to 0 (Theorem 1 on their "
+                "block); downstream errors are ultimately bounded (their convergence to 0 is not proven: the "
+                "upstream switching term does not vanish)"
+            )
+        out.append(_guarantee(stmt, "corral-proof", CASCADE_REF, [assumptions, mu, c_casc]))
+    if d.period > 0:
+        out.append(
+            _guarantee(
+                f"the sampled linear loop at {1 / d.period:g} Hz (zero-order hold"
+                + (", the law's gain inside the boundary layer" if d.law == "continuous" else "")
+                + f") is stable: spectral radius {d.sampled_radius:.4g} < 1, so the equilibrium is locally "
+                "exponentially stable in sampled time; the theorems above are continuous-time results",
+                "numerical",
+                "eigenvalues of Ad + lambda Bd K_eff for every eigenvalue lambda of L1",
+                [_cond(f"spectral radius {d.sampled_radius:.4g} < 1", d.sampled_radius < 1.0)],
+            )
+        )
+    return out
+
+
+def _c_section(d: Design, net_groups: list[str], blocks_in_order: list[str]) -> dict[str, Any]:
+    b = d.bounds
+    return {
+        "theorem1": b.theorem1,
+        "margin": b.margin,
+        "c_star": b.c_star,
+        "c_star_windows": [list(w) for w in b.c_star_windows],
+        "subgroups": dict(zip(blocks_in_order, b.subgroups, strict=True)),
+        "cascade": b.cascade if b.signed else None,
+        "proven": b.proven,
+        "proof": b.proof,
+        "chosen": d.c,
+        "auto": d.c_auto,
+        "safety_factor": d.c_safety if d.c_auto else None,
+        "proposed": d.c_proposed,
+        "stepped_down": d.c_stepped,
+    }
+
+
 def check_report(pb: Problem) -> dict[str, Any]:
     net, d, sc = pb.network, pb.design, pb.scenario
-    warnings: list[str] = []
-    if pb.steady is not None:
-        warnings += list(pb.steady.warnings)
+    partial = pb.partially_informed
+    paper1 = check_assumption1_paper(net)
     out: dict[str, Any] = {
         "scenario": sc.name,
         "source": sc.source,
-        "ok": pb.assumptions_hold and d is not None,
-        "assumptions": {k: not v for k, v in pb.violations.items()},
-        "violations": {k: [str(e) for e in v] for k, v in pb.violations.items()},
+        "ok": pb.assumptions_hold and d is not None and d.refusal is None,
+        "assumptions": {k: not v for k, v in pb.violations.items()} | {"1_paper": not paper1},
+        "violations": {k: [str(e) for e in v] for k, v in pb.violations.items()} | {"1_paper": paper1},
+        "partially_informed": {f: {"hears": list(h), "misses": list(m)} for f, (h, m) in partial.items()},
         "followers": list(net.followers),
         "targets": list(net.targets),
         "subgroups": {g: [net.followers[i] for i in net.members(g)] for g in net.groups},
@@ -47,78 +188,59 @@ def check_report(pb: Problem) -> dict[str, Any]:
         "theorem2_bound": None,
         "steady_state": None if pb.steady is None else _mat(pb.steady.S),
         "guarantee": None,
-        "warnings": warnings,
+        "guarantees": guarantees(pb),
+        "refusal": None if d is None else d.refusal,
+        "warnings": list(pb.warnings),
     }
     if pb.order is not None:
         out["subgroup_order"] = list(pb.order)
     if pb.design_error is not None:
         out["design_error"] = pb.design_error
-    unheard = [tid for k, tid in enumerate(net.targets) if not np.any(net.W[: net.M, net.M + k])]
-    if unheard:
-        warnings.append(f"target(s) {', '.join(unheard)} are heard by no follower: they have no effect")
     if d is not None:
+        groups = list(pb.order or net.groups)
         out |= {
             "P": _mat(d.P),
             "K": _mat(d.K),
             "are_residual": d.riccati.residual,
-            "c": {
-                "theorem1": d.bounds.theorem1,
-                "margin": d.bounds.margin,
-                "chosen": d.c,
-                "auto": d.c_auto,
-                "safety_factor": d.c_safety if d.c_auto else None,
+            "c": _c_section(d, list(net.groups), groups),
+            "phi": {
+                "method": d.phi.method,
+                "diagonal": [float(x) for x in d.phi.phi],
+                "compared": dict(d.phi.compared),
+                "level_scales": list(d.phi.level_scales),
+                "subgroup_methods": dict(zip(groups, d.subgroup_methods, strict=True)),
+                "note": d.phi.note or None,
             },
-            "phi": {"method": d.phi.method, "eps": d.phi.eps, "diagonal": [float(x) for x in d.phi.phi]},
+            "signed_weights": d.bounds.signed,
             "beta": d.beta,
             "theorem2_bound": d.theorem2,
             "mu_exceeds_sigma": d.mu_exceeds_sigma,
             "sampled_data": {
                 "control_period": d.period,
+                "control_rate": 1.0 / d.period if d.period > 0 else None,
                 "spectral_radius": d.sampled_radius,
                 "stable": d.sampled_radius < 1.0,
+                "required_rate": d.required_rate,
+                "max_stable_c": d.max_sampled_c,
             },
         }
-        if d.sampled_radius >= 1.0:
-            warnings.append(
-                f"the sampled loop is unstable at control_rate {1 / d.period:g} Hz (spectral radius "
-                f"{d.sampled_radius:.3g} >= 1 for c = {d.c:.4g}): raise control_rate or lower c"
-                + (" or mu/kappa" if d.law == "continuous" else "")
-            )
-        if not d.mu_exceeds_sigma:
-            warnings.append(
-                f"mu = {d.mu:g} does not exceed sigma = {d.sigma:g} (the largest target acceleration): "
-                "the theorems do not apply"
-            )
-        if not d.c_satisfies_theorem1:
-            warnings.append(
-                f"c = {d.c:g} is below the Theorem 1 bound {d.bounds.theorem1:.4g}"
-                + ("" if d.c >= d.bounds.margin else f" and the gain-margin bound {d.bounds.margin:.4g}")
-            )
-        if out["ok"] and d.mu_exceeds_sigma and d.c_satisfies_theorem1:
-            sampled = (
-                " (a continuous-time result; the sampled loop above is stable)"
+        main = [g for g in out["guarantees"] if g["basis"] != "numerical" and g["holds"]]
+        if out["ok"] and main:
+            g = main[-1]
+            out["guarantee"] = f"[{g['basis']}] {g['statement']}" + (
+                " (a continuous-time result; the sampled loop is stable)"
                 if d.sampled_radius < 1.0
-                else " (in continuous time only: the sampled loop above is UNSTABLE)"
+                else " (in continuous time only: the sampled loop is UNSTABLE)"
             )
-            if d.law == "discontinuous":
-                out["guarantee"] = (
-                    "Theorem 1: xi_F -> 0, so every follower converges to h_i(t) + (S x_E(t))_i" + sampled
-                )
-            elif d.sigma == 0.0:
-                out["guarantee"] = (
-                    "Theorem 2 with static targets (sigma = 0): xi_F -> 0 exponentially, rate at least "
-                    f"exp(-{d.beta:.3g} t); every follower converges to h_i(t) + (S x_E(t))_i" + sampled
-                )
-            else:
-                out["guarantee"] = (
-                    f"Theorem 2: |xi_F|^2 <= {d.theorem2:.3g} (|xi_F| <= {np.sqrt(d.theorem2 or 0):.3g}) "
-                    f"for all large t, approached at rate exp(-{d.beta:.3g} t)" + sampled
-                )
     return out
 
 
 def _fmt_row(vals: list[float]) -> str:
     return "[" + ", ".join(f"{v + 0.0:8.4f}" if abs(v) >= 5e-5 else f"{0.0:8.4f}" for v in vals) + "]"
+
+
+def _g(x: float | None) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.4g}"
 
 
 def format_report(r: dict[str, Any]) -> str:
@@ -129,49 +251,97 @@ def format_report(r: dict[str, Any]) -> str:
     )
     lines.append("assumptions")
     for k, ok in r["assumptions"].items():
+        if k == "1_paper":
+            continue
         lines.append(f"  {k}: {'holds' if ok else 'FAILS'} - {ASSUMPTION_TITLES[k]}")
         for msg in r["violations"][k]:
             lines.append(f"     {msg}")
+        if k == "1":
+            paper = r["assumptions"]["1_paper"]
+            lines.append(f"     {PAPER_ASSUMPTION1}: {'holds' if paper else 'FAILS'}")
+            for f, p in r["partially_informed"].items():
+                lines.append(
+                    f"       {f} hears {', '.join(p['hears'])} but not {', '.join(p['misses'])} (partially "
+                    "informed); corral guarantees it tracks its row of S below"
+                )
     if r["P"] is not None:
-        c = r["c"]
+        c, phi = r["c"], r["phi"]
         lines.append("gains")
         lines.append("  P (ARE solution):")
         lines += [f"    {_fmt_row(row)}" for row in r["P"]]
         lines.append("  K = -R^-1 B'P:")
         lines += [f"    {_fmt_row(row)}" for row in r["K"]]
+        lines.append("  lower bounds on c:")
+        compared = ", ".join(f"{k} {_g(v)}" for k, v in phi["compared"].items())
+        lines.append(f"    Theorem 1 {c['theorem1']:.4g}  (Phi by {phi['method']}; compared: {compared})")
+        if phi["note"]:
+            lines.append(f"      {phi['note']}")
+        if r["signed_weights"]:
+            per = ", ".join(f"{g} {_g(v)}" for g, v in c["subgroups"].items())
+            lines.append(
+                f"    per subgroup {per}: cascade {_g(c['cascade'])}  (what the proof for signed weights needs)"
+            )
+        lines.append(f"    gain margin 1/(2 min Re lambda(L1)) {c['margin']:.4g}  (linear part only)")
+        windows = "".join(f", and on ({lo:.4g}, {hi:.4g})" for lo, hi in c["c_star_windows"])
         lines.append(
-            f"  c bounds: Theorem 1 {c['theorem1']:.4g} (Phi by {r['phi']['method']}), "
-            f"gain margin 1/(2 min Re lambda(L1)) {c['margin']:.4g}"
+            f"    c* {c['c_star']:.4g}  (exact threshold of the linear part: every mode is Hurwitz for all "
+            f"c >= c*{windows})"
         )
-        how = f"auto: {c['safety_factor']:g} x the larger bound" if c["auto"] else "given"
+        proof = "cascade" if c["proof"] == "cascade" else "Theorem 1"
+        if c["auto"]:
+            how = f"auto: {c['safety_factor']:g} x the proven bound {c['proven']:.4g} ({proof}), rounded up"
+            if c["stepped_down"]:
+                how = (
+                    f"auto: stepped down from {c['proposed']:.4g} = {c['safety_factor']:g} x the proven bound "
+                    f"{c['proven']:.4g} ({proof}) for the control rate"
+                )
+            if r["refusal"]:
+                how = f"auto, REFUSED: {c['safety_factor']:g} x the proven bound {c['proven']:.4g} ({proof})"
+        else:
+            how = "given"
         lines.append(f"  c = {c['chosen']:.4g} ({how})")
         lines.append(
             f"  law {r['law']}, mu = {r['mu']:g}, sigma = {r['sigma']:g} (largest target acceleration)"
             + (f", kappa = {r['kappa']:g}" if r["law"] == "continuous" else "")
         )
-        lines.append(f"  beta = {r['beta']:.4g}")
+        lines.append(f"  beta = {r['beta']:.4g} (V decays as exp(-beta t), |xi_F| as exp(-beta t / 2))")
         sd = r["sampled_data"]
-        lines.append(
-            f"  sampled loop at {1 / sd['control_period']:g} Hz: spectral radius {sd['spectral_radius']:.4f} "
-            f"({'stable' if sd['stable'] else 'UNSTABLE'})"
-        )
+        if sd["control_rate"] is not None:
+            lines.append(
+                f"  sampled loop at {sd['control_rate']:g} Hz: spectral radius {sd['spectral_radius']:.4f} "
+                f"({'stable' if sd['stable'] else 'UNSTABLE'})"
+            )
         if r["theorem2_bound"] is not None:
             lines.append(f"  Theorem 2 bound on |xi_F|^2: {r['theorem2_bound']:.4g}")
     if r["steady_state"] is not None:
         lines.append("steady state S = -L1^-1 L2 (rows followers, columns targets " + ", ".join(r["targets"]) + ")")
         for fid, row in zip(r["followers"], r["steady_state"], strict=True):
             lines.append(f"  {fid:>8} {_fmt_row(row)}")
-    if r["guarantee"]:
-        lines.append("guarantee")
-        lines.append(f"  {r['guarantee']}")
+    held = [g for g in r["guarantees"] if g["holds"]] if r["ok"] else []
+    missed = [g for g in r["guarantees"] if g not in held]
+    if held:
+        lines.append("guarantees")
+        lines += [f"  [{g['basis']}] {g['statement']}" for g in held]
+    if missed:
+        lines.append("not guaranteed")
+        for g in missed:
+            fails = "; ".join(c["text"] for c in g["conditions"] if not c["holds"]) or "the design is refused"
+            lines.append(f"  [{g['basis']}] {g['statement']}")
+            lines.append(f"      does not apply: {fails}")
     for w in r["warnings"]:
         lines.append(f"warning: {w}")
     if "design_error" in r:
         lines.append(f"design: {r['design_error']}")
+    if r["refusal"]:
+        lines.append(f"refused: {r['refusal']}")
     if r["ok"]:
         lines.append("result: all assumptions hold")
-    elif all(r["assumptions"].values()):
-        lines.append("result: the assumptions hold, but no controller could be designed")
+    elif all(v for k, v in r["assumptions"].items() if k != "1_paper"):
+        lines.append(
+            "result: the assumptions hold, but the design is refused"
+            if r["refusal"]
+            else "result: the assumptions hold, but no controller could be designed"
+        )
     else:
         lines.append("result: the assumptions do not hold")
     return "\n".join(lines)
