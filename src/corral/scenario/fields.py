@@ -139,6 +139,12 @@ def nonnegative(v: Any, _: str = "") -> float:
     return x
 
 
+def boolean(v: Any, _: str = "") -> bool:
+    if not isinstance(v, bool):
+        raise Bad(f"must be true or false, got {kind(v)}")
+    return v
+
+
 def integer(v: Any, _: str = "") -> int:
     if isinstance(v, bool) or not isinstance(v, int):
         raise Bad(f"must be an integer, got {kind(v)}")

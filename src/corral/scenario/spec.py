@@ -137,7 +137,7 @@ class WorldSpec:
 
     size: tuple[float, float]
     walls: bool = True
-    substep: float = 0.005
+    substep: float = 0.01
     contact_friction: float = 0.3
 
 

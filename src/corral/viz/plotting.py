@@ -56,6 +56,8 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
             fontsize=8,
             color="red",
         )
+    if res.scenario.world is not None:
+        _draw_world(res, ax, [cmap[groups.index(g) % len(cmap)] for g in res.follower_groups])
     for g in groups:
         col = cmap[groups.index(g) % len(cmap)]
         ax.plot([], [], color=col, label=f"subgroup {g}")
@@ -69,6 +71,46 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, alpha=0.3)
     return fig
+
+
+def _box_outline(pose: Any, size: Any) -> Any:
+    """(5, 2) closed outline of a box of ``size`` at ``pose`` (x, y, heading)."""
+    x, y, th = pose
+    hw, hh = 0.5 * size[0], 0.5 * size[1]
+    corners = np.array([[hw, hh], [-hw, hh], [-hw, -hh], [hw, -hh], [hw, hh]])
+    c, s = np.cos(th), np.sin(th)
+    return corners @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+
+
+def _draw_world(res: Result, ax: Any, colours: list[str]) -> None:
+    """The arena, the robots' bodies at the end, and each box: its outline at the
+    start (dashed) and at the end (filled), the path of its centre and its goal
+    (x, with the delivery tolerance as a circle)."""
+    from matplotlib.patches import Circle, Rectangle
+
+    sc = res.scenario
+    assert sc.world is not None
+    w, h = sc.world.size
+    ax.add_patch(Rectangle((0, 0), w, h, fill=False, lw=2.5 if sc.world.walls else 0.8, ec="0.4"))
+    if res.pose is not None:
+        for i, f in enumerate(sc.followers):
+            x, y = res.pose[-1, i, :2]
+            ax.add_patch(Circle((x, y), f.robot.radius, fill=False, ec=colours[i], lw=1.0))
+    boxes = res.arrays.get("boxes")
+    if boxes is None or not len(boxes):
+        return
+    tol = sc.transport.deliver_tolerance
+    for j, b in enumerate(sc.boxes):
+        start, end = _box_outline(boxes[0, j], b.size), _box_outline(boxes[-1, j], b.size)
+        ax.plot(start[:, 0], start[:, 1], "--", color="saddlebrown", lw=1.0)
+        ax.fill(end[:, 0], end[:, 1], color="peru", alpha=0.5, ec="saddlebrown", lw=1.2)
+        ax.plot(boxes[:, j, 0], boxes[:, j, 1], "-", color="saddlebrown", lw=0.8, alpha=0.8)
+        ax.plot(*b.goal, "x", color="k", ms=7)
+        ax.add_patch(Circle(b.goal, tol, fill=False, ls=":", ec="k", lw=0.8))
+        ax.annotate(b.id, end[:4].mean(axis=0), ha="center", va="center", fontsize=7, color="saddlebrown")
+    ax.plot([], [], "--", color="saddlebrown", label="box at start")
+    ax.fill([], [], color="peru", alpha=0.5, ec="saddlebrown", label="box at end")
+    ax.plot([], [], "x", color="k", label=f"goal (+-{tol:g} m)")
 
 
 def plot_error(res: Result, ax: Any = None) -> Figure:

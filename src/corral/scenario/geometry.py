@@ -1,0 +1,82 @@
+"""Plane geometry for the load-time checks of a world: discs (robots) and
+rotated rectangles (boxes) against each other and against the arena.
+
+Pure Python (``math`` only), like the rest of the scenario package: no numpy
+and none of corral's mathematics.  Touching is allowed; overlapping by more
+than :data:`TOUCH` (m) is not.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+#: Overlaps up to this depth (m) count as touching.
+TOUCH = 1e-9
+
+Point = tuple[float, float]
+
+
+def box_corners(centre: Sequence[float], size: Sequence[float], heading: float) -> list[Point]:
+    """The four corners of a w x h box centred at ``centre``, turned by ``heading``."""
+    c, s = math.cos(heading), math.sin(heading)
+    hw, hh = 0.5 * size[0], 0.5 * size[1]
+    return [
+        (centre[0] + c * dx - s * dy, centre[1] + s * dx + c * dy)
+        for dx, dy in ((hw, hh), (-hw, hh), (-hw, -hh), (hw, -hh))
+    ]
+
+
+def point_box_distance(p: Sequence[float], centre: Sequence[float], size: Sequence[float], heading: float) -> float:
+    """Signed distance from point p to the box (negative inside)."""
+    c, s = math.cos(heading), math.sin(heading)
+    dx, dy = p[0] - centre[0], p[1] - centre[1]
+    qx = abs(c * dx + s * dy) - 0.5 * size[0]
+    qy = abs(-s * dx + c * dy) - 0.5 * size[1]
+    return math.hypot(max(qx, 0.0), max(qy, 0.0)) + min(max(qx, qy), 0.0)
+
+
+def disc_overlaps_box(
+    p: Sequence[float], radius: float, centre: Sequence[float], size: Sequence[float], heading: float
+) -> bool:
+    return point_box_distance(p, centre, size, heading) < radius - TOUCH
+
+
+def discs_overlap(p: Sequence[float], r: float, q: Sequence[float], s: float) -> bool:
+    return math.hypot(p[0] - q[0], p[1] - q[1]) < r + s - TOUCH
+
+
+def boxes_overlap(a: Sequence[Point], b: Sequence[Point]) -> bool:
+    """Whether two convex polygons (corner lists) overlap (separating axis test)."""
+    for poly in (a, b):
+        for i in range(len(poly)):
+            (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % len(poly)]
+            nx, ny = y1 - y0, x0 - x1
+            norm = math.hypot(nx, ny)
+            if norm == 0.0:
+                continue
+            pa = [(x * nx + y * ny) / norm for x, y in a]
+            pb = [(x * nx + y * ny) / norm for x, y in b]
+            if min(max(pa), max(pb)) - max(min(pa), min(pb)) <= TOUCH:
+                return False
+    return True
+
+
+def outside_arena(points: Sequence[Point], size: Sequence[float], margin: float = 0.0) -> str | None:
+    """The first arena edge that a point (grown by ``margin``) crosses, as ``"x = 0"``,
+    ``"x = w"``, ``"y = 0"`` or ``"y = h"``; None when every point is inside."""
+    w, h = size
+    for x, y in points:
+        for crossed, edge in (
+            (x - margin < -TOUCH, "x = 0"),
+            (x + margin > w + TOUCH, f"x = {w:g}"),
+            (y - margin < -TOUCH, "y = 0"),
+            (y + margin > h + TOUCH, f"y = {h:g}"),
+        ):
+            if crossed:
+                return edge
+    return None
+
+
+def inside_arena(p: Sequence[float], size: Sequence[float]) -> bool:
+    return 0.0 <= p[0] <= size[0] and 0.0 <= p[1] <= size[1]

@@ -1,0 +1,300 @@
+"""A 2-D rigid-body world (pymunk), top-down, as a :class:`~corral.sim.stages.Plant`.
+
+What is in it:
+
+* **arena walls**: four static segments whose inner faces are the rectangle
+  from (0, 0) to ``size`` (optional);
+* **boxes**: dynamic rigid polygons with their mass and size, attached to
+  nothing.  Coulomb ground friction acts through two force-limited constraints
+  to the static body (``max_bias = 0``, so they only ever oppose motion): a
+  ``PivotJoint`` at the box centre with ``max_force = friction * mass * 9.81``
+  and a ``GearJoint`` with ``max_torque`` that force times the box's mean radius
+  (the mean distance of its footprint from its centre, the torsional friction of
+  a uniformly loaded base);
+* **robots**: dynamic discs of their radius, mass and inertia, driven by the
+  force along the heading and the torque of the unicycle model, eq. (4).  The
+  wheels' lateral no-slip condition is a ``GrooveJoint`` from a kinematic "rail"
+  body that is laid along the robot's heading before every sub-step: the
+  robot's centre may move freely along the groove (its heading) and not across
+  it.  Being a constraint, it is solved together with the contacts in the same
+  iterations, so a contact that pushes a robot sideways is resisted by its
+  wheels instead of being cancelled after the fact (which a velocity projection
+  would do, leaving the contact solver and the projection to fight over the
+  overlap).  The constraint is rigid: wheels never skid sideways.
+
+Nothing else acts on a robot but contacts: they are disturbances the
+controller sees only through the tracked poses that :meth:`World.sense`
+reports.  Each plant step ``dt`` is split into sub-steps of at most
+``substep``; the actuator (the robot's own inner loop, e.g. the head-point
+:class:`~corral.sim.plants.HeadPointActuator` with its ``max_force`` /
+``max_torque`` clipping) is evaluated at every sub-step on the current
+unicycle state, and the forward and angular speeds are clipped to
+``max_speed`` / ``max_angular_speed`` after every sub-step, so what is logged
+respects them.
+
+Contact forces: the contact impulses on each robot are summed over the plant
+step and divided by ``dt`` (the force averaged over a step: per-sub-step peaks
+are impact spikes that depend on the sub-step, see
+``shared/reference/transport-notes.md``).
+
+Metres and seconds throughout; pymunk's default ``collision_slop`` (0.1) would
+allow centimetres of overlap, so it is set to ``1e-4``.  The world holds one
+copy of a run (batch size 1).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pymunk
+
+from .._arrays import Array, Mask
+from ..model import Robots
+from .plants import HeadPointActuator
+from .stages import Actuator, Sensed
+
+#: Standard gravity (m/s^2), for the ground friction of the boxes.
+GRAVITY = 9.81
+#: Largest overlap pymunk leaves between touching shapes (m).
+COLLISION_SLOP = 1e-4
+#: Thickness of the arena walls (m); their inner faces are the arena's edges.
+WALL_THICKNESS = 0.02
+
+_ROBOT, _BOX, _WALL = 1, 2, 3
+# The bodies' property setters: pymunk routes every attribute write through a
+# Python-level __setattr__ (a typing helper); these skip it in the inner loop.
+_set_force = vars(pymunk.Body)["force"].fset
+_set_torque = vars(pymunk.Body)["torque"].fset
+_set_position = vars(pymunk.Body)["position"].fset
+_set_angle = vars(pymunk.Body)["angle"].fset
+
+
+@dataclass(frozen=True)
+class Box:
+    """A box: ``size`` (w, h) along its own x and y, centre ``position`` and
+    ``heading`` (rad), ``mass`` (kg), ground ``friction`` coefficient."""
+
+    id: str
+    size: tuple[float, float]
+    position: tuple[float, float]
+    heading: float
+    mass: float
+    friction: float
+
+    @property
+    def mean_radius(self) -> float:
+        """Mean distance of the footprint from its centre (m)."""
+        return mean_radius(self.size)
+
+    @property
+    def friction_force(self) -> float:
+        """Largest ground friction force (N), ``friction * mass * g``."""
+        return self.friction * self.mass * GRAVITY
+
+
+def mean_radius(size: Sequence[float]) -> float:
+    """Mean distance from the centre of a w x h rectangle (closed form)."""
+    p, q = 0.5 * float(size[0]), 0.5 * float(size[1])
+    d = math.hypot(p, q)
+    integral = (2 * p * q * d + p**3 * math.log((q + d) / p) + q**3 * math.log((p + d) / q)) / 6.0
+    return integral / (p * q)
+
+
+class WorldState:
+    """The live pymunk space and its bodies (mutable; the engine only passes it back).
+
+    reading : (M, 6) ``[x, y, heading, vx, vy, w]`` of the robot bodies as of the
+    last sub-step; impulse : (M, 2) contact impulses on each robot summed over the
+    current step; contact_force : (M,) each robot's contact force averaged over
+    the last step (N).
+    """
+
+    def __init__(self, space: pymunk.Space, robots: list[pymunk.Body], rails: list[pymunk.Body]) -> None:
+        self.space = space
+        self.robots = robots
+        self.rails = rails
+        self.boxes: list[pymunk.Body] = []
+        self.index = {shape: i for i, body in enumerate(robots) for shape in body.shapes}
+        self.impulse = np.zeros((len(robots), 2))
+        self.contact_force = np.zeros(len(robots))
+        self.reading = np.zeros((len(robots), 6))
+        self.time = 0.0
+        self.read()
+        space.on_collision(_ROBOT, None, post_solve=self._contact)
+
+    def read(self) -> Array:
+        """Refresh :attr:`reading` from the bodies."""
+        self.reading[:] = [(*b.position, b.angle, *b.velocity, b.angular_velocity) for b in self.robots]
+        return self.reading
+
+    def _contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
+        """Post-solve: add a contact's impulse to its robot (pymunk calls this once per
+        robot of a touching pair, that robot's shape first; the impulse is the one on it)."""
+        i = self.index[arbiter.shapes[0]]
+        j = arbiter.total_impulse
+        self.impulse[i, 0] += j[0]
+        self.impulse[i, 1] += j[1]
+
+
+@dataclass(frozen=True)
+class World:
+    """The rigid-body world as a plant (see the module docstring).
+
+    robots : the followers' parameters; boxes : the boxes; size : the arena
+    (w, h) from (0, 0), or None for an unbounded floor; walls : whether the
+    arena has walls; substep : the longest physics sub-step (s);
+    contact_friction : Coulomb coefficient of every contact (robot-box,
+    robot-robot, box-box, against the walls); iterations : solver iterations
+    per sub-step.
+    """
+
+    robots: Robots
+    boxes: tuple[Box, ...] = ()
+    size: tuple[float, float] | None = None
+    walls: bool = True
+    substep: float = 0.01
+    contact_friction: float = 0.3
+    iterations: int = 20
+    name: str = "rigid-body unicycle"
+    speed_limit: Array = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        lim = np.stack([self.robots.max_speed, self.robots.max_angular_speed], axis=-1)
+        object.__setattr__(self, "speed_limit", lim)
+
+    # ----------------------------------------------------------------------------- building
+    def initial_state(self, pose0: Array) -> WorldState:
+        """A new space with the robots at rest in ``pose0`` (1, M, 3) and the boxes in place."""
+        pose0 = np.asarray(pose0, dtype=float)
+        if pose0.ndim != 3 or pose0.shape[0] != 1:
+            raise ValueError(
+                f"the rigid-body world runs one copy at a time (batch size 1), got poses of shape {pose0.shape}"
+            )
+        r = self.robots
+        space = pymunk.Space()
+        space.iterations = self.iterations
+        space.collision_slop = COLLISION_SLOP
+        space.gravity = (0.0, 0.0)
+        grip = math.sqrt(self.contact_friction)  # pymunk multiplies the two shapes' coefficients
+        if self.walls and self.size is not None:
+            self._add_walls(space, grip)
+        robots, rails = [], []
+        for i, (x, y, th) in enumerate(pose0[0]):
+            body = pymunk.Body(float(r.mass[i]), float(r.inertia[i]))
+            body.position = (float(x), float(y))
+            body.angle = float(th)
+            disc = pymunk.Circle(body, float(r.radius[i]))
+            disc.friction, disc.elasticity, disc.collision_type = grip, 0.0, _ROBOT
+            rail = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            rail.position, rail.angle = body.position, body.angle
+            groove = pymunk.GrooveJoint(rail, body, (-1.0, 0.0), (1.0, 0.0), (0.0, 0.0))
+            groove.collide_bodies = False
+            space.add(body, disc, rail, groove)
+            robots.append(body)
+            rails.append(rail)
+        state = WorldState(space, robots, rails)
+        for b in self.boxes:
+            state.boxes.append(self._add_box(space, b, grip))
+        return state
+
+    def _add_walls(self, space: pymunk.Space, grip: float) -> None:
+        assert self.size is not None
+        w, h = self.size
+        t = 0.5 * WALL_THICKNESS
+        lo, hi = -2 * t, 2 * t
+        for a, b in (
+            ((lo, -t), (w + hi, -t)),
+            ((lo, h + t), (w + hi, h + t)),
+            ((-t, lo), (-t, h + hi)),
+            ((w + t, lo), (w + t, h + hi)),
+        ):
+            seg = pymunk.Segment(space.static_body, a, b, t)
+            seg.friction, seg.elasticity, seg.collision_type = grip, 0.0, _WALL
+            space.add(seg)
+
+    def _add_box(self, space: pymunk.Space, b: Box, grip: float) -> pymunk.Body:
+        body = pymunk.Body(b.mass, pymunk.moment_for_box(b.mass, b.size))
+        body.position = b.position
+        body.angle = b.heading
+        poly = pymunk.Poly.create_box(body, b.size)
+        poly.friction, poly.elasticity, poly.collision_type = grip, 0.0, _BOX
+        slide = pymunk.PivotJoint(space.static_body, body, b.position)
+        slide.max_bias, slide.max_force = 0.0, b.friction_force
+        turn = pymunk.GearJoint(space.static_body, body, 0.0, 1.0)
+        turn.max_bias, turn.max_force = 0.0, b.friction_force * b.mean_radius  # max_force is the torque here
+        space.add(body, poly, slide, turn)
+        return body
+
+    # ----------------------------------------------------------------------------- the Plant protocol
+    @staticmethod
+    def _unicycle(reading: Array) -> Array:
+        """(1, M, 5) ``[x, y, heading, forward speed, angular speed]`` from a reading (M, 6)."""
+        x, y, th, vx, vy, w = reading.T
+        return np.stack([x, y, th, vx * np.cos(th) + vy * np.sin(th), w], axis=-1)[None]
+
+    def sense(self, state: WorldState) -> Sensed:
+        """Head points, centres and poses from the bodies' poses and velocities; ``extra``
+        holds ``boxes`` (1, nb, 3) and ``contact_force`` (1, M)."""
+        s = state.reading
+        x, y, th, vx, vy, w = s.T
+        l = self.robots.head_offset
+        c, sn = np.cos(th), np.sin(th)
+        heads = np.stack([x + l * c, vx - l * w * sn, y + l * sn, vy + l * w * c], axis=-1)[None]
+        boxes = np.array([(*b.position, b.angle) for b in state.boxes], dtype=float).reshape(1, -1, 3)
+        return Sensed(
+            heads=heads,
+            centres=s[None, :, :2].copy(),
+            pose=s[None, :, :3].copy(),
+            extra={"boxes": boxes, "contact_force": state.contact_force[None].copy()},
+        )
+
+    def step(self, state: WorldState, u: Array, dt: float, actuator: Actuator) -> tuple[WorldState, Mask]:
+        """Advance the space by dt under head accelerations u (1, M, 2) held over the step."""
+        n = max(1, math.ceil(dt / self.substep - 1e-9))
+        h = dt / n
+        vmax, wmax = self.speed_limit[:, 0], self.speed_limit[:, 1]
+        robots, rails = state.robots, state.rails
+        state.impulse[:] = 0.0
+        limited = False
+        for _ in range(n):
+            x = self._unicycle(state.reading)
+            ft, hit = actuator(x, u)
+            limited = limited or bool(np.asarray(hit).any())
+            th, f = x[0, :, 2], ft[0, :, 0]
+            rows = np.stack([f * np.cos(th), f * np.sin(th), ft[0, :, 1], x[0, :, 0], x[0, :, 1], th], axis=-1)
+            for body, rail, (fx, fy, tq, px, py, a) in zip(robots, rails, rows.tolist(), strict=True):
+                _set_force(body, (fx, fy))
+                _set_torque(body, tq)
+                _set_position(rail, (px, py))  # the groove along the heading, through the centre
+                _set_angle(rail, a)
+            state.space.step(h)
+            r = state.read()
+            v = r[:, 3] * np.cos(r[:, 2]) + r[:, 4] * np.sin(r[:, 2])
+            over = (np.abs(v) > vmax) | (np.abs(r[:, 5]) > wmax)
+            if over.any():
+                limited = True
+                for i in np.flatnonzero(over):
+                    self._clip_speed(robots[i], r[i], float(v[i]), float(vmax[i]), float(wmax[i]))
+        state.contact_force = np.sqrt((state.impulse * state.impulse).sum(axis=1)) / dt
+        state.time += dt
+        return state, np.array([limited])
+
+    @staticmethod
+    def _clip_speed(body: pymunk.Body, row: Array, v: float, vmax: float, wmax: float) -> None:
+        """Clip the forward speed v and the angular speed of ``body`` (and its reading row)."""
+        th = row[2]
+        if abs(v) > vmax:
+            dv = math.copysign(vmax, v) - v
+            row[3] += dv * math.cos(th)
+            row[4] += dv * math.sin(th)
+            body.velocity = (float(row[3]), float(row[4]))
+        if abs(row[5]) > wmax:
+            row[5] = math.copysign(wmax, row[5])
+            body.angular_velocity = float(row[5])
+
+    def actuator(self) -> Actuator:
+        return HeadPointActuator(self.robots)
