@@ -180,6 +180,47 @@ def formations(draw: st.DrawFn, n: int, full: bool) -> dict[str, Any]:
 
 
 @st.composite
+def worlds(draw: st.DrawFn, raw: dict[str, Any], full: bool) -> None:
+    """Add a ``[world]`` to ``raw`` (and maybe ``[[boxes]]`` and ``[transport]``), laid
+    out so that the load-time checks pass: the followers in a row at y = 1 (radius at
+    most 0.5 m, 2 m apart), the boxes in a row at y = 3, all inside the arena."""
+    followers = raw["followers"]
+    width = 2.0 * len(followers) + 2.0
+    raw["dynamics"] = "unicycle"
+    for i, f in enumerate(followers):
+        f["pose"] = [1.0 + 2.0 * i, 1.0, draw(SMALL)]
+        f["radius"] = draw(st.floats(0.01, 0.5))
+    w: dict[str, Any] = {"size": [width, 4.0]}
+    maybe(draw, full, w, "walls", st.booleans())
+    maybe(draw, full, w, "substep", st.floats(1e-4, 0.1))
+    maybe(draw, full, w, "contact_friction", st.floats(0.0, 2.0))
+    raw["world"] = w
+    n_boxes = draw(st.integers(1 if full else 0, 2))
+    if not n_boxes:
+        return
+    ids = draw(st.lists(ID, min_size=n_boxes, max_size=n_boxes, unique=True))
+    raw["boxes"] = []
+    for j, bid in enumerate(ids):
+        b: dict[str, Any] = {
+            "id": bid,
+            "size": draw(point(2, st.floats(0.01, 0.8))),
+            "position": [1.0 + 2.0 * j, 3.0],
+            "mass": draw(st.floats(1e-3, 100.0)),
+            "friction": draw(st.floats(0.0, 2.0)),
+            "goal": [draw(st.floats(0.0, width)), draw(st.floats(0.0, 4.0))],
+        }
+        maybe(draw, full, b, "heading", SMALL)
+        raw["boxes"].append(b)
+    if full or draw(st.booleans()):
+        tr: dict[str, Any] = {}
+        maybe(draw, full, tr, "hold_back", st.booleans())
+        maybe(draw, full, tr, "hold_threshold", st.floats(1e-3, 1.0))
+        maybe(draw, full, tr, "deliver_tolerance", st.floats(1e-3, 1.0))
+        maybe(draw, full, tr, "hold_ramp", st.floats(1e-2, 10.0))
+        raw["transport"] = tr
+
+
+@st.composite
 def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
     """Plain data of a valid scenario (as parsed from TOML), optional keys drawn or
     left out (``full``: every optional key drawn)."""
@@ -233,6 +274,8 @@ def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
             e: dict[str, Any] = {"from": a, "to": b}
             maybe(draw, full, e, "weight", NONZERO)
             raw["edges"].append(e)
+    if draw(st.integers(0, 3)) == 0:  # a world needs the unicycle: not always, or no double integrator is drawn
+        draw(worlds(raw, full))
     return raw
 
 
@@ -262,7 +305,7 @@ def test_sections_produce_every_scenario_field_once() -> None:
     assert sorted(produced) == sorted(scenario_fields())
     keys = [s.key for s in SECTIONS if s.kind != "root"]
     assert len(set(keys)) == len(keys)
-    assert LIST_TABLES == ("targets", "subgroups", "followers", "edges")
+    assert LIST_TABLES == ("targets", "subgroups", "followers", "edges", "boxes")
 
 
 def test_every_section_is_written_read_back_and_generated() -> None:
@@ -286,7 +329,8 @@ def test_every_section_is_written_read_back_and_generated() -> None:
         assert any(outputs), f"section {section.key or '(top)'} never writes anything"
         expected_keys = set(section.produces) if section.kind == "root" else {section.key}
         for sc, out in zip(scenarios, outputs, strict=True):
-            assert set(out) == expected_keys, f"section {section.key or '(top)'} writes {sorted(out)}"
+            absent = section.optional and not out  # an optional section a scenario does not have writes nothing
+            assert absent or set(out) == expected_keys, f"section {section.key or '(top)'} writes {sorted(out)}"
             dumped = tomllib.loads(dump_toml(sc))
             assert all(dumped[k] == v for k, v in out.items())
             written |= set(key_paths(out))
