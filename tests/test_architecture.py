@@ -20,6 +20,7 @@ LAYERS: list[set[str]] = [
     {"design"},
     {"law"},
     {"problem"},
+    {"cage"},  # what a transport cage can push and what hold-back does to sigma: used by report and sim
     {"report", "sim"},
     {"viz"},
     {"runs"},

@@ -13,25 +13,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from corral.cage import held_sigma, push_forces, push_lags, transport_check
 from corral.cli import main
 from corral.errors import ScenarioError
 from corral.problem import Problem, assemble
+from corral.report import check_report, format_report
 from corral.scenario import builtin_names, dump_toml, load, loads, resolve
 from corral.sim.engine import build_loop, simulate, simulate_batch
 from corral.sim.gcc import ClosedFormTargets
 from corral.sim.plants import HeadPointActuator, Unicycle, plant_for
 from corral.sim.result import Result
 from corral.sim.stages import Observation
-from corral.sim.transport import (
-    HeldTargets,
-    WorldProbe,
-    _outside_hull,
-    held_sigma,
-    loop_overrides,
-    push_forces,
-    push_lags,
-    transport_notes,
-)
+from corral.sim.transport import HeldTargets, WorldProbe, _outside_hull, loop_overrides
 from corral.sim.world import Box, World, mean_radius
 
 G = 9.81
@@ -283,21 +276,25 @@ def test_held_targets_ramp_pause_and_resume() -> None:
     assert ts[0][0] == tau
 
 
-def test_check_notes_state_the_force_budget_and_sigma() -> None:
+def test_check_states_the_force_budget_and_what_hold_back_does_to_sigma() -> None:
     pb = problem()
-    notes = transport_notes(pb)
+    notes, warnings = transport_check(pb)
     text = "\n".join(notes)
     assert "force budget" in text and "0.147 N each" in text
     assert held_sigma(pb) == pytest.approx(0.02 + 0.05 / 1.0)
     assert "sigma' = sigma + v_max / hold_ramp" in text and "mu = 0.1 exceeds it" in text
-    assert not any(n.startswith("warning") for n in notes)
+    assert "the Theorem 2 bound becomes" in text
+    assert warnings == []
     assert push_forces(pb, 0.03).tolist() == [0.5] * 6  # stiff enough to saturate at the threshold
     assert push_lags(pb, 0.3 * 0.05 * G).max() < 0.005
-    heavy = problem("boxes.B1.mass=0.3", "transport.hold_ramp=0.2")
-    warnings = [n for n in transport_notes(heavy) if n.startswith("warning")]
-    assert len(warnings) == 2 and "heaviest box" in warnings[0] and "does not exceed the held sigma'" in warnings[1]
-    off = "\n".join(transport_notes(problem("transport.hold_back=false")))
-    assert "hold-back: off" in off
+    _, heavy = transport_check(problem("boxes.B1.mass=0.3", "transport.hold_ramp=0.2"))
+    assert len(heavy) == 2 and "heaviest box" in heavy[0] and "does not exceed the held targets' sigma'" in heavy[1]
+    off, _ = transport_check(problem("transport.hold_back=false"))
+    assert "hold-back: off" in "\n".join(off)
+    report = check_report(pb)
+    assert report["ok"] and report["transport"] == notes
+    assert "transport\n  world: a 2 x 1 m arena" in format_report(report)
+    assert "transport" not in check_report(assemble(load("enclosing")))
 
 
 # ----------------------------------------------------------------------------- scenarios without a world are unchanged

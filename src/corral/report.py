@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .cage import transport_check
 from .design import Design
 from .graph import check_assumption1_paper
 from .problem import Problem
@@ -196,6 +197,9 @@ def check_report(pb: Problem) -> dict[str, Any]:
         out["subgroup_order"] = list(pb.order)
     if pb.design_error is not None:
         out["design_error"] = pb.design_error
+    if sc.world is not None:  # the world, the force budget, hold-back and sigma (corral.cage)
+        out["transport"], cautions = transport_check(pb)
+        out["warnings"] += cautions
     if d is not None:
         groups = list(pb.order or net.groups)
         out |= {
@@ -328,6 +332,9 @@ def format_report(r: dict[str, Any]) -> str:
             fails = "; ".join(c["text"] for c in g["conditions"] if not c["holds"]) or "the design is refused"
             lines.append(f"  [{g['basis']}] {g['statement']}")
             lines.append(f"      does not apply: {fails}")
+    if r.get("transport"):
+        lines.append("transport")
+        lines += [f"  {n}" for n in r["transport"]]
     for w in r["warnings"]:
         lines.append(f"warning: {w}")
     if "design_error" in r:
