@@ -275,14 +275,14 @@ def test_check_theorem2_bound_moving_targets(capsys: pytest.CaptureFixture[str],
     formula = 2.0 / np.linalg.eigvalsh([[4.0, -0.5], [-0.5, 1.0]]).min()
     assert r["phi"]["compared"]["m-matrix"] == pytest.approx(formula, rel=1e-12)
     assert r["phi"]["method"] == "sdp"
-    np.testing.assert_allclose(r["phi"]["diagonal"], [1.0, 1.0], rtol=1e-5)
+    np.testing.assert_allclose(r["phi"]["diagonal"], [1.0, 1.0], rtol=1e-3)  # a flat optimum: t to 1e-9, Phi to 1e-4
     assert r["c"]["theorem1"] == pytest.approx(1.0, rel=1e-6)
     # sum_i phi_i sum_k w_ik = 1; beta = 1 / (sqrt3 + 1), lambda_min(P) = sqrt3 - 1.
     sigma, kappa = 0.05, 0.01
     phi = r["phi"]["diagonal"]
     hand = 2 * sigma * kappa * phi[0] / ((1 / (SQ3 + 1)) * min(phi) * (SQ3 - 1))
     assert r["theorem2_bound"] == pytest.approx(hand, rel=1e-10)
-    assert r["theorem2_bound"] == pytest.approx(2 * sigma * kappa * (SQ3 + 1) / (SQ3 - 1), rel=1e-5)
+    assert r["theorem2_bound"] == pytest.approx(2 * sigma * kappa * (SQ3 + 1) / (SQ3 - 1), rel=1e-3)
     assert r["c"]["margin"] == pytest.approx(0.5)
     (g,) = [g for g in r["guarantees"] if g["basis"] == "theorem"]
     assert g["holds"] and g["statement"].startswith("Theorem 2:") and f"{r['theorem2_bound']:.3g}" in g["statement"]

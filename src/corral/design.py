@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -139,28 +140,51 @@ def _normalised(phi: Array) -> Array:
     return np.asarray(phi / phi.max())
 
 
-@lru_cache(maxsize=256)
-def _sdp_cached(data: bytes, M: int) -> tuple[float, ...] | None:
-    L = np.frombuffer(data, dtype=float).reshape(M, M)
-    import cvxpy  # lazy: `corral --help` must not import the maths
+_SDP_LOCK = threading.Lock()
+_SDP_PROBLEMS: dict[int, tuple[Any, Any, Any]] = {}
 
-    cp: Any = cvxpy  # cvxpy's annotations are partial
 
-    scale = float(np.abs(np.diag(L)).max())
-    Ln = L / scale
-    phi = cp.Variable(M, nonneg=True)
-    t = cp.Variable()
-    PL = cp.diag(phi) @ Ln
-    prob = cp.Problem(cp.Maximize(t), [PL + PL.T >> t * np.eye(M), phi <= 1])
-    try:
+def _sdp_problem(M: int) -> tuple[Any, Any, Any]:
+    """The SDP for M followers, built once with L as a cvxpy parameter (DPP), so
+    that later solves skip cvxpy's canonicalisation: ``(problem, phi, L)``.
+
+    It is first solved for a dense matrix: cvxpy keeps the sparsity pattern of the
+    first parameter value, so without this the data Clarabel sees (and the last
+    digits of its answer) would depend on which network was solved first."""
+    if M not in _SDP_PROBLEMS:
+        import cvxpy  # lazy: `corral --help` must not import the maths
+
+        cp: Any = cvxpy  # cvxpy's annotations are partial
+        phi = cp.Variable(M, nonneg=True)
+        t = cp.Variable()
+        L = cp.Parameter((M, M))
+        PL = cp.diag(phi) @ L
+        prob = cp.Problem(cp.Maximize(t), [PL + PL.T >> t * np.eye(M), phi <= 1])
+        L.value = 2.0 * np.eye(M) - np.full((M, M), 1.0 / M)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             prob.solve(solver="CLARABEL")
-    except (cp.SolverError, ArithmeticError, ValueError):
-        return None
-    if phi.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
-        return None
-    return tuple(float(x) for x in np.asarray(phi.value, dtype=float))
+        _SDP_PROBLEMS[M] = (prob, phi, L)
+    return _SDP_PROBLEMS[M]
+
+
+@lru_cache(maxsize=1024)
+def _sdp_cached(data: bytes, M: int) -> tuple[float, ...] | None:
+    L = np.frombuffer(data, dtype=float).reshape(M, M)
+    import cvxpy
+
+    with _SDP_LOCK:
+        prob, phi, Lp = _sdp_problem(M)
+        Lp.value = L / float(np.abs(np.diag(L)).max())
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                prob.solve(solver="CLARABEL")
+        except (cvxpy.SolverError, ArithmeticError, ValueError):
+            return None
+        if phi.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
+            return None
+        return tuple(float(x) for x in np.asarray(phi.value, dtype=float))
 
 
 def _sdp_phi(L: Array) -> Array | None:
