@@ -62,7 +62,7 @@ def cage_error(obs: Observation, S: Array) -> Array:
     """(B,) the largest formation error over all followers: the distance of each head
     point from its reference ``h_i + (S x_E)_i`` (the summary's error)."""
     ref = obs.h + np.matmul(S, obs.targets)
-    d = obs.heads[..., [0, 2]] - ref[..., [0, 2]]
+    d = obs.heads[..., ::2] - ref[..., ::2]  # the position entries
     return np.asarray(np.sqrt((d * d).sum(axis=-1)).max(axis=-1, initial=0.0))
 
 
@@ -99,14 +99,14 @@ class HeldTargets:
 
     def states(self, ts: tuple[Array, Array], t: float, sensed: Sensed) -> Array:
         tau, rate = ts
-        out = np.stack([self.targets.states(float(v)) for v in tau])
-        out[..., [1, 3]] *= rate[:, None, None]
+        out = np.stack([self.targets.states(v) for v in tau.tolist()])
+        out[..., 1::2] *= rate[:, None, None]  # the velocity entries
         return out
 
     def advance(self, ts: tuple[Array, Array], obs: Observation, dt: float) -> tuple[Array, Array]:
         tau, rate = ts
-        formed = cage_error(obs, self.S) <= self.threshold
-        new = np.clip(rate + np.where(formed, dt, -dt) / self.ramp, 0.0, 1.0)
+        step = np.where(cage_error(obs, self.S) <= self.threshold, dt / self.ramp, -dt / self.ramp)
+        new = np.minimum(np.maximum(rate + step, 0.0), 1.0)
         return tau + 0.5 * dt * (rate + new), new
 
 
