@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from corral import runs
 from corral.cage import held_sigma, push_forces, push_lags, transport_check
 from corral.cli import main
 from corral.errors import ScenarioError
@@ -121,6 +122,18 @@ def test_hold_back_on_and_off_both_measured(transport: Result, no_hold: Result) 
     assert off["delivery_time"] < on["delivery_time"]
     # without hold-back the cage forms while the targets already move, and hits the boxes harder
     assert off["max_contact_force"] > on["max_contact_force"]
+
+
+def test_a_box_that_leaves_the_cage_is_reported(transport: Result) -> None:
+    """box_escaped names the first box whose centre leaves the robots' convex hull after
+    the cage formed, and when; it is then not delivered."""
+    boxes = transport.arrays["boxes"].copy()
+    late = transport.t >= 30.0
+    boxes[late, 1, 1] += 0.5  # B2 jumps out of the cage at t = 30 s
+    s = dataclasses.replace(transport, arrays={**transport.arrays, "boxes": boxes}).summary()
+    assert s["box_escaped"] == {"id": "B2", "time": 30.0}
+    assert [b["delivered"] for b in s["boxes"]] == [True, False]
+    assert s["delivery_time"] is None
 
 
 def test_trajectories_draw_the_boxes(transport: Result) -> None:
@@ -442,3 +455,5 @@ def test_corral_run_writes_boxes_and_delivery_metrics(tmp_path: Path) -> None:
     assert math.isfinite(s["max_contact_force"])
     assert (out / "trajectories.png").stat().st_size > 0
     assert "[[boxes]]" in (out / "scenario.toml").read_text()
+    back = runs.load(out)  # a run folder stands alone: the metrics come back from its arrays
+    assert back.summary()["boxes"] == s["boxes"] and back.summary()["max_contact_force"] == s["max_contact_force"]
