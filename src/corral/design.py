@@ -44,6 +44,9 @@ DEFAULT_C_SAFETY = 1.5
 #: at 60, 2 s at 80, 50 s at 200); beyond this the Schur-complement block
 #: scaling is used instead.
 SDP_MAX_FOLLOWERS = 50
+#: Up to this size the SDP is compiled once with L as a parameter and re-solved
+#: (1-10 ms instead of 10-40 ms); beyond it compiling costs more than it saves.
+SDP_DPP_MAX = 16
 #: Two candidate Phi whose bounds agree to this relative tolerance are a tie;
 #: the closed form (m-matrix, then block-scaled) is preferred to the SDP.
 TIE_RTOL = 1e-6
@@ -171,11 +174,19 @@ def _sdp_problem(M: int) -> tuple[Any, Any, Any]:
 @lru_cache(maxsize=1024)
 def _sdp_cached(data: bytes, M: int) -> tuple[float, ...] | None:
     L = np.frombuffer(data, dtype=float).reshape(M, M)
+    Ln = L / float(np.abs(np.diag(L)).max())
     import cvxpy
 
+    cp: Any = cvxpy  # cvxpy's annotations are partial
     with _SDP_LOCK:
-        prob, phi, Lp = _sdp_problem(M)
-        Lp.value = L / float(np.abs(np.diag(L)).max())
+        if M <= SDP_DPP_MAX:
+            prob, phi, Lp = _sdp_problem(M)
+            Lp.value = Ln
+        else:  # compiling the parametrised problem costs more than it saves
+            phi = cp.Variable(M, nonneg=True)
+            t = cp.Variable()
+            PL = cp.diag(phi) @ Ln
+            prob = cp.Problem(cp.Maximize(t), [PL + PL.T >> t * np.eye(M), phi <= 1])
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -201,27 +212,42 @@ def _sdp_phi(L: Array) -> Array | None:
     return np.asarray(np.maximum(phi, floor), dtype=float)
 
 
-def _best(cands: dict[str, Array | None], L: Array) -> tuple[str, Array, float, dict[str, float]]:
+@dataclass(frozen=True)
+class _Best:
+    name: str
+    phi: Array  # largest entry 1
+    min_eig: float
+    bound: float
+    compared: dict[str, float]
+
+
+def _best(cands: dict[str, Array | None], L: Array) -> _Best:
     """The candidate with the lowest Theorem 1 bound (ties to the earlier one)."""
-    bounds = {k: (math.inf if v is None else _theorem1(v, L)) for k, v in cands.items()}
+    found: dict[str, tuple[Array, float]] = {}
+    bounds: dict[str, float] = {}
+    for k, v in cands.items():
+        bounds[k] = math.inf
+        if v is not None and np.all(v > 0):
+            ph = _normalised(v)
+            lam = _sym_min_eig(ph, L)
+            if lam > 0:
+                found[k] = (ph, lam)
+                bounds[k] = 1.0 / lam
     best: str | None = None
-    for k, b in bounds.items():
-        if math.isfinite(b) and (best is None or b < bounds[best] * (1.0 - TIE_RTOL)):
+    for k in found:
+        if best is None or bounds[k] < bounds[best] * (1.0 - TIE_RTOL):
             best = k
     if best is None:
         raise ValueError("no diagonal Phi makes Phi L1 + L1' Phi positive definite")
-    phi = cands[best]
-    assert phi is not None
-    return best, _normalised(phi), bounds[best], bounds
+    return _Best(best, found[best][0], found[best][1], bounds[best], bounds)
 
 
-def _block_best(L: Array, use_sdp: bool) -> tuple[str, Array, float]:
+def _block_best(L: Array, use_sdp: bool) -> _Best:
     """Best Phi of one subgroup's block (non-negative weights: an M-matrix)."""
     cands: dict[str, Array | None] = {"m-matrix": _mmatrix_phi(L)}
     if use_sdp and L.shape[0] > 1:
         cands["sdp"] = _sdp_phi(L)
-    name, phi, b, _ = _best(cands, L)
-    return name, phi, b
+    return _best(cands, L)
 
 
 def _levels(L: Array, blocks: Sequence[Sequence[int]]) -> list[int] | None:
@@ -240,7 +266,7 @@ def _levels(L: Array, blocks: Sequence[Sequence[int]]) -> list[int] | None:
 
 
 def _block_scaled(
-    L: Array, blocks: Sequence[Sequence[int]], block_phi: Sequence[Array], levels: Sequence[int]
+    L: Array, blocks: Sequence[Sequence[int]], block_best: Sequence[_Best], levels: Sequence[int]
 ) -> tuple[Array, tuple[float, ...]]:
     """Each subgroup's own Phi, level by level, scaled from a Schur-complement bound.
 
@@ -258,7 +284,7 @@ def _block_scaled(
     """
     M = L.shape[0]
     phi = np.zeros(M)
-    t = [_sym_min_eig(p, L[np.ix_(list(b), list(b))]) for p, b in zip(block_phi, blocks, strict=True)]
+    t = [b.min_eig for b in block_best]  # each block's Phi has largest entry 1
     scales: list[float] = []
     up: list[int] = []
     m = 0.0
@@ -268,7 +294,7 @@ def _block_scaled(
         t_min = min(t[k] for k in members)
         idx: list[int] = []
         for k in members:
-            ph = block_phi[k] * (t_min / t[k])
+            ph = block_best[k].phi * (t_min / t[k])
             phi[list(blocks[k])] = ph
             idx += list(blocks[k])
         idx.sort()
@@ -318,30 +344,33 @@ def _phi_design(L1: Array, blocks: Sequence[Sequence[int]], labels: Sequence[str
 
     sub = [_block_best(Lc[np.ix_(b, b)], use_sdp=len(b) <= SDP_MAX_FOLLOWERS) for b in cblocks]
     levels = _levels(Lc, cblocks)
-    cands: dict[str, Array | None] = {}
-    if nonneg:
-        cands["m-matrix"] = _mmatrix_phi(Lc)
     scales: tuple[float, ...] = ()
-    if levels is not None and len(cblocks) > 1:
-        cands["block-scaled"], scales = _block_scaled(Lc, cblocks, [s[1] for s in sub], levels)
-    if use_sdp and M > 1:
-        cands["sdp"] = _sdp_phi(Lc)
-    if not cands:  # one subgroup of signed weights cannot happen (negative only between subgroups)
-        raise ValueError("no candidate Phi: the subgroup order does not make L1 block-triangular")
-    name, phi_c, bound, compared = _best(cands, Lc)
+    if len(cblocks) == 1:  # one subgroup: its block is L1
+        best = sub[0]
+    else:
+        cands: dict[str, Array | None] = {}
+        if nonneg:
+            cands["m-matrix"] = _mmatrix_phi(Lc)
+        if levels is not None:
+            cands["block-scaled"], scales = _block_scaled(Lc, cblocks, sub, levels)
+        if use_sdp:
+            cands["sdp"] = _sdp_phi(Lc)
+        if not cands:  # signed weights around a cycle, too many followers for the SDP
+            raise ValueError("no candidate Phi: the subgroup order does not make L1 block-triangular")
+        best = _best(cands, Lc)
     choice = PhiChoice(
-        phi=frozen(phi_c[pos]),
-        method=name,
-        min_eig=_sym_min_eig(phi_c, Lc),
-        bound=bound,
-        compared=tuple(compared.items()),
-        level_scales=scales if name == "block-scaled" else (),
+        phi=frozen(best.phi[pos]),
+        method=best.name,
+        min_eig=best.min_eig,
+        bound=best.bound,
+        compared=tuple(best.compared.items()),
+        level_scales=scales if best.name == "block-scaled" else (),
         note=note,
     )
     return _PhiResult(
         phi=choice,
-        subgroups=tuple(s[2] for s in sub),
-        subgroup_methods=tuple(s[0] for s in sub),
+        subgroups=tuple(s.bound for s in sub),
+        subgroup_methods=tuple(s.name for s in sub),
         triangular=levels is not None,
     )
 
