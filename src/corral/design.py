@@ -698,9 +698,11 @@ class _Sampler:
             if hi / lo < 1 + 1e-6:
                 break
         r = ceil_sig(hi, 3)
-        while not self.stable(c, 1.0 / r):  # non-monotone corner cases
+        for _ in range(100):  # the radius need not be monotone in the period
+            if self.stable(c, 1.0 / r):
+                return r
             r = ceil_sig(r * 1.001, 3)
-        return r
+        return hi
 
     def max_c(self, below: float, period: float) -> float | None:
         """The largest c < ``below`` (3 significant figures, rounded down) whose

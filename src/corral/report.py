@@ -130,12 +130,18 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
             )
         out.append(_guarantee(stmt, "corral-proof", CASCADE_REF, [assumptions, mu, c_casc]))
     if d.period > 0:
+        what = (
+            "inside the boundary layer the sampled errors obey this linear loop (driven by the targets' "
+            "inputs), so they decay there exponentially"
+            if d.law == "continuous"
+            else "the switching term, held between samples, leaves a chattering band this does not analyse"
+        )
         out.append(
             _guarantee(
                 f"the sampled linear loop at {1 / d.period:g} Hz (zero-order hold"
-                + (", the law's gain inside the boundary layer" if d.law == "continuous" else "")
-                + f") is stable: spectral radius {d.sampled_radius:.4g} < 1, so the equilibrium is locally "
-                "exponentially stable in sampled time; the theorems above are continuous-time results",
+                + (", the law's gain inside the boundary layer" if d.law == "continuous" else ", the linear part")
+                + f") is stable: spectral radius {d.sampled_radius:.4g} < 1; {what}; the theorems above are "
+                "continuous-time results",
                 "numerical",
                 "eigenvalues of Ad + lambda Bd K_eff for every eigenvalue lambda of L1",
                 [_cond(f"spectral radius {d.sampled_radius:.4g} < 1", d.sampled_radius < 1.0)],
