@@ -573,6 +573,23 @@ def test_coinciding_signed_rows_are_named_as_the_cause() -> None:
     assert "every follower is reached" in msg and "not reached by any target" not in msg
 
 
+def test_dependent_signed_rows_are_named_too() -> None:
+    """R3's row of L1 twice R1's (not equal): the dependent rows are named, and the
+    cause is still the cycle."""
+    edges = [Edge("T1", "R2", 1.0), Edge("R2", "R1", 1.0), Edge("T2", "R4", 1.0), Edge("R4", "R3", 4.0)]
+    edges += [Edge("R1", "R3", -2.0), Edge("R2", "R3", 2.0), Edge("R3", "R1", -2.0), Edge("R4", "R1", 2.0)]
+    net = build_network(
+        ["R1", "R2", "R3", "R4"], ["GA", "GA", "GB", "GB"], ["T1", "T2"], ["GA", "GB"], ["GA", "GB"], edges
+    )
+    L1 = np.asarray(net.L1)
+    np.testing.assert_array_equal(L1[2], 2 * L1[0])
+    with pytest.raises(AssumptionError) as ei:
+        steady_state(net)
+    assert ei.value.assumption == "2"
+    assert set(ei.value.culprits) == {"R1", "R3"}
+    assert "linearly dependent" in str(ei.value) and "every follower is reached" in str(ei.value)
+
+
 def test_coinciding_rows_in_check(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     raw = tomllib.loads(MINIMAL_TEXT)
     raw["targets"] = [{"id": "T1", "position": [0.0, 0.0]}, {"id": "T2", "position": [1.0, 0.0]}]

@@ -349,28 +349,25 @@ def singular_cause(net: Network) -> AssumptionError:
     L1 = np.asarray(net.L1)
     scale = max(1.0, float(np.abs(L1).max(initial=0.0)))
     cycle = find_cycle(net)
-    where = (
-        f" (signed weights around the subgroup cycle {' -> '.join(cycle)}; every follower is reached by a target)"
-        if cycle
-        else ""
-    )
+    around = f", around the subgroup cycle {' -> '.join(cycle)}," if cycle else ""
+    reached = ", although every follower is reached by a target" if cycle else ""
     for i in range(net.M):
         for j in range(i + 1, net.M):
             if np.abs(L1[i] - L1[j]).max() <= ZERO_TOL * scale:
                 a, b = net.followers[i], net.followers[j]
                 return AssumptionError(
                     "2" if cycle else "1",
-                    f"L1 is singular: followers {a} and {b} have the same row of L1 (their signed weights "
-                    f"combine the same follower errors){where}",
+                    f"L1 is singular: followers {a} and {b} have the same row of L1 (their signed weights{around} "
+                    f"combine the same follower errors){reached}",
                     (a, b),
                 )
-    _, sv, vt = np.linalg.svd(L1)
-    null = vt[-1]
+    u, sv, _ = np.linalg.svd(L1)
+    null = u[:, -1]  # the combination of rows that vanishes
     names = tuple(net.followers[i] for i in np.flatnonzero(np.abs(null) > 1e-6 * np.abs(null).max()))
     return AssumptionError(
         "2" if cycle else "1",
         f"L1 is singular (smallest singular value {sv[-1]:.3g}): the rows of followers {', '.join(names)} "
-        f"are linearly dependent{where}",
+        f"are linearly dependent{around.rstrip(',')}{reached}",
         names,
     )
 
