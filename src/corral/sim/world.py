@@ -30,7 +30,9 @@ reports.  Each plant step ``dt`` is split into sub-steps of at most
 ``max_torque`` clipping) is evaluated at every sub-step on the current
 unicycle state, and the forward and angular speeds are clipped to
 ``max_speed`` / ``max_angular_speed`` after every sub-step, so what is logged
-respects them.
+respects them.  pymunk integrates semi-implicitly (first order): in free space
+the head points follow the RK4 unicycle plant to about 4 mm with 10 ms
+sub-steps and 1 mm with 2.5 ms (``tests/test_transport.py``).
 
 Contact forces: the contact impulses on each robot are summed over the plant
 step and divided by ``dt`` (the force averaged over a step: per-sub-step peaks
