@@ -257,7 +257,7 @@ def test_unicycle_head_point_equals_double_integrator_under_same_inputs() -> Non
 def test_unicycle_and_double_integrator_closed_loops_agree() -> None:
     """The same scenario run with either plant gives the same head-point trajectories
     (to RK4 truncation of the unicycle's fast initial turns, here < 1e-6 m)."""
-    no_limits = ("robot.max_speed=1e9", "robot.max_angular_speed=1e9")  # the linearisation is exact only unlimited
+    no_limits = ("robot.max_speed=1e6", "robot.max_angular_speed=1e6")  # the linearisation is exact only unlimited
     a = run("enclosing", "duration=20", "dynamics=unicycle", *no_limits)
     assert a.saturated_steps == 0
     b = run("enclosing", "duration=20", "dynamics=double-integrator")
