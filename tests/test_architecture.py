@@ -24,11 +24,12 @@ LAYERS: list[set[str]] = [
     {"report", "sim"},
     {"viz"},
     {"runs"},
+    {"sweep"},
     {"cli"},
 ]
 #: The mathematics is pure: matrices in, results out.
 MATHS = {"model", "graph", "formation", "targets", "design", "law"}
-FORBIDDEN_FOR_MATHS = {"scenario", "io", "problem", "sim", "viz", "runs", "cli"}
+FORBIDDEN_FOR_MATHS = {"scenario", "io", "problem", "sim", "viz", "runs", "sweep", "cli"}
 #: Documented exceptions: (importing unit, imported unit, why).
 EXCEPTIONS = {
     ("sim", "viz"): "Result.plot_* import corral.viz lazily so that a result can plot itself",

@@ -26,6 +26,7 @@ from corral.scenario import (
     SECTIONS,
     SHAPES,
     Scenario,
+    SwarmSpec,
     builtin_names,
     dump_toml,
     from_dict,
@@ -33,6 +34,7 @@ from corral.scenario import (
     loads,
     to_dict,
 )
+from corral.scenario.generate import GENERATED
 from corral.scenario.sections import scenario_fields
 
 LONE_NUMBER = re.compile(r"\s*[-+]?[0-9.eE+-]+,?\s*")
@@ -144,6 +146,16 @@ def divergences(draw: st.DrawFn, full: bool) -> dict[str, Any]:
     maybe(draw, full, d, "growth", st.floats(1.5, 1e6))
     maybe(draw, full, d, "min_error", POSITIVE)
     return d
+
+
+@st.composite
+def randomizes(draw: st.DrawFn, full: bool, targets: bool = True) -> dict[str, Any]:
+    """A ``[randomize]`` table (``targets``: with target positions, which a world refuses)."""
+    r: dict[str, Any] = {}
+    maybe(draw, full, r, "pose", point(3, st.floats(0.0, 10.0)))
+    if targets:
+        maybe(draw, full, r, "target_position", point(2, st.floats(0.0, 10.0)))
+    return r
 
 
 @st.composite
@@ -276,6 +288,7 @@ def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
             raw["edges"].append(e)
     if draw(st.integers(0, 3)) == 0:  # a world needs the unicycle: not always, or no double integrator is drawn
         draw(worlds(raw, full))
+    maybe(draw, full, raw, "randomize", randomizes(full, targets="world" not in raw))
     return raw
 
 
@@ -283,6 +296,42 @@ def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
 @given(st.one_of(raw_scenarios(), raw_scenarios(full=True)), st.one_of(st.none(), ID))
 def test_generated_round_trip(raw: dict[str, Any], origin: str | None) -> None:
     assert_round_trip(from_dict(raw, "<generated>"), origin)
+
+
+@st.composite
+def swarm_raws(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
+    """Plain data of a valid scenario whose lists a ``[swarm]`` generates."""
+    dt = draw(st.sampled_from([0.01, 0.02, 0.1]))
+    raw: dict[str, Any] = {
+        "name": draw(st.from_regex(r"[A-Za-z0-9][A-Za-z0-9._-]{0,12}", fullmatch=True)),
+        "duration": draw(st.integers(1, 3000)) * dt,
+        "dt": dt,
+        "dynamics": draw(st.sampled_from(DYNAMICS)),
+    }
+    sw: dict[str, Any] = {}
+    maybe(draw, full, sw, "subgroups", st.integers(1, 4))
+    maybe(draw, full, sw, "size", st.integers(2, 4))
+    maybe(draw, full, sw, "radius", st.floats(0.01, 2.0))
+    maybe(draw, full, sw, "start_radius", st.floats(0.01, 2.0))
+    widest = max(sw.get("radius", SwarmSpec.radius), sw.get("start_radius", SwarmSpec.start_radius))
+    if full or draw(st.booleans()) or SwarmSpec.spacing <= 2 * widest:
+        sw["spacing"] = 2 * widest * draw(st.floats(1.01, 10.0))
+    maybe(draw, full, sw, "angular_speed", st.floats(-10.0, 10.0))
+    maybe(draw, full, sw, "link_weight", st.floats(1e-3, 10.0))
+    raw["swarm"] = sw
+    maybe(draw, full, raw, "controller", controllers(full))
+    maybe(draw, full, raw, "robot", robots(full))
+    maybe(draw, full, raw, "randomize", randomizes(full))
+    return raw
+
+
+@SETTINGS
+@given(st.one_of(swarm_raws(), swarm_raws(full=True)))
+def test_generated_swarm_round_trip(raw: dict[str, Any]) -> None:
+    """A swarm dumps as its ``[swarm]`` table (not its lists) and reads back the same."""
+    sc = from_dict(raw, "<generated>")
+    text = assert_round_trip(sc)
+    assert "[swarm]" in text and "[[followers]]" not in text and "[[targets]]" not in text
 
 
 # ----------------------------------------------------------------------------- the registry is covered
@@ -320,8 +369,16 @@ def test_every_section_is_written_read_back_and_generated() -> None:
     def collect(raw: dict[str, Any]) -> None:
         generated.append(raw)
 
+    swarms: list[dict[str, Any]] = []
+
+    @settings(SETTINGS, derandomize=True, database=None, max_examples=10)
+    @given(swarm_raws(full=True))
+    def collect_swarms(raw: dict[str, Any]) -> None:
+        swarms.append(raw)
+
     collect()
-    scenarios = [load(n) for n in builtin_names()] + [from_dict(r, "<generated>") for r in generated]
+    collect_swarms()
+    scenarios = [load(n) for n in builtin_names()] + [from_dict(r, "<generated>") for r in generated + swarms]
 
     written: set[str] = set()
     for section in SECTIONS:
@@ -330,12 +387,13 @@ def test_every_section_is_written_read_back_and_generated() -> None:
         expected_keys = set(section.produces) if section.kind == "root" else {section.key}
         for sc, out in zip(scenarios, outputs, strict=True):
             absent = section.optional and not out  # an optional section a scenario does not have writes nothing
+            absent = absent or (sc.swarm is not None and section.key in GENERATED and not out)  # a swarm's lists
             assert absent or set(out) == expected_keys, f"section {section.key or '(top)'} writes {sorted(out)}"
             dumped = tomllib.loads(dump_toml(sc))
             assert all(dumped[k] == v for k, v in out.items())
             written |= set(key_paths(out))
 
-    inputs = {p for raw in generated for p in key_paths(raw)}
+    inputs = {p for raw in generated + swarms for p in key_paths(raw)}
     assert written <= inputs, f"the generator never writes {sorted(written - inputs)}"
 
     def values(path: str) -> set[Any]:

@@ -1,4 +1,4 @@
-"""The ``corral`` command: ``list``, ``check`` and ``run``.
+"""The ``corral`` command: ``list``, ``check``, ``run`` and ``sweep``.
 
 Exit codes: 0 success; 2 a user's mistake (bad scenario, failed assumptions,
 bad arguments), one line on stderr and nothing written; 1 a run that diverged
@@ -42,6 +42,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
     r.add_argument("--law", choices=LAWS, help="override controller.law")
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    w = sub.add_parser("sweep", help="run a scenario over a grid of parameters and seeds")
+    w.add_argument("scenario", help="a scenario file or a built-in name")
+    w.add_argument("--param", action="append", default=[], metavar="KEY=START:STOP:COUNT|KEY=v1,v2,...")
+    w.add_argument("--seeds", type=int, default=1, metavar="N", help="run every grid point with seeds 0..N-1")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+    w.add_argument("--out", type=Path, default=None, help="output folder (default runs/NAME-sweep)")
+    w.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default one per core)")
+    w.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     return p
 
 
@@ -152,6 +160,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import command
+
+    def note(msg: str) -> None:
+        print(f"corral: {msg}", file=sys.stderr, flush=True)
+
+    return command(
+        args.scenario, args.param, args.seeds, args.set, args.out, workers=args.workers, quiet=args.quiet, note=note
+    )
+
+
 def _paragraph(s: dict[str, Any], out: Path) -> str:
     tc = s["convergence_time"]
     conv = (
@@ -181,6 +200,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_list()
         if args.command == "check":
             return cmd_check(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
         return cmd_run(args)
     except CorralError as e:
         _err(str(e))

@@ -9,6 +9,8 @@ are errors.
 - :mod:`.fields`: the validation toolkit (a table being read, value converters);
 - :mod:`.sections`: the one registry of sections, each a reader and a writer side
   by side; :func:`from_dict` and :func:`to_dict` walk it;
+- :mod:`.generate`: a ``[swarm]`` table becomes its targets, subgroups,
+  followers and edges, before validation;
 - :mod:`.files`: built-in names, paths, :func:`load` and :func:`loads`;
 - :mod:`.overrides`: ``--set KEY=VALUE`` on the raw data, before validation;
 - :mod:`.dump`: :func:`dump_toml`, TOML laid out like the built-in files.
@@ -38,9 +40,11 @@ from .spec import (
     EdgeSpec,
     FollowerSpec,
     FormationSpec,
+    RandomizeSpec,
     RobotSpec,
     Scenario,
     SubgroupSpec,
+    SwarmSpec,
     TargetSpec,
     TransportSpec,
     WorldSpec,
@@ -64,10 +68,12 @@ __all__ = [
     "EdgeSpec",
     "FollowerSpec",
     "FormationSpec",
+    "RandomizeSpec",
     "RobotSpec",
     "Scenario",
     "Section",
     "SubgroupSpec",
+    "SwarmSpec",
     "TargetSpec",
     "TransportSpec",
     "WorldSpec",

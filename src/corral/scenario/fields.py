@@ -99,11 +99,13 @@ def entries(top: Table, key: str, required: bool = True) -> list[Table]:
 def unique_ids(tables: Iterable[Table], what: str) -> list[str]:
     """The ``id`` of every entry, in order; a duplicate is an error on its entry."""
     seen: list[str] = []
+    known: set[str] = set()  # for the membership test: a swarm has 10^5 ids
     for t in tables:
         i = t.get("id", ident, required=True)
-        if i in seen:
+        if i in known:
             t.fail("id", f"duplicate {what} id {i!r}")
         seen.append(i)
+        known.add(i)
     return seen
 
 

@@ -172,6 +172,42 @@ class TransportSpec:
 
 
 @dataclass(frozen=True)
+class SwarmSpec:
+    """``[swarm]``: a generated team (:mod:`.generate` writes its targets,
+    subgroups, followers and edges).  ``subgroups`` subgroups of ``size``
+    followers, one static target per subgroup on a square grid ``spacing`` m
+    apart, a circle formation of ``radius`` turning at ``angular_speed`` around
+    each target; inside a subgroup a directed ring plus one informed follower,
+    and from each subgroup to the next a signed zero-sum pair of ``link_weight``.
+    Followers start at rest on a circle of ``start_radius`` around their target,
+    each at its own slot's phase, facing along the circle."""
+
+    subgroups: int = 30
+    size: int = 10
+    spacing: float = 2.0
+    radius: float = 0.3
+    angular_speed: float = 0.15
+    start_radius: float = 0.6
+    link_weight: float = 0.01
+
+
+@dataclass(frozen=True)
+class RandomizeSpec:
+    """``[randomize]``: uniform half-widths of random perturbations of the start,
+    drawn from the scenario's ``seed`` (:mod:`corral.sim.starts`).  pose : added
+    to every follower's initial ``[x, y, heading]``; target_position : added to
+    every target's position (its whole motion is shifted)."""
+
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    target_position: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def active(self) -> bool:
+        """Whether anything is randomised (some half-width is non-zero)."""
+        return any(self.pose) or any(self.target_position)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario.  ``source`` is where it came from (for messages)."""
 
@@ -194,6 +230,8 @@ class Scenario:
     world: WorldSpec | None = None
     boxes: tuple[BoxSpec, ...] = ()
     transport: TransportSpec = TransportSpec()
+    swarm: SwarmSpec | None = None
+    randomize: RandomizeSpec = RandomizeSpec()
     source: str = "<scenario>"
 
     @property

@@ -33,6 +33,7 @@ from .plants import plant_for
 from .record import Recorder
 from .result import Result
 from .stages import Actuator, Controller, Filter, Monitor, Observation, Observer, Plant, Sensed, TargetSource
+from .starts import draw as draw_starts
 from .transport import loop_overrides
 
 ProgressFn = Callable[[int, int], None]
@@ -227,12 +228,16 @@ def build_loop(
     filters: Sequence[Filter] = (),
     targets: TargetSource | None = None,
     law: str | None = None,
+    target_offsets: Array | None = None,
 ) -> Loop:
     """The GCC loop of an assembled problem; every stage can be replaced.  A scenario
     with a ``[world]`` gets the rigid-body world, its hold-back targets and its probe
-    (:func:`~corral.sim.transport.loop_overrides`)."""
+    (:func:`~corral.sim.transport.loop_overrides`).  target_offsets : (B, T, 2)
+    per-copy shifts of the closed-form targets' positions (``[randomize]``)."""
     sc = pb.scenario
     world = loop_overrides(pb)
+    if target_offsets is not None and (targets is not None or "targets" in world):
+        raise CorralError("randomised target positions shift the closed-form targets only, not a custom target source")
     p: Any = (world.get("plant") or plant_for(sc.dynamics, pb.robots)) if plant is None else plant
     ctrl: Controller = GroupController.for_problem(pb, law) if controller is None else controller
     if actuator is None:
@@ -242,7 +247,7 @@ def build_loop(
     return Loop(
         plant=p,
         actuator=actuator,
-        targets=(world.get("targets") or ClosedFormTargets(pb.targets)) if targets is None else targets,
+        targets=(world.get("targets") or ClosedFormTargets(pb.targets, target_offsets)) if targets is None else targets,
         observer=GroupObserver.for_problem(pb),
         controller=ctrl,
         steps=sc.steps,
@@ -328,19 +333,56 @@ def simulate(
     the stages are the default ones, else the reference loop), ``"compiled"``
     or ``"reference"`` (:data:`ENGINES`).  Returns a :class:`Result`; ``status``
     is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (KeyboardInterrupt),
-    with the arrays up to that point; ``engine`` says which engine ran.
+    with the arrays up to that point; ``engine`` says which engine ran.  A scenario
+    with ``[randomize]`` starts from the draws of its ``seed``
+    (:func:`corral.sim.starts.draw`).
     """
+    starts = draw_starts(pb, [pb.scenario.seed])
     loop = build_loop(
-        pb, plant=plant, actuator=actuator, controller=controller, filters=filters, targets=targets, law=law
+        pb,
+        plant=plant,
+        actuator=actuator,
+        controller=controller,
+        filters=filters,
+        targets=targets,
+        law=law,
+        target_offsets=starts.target_offsets,
     )
     custom = any(x is not None for x in (plant, actuator, controller, targets)) or bool(filters)
-    return _results(pb, loop, _run(pb, loop, np.asarray(pb.pose0)[None], progress, engine, custom))[0]
+    custom = custom or starts.target_offsets is not None  # the compiled engine has no per-copy targets
+    return _results(pb, loop, _run(pb, loop, starts.pose0, progress, engine, custom))[0]
 
 
 def simulate_batch(
-    pb: Problem, pose0: Array, *, law: str | None = None, progress: ProgressFn | None = None, engine: str = "auto"
+    pb: Problem,
+    pose0: Array,
+    *,
+    target_offsets: Array | None = None,
+    law: str | None = None,
+    progress: ProgressFn | None = None,
+    engine: str = "auto",
 ) -> list[Result]:
     """B copies of the closed loop of ``pb`` from the centre poses ``pose0`` (B, M, 3),
-    along a leading batch axis; each copy has its own status and result."""
-    loop = build_loop(pb, law=law)
-    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), progress, engine, False))
+    along a leading batch axis; each copy has its own status and result.
+    target_offsets : (B, T, 2) shifts of each copy's target positions, or None."""
+    loop = build_loop(pb, law=law, target_offsets=target_offsets)
+    custom = target_offsets is not None  # the compiled engine has no per-copy targets
+    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), progress, engine, custom))
+
+
+def simulate_seeds(
+    pb: Problem,
+    seeds: Sequence[int],
+    *,
+    law: str | None = None,
+    progress: ProgressFn | None = None,
+    engine: str = "auto",
+) -> list[Result]:
+    """One copy per seed, in one batch: copy b starts from the ``[randomize]`` draws
+    of ``seeds[b]`` and equals :func:`simulate` of the scenario with ``seed =
+    seeds[b]`` (its result's scenario says that seed)."""
+    starts = draw_starts(pb, seeds)
+    out = simulate_batch(
+        pb, starts.pose0, target_offsets=starts.target_offsets, law=law, progress=progress, engine=engine
+    )
+    return [replace(r, scenario=replace(r.scenario, seed=int(s))) for r, s in zip(out, seeds, strict=True)]

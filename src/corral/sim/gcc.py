@@ -6,7 +6,7 @@ and the reference probe that the recorder logs."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -86,15 +86,30 @@ class GroupController:
 
 @dataclass(frozen=True)
 class ClosedFormTargets:
-    """Targets moving by their motion models, independent of the run (no state)."""
+    """Targets moving by their motion models, independent of the run (no state).
+
+    offsets : optional (B, T, 2) per-copy shifts of every target's position (the
+    ``[randomize] target_position`` draws of :mod:`corral.sim.starts`): copy b's
+    target k moves as its model, shifted by ``offsets[b, k]``."""
 
     targets: TargetSet
+    offsets: Array | None = None
+    _shift: Array | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.offsets is not None:
+            o = np.asarray(self.offsets, dtype=float)
+            shift = np.zeros((*o.shape[:-1], 4))
+            shift[..., 0], shift[..., 2] = o[..., 0], o[..., 1]
+            object.__setattr__(self, "_shift", shift)
 
     def initial(self, batch: int) -> Any:
         return None
 
     def states(self, ts: Any, t: float, sensed: Sensed) -> Array:
         x = self.targets.states(t)
+        if self._shift is not None:
+            return np.asarray(x + self._shift)
         return np.broadcast_to(x, (*sensed.heads.shape[:-2], *x.shape))
 
     def advance(self, ts: Any, obs: Observation, dt: float) -> Any:

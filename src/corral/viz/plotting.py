@@ -12,6 +12,10 @@ if TYPE_CHECKING:
     from ..sim.result import Result
 
 
+#: Largest team whose robots are named in the pictures (a swarm's would hide the plot).
+MAX_LABELLED = 24
+
+
 def _axes(ax: Any, size: tuple[float, float]) -> tuple[Figure, Any]:
     if ax is not None:
         return ax.figure, ax
@@ -43,7 +47,8 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
         ax.plot(p[:, 0], p[:, 1], color=col, lw=1.0, alpha=0.9)
         ax.plot(p[0, 0], p[0, 1], "o", mfc="none", color=col, ms=7)
         ax.plot(p[-1, 0], p[-1, 1], "D", color=col, ms=6)
-        ax.annotate(fid, p[-1], textcoords="offset points", xytext=(4, 4), fontsize=8, color=col)
+        if res.M <= MAX_LABELLED:
+            ax.annotate(fid, p[-1], textcoords="offset points", xytext=(4, 4), fontsize=8, color=col)
     xe = res.x_E
     for k, tid in enumerate(res.targets):
         ax.plot(xe[:, k, 0], xe[:, k, 2], ":", color="red", lw=1.0)
@@ -58,7 +63,7 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
         )
     if res.scenario.world is not None:
         _draw_world(res, ax, [cmap[groups.index(g) % len(cmap)] for g in res.follower_groups])
-    for g in groups:
+    for g in groups if len(groups) <= len(cmap) else ():  # beyond, colours repeat: no legend entry
         col = cmap[groups.index(g) % len(cmap)]
         ax.plot([], [], color=col, label=f"subgroup {g}")
     ax.plot([], [], "o", mfc="none", color="k", label="start")
@@ -119,10 +124,11 @@ def plot_error(res: Result, ax: Any = None) -> Figure:
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged run is drawn, not warned about
         norms = np.sqrt((res.xi**2).sum(axis=2))
     for i, fid in enumerate(res.followers):
-        ax.semilogy(res.t, np.maximum(norms[:, i], 1e-12), lw=1.0, label=fid)
+        ax.semilogy(res.t, np.maximum(norms[:, i], 1e-12), lw=1.0 if res.M <= MAX_LABELLED else 0.5, label=fid)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("|xi_i| (local tracking error)")
     ax.set_title(f"{res.scenario.name}: group formation tracking error")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize=8, ncol=2)
+    if res.M <= MAX_LABELLED:
+        ax.legend(loc="best", fontsize=8, ncol=2)
     return fig

@@ -1,0 +1,61 @@
+"""Randomised starts: the one place the ``[randomize]`` draws are made, for
+``corral run`` (:func:`~corral.sim.engine.simulate`, the scenario's own seed)
+and for batches over seeds (:func:`~corral.sim.engine.simulate_seeds`), so copy
+b of a batch over seeds is exactly the run with ``seed = seeds[b]``.
+
+For one seed the generator is ``numpy.random.default_rng(seed)`` (a negative
+seed is taken modulo 2^64), and two draws are made, always, in this order:
+
+1. ``(M, 3)`` uniform numbers in [-1, 1), times ``randomize.pose``, added to the
+   followers' initial ``[x, y, heading]`` (file order);
+2. ``(T, 2)`` uniform numbers in [-1, 1), times ``randomize.target_position``,
+   added to every target's position: its whole motion (waypoints included) is
+   shifted by that offset.
+
+A scenario without ``[randomize]`` (every half-width zero) starts where its file
+says for every seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._arrays import Array
+from ..problem import Problem
+
+
+@dataclass(frozen=True)
+class Starts:
+    """The starts of B copies: pose0 (B, M, 3) centre poses; target_offsets
+    (B, T, 2) shifts of the targets' positions, or None when the targets are
+    not randomised (every copy uses the file's)."""
+
+    pose0: Array
+    target_offsets: Array | None
+
+
+def rng(seed: int) -> np.random.Generator:
+    """The generator of one seed (``default_rng``; negative seeds modulo 2^64)."""
+    return np.random.default_rng(int(seed) % 2**64)
+
+
+def draw(pb: Problem, seeds: Sequence[int]) -> Starts:
+    """The randomised starts of ``pb`` for each of ``seeds`` (see the module docstring)."""
+    spec = pb.scenario.randomize
+    base = np.asarray(pb.pose0, dtype=float)
+    M, T = base.shape[0], len(pb.network.targets)
+    if not spec.active:
+        return Starts(np.repeat(base[None], len(seeds), axis=0), None)
+    pose_hw, target_hw = np.asarray(spec.pose, dtype=float), np.asarray(spec.target_position, dtype=float)
+    poses, offsets = [], []
+    for s in seeds:
+        g = rng(s)
+        poses.append(base + (2.0 * g.random((M, 3)) - 1.0) * pose_hw)
+        offsets.append((2.0 * g.random((T, 2)) - 1.0) * target_hw)
+    return Starts(
+        np.stack(poses) if poses else np.zeros((0, M, 3)),
+        (np.stack(offsets) if offsets else np.zeros((0, T, 2))) if any(spec.target_position) else None,
+    )

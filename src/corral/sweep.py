@@ -1,0 +1,568 @@
+"""Parameter sweeps: one scenario over a grid of swept keys times seeds.
+
+``corral sweep SCENARIO --param KEY=START:STOP:COUNT --param KEY=v1,v2,... --seeds N``
+runs every point of the grid (the product of the ``--param`` values, the first
+key outermost) with the seeds ``0..N-1``.  The pieces:
+
+- :func:`parse_param` and :func:`plan`, pure but for reading the scenario: the
+  ``--param`` specs become a grid; every grid point is validated exactly as
+  ``--set`` would (a bad value gets the ``--set`` message, naming the
+  ``--param`` argument) and assembled once, so a sweep that cannot run fails
+  before anything runs;
+- :func:`run`: the runs of one grid point differ only in their seed, so they
+  share one problem and go along the batch axis of one
+  :func:`~corral.sim.engine.simulate_seeds` call per chunk of seeds (copy b is
+  exactly ``corral run`` with that seed); the chunks are mapped over any
+  :class:`concurrent.futures.Executor` (default: a process pool with one worker
+  per core; ``workers=1`` runs in this process; a dask.distributed
+  ``client.get_executor()`` or a Ray executor runs them on a cluster), and the
+  workers send back one row per run, never arrays;
+- :func:`write_csv` (``runs.csv``: ``run``, ``seed``, each swept key, then every
+  metric of ``summary.json``) and :func:`write_plot` (``sweep.png``, via
+  :func:`corral.viz.sweep.plot_sweep`).
+
+Run ``r`` is grid point ``r // N`` with seed ``seeds[r % N]``.  ``wall_time_s``
+of a row is the wall time of the batch it ran in.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+import itertools
+import json
+import math
+import os
+import re
+import tomllib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from . import io
+from .errors import AssumptionError, CorralError, FeasibilityError, ScenarioError
+from .scenario.dump import value as toml_value
+
+if TYPE_CHECKING:
+    from .problem import Problem
+    from .sim.result import Result
+
+#: A row of ``runs.csv``: column name to plain value (numbers, strings, None).
+Row = dict[str, Any]
+ProgressFn = Callable[[int, int], None]
+#: Most copies in one batch (a chunk of one grid point's seeds).
+MAX_BATCH = 128
+#: Most robot-copies in one batch (bounds a batch's logs for large teams).
+MAX_BATCH_ROBOTS = 2**15
+#: Most runs in one sweep.
+MAX_RUNS = 10**7
+_RANGE = re.compile(r"([^:,\[\]{}\"']+):([^:,\[\]{}\"']+):([^:,\[\]{}\"']+)")
+_SYNTAX = "must look like KEY=START:STOP:COUNT or KEY=v1,v2,... (e.g. --param controller.mu=0:0.2:5)"
+
+
+class SweepInterrupted(CorralError):
+    """Ctrl-C during :func:`run`; ``rows`` are the runs that had finished."""
+
+    def __init__(self, rows: list[Row]) -> None:
+        self.rows = rows
+        super().__init__(f"interrupted after {len(rows)} runs")
+
+
+# ----------------------------------------------------------------------------- the grid
+
+
+@dataclass(frozen=True)
+class Param:
+    """One swept key: its values (as TOML reads them, for the CSV and the plot),
+    their texts (as ``--set`` takes them) and the ``--param`` argument."""
+
+    key: str
+    values: tuple[Any, ...]
+    texts: tuple[str, ...]
+    spec: str
+
+    @property
+    def where(self) -> str:
+        """How messages name the argument."""
+        return where(self.spec)
+
+
+def printable(s: str, limit: int = 40) -> str:
+    """``s`` for a one-line message: what is not printable escaped, at most ``limit`` characters."""
+    out = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in s)
+    return out if len(out) <= limit else out[: limit - 3] + "..."
+
+
+def where(spec: str) -> str:
+    return f"--param {printable(spec, 80)}"
+
+
+def _toml(text: str) -> Any:
+    """A TOML value, or the text itself (as ``--set`` reads a bare word)."""
+    try:
+        doc = tomllib.loads(f"v = {text}")
+    except (tomllib.TOMLDecodeError, RecursionError):
+        return text
+    return doc.get("v", text) if set(doc) == {"v"} else text
+
+
+def _number(text: str, spec: str, key: str, what: str) -> int | float:
+    v = _toml(text.strip())
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ScenarioError(where(spec), key, f"{what} must be a finite number, got {printable(text.strip())!r}")
+    return v
+
+
+def split_values(text: str) -> list[str]:
+    """``text`` split at the commas outside brackets, braces and quotes
+    (``[0,0,1],[0,0,2]`` is two values)."""
+    out, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            if ch == quote and text[i - 1] != "\\":
+                quote = ""
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append(text[start:i])
+            start = i + 1
+    out.append(text[start:])
+    return out
+
+
+def parse_param(spec: str) -> Param:
+    """One ``--param`` argument: ``KEY=START:STOP:COUNT`` (COUNT evenly spaced numbers
+    from START to STOP, whole numbers when START and STOP are and the step is) or
+    ``KEY=v1,v2,...`` (TOML values, as ``--set`` takes them).  Raises
+    :class:`~corral.errors.ScenarioError` naming the argument."""
+    key, sep, rest = spec.partition("=")
+    key, rest = key.strip(), rest.strip()
+    if not sep or not key:
+        raise ScenarioError(where(spec), "", _SYNTAX)
+    if not all(key.split(".")):
+        raise ScenarioError(where(spec), printable(key), "the key has an empty part (keys look like controller.mu)")
+    if key == "seed":
+        raise ScenarioError(where(spec), key, "is swept by --seeds N (seeds 0..N-1)")
+    if not rest:
+        raise ScenarioError(where(spec), printable(key), f"has no values; {_SYNTAX}")
+    m = _RANGE.fullmatch(rest)
+    if m is not None:
+        start = _number(m[1], spec, key, "START")
+        stop = _number(m[2], spec, key, "STOP")
+        count = _toml(m[3].strip())
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise ScenarioError(where(spec), key, f"COUNT must be a whole number >= 1, got {printable(m[3].strip())!r}")
+        if count > MAX_RUNS:
+            raise ScenarioError(where(spec), key, f"COUNT must be at most {MAX_RUNS}, got {count}")
+        values: list[Any] = [start + (stop - start) * i / (count - 1) for i in range(count)] if count > 1 else [start]
+        if count > 1:
+            values[-1] = stop
+        if isinstance(start, int) and isinstance(stop, int) and all(float(v).is_integer() for v in values):
+            values = [int(v) for v in values]
+        else:
+            values = [float(v) for v in values]
+        return Param(key, tuple(values), tuple(toml_value(v) for v in values), spec)
+    texts = [t.strip() for t in split_values(rest)]
+    for i, t in enumerate(texts):
+        if not t:
+            raise ScenarioError(where(spec), key, f"value {i + 1} is empty; {_SYNTAX}")
+    return Param(key, tuple(_toml(t) for t in texts), tuple(texts), spec)
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point of the grid: its values (one per swept key), the overrides that
+    make it, and its assembled problem."""
+
+    index: int
+    values: tuple[Any, ...]
+    overrides: tuple[str, ...]
+    problem: Problem
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A validated sweep: every grid point assembled, the seeds of each."""
+
+    source: str
+    name: str
+    params: tuple[Param, ...]
+    seeds: tuple[int, ...]
+    points: tuple[Point, ...]
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return tuple(p.key for p in self.params)
+
+    @property
+    def total(self) -> int:
+        """Number of runs."""
+        return len(self.points) * len(self.seeds)
+
+    @property
+    def steps(self) -> int:
+        """Scenario-steps of the whole sweep (plant steps summed over the runs)."""
+        return sum(p.problem.scenario.steps for p in self.points) * len(self.seeds)
+
+
+def _assemble(source: str, overrides: Sequence[str], params: Sequence[Param], items: Sequence[str]) -> Problem:
+    """Load and assemble one grid point (``items``: its ``KEY=VALUE`` overrides, one
+    per param); errors as ``corral run`` gives them, naming the ``--param`` or the point."""
+    from .problem import assemble
+    from .scenario import load
+
+    at = f" (at the sweep point {', '.join(items)})" if params else ""
+    try:
+        sc = load(source, [*overrides, *items])
+    except ScenarioError as e:
+        culprit = getattr(e, "override", None)  # the --set argument a validation error names
+        for p, item in zip(params, items, strict=True):
+            named = culprit == item if culprit is not None else _inside(e.field, p.key)
+            if named:
+                raise ScenarioError(p.where, e.field, e.problem) from None
+        raise
+    try:
+        pb = assemble(sc)
+    except AssumptionError as e:
+        raise CorralError(f"{sc.source}: edges: {e.problem}{at}") from None
+    except FeasibilityError as e:
+        raise CorralError(f"{sc.source}: subgroups[{e.subgroup}].formation: {e}{at}") from None
+    try:
+        pb.require()
+    except CorralError as e:
+        raise CorralError(f"{sc.source}: {e}{at}") from None
+    return pb
+
+
+def _inside(field: str, key: str) -> bool:
+    """Whether a validation error on ``field`` is about the value ``key`` set."""
+    return field == key or field.startswith((f"{key}.", f"{key}["))
+
+
+def plan(
+    scenario: str | Path,
+    params: Iterable[str | Param] = (),
+    seeds: int | Sequence[int] = 1,
+    overrides: Sequence[str] = (),
+) -> Plan:
+    """Parse, validate and assemble a sweep of ``scenario`` (a file or built-in name).
+
+    params : ``--param`` specs (or :class:`Param`); seeds : N (seeds 0..N-1) or the
+    seeds themselves; overrides : ``--set`` strings applied to every point before
+    its swept values.  Raises :class:`~corral.errors.ScenarioError` (a bad
+    argument or value) or :class:`~corral.errors.CorralError` (a point that cannot
+    run: failed assumptions, no design)."""
+    ps = tuple(p if isinstance(p, Param) else parse_param(p) for p in params)
+    seen: set[str] = set()
+    for p in ps:
+        if p.key in seen:
+            raise ScenarioError(p.where, p.key, "is swept twice (by two --param arguments)")
+        seen.add(p.key)
+    if isinstance(seeds, int):
+        if seeds < 1:
+            raise ScenarioError("--seeds", "", f"must be a whole number >= 1, got {seeds}")
+        seed_list = tuple(range(seeds))
+    else:
+        seed_list = tuple(int(s) for s in seeds)
+        if not seed_list:
+            raise ScenarioError("--seeds", "", "needs at least one seed")
+    total = math.prod(len(p.values) for p in ps) * len(seed_list)
+    if total > MAX_RUNS:
+        raise ScenarioError("--param", "", f"the sweep has {total} runs; at most {MAX_RUNS}")
+    points = []
+    for i, at in enumerate(itertools.product(*(range(len(p.values)) for p in ps))):
+        items = tuple(f"{p.key}={p.texts[j]}" for p, j in zip(ps, at, strict=True))
+        values = tuple(p.values[j] for p, j in zip(ps, at, strict=True))
+        points.append(Point(i, values, items, _assemble(str(scenario), overrides, ps, items)))
+    name = points[0].problem.scenario.name
+    return Plan(str(scenario), name, ps, seed_list, tuple(points))
+
+
+# ----------------------------------------------------------------------------- running
+
+
+@dataclass(frozen=True)
+class Task:
+    """One batch: a grid point's problem and a chunk of its seeds (what a worker runs)."""
+
+    problem: Problem
+    keys: tuple[str, ...]
+    values: tuple[Any, ...]
+    seeds: tuple[int, ...]
+    runs: tuple[int, ...]
+    engine: str = "auto"
+
+
+def run_task(task: Task) -> list[Row]:
+    """Run one task (in a worker): one :func:`~corral.sim.engine.simulate_seeds`
+    batch, one row per copy."""
+    from .sim.engine import simulate_seeds
+
+    results = simulate_seeds(task.problem, task.seeds, engine=task.engine)
+    return [_row(r, s, task.keys, task.values, res) for r, s, res in zip(task.runs, task.seeds, results, strict=True)]
+
+
+def _row(run: int, seed: int, keys: Sequence[str], values: Sequence[Any], res: Result) -> Row:
+    row: Row = {"run": run, "seed": seed}
+    row |= dict(zip(keys, values, strict=True))
+    for k, v in flat(io.clean(res.summary())).items():
+        row.setdefault(k, v)
+    return row
+
+
+def flat(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A summary with its tables as columns of their own (``enclosed_fraction.T1``)."""
+    out: dict[str, Any] = {}
+    for k, v in summary.items():
+        if isinstance(v, Mapping):
+            out |= flat(v, f"{prefix}{k}.")
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def batch_size(plan: Plan, workers: int) -> int:
+    """Copies per batch: at most :data:`MAX_BATCH` (and :data:`MAX_BATCH_ROBOTS`
+    robot-copies), and small enough that every worker gets a batch."""
+    n, points = len(plan.seeds), len(plan.points)
+    robots = max(p.problem.network.M for p in plan.points)
+    cap = max(1, min(MAX_BATCH, MAX_BATCH_ROBOTS // max(1, robots)))
+    chunks = max(math.ceil(n / cap), math.ceil(workers / points))
+    return max(1, math.ceil(n / min(n, chunks)))
+
+
+def tasks(plan: Plan, batch: int, engine: str = "auto") -> list[Task]:
+    """The batches of a plan: each grid point's seeds in chunks of ``batch``."""
+    out = []
+    n = len(plan.seeds)
+    for p in plan.points:
+        for lo in range(0, n, batch):
+            seeds = plan.seeds[lo : lo + batch]
+            runs = tuple(p.index * n + j for j in range(lo, lo + len(seeds)))
+            out.append(Task(p.problem, plan.keys, p.values, seeds, runs, engine))
+    return out
+
+
+def run(
+    plan: Plan,
+    *,
+    executor: Executor | None = None,
+    workers: int | None = None,
+    batch: int | None = None,
+    progress: ProgressFn | None = None,
+    engine: str = "auto",
+) -> list[Row]:
+    """Run a plan; returns one row per run, in run order.
+
+    executor : any :class:`concurrent.futures.Executor` (a dask.distributed
+    ``client.get_executor()``, a Ray or MPI executor); without one, a process
+    pool of ``workers`` processes (default: one per core), or this process for
+    ``workers=1`` or a single batch.  batch : copies per batch (default
+    :func:`batch_size`).  progress : called with (runs done, runs in all).
+    A failing batch cancels the rest and raises; Ctrl-C raises
+    :class:`SweepInterrupted` with the rows that finished."""
+    n_workers = workers or os.cpu_count() or 1
+    work = tasks(plan, batch or batch_size(plan, n_workers), engine)
+    total = plan.total
+    if progress is not None:
+        progress(0, total)
+    if executor is not None:
+        return _mapped(executor, work, total, progress)
+    if n_workers <= 1 or len(work) <= 1:
+        rows: list[Row] = []
+        try:
+            for t in work:
+                rows += run_task(t)
+                if progress is not None:
+                    progress(len(rows), total)
+        except KeyboardInterrupt:
+            raise SweepInterrupted(sorted(rows, key=lambda r: r["run"])) from None
+        return rows
+    with ProcessPoolExecutor(min(n_workers, len(work))) as pool:
+        return _mapped(pool, work, total, progress)
+
+
+def _mapped(executor: Executor, work: Sequence[Task], total: int, progress: ProgressFn | None) -> list[Row]:
+    futures: list[Future[list[Row]]] = [executor.submit(run_task, t) for t in work]
+    rows: list[Row] = []
+    try:
+        for f in as_completed(futures):
+            rows += f.result()
+            if progress is not None:
+                progress(len(rows), total)
+    except KeyboardInterrupt:
+        for f in futures:
+            f.cancel()
+        raise SweepInterrupted(sorted(rows, key=lambda r: r["run"])) from None
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
+    return sorted(rows, key=lambda r: r["run"])
+
+
+def sweep(
+    scenario: str | Path,
+    params: Iterable[str | Param] = (),
+    seeds: int | Sequence[int] = 1,
+    overrides: Sequence[str] = (),
+    *,
+    executor: Executor | None = None,
+    workers: int | None = None,
+    progress: ProgressFn | None = None,
+    engine: str = "auto",
+) -> list[Row]:
+    """:func:`plan` then :func:`run`: the rows of a sweep of ``scenario``.
+
+    >>> rows = sweep("enclosing", ["controller.mu=0.05,0.1"], seeds=2, overrides=["duration=1"], workers=1)
+    >>> [(r["controller.mu"], r["seed"], r["status"]) for r in rows]
+    [(0.05, 0, 'complete'), (0.05, 1, 'complete'), (0.1, 0, 'complete'), (0.1, 1, 'complete')]
+    """
+    return run(
+        plan(scenario, params, seeds, overrides), executor=executor, workers=workers, progress=progress, engine=engine
+    )
+
+
+# ----------------------------------------------------------------------------- writing
+
+
+def columns(rows: Sequence[Row]) -> list[str]:
+    """Every column of ``rows``, in first-seen order."""
+    out: dict[str, None] = {}
+    for r in rows:
+        out |= dict.fromkeys(r)
+    return list(out)
+
+
+def cell(v: Any) -> str:
+    """One CSV cell: numbers as Python writes them (floats read back exactly),
+    booleans as true/false, None as empty, a list of texts (warnings) joined by
+    "; ", other arrays as TOML (JSON when TOML cannot hold them)."""
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return v
+    if isinstance(v, list | tuple) and all(isinstance(x, str) for x in v):
+        return "; ".join(v)
+    try:
+        return toml_value(v)
+    except TypeError:
+        return json.dumps(v, default=str)
+
+
+def csv_text(rows: Sequence[Row]) -> str:
+    """``runs.csv`` of ``rows``: a header line, then one line per run."""
+    cols = columns(rows)
+    buf = _io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        w.writerow([cell(r.get(c)) for c in cols])
+    return buf.getvalue()
+
+
+def write_csv(path: str | Path, rows: Sequence[Row]) -> None:
+    """Write ``runs.csv`` atomically."""
+    io.write_text(path, csv_text(rows))
+
+
+def write_plot(path: str | Path, plan: Plan, rows: Sequence[Row]) -> None:
+    """Write ``sweep.png`` atomically (:func:`corral.viz.sweep.plot_sweep`)."""
+    from .viz.sweep import plot_sweep
+
+    fig = plot_sweep(rows, plan.keys, title=f"{plan.name}: {len(rows)} runs")
+    io.write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=120))
+
+
+# ----------------------------------------------------------------------------- the command
+
+
+def command(
+    scenario: str,
+    params: Sequence[str],
+    seeds: int,
+    overrides: Sequence[str],
+    out: str | Path | None,
+    *,
+    workers: int | None = None,
+    quiet: bool = False,
+    note: Callable[[str], None] = print,
+    say: Callable[[str], None] = print,
+    finished: Callable[[], None] | None = None,
+) -> int:
+    """``corral sweep``: plan, run (a progress bar over the runs on a terminal),
+    write ``runs.csv`` and ``sweep.png`` into ``out`` (default ``runs/NAME-sweep``)
+    and say what was done.  Returns the exit code: 0 when every run was computed
+    (diverged runs are rows that say so), 130 when interrupted (the runs that had
+    finished are written).  ``note`` prints a line on stderr, ``say`` on stdout;
+    ``finished`` is called once the runs are over (before anything is written)."""
+    import sys
+    import time
+
+    start = time.perf_counter()
+    p = plan(scenario, params, seeds, overrides)
+    folder = Path(out) if out is not None else Path("runs") / f"{p.name}-sweep"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)  # fail before running, not after
+    except OSError as e:
+        raise CorralError(f"{folder}: cannot be the output folder: {e.strerror or e}") from None
+    n_workers = workers or os.cpu_count() or 1
+    bar: Any = None
+    if not quiet:
+        note(
+            f"sweeping {p.name}: {p.total} runs ({len(p.points)} grid points x {len(p.seeds)} seeds) "
+            f"of {p.points[0].problem.scenario.steps} steps, {n_workers} worker{'s' if n_workers > 1 else ''}"
+        )
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))
+            bar = tqdm(total=p.total, unit="run", delay=delay, file=sys.stderr, leave=False)
+
+    def progress(done: int, total: int) -> None:
+        if bar is not None:
+            bar.update(done - bar.n)
+
+    code = 0
+    try:
+        rows = run(p, workers=n_workers, progress=progress)
+    except SweepInterrupted as e:
+        rows, code = e.rows, 130
+    finally:
+        if bar is not None:
+            bar.close()
+        if finished is not None:
+            finished()
+    write_csv(folder / "runs.csv", rows)
+    if code:
+        note(f"interrupted: {len(rows)} of {p.total} runs finished and are in {folder / 'runs.csv'}")
+        return code
+    write_plot(folder / "sweep.png", p, rows)
+    wall = time.perf_counter() - start
+    if not quiet:
+        say(summary_line(p, rows, wall, folder))
+    return code
+
+
+def summary_line(p: Plan, rows: Sequence[Row], wall: float, folder: Path) -> str:
+    """What ``corral sweep`` says when it is done."""
+    status = [r.get("status") for r in rows]
+    converged = sum(r.get("convergence_time") is not None for r in rows)
+    steps = sum(int(r.get("steps") or 0) for r in rows)
+    diverged = status.count("diverged")
+    return (
+        f"{p.name}: {len(rows)} runs ({len(p.points)} grid points x {len(p.seeds)} seeds), "
+        f"{steps:.3g} scenario-steps in {wall:.1f} s ({steps / max(wall, 1e-9):.3g} per second); "
+        f"{status.count('complete')} complete, {diverged} diverged, {converged} converged. "
+        f"Results in {folder}/."
+    )

@@ -1,0 +1,173 @@
+"""``corral sweep`` (issue 9, item 6): the ``--param`` grid and its errors, the rows
+of ``runs.csv`` (each equal to ``corral run`` of its point and seed), any
+Executor, and a dask.distributed cluster."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import corral
+from corral import sweep
+from corral.cli import main
+from corral.errors import CorralError, ScenarioError
+from corral.sim.engine import simulate
+
+SHORT = ["duration=1", "randomize.pose=[0.05,0.05,0.5]"]
+
+
+# ----------------------------------------------------------------------------- --param
+
+
+def test_ranges_and_lists() -> None:
+    p = sweep.parse_param("controller.mu=0:0.2:5")
+    assert p.key == "controller.mu" and p.values == (0.0, 0.05, 0.1, 0.15000000000000002, 0.2)
+    assert sweep.parse_param("swarm.size=2:10:5").values == (2, 4, 6, 8, 10)  # whole numbers stay whole
+    assert sweep.parse_param("duration=1:2:3").values == (1.0, 1.5, 2.0)
+    assert sweep.parse_param("c=3:3:1").values == (3,)
+    p = sweep.parse_param("randomize.pose=[0,0,0], [0.05,0.05,3.14]")
+    assert p.values == ([0, 0, 0], [0.05, 0.05, 3.14]) and p.texts == ("[0,0,0]", "[0.05,0.05,3.14]")
+    p = sweep.parse_param("controller.law=continuous,discontinuous")
+    assert p.values == ("continuous", "discontinuous")
+    assert sweep.parse_param('description="a, b",c').values == ("a, b", "c")
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("controller.mu", "--param controller.mu: must look like KEY=START:STOP:COUNT or KEY=v1,v2,..."),
+        ("=1,2", "--param =1,2: must look like KEY=START:STOP:COUNT"),
+        ("controller.=1", "--param controller.=1: controller.: the key has an empty part"),
+        ("controller.mu=", "--param controller.mu=: controller.mu: has no values"),
+        ("controller.mu=0:1:0", "--param controller.mu=0:1:0: controller.mu: COUNT must be a whole number >= 1"),
+        ("controller.mu=0:1:2.5", "COUNT must be a whole number >= 1, got '2.5'"),
+        ("controller.mu=a:1:3", "--param controller.mu=a:1:3: controller.mu: START must be a finite number"),
+        ("controller.mu=0:inf:3", "STOP must be a finite number, got 'inf'"),
+        ("controller.mu=0.1,,0.2", "--param controller.mu=0.1,,0.2: controller.mu: value 2 is empty"),
+        ("seed=0:9:10", "--param seed=0:9:10: seed: is swept by --seeds N"),
+    ],
+)
+def test_malformed_params_are_one_line_errors(spec: str, message: str) -> None:
+    with pytest.raises(ScenarioError) as e:
+        sweep.parse_param(spec)
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_bad_value_gets_the_set_message_naming_the_param() -> None:
+    """The value is checked exactly as ``--set`` checks it; the message names the argument."""
+    with pytest.raises(ScenarioError) as by_set:
+        corral.load("enclosing", ["controller.mu=abc"])
+    with pytest.raises(ScenarioError) as by_param:
+        sweep.plan("enclosing", ["controller.mu=0.1,abc"])
+    assert str(by_param.value) == f"--param controller.mu=0.1,abc: {by_set.value.field}: {by_set.value.problem}"
+    assert "controller.mu: must be a number, got a string" in str(by_param.value)
+    with pytest.raises(ScenarioError, match=r"^--param randomize\.pose=\[1,2\]: randomize\.pose: must be an array"):
+        sweep.plan("enclosing", ["randomize.pose=[1,2]"])
+    with pytest.raises(ScenarioError, match="is swept twice"):
+        sweep.plan("enclosing", ["controller.mu=0.1", "controller.mu=0.2"])
+    with pytest.raises(ScenarioError, match="--seeds: must be a whole number >= 1, got 0"):
+        sweep.plan("enclosing", [], 0)
+
+
+def test_a_point_that_cannot_run_fails_before_anything_runs() -> None:
+    with pytest.raises(CorralError, match=r"at the sweep point edges\.0\.weight=-1"):
+        sweep.plan("rendezvous", ["edges.0.weight=1,-1"])
+
+
+def test_cli_errors_exit_2_and_write_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "s"
+    assert main(["sweep", "enclosing", "--param", "controller.mu=0:1:x", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("corral: error: --param controller.mu=0:1:x: controller.mu: COUNT must be")
+    assert len(err.strip().splitlines()) == 1
+    assert main(["sweep", "enclosing", "--param", "duration=-1", "--out", str(out)]) == 2
+    assert "--param duration=-1: duration: must be positive" in capsys.readouterr().err
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- the runs
+
+
+def _summary(pb: corral.Problem) -> dict[str, Any]:
+    from corral import io
+
+    return sweep.flat(io.clean(simulate(pb).summary()))
+
+
+def test_a_2x2x3_sweep_writes_12_rows_each_equal_to_corral_run(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    args = ["--param", "controller.mu=0.05,0.1", "--param", "controller.c=3:6:2", "--seeds", "3"]
+    sets = [x for s in SHORT for x in ("--set", s)]
+    assert main(["sweep", "formation", *args, *sets, "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    with (out / "runs.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 12
+    header = list(rows[0])
+    assert header[:4] == ["run", "seed", "controller.mu", "controller.c"]
+    summary = _summary(corral.assemble(corral.load("formation", SHORT)))
+    assert header[4:] == list(summary)
+    grid = [(mu, c) for mu in ("0.05", "0.1") for c in ("3", "6")]
+    for r, row in enumerate(rows):
+        mu, c = grid[r // 3]
+        assert (row["run"], row["seed"], row["controller.mu"], row["controller.c"]) == (str(r), str(r % 3), mu, c)
+        sc = corral.load("formation", [*SHORT, f"controller.mu={mu}", f"controller.c={c}", f"seed={r % 3}"])
+        want = {k: sweep.cell(v) for k, v in _summary(corral.assemble(sc)).items()}
+        got = {k: row[k] for k in want}
+        assert got | {"wall_time_s": ""} == want | {"wall_time_s": ""}, f"run {r}"
+    assert len({row["final_error"] for row in rows}) == 12  # every run differs
+    assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _rows_without_times(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r | {"wall_time_s": None} for r in rows]
+
+
+def test_any_executor_gives_the_same_rows_as_this_process() -> None:
+    p = sweep.plan("formation", ["controller.mu=0.05,0.1"], 2, SHORT)
+    here = sweep.run(p, workers=1)
+    assert [r["run"] for r in here] == [0, 1, 2, 3] and [r["seed"] for r in here] == [0, 1, 0, 1]
+    with ThreadPoolExecutor(2) as ex:
+        threaded = sweep.run(p, executor=ex, batch=1)
+    assert _rows_without_times(threaded) == _rows_without_times(here)
+
+
+def test_seeds_of_a_point_share_batches() -> None:
+    p = sweep.plan("formation", ["controller.mu=0.05,0.1"], 5, SHORT)
+    assert sweep.batch_size(p, 1) == 5 and sweep.batch_size(p, 4) == 3
+    work = sweep.tasks(p, 3)
+    assert [t.seeds for t in work] == [(0, 1, 2), (3, 4), (0, 1, 2), (3, 4)]
+    assert [t.runs for t in work] == [(0, 1, 2), (3, 4), (5, 6, 7), (8, 9)]
+
+
+def test_a_dask_cluster_runs_a_sweep() -> None:
+    """A 2x2 sweep through ``client.get_executor()`` on a LocalCluster (threads and
+    dask's in-process transport: no socket, no dashboard) gives the rows of an
+    in-process run; the cluster is shut down whatever happens."""
+    from distributed import Client, LocalCluster
+
+    p = sweep.plan("formation", ["controller.mu=0.05,0.1"], 2, SHORT)
+    here = sweep.run(p, workers=1)
+    cluster = LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None)
+    try:
+        client = Client(cluster)
+        try:
+            rows = sweep.run(p, executor=client.get_executor(), batch=1)
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+    assert _rows_without_times(rows) == _rows_without_times(here)
+
+
+def test_result_scenarios_of_a_batch_say_their_seed() -> None:
+    from corral.sim.engine import simulate_seeds
+
+    pb = corral.assemble(corral.load("formation", SHORT))
+    out = simulate_seeds(pb, [4, 9])
+    assert [r.scenario.seed for r in out] == [4, 9]
+    assert dataclasses.replace(out[1].scenario, seed=0) == dataclasses.replace(out[0].scenario, seed=0)
