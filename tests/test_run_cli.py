@@ -200,11 +200,11 @@ def test_law_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_law_flag_rejects_unknown_law(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(SystemExit) as e:
-        main(["run", "rendezvous", "--law", "bang-bang", "--out", str(tmp_path / "x")])
-    assert e.value.code == 2
+    code, stdout, stderr = cli(capsys, "run", "rendezvous", "--law", "bang-bang", "--out", str(tmp_path / "x"))
+    assert code == 2 and stdout == ""
+    (line,) = stderr.splitlines()  # one line, no usage block
+    assert line.startswith("corral: error: argument --law: invalid choice: 'bang-bang'") and "--help" in line
     assert not (tmp_path / "x").exists()
-    capsys.readouterr()
 
 
 def test_quiet_prints_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -300,10 +300,10 @@ to = "R1"
     ("argv", "names"),
     [
         (("run", "{file}"), ("{file}", "followers[R1].pose")),
-        (("run", "enclosing", "--set", "dt=-1"), ("enclosing", "dt")),
-        (("run", "enclosing", "--set", "controller.kappa=abc"), ("enclosing", "controller.kappa")),
+        (("run", "enclosing", "--set", "dt=-1"), ("--set dt=-1: dt: must be positive",)),
+        (("run", "enclosing", "--set", "controller.kappa=abc"), ("--set controller.kappa=abc: controller.kappa",)),
         (("run", "enclosing", "--set", "followers.R9.pose=[0,0,0]"), ("enclosing", "followers.R9.pose")),
-        (("run", "enclosing", "--set", "colour=red"), ("enclosing", "colour")),
+        (("run", "enclosing", "--set", "colour=red"), ("--set colour=red: colour: unknown key",)),
         (("run", "no-such-scenario"), ("no-such-scenario",)),
         (("run", "enclosing", "--set", "edges.0.weight=-1"), ("T1", "R1")),
         (("run", "rendezvous", "--set", "edges.0.from=R4"), ("Assumption 1", "G")),
@@ -434,6 +434,8 @@ def _start_long_run(out: Path, procs: list[subprocess.Popen[str]]) -> subprocess
     procs.append(p)
     assert p.stderr is not None
     line = p.stderr.readline()
+    if line.startswith("corral: about "):  # the estimate of a long run comes first
+        line = p.stderr.readline()
     assert line.startswith("corral: simulating enclosing"), line
     return p
 
@@ -558,14 +560,16 @@ def test_failed_npz_write_keeps_previous_results(tmp_path: Path) -> None:
 
 
 def test_deferred_interrupt_holds_sigint_until_the_block_ends() -> None:
-    """A SIGINT inside the block is recorded, not raised; the old handler returns after."""
+    """A SIGINT inside the block is recorded, not raised; the old handler returns
+    after, and the held signal is delivered to it then."""
     import os
     import signal
 
     from corral import io
 
     before = signal.getsignal(signal.SIGINT)
-    with io.deferred_interrupt() as got:
+    reached = False
+    with pytest.raises(KeyboardInterrupt), io.deferred_interrupt() as got:  # raised when the block ends
         os.kill(os.getpid(), signal.SIGINT)
         reached = True  # no KeyboardInterrupt was raised at the kill
     assert reached and got == [True]

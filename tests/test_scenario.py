@@ -63,7 +63,7 @@ BAD_INPUT: list[tuple[str, list[tuple[str, str]], str, str]] = [
         "type-seed",
         [('dynamics = "double-integrator"', 'dynamics = "double-integrator"\nseed = 1.5')],
         "seed",
-        "integer",
+        "whole number, got 1.5",
     ),
     ("type-dynamics", [('dynamics = "double-integrator"', 'dynamics = "tank"')], "dynamics", "unicycle"),
     ("type-law", [('law = "continuous"', 'law = "fuzzy"')], "controller.law", "discontinuous"),
@@ -295,7 +295,8 @@ def test_set_override_missing_id_errors(tmp_path: Path) -> None:
         load(path, ["followers.R9.pose=[0,0,0]"])
     msg = str(ei.value)
     assert "R9" in msg and "followers.R9.pose" in msg
-    assert msg.startswith(f"{path}: ")
+    assert msg.startswith("--set followers.R9.pose=[0,0,0]: ")  # the argument at fault, and the file
+    assert str(path) in msg and "\n" not in msg
 
 
 def test_set_override_unknown_key_errors(tmp_path: Path) -> None:
@@ -312,7 +313,7 @@ def test_set_override_malformed() -> None:
     raw = tomllib.loads(MINIMAL_TEXT)
     with pytest.raises(ScenarioError) as ei:
         apply_overrides(raw, ["duration"], "src.toml")
-    assert str(ei.value).startswith("src.toml: ")
+    assert str(ei.value).startswith("--set duration: ") and "KEY=VALUE" in str(ei.value)
     with pytest.raises(ScenarioError):
         apply_overrides(raw, ["followers.pose=[0,0,0]"], "src.toml")  # list table needs an entry
 

@@ -34,6 +34,7 @@ from corral.scenario import (
     loads,
     to_dict,
 )
+from corral.scenario.dump import string
 from corral.scenario.generate import GENERATED
 from corral.scenario.sections import scenario_fields
 
@@ -82,8 +83,14 @@ ODD_TEXT = st.sampled_from(
     ]
 )
 TEXT = st.text(st.characters(blacklist_categories=("Cs",)), max_size=12)
-ID = st.one_of(TEXT, ODD_TEXT, st.from_regex(r"[A-Z][0-9]{1,2}", fullmatch=True)).filter(lambda s: bool(s.strip()))
-FLOAT = st.floats(allow_nan=False, allow_infinity=False, width=64)
+#: A description is one line of printable text (quotes, backslashes and any script welcome).
+LINE = st.one_of(TEXT.filter(str.isprintable), ODD_TEXT.filter(str.isprintable))
+#: Ids are letters, digits, '_' and '-' (at most 64).
+ID = st.one_of(st.from_regex(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,11}", fullmatch=True), st.just("x" * 64))
+#: Coordinates, angles, velocities and weights are within +-1e6.
+FLOAT = st.floats(-1e6, 1e6, allow_nan=False, width=64)
+#: Sizes, masses, speeds and limits are within [1e-9, 1e6].
+SIZE = st.one_of(st.floats(1e-9, 1e6), st.sampled_from([0.04, 0.03, 0.2, 1.6e-4, 0.1, 1e-9, 1e6]))
 SMALL = st.floats(-10.0, 10.0, allow_nan=False)
 POSITIVE = st.one_of(
     st.floats(min_value=0.0, exclude_min=True, allow_infinity=False),
@@ -136,7 +143,7 @@ def controllers(draw: st.DrawFn, full: bool) -> dict[str, Any]:
 def robots(draw: st.DrawFn, full: bool) -> dict[str, Any]:
     r: dict[str, Any] = {}
     for k in ROBOT_KEYS:
-        maybe(draw, full, r, k, POSITIVE)
+        maybe(draw, full, r, k, SIZE)
     return r
 
 
@@ -170,8 +177,8 @@ def targets(draw: st.DrawFn, tid: str, full: bool) -> dict[str, Any]:
         maybe(draw, full, t, "velocity", st.sampled_from([[0.0, 0.0], [-0.0, 0]]))
     if motion == "waypoints":
         t["waypoints"] = draw(st.lists(point(2), min_size=1, max_size=3))
-        t["speed"] = draw(POSITIVE)
-        t["max_accel"] = draw(POSITIVE)
+        t["speed"] = draw(SIZE)
+        t["max_accel"] = draw(SIZE)
     return t
 
 
@@ -180,10 +187,10 @@ def formations(draw: st.DrawFn, n: int, full: bool) -> dict[str, Any]:
     shape = draw(st.sampled_from(SHAPES))
     f: dict[str, Any] = {"shape": shape}
     if shape == "circle":
-        f |= {"radius": draw(POSITIVE), "angular_speed": draw(FLOAT)}
+        f |= {"radius": draw(SIZE), "angular_speed": draw(FLOAT)}
         maybe(draw, full, f, "rotation", FLOAT)
     elif shape == "polygon":
-        f["radius"] = draw(POSITIVE)
+        f["radius"] = draw(SIZE)
         maybe(draw, full, f, "angular_speed", FLOAT)
         maybe(draw, full, f, "rotation", FLOAT)
     elif shape == "offsets":
@@ -252,7 +259,7 @@ def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
         "dt": dt,
         "dynamics": draw(st.sampled_from(DYNAMICS)),
     }
-    maybe(draw, full, raw, "description", st.one_of(TEXT, ODD_TEXT))
+    maybe(draw, full, raw, "description", LINE)
     maybe(draw, full, raw, "control_rate", st.integers(1, min(steps, 20)).map(lambda k: 1.0 / (k * dt)))
     maybe(draw, full, raw, "seed", st.integers(-(2**63), 2**63 - 1))
     maybe(draw, full, raw, "log_every", st.integers(1, 50))
@@ -470,13 +477,13 @@ def test_numpy_floats_and_resolved_c_are_written_as_plain_numbers() -> None:
 
 
 def test_strings_are_escaped() -> None:
-    desc = 'a "quote", a \\ backslash, a\ttab, a\nnewline, \x00 \x7f \u2028 and é 漢 🙂'
+    desc = 'a "quote", a \\ backslash, a \\n that is no newline, and é 漢 🙂'
     sc = dataclasses.replace(load("enclosing"), description=desc)
     text = assert_round_trip(sc, 'odd "origin"\nwith a newline')
     (line,) = [ln for ln in text.splitlines() if ln.startswith("description = ")]
-    assert line == (
-        'description = "a \\"quote\\", a \\\\ backslash, a\\ttab, a\\nnewline, \\u0000 \\u007F \\u2028 and é 漢 🙂"'
-    )
+    assert line == 'description = "a \\"quote\\", a \\\\ backslash, a \\\\n that is no newline, and é 漢 🙂"'
+    # control characters (which a description may not hold) are escaped all the same
+    assert string("a\ttab, a\nnewline, \x00 \x7f \u2028") == '"a\\ttab, a\\nnewline, \\u0000 \\u007F \\u2028"'
     assert text.splitlines()[0].endswith('from "odd \\"origin\\"\\nwith a newline".')
     assert len(text.splitlines()[0:2]) == 2 and text.splitlines()[1].startswith("#")
 

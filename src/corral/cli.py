@@ -1,60 +1,333 @@
 """The ``corral`` command: ``list``, ``check``, ``run`` and ``sweep``.
 
-Exit codes: 0 success; 2 a user's mistake (bad scenario, failed assumptions,
-bad arguments), one line on stderr and nothing written; 1 a run that diverged
-(what was computed is written); 130 interrupted by Ctrl-C (what was computed is
-written, marked partial).
+Exit codes (also in ``corral --help``): 0 success; 1 a run that diverged (what
+was computed is written, marked partial); 2 a mistake in the input (bad
+scenario or ``--set``, failed assumptions, bad arguments) or results that
+cannot be written: one line on stderr and nothing written; 3 an internal error
+(a bug): one line, ``CORRAL_TRACEBACK=1`` shows the traceback; 130 interrupted
+by Ctrl-C (SIGINT) and 143 terminated by SIGTERM: a run writes what was
+computed, marked partial.
+
+Signals: :func:`main` installs corral's own SIGINT and SIGTERM handler first
+thing.  The first signal raises KeyboardInterrupt: inside the simulation loop,
+which stops and returns what it computed; before it, so that nothing is
+written.  Every later signal, and any signal once the loop is over, is only
+recorded, so results are always written whole.
+
+stderr carries corral's own lines only (``corral: ...``, each one line):
+library warnings are silenced.  A closed stdout (``corral list | head -1``) is
+not a failure; a full one (``> /dev/full``) is said on stderr.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
+# Only what is already loaded at interpreter start is imported here: the rest is
+# imported where it is used, after the signal handlers below are in place.
 import math
 import os
+import signal
 import sys
-from collections.abc import Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .errors import AssumptionError, CorralError, FeasibilityError
+from . import __version__
+from .errors import AssumptionError, CorralError, FeasibilityError, ScenarioError
 
 if TYPE_CHECKING:
+    import argparse
+    from collections.abc import Sequence
+    from pathlib import Path
+    from types import FrameType
+
     from .problem import Problem
     from .scenario import Scenario
+    from .sim.result import Result
 
-EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130
+EXIT_TERMINATED = 128 + signal.SIGTERM  # 143
+
+
+def _early_exit(signum: int, frame: object) -> None:
+    """A signal before :func:`main` took over: nothing has been done, so say so and stop."""
+    os.write(2, b"corral: error: interrupted\n" if signum == signal.SIGINT else b"corral: error: terminated\n")
+    os._exit(128 + signum)
+
+
+if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "corral":  # the executable, not an import
+    for _s in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(_s) != signal.SIG_IGN:
+            signal.signal(_s, _early_exit)
+
+#: Runs of at least this many steps are timed by a short probe first ...
+PROBE_FROM_STEPS = 50_000
+#: ... of this many steps, and longer ones until one takes PROBE_SECONDS (s) ...
+PROBE_STEPS = 400
+PROBE_SECONDS = 0.05
+#: ... and announced with their estimated time when it is over this (s).
+LONG_RUN_S = 60.0
+#: Longest line corral writes on stderr (characters).
+MAX_LINE = 2000
+
+SET_HELP = """\
+--set KEY=VALUE (repeatable) changes one field of the scenario before it is checked:
+  KEY    dotted (controller.mu); entries of [[targets]], [[subgroups]],
+         [[followers]] and [[edges]] are addressed by id or by index
+         (followers.R1.pose, edges.0.weight)
+  VALUE  a TOML value: 20, 0.2, true, "text", [0, 0, 0], { shape = "none" };
+         a bare word that is not one is taken as a string (dynamics=unicycle)
+  examples:
+    --set duration=20 --set controller.mu=0.2 --set controller.c=auto
+    --set 'followers.R1.pose=[0,0,0]' --set edges.0.weight=2
+  An error in a value names the argument, not the file:
+    corral: error: --set duration=abc: duration: must be a number, got a string
+"""
+
+EXIT_HELP = """\
+exit codes:
+  0    success
+  1    run: the run diverged; what was computed is written, marked partial
+  2    a mistake in the input (a bad scenario or --set, failed assumptions, bad
+       arguments) or results that cannot be written: one line on stderr, and
+       nothing is written
+  3    an internal error (a bug in corral): one line on stderr
+       (CORRAL_TRACEBACK=1 shows the traceback)
+  130  interrupted by Ctrl-C (SIGINT)
+  143  terminated by SIGTERM (timeout, a batch scheduler)
+  On 130 and 143 a run writes what it computed, marked partial; a second
+  signal never loses it.
+"""
+
+RUN_HELP = """\
+writes into DIR (default runs/NAME): scenario.toml (the resolved scenario),
+run.npz (the logged arrays), summary.json (metrics, status, warnings) and, with
+at least two samples, trajectories.png and error.png.  The files are written
+into a staging folder first and then moved in, so DIR never mixes two runs;
+corral outputs of an earlier run that this run does not replace are removed,
+other files in DIR are left alone.  DIR is checked before simulating; the
+scenario file itself is never overwritten.  Runs estimated at over a minute
+say so first; Ctrl-C (or SIGTERM) keeps what was computed.
+"""
+
+
+class _UsageError(CorralError):
+    """Bad command-line arguments (argparse's complaint, as one line)."""
 
 
 def _parser() -> argparse.ArgumentParser:
-    from .law import LAWS
+    import argparse
+    from typing import NoReturn
 
-    p = argparse.ArgumentParser(prog="corral", description="Group coordinated control of networked mobile robots.")
-    sub = p.add_subparsers(dest="command", required=True)
-    sub.add_parser("list", help="list the built-in scenarios")
-    c = sub.add_parser("check", help="check a scenario's assumptions and show the design")
-    c.add_argument("scenario", help="a scenario file or a built-in name")
-    c.add_argument("--json", action="store_true", help="print one JSON object")
-    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")
-    r = sub.add_parser("run", help="simulate a scenario and write its results")
-    r.add_argument("scenario", help="a scenario file or a built-in name")
-    r.add_argument("--out", type=Path, default=None, help="output folder (default runs/NAME)")
+    from .scenario.spec import LAW_NAMES
+
+    class _Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> NoReturn:
+            raise _UsageError(f"{message} (see '{self.prog} --help')")
+
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = _Parser(
+        prog="corral",
+        description="Group coordinated control of networked mobile robots: check a scenario's "
+        "assumptions and design, simulate it, list the built-in scenarios.",
+        epilog="examples:\n  corral list\n  corral check enclosing\n"
+        "  corral run enclosing --out runs/enclosing --set duration=20\n\n" + EXIT_HELP,
+        formatter_class=fmt,
+    )
+    p.add_argument("--version", action="version", version=f"corral {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep}")
+    sub.add_parser("list", help="list the built-in scenarios", description="List the built-in scenarios.")
+    c = sub.add_parser(
+        "check",
+        help="check a scenario's assumptions and show the design",
+        description="Check a scenario's assumptions (exit 0 when they hold and a controller "
+        "could be designed, 2 otherwise) and show the design.",
+        epilog=SET_HELP + "\n" + EXIT_HELP,
+        formatter_class=fmt,
+    )
+    c.add_argument("scenario", help="a scenario file or a built-in name (corral list)")
+    c.add_argument("--json", action="store_true", help='print one JSON object (on an error: {"error": ...})')
+    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+    r = sub.add_parser(
+        "run",
+        help="simulate a scenario and write its results",
+        description="Simulate a scenario and write its results.",
+        epilog=RUN_HELP + "\n" + SET_HELP + "\n" + EXIT_HELP,
+        formatter_class=fmt,
+    )
+    r.add_argument("scenario", help="a scenario file or a built-in name (corral list)")
+    r.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
-    r.add_argument("--law", choices=LAWS, help="override controller.law")
-    r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
-    w = sub.add_parser("sweep", help="run a scenario over a grid of parameters and seeds")
-    w.add_argument("scenario", help="a scenario file or a built-in name")
-    w.add_argument("--param", action="append", default=[], metavar="KEY=START:STOP:COUNT|KEY=v1,v2,...")
+    r.add_argument("--law", choices=LAW_NAMES, help="override controller.law")
+    r.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress, notes or summary)")
+    w = sub.add_parser(
+        "sweep",
+        help="run a scenario over a grid of parameters and seeds",
+        description="Run a scenario over a grid of --param values times the seeds 0..N-1 (batched, on all "
+        "cores); write DIR/runs.csv (one row per run: run, seed, each swept key, every summary.json metric) "
+        "and DIR/sweep.png.",
+        epilog="example:\n  corral sweep enclosing --param controller.mu=0:0.2:5 --seeds 20\n\n"
+        + SET_HELP
+        + "\n"
+        + EXIT_HELP,
+        formatter_class=fmt,
+    )
+    w.add_argument("scenario", help="a scenario file or a built-in name (corral list)")
+    w.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=START:STOP:COUNT|KEY=v1,v2,...",
+        help="a swept key: COUNT values from START to STOP, or a list of values (repeatable: a grid)",
+    )
     w.add_argument("--seeds", type=int, default=1, metavar="N", help="run every grid point with seeds 0..N-1")
     w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
-    w.add_argument("--out", type=Path, default=None, help="output folder (default runs/NAME-sweep)")
+    w.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME-sweep)")
     w.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default one per core)")
-    w.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    w.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress or summary)")
     return p
 
 
+# ----------------------------------------------------------------------------- output
+
+
+def _line(msg: str) -> str:
+    """``msg`` as one terminal line: characters that are not printable (a newline,
+    an ANSI escape) escaped, at most :data:`MAX_LINE` characters."""
+    s = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in msg)
+    return s if len(s) <= MAX_LINE else s[: MAX_LINE - 3] + "..."
+
+
+def _note(msg: str) -> None:
+    try:
+        print(f"corral: {_line(msg)}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):  # stderr closed: nothing more to say
+        return
+
+
 def _err(msg: str) -> None:
-    print(f"corral: error: {msg}", file=sys.stderr)
+    _note(f"error: {msg}")
+
+
+def _warn(msg: str) -> None:
+    _note(f"warning: {msg}")
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the flush at exit cannot fail again."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+    finally:
+        os.close(devnull)
+
+
+class _Stdout:
+    """stdout that may be closed by the reader (``| head``: not a failure) or
+    fail (``> /dev/full``: said once, on stderr)."""
+
+    def __init__(self) -> None:
+        self.closed = False
+        self.error: OSError | None = None
+
+    def say(self, text: str) -> None:
+        if self.closed:
+            return
+        try:
+            print(text, file=sys.stdout, flush=True)
+        except OSError as e:
+            self._failed(e)
+
+    def flush(self) -> None:
+        if self.closed:
+            return
+        try:
+            sys.stdout.flush()
+        except OSError as e:
+            self._failed(e)
+        except ValueError:  # already closed
+            self.closed = True
+
+    def _failed(self, e: OSError) -> None:
+        self.closed = True
+        if not isinstance(e, BrokenPipeError):
+            self.error = e
+        _silence_stdout()
+
+
+# ----------------------------------------------------------------------------- signals
+
+
+class _Signals:
+    """corral's own SIGINT and SIGTERM handler (see the module docstring).
+
+    The first signal raises KeyboardInterrupt, unless the simulation loop is over
+    (its last progress call, or the engine building its results from the loop's
+    output): then, as for every later signal, it is only recorded, and the
+    results are written whole.  A signal while the results are written says so,
+    once."""
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self.raised = False
+        #: Set by the engine's last progress call, and once it returned.
+        self.loop_done = False
+        #: Code objects of what runs after the loop (a signal there is only recorded).
+        self.after_loop: tuple[Any, ...] = ()
+        #: Where the results are being written (said once if a signal arrives then).
+        self.writing: str | None = None
+        self.said_writing = False
+        self.previous: dict[int, Any] = {}
+        #: The command being run, once the arguments are parsed.
+        self.command: str | None = None
+
+    def install(self) -> None:
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for s in (signal.SIGINT, signal.SIGTERM):
+            old = signal.getsignal(s)
+            if old == signal.SIG_IGN:  # nohup, a background job: keep ignoring it
+                continue
+            self.previous[s] = old
+            signal.signal(s, self._handle)
+
+    def restore(self) -> None:
+        for s, old in self.previous.items():
+            signal.signal(s, old if old is not None else signal.SIG_DFL)
+        self.previous = {}
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.received.append(signum)
+        if self.raised or self.loop_done or self._after_loop(frame):
+            if self.writing is not None and not self.said_writing:
+                self.said_writing = True
+                _note(f"writing the results into {self.writing}; they will be whole (then corral stops)")
+            return
+        self.raised = True
+        raise KeyboardInterrupt
+
+    def _after_loop(self, frame: FrameType | None) -> bool:
+        while frame is not None:
+            if frame.f_code in self.after_loop:
+                return True
+            frame = frame.f_back
+        return False
+
+    @property
+    def code(self) -> int:
+        return 128 + (self.received[0] if self.received else signal.SIGINT)
+
+    @property
+    def what(self) -> str:
+        first = self.received[0] if self.received else signal.SIGINT
+        return "terminated (SIGTERM)" if first == signal.SIGTERM else "interrupted"
+
+
+# ----------------------------------------------------------------------------- commands
 
 
 def _assemble(sc: Scenario) -> Problem:
@@ -64,56 +337,59 @@ def _assemble(sc: Scenario) -> Problem:
     try:
         return assemble(sc)
     except AssumptionError as e:
-        raise CorralError(f"{sc.source}: edges: {e.problem}") from None
+        raise ScenarioError(sc.source, "edges", e.problem) from None
     except FeasibilityError as e:
-        raise CorralError(f"{sc.source}: subgroups[{e.subgroup}].formation: {e}") from None
+        raise ScenarioError(sc.source, f"subgroups[{e.subgroup}].formation", str(e)) from None
 
 
-def cmd_list() -> int:
+def cmd_list(stdout: _Stdout) -> int:
     from .scenario import builtin_names, load
 
     for name in builtin_names():
         sc = load(name)
-        print(f"{name:16s} {sc.description}")
+        stdout.say(_line(f"{name:16s} {sc.description}"))
     return EXIT_OK
 
 
-def cmd_check(args: argparse.Namespace) -> int:
+def cmd_check(args: argparse.Namespace, stdout: _Stdout) -> int:
+    import json
+
+    from .io import clean
     from .report import check_report, format_report
     from .scenario import load
 
     pb = _assemble(load(args.scenario, args.set))
-    from .io import clean
-
     rep = check_report(pb)
     if args.json:
-        print(json.dumps(clean(rep), indent=2))
+        stdout.say(json.dumps(clean(rep), indent=2))
     else:
-        print(format_report(rep))
+        stdout.say("\n".join(_line(ln) for ln in format_report(rep).splitlines()))
     return EXIT_OK if rep["ok"] else EXIT_USAGE
 
 
 class _Progress:
     """Prints the start line on the engine's first call (inside its Ctrl-C
-    protection, so an interrupt from then on always writes partial results) and
-    drives a tqdm bar when stderr is a terminal and the run lasts over a second."""
+    protection, so an interrupt from then on always writes partial results),
+    tells the signal handler where the loop is, and drives a tqdm bar when
+    stderr is a terminal and the run lasts over a second."""
 
-    def __init__(self, quiet: bool, banner: str) -> None:
-        self.quiet, self.banner = quiet, banner
+    def __init__(self, quiet: bool, banner: str, signals: _Signals) -> None:
+        self.quiet, self.banner, self.signals = quiet, banner, signals
         self.bar: Any = None
         self.started = False
 
     def __call__(self, k: int, steps: int) -> None:
         if not self.started:
             self.started = True
-            if self.quiet:
-                return
-            print(self.banner, file=sys.stderr, flush=True)
-            if sys.stderr.isatty():
-                from tqdm import tqdm
+            if not self.quiet:
+                _note(self.banner)
+                if sys.stderr.isatty():
+                    from tqdm import tqdm
 
-                delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))  # tests set 0
-                self.bar = tqdm(total=steps, unit="step", delay=delay, file=sys.stderr, leave=False)
+                    delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))  # tests set 0
+                    self.bar = tqdm(total=steps, unit="step", delay=delay, file=sys.stderr, leave=False)
+        if k >= steps:
+            self.signals.loop_done = True
         if self.bar is not None:
             self.bar.update(k - self.bar.n)
 
@@ -122,53 +398,128 @@ class _Progress:
             self.bar.close()
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from . import io, runs
-    from .scenario import load
-    from .sim.engine import simulate
+def _duration(s: float) -> str:
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 2 * 3600:
+        return f"{s / 60:.0f} min"
+    if s < 2 * 86400:
+        return f"{s / 3600:.0f} h"
+    return f"{s / 86400:.0f} days"
 
+
+def _count(n: int) -> str:
+    """1e8, 2.5e7; small counts as they are."""
+    if n < 10**6:
+        return str(n)
+    mantissa, exponent = f"{n:.1e}".split("e")
+    return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+
+
+def _estimate(pb: Problem, simulate: Any) -> float | None:
+    """Seconds the run of ``pb`` should take, timed by probes: runs of
+    :data:`PROBE_STEPS` steps, four times longer each time, until one takes
+    :data:`PROBE_SECONDS` (an engine's fixed costs then no longer dominate); None
+    for runs too short to need one, or when the probes say nothing."""
+    from dataclasses import replace
+
+    sc = pb.scenario
+    if sc.steps < PROBE_FROM_STEPS:
+        return None
+    n, rate = PROBE_STEPS, None
+    while n < sc.steps // 4:
+        try:
+            res = simulate(replace(pb, scenario=replace(sc, duration=n * sc.dt)))
+        except Exception:  # the estimate is a courtesy; the run itself will say what is wrong
+            return None
+        if res.steps < 50 or res.wall_time_s <= 0:
+            break
+        rate = res.wall_time_s / res.steps
+        if res.wall_time_s >= PROBE_SECONDS or res.status != "complete":
+            break
+        n *= 4
+    return None if rate is None else float(rate * sc.steps)
+
+
+def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    from pathlib import Path
+
+    from . import runs
+    from .io import clean
+    from .report import check_report
+    from .scenario import load, resolve
+    from .sim import engine
+
+    if args.out == "":
+        raise _UsageError("--out must not be empty (use --out . for the current folder)")
     overrides = list(args.set) + ([f"controller.law={args.law}"] if args.law else [])
     sc = load(args.scenario, overrides)
     pb = _assemble(sc)
     try:
         pb.require()
     except CorralError as e:
-        raise CorralError(f"{sc.source}: {e}") from None
-    out: Path = args.out if args.out is not None else Path("runs") / sc.name
-    out.mkdir(parents=True, exist_ok=True)  # fail before simulating, not after
+        raise ScenarioError(sc.source, "", str(e)) from None
+    out = Path(args.out) if args.out is not None else Path("runs") / sc.name
+    runs.check_folder(out, keep=[resolve(args.scenario)])  # fail before simulating, not after
+    warned = tuple(str(w) for w in check_report(pb)["warnings"])
+    for w in warned:
+        _warn(w)
+
+    signals.after_loop = tuple(getattr(f, "__code__", None) for f in (getattr(engine, "_results", None),))
+    if not args.quiet:
+        est = _estimate(pb, engine.simulate)
+        if signals.received:  # Ctrl-C during the probe
+            raise KeyboardInterrupt
+        if est is not None and est > LONG_RUN_S:
+            _note(f"about {_duration(est)} for {_count(sc.steps)} steps; Ctrl-C keeps what was computed")
     progress = _Progress(
-        args.quiet, f"corral: simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots"
+        args.quiet, f"simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots", signals
     )
     try:
-        res = simulate(pb, progress=progress)
+        res = engine.simulate(pb, progress=progress)
     finally:
         progress.close()
+    signals.loop_done = True  # from here on a signal is only recorded: the results will be written
+    res = _finish(res, warned, signals)
 
-    with io.deferred_interrupt() as interrupted:  # a Ctrl-C now waits until every file is written
+    stale = runs.stale(res, out)
+    if len(res.t) < 2 and not args.quiet:
+        _note(
+            f"no pictures: the run logged {len(res.t)} sample{'' if len(res.t) == 1 else 's'} "
+            "(trajectories.png and error.png need two)"
+            + (f"; removed the earlier run's {' and '.join(stale)} from {out}" if stale else "")
+        )
+    signals.writing = str(out)
+    try:
         runs.save(res, out)
-    if interrupted[0] and res.status == "complete":
-        _err(f"interrupted while writing; the complete results are in {out}")
-        return EXIT_INTERRUPTED
+    except OSError as e:
+        raise CorralError(
+            f"cannot write {e.filename or out}: {e.strerror or e}; {out} keeps what it had "
+            "(nothing of this run was written)"
+        ) from None
+    signals.writing = None
+    if signals.received and res.status == "complete":
+        _err(f"{signals.what} after the run completed; the complete results are in {out}")
+        return signals.code
     if not args.quiet:
-        print(_paragraph(io.clean(res.summary()), out))
+        stdout.say(_line(_paragraph(clean(res.summary()), out)))
     if res.status == "diverged":
         _err(f"{res.error} (partial results in {out})")
         return EXIT_DIVERGED
     if res.status == "interrupted":
         _err(f"{res.error}; partial results in {out}")
-        return EXIT_INTERRUPTED
+        return signals.code
     return EXIT_OK
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import command
+def _finish(res: Result, warned: tuple[str, ...], signals: _Signals) -> Result:
+    """The result as written: check's warnings, and a SIGTERM named as such."""
+    from dataclasses import replace
 
-    def note(msg: str) -> None:
-        print(f"corral: {msg}", file=sys.stderr, flush=True)
-
-    return command(
-        args.scenario, args.param, args.seeds, args.set, args.out, workers=args.workers, quiet=args.quiet, note=note
-    )
+    error = res.error
+    if res.status == "interrupted" and signals.received and signals.received[0] == signal.SIGTERM:
+        error = (error or "interrupted").replace("interrupted", "terminated by SIGTERM", 1)
+    return replace(res, warnings=warned, error=error)
 
 
 def _paragraph(s: dict[str, Any], out: Path) -> str:
@@ -193,28 +544,108 @@ def _paragraph(s: dict[str, Any], out: Path) -> str:
     )
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+# ----------------------------------------------------------------------------- main
+
+
+def _error_json(e: BaseException) -> dict[str, Any]:
+    """``{"error": {"file", "field", "message"}}`` for ``check --json``."""
+    from .scenario.overrides import OverrideError
+
+    file = field = None
+    extra: dict[str, Any] = {}
+    if isinstance(e, OverrideError):
+        file, field, extra = e.scenario, e.field or None, {"set": e.override}
+    elif isinstance(e, ScenarioError):
+        file, field = e.source, e.field or None
+    elif isinstance(e, OSError):
+        file = e.filename
+    return {"error": {"file": file, "field": field, "message": _line(str(e))} | extra}
+
+
+def cmd_sweep(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    from .sweep import command
+
+    def finished() -> None:  # from here on a signal is only recorded: the files are written whole
+        signals.loop_done = True
+
+    return command(
+        args.scenario,
+        args.param,
+        args.seeds,
+        args.set,
+        args.out,
+        workers=args.workers,
+        quiet=args.quiet,
+        note=_note,
+        say=stdout.say,
+        finished=finished,
+    )
+
+
+def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
     args = _parser().parse_args(argv)
+    signals.command = args.command
+    if args.command == "list":
+        return cmd_list(stdout)
+    if args.command == "check":
+        return cmd_check(args, stdout)
+    if args.command == "sweep":
+        return cmd_sweep(args, signals, stdout)
+    return cmd_run(args, signals, stdout)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+
+    Called without ``argv`` (the ``corral`` executable) the signal handler stays
+    installed until the process ends, so a signal during exit is only recorded;
+    called with ``argv`` (tests, scripts) the previous handlers return."""
+    import json
+    import warnings
+
+    signals = _Signals()
+    signals.install()
+    args = list(sys.argv[1:] if argv is None else argv)
+    stdout = _Stdout()
+    failure: BaseException | None = None
     try:
-        if args.command == "list":
-            return cmd_list()
-        if args.command == "check":
-            return cmd_check(args)
-        if args.command == "sweep":
-            return cmd_sweep(args)
-        return cmd_run(args)
-    except CorralError as e:
-        _err(str(e))
-        return EXIT_USAGE
-    except BrokenPipeError:  # e.g. `corral check x | head`: stop quietly
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
-    except OSError as e:
-        _err(f"{e.filename or ''}: {e.strerror or e}")
-        return EXIT_USAGE
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # stderr carries corral's own lines only
+            code = _dispatch(args, signals, stdout)
     except KeyboardInterrupt:
-        _err("interrupted")
-        return EXIT_INTERRUPTED
+        code = signals.code
+        _err(f"{signals.what}; nothing was written" if signals.command == "run" else signals.what)
+    except SystemExit as e:  # --help, --version
+        code = e.code if isinstance(e.code, int) else EXIT_OK
+    except CorralError as e:
+        code, failure = EXIT_USAGE, e
+        _err(str(e))
+    except MemoryError as e:
+        code, failure = EXIT_USAGE, e
+        _err("out of memory: the scenario is too large for this machine")
+    except OSError as e:
+        code, failure = EXIT_USAGE, e
+        _err(f"{e.filename}: {e.strerror or e}" if e.filename else f"{e.strerror or e}")
+    except Exception as e:  # a bug: one line, and the traceback on request
+        code, failure = EXIT_INTERNAL, e
+        if os.environ.get("CORRAL_TRACEBACK"):
+            import traceback
+
+            traceback.print_exc()
+        _err(f"internal error (a bug in corral): {type(e).__name__}: {e} (CORRAL_TRACEBACK=1 shows where)")
+    finally:
+        signals.raised = True  # from here on a signal is only recorded
+        if argv is not None:
+            signals.restore()
+    json_errors = (signals.command or ("check" if "check" in args else None)) == "check" and "--json" in args
+    if failure is not None and json_errors:
+        stdout.say(json.dumps(_error_json(failure)))
+    stdout.flush()
+    if stdout.error is not None:
+        _err(f"cannot write to standard output: {stdout.error.strerror or stdout.error}")
+        if signals.command != "run" and code == EXIT_OK:
+            code = EXIT_USAGE
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

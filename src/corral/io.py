@@ -1,6 +1,8 @@
 """Atomic file output: everything is written to a temporary file in the target
 folder, flushed, then renamed over the destination, so a crash never leaves a
-half-written file behind."""
+half-written file behind.  Files get the usual permissions (``0666`` less the
+umask, as ``open`` would give), and an error names the destination, never the
+temporary file."""
 
 from __future__ import annotations
 
@@ -17,43 +19,82 @@ from typing import IO, Any
 
 import numpy as np
 
+#: The signals :func:`deferred_interrupt` holds.
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_umask_lock = threading.Lock()
+
+
+def umask() -> int:
+    """The process umask (read by setting it and putting it back)."""
+    with _umask_lock:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
+def renamed(e: OSError, path: str | Path) -> OSError:
+    """``e`` naming ``path`` (the user's destination) instead of a temporary file."""
+    if e.errno is None:
+        return e
+    out = OSError(e.errno, e.strerror or os.strerror(e.errno), str(path))
+    out.__cause__ = e
+    return out
+
 
 @contextlib.contextmanager
 def atomic_open(path: str | Path, mode: str = "wb", encoding: str | None = None) -> Iterator[IO[Any]]:
-    """Open a temporary sibling of ``path``; on success it replaces ``path``."""
+    """Open a temporary sibling of ``path``; on success it replaces ``path``.  An
+    OSError (a full disk, a read-only folder) names ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise renamed(e, path) from None
     try:
         with os.fdopen(fd, mode, encoding=encoding) as fh:
+            with contextlib.suppress(OSError):  # mkstemp makes 0600; results are shared like any file
+                os.fchmod(fh.fileno(), 0o666 & ~umask())
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as e:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(e, OSError):
+            raise renamed(e, path) from None
         raise
 
 
 @contextlib.contextmanager
 def deferred_interrupt() -> Iterator[list[bool]]:
-    """Hold Ctrl-C (SIGINT) while the block runs, so a set of files is written
-    whole; yields a one-element list that is ``[True]`` if SIGINT arrived.
-    Outside the main thread it only yields (signals cannot be handled there)."""
+    """Hold Ctrl-C (SIGINT) and SIGTERM while the block runs, so a set of files is
+    written whole; yields a one-element list that is ``[True]`` if one arrived.
+    When the block ends the previous handlers return and each held signal is
+    delivered to them (the default SIGINT handler then raises KeyboardInterrupt,
+    after the files are whole).  Outside the main thread it only yields (signals
+    cannot be handled there)."""
     got = [False]
     if threading.current_thread() is not threading.main_thread():
         yield got
         return
+    held: list[signal.Signals] = []
 
     def hold(signum: int, frame: object) -> None:
         got[0] = True
+        if signum not in held:
+            held.append(signal.Signals(signum))
 
-    previous = signal.signal(signal.SIGINT, hold)
+    previous = {s: signal.signal(s, hold) for s in HELD_SIGNALS}
     try:
         yield got
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        for s in held:
+            if previous[s] not in (signal.SIG_IGN, None):
+                signal.raise_signal(s)
 
 
 def clean(o: Any) -> Any:

@@ -10,12 +10,11 @@ asked for, so unknown keys are errors everywhere.
 
 from __future__ import annotations
 
+import datetime
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, NoReturn, TypeVar
-
-import numpy as np
 
 from ..errors import ScenarioError
 
@@ -24,6 +23,20 @@ T = TypeVar("T")
 Converter = Callable[[Any, str], T]
 
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+#: An id: letters, digits, '_' and '-' (no dots: dots separate the parts of a ``--set`` key).
+ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]*")
+#: Longest id or scenario name (characters).
+MAX_ID = 64
+#: Longest description (characters).
+MAX_LINE = 300
+#: Largest magnitude of a coordinate, angle, size, speed or acceleration (SI units):
+#: beyond it the motion cannot be computed in floating point (squares overflow or
+#: a step is lost in rounding).
+MAX_MAGNITUDE = 1e6
+#: Smallest positive size, mass or limit (SI units).
+MIN_MAGNITUDE = 1e-9
+#: Longest value or key shown in a message (characters).
+SHOWN = 40
 
 
 class Bad(Exception):
@@ -42,8 +55,10 @@ class Table:
         self.used: set[str] = set()
 
     def field(self, key: str) -> str:
-        """The dotted name of ``key`` in this table, as messages show it."""
-        return f"{self.path}.{key}" if self.path else key
+        """The dotted name of ``key`` in this table, as messages show it (a key that
+        is not printable or too long is shown escaped and cut)."""
+        k = printable(key)
+        return f"{self.path}.{k}" if self.path else k
 
     def fail(self, key: str, problem: str) -> NoReturn:
         """Raise the :class:`~corral.errors.ScenarioError` for ``key`` (or the table itself)."""
@@ -88,12 +103,21 @@ def entries(top: Table, key: str, required: bool = True) -> list[Table]:
         return []
     if not isinstance(raw, list):
         top.fail(key, f"must be an array of tables ([[{key}]]), got {kind(raw)}")
-    out = []
-    for i, item in enumerate(raw):
-        ident_ = item.get("id") if isinstance(item, Mapping) else None
-        label = f"{key}[{ident_}]" if isinstance(ident_, str) and ident_ else f"{key}[{i}]"
-        out.append(Table(item, top.source, label))
-    return out
+    if required and not raw:
+        top.fail(key, "must hold at least one entry, got an empty array")
+    return [Table(item, top.source, f"{key}[{entry_label(item, i)}]") for i, item in enumerate(raw)]
+
+
+def is_id(v: Any) -> bool:
+    """Whether ``v`` is a valid id (see :func:`ident`)."""
+    return isinstance(v, str) and len(v) <= MAX_ID and ID.fullmatch(v) is not None
+
+
+def entry_label(item: Any, index: int) -> str:
+    """How messages name an entry of an array of tables: its id when it has a valid
+    one, else its index (``followers[R2]``, ``edges[0]``)."""
+    i = item.get("id") if isinstance(item, Mapping) else None
+    return i if isinstance(i, str) and is_id(i) else str(index)
 
 
 def unique_ids(tables: Iterable[Table], what: str) -> list[str]:
@@ -109,11 +133,35 @@ def unique_ids(tables: Iterable[Table], what: str) -> list[str]:
     return seen
 
 
+# ----------------------------------------------------------------------------- messages
+
+
+def printable(s: str, limit: int = SHOWN) -> str:
+    """``s`` for a one-line message: characters that are not printable escaped
+    (a newline or an ANSI escape never reaches the terminal raw), at most ``limit``
+    characters."""
+    out = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in s)
+    return out if len(out) <= limit else out[: limit - 3] + "..."
+
+
+def shown(v: Any, limit: int = SHOWN) -> str:
+    """A raw value as a message quotes it: its ``repr``, one line, at most ``limit`` characters."""
+    r = repr(v)
+    return printable(r if len(r) <= 4 * limit else r[: 4 * limit], limit)
+
+
+def magnitude_text(x: float) -> str:
+    """1e6 and 1e-9 as people write them (not 1e+06)."""
+    return f"{x:.0e}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
 # ----------------------------------------------------------------------------- converters
 
 
 def kind(v: Any) -> str:
     """What a raw value is, for messages ("a string", "an array", ...)."""
+    if isinstance(v, datetime.date | datetime.time):
+        return "a date or time"
     return {bool: "a boolean", str: "a string", list: "an array", dict: "a table"}.get(
         type(v), "a number" if isinstance(v, int | float) else type(v).__name__
     )
@@ -147,16 +195,38 @@ def boolean(v: Any, _: str = "") -> bool:
     return v
 
 
+def bounded(v: Any, _: str = "") -> float:
+    """A number within +-:data:`MAX_MAGNITUDE` (a coordinate, velocity, angle or rate)."""
+    x = number(v)
+    if abs(x) > MAX_MAGNITUDE:
+        lim = magnitude_text(MAX_MAGNITUDE)
+        raise Bad(f"must be between -{lim} and {lim} (SI units), got {x:g}")
+    return x
+
+
+def bounded_positive(v: Any, _: str = "") -> float:
+    """A positive size, mass, speed, acceleration or limit, between
+    :data:`MIN_MAGNITUDE` and :data:`MAX_MAGNITUDE`."""
+    x = positive(v)
+    if not MIN_MAGNITUDE <= x <= MAX_MAGNITUDE:
+        lo, hi = magnitude_text(MIN_MAGNITUDE), magnitude_text(MAX_MAGNITUDE)
+        raise Bad(f"must be between {lo} and {hi} (SI units), got {x:g}")
+    return x
+
+
 def integer(v: Any, _: str = "") -> int:
+    """A whole number (``2.0`` and ``1e3`` are accepted as 2 and 1000)."""
+    if isinstance(v, float) and math.isfinite(v) and v.is_integer():
+        return int(v)
     if isinstance(v, bool) or not isinstance(v, int):
-        raise Bad(f"must be an integer, got {kind(v)}")
+        raise Bad(f"must be a whole number, got {f'{v:g}' if isinstance(v, float) else kind(v)}")
     return int(v)
 
 
 def positive_integer(v: Any, _: str = "") -> int:
     x = integer(v)
     if x < 1:
-        raise Bad(f"must be a positive integer, got {x}")
+        raise Bad(f"must be a positive whole number, got {x}")
     return x
 
 
@@ -167,18 +237,39 @@ def string(v: Any, _: str = "") -> str:
 
 
 def ident(v: Any, _: str = "") -> str:
-    """An id: any string with something other than blanks in it."""
+    """An id: letters, digits, '_' or '-', at most :data:`MAX_ID` characters (ids
+    label pictures and messages, and ``--set`` addresses entries by them)."""
     s = string(v)
     if not s.strip():
         raise Bad("must not be empty")
+    if len(s) > MAX_ID:
+        raise Bad(f"must be at most {MAX_ID} characters, got {len(s)}")
+    if not ID.fullmatch(s):
+        raise Bad(f"must be letters, digits, '_' or '-', got {shown(s)}")
     return s
 
 
 def run_name(v: Any, _: str = "") -> str:
     """A scenario name: it names the output folder, so no path separators."""
     s = string(v)
+    if len(s) > MAX_ID:
+        raise Bad(f"must be at most {MAX_ID} characters (it names the output folder), got {len(s)}")
     if not NAME.fullmatch(s):
-        raise Bad(f"must be letters, digits, '.', '_' or '-' (it names the output folder), got {s!r}")
+        raise Bad(f"must be letters, digits, '.', '_' or '-' (it names the output folder), got {shown(s)}")
+    return s
+
+
+def line(v: Any, _: str = "") -> str:
+    """One line of printable text (a description), at most :data:`MAX_LINE` characters."""
+    s = string(v)
+    bad = next((i for i, ch in enumerate(s) if not ch.isprintable()), None)
+    if bad is not None:
+        raise Bad(
+            f"must be one line of printable text; character {bad + 1} is U+{ord(s[bad]):04X} "
+            "(a line break, tab, escape or other control character)"
+        )
+    if len(s) > MAX_LINE:
+        raise Bad(f"must be at most {MAX_LINE} characters, got {len(s)}")
     return s
 
 
@@ -188,7 +279,7 @@ def choice(options: Sequence[str]) -> Converter[str]:
     def conv(v: Any, _: str = "") -> str:
         s = string(v)
         if s not in options:
-            raise Bad(f"must be one of {', '.join(repr(o) for o in options)}, got {s!r}")
+            raise Bad(f"must be one of {', '.join(repr(o) for o in options)}, got {shown(s)}")
         return s
 
     return conv
@@ -211,13 +302,16 @@ def vector(n: int, elem: Converter[float] = number) -> Converter[tuple[float, ..
 
 
 def points(v: Any, k: str = "") -> tuple[tuple[float, float], ...]:
-    """An array of ``[x, y]`` points (possibly empty)."""
+    """An array of ``[x, y]`` points (possibly empty), each coordinate :func:`bounded`."""
     if not isinstance(v, list):
         raise Bad(f"must be an array of [x, y] points, got {kind(v)}")
-    try:
-        return tuple(vector(2)(p, k) for p in v)  # type: ignore[misc]
-    except Bad as e:
-        raise Bad(f"every point {e}") from None
+    out = []
+    for i, p in enumerate(v):
+        try:
+            out.append(vector(2, bounded)(p, k))
+        except Bad as e:
+            raise Bad(f"point {i + 1}: {e}") from None
+    return tuple(out)  # type: ignore[arg-type]
 
 
 def id_list(v: Any, _: str = "") -> tuple[str, ...]:
@@ -235,6 +329,8 @@ def spd_matrix(n: int) -> Converter[tuple[tuple[float, ...], ...]]:
     its ``n`` diagonal entries or as ``n`` rows; the result is always the rows."""
 
     def conv(v: Any, k: str = "") -> tuple[tuple[float, ...], ...]:
+        import numpy as np  # here, so that reading a scenario file without matrices needs no numpy
+
         if isinstance(v, list) and len(v) == n and all(not isinstance(x, list) for x in v):
             m = np.diag(vector(n)(v, k))
         elif isinstance(v, list) and len(v) == n:
@@ -255,5 +351,5 @@ def c_value(v: Any, _: str = "") -> float | None:
     if v == "auto":
         return None
     if isinstance(v, str):
-        raise Bad(f'must be a positive number or "auto", got {v!r}')
+        raise Bad(f'must be a positive number or "auto", got {shown(v)}')
     return positive(v)

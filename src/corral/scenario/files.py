@@ -1,8 +1,15 @@
 """Where scenarios come from: the built-in files shipped in ``builtin/``, paths,
-and TOML text; every error names the file."""
+and TOML text; every error names the file (or the ``--set`` argument at fault).
+
+A scenario file is a regular file of at most :data:`MAX_FILE_BYTES`, UTF-8 (a
+byte-order mark is accepted and dropped); its size is checked before it is read.
+"""
 
 from __future__ import annotations
 
+import codecs
+import os
+import stat
 import tomllib
 from collections.abc import Sequence
 from importlib import resources
@@ -11,9 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ScenarioError
-from .overrides import apply_overrides
+from .overrides import apply_overrides, blame
 from .sections import from_dict
 from .spec import Scenario
+
+#: Largest scenario file read (bytes); the built-ins are a few kB.
+MAX_FILE_BYTES = 16 * 2**20
 
 
 def _builtin_dir() -> Traversable:
@@ -25,45 +35,88 @@ def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
 
 
+def _stat(p: Path) -> os.stat_result | None:
+    try:
+        return p.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except (OSError, ValueError) as e:  # permission on a parent, a loop of links, a name too long, a NUL byte
+        raise ScenarioError(str(p), "", f"cannot read: {getattr(e, 'strerror', None) or e}") from None
+
+
 def resolve(name_or_path: str | Path) -> Path:
-    """A path to an existing file, or the path of a built-in scenario by name."""
+    """A path to an existing regular file, or the path of a built-in scenario by
+    name (a built-in name wins over a folder of that name)."""
     p = Path(name_or_path)
-    if p.is_file():
+    st = _stat(p)
+    if st is not None and stat.S_ISREG(st.st_mode):
         return p
     name = str(name_or_path)
     if name in builtin_names():
         return Path(str(_builtin_dir().joinpath(f"{name}.toml")))
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise ScenarioError(name, "", "is a folder, not a scenario file (give a .toml file or a built-in name)")
+    if st is not None:
+        raise ScenarioError(name, "", "is not a regular file (a FIFO, socket or device): give a .toml file")
     raise ScenarioError(name, "", f"no such file or built-in scenario (built-ins: {', '.join(builtin_names())})")
 
 
+def _size(n: int) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB"
+
+
 def read_raw(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; errors name the file."""
+    """Parse a TOML file; errors name the file.  The file must be regular and at
+    most :data:`MAX_FILE_BYTES` long (checked before reading)."""
     p = Path(path)
+    limit = f"a scenario file may be at most {_size(MAX_FILE_BYTES)}"
     try:
-        text = p.read_bytes().decode("utf-8")
+        st = p.stat()
+        if not stat.S_ISREG(st.st_mode):
+            what = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file (a FIFO, socket or device)"
+            raise ScenarioError(str(p), "", f"is {what}, not a scenario file")
+        if st.st_size > MAX_FILE_BYTES:
+            raise ScenarioError(str(p), "", f"is {_size(st.st_size)}; {limit}")
+        with p.open("rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
     except OSError as e:
         raise ScenarioError(str(p), "", f"cannot read: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(str(p), "", "not UTF-8 text") from None
+    if len(data) > MAX_FILE_BYTES:  # it grew since the check
+        raise ScenarioError(str(p), "", f"is over {_size(MAX_FILE_BYTES)}; {limit}")
+    if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise ScenarioError(str(p), "", "is UTF-16 text; save it as UTF-8")
     try:
-        return tomllib.loads(text)
+        text = data.decode("utf-8-sig")  # a byte-order mark is dropped
+    except UnicodeDecodeError as e:
+        raise ScenarioError(str(p), "", f"not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})") from None
+    return _parse(text, str(p))
+
+
+def _parse(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(str(p), "", f"not valid TOML: {e}") from None
+        raise ScenarioError(source, "", f"not valid TOML: {e}") from None
+    except RecursionError:
+        raise ScenarioError(
+            source, "", "not valid TOML here: arrays or tables are nested too deeply inside each other"
+        ) from None
 
 
 def load(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
-    """Load a scenario file (or built-in name), apply ``--set`` overrides, validate."""
+    """Load a scenario file (or built-in name), apply ``--set`` overrides, validate.
+    An error in a value an override set names the override
+    (:class:`~corral.scenario.overrides.OverrideError`)."""
     path = resolve(name_or_path)
     raw = read_raw(path)
-    src = str(name_or_path) if not Path(name_or_path).is_file() else str(path)
-    apply_overrides(raw, overrides, src)
-    return from_dict(raw, src)
+    src = str(path) if path == Path(name_or_path) else str(name_or_path)
+    applied = apply_overrides(raw, overrides, src)
+    try:
+        return from_dict(raw, src)
+    except ScenarioError as e:
+        raise blame(e, applied, raw) from None
 
 
 def loads(text: str, source: str = "<string>") -> Scenario:
     """Validate a scenario given as TOML text; ``source`` names it in messages."""
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(source, "", f"not valid TOML: {e}") from None
-    return from_dict(raw, source)
+    return from_dict(_parse(text, source), source)

@@ -1,64 +1,158 @@
 """The ``--set KEY=VALUE`` language: edits of the raw data, before validation (so
-an override is checked exactly like the file it changes)."""
+an override is checked exactly like the file it changes).
+
+An error in a value an override set names the ``--set`` argument, not the file
+(``--set duration=abc: duration: must be a number, got a string``): every
+override is recorded as an :class:`Applied`, and :func:`blame` turns a
+validation error on a field that an override set into an :class:`OverrideError`.
+"""
 
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ScenarioError
+from .fields import entry_label, printable, shown
 from .sections import LIST_TABLES
 
 
+class OverrideError(ScenarioError):
+    """A ``--set`` argument is malformed, or the value it set is invalid.
+
+    The message names the argument; ``scenario`` is the file or built-in it was
+    applied to, ``override`` the ``KEY=VALUE`` text.
+    """
+
+    def __init__(self, scenario: str, override: str, field: str, problem: str) -> None:
+        self.scenario, self.override = scenario, override
+        super().__init__(f"--set {printable(override, 80)}", field, problem)
+
+
+@dataclass(frozen=True)
+class _Entry:
+    """A step into an entry of an array of tables (kept by identity)."""
+
+    entry: Any
+
+
+@dataclass
+class Applied:
+    """One applied override: its ``KEY=VALUE`` text and the steps to the value it set."""
+
+    item: str
+    steps: list[str | _Entry] = field(default_factory=list)
+
+    def field(self, raw: Mapping[str, Any]) -> str | None:
+        """The field this override set, named as validation messages name it
+        (``followers[R1].pose``, ``edges[0].weight``), or None when a later
+        override replaced the table or entry it went into."""
+        node: Any = raw
+        out = ""
+        for s in self.steps:
+            if isinstance(s, _Entry):
+                idx = next((i for i, it in enumerate(node) if it is s.entry), None) if isinstance(node, list) else None
+                if idx is None:
+                    return None
+                out, node = f"{out}[{entry_label(s.entry, idx)}]", s.entry
+            else:
+                if not isinstance(node, Mapping) or s not in node:
+                    return None
+                out, node = (f"{out}.{printable(s)}" if out else printable(s)), node[s]
+        return out
+
+
 def _parse_value(text: str) -> Any:
+    """A TOML value; a bare word that is not one is taken as a string.  Raises
+    ValueError with the problem for what looks like a TOML value but is not one."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+        doc = tomllib.loads(f"v = {text}")
+    except tomllib.TOMLDecodeError as e:
+        if text[:1] in "[{\"'":
+            raise ValueError(f"not a valid TOML value: {e}") from None
         return text
+    except RecursionError:
+        raise ValueError("the value is nested too deeply (arrays or tables inside each other)") from None
+    if set(doc) != {"v"}:
+        raise ValueError("must be one TOML value (it holds a line break)")
+    return doc["v"]
 
 
-def apply_overrides(raw: dict[str, Any], overrides: Sequence[str], source: str) -> None:
-    """Apply ``KEY=VALUE`` strings in place.  Keys are dotted; entries of the list
-    tables (targets, subgroups, followers, edges) are addressed by id or by index
+def apply_overrides(raw: dict[str, Any], overrides: Sequence[str], source: str) -> list[Applied]:
+    """Apply ``KEY=VALUE`` strings in place and return what was applied (for
+    :func:`blame`).  Keys are dotted; entries of the list tables (targets,
+    subgroups, followers, edges) are addressed by id or by index
     (``followers.R1.pose=[0,0,0]``, ``edges.0.weight=2``).  Values are TOML values;
-    anything that does not parse as one is taken as a string (``dynamics=unicycle``)."""
+    anything that does not parse as one is taken as a string (``dynamics=unicycle``).
+    A malformed override raises :class:`OverrideError`."""
+    applied: list[Applied] = []
     for item in overrides:
         key, sep, value = item.partition("=")
         key = key.strip()
+
+        def fail(problem: str, item: str = item, key: str = key) -> OverrideError:
+            return OverrideError(source, item, printable(key), problem)
+
         if not sep or not key:
-            raise ScenarioError(source, key or item, "override must look like KEY=VALUE")
+            raise OverrideError(source, item, "", "must look like KEY=VALUE (e.g. --set duration=20)")
         parts = key.split(".")
         if not all(parts):
-            raise ScenarioError(source, key, "override key has an empty part")
+            raise fail("the key has an empty part (keys look like controller.mu or followers.R1.pose)")
         node: Any = raw
         where: list[str] = []
+        done = Applied(item)
         for i, part in enumerate(parts[:-1]):
             where.append(part)
             if isinstance(node, list):
-                node = _entry(node, part, ".".join(where[:-1]), source, key)
+                node = _entry(node, part, ".".join(where[:-1]), source, fail)
+                done.steps.append(_Entry(node))
                 continue
             if not isinstance(node, dict):
-                raise ScenarioError(source, key, f"{'.'.join(where[:-1])} is not a table")
+                raise fail(f"{'.'.join(where[:-1])} is not a table")
             if part not in node:
                 if part in LIST_TABLES and i == 0:
-                    raise ScenarioError(source, key, f"the scenario has no {part}")
+                    raise fail(f"{source} has no [[{part}]]")
                 node[part] = {}
             node = node[part]
+            done.steps.append(part)
         last = parts[-1]
         if isinstance(node, list):
             if node and not isinstance(node[0], dict):
-                raise ScenarioError(source, key, f"{'.'.join(parts[:-1])} is an array: set it whole, e.g. [x, y]")
-            raise ScenarioError(source, key, "address a field of one entry, e.g. followers.R1.pose")
+                raise fail(f"{'.'.join(parts[:-1])} is an array: set it whole, e.g. [x, y]")
+            raise fail("address a field of one entry, e.g. followers.R1.pose")
         if not isinstance(node, dict):
-            raise ScenarioError(source, key, f"{'.'.join(parts[:-1])} is not a table")
-        node[last] = _parse_value(value.strip())
+            raise fail(f"{'.'.join(parts[:-1])} is not a table")
+        try:
+            node[last] = _parse_value(value.strip())
+        except ValueError as e:
+            raise fail(str(e)) from None
+        done.steps.append(last)
+        applied.append(done)
+    return applied
 
 
-def _entry(items: list[Any], label: str, table: str, source: str, key: str) -> Any:
+def _entry(items: list[Any], label: str, table: str, source: str, fail: Any) -> Any:
     for it in items:
         if isinstance(it, dict) and it.get("id") == label:
             return it
     if label.isdigit() and int(label) < len(items):
         return items[int(label)]
-    raise ScenarioError(source, key, f"{table} has no entry with id {label!r}")
+    raise fail(f"{source} has no {table} entry with id or index {shown(label)}")
+
+
+def blame(err: ScenarioError, applied: Sequence[Applied], raw: Mapping[str, Any]) -> ScenarioError:
+    """``err`` as an :class:`OverrideError` when its field is one an override set
+    (or lies inside one: ``--set followers=[]`` is blamed for ``followers[0].pose``),
+    the most specific override winning; else ``err`` itself."""
+    best: tuple[int, Applied] | None = None
+    for a in applied:
+        f = a.field(raw)
+        if f is None:
+            continue
+        if (err.field == f or err.field.startswith((f"{f}.", f"{f}["))) and (best is None or len(f) >= best[0]):
+            best = (len(f), a)
+    if best is None:
+        return err
+    return OverrideError(err.source, best[1].item, err.field, err.problem)

@@ -31,12 +31,15 @@ from .fields import (
     Bad,
     Table,
     boolean,
+    bounded,
+    bounded_positive,
     c_value,
     choice,
     entries,
     id_list,
     ident,
     integer,
+    line,
     nonnegative,
     number,
     points,
@@ -44,7 +47,6 @@ from .fields import (
     positive_integer,
     run_name,
     spd_matrix,
-    string,
     unique_ids,
     vector,
 )
@@ -196,7 +198,7 @@ def array_section(
 
 def read_root(top: Table, ctx: Context) -> Fields:
     name = top.get("name", run_name, required=True)
-    description = top.get("description", string, "")
+    description = top.get("description", line, "")
     duration = top.get("duration", positive, required=True)
     dt = top.get("dt", positive, required=True)
     if dt > duration:
@@ -287,7 +289,7 @@ def read_robot_keys(t: Table, base: RobotSpec, only_present: bool) -> RobotSpec:
         if only_present and not t.has(k):
             t.used.add(k)
             continue
-        vals[k] = t.get(k, positive, getattr(base, k))
+        vals[k] = t.get(k, bounded_positive, getattr(base, k))
     return replace(base, **vals) if vals else base  # most followers override nothing
 
 
@@ -329,8 +331,8 @@ def read_targets(ts: list[Table], ctx: Context) -> Fields:
     targets = []
     for t in ts:
         motion = t.get("motion", choice(MOTIONS), "static")
-        pos = t.get("position", vector(2), required=True)
-        vel = t.get("velocity", vector(2), (0.0, 0.0))
+        pos = t.get("position", vector(2, bounded), required=True)
+        vel = t.get("velocity", vector(2, bounded), (0.0, 0.0))
         if motion == "static" and any(vel):
             t.fail("velocity", 'must be [0, 0] for motion = "static" (use "constant-velocity")')
         wps: tuple[tuple[float, float], ...] = ()
@@ -339,8 +341,8 @@ def read_targets(ts: list[Table], ctx: Context) -> Fields:
             wps = t.get("waypoints", points, required=True)
             if not wps:
                 t.fail("waypoints", "must hold at least one [x, y] point")
-            speed = t.get("speed", positive, required=True)
-            max_accel = t.get("max_accel", positive, required=True)
+            speed = t.get("speed", bounded_positive, required=True)
+            max_accel = t.get("max_accel", bounded_positive, required=True)
             if any(vel):
                 t.fail("velocity", 'must be [0, 0] for motion = "waypoints" (moves start at rest)')
         else:
@@ -408,16 +410,16 @@ def read_formation(t: Table, n: int) -> FormationSpec:
     if shape == "circle":
         spec = FormationSpec(
             shape,
-            radius=t.get("radius", positive, required=True),
-            angular_speed=t.get("angular_speed", number, required=True),
-            rotation=t.get("rotation", number, 0.0),
+            radius=t.get("radius", bounded_positive, required=True),
+            angular_speed=t.get("angular_speed", bounded, required=True),
+            rotation=t.get("rotation", bounded, 0.0),
         )
     elif shape == "polygon":
         spec = FormationSpec(
             shape,
-            radius=t.get("radius", positive, required=True),
-            angular_speed=t.get("angular_speed", number, 0.0),
-            rotation=t.get("rotation", number, 0.0),
+            radius=t.get("radius", bounded_positive, required=True),
+            angular_speed=t.get("angular_speed", bounded, 0.0),
+            rotation=t.get("rotation", bounded, 0.0),
         )
     elif shape == "offsets":
         offs = t.get("offsets", points, required=True)
@@ -462,7 +464,7 @@ def read_followers(fs: list[Table], ctx: Context) -> Fields:
         sg = f.get("subgroup", ident, required=True)
         if sg not in group_ids:
             f.fail("subgroup", f"unknown subgroup id {sg!r}")
-        pose = f.get("pose", vector(3), required=True)
+        pose = f.get("pose", vector(3, bounded), required=True)
         rob = read_robot_keys(f, base, only_present=True)
         f.done()
         followers.append(FollowerSpec(f.data["id"], sg, pose, rob))
@@ -489,7 +491,7 @@ def read_edges(es: list[Table], ctx: Context) -> Fields:
     for e in es:
         a = e.get("from", ident, required=True)
         b = e.get("to", ident, required=True)
-        w = e.get("weight", number, 1.0)
+        w = e.get("weight", bounded, 1.0)
         for k, v in (("from", a), ("to", b)):
             if v not in nodes:
                 e.fail(k, f"unknown node id {v!r}")
