@@ -442,6 +442,7 @@ def _estimate(pb: Problem, simulate: Any) -> float | None:
 
 
 def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    import logging
     from pathlib import Path
 
     from . import runs
@@ -490,6 +491,9 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
             + (f"; removed the earlier run's {' and '.join(stale)} from {out}" if stale else "")
         )
     signals.writing = str(out)
+    mpl_log = logging.getLogger("matplotlib")  # its font-cache notice would reach stderr through logging
+    level = mpl_log.level
+    mpl_log.setLevel(logging.ERROR)
     try:
         runs.save(res, out)
     except OSError as e:
@@ -497,6 +501,8 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
             f"cannot write {e.filename or out}: {e.strerror or e}; {out} keeps what it had "
             "(nothing of this run was written)"
         ) from None
+    finally:
+        mpl_log.setLevel(level)
     signals.writing = None
     if signals.received and res.status == "complete":
         _err(f"{signals.what} after the run completed; the complete results are in {out}")
