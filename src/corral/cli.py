@@ -53,7 +53,7 @@ def _early_exit(signum: int, frame: object) -> None:
     os._exit(128 + signum)
 
 
-if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "corral":  # the executable, not an import
+if __name__ == "__main__" or os.path.basename((getattr(sys, "argv", None) or [""])[0]) == "corral":  # not an import
     for _s in (signal.SIGINT, signal.SIGTERM):
         if signal.getsignal(_s) != signal.SIG_IGN:
             signal.signal(_s, _early_exit)
