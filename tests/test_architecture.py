@@ -18,7 +18,7 @@ LAYERS: list[set[str]] = [
     {"io", "scenario", "model"},
     {"graph", "formation", "targets"},
     {"design"},
-    {"law"},
+    {"law", "law_kernels"},
     {"problem"},
     {"cage"},  # what a transport cage can push and what hold-back does to sigma: used by report and sim
     {"report", "sim"},
@@ -28,7 +28,7 @@ LAYERS: list[set[str]] = [
     {"cli"},
 ]
 #: The mathematics is pure: matrices in, results out.
-MATHS = {"model", "graph", "formation", "targets", "design", "law"}
+MATHS = {"model", "graph", "formation", "targets", "design", "law", "law_kernels"}
 FORBIDDEN_FOR_MATHS = {"scenario", "io", "problem", "sim", "viz", "runs", "sweep", "cli"}
 #: Documented exceptions: (importing unit, imported unit, why).
 EXCEPTIONS = {

@@ -533,7 +533,7 @@ def test_keyboard_interrupt_returns_what_was_computed() -> None:
     hold = pb.scenario.hold
     # 30 control updates done, the 31st interrupted: samples 0 .. 30*hold - 1 logged
     assert len(res.t) == 30 * hold
-    ref = simulate(problem("formation", f"duration={30 * hold * pb.scenario.dt!r}", "log_every=1"))
+    ref = simulate(problem("formation", f"duration={30 * hold * pb.scenario.dt!r}", "log_every=1"), engine="reference")
     np.testing.assert_array_equal(res.x, ref.x[: len(res.t)])
 
 

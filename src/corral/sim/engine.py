@@ -282,7 +282,7 @@ def _run(pb: Problem, loop: Loop, pose0: Array, progress: ProgressFn | None, eng
         if reason is None:
             reason = compiled.supports(pb, loop)
         if reason is None:
-            out: Copies = compiled.run_compiled(pb, pose0, progress)
+            out: Copies = compiled.run_compiled(pb, pose0, progress, loop=loop)
             out.engine = "compiled"
             return out
         if engine == "compiled":
@@ -349,7 +349,6 @@ def simulate(
         target_offsets=starts.target_offsets,
     )
     custom = any(x is not None for x in (plant, actuator, controller, targets)) or bool(filters)
-    custom = custom or starts.target_offsets is not None  # the compiled engine has no per-copy targets
     return _results(pb, loop, _run(pb, loop, starts.pose0, progress, engine, custom))[0]
 
 
@@ -366,8 +365,7 @@ def simulate_batch(
     along a leading batch axis; each copy has its own status and result.
     target_offsets : (B, T, 2) shifts of each copy's target positions, or None."""
     loop = build_loop(pb, law=law, target_offsets=target_offsets)
-    custom = target_offsets is not None  # the compiled engine has no per-copy targets
-    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), progress, engine, custom))
+    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), progress, engine, False))
 
 
 def simulate_seeds(

@@ -1,0 +1,1331 @@
+"""The compiled engine: :func:`corral.sim.engine.run_loop` for the built-in GCC stages, in numba.
+
+The problem is packed into plain arrays once (:func:`pack`: the adjacency of the
+graph in CSR form, the gains, per-follower formation and robot parameters,
+target motions, the steady state S, sparse), then an ``@njit`` loop runs chunks
+of steps, returning to Python between chunks (about every 0.2 s of work) to
+report progress and to let a Ctrl-C end the run with what was computed.  The
+per-step cost is O(M + E): one pass over the followers and the edges, and the
+closest pair of robots kept by a neighbour list rebuilt on a hashed grid only
+when the robots have moved far enough.
+
+Every step reproduces the reference loop (:func:`~corral.sim.engine.run_loop`
+with the stages of :func:`~corral.sim.engine.build_loop`) operation for
+operation: observe at control and log steps, the law at ``k % hold == 0``,
+logging every ``log_every``-th step and the last, RK4 with the actuator (the
+inverse input map, force/torque limits) and the speed limits inside every
+stage for the unicycle, the post-step speed clip, effort, input variation,
+saturated steps, the closest robots, non-finite inputs and states, and the
+growth monitor of the scenario's ``[divergence]`` table.  Floating-point
+results differ from NumPy's by rounding only.  The law is the row kernels of
+:mod:`corral.law_kernels`, which a single robot's controller calls too.
+
+:func:`supports` says whether a problem and loop can run here (None) or why not;
+:func:`run_compiled` returns the same per-copy :class:`~corral.sim.engine.Copies`
+as the reference loop.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Final
+
+import numpy as np
+import scipy.sparse
+from numba import njit
+
+from .._arrays import Array
+from ..errors import SimulationError
+from ..formation import Offsets, Ring
+from ..law import ControlLaw
+from ..law_kernels import control, gains, local_error
+from ..model import head_state
+from ..problem import Problem
+from ..targets import ConstantVelocity, Waypoints
+from .record import Recorder
+
+if TYPE_CHECKING:
+    from .engine import Copies, Loop
+
+ProgressFn = Callable[[int, int], None]
+
+#: Robot-steps in the first chunk; later chunks are sized to take about ``CHUNK_SECONDS``.
+CHUNK_WORK = 200_000
+CHUNK_SECONDS = 0.2
+#: Up to this many followers the closest pair is found by checking every pair.
+BRUTE_MAX = 8
+#: Neighbour-list radius over the closest distance so far, minus one (the list's skin).
+SKIN = 0.5
+#: The per-step helpers are inlined into the loop by numba (each is called at one
+#: place): a call that passes arrays costs two atomic reference counts per array.
+_INLINE: Final = "always"
+
+# status codes of a copy (kernel side)
+_RUNNING, _COMPLETE, _BAD_INPUT, _BAD_STATE, _GROWN = 0, 1, 2, 3, 4
+# integer and float parameters, by position
+_I_STEPS, _I_HOLD, _I_EVERY, _I_UNICYCLE, _I_CONTINUOUS, _I_MONITOR, _I_BRUTE, _I_LIMITED = range(8)
+_F_DT, _F_C, _F_MU, _F_KAPPA, _F_GROWTH, _F_MIN_ERROR, _F_SKIN = range(7)
+# per-robot columns of ``robot``, ``formation`` and per-target columns of ``target``
+_R_L, _R_M, _R_J, _R_VMAX, _R_WMAX, _R_FMAX, _R_TMAX, _R_IL, _R_IM, _R_IJ = range(10)
+_H_RING, _H_R, _H_W, _H_PHASE, _H_DX, _H_DY, _H_COS, _H_SIN = range(8)
+_T_WAYPOINTS, _T_X, _T_Y, _T_VX, _T_VY, _T_LO, _T_HI = range(7)
+
+
+# ----------------------------------------------------------------------------- the problem as arrays
+
+
+@dataclass(frozen=True)
+class Packed:
+    """A GCC problem as the arrays the compiled loop reads (built once by :func:`pack`).
+
+    ints / floats : the scalar parameters (see the ``_I_*`` / ``_F_*`` indices);
+    robot (M, 10) ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque,
+    1/l, 1/m, 1/J]``;
+    formation (M, 8) ``[ring?, radius, angular_speed, phase0, dx, dy, cos phase0,
+    sin phase0]`` (a ring's follower at phase ``phase0 + angular_speed t``, else
+    constant offsets);
+    target (T, 7) ``[waypoints?, x, y, vx, vy, first leg, end of legs]`` (a
+    waypoint target's (x, y) is where it rests after its legs) and legs (n, 9)
+    ``[t0, start x, start y, direction x, direction y, t_acc, t_cruise, v_peak, accel]``
+    as :class:`corral.targets.Waypoints` computes them; the adjacency of the
+    graph in CSR form: follower-follower (``nb_*``, weights ``w_ij``) and
+    target-follower (``tg_*``, weights ``w_ik``); S (M, T) in CSR form without its
+    zeros (``s_*``); the gains K and B'P (2, 4).
+    """
+
+    ints: Any
+    floats: Any
+    robot: Any
+    formation: Any
+    target: Any
+    legs: Any
+    nb_ptr: Any
+    nb_idx: Any
+    nb_w: Any
+    tg_ptr: Any
+    tg_idx: Any
+    tg_w: Any
+    s_ptr: Any
+    s_idx: Any
+    s_w: Any
+    K: Any
+    btp: Any
+    names: tuple[str, ...]
+    growth: float = math.inf
+    min_error: float = math.inf
+
+    @property
+    def M(self) -> int:
+        return int(self.robot.shape[0])
+
+    @property
+    def T(self) -> int:
+        return int(self.target.shape[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.ints[_I_STEPS])
+
+    @property
+    def dt(self) -> float:
+        return float(self.floats[_F_DT])
+
+    @property
+    def every(self) -> int:
+        return int(self.ints[_I_EVERY])
+
+    @property
+    def unicycle(self) -> bool:
+        return bool(self.ints[_I_UNICYCLE])
+
+
+def _f64(a: Any) -> Any:
+    return np.array(a, dtype=np.float64, order="C")
+
+
+def _i64(a: Any) -> Any:
+    return np.array(a, dtype=np.int64, order="C")
+
+
+def _csr(a: Any) -> tuple[Any, Any, Any]:
+    """(indptr, indices, data) of a dense or sparse matrix, without explicit zeros."""
+    m = scipy.sparse.csr_array(a)
+    m.eliminate_zeros()
+    m.sort_indices()
+    return _i64(m.indptr), _i64(m.indices), _f64(m.data)
+
+
+def pack_arrays(
+    *,
+    robot: Any,
+    formation: Any,
+    target: Any,
+    legs: Any,
+    W_F: Any,
+    W_T: Any,
+    S: Any,
+    law: ControlLaw,
+    steps: int,
+    dt: float,
+    hold: int,
+    log_every: int,
+    unicycle: bool,
+    names: tuple[str, ...],
+    growth: float | None = None,
+    min_error: float | None = None,
+    brute_max: int | None = None,
+) -> Packed:
+    """A :class:`Packed` from arrays (what :func:`pack` does for a problem; the
+    benchmarks call it directly for teams too large to assemble).  W_F (M, M) and
+    W_T (M, T) are the follower and target columns of the weight matrix W (dense or
+    sparse); growth / min_error None turn the growth monitor off."""
+    g = gains(law)
+    monitor = growth is not None and min_error is not None
+    ints = _i64(
+        [
+            steps,
+            hold,
+            log_every,
+            int(unicycle),
+            int(g.continuous),
+            int(monitor),
+            BRUTE_MAX if brute_max is None else brute_max,
+            int(bool(np.isfinite(np.asarray(robot, dtype=float)[:, 3:7]).any())),
+        ]
+    )
+    floats = _f64(
+        [
+            dt,
+            g.c,
+            g.mu,
+            g.kappa,
+            growth if growth is not None else math.inf,
+            min_error if min_error is not None else math.inf,
+            SKIN,
+        ]
+    )
+    rob = _f64(robot)[:, :7]
+    rob = np.ascontiguousarray(np.hstack([rob, 1.0 / rob[:, :3]]))
+    nb = _csr(W_F)
+    tg = _csr(W_T)
+    ss = _csr(S)
+    return Packed(
+        ints,
+        floats,
+        rob,
+        _f64(formation),
+        _f64(target).reshape(-1, 7),
+        _f64(legs).reshape(-1, 9),
+        *nb,
+        *tg,
+        *ss,
+        g.K,
+        g.btp,
+        names=names,
+        growth=math.inf if growth is None else float(growth),
+        min_error=math.inf if min_error is None else float(min_error),
+    )
+
+
+def ring_rows(n: int, radius: float, angular_speed: float, rotation: float = 0.0) -> Array:
+    """(n, 8) formation rows of a :class:`corral.formation.Ring` (phases as it computes them)."""
+    rows = np.zeros((n, 8))
+    rows[:, _H_RING] = 1.0
+    rows[:, _H_R] = radius
+    rows[:, _H_W] = angular_speed
+    rows[:, _H_PHASE] = rotation + 2.0 * np.pi * np.arange(n) / n
+    rows[:, _H_COS] = np.cos(rows[:, _H_PHASE])
+    rows[:, _H_SIN] = np.sin(rows[:, _H_PHASE])
+    return rows
+
+
+def _formation_rows(pb: Problem) -> tuple[Array | None, str | None]:
+    rows = np.zeros((pb.network.M, 8))
+    for idx, f in pb.formation.parts:
+        ix = list(idx)
+        if type(f) is Ring:
+            rows[ix] = ring_rows(f.size, f.radius, f.angular_speed, f.rotation)
+        elif type(f) is Offsets:
+            o = np.asarray(f.offsets, dtype=float).reshape(-1, 2)
+            rows[ix, _H_DX], rows[ix, _H_DY] = o[:, 0], o[:, 1]
+        else:
+            return None, f"a Python-callable formation ({type(f).__name__})"
+    return rows, None
+
+
+def _target_rows(pb: Problem) -> tuple[Array | None, Array | None, str | None]:
+    rows: list[list[float]] = []
+    legs: list[list[float]] = []
+    for m in pb.targets.motions:
+        if type(m) is ConstantVelocity:
+            (x, y), (vx, vy) = m.position, m.velocity
+            rows.append([0.0, x, y, vx, vy, 0.0, 0.0])
+        elif type(m) is Waypoints:
+            lo = len(legs)
+            for s in m._segments:
+                legs.append([s.t0, *s.start, *s.direction, s.t_acc, s.t_cruise, s.v_peak, s.accel])
+            end = m._end
+            rows.append([1.0, float(end[0]), float(end[1]), 0.0, 0.0, float(lo), float(len(legs))])
+        else:
+            return None, None, f"a target motion of type {type(m).__name__}"
+    return np.array(rows, dtype=float).reshape(-1, 7), np.array(legs, dtype=float).reshape(-1, 9), None
+
+
+def _robot_rows(pb: Problem) -> Array:
+    r = pb.robots
+    return np.stack(
+        [r.head_offset, r.mass, r.inertia, r.max_speed, r.max_angular_speed, r.max_force, r.max_torque], axis=-1
+    )
+
+
+def pack(pb: Problem, loop: Loop | None = None, law: str | None = None) -> Packed:
+    """The arrays of problem ``pb`` (with the law and timing of ``loop`` if given,
+    else of the scenario, ``law`` overriding the scenario's law).  Raises ValueError
+    for what :func:`supports` refuses."""
+    why = supports(pb, loop)
+    if why is not None:
+        raise ValueError(f"the compiled engine cannot run this problem: {why}")
+    sc = pb.scenario
+    if loop is not None:
+        control_law = loop.controller.control_law  # type: ignore[attr-defined]
+        steps, dt, hold, every = loop.steps, loop.dt, loop.hold, loop.log_every
+        unicycle = loop.plant.name == "unicycle"
+        monitors = [m for m in loop.monitors]
+        growth = float(monitors[0].growth) if monitors else None  # type: ignore[attr-defined]
+        min_error = float(monitors[0].min_error) if monitors else None  # type: ignore[attr-defined]
+    else:
+        control_law = ControlLaw.from_design(pb.require(), law)
+        steps, dt, hold, every = sc.steps, sc.dt, sc.hold, sc.log_every
+        unicycle = sc.dynamics == "unicycle"
+        div = getattr(sc, "divergence", None)
+        growth = None if div is None else float(div.growth)
+        min_error = None if div is None else float(div.min_error)
+    formation, _ = _formation_rows(pb)
+    target, legs, _ = _target_rows(pb)
+    assert pb.steady is not None  # supports() checked
+    net = pb.network
+    M = net.M
+    if hasattr(net, "WF_csr"):  # the sparse blocks of W, never densified
+        W_F, W_T = net.WF_csr, net.WT_csr
+    else:
+        W_F, W_T = net.W[:M, :M], net.W[:M, M:]
+    S = loop.probes[0].S if loop is not None else getattr(pb.steady, "S_csr", pb.steady.S)  # type: ignore[attr-defined]
+    return pack_arrays(
+        robot=_robot_rows(pb),
+        formation=formation,
+        target=target,
+        legs=legs,
+        W_F=W_F,
+        W_T=W_T,
+        S=S,
+        law=control_law,
+        steps=steps,
+        dt=dt,
+        hold=hold,
+        log_every=every,
+        unicycle=unicycle,
+        names=net.followers,
+        growth=growth,
+        min_error=min_error,
+    )
+
+
+def supports(pb: Problem, loop: Loop | None = None) -> str | None:
+    """None if the compiled engine runs ``pb`` with ``loop`` (default: the stages of
+    :func:`~corral.sim.engine.build_loop`), else the reason it does not."""
+    from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
+    from .plants import AccelerationActuator, DoubleIntegrator, HeadPointActuator, Unicycle
+
+    if getattr(pb.scenario, "world", None) is not None:
+        return "a rigid-body world"
+    if pb.steady is None or pb.design is None:
+        return "no design (the problem cannot run)"
+    _, why = _formation_rows(pb)
+    if why is None:
+        _, _, why = _target_rows(pb)
+    if why is not None or loop is None:
+        return why
+    plant, act = loop.plant, loop.actuator
+    if type(plant) is Unicycle:
+        if type(act) is not HeadPointActuator or act.robots is not plant.robots:
+            return "a custom actuator"
+    elif type(plant) is DoubleIntegrator:
+        if type(act) is not AccelerationActuator:
+            return "a custom actuator"
+    else:
+        return f"a custom plant ({type(plant).__name__})"
+    if plant.robots is not pb.robots and not all(
+        np.array_equal(getattr(plant.robots, k), getattr(pb.robots, k)) for k in pb.robots.__dataclass_fields__
+    ):
+        return "a plant with other robots than the problem's"
+    if type(loop.controller) is not GroupController:
+        return "a custom controller"
+    if loop.filters:
+        return "filters"
+    if type(loop.targets) is not ClosedFormTargets or loop.targets.targets is not pb.targets:
+        return "a custom target source"
+    obs = loop.observer
+    if type(obs) is not GroupObserver or obs.formation is not pb.formation:
+        return "a custom observer"
+    if len(loop.probes) != 1 or type(loop.probes[0]) is not ReferenceProbe:
+        return "custom probes"
+    monitors = getattr(loop, "monitors", ())
+    if len(monitors) > 1 or any(type(m) is not GrowthMonitor for m in monitors):
+        return "custom monitors"
+    return None
+
+
+# ----------------------------------------------------------------------------- kernels
+
+
+@njit(cache=True)
+def _clip(x: float, lim: float) -> float:
+    """``np.clip(x, -lim, lim)`` (NaN stays NaN)."""
+    if x > lim:
+        return lim
+    if x < -lim:
+        return -lim
+    return x
+
+
+@njit(cache=True, inline=_INLINE)
+def _targets_at(t: float, target: Any, legs: Any, shift: Any, xE: Any) -> None:
+    """Target states at t into xE (T, 4), as :class:`ConstantVelocity` / :class:`Waypoints`,
+    each position shifted by ``shift`` (T, 2) (a copy's ``[randomize]`` offsets)."""
+    for k in range(target.shape[0]):
+        if target[k, _T_WAYPOINTS] == 0.0:
+            x, y, vx, vy = target[k, _T_X], target[k, _T_Y], target[k, _T_VX], target[k, _T_VY]
+            xE[k, 0] = x + vx * t
+            xE[k, 1] = vx
+            xE[k, 2] = y + vy * t
+            xE[k, 3] = vy
+        else:
+            xE[k, 0] = target[k, _T_X]
+            xE[k, 1] = 0.0
+            xE[k, 2] = target[k, _T_Y]
+            xE[k, 3] = 0.0
+            for g in range(int(target[k, _T_LO]), int(target[k, _T_HI])):
+                t0 = legs[g, 0]
+                a, ta, tc, vp = legs[g, 8], legs[g, 5], legs[g, 6], legs[g, 7]
+                if t < t0 + (2.0 * ta + tc):
+                    tau = t - t0
+                    if not tau > 0.0:
+                        tau = 0.0
+                    if tau <= ta:
+                        sv = 0.5 * a * tau * tau
+                        v = a * tau
+                    else:
+                        s1 = 0.5 * a * ta * ta
+                        if tau <= ta + tc:
+                            sv = s1 + vp * (tau - ta)
+                            v = vp
+                        else:
+                            r = min(tau - ta - tc, ta)
+                            sv = s1 + vp * tc + vp * r - 0.5 * a * r * r
+                            v = vp - a * r
+                    xE[k, 0] = legs[g, 1] + sv * legs[g, 3]
+                    xE[k, 1] = v * legs[g, 3]
+                    xE[k, 2] = legs[g, 2] + sv * legs[g, 4]
+                    xE[k, 3] = v * legs[g, 4]
+                    break
+        xE[k, 0] += shift[k, 0]
+        xE[k, 2] += shift[k, 1]
+
+
+@njit(cache=True, inline=_INLINE)
+def _formation_at(t: float, formation: Any, h: Any, gam: Any) -> None:
+    """h (M, 4) and gamma (M, 2) at t, as :class:`Ring` / :class:`Offsets` and ``formation.gamma``.
+
+    A ring's phase is ``a = phase0 + w t``; its cosine and sine come from those of
+    phase0 (stored) and of ``w t`` (once for every run of followers turning at the
+    same rate): a few ulps from ``cos(a)``, without a drift, and one sine and
+    cosine a subgroup instead of one a follower."""
+    w_last, cw, sw = math.nan, 1.0, 0.0
+    for i in range(formation.shape[0]):
+        if formation[i, _H_RING] != 0.0:
+            r, w = formation[i, _H_R], formation[i, _H_W]
+            if w != w_last:
+                cw, sw, w_last = math.cos(w * t), math.sin(w * t), w
+            c0, s0 = formation[i, _H_COS], formation[i, _H_SIN]
+            ca = c0 * cw - s0 * sw
+            sa = s0 * cw + c0 * sw
+            h[i, 0] = r * ca
+            h[i, 1] = -r * w * sa
+            h[i, 2] = r * sa
+            h[i, 3] = r * w * ca
+            gam[i, 0] = -r * w * w * ca
+            gam[i, 1] = -r * w * w * sa
+        else:
+            h[i, 0] = formation[i, _H_DX]
+            h[i, 1] = 0.0
+            h[i, 2] = formation[i, _H_DY]
+            h[i, 3] = 0.0
+            gam[i, 0] = 0.0
+            gam[i, 1] = 0.0
+
+
+@njit(cache=True, inline=_INLINE)
+def _heads_of(st: Any, cs: Any, robot: Any, unicycle: bool, heads: Any) -> None:
+    """Head-point states (M, 4) of the plant state st, as ``model.head_state`` (cs (M, 2):
+    the cosine and sine of each heading), or the state itself."""
+    for i in range(st.shape[0]):
+        if unicycle:
+            px, py, v, w = st[i, 0], st[i, 1], st[i, 3], st[i, 4]
+            l = robot[i, _R_L]
+            c, s = cs[i, 0], cs[i, 1]
+            heads[i, 0] = px + l * c
+            heads[i, 1] = v * c - l * w * s
+            heads[i, 2] = py + l * s
+            heads[i, 3] = v * s + l * w * c
+        else:
+            for a in range(4):
+                heads[i, a] = st[i, a]
+
+
+@njit(cache=True, inline=_INLINE)
+def _headings(st: Any, cs: Any) -> None:
+    """cs (M, 2) = cosine and sine of every heading of the unicycle state st."""
+    for i in range(st.shape[0]):
+        cs[i, 0] = math.cos(st[i, 2])
+        cs[i, 1] = math.sin(st[i, 2])
+
+
+@njit(cache=True, inline=_INLINE)
+def _observe(
+    t: float,
+    st: Any,
+    cs: Any,
+    unicycle: bool,
+    robot: Any,
+    formation: Any,
+    target: Any,
+    legs: Any,
+    shift: Any,
+    nb_ptr: Any,
+    nb_idx: Any,
+    nb_w: Any,
+    tg_ptr: Any,
+    tg_idx: Any,
+    tg_w: Any,
+    heads: Any,
+    h: Any,
+    gam: Any,
+    xE: Any,
+    z: Any,
+    xi: Any,
+) -> None:
+    """The observer: targets, formation, heads, ``z = x - h`` and xi (eq. 11) of every follower."""
+    _targets_at(t, target, legs, shift, xE)
+    _formation_at(t, formation, h, gam)
+    _heads_of(st, cs, robot, unicycle, heads)
+    M = st.shape[0]
+    for i in range(M):
+        for a in range(4):
+            z[i, a] = heads[i, a] - h[i, a]
+    for i in range(M):
+        local_error(i, z, nb_ptr, nb_idx, nb_w, xE, tg_ptr, tg_idx, tg_w, xi)
+
+
+@njit(cache=True, inline=_INLINE)
+def _record(
+    b: int,
+    slot: int,
+    t: float,
+    st: Any,
+    unicycle: bool,
+    heads: Any,
+    xE: Any,
+    ub: Any,
+    xi: Any,
+    h: Any,
+    s_ptr: Any,
+    s_idx: Any,
+    s_w: Any,
+    log_t: Any,
+    log_x: Any,
+    log_u: Any,
+    log_xi: Any,
+    log_ref: Any,
+    log_pose: Any,
+    count: Any,
+) -> None:
+    """The standard channels of copy b at ``slot``: t, x, u, xi, ref = h + S x_E, pose."""
+    M = heads.shape[0]
+    log_t[slot, b] = t
+    for i in range(M):
+        for a in range(4):
+            log_x[slot, b, i, a] = heads[i, a]
+            log_xi[slot, b, i, a] = xi[i, a]
+        log_u[slot, b, i, 0] = ub[i, 0]
+        log_u[slot, b, i, 1] = ub[i, 1]
+        for a in range(4):
+            acc = 0.0
+            for e in range(s_ptr[i], s_ptr[i + 1]):
+                acc += s_w[e] * xE[s_idx[e], a]
+            log_ref[slot, b, i, a] = h[i, a] + acc
+        if unicycle:
+            log_pose[slot, b, i, 0] = st[i, 0]
+            log_pose[slot, b, i, 1] = st[i, 1]
+            log_pose[slot, b, i, 2] = (st[i, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    for k in range(xE.shape[0]):
+        for a in range(4):
+            log_x[slot, b, M + k, a] = xE[k, a]
+    count[b] = slot + 1
+
+
+@njit(cache=True)
+def _turned(th: float, c: float, s: float, d: float) -> tuple[float, float]:
+    """cos and sin of the heading ``th + d`` from those of th (c, s): for a small turn d
+    (every RK4 stage of a step but the first) by the angle-sum formula with d's
+    cosine and sine from their Taylor series (exact to rounding for |d| <= 0.1), else
+    directly.  The stage headings are a few ulps from ``fl(th + d)``'s."""
+    if abs(d) <= 0.1:
+        d2 = d * d
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0 - d2 * (1.0 / 362880.0)))))
+        return c * cd - s * sd, s * cd + c * sd
+    return math.cos(th + d), math.sin(th + d)
+
+
+@njit(cache=True)
+def _unicycle_rhs(
+    c: float,
+    s: float,
+    v: float,
+    w: float,
+    ux: float,
+    uy: float,
+    l: float,
+    il: float,
+    m: float,
+    im: float,
+    J: float,
+    iJ: float,
+    vmax: float,
+    wmax: float,
+    fmax: float,
+    tmax: float,
+) -> tuple[float, float, float, float, float, bool]:
+    """One RK4 stage of the unicycle at heading (cos, sin) = (c, s): the speed limits,
+    the actuator (inverse input map, force and torque clipped) and eq. (4); returns
+    the derivative and whether a limit acted.  il, im, iJ are 1/l, 1/m, 1/J (a
+    product is a fraction of a division's latency; the results differ by an ulp)."""
+    hit = abs(v) > vmax or abs(w) > wmax
+    v = _clip(v, vmax)
+    w = _clip(w, wmax)
+    f = m * (ux * c + uy * s + l * w * w)
+    tau = J * ((uy * c - ux * s - v * w) * il)
+    if abs(f) > fmax or abs(tau) > tmax:
+        hit = True
+    f = _clip(f, fmax)
+    tau = _clip(tau, tmax)
+    return v * c, v * s, w, f * im, tau * iJ, hit
+
+
+@njit(cache=True)
+def _unicycle_rhs_free(
+    c: float,
+    s: float,
+    v: float,
+    w: float,
+    ux: float,
+    uy: float,
+    l: float,
+    il: float,
+    m: float,
+    im: float,
+    J: float,
+    iJ: float,
+) -> tuple[float, float, float, float, float]:
+    """:func:`_unicycle_rhs` without limits (every limit infinite: the clips are the identity)."""
+    f = m * (ux * c + uy * s + l * w * w)
+    tau = J * ((uy * c - ux * s - v * w) * il)
+    return v * c, v * s, w, f * im, tau * iJ
+
+
+@njit(cache=True, inline=_INLINE)
+def _step_unicycle(st: Any, cs: Any, ub: Any, robot: Any, dt: float, rk: Any, limited: bool) -> bool:
+    """One RK4 step of every unicycle in place, as ``Unicycle.step``, and the cosine and
+    sine of the new headings into cs; whether a limit acted.
+
+    Stage by stage over all robots (rk (12, M): a stage's input rows 0-4, the sum
+    ``k1 + 2 k2 + 2 k3 + k4`` rows 5-9, the stage heading's cosine and sine rows
+    10-11), so that the robots' independent stages overlap in the processor
+    instead of waiting on one robot's chain of stages."""
+    hdt = 0.5 * dt
+    sixth = dt / 6.0
+    M = st.shape[0]
+    hit = False
+    for i in range(M):
+        for a in range(5):
+            rk[a, i] = st[i, a]
+        rk[10, i], rk[11, i] = cs[i, 0], cs[i, 1]
+    for stage in range(4):
+        weight = 1.0 if stage == 0 or stage == 3 else 2.0
+        ahead = dt if stage == 2 else hdt
+        for i in range(M):
+            if limited:
+                d0, d1, d2, d3, d4, h = _unicycle_rhs(
+                    rk[10, i], rk[11, i], rk[3, i], rk[4, i], ub[i, 0], ub[i, 1],
+                    robot[i, _R_L], robot[i, _R_IL], robot[i, _R_M], robot[i, _R_IM], robot[i, _R_J], robot[i, _R_IJ],
+                    robot[i, _R_VMAX], robot[i, _R_WMAX], robot[i, _R_FMAX], robot[i, _R_TMAX],
+                )  # fmt: skip
+                hit = hit or h
+            else:
+                d0, d1, d2, d3, d4 = _unicycle_rhs_free(
+                    rk[10, i], rk[11, i], rk[3, i], rk[4, i], ub[i, 0], ub[i, 1],
+                    robot[i, _R_L], robot[i, _R_IL], robot[i, _R_M], robot[i, _R_IM], robot[i, _R_J], robot[i, _R_IJ],
+                )  # fmt: skip
+            if stage == 0:
+                rk[5, i], rk[6, i], rk[7, i], rk[8, i], rk[9, i] = d0, d1, d2, d3, d4
+            else:
+                rk[5, i] += weight * d0
+                rk[6, i] += weight * d1
+                rk[7, i] += weight * d2
+                rk[8, i] += weight * d3
+                rk[9, i] += weight * d4
+            if stage < 3:  # the next stage's input: s + ahead * k
+                rk[0, i] = st[i, 0] + ahead * d0
+                rk[1, i] = st[i, 1] + ahead * d1
+                rk[2, i] = st[i, 2] + ahead * d2
+                rk[3, i] = st[i, 3] + ahead * d3
+                rk[4, i] = st[i, 4] + ahead * d4
+                rk[10, i], rk[11, i] = _turned(st[i, 2], cs[i, 0], cs[i, 1], ahead * d2)
+    for i in range(M):
+        st[i, 0] = st[i, 0] + sixth * rk[5, i]
+        st[i, 1] = st[i, 1] + sixth * rk[6, i]
+        th = st[i, 2] + sixth * rk[7, i]
+        st[i, 2] = th
+        v = st[i, 3] + sixth * rk[8, i]
+        w = st[i, 4] + sixth * rk[9, i]
+        if limited:
+            vmax, wmax = robot[i, _R_VMAX], robot[i, _R_WMAX]
+            if abs(v) > vmax or abs(w) > wmax:
+                hit = True
+            v = _clip(v, vmax)
+            w = _clip(w, wmax)
+        st[i, 3] = v
+        st[i, 4] = w
+        cs[i, 0] = math.cos(th)
+        cs[i, 1] = math.sin(th)
+    return hit
+
+
+@njit(cache=True, inline=_INLINE)
+def _step_double_integrator(st: Any, ub: Any, dt: float) -> None:
+    """One RK4 step of ``x' = A x + B u`` in place, as ``DoubleIntegrator.step``."""
+    hdt = 0.5 * dt
+    sixth = dt / 6.0
+    for i in range(st.shape[0]):
+        ux, uy = ub[i, 0], ub[i, 1]
+        s0, s1, s2, s3 = st[i, 0], st[i, 1], st[i, 2], st[i, 3]
+        # k1 = (s1, ux, s3, uy); k2 = f(s + hdt k1); k3 = f(s + hdt k2); k4 = f(s + dt k3)
+        b0, b2 = s1 + hdt * ux, s3 + hdt * uy
+        d0, d2 = s1 + dt * ux, s3 + dt * uy
+        st[i, 0] = s0 + sixth * (s1 + 2.0 * b0 + 2.0 * b0 + d0)
+        st[i, 1] = s1 + sixth * (ux + 2.0 * ux + 2.0 * ux + ux)
+        st[i, 2] = s2 + sixth * (s3 + 2.0 * b2 + 2.0 * b2 + d2)
+        st[i, 3] = s3 + sixth * (uy + 2.0 * uy + 2.0 * uy + uy)
+
+
+@njit(cache=True, inline=_INLINE)
+def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
+    """The first robot whose sensed head state or centre is not finite, or -1."""
+    for i in range(st.shape[0]):
+        if unicycle:
+            px, py, v, w = st[i, 0], st[i, 1], st[i, 3], st[i, 4]
+            l = robot[i, _R_L]
+            c, s = cs[i, 0], cs[i, 1]
+            if not (
+                math.isfinite(px + l * c)
+                and math.isfinite(v * c - l * w * s)
+                and math.isfinite(py + l * s)
+                and math.isfinite(v * s + l * w * c)
+                and math.isfinite(px)
+                and math.isfinite(py)
+            ):
+                return i
+        else:
+            for a in range(4):
+                if not math.isfinite(st[i, a]):
+                    return i
+    return -1
+
+
+@njit(cache=True)
+def _cell_hash(qx: int, qy: int, mask: int) -> int:
+    hsh = qx * 73856093 ^ qy * 19349663
+    hsh ^= hsh >> 17
+    return hsh & mask
+
+
+@njit(cache=True)
+def _grid_pass(
+    cen: Any, h: float, r: float, store: bool, ptr: Any, idx: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any
+) -> tuple[float, int, bool]:
+    """Every pair of points in neighbouring cells of a hashed grid of cell size >= h.
+
+    Returns the smallest distance among the pairs looked at (all pairs closer
+    than h are), and, with ``store``, the pairs closer than r (<= h) as a CSR list
+    (ptr (M + 1), idx): their number, and whether ``idx`` was too short."""
+    M = cen.shape[0]
+    xmin, xmax, ymin, ymax = cen[0, 0], cen[0, 0], cen[0, 1], cen[0, 1]
+    for i in range(1, M):
+        xmin, xmax = min(xmin, cen[i, 0]), max(xmax, cen[i, 0])
+        ymin, ymax = min(ymin, cen[i, 1]), max(ymax, cen[i, 1])
+    span = max(xmax - xmin, ymax - ymin)
+    if span > h * 2.0**30:  # coarser cells keep every close pair in neighbouring cells
+        h = span / 2.0**30
+    T = start.shape[0] - 1
+    mask = T - 1
+    for i in range(M):
+        qx = math.floor((cen[i, 0] - xmin) / h) + 1  # an int in numba
+        qy = math.floor((cen[i, 1] - ymin) / h) + 1
+        cx[i], cy[i] = qx, qy
+        bk[i] = _cell_hash(qx, qy, mask)
+    for q in range(T + 1):
+        start[q] = 0
+    for i in range(M):
+        start[bk[i] + 1] += 1
+    for q in range(1, T + 1):
+        start[q] += start[q - 1]
+    for i in range(M):
+        order[start[bk[i]]] = i
+        start[bk[i]] += 1
+    for q in range(T, 0, -1):
+        start[q] = start[q - 1]
+    start[0] = 0
+    m2 = math.inf
+    n = 0
+    cap = idx.shape[0]
+    r2 = r * r
+    over = False
+    for i in range(M):
+        if store:
+            ptr[i] = n
+        x, y = cen[i, 0], cen[i, 1]
+        for ddx in range(-1, 2):
+            qx = cx[i] + ddx
+            for ddy in range(-1, 2):
+                qy = cy[i] + ddy
+                q = _cell_hash(qx, qy, mask)
+                for p in range(start[q], start[q + 1]):
+                    j = order[p]
+                    if j <= i or cx[j] != qx or cy[j] != qy:
+                        continue
+                    dx = x - cen[j, 0]
+                    dy = y - cen[j, 1]
+                    d2 = dx * dx + dy * dy
+                    m2 = min(m2, d2)
+                    if store and (d2 < r2 or math.sqrt(d2) < r):
+                        if n < cap:
+                            idx[n] = j
+                            n += 1
+                        else:
+                            over = True
+    if store:
+        ptr[M] = n
+    return math.sqrt(m2), n, over
+
+
+@njit(cache=True)
+def _initial_min(cen: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any) -> float:
+    """The smallest distance between any two of the points cen (M, 2), exactly; inf for M < 2."""
+    M = cen.shape[0]
+    if M < 2:
+        return math.inf
+    wx = cen[:, 0].max() - cen[:, 0].min()
+    wy = cen[:, 1].max() - cen[:, 1].min()
+    span = max(wx, wy)
+    if span == 0.0:
+        return 0.0
+    h = math.sqrt(wx * wy / M) if wx * wy > 0.0 else span / M
+    none = np.zeros(1, dtype=np.int64)
+    while True:
+        dmin, _, _ = _grid_pass(cen, h, h, False, none, none, cx, cy, bk, order, start)
+        if dmin <= h:
+            return dmin
+        h = 2.0 * h
+
+
+@njit(cache=True, inline=_INLINE)
+def _closest(
+    b: int,
+    cen: Any,
+    mind: Any,
+    brute_max: int,
+    skin: float,
+    rpref: Any,
+    nl_ref: Any,
+    nl_ptr: Any,
+    nl_idx: Any,
+    nl_skin: Any,
+    nl_valid: Any,
+    nl_age: Any,
+    cx: Any,
+    cy: Any,
+    bk: Any,
+    order: Any,
+    start: Any,
+) -> None:
+    """``mind[b] = min(mind[b], closest pair of cen)``, exactly, in O(M) on average.
+
+    The pairs closer than r at the last rebuild are kept (r >= (1 + skin) times the
+    smallest distance so far); while no robot has moved by half of r minus that
+    distance, no other pair can come closer than it, so only the listed pairs are
+    checked.  A rebuild (hashed grid) keeps the list within 8 M pairs: points at
+    least d apart have at most 15 others within 1.5 d.  The smallest squared
+    distance is kept, its root taken once (the root is monotonic)."""
+    D = mind[b]
+    M = cen.shape[0]
+    if M < 2 or not D > 0.0:
+        return  # nothing can be closer than 0
+    if brute_max >= M:
+        m2 = math.inf
+        for i in range(M):
+            for j in range(i + 1, M):
+                dx = cen[i, 0] - cen[j, 0]
+                dy = cen[i, 1] - cen[j, 1]
+                m2 = min(m2, dx * dx + dy * dy)
+        mind[b] = min(D, math.sqrt(m2))
+        return
+    ref = nl_ref[b]
+    if nl_valid[b]:
+        m2 = 0.0
+        for i in range(M):
+            dx = cen[i, 0] - ref[i, 0]
+            dy = cen[i, 1] - ref[i, 1]
+            m2 = max(m2, dx * dx + dy * dy)
+        if 2.0 * math.sqrt(m2) < nl_skin[b] * (1.0 - 1e-9):
+            ptr = nl_ptr[b]
+            idx = nl_idx[b]
+            m2 = math.inf
+            for i in range(M):
+                x, y = cen[i, 0], cen[i, 1]
+                for e in range(ptr[i], ptr[i + 1]):
+                    j = idx[e]
+                    dx = x - cen[j, 0]
+                    dy = y - cen[j, 1]
+                    m2 = min(m2, dx * dx + dy * dy)
+            mind[b] = min(D, math.sqrt(m2))
+            nl_age[b] += 1
+            return
+    # rebuild the list
+    r = max((1.0 + skin) * D, rpref[b])
+    while True:
+        dmin, n, over = _grid_pass(cen, r, r, True, nl_ptr[b], nl_idx[b], cx, cy, bk, order, start)
+        Dn = min(D, dmin)
+        if not over or r <= (1.0 + skin) * Dn:
+            break
+        r = max((1.0 + skin) * Dn, 0.5 * r)
+    mind[b] = Dn
+    nl_valid[b] = (not over) and Dn > 0.0
+    nl_skin[b] = r - Dn
+    for i in range(M):
+        ref[i, 0] = cen[i, 0]
+        ref[i, 1] = cen[i, 1]
+    # the next radius: larger if the list lived briefly and is short, smaller if long
+    if nl_age[b] < 8 and n < 3 * M:
+        rpref[b] = 1.5 * r
+    elif n > 6 * M:
+        rpref[b] = r / 1.5
+    else:
+        rpref[b] = r
+    nl_age[b] = 0
+
+
+@njit(cache=True, inline=_INLINE)
+def _centres(st: Any, unicycle: bool, cen: Any) -> None:
+    for i in range(st.shape[0]):
+        cen[i, 0] = st[i, 0]
+        cen[i, 1] = st[i, 1] if unicycle else st[i, 2]
+
+
+# _nrt=False: no reference counting of the arrays in the loop (it allocates nothing);
+# counting them cost half of the time of a step.
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload, untyped-decorator]  # the stubs omit _nrt
+def _advance(
+    k_stop: int,
+    ints: Any,
+    floats: Any,
+    robot: Any,
+    formation: Any,
+    target: Any,
+    legs: Any,
+    nb_ptr: Any,
+    nb_idx: Any,
+    nb_w: Any,
+    tg_ptr: Any,
+    tg_idx: Any,
+    tg_w: Any,
+    s_ptr: Any,
+    s_idx: Any,
+    s_w: Any,
+    K: Any,
+    btp: Any,
+    state: Any,
+    prev: Any,
+    trig: Any,
+    u: Any,
+    shift: Any,
+    kk: Any,
+    status: Any,
+    who: Any,
+    worst: Any,
+    sums: Any,
+    sat: Any,
+    thr: Any,
+    heads: Any,
+    h: Any,
+    gam: Any,
+    xE: Any,
+    z: Any,
+    xi: Any,
+    un: Any,
+    cen: Any,
+    rk: Any,
+    log_t: Any,
+    log_x: Any,
+    log_u: Any,
+    log_xi: Any,
+    log_ref: Any,
+    log_pose: Any,
+    count: Any,
+    mind: Any,
+    rpref: Any,
+    nl_ref: Any,
+    nl_ptr: Any,
+    nl_idx: Any,
+    nl_skin: Any,
+    nl_valid: Any,
+    nl_age: Any,
+    cx: Any,
+    cy: Any,
+    bk: Any,
+    order: Any,
+    start: Any,
+) -> None:
+    """Run every running copy from its step ``kk[b]`` up to (not including) ``k_stop``:
+    the body of :func:`corral.sim.engine.run_loop`, copy by copy."""
+    steps, hold, every = ints[_I_STEPS], ints[_I_HOLD], ints[_I_EVERY]
+    unicycle = ints[_I_UNICYCLE] != 0
+    continuous = ints[_I_CONTINUOUS] != 0
+    monitor = ints[_I_MONITOR] != 0
+    brute_max = ints[_I_BRUTE]
+    limited = ints[_I_LIMITED] != 0
+    dt, c, mu, kappa = floats[_F_DT], floats[_F_C], floats[_F_MU], floats[_F_KAPPA]
+    growth, min_error, skin = floats[_F_GROWTH], floats[_F_MIN_ERROR], floats[_F_SKIN]
+    M = state.shape[1]
+    S = state.shape[2]
+    for b in range(state.shape[0]):
+        if status[b] != _RUNNING:
+            continue
+        st, pv, cs, ub, sh = state[b], prev[b], trig[b], u[b], shift[b]
+        k = kk[b]
+        pending = _RUNNING  # a stop whose last sample is still to be logged
+        while k < k_stop:
+            t = k * dt
+            if pending == _RUNNING:
+                update = k % hold == 0 and k < steps
+                log = k % every == 0 or k == steps
+            else:  # log the stopped copy's last sample: the state it stopped from, at step k
+                update, log = False, True
+            slot = -(-k // every)
+            if update or log:
+                _observe(
+                    t, st, cs, unicycle, robot, formation, target, legs, sh, nb_ptr, nb_idx, nb_w,
+                    tg_ptr, tg_idx, tg_w, heads, h, gam, xE, z, xi,
+                )  # fmt: skip
+            if update:
+                for i in range(M):
+                    control(i, xi, gam, K, btp, c, mu, kappa, continuous, un)
+                if k > 0:
+                    var = 0.0
+                    for i in range(M):
+                        d0, d1 = un[i, 0] - ub[i, 0], un[i, 1] - ub[i, 1]
+                        var += math.sqrt(d0 * d0 + d1 * d1)
+                    sums[b, 1] += var
+                for i in range(M):
+                    ub[i, 0], ub[i, 1] = un[i, 0], un[i, 1]
+            if log:
+                _record(
+                    b, slot, t, st, unicycle, heads, xE, ub, xi, h, s_ptr, s_idx, s_w,
+                    log_t, log_x, log_u, log_xi, log_ref, log_pose, count,
+                )  # fmt: skip
+                if pending != _RUNNING:
+                    status[b] = pending
+                    break
+                if monitor:  # GrowthMonitor: |head - ref| against max(growth e_0, min_error)
+                    bad, e_bad = -1, -math.inf
+                    for i in range(M):
+                        dx = log_x[slot, b, i, 0] - log_ref[slot, b, i, 0]
+                        dy = log_x[slot, b, i, 2] - log_ref[slot, b, i, 2]
+                        e = math.hypot(dx, dy)
+                        if k == 0:
+                            g = growth * e
+                            thr[b, i] = g if g > min_error or math.isnan(g) else min_error
+                        if e > thr[b, i] and e > e_bad:
+                            bad, e_bad = i, e
+                    if bad >= 0:
+                        status[b], who[b], worst[b] = _GROWN, bad, e_bad
+                        break
+            if update:
+                bad = -1
+                for i in range(M):
+                    if not (math.isfinite(ub[i, 0]) and math.isfinite(ub[i, 1])):
+                        bad = i
+                        break
+                if bad >= 0:
+                    who[b] = bad
+                    if log:
+                        status[b] = _BAD_INPUT
+                        break
+                    pending = _BAD_INPUT  # logged with the state this input came from
+                    continue
+            if k == steps:
+                status[b] = _COMPLETE
+                break
+            for i in range(M):
+                for a in range(S):
+                    pv[i, a] = st[i, a]
+            if unicycle:
+                if _step_unicycle(st, cs, ub, robot, dt, rk, limited):
+                    sat[b] += 1
+            else:
+                _step_double_integrator(st, ub, dt)
+            eff = 0.0
+            for i in range(M):
+                eff += ub[i, 0] * ub[i, 0] + ub[i, 1] * ub[i, 1]
+            sums[b, 0] += eff * dt
+            bad = _first_non_finite(st, cs, robot, unicycle)
+            if bad >= 0:
+                who[b] = bad
+                if log:
+                    status[b] = _BAD_STATE
+                    break
+                for i in range(M):  # logged: the last finite state, at step k
+                    for a in range(S):
+                        st[i, a] = pv[i, a]
+                if unicycle:
+                    _headings(st, cs)
+                pending = _BAD_STATE
+                continue
+            _centres(st, unicycle, cen)
+            _closest(
+                b, cen, mind, brute_max, skin, rpref, nl_ref, nl_ptr, nl_idx, nl_skin, nl_valid, nl_age,
+                cx, cy, bk, order, start,
+            )  # fmt: skip
+            k += 1
+        kk[b] = k
+
+
+# ----------------------------------------------------------------------------- the driver
+
+
+@dataclass
+class _Run:
+    """Everything the kernel reads and writes for a batch, in the kernel's argument order."""
+
+    pk: Packed
+    state: Any
+    prev: Any
+    trig: Any
+    u: Any
+    shift: Any
+    kk: Any
+    status: Any
+    who: Any
+    worst: Any
+    sums: Any
+    sat: Any
+    thr: Any
+    scratch: tuple[Any, ...]
+    logs: tuple[Any, ...]
+    count: Any
+    mind: Any
+    lists: tuple[Any, ...]
+    grid: tuple[Any, ...]
+    args: tuple[Any, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        p = self.pk
+        self.args = (
+            p.ints, p.floats, p.robot, p.formation, p.target, p.legs,
+            p.nb_ptr, p.nb_idx, p.nb_w, p.tg_ptr, p.tg_idx, p.tg_w, p.s_ptr, p.s_idx, p.s_w, p.K, p.btp,
+            self.state, self.prev, self.trig, self.u, self.shift, self.kk, self.status, self.who, self.worst,
+            self.sums, self.sat, self.thr, *self.scratch, *self.logs, self.count, self.mind, *self.lists, *self.grid,
+        )  # fmt: skip
+
+
+def _run_chunk(run: _Run, k_stop: int) -> None:
+    """Advance every running copy to step ``k_stop`` (the tests replace this to interrupt a run)."""
+    _advance(k_stop, *run.args)
+
+
+def initial_state(pk: Packed, pose0: Array) -> Array:
+    """(B, M, 5) unicycle or (B, M, 4) head states at rest in the centre poses pose0
+    (B, M, 3), as the reference plants' ``initial_state``."""
+    pose0 = np.asarray(pose0, dtype=float)
+    s = np.zeros((*pose0.shape[:-1], 5))
+    s[..., :3] = pose0
+    if pk.unicycle:
+        return s
+    return np.ascontiguousarray(head_state(s, pk.robot[:, _R_L]))
+
+
+def grid_scratch(M: int) -> tuple[Any, ...]:
+    """The hashed grid's work arrays for M points (cell coordinates, buckets, order, starts)."""
+    size = 1 << max(1, int(2 * M - 1).bit_length())  # buckets: a power of two >= 2 M
+    return (*(np.zeros(M, dtype=np.int64) for _ in range(4)), np.zeros(size + 1, dtype=np.int64))
+
+
+def neighbour_lists(B: int, M: int, listed: bool) -> tuple[Any, ...]:
+    """Per-copy neighbour-list state (radius, positions at the rebuild, CSR pairs, skin,
+    valid, age); one-element placeholders when the pairs are all checked."""
+    ml = M if listed else 1
+    return (
+        np.zeros(B),
+        np.zeros((B, ml, 2)),
+        np.zeros((B, ml + 1), dtype=np.int64),
+        np.zeros((B, 8 * ml + 64 if listed else 1), dtype=np.int64),
+        np.zeros(B),
+        np.zeros(B, dtype=np.bool_),
+        np.zeros(B, dtype=np.int64),
+    )
+
+
+def run_packed(
+    pk: Packed, pose0: Array, progress: ProgressFn | None = None, target_offsets: Array | None = None
+) -> Copies:
+    """Run the packed problem from the centre poses pose0 (B, M, 3), at rest;
+    target_offsets (B, T, 2) shift each copy's target positions (None: no shift)."""
+    from .engine import Copies
+
+    pose0 = np.asarray(pose0, dtype=float)
+    B, M, T = pose0.shape[0], pk.M, pk.T
+    if pose0.shape[1:] != (M, 3):
+        raise ValueError(f"pose0 must be (B, {M}, 3), got {pose0.shape}")
+    steps, every = pk.steps, pk.every
+    state = np.array(initial_state(pk, pose0), dtype=np.float64, order="C")
+    trig = np.zeros((B, M if pk.unicycle else 1, 2))
+    if pk.unicycle:
+        trig[..., 0], trig[..., 1] = np.cos(state[..., 2]), np.sin(state[..., 2])
+    shift = np.zeros((B, T, 2)) if target_offsets is None else np.array(target_offsets, dtype=np.float64, order="C")
+    if shift.shape != (B, T, 2):
+        raise ValueError(f"target_offsets must be (B, {T}, 2), got {shift.shape}")
+    rec = Recorder(steps, every, B)
+    channels: dict[str, Array] = {
+        "x": np.zeros((B, M + T, 4)),
+        "u": np.zeros((B, M, 2)),
+        "xi": np.zeros((B, M, 4)),
+        "ref": np.zeros((B, M, 4)),
+    }
+    if pk.unicycle:
+        channels["pose"] = np.zeros((B, M, 3))
+    rec.declare(channels)
+    ch = rec.channels
+    logs = (ch["t"], ch["x"], ch["u"], ch["xi"], ch["ref"], ch["pose"] if pk.unicycle else np.zeros((1, 1, 1, 3)))
+    rec.count = np.zeros(B, dtype=np.int64)
+    scratch = tuple(
+        np.zeros(shape)
+        for shape in ((M, 4), (M, 4), (M, 2), (T, 4), (M, 4), (M, 4), (M, 2), (M, 2), (12, M if pk.unicycle else 1))
+    )
+    grid = grid_scratch(M)
+    lists = neighbour_lists(B, M, int(pk.ints[_I_BRUTE]) < M)
+    cen = scratch[7]
+    mind = np.empty(B)
+    for b in range(B):
+        _centres(state[b], pk.unicycle, cen)
+        mind[b] = _initial_min(cen, *grid)
+    run = _Run(
+        pk=pk,
+        state=state,
+        prev=state.copy(),
+        trig=trig,
+        u=np.zeros((B, M, 2)),
+        shift=shift,
+        kk=np.zeros(B, dtype=np.int64),
+        status=np.zeros(B, dtype=np.int64),
+        who=np.full(B, -1, dtype=np.int64),
+        worst=np.zeros(B),
+        sums=np.zeros((B, 2)),
+        sat=np.zeros(B, dtype=np.int64),
+        thr=np.zeros((B, M)),
+        scratch=scratch,
+        logs=logs,
+        count=rec.count,
+        mind=mind,
+        lists=lists,
+        grid=grid,
+    )
+    _advance(0, *run.args)  # compiles, or loads the cache, outside the timed part
+    out = Copies(
+        recorder=rec,
+        status=["complete"] * B,
+        error=[None] * B,
+        steps=run.kk,
+        effort=run.sums[:, 0],
+        variation=run.sums[:, 1],
+        saturated=run.sat,
+        min_distance=mind,
+        alive=np.ones(B, dtype=bool),
+    )
+    out.engine = "compiled"
+    chunk = max(1, CHUNK_WORK // max(1, B * M))
+    k_next = 0
+    start = time.perf_counter()
+    try:
+        if progress is not None:
+            progress(0, steps)
+        while (run.status == _RUNNING).any():
+            k_stop = min(steps + 1, k_next + chunk)
+            t0 = time.perf_counter()
+            _run_chunk(run, k_stop)
+            took = time.perf_counter() - t0
+            k_next = k_stop
+            chunk = max(1, min(4 * chunk, int(chunk * CHUNK_SECONDS / max(took, 1e-6))))
+            if progress is not None and (run.status == _RUNNING).any():
+                progress(min(k_next, steps), steps)
+    except KeyboardInterrupt:
+        for b in map(int, np.flatnonzero(run.status == _RUNNING)):
+            out.status[b], out.error[b] = "interrupted", f"interrupted at t = {int(run.kk[b]) * pk.dt:.6g} s"
+    out.wall_time_s = time.perf_counter() - start
+    dt = pk.dt
+    for b in range(B):
+        code, k, i = int(run.status[b]), int(run.kk[b]), int(run.who[b])
+        if code in (_BAD_INPUT, _BAD_STATE, _GROWN):
+            out.alive[b] = False
+            out.status[b] = "diverged"
+        if code == _BAD_INPUT:
+            out.error[b] = str(SimulationError(k * dt, pk.names[i], "control input"))
+        elif code == _BAD_STATE:
+            out.error[b] = str(SimulationError(k * dt + dt, pk.names[i], "state"))
+        elif code == _GROWN:
+            out.error[b] = (
+                f"the formation error of robot {pk.names[i]} grew to {float(run.worst[b]):.3g} m at "
+                f"t = {k * dt:.6g} s (over {pk.growth:g} x its initial error and {pk.min_error:g} m; "
+                "see [divergence]); the run was stopped"
+            )
+    if progress is not None and all(s == "complete" for s in out.status):
+        progress(steps, steps)
+    return out
+
+
+def run_compiled(
+    pb: Problem,
+    pose0: Array,
+    progress: ProgressFn | None = None,
+    *,
+    loop: Loop | None = None,
+    law: str | None = None,
+) -> Copies:
+    """The compiled :func:`~corral.sim.engine.run_loop` of ``pb`` from the centre poses
+    pose0 (B, M, 3): the same per-copy outcome.  ``loop`` (the stages of
+    :func:`~corral.sim.engine.build_loop`) gives the law, timing and per-copy target
+    offsets; without it they are the scenario's, ``law`` overriding its law.  Raises
+    ValueError for a problem :func:`supports` refuses."""
+    offsets = None if loop is None else getattr(loop.targets, "offsets", None)
+    return run_packed(pack(pb, loop, law), pose0, progress, offsets)
