@@ -209,13 +209,13 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
                 out.min_distance = np.where(alive, np.minimum(out.min_distance, closest), out.min_distance)
                 if progress is not None and k % every == 0:
                     progress(k, steps)
+            if progress is not None and all(st == "complete" for st in out.status):
+                progress(steps, steps)  # inside the try: an interrupt here still keeps every result
         except KeyboardInterrupt:
             for b in np.flatnonzero(alive):
                 out.status[b], out.error[b] = "interrupted", f"interrupted at t = {t:.6g} s"
                 out.steps[b] = k
     out.wall_time_s = time.perf_counter() - start
-    if progress is not None and all(st == "complete" for st in out.status):
-        progress(steps, steps)
     return out
 
 
