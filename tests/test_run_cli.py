@@ -576,3 +576,22 @@ def test_deferred_interrupt_holds_sigint_until_the_block_ends() -> None:
     assert signal.getsignal(signal.SIGINT) is before
     with pytest.raises(KeyboardInterrupt):
         os.kill(os.getpid(), signal.SIGINT)  # the default handler again: raises at once
+
+
+def test_run_refuses_what_check_refuses_unless_forced(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """At 10 Hz no automatic c is both proven and sampled-stable on enclosing: check
+    exits 2, so run does too (writing nothing) and says --force; forced, it runs and
+    summary.json records it."""
+    args = ["enclosing", "--set", "control_rate=10", "--set", "duration=2"]
+    out = tmp_path / "refused"
+    assert main(["run", *args, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "controller.c" in err and "--force" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
+    code = main(["run", *args, "--out", str(out), "--quiet", "--force"])
+    assert code in (0, 1)  # forced: it runs, whatever the outcome
+    s = summary(out)
+    assert s["forced"] is True
+    assert any(w.startswith("run with --force although check refuses it") for w in s["warnings"])
+    assert main(["run", "enclosing", "--set", "duration=2", "--out", str(tmp_path / "ok"), "--quiet"]) == 0
+    assert summary(tmp_path / "ok")["forced"] is False

@@ -158,6 +158,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
     r.add_argument("--law", choices=LAW_NAMES, help="override controller.law")
     r.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress, notes or summary)")
+    r.add_argument(
+        "--force",
+        action="store_true",
+        help="run a scenario that check refuses (no c both proven and sampled-stable); summary.json records it",
+    )
     w = sub.add_parser(
         "sweep",
         help="run a scenario over a grid of parameters and seeds",
@@ -460,9 +465,14 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
         pb.require()
     except CorralError as e:
         raise ScenarioError(sc.source, "", str(e)) from None
+    forced = pb.refusal
+    if forced is not None and not args.force:
+        raise ScenarioError(sc.source, "controller.c", f"{forced} (corral run --force runs it all the same)")
     out = Path(args.out) if args.out is not None else Path("runs") / sc.name
     runs.check_folder(out, keep=[resolve(args.scenario)])  # fail before simulating, not after
     warned = tuple(str(w) for w in check_report(pb)["warnings"])
+    if forced is not None:
+        warned += (f"run with --force although check refuses it: {forced}",)
     for w in warned:
         _warn(w)
 

@@ -187,6 +187,7 @@ class Result:
             "c": self.c,
             "theorem2_bound": self.theorem2_bound,
             "warnings": list(self.warnings),
+            "forced": any(w.startswith("run with --force") for w in self.warnings),
         }
         if self.scenario.boxes:
             from .transport import transport_summary
