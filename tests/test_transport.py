@@ -457,3 +457,21 @@ def test_corral_run_writes_boxes_and_delivery_metrics(tmp_path: Path) -> None:
     assert "[[boxes]]" in (out / "scenario.toml").read_text()
     back = runs.load(out)  # a run folder stands alone: the metrics come back from its arrays
     assert back.summary()["boxes"] == s["boxes"] and back.summary()["max_contact_force"] == s["max_contact_force"]
+
+
+def test_run_says_what_happened_to_the_boxes() -> None:
+    """The run paragraph names each box's delivery and the delivery time."""
+    from corral.cli import _paragraph
+
+    s = {
+        "convergence_time": 1.0, "tolerance": 0.01, "status": "complete", "min_distance": 0.1,
+        "scenario": "transport", "dynamics": "rigid-body unicycle", "law": "continuous", "c": 2.8,
+        "steps": 10, "simulated_time": 0.1, "wall_time_s": 0.1, "final_error": 0.01, "xi_norm_final": 0.1,
+        "saturated_steps": 0, "delivery_time": None, "box_escaped": {"id": "B2", "time": 12.5},
+        "boxes": [{"id": "B1", "final_distance": 0.012, "delivered": True},
+                  {"id": "B2", "final_distance": 0.4, "delivered": False}],
+    }  # fmt: skip
+    text = _paragraph(s, Path("out"))
+    assert "B1 delivered (0.012 m from its goal)" in text and "B2 NOT delivered (0.400 m" in text
+    assert "not all delivered" in text and "box B2 left the cage at t = 12.50 s" in text
+    assert "Boxes" not in _paragraph({k: v for k, v in s.items() if k != "boxes"}, Path("out"))

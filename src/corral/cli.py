@@ -556,7 +556,28 @@ def _paragraph(s: dict[str, Any], out: Path) -> str:
         f"{s['steps']} steps ({s['simulated_time']:.2f} s simulated) in {s['wall_time_s']:.2f} s. "
         f"The formation {conv}; final error {g3(s['final_error'])} m, final |xi_F| {g3(s['xi_norm_final'])}; "
         f"closest robots {'n/a' if md is None else f'{md:.3f} m'} apart; {s['saturated_steps']} saturated steps. "
-        f"Results in {out}/."
+        + _deliveries(s)
+        + f"Results in {out}/."
+    )
+
+
+def _deliveries(s: dict[str, Any]) -> str:
+    """The boxes' sentence of a transport run ('' without boxes)."""
+    boxes = s.get("boxes")
+    if not boxes:
+        return ""
+    each = ", ".join(
+        f"{b['id']} {'delivered' if b['delivered'] else 'NOT delivered'}"
+        + ("" if b["final_distance"] is None else f" ({b['final_distance']:.3f} m from its goal)")
+        for b in boxes
+    )
+    when = s.get("delivery_time")
+    escaped = s.get("box_escaped")
+    return (
+        f"Boxes: {each}; "
+        + (f"all delivered at t = {when:.2f} s" if when is not None else "not all delivered")
+        + (f"; box {escaped['id']} left the cage at t = {escaped['time']:.2f} s" if isinstance(escaped, dict) else "")
+        + ". "
     )
 
 
