@@ -155,6 +155,8 @@ def test_set_overrides(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
         "--set",
         "controller.mu=0.2",
         "--set",
+        "control_rate=100",  # mu/kappa = 20 needs a faster loop than 50 Hz (else check and run refuse)
+        "--set",
         "dynamics=double-integrator",
         "--set",
         "edges.0.weight=3",
