@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import tomli_w
 
+import corral
+import corral.errors
 from conftest import ENCLOSING_TEXT, MINIMAL_TEXT, SIGNED_DISAGREE_TEXT, mutate, write_scenario
 from corral.cli import main
 
@@ -427,23 +429,96 @@ def test_rows_follow_file_order_and_order_is_derived(capsys: pytest.CaptureFixtu
     assert r["assumptions"] == {"1": True, "2": True, "3": True, "1_paper": True}
 
 
-def test_failed_design_is_reported_as_such_not_as_an_assumption(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+#: Issue 7's design failures (then scipy's words, RuntimeWarnings, "L1 is numerically
+#: singular" for a fine graph): each is now refused when the file is read, naming the
+#: field, what is wrong and what would work.
+BAD_DESIGN_INPUTS = [
+    ("controller.R=[1e-300,1]", "controller.R", "between 1e-6 and 1e6"),
+    ("controller.kappa=1e-320", "controller.kappa", "between 1e-9 and 1e6"),
+    ("controller.Q=[1e300,1,1,1]", "controller.Q", "between 1e-6 and 1e6"),
+    ("edges.0.weight=1e300", "edges[0].weight", "between 1e-6 and 1e6 in magnitude"),
+    ("edges.0.weight=1e308", "edges[0].weight", "between 1e-6 and 1e6 in magnitude"),
+    ("controller.R=[1e-300,1e-300]", "controller.R", "between 1e-6 and 1e6"),
+    ("controller.R=[1e-3,1e6]", "controller.R", "together span a factor 1e+09; at most 1e8"),
+    ("controller.R=[[1,0],[0,1e-7]]", "controller.R", "has eigenvalue 1e-07"),
+    ("controller.mu=1e300", "controller.mu", "between 0 and 1e6"),
+    ("edges.1.weight=1e-7", "edges[1].weight", "between 1e-6 and 1e6 in magnitude"),
+]
+SCIPY_WORDS = ("numerically singular", "Matrix", "LinAlg", "Reordering", "scipy", "Traceback")
+
+
+@pytest.mark.parametrize(("override", "field", "words"), BAD_DESIGN_INPUTS)
+def test_design_inputs_out_of_range_are_refused_naming_the_field(
+    override: str, field: str, words: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """A badly scaled R makes scipy's ARE solver fail: check says the assumptions
-    hold but no controller could be designed (exit 2), run names the controller."""
+    """Exit 2 with one line naming the file and the field, what is wrong and what
+    works; no scipy wording, and no RuntimeWarning on the way (loading and
+    assembling directly too: pytest turns warnings into errors)."""
     path = write_scenario(tmp_path, MINIMAL_TEXT)
-    code, rep = run_json(capsys, str(path), "--set", "controller.R=[1e-300,1e-300]")
-    assert code == 2
-    assert rep["assumptions"] == {"1": True, "2": True, "3": True, "1_paper": True}
-    assert "design failed" in rep["design_error"]
-    assert main(["check", str(path), "--set", "controller.R=[1e-300,1e-300]"]) == 2
-    assert "no controller could be designed" in capsys.readouterr().out
-    out = tmp_path / "out"
-    assert main(["run", str(path), "--out", str(out), "--set", "controller.R=[1e-300,1e-300]"]) == 2
+    for source in ("enclosing", str(path)):
+        assert main(["check", source, "--set", override]) == 2
+        cap = capsys.readouterr()
+        err = cap.err.strip().splitlines()
+        assert cap.out == "" and len(err) == 1, err
+        assert err[0].startswith(f"corral: error: --set {override}: {field}: "), err[0]
+        assert words in err[0], err[0]
+        assert not any(w in err[0] for w in SCIPY_WORDS), err[0]
+        with pytest.raises(corral.errors.ScenarioError) as ei:
+            corral.assemble(corral.load(source, [override]))
+        assert ei.value.field == field
+        code, rep = run_json(capsys, source, "--set", override)
+        assert code == 2 and rep["error"]["field"] == field
+
+
+@pytest.mark.parametrize(
+    "override",
+    ["controller.Q=[1e-6,1e-6,1e-6,1e-6]", "controller.R=[1e2,1e2]", "edges.0.weight=1e-6", "controller.kappa=1e-9"],
+)
+def test_design_inputs_at_the_limits_are_designed(override: str) -> None:
+    """Right at the limits the design works: finite gains and bounds, no warning."""
+    pb = corral.assemble(corral.load("enclosing", [override]))
+    d = pb.require()
+    assert np.isfinite(d.P).all() and np.isfinite(d.K).all() and np.isfinite([d.c, d.bounds.proven, d.beta]).all()
+    assert d.riccati.residual <= 1e-6 * max(1.0, float(np.abs(d.P).max()))
+
+
+def test_weights_too_far_apart_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Each weight within its range, but the largest over 1e6 times the smallest."""
+    path = write_scenario(tmp_path, MINIMAL_TEXT)
+    assert main(["check", str(path), "--set", "edges.0.weight=1e-6", "--set", "edges.1.weight=2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and str(path) in err[0] and "controller: the gain design failed" in err[0]
-    assert not out.exists()
+    assert len(err) == 1 and "edges[0].weight" in err[0] and "at most 1e6 times the smallest" in err[0], err
+    assert "edges[1].weight = 2" in err[0]
+
+
+@pytest.mark.parametrize(
+    ("where", "exc", "field"),
+    [
+        ("riccati_gain", ValueError("Matrix r is numerically singular."), "controller.R"),
+        ("_spectrum", np.linalg.LinAlgError("Eigenvalues did not converge"), "controller"),
+        ("linear_threshold", ValueError("array must not contain infs or NaNs"), "controller"),
+    ],
+)
+def test_a_design_that_still_fails_is_one_line_naming_a_field(
+    where: str, exc: Exception, field: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Whatever the limits miss: a solver's failure inside the design is one line
+    naming the field most likely at fault and what would work, not the solver's words."""
+    import corral.design
+
+    def fail(*args: object, **kw: object) -> None:
+        raise exc
+
+    monkeypatch.setattr(corral.design, where, fail)
+    assert main(["check", "enclosing"]) == 2
+    cap = capsys.readouterr()
+    err = cap.err.strip().splitlines()
+    assert cap.out == "" and len(err) == 1, err
+    assert err[0].startswith(f"corral: error: enclosing: {field}: the gain design failed"), err[0]
+    assert "1e-6" in err[0] and not any(w in err[0] for w in SCIPY_WORDS), err[0]
+    assert main(["run", "enclosing", "--out", "unused-never-written"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not Path("unused-never-written").exists()
 
 
 def test_unheard_target_is_warned(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

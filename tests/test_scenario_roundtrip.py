@@ -98,6 +98,12 @@ POSITIVE = st.one_of(
 )
 NONNEG = st.one_of(st.just(0.0), POSITIVE)
 NONZERO = FLOAT.filter(lambda w: w != 0)
+#: Within the design's conditioning limits (README, Decisions): kappa within [1e-9, 1e6]
+#: (or 0 for the discontinuous law), mu within [0, 1e6], |weight| within [1e-3, 1e3] (so
+#: the largest is at most 1e6 times the smallest), Q and R diagonals within [1e-3, 1e3].
+KAPPA = st.one_of(st.floats(1e-9, 1e6), st.sampled_from([0.01, 1e-9, 1e6]))
+MU = st.one_of(st.just(0.0), st.floats(0.0, 1e6), st.sampled_from([0.1, 1e6]))
+WEIGHT = st.builds(lambda m, s: m * s, st.floats(1e-3, 1e3), st.sampled_from([1.0, -1.0]))
 
 
 def maybe(draw: st.DrawFn, full: bool, out: dict[str, Any], key: str, strategy: st.SearchStrategy[Any]) -> None:
@@ -116,7 +122,7 @@ def spd(draw: st.DrawFn, n: int) -> list[Any]:
     """A symmetric positive definite matrix as its diagonal or as its rows
     (strictly diagonally dominant, exactly symmetric)."""
     if draw(st.booleans()):
-        return draw(point(n, st.floats(1e-6, 1e6)))
+        return draw(point(n, st.floats(1e-3, 1e3)))
     m = [[0.0] * n for _ in range(n)]
     for i in range(n):
         for j in range(i):
@@ -132,8 +138,8 @@ def controllers(draw: st.DrawFn, full: bool) -> dict[str, Any]:
     maybe(draw, full, c, "law", st.sampled_from(LAW_NAMES))
     maybe(draw, full, c, "c", st.one_of(st.just("auto"), POSITIVE))
     maybe(draw, full, c, "c_safety", POSITIVE)
-    maybe(draw, full, c, "mu", NONNEG)
-    maybe(draw, full, c, "kappa", NONNEG if c.get("law") == "discontinuous" else POSITIVE)
+    maybe(draw, full, c, "mu", MU)
+    maybe(draw, full, c, "kappa", st.one_of(st.just(0.0), KAPPA) if c.get("law") == "discontinuous" else KAPPA)
     maybe(draw, full, c, "Q", spd(4))
     maybe(draw, full, c, "R", spd(2))
     return c
@@ -291,7 +297,7 @@ def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
         raw["edges"] = []
         for a, b in pairs:
             e: dict[str, Any] = {"from": a, "to": b}
-            maybe(draw, full, e, "weight", NONZERO)
+            maybe(draw, full, e, "weight", WEIGHT)
             raw["edges"].append(e)
     if draw(st.integers(0, 3)) == 0:  # a world needs the unicycle: not always, or no double integrator is drawn
         draw(worlds(raw, full))

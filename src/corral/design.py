@@ -23,19 +23,25 @@ import itertools
 import math
 import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from decimal import ROUND_CEILING, Decimal
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Any
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from ._arrays import Array, frozen
+from .errors import CorralError
 from .model import A as A_HEAD
 from .model import B as B_HEAD
+
+Sparse = Any  #: a ``scipy.sparse`` array (scipy ships no type annotations)
+Index = NDArray[np.intp]
 
 #: Factor applied to the proven c bound when ``c = "auto"``.
 DEFAULT_C_SAFETY = 1.5
@@ -58,7 +64,34 @@ C_AUTO_STEPS = 16
 #: Highest control rate (Hz) considered when proposing a faster loop.
 RATE_CEILING = 1e6
 
-PHI_METHODS = ("m-matrix", "block-scaled", "sdp")
+#: Largest subgroup (followers) the design handles: each subgroup's block of L1 is
+#: dense (its eigenvalues and Phi; measured 0.2 s for an eigendecomposition at 1000,
+#: 6 s at 4000).
+BLOCK_MAX = 4000
+#: Largest team with links between subgroups whose global Theorem 1 bound
+#: ``lambda_max(Phi) / lambda_min(Phi L1 + L1' Phi)`` is computed (dense eigvalsh of
+#: the M x M matrix, about 1 s at 2000); beyond it only the per-subgroup bounds
+#: (all the cascade proof needs) are computed.  Without links between subgroups
+#: the global bound comes from the blocks at any size.
+THEOREM1_MAX_FOLLOWERS = 2000
+#: A coupling matrix up to this many entries (over its non-zero columns) has its
+#: spectral norm computed densely.
+GRAM_DENSE_MAX = 1 << 22
+
+#: The Phi candidates; ``"per-subgroup"`` (each subgroup's own Phi, no global
+#: Theorem 1 bound) is what is reported when none is computed or certified.
+PHI_METHODS = ("m-matrix", "block-scaled", "sdp", "per-subgroup")
+
+
+class DesignError(CorralError, ValueError):
+    """The numerical design failed.  ``field`` names the scenario field most likely
+    at fault (``controller.Q``, ``controller.R``, ``edges``, ...); ``problem`` says what is
+    wrong and what would work, in corral's words."""
+
+    def __init__(self, field: str, problem: str) -> None:
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{field}: {problem}")
 
 
 # --------------------------------------------------------------------------- Riccati
@@ -114,6 +147,13 @@ class PhiChoice:
     compared: tuple[tuple[str, float], ...] = ()
     level_scales: tuple[float, ...] = ()
     note: str = ""
+
+
+def _dense_of(L: Any) -> Array:
+    """A dense float copy of a dense or sparse matrix (for small teams)."""
+    if scipy.sparse.issparse(L):
+        return np.asarray(L.toarray(), dtype=float)
+    return np.asarray(L, dtype=float)
 
 
 def _sym(phi: Array, L: Array) -> Array:
@@ -221,15 +261,17 @@ class _Best:
     compared: dict[str, float]
 
 
-def _best(cands: dict[str, Array | None], L: Array) -> _Best:
-    """The candidate with the lowest Theorem 1 bound (ties to the earlier one)."""
+def _best(cands: dict[str, Array | None], min_eig: Callable[[Array], float]) -> _Best | None:
+    """The candidate with the lowest Theorem 1 bound (ties to the earlier one);
+    ``min_eig(phi)`` is ``lambda_min(Phi L + L' Phi)``.  None when no candidate
+    makes it positive definite."""
     found: dict[str, tuple[Array, float]] = {}
     bounds: dict[str, float] = {}
     for k, v in cands.items():
         bounds[k] = math.inf
         if v is not None and np.all(v > 0):
             ph = _normalised(v)
-            lam = _sym_min_eig(ph, L)
+            lam = min_eig(ph)
             if lam > 0:
                 found[k] = (ph, lam)
                 bounds[k] = 1.0 / lam
@@ -238,7 +280,7 @@ def _best(cands: dict[str, Array | None], L: Array) -> _Best:
         if best is None or bounds[k] < bounds[best] * (1.0 - TIE_RTOL):
             best = k
     if best is None:
-        raise ValueError("no diagonal Phi makes Phi L1 + L1' Phi positive definite")
+        return None
     return _Best(best, found[best][0], found[best][1], bounds[best], bounds)
 
 
@@ -247,27 +289,138 @@ def _block_best(L: Array, use_sdp: bool) -> _Best:
     cands: dict[str, Array | None] = {"m-matrix": _mmatrix_phi(L)}
     if use_sdp and L.shape[0] > 1:
         cands["sdp"] = _sdp_phi(L)
-    return _best(cands, L)
+    best = _best(cands, lambda ph: _sym_min_eig(ph, L))
+    if best is None:
+        raise DesignError("edges", "no diagonal Phi makes Phi L_kk + L_kk' Phi positive definite for a subgroup")
+    return best
 
 
-def _levels(L: Array, blocks: Sequence[Sequence[int]]) -> list[int] | None:
-    """Depth of every block in the information flow (0 for blocks that hear no other
-    subgroup, else one more than the deepest block they hear).  Independent of how
-    ties in the subgroup order were broken.  None when ``L`` is not block
-    lower-triangular in the given order (Assumption 2 fails)."""
-    depth: list[int] = []
-    for b, rows in enumerate(blocks):
-        r = list(rows)
-        hears = [a for a, cols in enumerate(blocks) if a != b and np.any(L[np.ix_(r, list(cols))] != 0)]
-        if any(a > b for a in hears):
+def _as_csr(L: Any) -> Sparse:
+    """L as a float CSR array with sorted indices and no stored zeros."""
+    m = scipy.sparse.csr_array(L, dtype=float)
+    m.eliminate_zeros()
+    m.sort_indices()
+    return m
+
+
+@dataclass(frozen=True)
+class _Cut:
+    """L1 in the canonical order (followers sorted by label) cut into the diagonal
+    blocks of its subgroups.
+
+    L : (M, M) CSR in the canonical order; pos : pos[i] is follower i's canonical
+    position; rows : each block's canonical positions (sorted), block order;
+    kind : each block's index into ``unique``, the distinct dense blocks (a
+    swarm's subgroups share a few); hears : (q, 2) pairs (b, a), block b hears
+    block a; nonneg : no off-diagonal entry of L is positive; signed : some is.
+    """
+
+    M: int
+    L: Sparse
+    pos: Index
+    rows: tuple[Index, ...]
+    kind: tuple[int, ...]
+    unique: tuple[Array, ...]
+    hears: Index
+    nonneg: bool
+    signed: bool
+
+    @property
+    def coupled(self) -> bool:
+        return len(self.hears) > 0
+
+    def levels(self) -> list[int] | None:
+        """Depth of every block in the information flow (0 for blocks that hear no
+        other subgroup, else one more than the deepest block they hear).  Independent
+        of how ties in the subgroup order were broken.  None when L is not block
+        lower-triangular in the given order (Assumption 2 fails)."""
+        if np.any(self.hears[:, 1] > self.hears[:, 0]):
             return None
-        depth.append(1 + max((depth[a] for a in hears), default=-1))
-    return depth
+        depth = [0] * len(self.rows)
+        for b, a in self.hears:  # sorted by b, and every a < b is final when b is reached
+            depth[int(b)] = max(depth[int(b)], depth[int(a)] + 1)
+        return depth
+
+    @cached_property
+    def dense(self) -> Array:
+        """The whole canonical L1, dense (only for teams of modest size)."""
+        return np.asarray(self.L.toarray())
 
 
-def _block_scaled(
-    L: Array, blocks: Sequence[Sequence[int]], block_best: Sequence[_Best], levels: Sequence[int]
-) -> tuple[Array, tuple[float, ...]]:
+def _cut(L1: Any, blocks: Sequence[Sequence[int]], labels: Sequence[str] | None) -> _Cut:
+    L = _as_csr(L1)
+    M = L.shape[0]
+    perm = _canonical(M, labels)
+    pos = np.empty(M, dtype=np.intp)
+    pos[perm] = np.arange(M)
+    Lc = _as_csr(L[perm][:, perm]) if labels is not None else L
+    rows = tuple(np.sort(pos[np.asarray(b, dtype=np.intp)]) for b in blocks)
+    blk = np.full(M, -1, dtype=np.intp)
+    local = np.zeros(M, dtype=np.intp)
+    for b, r in enumerate(rows):
+        blk[r] = b
+        local[r] = np.arange(len(r))
+    if np.any(blk < 0):
+        raise ValueError("the blocks must hold every follower")
+    C = Lc.tocoo()
+    rb, cb = blk[C.row], blk[C.col]
+    own = rb == cb
+    off = C.row != C.col
+    for r in rows:
+        if len(r) > BLOCK_MAX:
+            raise DesignError(
+                "subgroups",
+                f"a subgroup has {len(r)} followers; the design computes each subgroup's spectrum densely, "
+                f"up to {BLOCK_MAX} followers per subgroup (split it into subgroups)",
+            )
+    order = np.argsort(rb[own], kind="stable")
+    orow, ocol, odat = local[C.row[own]][order], local[C.col[own]][order], C.data[own][order]
+    cuts = np.searchsorted(rb[own][order], np.arange(len(rows) + 1))
+    unique: list[Array] = []
+    seen: dict[bytes, int] = {}
+    kind: list[int] = []
+    for b, r in enumerate(rows):
+        D = np.zeros((len(r), len(r)))
+        sl = slice(cuts[b], cuts[b + 1])
+        D[orow[sl], ocol[sl]] = odat[sl]
+        key = D.tobytes() + str(D.shape).encode()
+        if key not in seen:
+            seen[key] = len(unique)
+            unique.append(D)
+        kind.append(seen[key])
+    hears = np.unique(np.stack([rb[~own], cb[~own]], axis=1), axis=0) if np.any(~own) else np.zeros((0, 2), np.intp)
+    return _Cut(
+        M=M,
+        L=Lc,
+        pos=pos,
+        rows=rows,
+        kind=tuple(kind),
+        unique=tuple(unique),
+        hears=hears.astype(np.intp),
+        nonneg=bool(np.all(C.data[off] <= 0)),
+        signed=bool(np.any(C.data[off] > 0)),
+    )
+
+
+def _norm2(C: Sparse) -> float:
+    """The spectral norm of a sparse matrix: of its non-zero columns, densely when
+    small, else from the smaller Gram matrix."""
+    C = _as_csr(C)
+    cols = np.unique(C.indices)
+    if len(cols) == 0:
+        return 0.0
+    C = C[:, cols]
+    r, c = C.shape
+    if r * c <= GRAM_DENSE_MAX:
+        return float(np.linalg.norm(C.toarray(), 2))
+    G = (C.T @ C) if c <= r else (C @ C.T)
+    if G.shape[0] <= BLOCK_MAX:
+        return float(math.sqrt(max(float(np.linalg.eigvalsh(G.toarray())[-1]), 0.0)))
+    val = scipy.sparse.linalg.eigsh(G, k=1, which="LA", v0=np.ones(G.shape[0]), return_eigenvectors=False)
+    return float(math.sqrt(max(float(val[0]), 0.0)))
+
+
+def _block_scaled(cut: _Cut, block_best: Sequence[_Best], levels: Sequence[int]) -> tuple[Array, tuple[float, ...]]:
     """Each subgroup's own Phi, level by level, scaled from a Schur-complement bound.
 
     Within a level the subgroups do not hear each other; subgroup k is scaled by
@@ -280,37 +433,55 @@ def _block_scaled(
     for ``eps < a m / y^2`` and largest at ``eps = 2 a m / (a^2 + 4 y^2)``; that
     value (capped at the largest upstream entry) is used and ``m`` becomes
     ``g(eps)``.  A well-founded choice, not a grid; the bound reported is computed
-    from the resulting Phi exactly.
+    from the resulting Phi exactly.  The coupling of a level is read from the rows
+    of L (sparse): every entry outside the level's own blocks is upstream.
     """
-    M = L.shape[0]
-    phi = np.zeros(M)
+    phi = np.zeros(cut.M)
     t = [b.min_eig for b in block_best]  # each block's Phi has largest entry 1
     scales: list[float] = []
-    up: list[int] = []
     m = 0.0
     phi_max = 0.0
+    by_level: dict[int, list[int]] = {}
+    for k, d in enumerate(levels):
+        by_level.setdefault(d, []).append(k)
+    in_level = np.zeros(cut.M, dtype=bool)
     for lev in range(max(levels) + 1):
-        members = [k for k, d in enumerate(levels) if d == lev]
+        members = by_level[lev]
         t_min = min(t[k] for k in members)
-        idx: list[int] = []
         for k in members:
-            ph = block_best[k].phi * (t_min / t[k])
-            phi[list(blocks[k])] = ph
-            idx += list(blocks[k])
-        idx.sort()
-        if not up:
+            phi[cut.rows[k]] = block_best[k].phi * (t_min / t[k])
+        idx = np.sort(np.concatenate([cut.rows[k] for k in members]))
+        if lev == 0:
             eps = 1.0
             m = t_min
         else:
-            y = float(np.linalg.norm(phi[idx][:, None] * L[np.ix_(idx, up)], 2))
+            in_level[idx] = True
+            R = cut.L[idx].tocoo()
+            up = ~in_level[R.col]
+            in_level[idx] = False
+            C = scipy.sparse.coo_array((R.data[up] * phi[idx][R.row[up]], (R.row[up], R.col[up])), shape=R.shape)
+            y = _norm2(C)
             a = t_min
             eps = min(2.0 * a * m / (a * a + 4.0 * y * y), phi_max)
             m = 0.5 * ((m + eps * a) - math.sqrt((m - eps * a) ** 2 + 4.0 * (eps * y) ** 2))
         phi[idx] *= eps
         phi_max = max(phi_max, float(phi[idx].max()))
         scales.append(eps)
-        up = sorted(up + idx)
     return phi, tuple(scales)
+
+
+def _blockwise_min_eig(cut: _Cut, phi: Array) -> float:
+    """``lambda_min(Phi L1 + L1' Phi)`` of a block-diagonal L1: the smallest over its
+    blocks (identical blocks with identical Phi computed once)."""
+    seen: dict[bytes, float] = {}
+    out = math.inf
+    for r, k in zip(cut.rows, cut.kind, strict=True):
+        ph = np.ascontiguousarray(phi[r])
+        key = ph.tobytes() + k.to_bytes(8, "little")
+        if key not in seen:
+            seen[key] = _sym_min_eig(ph, cut.unique[k])
+        out = min(out, seen[key])
+    return out
 
 
 @dataclass(frozen=True)
@@ -329,44 +500,89 @@ def _canonical(M: int, labels: Sequence[str] | None) -> NDArray[np.intp]:
     return np.asarray(sorted(range(M), key=lambda i: labels[i]))
 
 
-def _phi_design(L1: Array, blocks: Sequence[Sequence[int]], labels: Sequence[str] | None) -> _PhiResult:
-    L1 = np.asarray(L1, dtype=float)
-    M = L1.shape[0]
-    perm = _canonical(M, labels)
-    pos = np.empty(M, dtype=int)
-    pos[perm] = np.arange(M)
-    Lc = np.ascontiguousarray(L1[np.ix_(perm, perm)])
-    cblocks = [sorted(int(pos[i]) for i in b) for b in blocks]
-    off = Lc - np.diag(np.diag(Lc))
-    nonneg = bool(np.all(off <= 0))
+def _per_subgroup(
+    cut: _Cut, sub: Sequence[_Best], note: str, compared: tuple[tuple[str, float], ...] = ()
+) -> PhiChoice:
+    """Each subgroup's own Phi side by side: what the cascade proof uses, when no
+    global Theorem 1 bound is computed."""
+    phi = np.zeros(cut.M)
+    for r, b in zip(cut.rows, sub, strict=True):
+        phi[r] = b.phi
+    return PhiChoice(
+        phi=frozen(phi[cut.pos]), method="per-subgroup", min_eig=math.nan, bound=math.inf, compared=compared, note=note
+    )
+
+
+def _phi_from_cut(cut: _Cut) -> _PhiResult:
+    M = cut.M
     use_sdp = M <= SDP_MAX_FOLLOWERS
     note = "" if use_sdp else f"SDP not solved for M = {M} > {SDP_MAX_FOLLOWERS} followers (too slow)"
-
-    sub = [_block_best(Lc[np.ix_(b, b)], use_sdp=len(b) <= SDP_MAX_FOLLOWERS) for b in cblocks]
-    levels = _levels(Lc, cblocks)
+    done: dict[int, _Best] = {}
+    for k, D in enumerate(cut.unique):
+        if k in cut.kind and k not in done:
+            done[k] = _block_best(D, use_sdp=D.shape[0] <= SDP_MAX_FOLLOWERS)
+    sub = [done[k] for k in cut.kind]
+    levels = cut.levels()
     scales: tuple[float, ...] = ()
-    if len(cblocks) == 1:  # one subgroup: its block is L1
-        best = sub[0]
+    choice: PhiChoice | None = None
+    if len(cut.rows) == 1:  # one subgroup: its block is L1
+        best: _Best | None = sub[0]
+    elif cut.coupled and M > THEOREM1_MAX_FOLLOWERS:
+        best = None
+        choice = _per_subgroup(
+            cut,
+            sub,
+            f"the global Theorem 1 bound is not computed for M = {M} > {THEOREM1_MAX_FOLLOWERS} followers with "
+            "links between subgroups (lambda_min of the M x M matrix Phi L1 + L1' Phi); the per-subgroup bounds "
+            "are exact",
+        )
     else:
         cands: dict[str, Array | None] = {}
-        if nonneg:
-            cands["m-matrix"] = _mmatrix_phi(Lc)
+        if cut.coupled:
+
+            def min_eig(ph: Array) -> float:
+                return _sym_min_eig(ph, cut.dense)
+
+            if cut.nonneg:
+                cands["m-matrix"] = _mmatrix_phi(cut.dense)
+        else:
+
+            def min_eig(ph: Array) -> float:
+                return _blockwise_min_eig(cut, ph)
+
+            if cut.nonneg:
+                mm = np.zeros(M)
+                for r, k in zip(cut.rows, cut.kind, strict=True):
+                    mm[r] = _mmatrix_phi(cut.unique[k])
+                cands["m-matrix"] = mm
         if levels is not None:
-            cands["block-scaled"], scales = _block_scaled(Lc, cblocks, sub, levels)
+            cands["block-scaled"], scales = _block_scaled(cut, sub, levels)
         if use_sdp:
-            cands["sdp"] = _sdp_phi(Lc)
+            cands["sdp"] = _sdp_phi(cut.dense)
         if not cands:  # signed weights around a cycle, too many followers for the SDP
-            raise ValueError("no candidate Phi: the subgroup order does not make L1 block-triangular")
-        best = _best(cands, Lc)
-    choice = PhiChoice(
-        phi=frozen(best.phi[pos]),
-        method=best.name,
-        min_eig=best.min_eig,
-        bound=best.bound,
-        compared=tuple(best.compared.items()),
-        level_scales=scales if best.name == "block-scaled" else (),
-        note=note,
-    )
+            raise DesignError("edges", "no candidate Phi: the subgroup order does not make L1 block-triangular")
+        best = _best(cands, min_eig)
+        if best is None:
+            if levels is None or not cut.signed:
+                raise DesignError("edges", "no diagonal Phi makes Phi L1 + L1' Phi positive definite")
+            choice = _per_subgroup(
+                cut,
+                sub,
+                "no diagonal Phi certifies the global Theorem 1 bound in floating point (the block-scaled Phi "
+                "shrinks at every level of the information flow); the per-subgroup bounds are exact",
+                compared=tuple((k, math.inf) for k in cands),
+            )
+    if choice is None:
+        assert best is not None
+        choice = PhiChoice(
+            phi=frozen(best.phi[cut.pos]),
+            method=best.name,
+            min_eig=best.min_eig,
+            bound=best.bound,
+            compared=tuple(best.compared.items()),
+            level_scales=scales if best.name == "block-scaled" else (),
+            note=note,
+        )
     return _PhiResult(
         phi=choice,
         subgroups=tuple(s.bound for s in sub),
@@ -375,19 +591,27 @@ def _phi_design(L1: Array, blocks: Sequence[Sequence[int]], labels: Sequence[str
     )
 
 
-def lyapunov_phi(L1: Array, blocks: Sequence[Sequence[int]] = (), labels: Sequence[str] | None = None) -> PhiChoice:
+def _phi_design(L1: Any, blocks: Sequence[Sequence[int]], labels: Sequence[str] | None) -> _PhiResult:
+    return _phi_from_cut(_cut(L1, blocks, labels))
+
+
+def lyapunov_phi(L1: Any, blocks: Sequence[Sequence[int]] = (), labels: Sequence[str] | None = None) -> PhiChoice:
     """Choose Phi for Theorem 1: the candidate with the lowest bound among the
     M-matrix formula ``Phi = diag(q / p)``, ``p = L1^-1 1``, ``q = L1'^-1 1`` (all
     weights non-negative), the block-scaled Phi (more than one subgroup, see
     :func:`_block_scaled`) and the SDP optimum (up to :data:`SDP_MAX_FOLLOWERS`
     followers): maximise t with ``Phi L1 + L1' Phi >= t I``, ``0 < phi_i <= 1``.
 
-    L1 : (M, M).  blocks : follower indices of each subgroup in subgroup order
-    (upstream first).  labels : follower ids; when given the work is done with the
-    followers sorted by id, so that the result does not depend on the file's order.
+    L1 : (M, M), dense or sparse.  blocks : follower indices of each subgroup in
+    subgroup order (upstream first).  labels : follower ids; when given the work is
+    done with the followers sorted by id, so that the result does not depend on the
+    file's order.  Computed from the subgroups' diagonal blocks (each distinct block
+    once); the global ``lambda_min(Phi L1 + L1' Phi)`` is exact from the blocks when
+    no subgroup hears another, dense up to :data:`THEOREM1_MAX_FOLLOWERS` followers
+    otherwise, and not computed beyond (method ``"per-subgroup"``, bound inf).
     """
-    L1 = np.asarray(L1, dtype=float)
-    return _phi_design(L1, tuple(blocks) or (tuple(range(L1.shape[0])),), labels).phi
+    M = _as_csr(L1).shape[0]
+    return _phi_design(L1, tuple(blocks) or (tuple(range(M)),), labels).phi
 
 
 # --------------------------------------------------------------------------- c bounds
@@ -566,8 +790,9 @@ def coupling_bounds(
     triangular: bool = True,
 ) -> CouplingBounds:
     """The bounds on c; ``eigs`` are the eigenvalues of L1 if already known, ``K``
-    the feedback gain for c* (c* is 0, not computed, without it)."""
-    L1 = np.asarray(L1, dtype=float)
+    the feedback gain for c* (c* is 0, not computed, without it).  Dense: for small
+    teams (:func:`design` computes the same from the subgroups' blocks)."""
+    L1 = _dense_of(L1)
     lam = np.linalg.eigvals(L1) if eigs is None else np.asarray(eigs)
     min_re = float(lam.real.min())
     margin = 1.0 / (2.0 * min_re) if min_re > 0 else math.inf
@@ -650,7 +875,7 @@ def sampled_spectral_radius(
     sampled loop is stable; the continuous-time theorems say nothing about it.
     """
     Ad, Bd = zoh(period, A, B)
-    lam_all = np.linalg.eigvals(np.asarray(L1, dtype=float)) if eigs is None else np.asarray(eigs)
+    lam_all = np.linalg.eigvals(_dense_of(L1)) if eigs is None else np.asarray(eigs)
     return _radius(_distinct(lam_all), Ad, np.asarray(Bd @ K_eff))
 
 
@@ -840,13 +1065,17 @@ def design(
     the spectral radius of the sampled linear loop is computed (for the continuous
     law inside the boundary layer, where the gain is largest: ``cK - (mu/kappa) B'P``)
     and ``c = "auto"`` is chosen so that it is below 1.
+
+    L1 may be dense or sparse: everything is computed from the subgroups' diagonal
+    blocks (each distinct block once), since in the subgroup order L1 is block
+    lower-triangular and its spectrum is the union of theirs (see
+    :func:`lyapunov_phi` for the global Theorem 1 bound).  Raises
+    :class:`DesignError` naming the field most likely at fault when the numbers fail.
     """
-    ric = riccati_gain(Q, R)
-    L1 = np.asarray(L1, dtype=float)
-    M = L1.shape[0]
-    pr = _phi_design(L1, blocks or (tuple(range(M)),), labels)
-    perm = _canonical(M, labels)
-    eigs = np.linalg.eigvals(np.ascontiguousarray(L1[np.ix_(perm, perm)]))
+    ric = _riccati_or_fail(Q, R)
+    cut = _cut(L1, blocks or (tuple(range(_as_csr(L1).shape[0])),), None if labels is None else labels)
+    pr = _phi_from_cut(cut)
+    eigs = _spectrum(cut, pr.triangular)
     c_star, windows = linear_threshold(eigs, np.asarray(ric.K))
     min_re = float(eigs.real.min())
     bounds = CouplingBounds(
@@ -855,9 +1084,15 @@ def design(
         c_star=c_star,
         c_star_windows=windows,
         subgroups=pr.subgroups,
-        signed=bool(np.any(L1 - np.diag(np.diag(L1)) > 0)),
+        signed=cut.signed,
         triangular=pr.triangular,
     )
+    if not (math.isfinite(bounds.margin) and math.isfinite(bounds.proven)):
+        raise DesignError(
+            "edges",
+            "no finite lower bound on c (L1 is numerically singular or no Phi is certified): keep every |weight| "
+            "within [1e-6, 1e6] and the largest at most 1e6 times the smallest",
+        )
     sampler = _Sampler(_distinct(eigs), np.asarray(ric.K), np.asarray(B_HEAD.T @ ric.P), float(mu), kappa, law)
     proven = max(bounds.proven, bounds.margin)
     c_proposed = bounds.auto(c_safety)
@@ -944,6 +1179,51 @@ def design(
         max_sampled_c=max_c,
         warnings=tuple(notes),
     )
+
+
+def _riccati_or_fail(Q: Array, R: Array) -> Riccati:
+    """:func:`riccati_gain`, or a :class:`DesignError` naming Q or R (the worse
+    conditioned) instead of the solver's words."""
+    Q = np.asarray(Q, dtype=float)
+    R = np.asarray(R, dtype=float)
+    try:
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ric = riccati_gain(Q, R)
+        ok = bool(np.isfinite(ric.P).all() and np.isfinite(ric.K).all())
+        ok = ok and ric.residual <= 1e-6 * max(1.0, float(np.abs(ric.P).max()), float(np.abs(Q).max()))
+    except (ValueError, np.linalg.LinAlgError):
+        ok = False
+    if ok:
+        return ric
+
+    def cond(m: Array) -> float:
+        ev = np.linalg.eigvalsh(0.5 * (m + m.T))
+        return float(ev.max() / ev.min()) if ev.min() > 0 else math.inf
+
+    field = "controller.R" if cond(R) >= cond(Q) else "controller.Q"
+    raise DesignError(
+        field,
+        "the Riccati equation (eq. 9) has no accurate solution for these Q and R (condition numbers "
+        f"{cond(Q):.3g} and {cond(R):.3g}): keep the eigenvalues of Q and R within [1e-6, 1e6] and each "
+        "condition number at most 1e8",
+    )
+
+
+def _spectrum(cut: _Cut, triangular: bool) -> NDArray[np.complex128]:
+    """The eigenvalues of L1: the union of its distinct diagonal blocks' when it is
+    block-triangular in the subgroup order (the spectrum of a block-triangular
+    matrix), else of the whole matrix (dense, for modest teams only)."""
+    if triangular:
+        used = sorted(set(cut.kind))
+        return np.asarray(np.concatenate([np.linalg.eigvals(cut.unique[k]) for k in used]), dtype=complex)
+    if cut.M > THEOREM1_MAX_FOLLOWERS:
+        raise DesignError(
+            "edges",
+            f"the subgroups form a cycle (Assumption 2 fails); the spectrum of L1 is computed for such "
+            f"networks only up to {THEOREM1_MAX_FOLLOWERS} followers",
+        )
+    return np.asarray(np.linalg.eigvals(cut.dense), dtype=complex)
 
 
 def _zoh_eff(period: float, K_eff: Array) -> tuple[Array, Array]:

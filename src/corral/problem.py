@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._arrays import Array, frozen
-from .design import Design, design
-from .errors import AssumptionError, CorralError, FeasibilityError
+from .design import Design, DesignError, design
+from .errors import AssumptionError, CorralError, FeasibilityError, ScenarioError
 from .formation import Formation, Offsets, Ring, TeamFormation, check_feasible
 from .graph import (
     Edge,
@@ -34,8 +34,8 @@ class Problem:
 
     violations : typed errors per assumption ("1", "2", "3"); empty lists hold.
     order : subgroup order, upstream first (None when Assumption 2 fails).
-    steady / design : None when L1 is singular (Assumption 1 fails); design is
-    also None when the numerical design fails, with the reason in design_error.
+    steady / design : None when L1 is singular (Assumption 1 fails).  A numerical
+    design that fails is not a problem but an error (:func:`assemble` raises it).
     x0 : (M, 4) initial head-point states; pose0 : (M, 3) initial centre poses.
     """
 
@@ -45,7 +45,6 @@ class Problem:
     order: tuple[str, ...] | None
     steady: SteadyState | None
     design: Design | None
-    design_error: str | None
     formation: TeamFormation
     targets: TargetSet
     robots: Robots
@@ -79,7 +78,8 @@ class Problem:
         mu not above sigma).  ``corral check`` prints them; ``run`` can too."""
         net = self.network
         out: list[str] = list(self.steady.warnings) if self.steady is not None else []
-        unheard = [tid for k, tid in enumerate(net.targets) if not np.any(net.W[: net.M, net.M + k])]
+        heard = np.bincount(net.WT_csr.indices, minlength=net.n_targets)
+        unheard = [net.targets[k] for k in np.flatnonzero(heard == 0)]
         if unheard:
             out.append(f"target(s) {', '.join(unheard)} are heard by no follower: they have no effect")
         partial = self.partially_informed
@@ -99,14 +99,14 @@ class Problem:
             if errs:
                 raise errs[0]
         if self.design is None:
-            raise CorralError(f"controller: {self.design_error or 'no design'}")
+            raise CorralError("controller: no design (L1 is singular)")
         return self.design
 
     def reference(self, t: float, x_E: Array) -> Array:
         """(M, 4) each follower's reference ``h_i + (S (x) I4) x_E`` (eq. 19)."""
         if self.steady is None:
             raise CorralError("no steady state: L1 is singular")
-        return np.asarray(self.formation.h(t) + self.steady.S @ x_E)
+        return np.asarray(self.formation.h(t) + self.steady.apply(x_E))
 
 
 def target_motion(t: TargetSpec) -> TargetMotion:
@@ -124,13 +124,25 @@ def shape(spec: FormationSpec, n: int) -> Formation:
     return Offsets.zeros(n)
 
 
+def _known_feasible(f: Formation, feasible: set[Formation]) -> bool:
+    """``f`` equals a built-in formation already found feasible (the check depends
+    on the formation and the horizon only)."""
+    try:
+        return f in feasible
+    except TypeError:  # unhashable
+        return False
+
+
 def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Problem:
     """Build the problem.  ``formations`` replaces a subgroup's file formation by a
     Python one (e.g. :class:`~corral.formation.CallableFormation`), keyed by subgroup id.
 
-    Raises :class:`AssumptionError` for structural graph errors and
-    :class:`~corral.errors.FeasibilityError` for an infeasible formation; the
-    Assumptions 1-3 are reported in ``violations``, not raised.
+    Raises :class:`AssumptionError` for structural graph errors,
+    :class:`~corral.errors.FeasibilityError` for an infeasible formation and
+    :class:`~corral.errors.ScenarioError` naming the field most likely at fault when
+    the numerical design fails; the Assumptions 1-3 are reported in
+    ``violations``, not raised.  Built-in formations that are equal are checked for
+    feasibility once (a swarm's subgroups share one).
     """
     followers = tuple(f.id for f in sc.followers)
     fgroup = tuple(f.subgroup for f in sc.followers)
@@ -147,21 +159,25 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     violations = check_assumptions(net)
 
     parts = []
+    feasible: set[Formation] = set()
     for g in sc.subgroups:
         idx = net.members(g.id)
         f = (formations or {}).get(g.id) or shape(g.formation, len(idx))
         if f.size != len(idx):
             raise CorralError(f"formation of subgroup {g.id} has {f.size} slots for {len(idx)} followers")
-        try:
-            check_feasible(f, [followers[i] for i in idx], sc.duration)
-        except FeasibilityError as e:
-            raise FeasibilityError(e.follower, e.time, e.residual, subgroup=g.id) from None
+        if not _known_feasible(f, feasible):
+            try:
+                check_feasible(f, [followers[i] for i in idx], sc.duration)
+            except FeasibilityError as e:
+                raise FeasibilityError(e.follower, e.time, e.residual, subgroup=g.id) from None
+            if isinstance(f, Ring | Offsets):
+                feasible.add(f)
         parts.append((idx, f))
     team = TeamFormation(len(followers), tuple(parts))
     tset = TargetSet(tuple(target_motion(t) for t in sc.targets))
 
     order = None if violations["2"] else subgroup_order(net)
-    steady = des = design_error = None
+    steady = des = None
     if not violations["1"]:
         try:
             steady = steady_state(net)
@@ -174,7 +190,7 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
             des = design(
                 np.array(c.Q),
                 np.array(c.R),
-                net.L1,
+                net.L1_csr,
                 blocks,
                 net.target_weights(),
                 c=c.c,
@@ -186,11 +202,22 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
                 period=1.0 / sc.control_rate,
                 labels=net.followers,
             )
-            gains = (des.P, des.K, des.c, des.bounds.theorem1, des.bounds.margin, des.beta, des.sampled_radius)
+            gains = (des.P, des.K, des.c, des.bounds.margin, des.bounds.proven, des.beta, des.sampled_radius)
             if not all(np.isfinite(g).all() for g in gains):
-                raise ValueError("the gains are not finite (Q, R or the weights are too badly scaled)")
-        except (ValueError, np.linalg.LinAlgError) as e:  # LinAlgError from scipy's ARE solver too
-            des, design_error = None, f"the gain design failed: {e}"
+                raise DesignError(
+                    "controller",
+                    "the gains are not finite: keep the eigenvalues of Q and R within [1e-6, 1e6], kappa at "
+                    "least 1e-9 and every |edge weight| within [1e-6, 1e6]",
+                )
+        except DesignError as e:
+            raise ScenarioError(sc.source, e.field, f"the gain design failed: {e.problem}") from None
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a solver's own failure: say what to change
+            raise ScenarioError(
+                sc.source,
+                "controller",
+                "the gain design failed numerically: keep the eigenvalues of Q and R within [1e-6, 1e6] with "
+                "condition numbers at most 1e8, and the edge weights within [1e-6, 1e6]",
+            ) from None
 
     rob = [f.robot for f in sc.followers]
 
@@ -207,7 +234,6 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
         order=order,
         steady=steady,
         design=des,
-        design_error=design_error,
         formation=team,
         targets=tset,
         robots=robots,

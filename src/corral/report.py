@@ -31,6 +31,20 @@ PAPER_ASSUMPTION1 = (
 )
 CASCADE_REF = 'README, "Signed inter-subgroup weights: why the cascade converges"'
 BASES = ("theorem", "corral-proof", "numerical")
+#: Largest S (entries, followers x targets) reported as a matrix; a larger one is
+#: reported by its non-zero entries (``steady_state_entries``) and summarised in text.
+S_REPORT_MAX = 10**5
+#: Up to this many subgroups the text names each (order, bounds); beyond it, it
+#: summarises them (the JSON always lists them all).
+SUBGROUPS_LISTED = 32
+
+
+def order_text(order: list[str] | tuple[str, ...]) -> str:
+    """``G1 -> G2 -> ...``: every subgroup up to :data:`SUBGROUPS_LISTED`, else the
+    first four, the last and how many."""
+    if len(order) <= SUBGROUPS_LISTED:
+        return " -> ".join(order)
+    return " -> ".join(order[:4]) + f" -> ... -> {order[-1]} ({len(order)} subgroups)"
 
 
 def _mat(a: Any) -> list[list[float]]:
@@ -62,7 +76,7 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
     if d is None:
         return []
     b = d.bounds
-    order = " -> ".join(pb.order) if pb.order else ""
+    order = order_text(pb.order) if pb.order else ""
     assumptions = _cond("Assumptions 1-3 (corral's reading)", pb.assumptions_hold)
     mu = _cond(
         f"mu > sigma (mu = {d.mu:g}, sigma = {d.sigma:g})"
@@ -88,7 +102,8 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
             "every follower stays near h_i(t) + (S x_E(t))_i"
         )
     nonneg = _cond("all weights non-negative (the paper's (15)/(26))", not b.signed)
-    c_t1 = _cond(f"c >= the Theorem 1 bound {b.theorem1:.4g} (c = {d.c:.4g})", d.c_satisfies_theorem1)
+    t1 = f"{b.theorem1:.4g}" if math.isfinite(b.theorem1) else "(not computed, see phi.note)"
+    c_t1 = _cond(f"c >= the Theorem 1 bound {t1} (c = {d.c:.4g})", d.c_satisfies_theorem1)
     partial = pb.partially_informed
     paper1 = _cond("the paper's Assumption 1 (no partially informed follower)", not partial)
     if not b.signed:
@@ -193,7 +208,7 @@ def check_report(pb: Problem) -> dict[str, Any]:
         "kappa": sc.controller.kappa,
         "beta": None,
         "theorem2_bound": None,
-        "steady_state": None if pb.steady is None else _mat(pb.steady.S),
+        "steady_state": None,
         "guarantee": None,
         "guarantees": guarantees(pb),
         "refusal": None if d is None else d.refusal,
@@ -201,8 +216,21 @@ def check_report(pb: Problem) -> dict[str, Any]:
     }
     if pb.order is not None:
         out["subgroup_order"] = list(pb.order)
-    if pb.design_error is not None:
-        out["design_error"] = pb.design_error
+    if pb.steady is not None:
+        S = pb.steady.S_csr
+        if S.shape[0] * S.shape[1] <= S_REPORT_MAX:
+            out["steady_state"] = _mat(S.toarray())
+        else:
+            C = S.tocoo()
+            o = np.lexsort((C.col, C.row))
+            out["steady_state_entries"] = {
+                "shape": list(S.shape),
+                "nonzeros": int(S.nnz),
+                "entries": [
+                    [net.followers[int(i)], net.targets[int(k)], float(v)]
+                    for i, k, v in zip(C.row[o], C.col[o], C.data[o], strict=True)
+                ],
+            }
     if sc.world is not None:  # the world, the force budget, hold-back and sigma (corral.cage)
         out["transport"], cautions = transport_check(pb)
         out["warnings"] += cautions
@@ -257,7 +285,7 @@ def format_report(r: dict[str, Any]) -> str:
     lines = [f"scenario {r['scenario']} ({r['source']})"]
     lines.append(
         f"  {len(r['followers'])} followers, {len(r['targets'])} targets, {len(r['subgroups'])} subgroups"
-        + (f"; subgroup order {' -> '.join(r['subgroup_order'])}" if "subgroup_order" in r else "")
+        + (f"; subgroup order {order_text(r['subgroup_order'])}" if "subgroup_order" in r else "")
     )
     lines.append("assumptions")
     for k, ok in r["assumptions"].items():
@@ -283,11 +311,18 @@ def format_report(r: dict[str, Any]) -> str:
         lines += [f"    {_fmt_row(row)}" for row in r["K"]]
         lines.append("  lower bounds on c:")
         compared = ", ".join(f"{k} {_g(v)}" for k, v in phi["compared"].items())
-        lines.append(f"    Theorem 1 {c['theorem1']:.4g}  (Phi by {phi['method']}; compared: {compared})")
+        if phi["method"] == "per-subgroup":
+            lines.append("    Theorem 1 not computed" + (f"  (compared: {compared})" if compared else ""))
+        else:
+            lines.append(f"    Theorem 1 {c['theorem1']:.4g}  (Phi by {phi['method']}; compared: {compared})")
         if phi["note"]:
             lines.append(f"      {phi['note']}")
         if r["signed_weights"]:
             per = ", ".join(f"{g} {_g(v)}" for g, v in c["subgroups"].items())
+            if len(c["subgroups"]) > SUBGROUPS_LISTED:
+                lo = min(c["subgroups"], key=c["subgroups"].get)
+                hi = max(c["subgroups"], key=c["subgroups"].get)
+                per = f"({len(c['subgroups'])}) from {lo} {_g(c['subgroups'][lo])} to {hi} {_g(c['subgroups'][hi])}"
             lines.append(
                 f"    per subgroup {per}: cascade {_g(c['cascade'])}  (what the proof for signed weights needs)"
             )
@@ -327,6 +362,12 @@ def format_report(r: dict[str, Any]) -> str:
         lines.append("steady state S = -L1^-1 L2 (rows followers, columns targets " + ", ".join(r["targets"]) + ")")
         for fid, row in zip(r["followers"], r["steady_state"], strict=True):
             lines.append(f"  {fid:>8} {_fmt_row(row)}")
+    elif r.get("steady_state_entries"):
+        e = r["steady_state_entries"]
+        lines.append(
+            f"steady state S = -L1^-1 L2: {e['shape'][0]} x {e['shape'][1]} with {e['nonzeros']} non-zero entries "
+            "(too large to print; --json lists them as steady_state_entries)"
+        )
     held = [g for g in r["guarantees"] if g["holds"]] if r["ok"] else []
     missed = [g for g in r["guarantees"] if g not in held]
     if held:
@@ -343,8 +384,6 @@ def format_report(r: dict[str, Any]) -> str:
         lines += [f"  {n}" for n in r["transport"]]
     for w in r["warnings"]:
         lines.append(f"warning: {w}")
-    if "design_error" in r:
-        lines.append(f"design: {r['design_error']}")
     if r["refusal"]:
         lines.append(f"refused: {r['refusal']}")
     if r["ok"]:

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.sparse
 
 from .._arrays import Array, Mask
 from ..formation import TeamFormation
@@ -26,11 +25,9 @@ SPARSE_FROM = 64
 
 def laplacian_blocks(pb: Problem) -> tuple[Any, Any]:
     """``(L1, L2)`` of the problem, dense for small teams and sparse (CSR) from ``SPARSE_FROM`` on."""
-    L1: Any = pb.network.L1
-    L2: Any = pb.network.L2
     if pb.network.M >= SPARSE_FROM:
-        L1, L2 = scipy.sparse.csr_array(L1), scipy.sparse.csr_array(L2)
-    return L1, L2
+        return pb.network.L1_csr, pb.network.L2_csr
+    return pb.network.L1, pb.network.L2
 
 
 @dataclass(frozen=True)
@@ -118,18 +115,24 @@ class ClosedFormTargets:
 
 @dataclass(frozen=True)
 class ReferenceProbe:
-    """Logs each follower's reference ``h_i + (S x_E)_i`` (eq. 19)."""
+    """Logs each follower's reference ``h_i + (S x_E)_i`` (eq. 19); S dense for
+    small teams, sparse (CSR) from ``SPARSE_FROM`` followers on."""
 
-    S: Array
+    S: Any
 
     @classmethod
     def for_problem(cls, pb: Problem) -> ReferenceProbe:
         if pb.steady is None:
             raise ValueError("no steady state: L1 is singular")
-        return cls(pb.steady.S)
+        return cls(pb.steady.S_csr if pb.network.M >= SPARSE_FROM else pb.steady.S)
 
     def __call__(self, obs: Observation) -> Mapping[str, Array]:
-        return {"ref": obs.h + np.matmul(self.S, obs.targets)}
+        if isinstance(self.S, np.ndarray):
+            return {"ref": obs.h + np.matmul(self.S, obs.targets)}
+        x = np.asarray(obs.targets)
+        flat = np.moveaxis(x, -2, 0).reshape(x.shape[-2], -1)
+        out = np.asarray(self.S @ flat).reshape((self.S.shape[0], *x.shape[:-2], x.shape[-1]))
+        return {"ref": obs.h + np.moveaxis(out, 0, -2)}
 
 
 @dataclass(frozen=True)
