@@ -696,6 +696,92 @@ def _abscissa(A: Array, G: NDArray[np.complex128], c: float) -> float:
     return float(np.linalg.eigvals(A + c * G).real.max())
 
 
+def _abscissas(A: Array, Gs: NDArray[np.complex128], cs: Array) -> Array:
+    """The spectral abscissa of ``A + c_k G_k`` for each k (one batched eigvals; each
+    matrix is computed as :func:`_abscissa` computes it, to the bit)."""
+    mats = A[None, :, :] + np.asarray(cs, dtype=float)[:, None, None] * Gs
+    return np.asarray(np.linalg.eigvals(mats).real.max(axis=-1))
+
+
+def _unrefined_sets(lams: Sequence[complex], BK: Array, A: Array) -> list[tuple[NDArray[np.complex128], list[Any]]]:
+    """Each lambda's ``G = lambda BK`` and its stable intervals before their ends are
+    refined (see :func:`stable_gains`), the one stability test per interval batched
+    over every lambda."""
+    n = A.shape[0]
+    eye = np.eye(n)
+    E = np.kron(A, eye) + np.kron(eye, A)
+    per: list[tuple[NDArray[np.complex128], list[float], float]] = []
+    for lam in lams:
+        G = complex(lam) * np.asarray(BK, dtype=complex)
+        F = np.kron(G, eye) + np.kron(eye, G.conj())
+        with np.errstate(all="ignore"):
+            vals = scipy.linalg.eigvals(E, -F)
+        vals = vals[np.isfinite(vals)]
+        gscale = abs(complex(lam)) * max(float(np.abs(BK).max()), 1e-300)
+        real = vals.real[(np.abs(vals.imag) <= 1e-7 * np.maximum(1.0, np.abs(vals))) & (vals.real * gscale > 1e-9)]
+        cands: list[float] = []
+        for c in np.sort(real):
+            if not cands or c > cands[-1] * (1 + 1e-9):
+                cands.append(float(c))
+        per.append((G, [0.0, *cands, math.inf], gscale))
+    mids: list[float] = []
+    owner: list[int] = []
+    for k, (_, pts, gscale) in enumerate(per):
+        for lo, hi in itertools.pairwise(pts):
+            mid = 2.0 * lo if math.isinf(hi) else (0.5 * hi if lo == 0.0 else math.sqrt(lo * hi))
+            mids.append(mid if mid != 0.0 else 1.0 / gscale)
+            owner.append(k)
+    stable = iter(_abscissas(A, np.stack([per[k][0] for k in owner]), np.array(mids)) < 0) if mids else iter(())
+    out: list[tuple[NDArray[np.complex128], list[Any]]] = []
+    for G, pts, _ in per:
+        ivs: list[tuple[float, float]] = []
+        for lo, hi in itertools.pairwise(pts):
+            if next(stable):
+                if ivs and ivs[-1][1] == lo:
+                    ivs[-1] = (ivs[-1][0], hi)
+                else:
+                    ivs.append((lo, hi))
+        out.append((G, ivs))
+    return out
+
+
+def _refine_all(A: Array, sets: Sequence[tuple[NDArray[np.complex128], Sequence[tuple[float, float]]]]) -> list[Any]:
+    """Tighten the ends of every stable interval by bisection on the spectral
+    abscissa, all ends at once: an end whose two sides (1 -+ 1e-6 of it) differ in
+    stability is bisected 60 times."""
+    xs: list[float] = []
+    ups: list[bool] = []
+    gs: list[int] = []
+    at: list[tuple[int, int, int]] = []
+    res = [[list(iv) for iv in ivs] for _, ivs in sets]
+    for p, (_, ivs) in enumerate(sets):
+        for q, iv in enumerate(ivs):
+            for side in (0, 1):
+                x = iv[side]
+                if x != 0.0 and not math.isinf(x):
+                    xs.append(x)
+                    ups.append(side == 0)
+                    gs.append(p)
+                    at.append((p, q, side))
+    if xs:
+        xa = np.array(xs)
+        up = np.array(ups)
+        Gs = np.stack([sets[p][0] for p in gs])
+        lo, hi = xa * (1 - 1e-6), xa * (1 + 1e-6)
+        act = (_abscissas(A, Gs, lo) < 0) != (_abscissas(A, Gs, hi) < 0)
+        L, H, Ga, U = lo[act], hi[act], Gs[act], up[act]
+        for _ in range(60):
+            if not len(L):
+                break
+            mid = 0.5 * (L + H)
+            inside = (_abscissas(A, Ga, mid) < 0) == U
+            H, L = np.where(inside, mid, H), np.where(inside, L, mid)
+        xa[act] = np.where(U, H, L)
+        for (p, q, side), v in zip(at, xa, strict=True):
+            res[p][q][side] = float(v)
+    return [tuple((a, b) for a, b in r) for r in res]
+
+
 def stable_gains(lam: complex, BK: Array, A: Array = A_HEAD) -> tuple[tuple[float, float], ...]:
     """The set of c > 0 making ``A + c lambda B K`` Hurwitz, as disjoint intervals
     ``(lo, hi)`` (hi may be inf), exact up to round-off.
@@ -706,52 +792,8 @@ def stable_gains(lam: complex, BK: Array, A: Array = A_HEAD) -> tuple[tuple[floa
     eigenvalues c of the pencil ``(A (+) A, -(G (+) conj G))``.  Between consecutive
     candidates stability cannot change; one evaluation per interval decides it.
     """
-    n = A.shape[0]
-    eye = np.eye(n)
-    G = complex(lam) * np.asarray(BK, dtype=complex)
-    E = np.kron(A, eye) + np.kron(eye, A)
-    F = np.kron(G, eye) + np.kron(eye, G.conj())
-    with np.errstate(all="ignore"):
-        vals = scipy.linalg.eigvals(E, -F)
-    vals = vals[np.isfinite(vals)]
-    gscale = abs(complex(lam)) * max(float(np.abs(BK).max()), 1e-300)
-    real = vals.real[(np.abs(vals.imag) <= 1e-7 * np.maximum(1.0, np.abs(vals))) & (vals.real * gscale > 1e-9)]
-    cands: list[float] = []
-    for c in np.sort(real):
-        if not cands or c > cands[-1] * (1 + 1e-9):
-            cands.append(float(c))
-    pts = [0.0, *cands, math.inf]
-    out: list[tuple[float, float]] = []
-    for lo, hi in itertools.pairwise(pts):
-        mid = 2.0 * lo if math.isinf(hi) else (0.5 * hi if lo == 0.0 else math.sqrt(lo * hi))
-        if mid == 0.0:
-            mid = 1.0 / gscale
-        if _abscissa(A, G, mid) < 0:
-            if out and out[-1][1] == lo:
-                out[-1] = (out[-1][0], hi)
-            else:
-                out.append((lo, hi))
-    return tuple(_refine(A, G, iv) for iv in out)
-
-
-def _refine(A: Array, G: NDArray[np.complex128], iv: tuple[float, float]) -> tuple[float, float]:
-    """Tighten the ends of a stable interval by bisection on the spectral abscissa."""
-
-    def edge(x: float, inside_up: bool) -> float:
-        if x == 0.0 or math.isinf(x):
-            return x
-        lo, hi = x * (1 - 1e-6), x * (1 + 1e-6)
-        if (_abscissa(A, G, lo) < 0) == (_abscissa(A, G, hi) < 0):
-            return x
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            if (_abscissa(A, G, mid) < 0) == inside_up:
-                hi = mid
-            else:
-                lo = mid
-        return hi if inside_up else lo
-
-    return (edge(iv[0], True), edge(iv[1], False))
+    A = np.asarray(A, dtype=float)
+    return tuple(_refine_all(A, _unrefined_sets([lam], np.asarray(BK), A))[0])
 
 
 def _intersect(a: Sequence[tuple[float, float]], b: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -772,9 +814,10 @@ def linear_threshold(
     the bounded intervals below it where all modes are Hurwitz too.  inf when no c
     stabilises every mode."""
     BK = np.asarray(B @ K)
+    A = np.asarray(A, dtype=float)
     common: list[tuple[float, float]] = [(0.0, math.inf)]
-    for lam in _distinct(eigs):
-        common = _intersect(common, stable_gains(complex(lam), BK, A))
+    for ivs in _refine_all(A, _unrefined_sets([complex(x) for x in _distinct(eigs)], BK, A)):
+        common = _intersect(common, ivs)
     if not common or not math.isinf(common[-1][1]):
         return math.inf, tuple(common)
     return common[-1][0], tuple(common[:-1])
