@@ -34,8 +34,10 @@ class Problem:
 
     violations : typed errors per assumption ("1", "2", "3"); empty lists hold.
     order : subgroup order, upstream first (None when Assumption 2 fails).
-    steady / design : None when L1 is singular (Assumption 1 fails).  A numerical
-    design that fails is not a problem but an error (:func:`assemble` raises it).
+    steady / design : None when L1 is singular (Assumption 1 fails); design is also
+    None when an assumption fails and the design cannot be computed for it (e.g.
+    a cycle of subgroups in a large team).  With the assumptions holding, a
+    numerical design that fails is an error (:func:`assemble` raises it).
     x0 : (M, 4) initial head-point states; pose0 : (M, 3) initial centre poses.
     """
 
@@ -99,7 +101,7 @@ class Problem:
             if errs:
                 raise errs[0]
         if self.design is None:
-            raise CorralError("controller: no design (L1 is singular)")
+            raise CorralError("controller: no design (the assumptions fail)")
         return self.design
 
     def reference(self, t: float, x_E: Array) -> Array:
@@ -209,15 +211,18 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
                     "the gains are not finite: keep the eigenvalues of Q and R within [1e-6, 1e6], kappa at "
                     "least 1e-9 and every |edge weight| within [1e-6, 1e6]",
                 )
-        except DesignError as e:
-            raise ScenarioError(sc.source, e.field, f"the gain design failed: {e.problem}") from None
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a solver's own failure: say what to change
-            raise ScenarioError(
-                sc.source,
-                "controller",
-                "the gain design failed numerically: keep the eigenvalues of Q and R within [1e-6, 1e6] with "
-                "condition numbers at most 1e8, and the edge weights within [1e-6, 1e6]",
-            ) from None
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:  # DesignError, or a solver's own
+            if any(violations.values()):  # the failed assumptions are the report: no design, no error
+                des = None
+            elif isinstance(e, DesignError):
+                raise ScenarioError(sc.source, e.field, f"the gain design failed: {e.problem}") from None
+            else:  # say what to change, not the solver's words
+                raise ScenarioError(
+                    sc.source,
+                    "controller",
+                    "the gain design failed numerically: keep the eigenvalues of Q and R within [1e-6, 1e6] with "
+                    "condition numbers at most 1e8, and the edge weights within [1e-6, 1e6]",
+                ) from None
 
     rob = [f.robot for f in sc.followers]
 
