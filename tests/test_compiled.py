@@ -136,6 +136,24 @@ def test_neighbour_lists_equal_reference(monkeypatch: pytest.MonkeyPatch) -> Non
         assert_same(*both(problem(name, "duration=6")))
 
 
+@pytest.mark.parametrize(
+    "case",
+    [
+        ("enclosing", "duration=4"),  # speed limits
+        ("formation", "duration=3", *LIMITS),  # force and torque limits
+        ("moving-targets", "duration=3"),  # none
+        # unstable: turns of over 0.1 rad a stage, computed directly
+        ("rendezvous", "controller.c=8", "control_rate=5", "divergence.growth=3", "divergence.min_error=0.1"),
+    ],
+)
+def test_blocked_unicycle_step_equals_reference(case: tuple[str, ...], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Large teams step the unicycles stage by stage over blocks of robots; forced on
+    small ones here."""
+    monkeypatch.setattr(compiled, "FEW", 0)
+    got, ref = both(problem(*case, "log_every=1"))
+    assert_same(got, ref)
+
+
 # ----------------------------------------------------------------------------- random graphs
 
 
@@ -434,11 +452,6 @@ def test_logged_u_and_xi_equal_team_step_on_the_logged_states() -> None:
 # ----------------------------------------------------------------------------- the closest pair
 
 
-def _scratch(M: int) -> tuple[np.ndarray, ...]:
-    size = 1 << max(1, int(2 * M - 1).bit_length())
-    return (*(np.zeros(M, dtype=np.int64) for _ in range(4)), np.zeros(size + 1, dtype=np.int64))
-
-
 @pytest.mark.parametrize("layout", ["uniform", "clustered", "collinear", "coincident", "far"])
 def test_closest_pair_is_the_pairwise_minimum(layout: str) -> None:
     """The running minimum over random walks of 300 points (neighbour lists, rebuilt
@@ -454,21 +467,22 @@ def test_closest_pair_is_the_pairwise_minimum(layout: str) -> None:
         p[7] = p[3]
     elif layout == "far":
         p[0] = 1e12
-    grid = _scratch(M)
-    D = np.array([compiled._initial_min(p, *grid)])
+    grid = compiled.grid_scratch(M)
+    D = np.array([compiled._initial_min(p[:, 0].copy(), p[:, 1].copy(), *grid, np.zeros(1, dtype=np.int64))])
     assert D[0] == pytest.approx(scipy.spatial.distance.pdist(p).min(), rel=1e-15, abs=0)
-    lists = (
-        np.zeros(1),
-        np.zeros((1, M, 2)),
-        np.zeros((1, M + 1), dtype=np.int64),
-        np.zeros((1, 8 * M + 64), dtype=np.int64),
-        np.zeros(1),
-        np.zeros(1, dtype=np.bool_),
-        np.zeros(1, dtype=np.int64),
-    )
+    lists = compiled.neighbour_lists(1, M, True)
     running = float(D[0])
+    rebuilt = 0
     for _ in range(60):
         p = p + rng.normal(size=(M, 2)) * 0.02
-        compiled._closest(0, p, D, 0, compiled.SKIN, *lists, *grid)
+        age = int(lists[6][0])
+        compiled._closest(0, p[:, 0].copy(), p[:, 1].copy(), D, 0, compiled.SKIN, *lists, *grid)
+        rebuilt += int(lists[6][0]) <= age
         running = min(running, float(scipy.spatial.distance.pdist(p).min()))
         assert D[0] == running
+    if layout == "coincident":
+        assert D[0] == 0.0  # and nothing can be closer: no more searches
+    else:
+        assert rebuilt >= 1
+    if layout in ("uniform", "collinear", "far"):
+        assert rebuilt < 60  # and the lists were used between rebuilds

@@ -31,7 +31,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Final
+from typing import TYPE_CHECKING, Any, Final, TypeVar, cast
 
 import numpy as np
 import scipy.sparse
@@ -59,14 +59,31 @@ CHUNK_SECONDS = 0.2
 BRUTE_MAX = 8
 #: Neighbour-list radius over the closest distance so far, minus one (the list's skin).
 SKIN = 0.5
+#: Robots a block of the unicycle's RK4 step (its work arrays stay in the L1/L2 cache);
+#: teams of fewer than FEW robots are stepped one robot at a time.
+BLOCK = 256
+FEW = 32
+#: The headings' cosines and sines are advanced by the angle-sum formula each step
+#: and recomputed from the headings every RESYNC steps (a few ulps of drift at most).
+RESYNC = 16
 #: The per-step helpers are inlined into the loop by numba (each is called at one
 #: place): a call that passes arrays costs two atomic reference counts per array.
 _INLINE: Final = "always"
 
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _counted(fn: _F) -> _F:
+    """A cached numba kernel without reference counting of its arrays (``_nrt=False``):
+    it allocates nothing, and a call that passes arrays then costs no atomic counts
+    (two per array otherwise, which cost more than a block of work)."""
+    return cast(_F, njit(cache=True, _nrt=False)(fn))  # type: ignore[call-overload]
+
+
 # status codes of a copy (kernel side)
 _RUNNING, _COMPLETE, _BAD_INPUT, _BAD_STATE, _GROWN = 0, 1, 2, 3, 4
 # integer and float parameters, by position
-_I_STEPS, _I_HOLD, _I_EVERY, _I_UNICYCLE, _I_CONTINUOUS, _I_MONITOR, _I_BRUTE, _I_LIMITED = range(8)
+_I_STEPS, _I_HOLD, _I_EVERY, _I_UNICYCLE, _I_CONTINUOUS, _I_MONITOR, _I_BRUTE, _I_LIMITED, _I_FEW = range(9)
 _F_DT, _F_C, _F_MU, _F_KAPPA, _F_GROWTH, _F_MIN_ERROR, _F_SKIN = range(7)
 # per-robot columns of ``robot``, ``formation`` and per-target columns of ``target``
 _R_L, _R_M, _R_J, _R_VMAX, _R_WMAX, _R_FMAX, _R_TMAX, _R_IL, _R_IM, _R_IJ = range(10)
@@ -82,8 +99,8 @@ class Packed:
     """A GCC problem as the arrays the compiled loop reads (built once by :func:`pack`).
 
     ints / floats : the scalar parameters (see the ``_I_*`` / ``_F_*`` indices);
-    robot (M, 10) ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque,
-    1/l, 1/m, 1/J]``;
+    robot (10, M) ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque,
+    1/l, 1/m, 1/J]`` by rows (one row a parameter: the loops over robots vectorise);
     formation (M, 8) ``[ring?, radius, angular_speed, phase0, dx, dy, cos phase0,
     sin phase0]`` (a ring's follower at phase ``phase0 + angular_speed t``, else
     constant offsets);
@@ -119,7 +136,7 @@ class Packed:
 
     @property
     def M(self) -> int:
-        return int(self.robot.shape[0])
+        return int(self.robot.shape[1])
 
     @property
     def T(self) -> int:
@@ -194,6 +211,7 @@ def pack_arrays(
             int(monitor),
             BRUTE_MAX if brute_max is None else brute_max,
             int(bool(np.isfinite(np.asarray(robot, dtype=float)[:, 3:7]).any())),
+            FEW,
         ]
     )
     floats = _f64(
@@ -208,7 +226,7 @@ def pack_arrays(
         ]
     )
     rob = _f64(robot)[:, :7]
-    rob = np.ascontiguousarray(np.hstack([rob, 1.0 / rob[:, :3]]))
+    rob = np.ascontiguousarray(np.hstack([rob, 1.0 / rob[:, :3]]).T)
     nb = _csr(W_F)
     tg = _csr(W_T)
     ss = _csr(S)
@@ -379,6 +397,11 @@ def supports(pb: Problem, loop: Loop | None = None) -> str | None:
 
 
 # ----------------------------------------------------------------------------- kernels
+#
+# Layout: a copy's plant state is (S, M), one row a state entry (x, y, heading, v, w
+# for the unicycle; hx, hx', hy, hy' for the double integrator), so that the loops
+# over robots read contiguous rows and vectorise; what the law reads (heads, z, xi,
+# h, gamma) is (M, 4) as in the reference, a robot's row contiguous.
 
 
 @njit(cache=True)
@@ -436,15 +459,21 @@ def _targets_at(t: float, target: Any, legs: Any, shift: Any, xE: Any) -> None:
 
 
 @njit(cache=True, inline=_INLINE)
-def _formation_at(t: float, formation: Any, h: Any, gam: Any) -> None:
-    """h (M, 4) and gamma (M, 2) at t, as :class:`Ring` / :class:`Offsets` and ``formation.gamma``.
+def _formation_heads(
+    t: float, formation: Any, st: Any, cs: Any, robot: Any, unicycle: bool, h: Any, gam: Any, heads: Any, z: Any
+) -> None:
+    """Every follower's formation h (M, 4) and feed-forward gamma (M, 2) at t (as
+    :class:`Ring` / :class:`Offsets` and ``formation.gamma``), its head-point state
+    (M, 4) from the plant state st (S, M) (as ``model.head_state``, with cs (2, M) the
+    cosine and sine of the headings; the double integrator's state is its head) and
+    what it publishes, ``z = x - h``: one pass over the team.
 
     A ring's phase is ``a = phase0 + w t``; its cosine and sine come from those of
     phase0 (stored) and of ``w t`` (once for every run of followers turning at the
     same rate): a few ulps from ``cos(a)``, without a drift, and one sine and
     cosine a subgroup instead of one a follower."""
     w_last, cw, sw = math.nan, 1.0, 0.0
-    for i in range(formation.shape[0]):
+    for i in range(h.shape[0]):
         if formation[i, _H_RING] != 0.0:
             r, w = formation[i, _H_R], formation[i, _H_W]
             if w != w_last:
@@ -452,45 +481,31 @@ def _formation_at(t: float, formation: Any, h: Any, gam: Any) -> None:
             c0, s0 = formation[i, _H_COS], formation[i, _H_SIN]
             ca = c0 * cw - s0 * sw
             sa = s0 * cw + c0 * sw
-            h[i, 0] = r * ca
-            h[i, 1] = -r * w * sa
-            h[i, 2] = r * sa
-            h[i, 3] = r * w * ca
+            h0, h1, h2, h3 = r * ca, -r * w * sa, r * sa, r * w * ca
             gam[i, 0] = -r * w * w * ca
             gam[i, 1] = -r * w * w * sa
         else:
-            h[i, 0] = formation[i, _H_DX]
-            h[i, 1] = 0.0
-            h[i, 2] = formation[i, _H_DY]
-            h[i, 3] = 0.0
+            h0, h1, h2, h3 = formation[i, _H_DX], 0.0, formation[i, _H_DY], 0.0
             gam[i, 0] = 0.0
             gam[i, 1] = 0.0
-
-
-@njit(cache=True, inline=_INLINE)
-def _heads_of(st: Any, cs: Any, robot: Any, unicycle: bool, heads: Any) -> None:
-    """Head-point states (M, 4) of the plant state st, as ``model.head_state`` (cs (M, 2):
-    the cosine and sine of each heading), or the state itself."""
-    for i in range(st.shape[0]):
+        h[i, 0], h[i, 1], h[i, 2], h[i, 3] = h0, h1, h2, h3
         if unicycle:
-            px, py, v, w = st[i, 0], st[i, 1], st[i, 3], st[i, 4]
-            l = robot[i, _R_L]
-            c, s = cs[i, 0], cs[i, 1]
-            heads[i, 0] = px + l * c
-            heads[i, 1] = v * c - l * w * s
-            heads[i, 2] = py + l * s
-            heads[i, 3] = v * s + l * w * c
+            px, py, v, w = st[0, i], st[1, i], st[3, i], st[4, i]
+            l = robot[_R_L, i]
+            c, s = cs[0, i], cs[1, i]
+            x0, x1, x2, x3 = px + l * c, v * c - l * w * s, py + l * s, v * s + l * w * c
         else:
-            for a in range(4):
-                heads[i, a] = st[i, a]
+            x0, x1, x2, x3 = st[0, i], st[1, i], st[2, i], st[3, i]
+        heads[i, 0], heads[i, 1], heads[i, 2], heads[i, 3] = x0, x1, x2, x3
+        z[i, 0], z[i, 1], z[i, 2], z[i, 3] = x0 - h0, x1 - h1, x2 - h2, x3 - h3
 
 
 @njit(cache=True, inline=_INLINE)
-def _headings(st: Any, cs: Any) -> None:
-    """cs (M, 2) = cosine and sine of every heading of the unicycle state st."""
-    for i in range(st.shape[0]):
-        cs[i, 0] = math.cos(st[i, 2])
-        cs[i, 1] = math.sin(st[i, 2])
+def _headings(th: Any, cs: Any) -> None:
+    """cs (2, M) = cosine and sine of the headings th (M,)."""
+    for i in range(th.shape[0]):
+        cs[0, i] = math.cos(th[i])
+        cs[1, i] = math.sin(th[i])
 
 
 @njit(cache=True, inline=_INLINE)
@@ -519,17 +534,12 @@ def _observe(
 ) -> None:
     """The observer: targets, formation, heads, ``z = x - h`` and xi (eq. 11) of every follower."""
     _targets_at(t, target, legs, shift, xE)
-    _formation_at(t, formation, h, gam)
-    _heads_of(st, cs, robot, unicycle, heads)
-    M = st.shape[0]
-    for i in range(M):
-        for a in range(4):
-            z[i, a] = heads[i, a] - h[i, a]
-    for i in range(M):
+    _formation_heads(t, formation, st, cs, robot, unicycle, h, gam, heads, z)
+    for i in range(heads.shape[0]):
         local_error(i, z, nb_ptr, nb_idx, nb_w, xE, tg_ptr, tg_idx, tg_w, xi)
 
 
-@njit(cache=True, inline=_INLINE)
+@_counted
 def _record(
     b: int,
     slot: int,
@@ -559,199 +569,355 @@ def _record(
         for a in range(4):
             log_x[slot, b, i, a] = heads[i, a]
             log_xi[slot, b, i, a] = xi[i, a]
-        log_u[slot, b, i, 0] = ub[i, 0]
-        log_u[slot, b, i, 1] = ub[i, 1]
+        log_u[slot, b, i, 0] = ub[0, i]
+        log_u[slot, b, i, 1] = ub[1, i]
         for a in range(4):
             acc = 0.0
             for e in range(s_ptr[i], s_ptr[i + 1]):
                 acc += s_w[e] * xE[s_idx[e], a]
             log_ref[slot, b, i, a] = h[i, a] + acc
         if unicycle:
-            log_pose[slot, b, i, 0] = st[i, 0]
-            log_pose[slot, b, i, 1] = st[i, 1]
-            log_pose[slot, b, i, 2] = (st[i, 2] + math.pi) % (2.0 * math.pi) - math.pi
+            log_pose[slot, b, i, 0] = st[0, i]
+            log_pose[slot, b, i, 1] = st[1, i]
+            log_pose[slot, b, i, 2] = (st[2, i] + math.pi) % (2.0 * math.pi) - math.pi
     for k in range(xE.shape[0]):
         for a in range(4):
             log_x[slot, b, M + k, a] = xE[k, a]
     count[b] = slot + 1
 
 
+# The unicycle's RK4 step, stage by stage over blocks of robots: every loop below is
+# over contiguous rows without calls, so it vectorises.  Stage headings: the angle-sum
+# formula from the step's heading with the turn's cosine and sine from their Taylor
+# series (exact to rounding for |turn| <= 0.1, a few ulps from cos(fl(th + turn)));
+# larger turns are counted and recomputed directly afterwards.
+
+
+@_counted
+def _rhs_free(
+    c: Any, s: Any, v: Any, w: Any, ux: Any, uy: Any, L: Any, IL: Any, Mm: Any, IM: Any, Jj: Any, IJ: Any,
+    D0: Any, D1: Any, D2: Any, D3: Any, D4: Any,
+) -> None:  # fmt: skip
+    """One stage's derivative of eq. (4) through the inverse input map, no limits."""
+    for i in range(c.shape[0]):
+        ci, si, vi, wi, uxi, uyi = c[i], s[i], v[i], w[i], ux[i], uy[i]
+        f = Mm[i] * (uxi * ci + uyi * si + L[i] * wi * wi)
+        tau = Jj[i] * ((uyi * ci - uxi * si - vi * wi) * IL[i])
+        D0[i] = vi * ci
+        D1[i] = vi * si
+        D2[i] = wi
+        D3[i] = f * IM[i]
+        D4[i] = tau * IJ[i]
+
+
+@_counted
+def _rhs_limited(
+    c: Any, s: Any, v: Any, w: Any, ux: Any, uy: Any, L: Any, IL: Any, Mm: Any, IM: Any, Jj: Any, IJ: Any,
+    VM: Any, WM: Any, FM: Any, TM: Any, D0: Any, D1: Any, D2: Any, D3: Any, D4: Any,
+) -> int:  # fmt: skip
+    """One stage's derivative with the speed limits (v and w clipped: the robot moves
+    and turns at the clipped speeds) and the force and torque limits; returns how many
+    robots a limit acted on."""
+    hits = 0
+    for i in range(c.shape[0]):
+        ci, si, vi, wi, uxi, uyi = c[i], s[i], v[i], w[i], ux[i], uy[i]
+        vm, wm, fm, tm = VM[i], WM[i], FM[i], TM[i]
+        hit = abs(vi) > vm or abs(wi) > wm
+        vi = _clip(vi, vm)
+        wi = _clip(wi, wm)
+        f = Mm[i] * (uxi * ci + uyi * si + L[i] * wi * wi)
+        tau = Jj[i] * ((uyi * ci - uxi * si - vi * wi) * IL[i])
+        hit = hit or abs(f) > fm or abs(tau) > tm
+        hits += 1 if hit else 0
+        D0[i] = vi * ci
+        D1[i] = vi * si
+        D2[i] = wi
+        D3[i] = _clip(f, fm) * IM[i]
+        D4[i] = _clip(tau, tm) * IJ[i]
+    return hits
+
+
+@_counted
+def _accumulate(A0: Any, A1: Any, A2: Any, A3: Any, A4: Any, D0: Any, D1: Any, D2: Any, D3: Any, D4: Any) -> None:
+    """``A += 2 D`` (the middle stages of ``k1 + 2 k2 + 2 k3 + k4``)."""
+    for i in range(A0.shape[0]):
+        A0[i] += 2.0 * D0[i]
+        A1[i] += 2.0 * D1[i]
+        A2[i] += 2.0 * D2[i]
+        A3[i] += 2.0 * D3[i]
+        A4[i] += 2.0 * D4[i]
+
+
+@_counted
+def _last(A0: Any, A1: Any, A2: Any, A3: Any, A4: Any, D0: Any, D1: Any, D2: Any, D3: Any, D4: Any) -> None:
+    """``A += D`` (the last stage)."""
+    for i in range(A0.shape[0]):
+        A0[i] += D0[i]
+        A1[i] += D1[i]
+        A2[i] += D2[i]
+        A3[i] += D3[i]
+        A4[i] += D4[i]
+
+
 @njit(cache=True)
-def _turned(th: float, c: float, s: float, d: float) -> tuple[float, float]:
-    """cos and sin of the heading ``th + d`` from those of th (c, s): for a small turn d
-    (every RK4 stage of a step but the first) by the angle-sum formula with d's
-    cosine and sine from their Taylor series (exact to rounding for |d| <= 0.1), else
-    directly.  The stage headings are a few ulps from ``fl(th + d)``'s."""
-    if abs(d) <= 0.1:
-        d2 = d * d
-        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))
-        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0 - d2 * (1.0 / 362880.0)))))
-        return c * cd - s * sd, s * cd + c * sd
-    return math.cos(th + d), math.sin(th + d)
+def _turn(c: float, s: float, d: float) -> tuple[float, float]:
+    """cos and sin of ``th + d`` from those of th (c, s), by the Taylor series of d's."""
+    q = d * d
+    cd = 1.0 - q * (0.5 - q * (1.0 / 24.0 - q * (1.0 / 720.0 - q * (1.0 / 40320.0))))
+    sd = d * (1.0 - q * (1.0 / 6.0 - q * (1.0 / 120.0 - q * (1.0 / 5040.0 - q * (1.0 / 362880.0)))))
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@_counted
+def _stage_input(
+    ahead: float, v0: Any, w0: Any, c0: Any, s0: Any, D2: Any, D3: Any, D4: Any,
+    v: Any, w: Any, c: Any, s: Any, turn: Any,
+) -> int:  # fmt: skip
+    """The next stage's speeds ``v0 + ahead D`` and heading (cos, sin) turned by
+    ``ahead D2``; returns how many turns exceed 0.1 rad."""
+    big = 0
+    for i in range(v0.shape[0]):
+        v[i] = v0[i] + ahead * D3[i]
+        w[i] = w0[i] + ahead * D4[i]
+        d = ahead * D2[i]
+        c[i], s[i] = _turn(c0[i], s0[i], d)
+        turn[i] = d
+        big += 1 if abs(d) > 0.1 else 0
+    return big
+
+
+@_counted
+def _exact_turns(th: Any, turn: Any, c: Any, s: Any) -> None:
+    """cos and sin of ``th + turn`` directly where the turn is over 0.1 rad."""
+    for i in range(th.shape[0]):
+        if abs(turn[i]) > 0.1:
+            a = th[i] + turn[i]
+            c[i], s[i] = math.cos(a), math.sin(a)
+
+
+@_counted
+def _finish(
+    sixth: float, limited: bool, px: Any, py: Any, th: Any, v0: Any, w0: Any, c0: Any, s0: Any,
+    A0: Any, A1: Any, A2: Any, A3: Any, A4: Any, VM: Any, WM: Any, turn: Any,
+) -> tuple[int, int]:  # fmt: skip
+    """``s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` in place, v and w clipped after the step, the
+    headings' cosine and sine turned; returns (robots clipped, turns over 0.1 rad)."""
+    hits = 0
+    big = 0
+    for i in range(px.shape[0]):
+        px[i] = px[i] + sixth * A0[i]
+        py[i] = py[i] + sixth * A1[i]
+        d = sixth * A2[i]
+        th[i] = th[i] + d
+        v = v0[i] + sixth * A3[i]
+        w = w0[i] + sixth * A4[i]
+        if limited:
+            vm, wm = VM[i], WM[i]
+            hits += 1 if abs(v) > vm or abs(w) > wm else 0
+            v = _clip(v, vm)
+            w = _clip(w, wm)
+        v0[i] = v
+        w0[i] = w
+        c0[i], s0[i] = _turn(c0[i], s0[i], d)
+        turn[i] = d
+        big += 1 if abs(d) > 0.1 else 0
+    return hits, big
 
 
 @njit(cache=True)
 def _unicycle_rhs(
-    c: float,
-    s: float,
-    v: float,
-    w: float,
-    ux: float,
-    uy: float,
-    l: float,
-    il: float,
-    m: float,
-    im: float,
-    J: float,
-    iJ: float,
-    vmax: float,
-    wmax: float,
-    fmax: float,
-    tmax: float,
-) -> tuple[float, float, float, float, float, bool]:
-    """One RK4 stage of the unicycle at heading (cos, sin) = (c, s): the speed limits,
-    the actuator (inverse input map, force and torque clipped) and eq. (4); returns
-    the derivative and whether a limit acted.  il, im, iJ are 1/l, 1/m, 1/J (a
-    product is a fraction of a division's latency; the results differ by an ulp)."""
+    c: float, s: float, v: float, w: float, ux: float, uy: float, l: float, il: float, m: float, im: float,
+    J: float, iJ: float, vmax: float, wmax: float, fmax: float, tmax: float,
+) -> tuple[float, float, float, float, float, bool]:  # fmt: skip
+    """One robot's stage of :func:`_rhs_limited`: (x', y', th', v', w', whether a limit acted)."""
     hit = abs(v) > vmax or abs(w) > wmax
     v = _clip(v, vmax)
     w = _clip(w, wmax)
     f = m * (ux * c + uy * s + l * w * w)
     tau = J * ((uy * c - ux * s - v * w) * il)
-    if abs(f) > fmax or abs(tau) > tmax:
-        hit = True
-    f = _clip(f, fmax)
-    tau = _clip(tau, tmax)
-    return v * c, v * s, w, f * im, tau * iJ, hit
+    hit = hit or abs(f) > fmax or abs(tau) > tmax
+    return v * c, v * s, w, _clip(f, fmax) * im, _clip(tau, tmax) * iJ, hit
 
 
 @njit(cache=True)
-def _unicycle_rhs_free(
-    c: float,
-    s: float,
-    v: float,
-    w: float,
-    ux: float,
-    uy: float,
-    l: float,
-    il: float,
-    m: float,
-    im: float,
-    J: float,
-    iJ: float,
-) -> tuple[float, float, float, float, float]:
-    """:func:`_unicycle_rhs` without limits (every limit infinite: the clips are the identity)."""
-    f = m * (ux * c + uy * s + l * w * w)
-    tau = J * ((uy * c - ux * s - v * w) * il)
-    return v * c, v * s, w, f * im, tau * iJ
+def _stage_trig(th: float, c: float, s: float, d: float) -> tuple[float, float]:
+    """cos and sin of ``th + d``: :func:`_turn` for |d| <= 0.1, else directly."""
+    if abs(d) <= 0.1:
+        return _turn(c, s, d)
+    return math.cos(th + d), math.sin(th + d)
 
 
 @njit(cache=True, inline=_INLINE)
-def _step_unicycle(st: Any, cs: Any, ub: Any, robot: Any, dt: float, rk: Any, limited: bool) -> bool:
-    """One RK4 step of every unicycle in place, as ``Unicycle.step``, and the cosine and
-    sine of the new headings into cs; whether a limit acted.
-
-    Stage by stage over all robots (rk (12, M): a stage's input rows 0-4, the sum
-    ``k1 + 2 k2 + 2 k3 + k4`` rows 5-9, the stage heading's cosine and sine rows
-    10-11), so that the robots' independent stages overlap in the processor
-    instead of waiting on one robot's chain of stages."""
+def _step_unicycle_few(st: Any, cs: Any, ub: Any, robot: Any, dt: float) -> bool:
+    """:func:`_step_unicycle` one robot at a time, all four stages in registers: for small
+    teams, where the blocks' calls would cost more than their work (same arithmetic)."""
     hdt = 0.5 * dt
     sixth = dt / 6.0
-    M = st.shape[0]
     hit = False
-    for i in range(M):
-        for a in range(5):
-            rk[a, i] = st[i, a]
-        rk[10, i], rk[11, i] = cs[i, 0], cs[i, 1]
-    for stage in range(4):
-        weight = 1.0 if stage == 0 or stage == 3 else 2.0
-        ahead = dt if stage == 2 else hdt
-        for i in range(M):
-            if limited:
-                d0, d1, d2, d3, d4, h = _unicycle_rhs(
-                    rk[10, i], rk[11, i], rk[3, i], rk[4, i], ub[i, 0], ub[i, 1],
-                    robot[i, _R_L], robot[i, _R_IL], robot[i, _R_M], robot[i, _R_IM], robot[i, _R_J], robot[i, _R_IJ],
-                    robot[i, _R_VMAX], robot[i, _R_WMAX], robot[i, _R_FMAX], robot[i, _R_TMAX],
-                )  # fmt: skip
-                hit = hit or h
-            else:
-                d0, d1, d2, d3, d4 = _unicycle_rhs_free(
-                    rk[10, i], rk[11, i], rk[3, i], rk[4, i], ub[i, 0], ub[i, 1],
-                    robot[i, _R_L], robot[i, _R_IL], robot[i, _R_M], robot[i, _R_IM], robot[i, _R_J], robot[i, _R_IJ],
-                )  # fmt: skip
-            if stage == 0:
-                rk[5, i], rk[6, i], rk[7, i], rk[8, i], rk[9, i] = d0, d1, d2, d3, d4
-            else:
-                rk[5, i] += weight * d0
-                rk[6, i] += weight * d1
-                rk[7, i] += weight * d2
-                rk[8, i] += weight * d3
-                rk[9, i] += weight * d4
-            if stage < 3:  # the next stage's input: s + ahead * k
-                rk[0, i] = st[i, 0] + ahead * d0
-                rk[1, i] = st[i, 1] + ahead * d1
-                rk[2, i] = st[i, 2] + ahead * d2
-                rk[3, i] = st[i, 3] + ahead * d3
-                rk[4, i] = st[i, 4] + ahead * d4
-                rk[10, i], rk[11, i] = _turned(st[i, 2], cs[i, 0], cs[i, 1], ahead * d2)
-    for i in range(M):
-        st[i, 0] = st[i, 0] + sixth * rk[5, i]
-        st[i, 1] = st[i, 1] + sixth * rk[6, i]
-        th = st[i, 2] + sixth * rk[7, i]
-        st[i, 2] = th
-        v = st[i, 3] + sixth * rk[8, i]
-        w = st[i, 4] + sixth * rk[9, i]
-        if limited:
-            vmax, wmax = robot[i, _R_VMAX], robot[i, _R_WMAX]
-            if abs(v) > vmax or abs(w) > wmax:
-                hit = True
-            v = _clip(v, vmax)
-            w = _clip(w, wmax)
-        st[i, 3] = v
-        st[i, 4] = w
-        cs[i, 0] = math.cos(th)
-        cs[i, 1] = math.sin(th)
+    for i in range(st.shape[1]):
+        l, m, J = robot[_R_L, i], robot[_R_M, i], robot[_R_J, i]
+        il, im, iJ = robot[_R_IL, i], robot[_R_IM, i], robot[_R_IJ, i]
+        vm, wm, fm, tm = robot[_R_VMAX, i], robot[_R_WMAX, i], robot[_R_FMAX, i], robot[_R_TMAX, i]
+        ux, uy = ub[0, i], ub[1, i]
+        th, v0, w0, c0, s0 = st[2, i], st[3, i], st[4, i], cs[0, i], cs[1, i]
+        a0, a1, a2, a3, a4, h1 = _unicycle_rhs(c0, s0, v0, w0, ux, uy, l, il, m, im, J, iJ, vm, wm, fm, tm)
+        c, s = _stage_trig(th, c0, s0, hdt * a2)
+        b0, b1, b2, b3, b4, h2 = _unicycle_rhs(
+            c, s, v0 + hdt * a3, w0 + hdt * a4, ux, uy, l, il, m, im, J, iJ, vm, wm, fm, tm
+        )
+        c, s = _stage_trig(th, c0, s0, hdt * b2)
+        e0, e1, e2, e3, e4, h3 = _unicycle_rhs(
+            c, s, v0 + hdt * b3, w0 + hdt * b4, ux, uy, l, il, m, im, J, iJ, vm, wm, fm, tm
+        )
+        c, s = _stage_trig(th, c0, s0, dt * e2)
+        d0, d1, d2, d3, d4, h4 = _unicycle_rhs(
+            c, s, v0 + dt * e3, w0 + dt * e4, ux, uy, l, il, m, im, J, iJ, vm, wm, fm, tm
+        )
+        st[0, i] = st[0, i] + sixth * (a0 + 2.0 * b0 + 2.0 * e0 + d0)
+        st[1, i] = st[1, i] + sixth * (a1 + 2.0 * b1 + 2.0 * e1 + d1)
+        d = sixth * (a2 + 2.0 * b2 + 2.0 * e2 + d2)
+        st[2, i] = th + d
+        v = v0 + sixth * (a3 + 2.0 * b3 + 2.0 * e3 + d3)
+        w = w0 + sixth * (a4 + 2.0 * b4 + 2.0 * e4 + d4)
+        hit = hit or h1 or h2 or h3 or h4 or abs(v) > vm or abs(w) > wm
+        st[3, i] = _clip(v, vm)
+        st[4, i] = _clip(w, wm)
+        cs[0, i], cs[1, i] = _stage_trig(th, c0, s0, d)
     return hit
 
 
-@njit(cache=True, inline=_INLINE)
-def _step_double_integrator(st: Any, ub: Any, dt: float) -> None:
-    """One RK4 step of ``x' = A x + B u`` in place, as ``DoubleIntegrator.step``."""
+@_counted
+def _step_unicycle(
+    st: Any, cs: Any, ub: Any, robot: Any, dt: float, rk: Any, limited: bool, resync: bool, few: int, pv: Any
+) -> bool:
+    """One RK4 step of every unicycle (st (5, M)) in place, as ``Unicycle.step``, and the
+    cosine and sine of the new headings into cs (2, M) (recomputed from the headings
+    when ``resync``); whether a limit acted.  rk (15, M): a stage's v, w, cos, sin
+    (rows 0-3), its derivative (4-8), the sum ``k1 + 2 k2 + 2 k3 + k4`` (9-13) and the
+    turns (14)."""
+    M = st.shape[1]
+    if few > M:
+        for a in range(5):
+            for i in range(M):
+                pv[a, i] = st[a, i]
+        hit = _step_unicycle_few(st, cs, ub, robot, dt)
+        if resync:
+            _headings(st[2], cs)
+        return hit
     hdt = 0.5 * dt
     sixth = dt / 6.0
-    for i in range(st.shape[0]):
-        ux, uy = ub[i, 0], ub[i, 1]
-        s0, s1, s2, s3 = st[i, 0], st[i, 1], st[i, 2], st[i, 3]
-        # k1 = (s1, ux, s3, uy); k2 = f(s + hdt k1); k3 = f(s + hdt k2); k4 = f(s + dt k3)
-        b0, b2 = s1 + hdt * ux, s3 + hdt * uy
-        d0, d2 = s1 + dt * ux, s3 + dt * uy
-        st[i, 0] = s0 + sixth * (s1 + 2.0 * b0 + 2.0 * b0 + d0)
-        st[i, 1] = s1 + sixth * (ux + 2.0 * ux + 2.0 * ux + ux)
-        st[i, 2] = s2 + sixth * (s3 + 2.0 * b2 + 2.0 * b2 + d2)
-        st[i, 3] = s3 + sixth * (uy + 2.0 * uy + 2.0 * uy + uy)
-
-
-@njit(cache=True, inline=_INLINE)
-def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
-    """The first robot whose sensed head state or centre is not finite, or -1."""
-    for i in range(st.shape[0]):
-        if unicycle:
-            px, py, v, w = st[i, 0], st[i, 1], st[i, 3], st[i, 4]
-            l = robot[i, _R_L]
-            c, s = cs[i, 0], cs[i, 1]
-            if not (
-                math.isfinite(px + l * c)
-                and math.isfinite(v * c - l * w * s)
-                and math.isfinite(py + l * s)
-                and math.isfinite(v * s + l * w * c)
-                and math.isfinite(px)
-                and math.isfinite(py)
-            ):
-                return i
+    hits = 0
+    for lo in range(0, M, BLOCK):
+        hi = min(M, lo + BLOCK)
+        px, py, th, v0, w0 = st[0, lo:hi], st[1, lo:hi], st[2, lo:hi], st[3, lo:hi], st[4, lo:hi]
+        c0, s0, ux, uy = cs[0, lo:hi], cs[1, lo:hi], ub[0, lo:hi], ub[1, lo:hi]
+        L, Mm, Jj = robot[_R_L, lo:hi], robot[_R_M, lo:hi], robot[_R_J, lo:hi]
+        IL, IM, IJ = robot[_R_IL, lo:hi], robot[_R_IM, lo:hi], robot[_R_IJ, lo:hi]
+        VM, WM, FM, TM = robot[_R_VMAX, lo:hi], robot[_R_WMAX, lo:hi], robot[_R_FMAX, lo:hi], robot[_R_TMAX, lo:hi]
+        v, w, c, s = rk[0, lo:hi], rk[1, lo:hi], rk[2, lo:hi], rk[3, lo:hi]
+        D0, D1, D2, D3, D4 = rk[4, lo:hi], rk[5, lo:hi], rk[6, lo:hi], rk[7, lo:hi], rk[8, lo:hi]
+        A0, A1, A2, A3, A4 = rk[9, lo:hi], rk[10, lo:hi], rk[11, lo:hi], rk[12, lo:hi], rk[13, lo:hi]
+        turn = rk[14, lo:hi]
+        for a in range(5):  # the state before the step, a block at a time (read while it is in cache)
+            for i in range(lo, hi):
+                pv[a, i] = st[a, i]
+        # k1 from the state itself, straight into the sum
+        if limited:
+            hits += _rhs_limited(c0, s0, v0, w0, ux, uy, L, IL, Mm, IM, Jj, IJ, VM, WM, FM, TM, A0, A1, A2, A3, A4)
         else:
-            for a in range(4):
-                if not math.isfinite(st[i, a]):
-                    return i
+            _rhs_free(c0, s0, v0, w0, ux, uy, L, IL, Mm, IM, Jj, IJ, A0, A1, A2, A3, A4)
+        if _stage_input(hdt, v0, w0, c0, s0, A2, A3, A4, v, w, c, s, turn) > 0:
+            _exact_turns(th, turn, c, s)
+        for stage in range(1, 4):  # k2, k3, k4 from the inputs s + ahead k
+            if limited:
+                hits += _rhs_limited(c, s, v, w, ux, uy, L, IL, Mm, IM, Jj, IJ, VM, WM, FM, TM, D0, D1, D2, D3, D4)
+            else:
+                _rhs_free(c, s, v, w, ux, uy, L, IL, Mm, IM, Jj, IJ, D0, D1, D2, D3, D4)
+            if stage < 3:
+                _accumulate(A0, A1, A2, A3, A4, D0, D1, D2, D3, D4)
+                if _stage_input(dt if stage == 2 else hdt, v0, w0, c0, s0, D2, D3, D4, v, w, c, s, turn) > 0:
+                    _exact_turns(th, turn, c, s)
+            else:
+                _last(A0, A1, A2, A3, A4, D0, D1, D2, D3, D4)
+        clipped, big = _finish(sixth, limited, px, py, th, v0, w0, c0, s0, A0, A1, A2, A3, A4, VM, WM, turn)
+        hits += clipped
+        if big > 0:
+            for i in range(hi - lo):
+                if abs(turn[i]) > 0.1:
+                    c0[i], s0[i] = math.cos(th[i]), math.sin(th[i])
+    if resync:
+        _headings(st[2], cs)
+    return hits > 0
+
+
+@_counted
+def _step_double_integrator(
+    x0: Any, x1: Any, x2: Any, x3: Any, ux: Any, uy: Any, dt: float, p0: Any, p1: Any, p2: Any, p3: Any
+) -> None:
+    """One RK4 step of ``x' = A x + B u`` in place (the state's rows), as
+    ``DoubleIntegrator.step``; the state before it into p0..p3."""
+    hdt = 0.5 * dt
+    sixth = dt / 6.0
+    for i in range(x0.shape[0]):
+        u0, u1 = ux[i], uy[i]
+        s1, s3 = x1[i], x3[i]
+        p0[i], p1[i], p2[i], p3[i] = x0[i], s1, x2[i], s3
+        # k1 = (s1, ux, s3, uy); k2 = f(s + hdt k1) = k3; k4 = f(s + dt k3)
+        b0, b2 = s1 + hdt * u0, s3 + hdt * u1
+        d0, d2 = s1 + dt * u0, s3 + dt * u1
+        x0[i] = x0[i] + sixth * (s1 + 2.0 * b0 + 2.0 * b0 + d0)
+        x1[i] = s1 + sixth * (u0 + 2.0 * u0 + 2.0 * u0 + u0)
+        x2[i] = x2[i] + sixth * (s3 + 2.0 * b2 + 2.0 * b2 + d2)
+        x3[i] = s3 + sixth * (u1 + 2.0 * u1 + 2.0 * u1 + u1)
+
+
+@_counted
+def _bad_heads(px: Any, py: Any, th: Any, v: Any, w: Any, c: Any, s: Any, L: Any) -> int:
+    """How many unicycles have a non-finite heading, centre or head state."""
+    n = 0
+    for i in range(px.shape[0]):
+        l = L[i]
+        ok = (
+            math.isfinite(th[i])
+            and math.isfinite(px[i] + l * c[i])
+            and math.isfinite(v[i] * c[i] - l * w[i] * s[i])
+            and math.isfinite(py[i] + l * s[i])
+            and math.isfinite(v[i] * s[i] + l * w[i] * c[i])
+            and math.isfinite(px[i])
+            and math.isfinite(py[i])
+        )
+        n += 0 if ok else 1
+    return n
+
+
+@_counted
+def _bad_rows(x0: Any, x1: Any, x2: Any, x3: Any) -> int:
+    n = 0
+    for i in range(x0.shape[0]):
+        ok = math.isfinite(x0[i]) and math.isfinite(x1[i]) and math.isfinite(x2[i]) and math.isfinite(x3[i])
+        n += 0 if ok else 1
+    return n
+
+
+@_counted
+def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
+    """The first robot whose sensed head state or centre is not finite, or -1 (counted
+    first, found only then).  A unicycle's head state is non-finite with its heading."""
+    if unicycle:
+        if _bad_heads(st[0], st[1], st[2], st[3], st[4], cs[0], cs[1], robot[_R_L]) == 0:
+            return -1
+        for i in range(st.shape[1]):
+            one = slice(i, i + 1)
+            if _bad_heads(st[0, one], st[1, one], st[2, one], st[3, one], st[4, one], cs[0, one], cs[1, one],
+                          robot[_R_L, one]) > 0:  # fmt: skip
+                return i
+        return -1
+    if _bad_rows(st[0], st[1], st[2], st[3]) == 0:
+        return -1
+    for i in range(st.shape[1]):
+        for a in range(4):
+            if not math.isfinite(st[a, i]):
+                return i
     return -1
 
 
@@ -762,28 +928,40 @@ def _cell_hash(qx: int, qy: int, mask: int) -> int:
     return hsh & mask
 
 
-@njit(cache=True)
+@_counted
 def _grid_pass(
-    cen: Any, h: float, r: float, store: bool, ptr: Any, idx: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any
+    x: Any,
+    y: Any,
+    h: float,
+    r: float,
+    store: bool,
+    ptr: Any,
+    idx: Any,
+    cx: Any,
+    cy: Any,
+    bk: Any,
+    order: Any,
+    start: Any,
 ) -> tuple[float, int, bool]:
-    """Every pair of points in neighbouring cells of a hashed grid of cell size >= h.
+    """Every pair of the points (x, y) in neighbouring cells of a hashed grid of cell
+    size >= h.
 
     Returns the smallest distance among the pairs looked at (all pairs closer
     than h are), and, with ``store``, the pairs closer than r (<= h) as a CSR list
     (ptr (M + 1), idx): their number, and whether ``idx`` was too short."""
-    M = cen.shape[0]
-    xmin, xmax, ymin, ymax = cen[0, 0], cen[0, 0], cen[0, 1], cen[0, 1]
+    M = x.shape[0]
+    xmin, xmax, ymin, ymax = x[0], x[0], y[0], y[0]
     for i in range(1, M):
-        xmin, xmax = min(xmin, cen[i, 0]), max(xmax, cen[i, 0])
-        ymin, ymax = min(ymin, cen[i, 1]), max(ymax, cen[i, 1])
+        xmin, xmax = min(xmin, x[i]), max(xmax, x[i])
+        ymin, ymax = min(ymin, y[i]), max(ymax, y[i])
     span = max(xmax - xmin, ymax - ymin)
     if span > h * 2.0**30:  # coarser cells keep every close pair in neighbouring cells
         h = span / 2.0**30
     T = start.shape[0] - 1
     mask = T - 1
     for i in range(M):
-        qx = math.floor((cen[i, 0] - xmin) / h) + 1  # an int in numba
-        qy = math.floor((cen[i, 1] - ymin) / h) + 1
+        qx = math.floor((x[i] - xmin) / h) + 1  # an int in numba
+        qy = math.floor((y[i] - ymin) / h) + 1
         cx[i], cy[i] = qx, qy
         bk[i] = _cell_hash(qx, qy, mask)
     for q in range(T + 1):
@@ -806,7 +984,7 @@ def _grid_pass(
     for i in range(M):
         if store:
             ptr[i] = n
-        x, y = cen[i, 0], cen[i, 1]
+        xi, yi = x[i], y[i]
         for ddx in range(-1, 2):
             qx = cx[i] + ddx
             for ddy in range(-1, 2):
@@ -816,8 +994,8 @@ def _grid_pass(
                     j = order[p]
                     if j <= i or cx[j] != qx or cy[j] != qy:
                         continue
-                    dx = x - cen[j, 0]
-                    dy = y - cen[j, 1]
+                    dx = xi - x[j]
+                    dy = yi - y[j]
                     d2 = dx * dx + dy * dy
                     m2 = min(m2, d2)
                     if store and (d2 < r2 or math.sqrt(d2) < r):
@@ -831,30 +1009,45 @@ def _grid_pass(
     return math.sqrt(m2), n, over
 
 
-@njit(cache=True)
-def _initial_min(cen: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any) -> float:
-    """The smallest distance between any two of the points cen (M, 2), exactly; inf for M < 2."""
-    M = cen.shape[0]
+@_counted
+def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any, none: Any) -> float:
+    """The smallest distance between any two of the points (x, y), exactly; inf for fewer
+    than 2 (``none``: a one-element int64 array, the pair list it does not keep)."""
+    M = x.shape[0]
     if M < 2:
         return math.inf
-    wx = cen[:, 0].max() - cen[:, 0].min()
-    wy = cen[:, 1].max() - cen[:, 1].min()
+    x0, x1, y0, y1 = x[0], x[0], y[0], y[0]
+    for i in range(1, M):
+        x0, x1 = min(x0, x[i]), max(x1, x[i])
+        y0, y1 = min(y0, y[i]), max(y1, y[i])
+    wx, wy = x1 - x0, y1 - y0
     span = max(wx, wy)
     if span == 0.0:
         return 0.0
     h = math.sqrt(wx * wy / M) if wx * wy > 0.0 else span / M
-    none = np.zeros(1, dtype=np.int64)
     while True:
-        dmin, _, _ = _grid_pass(cen, h, h, False, none, none, cx, cy, bk, order, start)
+        dmin, _, _ = _grid_pass(x, y, h, h, False, none, none, cx, cy, bk, order, start)
         if dmin <= h:
             return dmin
         h = 2.0 * h
 
 
-@njit(cache=True, inline=_INLINE)
+@_counted
+def _moved(x: Any, y: Any, x0: Any, y0: Any, lim2: float) -> int:
+    """How many of the points moved by at least sqrt(lim2) from (x0, y0)."""
+    n = 0
+    for i in range(x.shape[0]):
+        dx = x[i] - x0[i]
+        dy = y[i] - y0[i]
+        n += 1 if dx * dx + dy * dy >= lim2 else 0
+    return n
+
+
+@_counted
 def _closest(
     b: int,
-    cen: Any,
+    x: Any,
+    y: Any,
     mind: Any,
     brute_max: int,
     skin: float,
@@ -871,7 +1064,7 @@ def _closest(
     order: Any,
     start: Any,
 ) -> None:
-    """``mind[b] = min(mind[b], closest pair of cen)``, exactly, in O(M) on average.
+    """``mind[b] = min(mind[b], closest pair of the points (x, y))``, exactly, in O(M) on average.
 
     The pairs closer than r at the last rebuild are kept (r >= (1 + skin) times the
     smallest distance so far); while no robot has moved by half of r minus that
@@ -880,35 +1073,31 @@ def _closest(
     least d apart have at most 15 others within 1.5 d.  The smallest squared
     distance is kept, its root taken once (the root is monotonic)."""
     D = mind[b]
-    M = cen.shape[0]
+    M = x.shape[0]
     if M < 2 or not D > 0.0:
         return  # nothing can be closer than 0
     if brute_max >= M:
         m2 = math.inf
         for i in range(M):
             for j in range(i + 1, M):
-                dx = cen[i, 0] - cen[j, 0]
-                dy = cen[i, 1] - cen[j, 1]
+                dx = x[i] - x[j]
+                dy = y[i] - y[j]
                 m2 = min(m2, dx * dx + dy * dy)
         mind[b] = min(D, math.sqrt(m2))
         return
     ref = nl_ref[b]
     if nl_valid[b]:
-        m2 = 0.0
-        for i in range(M):
-            dx = cen[i, 0] - ref[i, 0]
-            dy = cen[i, 1] - ref[i, 1]
-            m2 = max(m2, dx * dx + dy * dy)
-        if 2.0 * math.sqrt(m2) < nl_skin[b] * (1.0 - 1e-9):
+        half = 0.5 * nl_skin[b] * (1.0 - 1e-9)
+        if _moved(x, y, ref[0], ref[1], half * half) == 0:
             ptr = nl_ptr[b]
             idx = nl_idx[b]
             m2 = math.inf
             for i in range(M):
-                x, y = cen[i, 0], cen[i, 1]
+                xi, yi = x[i], y[i]
                 for e in range(ptr[i], ptr[i + 1]):
                     j = idx[e]
-                    dx = x - cen[j, 0]
-                    dy = y - cen[j, 1]
+                    dx = xi - x[j]
+                    dy = yi - y[j]
                     m2 = min(m2, dx * dx + dy * dy)
             mind[b] = min(D, math.sqrt(m2))
             nl_age[b] += 1
@@ -916,7 +1105,7 @@ def _closest(
     # rebuild the list
     r = max((1.0 + skin) * D, rpref[b])
     while True:
-        dmin, n, over = _grid_pass(cen, r, r, True, nl_ptr[b], nl_idx[b], cx, cy, bk, order, start)
+        dmin, n, over = _grid_pass(x, y, r, r, True, nl_ptr[b], nl_idx[b], cx, cy, bk, order, start)
         Dn = min(D, dmin)
         if not over or r <= (1.0 + skin) * Dn:
             break
@@ -925,8 +1114,8 @@ def _closest(
     nl_valid[b] = (not over) and Dn > 0.0
     nl_skin[b] = r - Dn
     for i in range(M):
-        ref[i, 0] = cen[i, 0]
-        ref[i, 1] = cen[i, 1]
+        ref[0, i] = x[i]
+        ref[1, i] = y[i]
     # the next radius: larger if the list lived briefly and is short, smaller if long
     if nl_age[b] < 8 and n < 3 * M:
         rpref[b] = 1.5 * r
@@ -937,16 +1126,7 @@ def _closest(
     nl_age[b] = 0
 
 
-@njit(cache=True, inline=_INLINE)
-def _centres(st: Any, unicycle: bool, cen: Any) -> None:
-    for i in range(st.shape[0]):
-        cen[i, 0] = st[i, 0]
-        cen[i, 1] = st[i, 1] if unicycle else st[i, 2]
-
-
-# _nrt=False: no reference counting of the arrays in the loop (it allocates nothing);
-# counting them cost half of the time of a step.
-@njit(cache=True, _nrt=False)  # type: ignore[call-overload, untyped-decorator]  # the stubs omit _nrt
+@_counted
 def _advance(
     k_stop: int,
     ints: Any,
@@ -985,7 +1165,6 @@ def _advance(
     z: Any,
     xi: Any,
     un: Any,
-    cen: Any,
     rk: Any,
     log_t: Any,
     log_x: Any,
@@ -1016,40 +1195,44 @@ def _advance(
     monitor = ints[_I_MONITOR] != 0
     brute_max = ints[_I_BRUTE]
     limited = ints[_I_LIMITED] != 0
+    few = ints[_I_FEW]
     dt, c, mu, kappa = floats[_F_DT], floats[_F_C], floats[_F_MU], floats[_F_KAPPA]
     growth, min_error, skin = floats[_F_GROWTH], floats[_F_MIN_ERROR], floats[_F_SKIN]
-    M = state.shape[1]
-    S = state.shape[2]
+    S, M = state.shape[1], state.shape[2]
     for b in range(state.shape[0]):
         if status[b] != _RUNNING:
             continue
         st, pv, cs, ub, sh = state[b], prev[b], trig[b], u[b], shift[b]
+        cx_row, cy_row = st[0], st[1] if unicycle else st[2]  # the robots' centres
         k = kk[b]
+        kh, ke = k % hold, k % every  # k modulo hold and every, kept as k advances
         pending = _RUNNING  # a stop whose last sample is still to be logged
         while k < k_stop:
             t = k * dt
             if pending == _RUNNING:
-                update = k % hold == 0 and k < steps
-                log = k % every == 0 or k == steps
+                update = kh == 0 and k < steps
+                log = ke == 0 or k == steps
             else:  # log the stopped copy's last sample: the state it stopped from, at step k
                 update, log = False, True
-            slot = -(-k // every)
+            slot = -(-k // every) if log else 0
             if update or log:
                 _observe(
                     t, st, cs, unicycle, robot, formation, target, legs, sh, nb_ptr, nb_idx, nb_w,
                     tg_ptr, tg_idx, tg_w, heads, h, gam, xE, z, xi,
                 )  # fmt: skip
-            if update:
+            bad_u = -1
+            if update:  # the law, the input's variation, the held input, its first non-finite row
+                var = 0.0
                 for i in range(M):
                     control(i, xi, gam, K, btp, c, mu, kappa, continuous, un)
+                    u0, u1 = un[i, 0], un[i, 1]
+                    d0, d1 = u0 - ub[0, i], u1 - ub[1, i]
+                    var += math.sqrt(d0 * d0 + d1 * d1)
+                    ub[0, i], ub[1, i] = u0, u1
+                    if bad_u < 0 and not (math.isfinite(u0) and math.isfinite(u1)):
+                        bad_u = i
                 if k > 0:
-                    var = 0.0
-                    for i in range(M):
-                        d0, d1 = un[i, 0] - ub[i, 0], un[i, 1] - ub[i, 1]
-                        var += math.sqrt(d0 * d0 + d1 * d1)
                     sums[b, 1] += var
-                for i in range(M):
-                    ub[i, 0], ub[i, 1] = un[i, 0], un[i, 1]
             if log:
                 _record(
                     b, slot, t, st, unicycle, heads, xE, ub, xi, h, s_ptr, s_idx, s_w,
@@ -1072,33 +1255,24 @@ def _advance(
                     if bad >= 0:
                         status[b], who[b], worst[b] = _GROWN, bad, e_bad
                         break
-            if update:
-                bad = -1
-                for i in range(M):
-                    if not (math.isfinite(ub[i, 0]) and math.isfinite(ub[i, 1])):
-                        bad = i
-                        break
-                if bad >= 0:
-                    who[b] = bad
-                    if log:
-                        status[b] = _BAD_INPUT
-                        break
-                    pending = _BAD_INPUT  # logged with the state this input came from
-                    continue
+            if bad_u >= 0:  # (found only at control steps)
+                who[b] = bad_u
+                if log:
+                    status[b] = _BAD_INPUT
+                    break
+                pending = _BAD_INPUT  # logged with the state this input came from
+                continue
             if k == steps:
                 status[b] = _COMPLETE
                 break
-            for i in range(M):
-                for a in range(S):
-                    pv[i, a] = st[i, a]
-            if unicycle:
-                if _step_unicycle(st, cs, ub, robot, dt, rk, limited):
+            if unicycle:  # the steps keep the state before them in pv
+                if _step_unicycle(st, cs, ub, robot, dt, rk, limited, (k + 1) % RESYNC == 0, few, pv):
                     sat[b] += 1
             else:
-                _step_double_integrator(st, ub, dt)
+                _step_double_integrator(st[0], st[1], st[2], st[3], ub[0], ub[1], dt, pv[0], pv[1], pv[2], pv[3])
             eff = 0.0
             for i in range(M):
-                eff += ub[i, 0] * ub[i, 0] + ub[i, 1] * ub[i, 1]
+                eff += ub[0, i] * ub[0, i] + ub[1, i] * ub[1, i]
             sums[b, 0] += eff * dt
             bad = _first_non_finite(st, cs, robot, unicycle)
             if bad >= 0:
@@ -1106,19 +1280,29 @@ def _advance(
                 if log:
                     status[b] = _BAD_STATE
                     break
-                for i in range(M):  # logged: the last finite state, at step k
-                    for a in range(S):
-                        st[i, a] = pv[i, a]
+                for a in range(S):  # logged: the last finite state, at step k
+                    for i in range(M):
+                        st[a, i] = pv[a, i]
                 if unicycle:
-                    _headings(st, cs)
+                    _headings(st[2], cs)
                 pending = _BAD_STATE
                 continue
-            _centres(st, unicycle, cen)
-            _closest(
-                b, cen, mind, brute_max, skin, rpref, nl_ref, nl_ptr, nl_idx, nl_skin, nl_valid, nl_age,
-                cx, cy, bk, order, start,
-            )  # fmt: skip
+            if brute_max >= M:  # every pair (as in _closest, inline: a call would cost more)
+                m2 = math.inf
+                for i in range(M if mind[b] > 0.0 else 0):
+                    for j in range(i + 1, M):
+                        dx = cx_row[i] - cx_row[j]
+                        dy = cy_row[i] - cy_row[j]
+                        m2 = min(m2, dx * dx + dy * dy)
+                mind[b] = min(mind[b], math.sqrt(m2))
+            else:
+                _closest(
+                    b, cx_row, cy_row, mind, brute_max, skin, rpref, nl_ref, nl_ptr, nl_idx, nl_skin, nl_valid,
+                    nl_age, cx, cy, bk, order, start,
+                )  # fmt: skip
             k += 1
+            kh = kh + 1 if kh + 1 < hold else 0
+            ke = ke + 1 if ke + 1 < every else 0
         kk[b] = k
 
 
@@ -1166,29 +1350,30 @@ def _run_chunk(run: _Run, k_stop: int) -> None:
 
 
 def initial_state(pk: Packed, pose0: Array) -> Array:
-    """(B, M, 5) unicycle or (B, M, 4) head states at rest in the centre poses pose0
-    (B, M, 3), as the reference plants' ``initial_state``."""
+    """(B, 5, M) unicycle states or (B, 4, M) head states at rest in the centre poses
+    pose0 (B, M, 3), as the reference plants' ``initial_state`` (a state entry a row)."""
     pose0 = np.asarray(pose0, dtype=float)
     s = np.zeros((*pose0.shape[:-1], 5))
     s[..., :3] = pose0
-    if pk.unicycle:
-        return s
-    return np.ascontiguousarray(head_state(s, pk.robot[:, _R_L]))
+    if not pk.unicycle:
+        s = head_state(s, pk.robot[_R_L])
+    return np.ascontiguousarray(np.swapaxes(s, -1, -2))
 
 
-def grid_scratch(M: int) -> tuple[Any, ...]:
+def grid_scratch(M: int) -> tuple[Any, Any, Any, Any, Any]:
     """The hashed grid's work arrays for M points (cell coordinates, buckets, order, starts)."""
     size = 1 << max(1, int(2 * M - 1).bit_length())  # buckets: a power of two >= 2 M
-    return (*(np.zeros(M, dtype=np.int64) for _ in range(4)), np.zeros(size + 1, dtype=np.int64))
+    cell = np.zeros(M, dtype=np.int64)
+    return cell, cell.copy(), cell.copy(), cell.copy(), np.zeros(size + 1, dtype=np.int64)
 
 
 def neighbour_lists(B: int, M: int, listed: bool) -> tuple[Any, ...]:
-    """Per-copy neighbour-list state (radius, positions at the rebuild, CSR pairs, skin,
-    valid, age); one-element placeholders when the pairs are all checked."""
+    """Per-copy neighbour-list state (radius, positions at the rebuild (B, 2, M), CSR
+    pairs, skin, valid, age); one-element placeholders when the pairs are all checked."""
     ml = M if listed else 1
     return (
         np.zeros(B),
-        np.zeros((B, ml, 2)),
+        np.zeros((B, 2, ml)),
         np.zeros((B, ml + 1), dtype=np.int64),
         np.zeros((B, 8 * ml + 64 if listed else 1), dtype=np.int64),
         np.zeros(B),
@@ -1209,10 +1394,10 @@ def run_packed(
     if pose0.shape[1:] != (M, 3):
         raise ValueError(f"pose0 must be (B, {M}, 3), got {pose0.shape}")
     steps, every = pk.steps, pk.every
-    state = np.array(initial_state(pk, pose0), dtype=np.float64, order="C")
-    trig = np.zeros((B, M if pk.unicycle else 1, 2))
+    state = initial_state(pk, pose0)
+    trig = np.zeros((B, 2, M if pk.unicycle else 1))
     if pk.unicycle:
-        trig[..., 0], trig[..., 1] = np.cos(state[..., 2]), np.sin(state[..., 2])
+        trig[:, 0], trig[:, 1] = np.cos(state[:, 2]), np.sin(state[:, 2])
     shift = np.zeros((B, T, 2)) if target_offsets is None else np.array(target_offsets, dtype=np.float64, order="C")
     if shift.shape != (B, T, 2):
         raise ValueError(f"target_offsets must be (B, {T}, 2), got {shift.shape}")
@@ -1229,23 +1414,20 @@ def run_packed(
     ch = rec.channels
     logs = (ch["t"], ch["x"], ch["u"], ch["xi"], ch["ref"], ch["pose"] if pk.unicycle else np.zeros((1, 1, 1, 3)))
     rec.count = np.zeros(B, dtype=np.int64)
-    scratch = tuple(
-        np.zeros(shape)
-        for shape in ((M, 4), (M, 4), (M, 2), (T, 4), (M, 4), (M, 4), (M, 2), (M, 2), (12, M if pk.unicycle else 1))
-    )
+    # heads, h, gamma, x_E, z, xi, the new inputs (M, 2), the RK4 work rows
+    shapes = ((M, 4), (M, 4), (M, 2), (T, 4), (M, 4), (M, 4), (M, 2), (15, M if pk.unicycle else 1))
+    scratch = tuple(np.zeros(shape) for shape in shapes)
     grid = grid_scratch(M)
     lists = neighbour_lists(B, M, int(pk.ints[_I_BRUTE]) < M)
-    cen = scratch[7]
     mind = np.empty(B)
     for b in range(B):
-        _centres(state[b], pk.unicycle, cen)
-        mind[b] = _initial_min(cen, *grid)
+        mind[b] = _initial_min(state[b, 0], state[b, 1 if pk.unicycle else 2], *grid, np.zeros(1, dtype=np.int64))
     run = _Run(
         pk=pk,
         state=state,
         prev=state.copy(),
         trig=trig,
-        u=np.zeros((B, M, 2)),
+        u=np.zeros((B, 2, M)),
         shift=shift,
         kk=np.zeros(B, dtype=np.int64),
         status=np.zeros(B, dtype=np.int64),
@@ -1289,6 +1471,8 @@ def run_packed(
             chunk = max(1, min(4 * chunk, int(chunk * CHUNK_SECONDS / max(took, 1e-6))))
             if progress is not None and (run.status == _RUNNING).any():
                 progress(min(k_next, steps), steps)
+        if progress is not None and (run.status == _COMPLETE).all():
+            progress(steps, steps)  # inside the try: an interrupt here still keeps every result
     except KeyboardInterrupt:
         for b in map(int, np.flatnonzero(run.status == _RUNNING)):
             out.status[b], out.error[b] = "interrupted", f"interrupted at t = {int(run.kk[b]) * pk.dt:.6g} s"
@@ -1309,8 +1493,6 @@ def run_packed(
                 f"t = {k * dt:.6g} s (over {pk.growth:g} x its initial error and {pk.min_error:g} m; "
                 "see [divergence]); the run was stopped"
             )
-    if progress is not None and all(s == "complete" for s in out.status):
-        progress(steps, steps)
     return out
 
 
