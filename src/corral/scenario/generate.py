@@ -71,6 +71,8 @@ def read_swarm(t: Table) -> SwarmSpec:
     angular_speed = t.get("angular_speed", rate, d.angular_speed)
     start_radius = t.get("start_radius", length, d.start_radius)
     link_weight = t.get("link_weight", length, d.link_weight)
+    if not 1e-6 <= link_weight <= 1e6:  # the generated edges must pass the edge-weight limits
+        t.fail("link_weight", f"must be between 1e-6 and 1e6 (an edge weight), got {link_weight:g}")
     t.done()
     if subgroups > 1 and size < 2:
         t.fail("size", f"must be at least 2 with {subgroups} subgroups (each link to the next is a zero-sum pair)")
