@@ -174,6 +174,7 @@ def test_check_enclosing_text(capsys: pytest.CaptureFixture[str]) -> None:
         np.testing.assert_allclose(printed, row, atol=5e-5)
 
 
+@pytest.mark.slow
 def test_check_enclosing_subprocess() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "corral.cli", "check", "enclosing"],

@@ -279,6 +279,7 @@ def test_later_signals_are_only_recorded_in_process(
     assert s["status"] == "interrupted" and samples(out) > 1
 
 
+@pytest.mark.slow
 def test_sigterm_is_handled_like_ctrl_c(tmp_path: Path, child: list[Any]) -> None:
     out = tmp_path / "term"
     p = _start_long_run(out, child)
@@ -631,6 +632,7 @@ def test_check_json_prints_json_on_every_error(
     assert e["message"] == one_error(err).removeprefix("corral: error: ")
 
 
+@pytest.mark.slow
 def test_a_closed_stdout_is_not_a_failure(tmp_path: Path) -> None:
     for argv in (("list",), ("run", "rendezvous", "--set", "duration=1", "--out", str(tmp_path / "o"))):
         p = subprocess.Popen(corral_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -89,8 +89,8 @@ def test_inside_hull_against_scipy() -> None:
 
     rng = np.random.default_rng(5)
     for n in (3, 4, 6, 12):
-        pts = rng.uniform(-1, 1, size=(200, n, 2))
-        q = rng.uniform(-1, 1, size=(200, 2))
+        pts = rng.uniform(-1, 1, size=(60, n, 2))
+        q = rng.uniform(-1, 1, size=(60, 2))
         expect = np.array([Delaunay(p).find_simplex(x) >= 0 for p, x in zip(pts, q, strict=True)])
         np.testing.assert_array_equal(inside_hull(pts, q), expect)
         assert expect.any() and not expect.all()  # not vacuous

@@ -51,13 +51,14 @@ def _run_on_pty(args: list[str]) -> str:
     return b"".join(chunks).decode(errors="replace")
 
 
-@pytest.mark.parametrize("quiet", [False, True])
+@pytest.mark.parametrize("quiet", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_progress_bar_on_a_terminal_only_without_quiet(tmp_path: Path, quiet: bool) -> None:
     shown = _run_on_pty(["run", *SHORT, "--out", str(tmp_path / "o"), *(["--quiet"] if quiet else [])])
     assert ("step/s" in shown) is not quiet
     assert ("corral: simulating" in shown) is not quiet
 
 
+@pytest.mark.slow
 def test_no_progress_bar_when_stderr_is_not_a_terminal(tmp_path: Path) -> None:
     r = subprocess.run(
         [sys.executable, "-m", "corral.cli", "run", *SHORT, "--out", str(tmp_path / "o")],

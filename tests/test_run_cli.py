@@ -242,7 +242,9 @@ def test_list_and_check_every_builtin(capsys: pytest.CaptureFixture[str]) -> Non
 # ----------------------------------------------------------------------------- reproducibility
 
 
-@pytest.mark.parametrize("name", builtin_names())
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in ("swarm", "transport") else n for n in builtin_names()]
+)
 def test_rerun_of_resolved_scenario_gives_identical_arrays(
     name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -341,6 +343,7 @@ def test_bad_scenario_leaves_existing_out_untouched(tmp_path: Path, capsys: pyte
 # ----------------------------------------------------------------------------- divergence
 
 
+@pytest.mark.slow
 def test_diverging_run_exits_1_names_time_and_robot_and_writes_partial(tmp_path: Path) -> None:
     out = tmp_path / "div"
     p = subprocess.run(
@@ -378,6 +381,7 @@ def test_diverging_run_exits_1_names_time_and_robot_and_writes_partial(tmp_path:
         assert np.array_equal(a[k], res.arrays[k], equal_nan=True), k
 
 
+@pytest.mark.slow
 def test_diverging_run_slow_loop_huge_gain(tmp_path: Path) -> None:
     """A huge gain with a slow control loop blows up over several updates."""
     out = tmp_path / "div2"
@@ -464,6 +468,7 @@ def _check_interrupted(p: subprocess.Popen[str], out: Path) -> None:
         assert np.array_equal(a["u"][:-1], res.u[:-1])
 
 
+@pytest.mark.slow
 def test_ctrl_c_right_after_start_writes_partial_results(tmp_path: Path, child: list[subprocess.Popen[str]]) -> None:
     """SIGINT as soon as the run announces itself."""
     out = tmp_path / "int"
@@ -472,6 +477,7 @@ def test_ctrl_c_right_after_start_writes_partial_results(tmp_path: Path, child: 
     _check_interrupted(p, out)
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_the_loop_writes_partial_results(tmp_path: Path, child: list[subprocess.Popen[str]]) -> None:
     """SIGINT once the loop has been running a while.  The start line is printed
     from inside the loop, so after reading it any pause lets a few steps run (5000

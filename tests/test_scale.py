@@ -320,6 +320,7 @@ def test_above_the_size_limit_the_global_theorem1_bound_is_not_computed(monkeypa
 # --------------------------------------------------------------------------- at scale
 
 
+@pytest.mark.slow
 def test_swarm_of_ten_thousand_followers_assembles_and_checks(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
