@@ -81,19 +81,42 @@ def test_effort_chattering_and_min_distance_from_the_applied_inputs() -> None:
     assert m["max_error_after_convergence"] < sc.tolerance
 
 
-def test_inside_hull_against_scipy() -> None:
-    """The triangle test agrees with scipy's Delaunay on random point sets (n = 3..12)."""
+def _hull(points: np.ndarray) -> np.ndarray:
+    """Andrew's monotone chain: the convex hull's vertices in order (an independent algorithm)."""
+    p = sorted(map(tuple, points))
+
+    def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
+        for q in seq:
+            while (
+                len(out) >= 2
+                and (out[-1][0] - out[-2][0]) * (q[1] - out[-2][1]) - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])
+                <= 0
+            ):
+                out.pop()
+            out.append(q)
+        return out[:-1]
+
+    return np.array(half(p) + half(p[::-1]))
+
+
+def test_inside_hull_against_an_independent_hull() -> None:
+    """The triangle test agrees with a monotone-chain hull and matplotlib's
+    point-in-polygon on random point sets (n = 3..12), and with scipy's Delaunay on a few."""
+    from matplotlib.path import Path as MplPath
     from scipy.spatial import Delaunay
 
     from corral.sim.metrics import inside_hull
 
     rng = np.random.default_rng(5)
     for n in (3, 4, 6, 12):
-        pts = rng.uniform(-1, 1, size=(60, n, 2))
-        q = rng.uniform(-1, 1, size=(60, 2))
-        expect = np.array([Delaunay(p).find_simplex(x) >= 0 for p, x in zip(pts, q, strict=True)])
+        pts = rng.uniform(-1, 1, size=(300, n, 2))
+        q = rng.uniform(-1, 1, size=(300, 2))
+        expect = np.array([MplPath(_hull(p)).contains_point(x) for p, x in zip(pts, q, strict=True)])
         np.testing.assert_array_equal(inside_hull(pts, q), expect)
         assert expect.any() and not expect.all()  # not vacuous
+        few = [bool(Delaunay(p).find_simplex(x) >= 0) for p, x in zip(pts[:5], q[:5], strict=True)]
+        assert few == list(expect[:5])
 
 
 def test_enclosing_encloses_every_target() -> None:
