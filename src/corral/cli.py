@@ -553,7 +553,7 @@ def _paragraph(s: dict[str, Any], out: Path) -> str:
 
     return (
         f"{s['scenario']}{state}: {s['dynamics']} robots, {s['law']} law, c = {s['c']:.4g}; "
-        f"{s['steps']} steps ({s['simulated_time']:.2f} s simulated) in {s['wall_time_s']:.2f} s. "
+        f"{s['steps']} steps ({s['simulated_time']:.2f} s simulated) in {s['wall_time_s']:.3g} s. "
         f"The formation {conv}; final error {g3(s['final_error'])} m, final |xi_F| {g3(s['xi_norm_final'])}; "
         f"closest robots {'n/a' if md is None else f'{md:.3f} m'} apart; {s['saturated_steps']} saturated steps. "
         + _deliveries(s)
