@@ -3,6 +3,7 @@ measured in one run against a baseline timed in the same run.
 
     .venv/bin/python benchmarks/bench_engine.py            # everything (a few minutes)
     .venv/bin/python benchmarks/bench_engine.py enclosing  # Experiment 1 only
+    .venv/bin/python benchmarks/bench_engine.py swarm      # the built-in swarm at 1e4 and 1e5 followers
     .venv/bin/python benchmarks/bench_engine.py scale      # cost per robot-step, N = 1e2 .. 1e6, and the plot
     .venv/bin/python benchmarks/bench_engine.py compile    # first-run compile time (fresh numba cache)
 
@@ -16,6 +17,10 @@ Rows:
   measures; about 40 array calls a step for the double integrator, about 130
   for the unicycle with its limits in every RK4 stage).  Both engines are
   checked against the baseline's final state.
+- swarm: the built-in ``swarm`` scenario (unicycles in subgroups of 10 on a grid,
+  control at 50 Hz, plant at 100 Hz) at 10^4 and 10^5 followers, through the
+  scenario and assembly path: follower-steps per second of ``wall_time_s`` and
+  memory per robot besides the log (tracemalloc peak of the run, minus the log).
 - scale: rings of 10 followers around their own static target (a chain from
   the informed follower, every follower also hearing its predecessor), N = 1e2
   to 1e6 followers, 60 steps: nanoseconds per robot-step and follower-steps per
@@ -292,6 +297,31 @@ def ring_problem(N: int, dynamics: str, steps: int) -> tuple[compiled.Packed, np
     return pk, pose
 
 
+def bench_swarm(sizes: tuple[int, ...] = (10_000, 100_000), duration: float = 2.0) -> None:
+    """The built-in ``swarm`` (unicycles, control every 2nd step, log every 10th) at N followers,
+    through the scenario and assembly path, on the compiled engine."""
+    print(f"swarm (built-in, unicycles, 10 per subgroup), {duration:g} s simulated; best of 3")
+    print(f"{'N':>9s} {'assemble s':>11s} {'wall_time_s':>12s} {'follower-steps/s':>17s} {'bytes/robot':>12s}")
+    for N in sizes:
+        t0 = time.perf_counter()
+        pb = corral.assemble(
+            corral.load("swarm", [f"swarm.subgroups={N // 10}", "swarm.size=10", f"duration={duration}"])
+        )
+        t_asm = time.perf_counter() - t0
+        loop = build_loop(pb)
+        steps = pb.scenario.steps
+        tracemalloc.start()
+        out = compiled.run_compiled(pb, pb.pose0[None], loop=loop)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        assert out.status == ["complete"], out.status
+        best = min(
+            [out.wall_time_s] + [compiled.run_compiled(pb, pb.pose0[None], loop=loop).wall_time_s for _ in range(2)]
+        )
+        log = sum(a.nbytes for a in out.recorder.channels.values())
+        print(f"{N:9d} {t_asm:11.2f} {best:12.3f} {N * steps / best:17.3g} {(peak - log) / N:12.0f}")
+
+
 def bench_scale(sizes: tuple[int, ...] = (100, 1000, 10_000, 100_000, 1_000_000), steps: int = 60) -> None:
     print(f"scale: rings of 10 followers, {steps} steps (control every 2nd step, logged at the first and last)")
     print(f"{'N':>9s} {'plant':18s} {'ns/robot-step':>14s} {'follower-steps/s':>17s} {'bytes/robot':>12s}")
@@ -364,11 +394,13 @@ def bench_compile() -> None:
 
 
 def main() -> None:
-    what = sys.argv[1:] or ["enclosing", "scale", "compile"]
+    what = sys.argv[1:] or ["enclosing", "swarm", "scale", "compile"]
     print(f"machine: {os.cpu_count()} cores, {_cpu()}; Python {sys.version.split()[0]}, numpy {np.__version__}, "
           f"numba {_numba_version()}")  # fmt: skip
     if "enclosing" in what:
         bench_enclosing()
+    if "swarm" in what:
+        bench_swarm()
     if "scale" in what:
         bench_scale()
     if "compile" in what:

@@ -468,7 +468,7 @@ def test_closest_pair_is_the_pairwise_minimum(layout: str) -> None:
     elif layout == "far":
         p[0] = 1e12
     grid = compiled.grid_scratch(M)
-    D = np.array([compiled._initial_min(p[:, 0].copy(), p[:, 1].copy(), *grid, np.zeros(1, dtype=np.int64))])
+    D = np.array([compiled._initial_min(p[:, 0].copy(), p[:, 1].copy(), *grid, *compiled._NO_LIST)])
     assert D[0] == pytest.approx(scipy.spatial.distance.pdist(p).min(), rel=1e-15, abs=0)
     lists = compiled.neighbour_lists(1, M, True)
     running = float(D[0])

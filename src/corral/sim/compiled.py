@@ -83,7 +83,9 @@ def _counted(fn: _F) -> _F:
 # status codes of a copy (kernel side)
 _RUNNING, _COMPLETE, _BAD_INPUT, _BAD_STATE, _GROWN = 0, 1, 2, 3, 4
 # integer and float parameters, by position
-_I_STEPS, _I_HOLD, _I_EVERY, _I_UNICYCLE, _I_CONTINUOUS, _I_MONITOR, _I_BRUTE, _I_LIMITED, _I_FEW = range(9)
+_I_STEPS, _I_HOLD, _I_EVERY, _I_UNICYCLE, _I_CONTINUOUS, _I_MONITOR, _I_BRUTE, _I_LIMITED, _I_FEW, _I_UNIFORM = range(
+    10
+)
 _F_DT, _F_C, _F_MU, _F_KAPPA, _F_GROWTH, _F_MIN_ERROR, _F_SKIN = range(7)
 # per-robot columns of ``robot``, ``formation`` and per-target columns of ``target``
 _R_L, _R_M, _R_J, _R_VMAX, _R_WMAX, _R_FMAX, _R_TMAX, _R_IL, _R_IM, _R_IJ = range(10)
@@ -212,6 +214,7 @@ def pack_arrays(
             BRUTE_MAX if brute_max is None else brute_max,
             int(bool(np.isfinite(np.asarray(robot, dtype=float)[:, 3:7]).any())),
             FEW,
+            int(bool((np.asarray(robot, dtype=float) == np.asarray(robot, dtype=float)[:1]).all())),
         ]
     )
     floats = _f64(
@@ -698,12 +701,15 @@ def _exact_turns(th: Any, turn: Any, c: Any, s: Any) -> None:
 @_counted
 def _finish(
     sixth: float, limited: bool, px: Any, py: Any, th: Any, v0: Any, w0: Any, c0: Any, s0: Any,
-    A0: Any, A1: Any, A2: Any, A3: Any, A4: Any, VM: Any, WM: Any, turn: Any,
-) -> tuple[int, int]:  # fmt: skip
+    A0: Any, A1: Any, A2: Any, A3: Any, A4: Any, VM: Any, WM: Any, turn: Any, L: Any,
+) -> tuple[int, int, int]:  # fmt: skip
     """``s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` in place, v and w clipped after the step, the
-    headings' cosine and sine turned; returns (robots clipped, turns over 0.1 rad)."""
+    headings' cosine and sine turned; returns (robots clipped, turns over 0.1 rad,
+    robots whose new state or head state is not finite: :func:`_bad_heads`, counted
+    here while the block is in cache)."""
     hits = 0
     big = 0
+    bad = 0
     for i in range(px.shape[0]):
         px[i] = px[i] + sixth * A0[i]
         py[i] = py[i] + sixth * A1[i]
@@ -718,10 +724,22 @@ def _finish(
             w = _clip(w, wm)
         v0[i] = v
         w0[i] = w
-        c0[i], s0[i] = _turn(c0[i], s0[i], d)
+        c, s = _turn(c0[i], s0[i], d)
+        c0[i], s0[i] = c, s
         turn[i] = d
         big += 1 if abs(d) > 0.1 else 0
-    return hits, big
+        x, y, l = px[i], py[i], L[i]
+        ok = (
+            math.isfinite(th[i])
+            and math.isfinite(x + l * c)
+            and math.isfinite(v * c - l * w * s)
+            and math.isfinite(y + l * s)
+            and math.isfinite(v * s + l * w * c)
+            and math.isfinite(x)
+            and math.isfinite(y)
+        )
+        bad += 0 if ok else 1
+    return hits, big, bad
 
 
 @njit(cache=True)
@@ -788,11 +806,22 @@ def _step_unicycle_few(st: Any, cs: Any, ub: Any, robot: Any, dt: float) -> bool
 
 @_counted
 def _step_unicycle(
-    st: Any, cs: Any, ub: Any, robot: Any, dt: float, rk: Any, limited: bool, resync: bool, few: int, pv: Any
-) -> bool:
+    st: Any,
+    cs: Any,
+    ub: Any,
+    robot: Any,
+    dt: float,
+    rk: Any,
+    limited: bool,
+    resync: bool,
+    few: int,
+    pv: Any,
+    uniform: bool,
+) -> tuple[bool, int]:
     """One RK4 step of every unicycle (st (5, M)) in place, as ``Unicycle.step``, and the
     cosine and sine of the new headings into cs (2, M) (recomputed from the headings
-    when ``resync``); whether a limit acted.  rk (15, M): a stage's v, w, cos, sin
+    when ``resync``); returns whether a limit acted and how many robots' state or head
+    state is not finite.  rk (15, BLOCK): a stage's v, w, cos, sin
     (rows 0-3), its derivative (4-8), the sum ``k1 + 2 k2 + 2 k3 + k4`` (9-13) and the
     turns (14)."""
     M = st.shape[1]
@@ -803,21 +832,25 @@ def _step_unicycle(
         hit = _step_unicycle_few(st, cs, ub, robot, dt)
         if resync:
             _headings(st[2], cs)
-        return hit
+        return hit, _bad_heads(st[0], st[1], st[2], st[3], st[4], cs[0], cs[1], robot[_R_L])
     hdt = 0.5 * dt
     sixth = dt / 6.0
     hits = 0
+    bad = 0
     for lo in range(0, M, BLOCK):
         hi = min(M, lo + BLOCK)
         px, py, th, v0, w0 = st[0, lo:hi], st[1, lo:hi], st[2, lo:hi], st[3, lo:hi], st[4, lo:hi]
         c0, s0, ux, uy = cs[0, lo:hi], cs[1, lo:hi], ub[0, lo:hi], ub[1, lo:hi]
-        L, Mm, Jj = robot[_R_L, lo:hi], robot[_R_M, lo:hi], robot[_R_J, lo:hi]
-        IL, IM, IJ = robot[_R_IL, lo:hi], robot[_R_IM, lo:hi], robot[_R_IJ, lo:hi]
-        VM, WM, FM, TM = robot[_R_VMAX, lo:hi], robot[_R_WMAX, lo:hi], robot[_R_FMAX, lo:hi], robot[_R_TMAX, lo:hi]
-        v, w, c, s = rk[0, lo:hi], rk[1, lo:hi], rk[2, lo:hi], rk[3, lo:hi]
-        D0, D1, D2, D3, D4 = rk[4, lo:hi], rk[5, lo:hi], rk[6, lo:hi], rk[7, lo:hi], rk[8, lo:hi]
-        A0, A1, A2, A3, A4 = rk[9, lo:hi], rk[10, lo:hi], rk[11, lo:hi], rk[12, lo:hi], rk[13, lo:hi]
-        turn = rk[14, lo:hi]
+        # identical robots: every block reads the first block's parameters (they stay in cache)
+        p0, p1 = (0, hi - lo) if uniform else (lo, hi)
+        L, Mm, Jj = robot[_R_L, p0:p1], robot[_R_M, p0:p1], robot[_R_J, p0:p1]
+        IL, IM, IJ = robot[_R_IL, p0:p1], robot[_R_IM, p0:p1], robot[_R_IJ, p0:p1]
+        VM, WM, FM, TM = robot[_R_VMAX, p0:p1], robot[_R_WMAX, p0:p1], robot[_R_FMAX, p0:p1], robot[_R_TMAX, p0:p1]
+        n = hi - lo  # the work rows are the block's
+        v, w, c, s = rk[0, :n], rk[1, :n], rk[2, :n], rk[3, :n]
+        D0, D1, D2, D3, D4 = rk[4, :n], rk[5, :n], rk[6, :n], rk[7, :n], rk[8, :n]
+        A0, A1, A2, A3, A4 = rk[9, :n], rk[10, :n], rk[11, :n], rk[12, :n], rk[13, :n]
+        turn = rk[14, :n]
         for a in range(5):  # the state before the step, a block at a time (read while it is in cache)
             for i in range(lo, hi):
                 pv[a, i] = st[a, i]
@@ -839,15 +872,16 @@ def _step_unicycle(
                     _exact_turns(th, turn, c, s)
             else:
                 _last(A0, A1, A2, A3, A4, D0, D1, D2, D3, D4)
-        clipped, big = _finish(sixth, limited, px, py, th, v0, w0, c0, s0, A0, A1, A2, A3, A4, VM, WM, turn)
+        clipped, big, nbad = _finish(sixth, limited, px, py, th, v0, w0, c0, s0, A0, A1, A2, A3, A4, VM, WM, turn, L)
         hits += clipped
+        bad += nbad
         if big > 0:
             for i in range(hi - lo):
                 if abs(turn[i]) > 0.1:
                     c0[i], s0[i] = math.cos(th[i]), math.sin(th[i])
     if resync:
         _headings(st[2], cs)
-    return hits > 0
+    return hits > 0, bad
 
 
 @_counted
@@ -1010,9 +1044,10 @@ def _grid_pass(
 
 
 @_counted
-def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any, none: Any) -> float:
+def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any, no_ptr: Any, no_idx: Any) -> float:
     """The smallest distance between any two of the points (x, y), exactly; inf for fewer
-    than 2 (``none``: a one-element int64 array, the pair list it does not keep)."""
+    than 2 (no_ptr, no_idx: one-element int64 and int32 arrays, the pair list it does
+    not keep)."""
     M = x.shape[0]
     if M < 2:
         return math.inf
@@ -1026,7 +1061,7 @@ def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: A
         return 0.0
     h = math.sqrt(wx * wy / M) if wx * wy > 0.0 else span / M
     while True:
-        dmin, _, _ = _grid_pass(x, y, h, h, False, none, none, cx, cy, bk, order, start)
+        dmin, _, _ = _grid_pass(x, y, h, h, False, no_ptr, no_idx, cx, cy, bk, order, start)
         if dmin <= h:
             return dmin
         h = 2.0 * h
@@ -1196,6 +1231,7 @@ def _advance(
     brute_max = ints[_I_BRUTE]
     limited = ints[_I_LIMITED] != 0
     few = ints[_I_FEW]
+    uniform = ints[_I_UNIFORM] != 0
     dt, c, mu, kappa = floats[_F_DT], floats[_F_C], floats[_F_MU], floats[_F_KAPPA]
     growth, min_error, skin = floats[_F_GROWTH], floats[_F_MIN_ERROR], floats[_F_SKIN]
     S, M = state.shape[1], state.shape[2]
@@ -1266,15 +1302,17 @@ def _advance(
                 status[b] = _COMPLETE
                 break
             if unicycle:  # the steps keep the state before them in pv
-                if _step_unicycle(st, cs, ub, robot, dt, rk, limited, (k + 1) % RESYNC == 0, few, pv):
+                hit, nbad = _step_unicycle(st, cs, ub, robot, dt, rk, limited, (k + 1) % RESYNC == 0, few, pv, uniform)
+                if hit:
                     sat[b] += 1
             else:
                 _step_double_integrator(st[0], st[1], st[2], st[3], ub[0], ub[1], dt, pv[0], pv[1], pv[2], pv[3])
+                nbad = _bad_rows(st[0], st[1], st[2], st[3])
             eff = 0.0
             for i in range(M):
                 eff += ub[0, i] * ub[0, i] + ub[1, i] * ub[1, i]
             sums[b, 0] += eff * dt
-            bad = _first_non_finite(st, cs, robot, unicycle)
+            bad = _first_non_finite(st, cs, robot, unicycle) if nbad > 0 else -1
             if bad >= 0:
                 who[b] = bad
                 if log:
@@ -1360,6 +1398,10 @@ def initial_state(pk: Packed, pose0: Array) -> Array:
     return np.ascontiguousarray(np.swapaxes(s, -1, -2))
 
 
+#: The pair list :func:`_initial_min` does not keep.
+_NO_LIST = (np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int32))
+
+
 def grid_scratch(M: int) -> tuple[Any, Any, Any, Any, Any]:
     """The hashed grid's work arrays for M points (cell coordinates, buckets, order, starts)."""
     size = 1 << max(1, int(2 * M - 1).bit_length())  # buckets: a power of two >= 2 M
@@ -1375,7 +1417,7 @@ def neighbour_lists(B: int, M: int, listed: bool) -> tuple[Any, ...]:
         np.zeros(B),
         np.zeros((B, 2, ml)),
         np.zeros((B, ml + 1), dtype=np.int64),
-        np.zeros((B, 8 * ml + 64 if listed else 1), dtype=np.int64),
+        np.zeros((B, 8 * ml + 64 if listed else 1), dtype=np.int32),
         np.zeros(B),
         np.zeros(B, dtype=np.bool_),
         np.zeros(B, dtype=np.int64),
@@ -1415,13 +1457,13 @@ def run_packed(
     logs = (ch["t"], ch["x"], ch["u"], ch["xi"], ch["ref"], ch["pose"] if pk.unicycle else np.zeros((1, 1, 1, 3)))
     rec.count = np.zeros(B, dtype=np.int64)
     # heads, h, gamma, x_E, z, xi, the new inputs (M, 2), the RK4 work rows
-    shapes = ((M, 4), (M, 4), (M, 2), (T, 4), (M, 4), (M, 4), (M, 2), (15, M if pk.unicycle else 1))
+    shapes = ((M, 4), (M, 4), (M, 2), (T, 4), (M, 4), (M, 4), (M, 2), (15, min(M, BLOCK) if pk.unicycle else 1))
     scratch = tuple(np.zeros(shape) for shape in shapes)
     grid = grid_scratch(M)
     lists = neighbour_lists(B, M, int(pk.ints[_I_BRUTE]) < M)
     mind = np.empty(B)
     for b in range(B):
-        mind[b] = _initial_min(state[b, 0], state[b, 1 if pk.unicycle else 2], *grid, np.zeros(1, dtype=np.int64))
+        mind[b] = _initial_min(state[b, 0], state[b, 1 if pk.unicycle else 2], *grid, *_NO_LIST)
     run = _Run(
         pk=pk,
         state=state,
