@@ -302,6 +302,8 @@ def bench_swarm(sizes: tuple[int, ...] = (10_000, 100_000), duration: float = 2.
     through the scenario and assembly path, on the compiled engine."""
     print(f"swarm (built-in, unicycles, 10 per subgroup), {duration:g} s simulated; best of 3")
     print(f"{'N':>9s} {'assemble s':>11s} {'wall_time_s':>12s} {'follower-steps/s':>17s} {'bytes/robot':>12s}")
+    small = corral.assemble(corral.load("swarm", ["duration=0.1"]))
+    compiled.run_compiled(small, small.pose0[None], loop=build_loop(small))  # numba's cache loaded, not measured
     for N in sizes:
         t0 = time.perf_counter()
         pb = corral.assemble(

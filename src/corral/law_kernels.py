@@ -119,10 +119,12 @@ def _switch(s0: float, s1: float, kappa: float, continuous: bool) -> tuple[float
     n = math.sqrt(n2) if 1e-290 < n2 < 1e290 else math.hypot(s0, s1)
     if continuous:
         d = n if n > kappa or math.isnan(n) else kappa
-        return s0 / d, s1 / d
-    if n > 0.0:
-        return s0 / n, s1 / n
-    return 0.0, 0.0
+    elif n > 0.0:
+        d = n
+    else:
+        return 0.0, 0.0
+    inv = 1.0 / d  # one division (the quotients to an ulp)
+    return s0 * inv, s1 * inv
 
 
 @njit(cache=True, inline="always")
