@@ -82,7 +82,10 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize(("name", "dynamics", "law", "limits"), CASES)
+@pytest.mark.parametrize(
+    ("name", "dynamics", "law", "limits"),
+    [pytest.param(*c, marks=pytest.mark.slow) if c[0] == "swarm" else c for c in CASES],  # swarm: -m slow
+)
 def test_builtin_equals_reference(name: str, dynamics: str, law: str, limits: tuple[str, ...]) -> None:
     """To 1e-9 at every logged sample.  The discontinuous law's runs are short: once
     it chatters, the reference itself moves by more than 1e-9 when its start moves

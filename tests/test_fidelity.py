@@ -323,7 +323,7 @@ def test_c_at_the_proven_bound_converges(seed: int, tmp_path: Path) -> None:
     assert e[-1] < e[0] / 100
 
 
-@pytest.mark.parametrize("chunk", range(4))
+@pytest.mark.parametrize("chunk", [0, *(pytest.param(c, marks=pytest.mark.slow) for c in (1, 2, 3))])  # 40 with -m slow
 def test_what_check_accepts_converges(chunk: int, tmp_path: Path) -> None:
     """40 random networks with c = "auto" at 50 Hz: every one check accepts converges
     when simulated (12 s: the formation error shrinks at least thirtyfold, xi stays finite);

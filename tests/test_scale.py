@@ -252,7 +252,9 @@ def assert_designs_equal(got: Any, want: Any, theorem1: bool = True) -> None:
         np.testing.assert_allclose(got.phi.level_scales, want.phi.level_scales, rtol=RTOL)
 
 
-@pytest.mark.parametrize("seed", range(16))
+@pytest.mark.parametrize(
+    "seed", [s if s < 4 else pytest.param(s, marks=pytest.mark.slow) for s in range(16)]
+)  # the rest in -m slow
 def test_random_networks_match_the_dense_path(seed: int) -> None:
     """Signed, partially informed, shuffled: the same assumptions (word for word),
     subgroup order, S and its warnings, and the same design (Phi, every bound, c*,
@@ -260,13 +262,13 @@ def test_random_networks_match_the_dense_path(seed: int) -> None:
     assert_like_dense(random_network(seed), periods=(0.02, 0.2))
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", [s if s < 2 else pytest.param(s, marks=pytest.mark.slow) for s in range(8)])
 def test_non_negative_networks_match_the_dense_path(seed: int) -> None:
     """No links between subgroups: the global Theorem 1 bound from the blocks alone."""
     assert_like_dense(random_network(1000 + seed, coupled=False))
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", [s if s < 2 else pytest.param(s, marks=pytest.mark.slow) for s in range(8)])
 def test_failing_networks_match_the_dense_path(seed: int) -> None:
     """A cycle of subgroups (Assumption 2) or an unbalanced link (Assumption 3):
     the same messages, the same cycle, the same S where it exists."""
