@@ -7,7 +7,9 @@ of steps, returning to Python between chunks (about every 0.2 s of work) to
 report progress and to let a Ctrl-C end the run with what was computed.  The
 per-step cost is O(M + E): one pass over the followers and the edges, and the
 closest pair of robots kept by a neighbour list rebuilt on a hashed grid only
-when the robots have moved far enough.
+when the robots have moved far enough.  The plant state is stored by rows (a
+state entry a row) so that the loops over robots vectorise; the unicycle's RK4
+step runs stage by stage over blocks of robots (see :func:`_step_unicycle`).
 
 Every step reproduces the reference loop (:func:`~corral.sim.engine.run_loop`
 with the stages of :func:`~corral.sim.engine.build_loop`) operation for
@@ -198,9 +200,12 @@ def pack_arrays(
     brute_max: int | None = None,
 ) -> Packed:
     """A :class:`Packed` from arrays (what :func:`pack` does for a problem; the
-    benchmarks call it directly for teams too large to assemble).  W_F (M, M) and
-    W_T (M, T) are the follower and target columns of the weight matrix W (dense or
-    sparse); growth / min_error None turn the growth monitor off."""
+    benchmarks call it directly).  robot (M, 7) ``[l, m, J, max_speed,
+    max_angular_speed, max_force, max_torque]`` (inf: no limit); formation (M, 8)
+    rows as :func:`ring_rows` makes them (offsets in columns 4 and 5); target (T, 7)
+    and legs (n, 9) as in :class:`Packed`; W_F (M, M) and W_T (M, T) the follower
+    and target columns of the weight matrix W (dense or sparse); S (M, T); growth /
+    min_error None turn the growth monitor off."""
     g = gains(law)
     monitor = growth is not None and min_error is not None
     ints = _i64(
