@@ -79,7 +79,7 @@ def _counted(fn: _F) -> _F:
     """A cached numba kernel without reference counting of its arrays (``_nrt=False``):
     it allocates nothing, and a call that passes arrays then costs no atomic counts
     (two per array otherwise, which cost more than a block of work)."""
-    return cast(_F, njit(cache=True, _nrt=False)(fn))  # type: ignore[call-overload]
+    return cast(_F, njit(cache=True, nogil=True, _nrt=False)(fn))  # type: ignore[call-overload]
 
 
 # status codes of a copy (kernel side)
@@ -579,8 +579,8 @@ def _record(
 ) -> None:
     """The standard channels of copy b at ``slot``: t, x, u, xi, ref = h + S x_E, pose."""
     M = heads.shape[0]
-    log_t[slot, b] = t
-    x, u, e, ref = log_x[slot, b], log_u[slot, b], log_xi[slot, b], log_ref[slot, b]
+    log_t[b, slot] = t
+    x, u, e, ref = log_x[b, slot], log_u[b, slot], log_xi[b, slot], log_ref[b, slot]
     for i in range(M):
         for a in range(4):
             x[i, a] = heads[i, a]
@@ -596,7 +596,7 @@ def _record(
             r3 += w * xE[k, 3]
         ref[i, 0], ref[i, 1], ref[i, 2], ref[i, 3] = h[i, 0] + r0, h[i, 1] + r1, h[i, 2] + r2, h[i, 3] + r3
     if unicycle:
-        pose = log_pose[slot, b]
+        pose = log_pose[b, slot]
         for i in range(M):
             pose[i, 0] = st[0, i]
             pose[i, 1] = st[1, i]
@@ -1298,8 +1298,8 @@ def _advance(
                 if monitor:  # GrowthMonitor: |head - ref| against max(growth e_0, min_error)
                     bad, e_bad = -1, -math.inf
                     for i in range(M):
-                        dx = log_x[slot, b, i, 0] - log_ref[slot, b, i, 0]
-                        dy = log_x[slot, b, i, 2] - log_ref[slot, b, i, 2]
+                        dx = log_x[b, slot, i, 0] - log_ref[b, slot, i, 0]
+                        dy = log_x[b, slot, i, 2] - log_ref[b, slot, i, 2]
                         e = _norm(dx, dy)
                         if k == 0:
                             g = growth * e
@@ -1471,9 +1471,7 @@ def run_packed(
     if pk.unicycle:
         channels["pose"] = np.zeros((B, M, 3))
     rec.declare(channels)
-    ch = rec.channels
-    for buf in ch.values():  # touch every page now: the first writes to fresh memory fault, outside the clock
-        buf.fill(0.0)
+    ch = rec.channels  # (their pages are touched by the recorder, outside the clock)
     logs = (ch["t"], ch["x"], ch["u"], ch["xi"], ch["ref"], ch["pose"] if pk.unicycle else np.zeros((1, 1, 1, 3)))
     rec.count = np.zeros(B, dtype=np.int64)
     # heads, h, gamma, x_E, z, xi, the new inputs (M, 2), the RK4 work rows

@@ -16,13 +16,24 @@ import numpy as np
 from .._arrays import Array, Mask
 
 
+def _zeros(shape: tuple[int, ...]) -> Array:
+    """Zeros written now (``np.empty`` then ``fill``): the pages are touched here, not
+    at the first logged sample, and a batch of the same size as the last one reuses
+    its freed memory (``np.zeros`` maps fresh zero pages, which fault on every batch)."""
+    a = np.empty(shape)
+    a.fill(0.0)
+    return a
+
+
 class Recorder:
-    """Preallocated logs: channel ``name`` is (n, B, ...), ``t`` is (n, B)."""
+    """Preallocated logs: channel ``name`` is (B, n, ...), ``t`` is (B, n): copy-major,
+    so each copy's log is one contiguous block (written in order by the compiled
+    engine, which runs a copy at a time, and read whole by its result)."""
 
     def __init__(self, steps: int, every: int, batch: int) -> None:
         self.steps, self.every, self.batch = steps, every, batch
         self.size = steps // every + 1 + (steps % every != 0)
-        self.channels: dict[str, Array] = {"t": np.zeros((self.size, batch))}
+        self.channels: dict[str, Array] = {"t": _zeros((batch, self.size))}
         self.count = np.zeros(batch, dtype=int)
 
     def wants(self, k: int) -> bool:
@@ -35,7 +46,8 @@ class Recorder:
         """Create the channels of ``values`` (each (B, ...)) without recording anything."""
         for name, v in values.items():
             if name not in self.channels:
-                self.channels[name] = np.zeros((self.size, *np.shape(v)))
+                shape = np.shape(v)
+                self.channels[name] = _zeros((shape[0], self.size, *shape[1:]))
 
     def record(self, k: int, t: float, values: Mapping[str, Array], copies: Mask) -> None:
         """Store ``values`` (each (B, ...)) for step k in the ``copies`` selected; the
@@ -45,9 +57,9 @@ class Recorder:
         every = bool(copies.all())
         for name, v in (("t", np.full(self.batch, t)), *values.items()):
             if every:
-                self.channels[name][i] = v
+                self.channels[name][:, i] = v
             else:
-                self.channels[name][i, copies] = np.asarray(v)[copies]
+                self.channels[name][copies, i] = np.asarray(v)[copies]
         self.count[copies] = i + 1
 
     def logged(self, b: int, k: int) -> bool:
@@ -58,4 +70,4 @@ class Recorder:
         """Copy b's logs: ``t`` (T,) and every channel (T, ...); views, not copies,
         so a run's memory is its log once."""
         n = int(self.count[b])
-        return {name: buf[:n, b] for name, buf in self.channels.items()}
+        return {name: buf[b, :n] for name, buf in self.channels.items()}
