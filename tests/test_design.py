@@ -398,3 +398,40 @@ def test_sampled_radius_crosses_one_where_the_sampled_loop_goes_unstable() -> No
     fast = design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, period=0.001, **kw)
     assert slow.sampled_radius > 1.0 > fast.sampled_radius
     assert design(np.eye(4), np.eye(2), L1_UNSIGNED, BLOCKS, TARGET_W, period=0.0, **kw).sampled_radius == 0.0
+
+
+# ----------------------------------------------------------------------------- the SDP for Phi
+
+
+def _cvxpy_sdp(L: np.ndarray) -> tuple[float, np.ndarray]:
+    """The same SDP written in cvxpy (an independent modelling layer over Clarabel):
+    max t s.t. Phi L + L' Phi >= t I, 0 <= phi <= 1; returns (t, phi)."""
+    import cvxpy as cp
+
+    M = L.shape[0]
+    phi, t = cp.Variable(M, nonneg=True), cp.Variable()
+    PL = cp.diag(phi) @ L
+    prob = cp.Problem(cp.Maximize(t), [PL + PL.T >> t * np.eye(M), phi <= 1])
+    prob.solve(solver="CLARABEL")
+    assert prob.status == "optimal"
+    return float(t.value), np.asarray(phi.value)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_corral_sdp_solves_the_problem_cvxpy_states(seed: int) -> None:
+    """corral writes the SDP for Clarabel by hand (cvxpy's import cost half a second
+    on every command): its optimum equals cvxpy's, and its Phi is feasible, on random
+    M-matrices and signed blocks (PSD-cone layout, sqrt 2 scaling and signs pinned)."""
+    rng = np.random.default_rng(seed)
+    M = int(rng.integers(2, 12))
+    W = rng.uniform(0, 1, (M, M)) * (rng.uniform(size=(M, M)) < 0.5)
+    np.fill_diagonal(W, 0.0)
+    if seed % 2:  # some negative weights, still a Hurwitz-stable -L
+        W = W * np.where(rng.uniform(size=(M, M)) < 0.2, -0.3, 1.0)
+    L = np.diag(np.abs(W).sum(axis=1) + rng.uniform(0.05, 1.0, M)) - W
+    Ln = L / np.abs(np.diag(L)).max()
+    want_t, _ = _cvxpy_sdp(Ln)
+    phi = design_mod._sdp_phi(L)
+    assert phi is not None and np.all(phi > 0) and phi.max() <= 1 + 1e-7
+    got_t = float(np.linalg.eigvalsh(design_mod._sym(phi, Ln))[0])
+    assert got_t == pytest.approx(want_t, rel=1e-6, abs=1e-9)

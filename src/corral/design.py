@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import threading
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -50,9 +49,6 @@ DEFAULT_C_SAFETY = 1.5
 #: at 60, 2 s at 80, 50 s at 200); beyond this the Schur-complement block
 #: scaling is used instead.
 SDP_MAX_FOLLOWERS = 50
-#: Up to this size the SDP is compiled once with L as a parameter and re-solved
-#: (1-10 ms instead of 10-40 ms); beyond it compiling costs more than it saves.
-SDP_DPP_MAX = 16
 #: Two candidate Phi whose bounds agree to this relative tolerance are a tie;
 #: the closed form (m-matrix, then block-scaled) is preferred to the SDP.
 TIE_RTOL = 1e-6
@@ -183,64 +179,75 @@ def _normalised(phi: Array) -> Array:
     return np.asarray(phi / phi.max())
 
 
-_SDP_LOCK = threading.Lock()
-_SDP_PROBLEMS: dict[int, tuple[Any, Any, Any]] = {}
+def sdp_data(L: Array) -> tuple[Sparse, Array, Array]:
+    """The SDP of :func:`_sdp_phi` for L (M, M) in Clarabel's form
+    ``min q'x  s.t.  A x + s = b,  s in K``: ``(A (CSC), b, q)``.
 
-
-def _sdp_problem(M: int) -> tuple[Any, Any, Any]:
-    """The SDP for M followers, built once with L as a cvxpy parameter (DPP), so
-    that later solves skip cvxpy's canonicalisation: ``(problem, phi, L)``.
-
-    It is first solved for a dense matrix: cvxpy keeps the sparsity pattern of the
-    first parameter value, so without this the data Clarabel sees (and the last
-    digits of its answer) would depend on which network was solved first."""
-    if M not in _SDP_PROBLEMS:
-        import cvxpy  # lazy: `corral --help` must not import the maths
-
-        cp: Any = cvxpy  # cvxpy's annotations are partial
-        phi = cp.Variable(M, nonneg=True)
-        t = cp.Variable()
-        L = cp.Parameter((M, M))
-        PL = cp.diag(phi) @ L
-        prob = cp.Problem(cp.Maximize(t), [PL + PL.T >> t * np.eye(M), phi <= 1])
-        L.value = 2.0 * np.eye(M) - np.full((M, M), 1.0 / M)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            prob.solve(solver="CLARABEL")
-        _SDP_PROBLEMS[M] = (prob, phi, L)
-    return _SDP_PROBLEMS[M]
+    x = [phi_1..phi_M, t]; minimise -t subject to ``S(x) = Phi L + L' Phi - t I`` in
+    the PSD cone (Clarabel's ``PSDTriangleConeT(M)``: the upper triangle by
+    columns, off-diagonal entries times sqrt 2; ``s = b - A x = svec S(x)``, so
+    ``A = -svec dS/dx`` and b = 0 there), then ``phi >= 0`` and ``phi <= 1`` (two
+    ``NonnegativeConeT(M)``)."""
+    M = L.shape[0]
+    n = M + 1
+    rows, cols, vals = [], [], []
+    k = 0
+    r2 = math.sqrt(2.0)
+    for c in range(M):
+        for r in range(c + 1):  # entry (r, c) of S = phi_r L_rc + phi_c L_cr - t [r == c]
+            w = 1.0 if r == c else r2
+            if r == c:
+                rows += [k, k]
+                cols += [r, M]
+                vals += [-2.0 * L[r, r], 1.0]
+            else:
+                rows += [k, k]
+                cols += [r, c]
+                vals += [-w * L[r, c], -w * L[c, r]]
+            k += 1
+    for i in range(M):  # -phi + s = 0, s >= 0
+        rows.append(k + i)
+        cols.append(i)
+        vals.append(-1.0)
+    for i in range(M):  # phi + s = 1, s >= 0
+        rows.append(k + M + i)
+        cols.append(i)
+        vals.append(1.0)
+    A = scipy.sparse.csc_matrix((vals, (rows, cols)), shape=(k + 2 * M, n))
+    bvec = np.concatenate([np.zeros(k + M), np.ones(M)])
+    q = np.zeros(n)
+    q[M] = -1.0
+    return A, bvec, q
 
 
 @lru_cache(maxsize=1024)
 def _sdp_cached(data: bytes, M: int) -> tuple[float, ...] | None:
+    """The SDP for the matrix of these bytes, by Clarabel (imported only here)."""
+    import clarabel
+
     L = np.frombuffer(data, dtype=float).reshape(M, M)
     Ln = L / float(np.abs(np.diag(L)).max())
-    import cvxpy
-
-    cp: Any = cvxpy  # cvxpy's annotations are partial
-    with _SDP_LOCK:
-        if M <= SDP_DPP_MAX:
-            prob, phi, Lp = _sdp_problem(M)
-            Lp.value = Ln
-        else:  # compiling the parametrised problem costs more than it saves
-            phi = cp.Variable(M, nonneg=True)
-            t = cp.Variable()
-            PL = cp.diag(phi) @ Ln
-            prob = cp.Problem(cp.Maximize(t), [PL + PL.T >> t * np.eye(M), phi <= 1])
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                prob.solve(solver="CLARABEL")
-        except (cvxpy.SolverError, ArithmeticError, ValueError):
-            return None
-        if phi.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
-            return None
-        return tuple(float(x) for x in np.asarray(phi.value, dtype=float))
+    A, bvec, q = sdp_data(Ln)
+    n = M + 1
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    cones = [clarabel.PSDTriangleConeT(M), clarabel.NonnegativeConeT(M), clarabel.NonnegativeConeT(M)]
+    try:
+        solver = clarabel.DefaultSolver(scipy.sparse.csc_matrix((n, n)), q, A, bvec, cones, settings)
+        sol = solver.solve()
+    except (ArithmeticError, ValueError, RuntimeError):
+        return None
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        return None
+    x = np.asarray(sol.x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        return None
+    return tuple(float(v) for v in x[:M])
 
 
 def _sdp_phi(L: Array) -> Array | None:
     """The diagonal Phi maximising ``lambda_min(Phi L + L' Phi)`` with ``0 < phi_i <= 1``
-    (after scaling, minimises the Theorem 1 bound), by cvxpy and Clarabel.  None if the
+    (after scaling, minimises the Theorem 1 bound), by Clarabel.  None if the
     solver fails.  The same matrix (bit for bit) gives the same answer (cached)."""
     L = np.ascontiguousarray(L, dtype=float)
     sol = _sdp_cached(L.tobytes(), L.shape[0])

@@ -1,6 +1,7 @@
 """The dense reference: corral.design as it was before sparse assembly (commit c39ba47),
 frozen, so that the sparse implementation can be tested (and benchmarked)
-against it.  Not maintained: do not edit.
+against it.  Not maintained: do not edit (one change since: the SDP solve below is
+corral's, see _sdp_phi).
 
 Gain design: Riccati gains, the Lyapunov weight Phi, bounds on the coupling
 gain c, the exact linear threshold c*, beta, the Theorem 2 ball and the choice of
@@ -25,13 +26,10 @@ from __future__ import annotations
 
 import itertools
 import math
-import threading
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from decimal import ROUND_CEILING, Decimal
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -147,73 +145,11 @@ def _normalised(phi: Array) -> Array:
     return np.asarray(phi / phi.max())
 
 
-_SDP_LOCK = threading.Lock()
-_SDP_PROBLEMS: dict[int, tuple[Any, Any, Any]] = {}
-
-
-def _sdp_problem(M: int) -> tuple[Any, Any, Any]:
-    """The SDP for M followers, built once with L as a cvxpy parameter (DPP), so
-    that later solves skip cvxpy's canonicalisation: ``(problem, phi, L)``.
-
-    It is first solved for a dense matrix: cvxpy keeps the sparsity pattern of the
-    first parameter value, so without this the data Clarabel sees (and the last
-    digits of its answer) would depend on which network was solved first."""
-    if M not in _SDP_PROBLEMS:
-        import cvxpy  # lazy: `corral --help` must not import the maths
-
-        cp: Any = cvxpy  # cvxpy's annotations are partial
-        phi = cp.Variable(M, nonneg=True)
-        t = cp.Variable()
-        L = cp.Parameter((M, M))
-        PL = cp.diag(phi) @ L
-        prob = cp.Problem(cp.Maximize(t), [PL + PL.T >> t * np.eye(M), phi <= 1])
-        L.value = 2.0 * np.eye(M) - np.full((M, M), 1.0 / M)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            prob.solve(solver="CLARABEL")
-        _SDP_PROBLEMS[M] = (prob, phi, L)
-    return _SDP_PROBLEMS[M]
-
-
-@lru_cache(maxsize=1024)
-def _sdp_cached(data: bytes, M: int) -> tuple[float, ...] | None:
-    L = np.frombuffer(data, dtype=float).reshape(M, M)
-    Ln = L / float(np.abs(np.diag(L)).max())
-    import cvxpy
-
-    cp: Any = cvxpy  # cvxpy's annotations are partial
-    with _SDP_LOCK:
-        if M <= SDP_DPP_MAX:
-            prob, phi, Lp = _sdp_problem(M)
-            Lp.value = Ln
-        else:  # compiling the parametrised problem costs more than it saves
-            phi = cp.Variable(M, nonneg=True)
-            t = cp.Variable()
-            PL = cp.diag(phi) @ Ln
-            prob = cp.Problem(cp.Maximize(t), [PL + PL.T >> t * np.eye(M), phi <= 1])
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                prob.solve(solver="CLARABEL")
-        except (cvxpy.SolverError, ArithmeticError, ValueError):
-            return None
-        if phi.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
-            return None
-        return tuple(float(x) for x in np.asarray(phi.value, dtype=float))
-
-
-def _sdp_phi(L: Array) -> Array | None:
-    """The diagonal Phi maximising ``lambda_min(Phi L + L' Phi)`` with ``0 < phi_i <= 1``
-    (after scaling, minimises the Theorem 1 bound), by cvxpy and Clarabel.  None if the
-    solver fails.  The same matrix (bit for bit) gives the same answer (cached)."""
-    L = np.ascontiguousarray(L, dtype=float)
-    sol = _sdp_cached(L.tobytes(), L.shape[0])
-    if sol is None:
-        return None
-    phi = np.asarray(sol, dtype=float)
-    # the solver's point can touch 0 within its tolerance; phi_i >= t / (2 L_ii) at the optimum
-    floor = 1e-12 * max(1.0, float(phi.max()))
-    return np.asarray(np.maximum(phi, floor), dtype=float)
+# The SDP solve is corral's own (corral.design._sdp_phi, Clarabel called directly
+# since cvxpy's import cost half a second on every command); its formulation is
+# tested against cvxpy's in tests/test_design.py.  The assembly around it is
+# what this reference checks.
+from corral.design import _sdp_phi  # noqa: E402
 
 
 @dataclass(frozen=True)
