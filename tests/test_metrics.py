@@ -134,3 +134,105 @@ def test_enclosed_fraction_sees_a_target_outside() -> None:
     frac = res.metrics()["enclosed_fraction"]
     assert frac["T2"] is not None and frac["T2"] < 0.5
     assert frac["T3"] == 1.0
+
+
+# ----------------------------------------------------------------------------- the compiled pass
+
+
+def _random_logs(sc: corral.Scenario, B: int, T: int, seed: int, unicycle: bool) -> dict[str, np.ndarray]:
+    """Logs of B copies shaped like sc's: errors that decay at per-copy rates (some
+    copies never converge), robots scattered around their targets (some targets
+    inside their subgroup's hull, some outside)."""
+    rng = np.random.default_rng(seed)
+    M, N = len(sc.followers), len(sc.followers) + len(sc.targets)
+    t = np.tile(np.arange(T) * 0.1, (B, 1))
+    x = rng.normal(scale=0.3, size=(B, T, N, 4))
+    rate = rng.uniform(0.0, 2.0, size=(B, 1, 1, 1))
+    ref = x[:, :, :M] + rng.normal(scale=0.5, size=(B, T, M, 4)) * np.exp(-rate * t[:, :, None, None])
+    xi = rng.normal(size=(B, T, M, 4))
+    out = {"t": t, "x": x, "ref": ref, "xi": xi}
+    if unicycle:
+        pose = np.concatenate([x[:, :, :M, 0:3:2], rng.uniform(-3, 3, size=(B, T, M, 1))], axis=-1)
+        out["pose"] = pose + rng.normal(scale=0.01, size=pose.shape)
+    return out
+
+
+def _numpy_series(sc: corral.Scenario, a: dict[str, np.ndarray]) -> dict[str, object]:
+    """The series metrics of one copy from the NumPy definitions in corral.sim.metrics."""
+    from corral.sim.metrics import enclosed_fraction
+
+    M = len(sc.followers)
+    me = formation_error(a["x"][:, :M], a["ref"]).max(axis=1)
+    tc = convergence_time(a["t"], me, sc.tolerance)
+    where = a["pose"][..., :2] if "pose" in a else a["x"][:, :M][..., [0, 2]]
+    owner = {tid: g.id for g in sc.subgroups for tid in g.targets}
+    fractions = {}
+    for j, tg in enumerate(sc.targets):
+        members = [i for i, f in enumerate(sc.followers) if f.subgroup == owner[tg.id]]
+        fractions[tg.id] = enclosed_fraction(a["t"], where[:, members], a["x"][:, M + j][:, [0, 2]], tc)
+    return {
+        "final_error": float(me[-1]),
+        "convergence_time": tc,
+        "max_error_after_convergence": None if tc is None else float(me[a["t"] >= tc].max()),
+        "xi_norm_final": float(np.sqrt((a["xi"][-1] ** 2).sum())),
+        "enclosed_fraction": fractions,
+    }
+
+
+@pytest.mark.parametrize(
+    ("name", "sets", "unicycle"),
+    [
+        ("enclosing", [], True),  # subgroups of 3: the compiled triangle test
+        ("enclosing", [], False),  # head points as the robots' positions
+        ("swarm", ["swarm.subgroups=2", "swarm.size=14"], True),  # 14 > 12 robots: Delaunay
+    ],
+)
+def test_series_pass_equals_the_numpy_definitions(name: str, sets: list[str], unicycle: bool) -> None:
+    """summary.json's series metrics (one compiled pass, corral.sim.series) equal the
+    NumPy definitions copy by copy, and a batch gives each copy what it gets alone."""
+    from corral.sim.result import series_metrics
+
+    sc = corral.load(name, sets)
+    B, T = 6, 40
+    logs = _random_logs(sc, B, T, seed=len(sets) + unicycle, unicycle=unicycle)
+    batch = series_metrics(sc, logs)
+    converged = 0
+    for b in range(B):
+        one = {k: v[b] for k, v in logs.items()}
+        alone = series_metrics(sc, {k: v[None] for k, v in one.items()})[0]
+        assert alone == batch[b]
+        want = _numpy_series(sc, one)
+        got = batch[b]
+        assert got["xi_norm_final"] == pytest.approx(want.pop("xi_norm_final"), rel=1e-14)
+        assert {k: got[k] for k in want} == want
+        assert got["simulated_time"] == logs["t"][b, -1] and got["tolerance"] == sc.tolerance
+        converged += got["convergence_time"] is not None
+    assert 0 < converged < B  # both cases occur
+    fractions = [v for r in batch for v in r["enclosed_fraction"].values() if v is not None]
+    assert any(0 < f < 1 for f in fractions)  # targets inside for part of the time: not vacuous
+
+
+def test_series_pass_of_a_run_equals_the_numpy_definitions() -> None:
+    """The same on a real run, and its summary is what the definitions give."""
+    res = corral.simulate(corral.assemble(corral.load("enclosing", ["duration=20"])))
+    a = {k: v for k, v in res.arrays.items() if k in ("t", "x", "ref", "xi", "pose")}
+    want = _numpy_series(res.scenario, a)
+    m = res.metrics()
+    assert m["xi_norm_final"] == pytest.approx(want.pop("xi_norm_final"), rel=1e-14)
+    assert {k: m[k] for k in want} == want
+    assert m["convergence_time"] is not None
+
+
+def test_series_pass_counts_an_error_equal_to_the_tolerance_as_not_converged() -> None:
+    """|e| == tolerance is not below it (``>=``, as convergence_time): the pass converges
+    one sample later than an error just under it."""
+    from corral.sim.result import series_metrics
+
+    sc = corral.load("enclosing")
+    T, M, N = 6, len(sc.followers), len(sc.followers) + len(sc.targets)
+    logs = {"t": np.arange(T)[None] * 1.0, "x": np.zeros((1, T, N, 4)), "ref": np.zeros((1, T, M, 4))}
+    logs["xi"] = np.zeros((1, T, M, 4))
+    logs["x"][0, 3, 2, 0] = sc.tolerance  # robot 2 exactly at the tolerance at t = 3
+    assert series_metrics(sc, logs)[0]["convergence_time"] == 4.0
+    logs["x"][0, 3, 2, 0] = np.nextafter(sc.tolerance, 0.0)
+    assert series_metrics(sc, logs)[0]["convergence_time"] == 0.0

@@ -171,3 +171,50 @@ def test_result_scenarios_of_a_batch_say_their_seed() -> None:
     out = simulate_seeds(pb, [4, 9])
     assert [r.scenario.seed for r in out] == [4, 9]
     assert dataclasses.replace(out[1].scenario, seed=0) == dataclasses.replace(out[0].scenario, seed=0)
+
+
+# ----------------------------------------------------------------------------- threads
+
+
+def test_compiled_sweeps_run_on_threads_and_the_others_on_processes() -> None:
+    """The compiled kernel releases the GIL, so a sweep it runs goes on threads of
+    this process; a rigid-body world (the reference engine) goes on processes."""
+    assert sweep._threaded(sweep.plan("formation", [], 2, SHORT), "auto")
+    assert not sweep._threaded(sweep.plan("formation", [], 2, SHORT), "reference")
+    assert not sweep._threaded(sweep.plan("transport", [], 1, ["duration=0.1"]), "auto")
+
+
+def test_a_set_stop_event_interrupts_a_running_batch() -> None:
+    """run_task with its stop event set: the engine stops at its first chunk and says so."""
+    import threading
+
+    p = sweep.plan("formation", [], 3, SHORT)
+    (task,) = sweep.tasks(p, 3)
+    stop = threading.Event()
+    stop.set()
+    rows = sweep.run_task(task, stop)
+    assert [r["status"] for r in rows] == ["interrupted"] * 3 and all(r["steps"] == 0 for r in rows)
+    assert [r["status"] for r in sweep.run_task(task, threading.Event())] == ["complete"] * 3
+
+
+def test_ctrl_c_during_a_threaded_sweep_keeps_the_finished_rows_and_leaves_no_thread() -> None:
+    """Ctrl-C (here raised by the progress callback, in the main thread, once a batch
+    is done) gives the rows that finished; the worker threads are gone afterwards."""
+    import threading
+
+    p = sweep.plan("formation", [], 8, SHORT)
+    assert sweep._threaded(p, "auto")
+    calls = []
+
+    def progress(done: int, total: int) -> None:
+        calls.append(done)
+        if done:
+            raise KeyboardInterrupt
+
+    with pytest.raises(sweep.SweepInterrupted) as e:
+        sweep.run(p, workers=2, batch=1, progress=progress)
+    rows = e.value.rows
+    assert 1 <= len(rows) < 8 and all(r["status"] == "complete" for r in rows)
+    here = {r["run"]: r for r in sweep.run(p, workers=1)}
+    assert _rows_without_times(rows) == _rows_without_times([here[r["run"]] for r in rows])
+    assert not [t for t in threading.enumerate() if t.name.startswith("corral-sweep")]

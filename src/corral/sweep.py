@@ -13,10 +13,13 @@ key outermost) with the seeds ``0..N-1``.  The pieces:
   share one problem and go along the batch axis of one
   :func:`~corral.sim.engine.simulate_seeds` call per chunk of seeds (copy b is
   exactly ``corral run`` with that seed); the chunks are mapped over any
-  :class:`concurrent.futures.Executor` (default: a process pool with one worker
-  per core; ``workers=1`` runs in this process; a dask.distributed
-  ``client.get_executor()`` or a Ray executor runs them on a cluster), and the
-  workers send back one row per run, never arrays;
+  :class:`concurrent.futures.Executor` (default: one worker per core, threads of
+  this process where the compiled engine runs every point, since its kernel
+  releases the GIL and the threads then share the problems, the compiled code
+  and the memory of the logs; a process pool otherwise; ``workers=1`` runs in
+  this process; a dask.distributed ``client.get_executor()`` or a Ray executor
+  runs them on a cluster), and the workers send back one row per run, never
+  arrays;
 - :func:`write_csv` (``runs.csv``: ``run``, ``seed``, each swept key, then every
   metric of ``summary.json``) and :func:`write_plot` (``sweep.png``, via
   :func:`corral.viz.sweep.plot_sweep`).
@@ -34,9 +37,10 @@ import json
 import math
 import os
 import re
+import threading
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -52,8 +56,9 @@ if TYPE_CHECKING:
 #: A row of ``runs.csv``: column name to plain value (numbers, strings, None).
 Row = dict[str, Any]
 ProgressFn = Callable[[int, int], None]
-#: Most copies in one batch (a chunk of one grid point's seeds).
-MAX_BATCH = 128
+#: Most copies in one batch (a chunk of one grid point's seeds; 64 copies of
+#: ``enclosing`` log 70 MB, and a worker's next batch reuses that memory).
+MAX_BATCH = 64
 #: Most robot-copies in one batch (bounds a batch's logs for large teams).
 MAX_BATCH_ROBOTS = 2**15
 #: Most runs in one sweep.
@@ -299,12 +304,17 @@ class Task:
     engine: str = "auto"
 
 
-def run_task(task: Task) -> list[Row]:
+def run_task(task: Task, stop: threading.Event | None = None) -> list[Row]:
     """Run one task (in a worker): one :func:`~corral.sim.engine.simulate_seeds`
-    batch, one row per copy."""
+    batch, one row per copy.  ``stop`` (a worker thread's): once set, the batch is
+    interrupted at the engine's next chunk (a fraction of a second)."""
     from .sim.engine import simulate_seeds
 
-    results = simulate_seeds(task.problem, task.seeds, engine=task.engine)
+    def check(done: int, total: int) -> None:
+        if stop is not None and stop.is_set():
+            raise KeyboardInterrupt  # the engine's own interruption: it stops and keeps what it has
+
+    results = simulate_seeds(task.problem, task.seeds, engine=task.engine, progress=None if stop is None else check)
     return [_row(r, s, task.keys, task.values, res) for r, s, res in zip(task.runs, task.seeds, results, strict=True)]
 
 
@@ -361,9 +371,11 @@ def run(
     """Run a plan; returns one row per run, in run order.
 
     executor : any :class:`concurrent.futures.Executor` (a dask.distributed
-    ``client.get_executor()``, a Ray or MPI executor); without one, a process
-    pool of ``workers`` processes (default: one per core), or this process for
-    ``workers=1`` or a single batch.  batch : copies per batch (default
+    ``client.get_executor()``, a Ray or MPI executor); without one, ``workers``
+    threads of this process (default: one per core) where the compiled engine
+    runs every point (:func:`~corral.sim.engine.engine_for`), else a pool of
+    ``workers`` processes; this process alone for ``workers=1`` or a single
+    batch.  batch : copies per batch (default
     :func:`batch_size`).  progress : called with (runs done, runs in all).
     A failing batch cancels the rest and raises; Ctrl-C raises
     :class:`SweepInterrupted` with the rows that finished."""
@@ -384,12 +396,32 @@ def run(
         except KeyboardInterrupt:
             raise SweepInterrupted(sorted(rows, key=lambda r: r["run"])) from None
         return rows
+    if _threaded(plan, engine):
+        with ThreadPoolExecutor(min(n_workers, len(work)), thread_name_prefix="corral-sweep") as threads:
+            return _mapped(threads, work, total, progress, threading.Event())
     with ProcessPoolExecutor(min(n_workers, len(work))) as pool:
         return _mapped(pool, work, total, progress)
 
 
-def _mapped(executor: Executor, work: Sequence[Task], total: int, progress: ProgressFn | None) -> list[Row]:
-    futures: list[Future[list[Row]]] = [executor.submit(run_task, t) for t in work]
+def _threaded(plan: Plan, engine: str) -> bool:
+    """Whether every point runs on the compiled engine (whose kernel releases the GIL)."""
+    from .sim.engine import engine_for
+
+    return all(engine_for(p.problem, engine) == "compiled" for p in plan.points)
+
+
+def _mapped(
+    executor: Executor,
+    work: Sequence[Task],
+    total: int,
+    progress: ProgressFn | None,
+    stop: threading.Event | None = None,
+) -> list[Row]:
+    """Map the tasks over ``executor``; ``stop`` (threads of this process only) is set
+    when the sweep ends early, so that running batches stop at their next chunk."""
+    futures: list[Future[list[Row]]] = [
+        executor.submit(run_task, t) if stop is None else executor.submit(run_task, t, stop) for t in work
+    ]
     rows: list[Row] = []
     try:
         for f in as_completed(futures):
@@ -397,14 +429,19 @@ def _mapped(executor: Executor, work: Sequence[Task], total: int, progress: Prog
             if progress is not None:
                 progress(len(rows), total)
     except KeyboardInterrupt:
-        for f in futures:
-            f.cancel()
+        _cancel(futures, stop)
         raise SweepInterrupted(sorted(rows, key=lambda r: r["run"])) from None
     except BaseException:
-        for f in futures:
-            f.cancel()
+        _cancel(futures, stop)
         raise
     return sorted(rows, key=lambda r: r["run"])
+
+
+def _cancel(futures: Sequence[Future[list[Row]]], stop: threading.Event | None) -> None:
+    for f in futures:
+        f.cancel()
+    if stop is not None:
+        stop.set()
 
 
 def sweep(

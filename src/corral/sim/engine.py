@@ -27,11 +27,12 @@ from .._arrays import Array, Mask
 from ..errors import CorralError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
+from ..scenario import Scenario
 from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
 from .metrics import min_pairwise_distance
 from .plants import plant_for
 from .record import Recorder
-from .result import Result
+from .result import SERIES_CHANNELS, Result, series_metrics
 from .stages import Actuator, Controller, Filter, Monitor, Observation, Observer, Plant, Sensed, TargetSource
 from .starts import draw as draw_starts
 from .transport import loop_overrides
@@ -267,20 +268,34 @@ def build_loop(
 ENGINES = ("auto", "compiled", "reference")
 
 
+def _compiled_for(pb: Problem, loop: Loop, custom: bool) -> tuple[Any, str | None]:
+    """(the compiled engine's module, None) if it runs ``pb`` with ``loop``, else (None, why not)."""
+    if custom:
+        return None, "custom stages"
+    try:
+        compiled = importlib.import_module("corral.sim.compiled")
+    except ImportError as e:
+        return None, f"the compiled engine is not available ({e})"
+    reason = compiled.supports(pb, loop)
+    return (compiled, None) if reason is None else (None, reason)
+
+
+def engine_for(pb: Problem, engine: str = "auto") -> str:
+    """The engine :func:`simulate` and :func:`simulate_seeds` run ``pb`` on with its
+    default stages and ``engine`` asked for: ``"compiled"`` or ``"reference"``."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
+    if engine == "reference":
+        return engine
+    return "compiled" if _compiled_for(pb, build_loop(pb), False)[0] is not None else "reference"
+
+
 def _run(pb: Problem, loop: Loop, pose0: Array, progress: ProgressFn | None, engine: str, custom: bool) -> Copies:
     """Run with the engine asked for; returns the per-copy outcome and records which engine ran."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     if engine != "reference":
-        reason: str | None = "custom stages" if custom else None
-        compiled: Any = None
-        if reason is None:
-            try:
-                compiled = importlib.import_module("corral.sim.compiled")
-            except ImportError as e:
-                reason = f"the compiled engine is not available ({e})"
-        if reason is None:
-            reason = compiled.supports(pb, loop)
+        compiled, reason = _compiled_for(pb, loop, custom)
         if reason is None:
             out: Copies = compiled.run_compiled(pb, pose0, progress, loop=loop)
             out.engine = "compiled"
@@ -290,9 +305,24 @@ def _run(pb: Problem, loop: Loop, pose0: Array, progress: ProgressFn | None, eng
     return run_loop(loop, pose0, progress)
 
 
+def _series(sc: Scenario, rec: Recorder) -> list[Any]:
+    """:func:`~corral.sim.result.series_metrics` of every copy, computed for the copies
+    with the same number of samples at once (all of them, unless some stopped early)."""
+    out: list[Any] = [None] * rec.batch
+    counts = rec.count
+    for n in map(int, np.unique(counts)):
+        pick: Any = slice(None) if (counts == n).all() else np.flatnonzero(counts == n)
+        arrays = {k: rec.channels[k][pick, :n] for k in SERIES_CHANNELS if k in rec.channels}
+        copies = range(rec.batch) if isinstance(pick, slice) else map(int, pick)
+        for b, m in zip(copies, series_metrics(sc, arrays), strict=True):
+            out[b] = m
+    return out
+
+
 def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
     d = pb.require()
     sc = replace(pb.scenario, controller=replace(pb.scenario.controller, c=d.c))
+    series = _series(sc, out.recorder)
     return [
         Result(
             scenario=sc,
@@ -310,6 +340,7 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
             c=d.c,
             theorem2_bound=d.theorem2,
             engine=out.engine,
+            series=series[b],
         )
         for b in range(len(out.status))
     ]

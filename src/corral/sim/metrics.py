@@ -1,4 +1,8 @@
-"""Run metrics, all on head points, computed from logged arrays (pure functions)."""
+"""Run metrics, all on head points, computed from logged arrays (pure functions).
+
+These are the definitions; ``summary.json``'s numbers come from the compiled pass
+of :mod:`corral.sim.series`, which tests/test_metrics.py checks against them.
+The array functions take leading axes (``(B, T, ...)`` as well as ``(T, ...)``)."""
 
 from __future__ import annotations
 
@@ -11,16 +15,23 @@ def formation_error(x_F: Array, ref: Array) -> Array:
     """(T, M) distance of each follower's head point from its reference position.
 
     x_F, ref : (T, M, 4)."""
-    d = x_F[..., [0, 2]] - ref[..., [0, 2]]
-    return np.asarray(np.sqrt((d * d).sum(axis=-1)))
+    dx = x_F[..., 0] - ref[..., 0]
+    dy = x_F[..., 2] - ref[..., 2]
+    return np.asarray(np.sqrt(dx * dx + dy * dy))
+
+
+def convergence_index(max_err: Array, tolerance: float) -> Array:
+    """(...,) index of the first logged sample from which ``max_err`` (..., T) stays
+    below ``tolerance``; T where it never does (it is not below at the last sample)."""
+    above = np.asarray(max_err) >= tolerance
+    T = above.shape[-1]
+    last = T - 1 - np.argmax(above[..., ::-1], axis=-1)
+    return np.asarray(np.where(above.any(axis=-1), last + 1, 0))
 
 
 def convergence_time(t: Array, max_err: Array, tolerance: float) -> float | None:
     """First logged time after which ``max_err`` stays below ``tolerance``; None if never."""
-    above = np.flatnonzero(max_err >= tolerance)
-    if above.size == 0:
-        return float(t[0])
-    k = int(above[-1]) + 1
+    k = int(convergence_index(max_err, tolerance))
     return float(t[k]) if k < len(t) else None
 
 
@@ -42,29 +53,30 @@ def min_pairwise_distance(p: Array) -> float:
 def inside_hull(points: Array, q: Array) -> Array:
     """Whether q lies in the convex hull of ``points`` (closed), per sample.
 
-    points : (T, n, 2); q : (T, 2).  Returns (T,) booleans.  In the plane a point
-    is in the hull exactly when it is in some triangle of three of the points
-    (Carathéodory), which is tested for every triple at once (n up to about 12);
-    beyond that, scipy's Delaunay triangulation per sample.
+    points : (..., n, 2); q : (..., 2).  Returns (...) booleans.  In the plane a
+    point is in the hull exactly when it is in some triangle of three of the
+    points (Carathéodory), which is tested for every triple at once (n up to
+    about 12); beyond that, scipy's Delaunay triangulation per sample.
     """
-    T, n = points.shape[0], points.shape[1]
+    lead, n = points.shape[:-2], points.shape[-2]
     if n < 3:
-        return np.zeros(T, dtype=bool)
+        return np.zeros(lead, dtype=bool)
     if n > 12:
         from scipy.spatial import Delaunay, QhullError
 
-        out = np.zeros(T, dtype=bool)
-        for k in range(T):
+        flat_p, flat_q = points.reshape(-1, n, 2), q.reshape(-1, 2)
+        out = np.zeros(len(flat_p), dtype=bool)
+        for k in range(len(flat_p)):
             try:
-                out[k] = Delaunay(points[k]).find_simplex(q[k]) >= 0
+                out[k] = Delaunay(flat_p[k]).find_simplex(flat_q[k]) >= 0
             except QhullError:  # all on a line: no area to be inside
                 out[k] = False
-        return out
+        return out.reshape(lead)
     from itertools import combinations
 
     idx = np.array(list(combinations(range(n), 3)))  # (K, 3)
-    a, b, c = points[:, idx[:, 0]], points[:, idx[:, 1]], points[:, idx[:, 2]]  # (T, K, 2)
-    p = q[:, None, :]
+    a, b, c = points[..., idx[:, 0], :], points[..., idx[:, 1], :], points[..., idx[:, 2], :]  # (..., K, 2)
+    p = q[..., None, :]
 
     def cross(o: Array, u: Array, v: Array) -> Array:
         return np.asarray(
@@ -75,7 +87,7 @@ def inside_hull(points: Array, q: Array) -> Array:
     area = cross(a, b, c)
     scale = 1e-12 * np.maximum(np.abs(area), 1e-300)
     inside = ((d1 >= -scale) & (d2 >= -scale) & (d3 >= -scale)) | ((d1 <= scale) & (d2 <= scale) & (d3 <= scale))
-    return np.asarray((inside & (np.abs(area) > 0)).any(axis=1))
+    return np.asarray((inside & (np.abs(area) > 0)).any(axis=-1))
 
 
 def enclosed_fraction(t: Array, robots: Array, target: Array, since: float | None) -> float | None:

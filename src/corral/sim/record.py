@@ -16,13 +16,12 @@ import numpy as np
 from .._arrays import Array, Mask
 
 
-def _zeros(shape: tuple[int, ...]) -> Array:
-    """Zeros written now (``np.empty`` then ``fill``): the pages are touched here, not
-    at the first logged sample, and a batch of the same size as the last one reuses
-    its freed memory (``np.zeros`` maps fresh zero pages, which fault on every batch)."""
-    a = np.empty(shape)
-    a.fill(0.0)
-    return a
+def _buffer(shape: tuple[int, ...]) -> Array:
+    """A log buffer, not initialised: a copy's samples past its count are never read
+    (:meth:`Recorder.arrays`), and ``np.empty`` lets a batch of the size of the last
+    one reuse its freed memory (``np.zeros`` maps fresh pages, which fault on every
+    batch, and writing zeros first would cost a pass over the whole log)."""
+    return np.empty(shape)
 
 
 class Recorder:
@@ -33,7 +32,7 @@ class Recorder:
     def __init__(self, steps: int, every: int, batch: int) -> None:
         self.steps, self.every, self.batch = steps, every, batch
         self.size = steps // every + 1 + (steps % every != 0)
-        self.channels: dict[str, Array] = {"t": _zeros((batch, self.size))}
+        self.channels: dict[str, Array] = {"t": _buffer((batch, self.size))}
         self.count = np.zeros(batch, dtype=int)
 
     def wants(self, k: int) -> bool:
@@ -47,7 +46,7 @@ class Recorder:
         for name, v in values.items():
             if name not in self.channels:
                 shape = np.shape(v)
-                self.channels[name] = _zeros((shape[0], self.size, *shape[1:]))
+                self.channels[name] = _buffer((shape[0], self.size, *shape[1:]))
 
     def record(self, k: int, t: float, values: Mapping[str, Array], copies: Mask) -> None:
         """Store ``values`` (each (B, ...)) for step k in the ``copies`` selected; the

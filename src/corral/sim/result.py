@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._arrays import Array
-from .metrics import convergence_time, enclosed_fraction, formation_error
+from .metrics import formation_error
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -56,6 +56,9 @@ class Result:
     engine: str = "reference"
     #: What ``corral check`` warns about the scenario (mu <= sigma, c below a bound, ...).
     warnings: tuple[str, ...] = ()
+    #: The metrics of the logged series (:func:`series_metrics`) if the engine computed
+    #: them for its whole batch at once; :meth:`metrics` computes them otherwise.
+    series: Mapping[str, Any] | None = field(default=None, repr=False, compare=False)
 
     # the standard channels -----------------------------------------------------------
     @property
@@ -136,10 +139,9 @@ class Result:
     def metrics(self) -> dict[str, Any]:
         """Summary numbers (all on head points; SI units)."""
         tol = self.scenario.tolerance
-        me = self.max_error
-        tc = convergence_time(self.t, me, tol) if len(self.t) else None
-        after = me[self.t >= tc] if tc is not None else None
-        simulated = float(self.t[-1]) if len(self.t) else 0.0
+        ser = self.series
+        if ser is None or ser["tolerance"] != tol:
+            ser = series_metrics(self.scenario, {k: v[None] for k, v in self.arrays.items()})[0]
         return {
             "status": self.status,
             "partial": self.partial,
@@ -147,36 +149,20 @@ class Result:
             "law": self.law,
             "dynamics": self.dynamics,
             "steps": self.steps,
-            "simulated_time": simulated,
-            "final_error": float(me[-1]) if len(me) else None,
+            "simulated_time": ser["simulated_time"],
+            "final_error": ser["final_error"],
             "tolerance": tol,
-            "convergence_time": tc,
-            "max_error_after_convergence": float(after.max()) if after is not None and after.size else None,
-            "xi_norm_final": float(self.xi_norm[-1]) if len(self.t) else None,
+            "convergence_time": ser["convergence_time"],
+            "max_error_after_convergence": ser["max_error_after_convergence"],
+            "xi_norm_final": ser["xi_norm_final"],
             "min_distance": self.min_distance,
             "control_effort": self.effort,
-            "chattering": self.variation / simulated if simulated > 0 else 0.0,
+            "chattering": self.variation / ser["simulated_time"] if ser["simulated_time"] > 0 else 0.0,
             "saturated_steps": self.saturated_steps,
             "wall_time_s": self.wall_time_s,
             "engine": self.engine,
-            "enclosed_fraction": self.enclosed_fractions(tc),
+            "enclosed_fraction": dict(ser["enclosed_fraction"]),
         }
-
-    def enclosed_fractions(self, since: float | None) -> dict[str, float | None]:
-        """Per target, the share of logged time from ``since`` (the convergence
-        time) on that the target is inside the convex hull of its subgroup's robots
-        (their centres; head points for the double integrator).  None where the
-        run never converged or the subgroup has fewer than three robots."""
-        if not len(self.t):
-            return {tid: None for tid in self.targets}
-        where = self.pose[..., :2] if self.pose is not None else self.x_F[..., [0, 2]]
-        owner = {tid: g.id for g in self.scenario.subgroups for tid in g.targets}
-        out: dict[str, float | None] = {}
-        for k, tid in enumerate(self.targets):
-            members = [i for i, g in enumerate(self.follower_groups) if g == owner[tid]]
-            target = self.x_E[:, k][:, [0, 2]]
-            out[tid] = enclosed_fraction(self.t, where[:, members], target, since)
-        return out
 
     def summary(self) -> dict[str, Any]:
         """What ``summary.json`` holds: :meth:`metrics` plus the scenario's name, c and the
@@ -205,3 +191,77 @@ class Result:
         from ..viz.plotting import plot_error
 
         return plot_error(self, ax=ax)
+
+
+#: The channels :func:`series_metrics` reads.
+SERIES_CHANNELS = ("t", "x", "ref", "xi", "pose")
+
+
+def series_metrics(scenario: Scenario, arrays: Mapping[str, Array]) -> list[dict[str, Any]]:
+    """The metrics of the logged series of B copies of ``scenario``, T samples each.
+
+    arrays : ``t`` (B, T), ``x`` (B, T, N, 4), ``ref`` and ``xi`` (B, T, M, 4) and,
+    for the unicycle, ``pose`` (B, T, M, 3) (others are ignored).  Per copy, what
+    :meth:`Result.metrics` reports of them: ``simulated_time``, ``final_error``
+    (max over followers of |e_i| at the last sample), ``convergence_time`` (the
+    first logged time from which that max stays below the tolerance; None if
+    never), ``max_error_after_convergence``, ``xi_norm_final`` and
+    ``enclosed_fraction`` (per target, the share of samples from the convergence
+    time on at which it is inside the convex hull of its subgroup's robot centres,
+    head points for the double integrator; None if never converged or the
+    subgroup has fewer than three robots), and the ``tolerance`` used.  One
+    implementation for a run and a batch: copy b of a batch gets exactly what
+    it gets alone (tests/test_metrics.py)."""
+    from .metrics import inside_hull
+    from .series import HULL_TRIPLES, series_pass
+
+    t = np.asarray(arrays["t"])
+    B, T = t.shape
+    tol = scenario.tolerance
+    targets = [g.id for g in scenario.targets]
+    if T == 0:
+        nothing = dict.fromkeys(("final_error", "convergence_time", "max_error_after_convergence", "xi_norm_final"))
+        return [
+            {"simulated_time": 0.0, **nothing, "enclosed_fraction": dict.fromkeys(targets), "tolerance": tol}
+            for _ in range(B)
+        ]
+    M = len(scenario.followers)
+    x = np.ascontiguousarray(arrays["x"], dtype=float)
+    pose = arrays.get("pose")
+    pos, px, py = (x, 0, 2) if pose is None else (np.ascontiguousarray(pose, dtype=float), 0, 1)
+    owner = {tid: g.id for g in scenario.subgroups for tid in g.targets}
+    groups = [f.subgroup for f in scenario.followers]
+    members = {tid: [i for i, g in enumerate(groups) if g == owner[tid]] for tid in targets}
+    compiled = [j for j, tid in enumerate(targets) if 3 <= len(members[targets[j]]) <= HULL_TRIPLES]
+    ptr = np.cumsum([0] + [len(members[targets[j]]) for j in compiled], dtype=np.int64)
+    idx = np.array([i for j in compiled for i in members[targets[j]]], dtype=np.int64)
+    final, after, xi_final = np.empty(B), np.empty(B), np.empty(B)
+    start = np.empty(B, dtype=np.int64)
+    hits = np.zeros((B, len(compiled)), dtype=np.int64)
+    series_pass(
+        x, np.ascontiguousarray(arrays["ref"], dtype=float), np.ascontiguousarray(arrays["xi"], dtype=float),
+        pos, px, py, float(tol), ptr, idx, np.array(compiled, dtype=np.int64), final, start, after, xi_final, hits,
+    )  # fmt: skip
+    converged = start < T
+    kept = T - start
+    fractions: dict[str, list[float | None]] = {tid: [None] * B for tid in targets}
+    for h, j in enumerate(compiled):
+        fractions[targets[j]] = [float(hits[b, h] / kept[b]) if converged[b] else None for b in range(B)]
+    for j, tid in enumerate(targets):  # larger subgroups: scipy's Delaunay, over the kept samples only
+        if len(members[tid]) > HULL_TRIPLES and converged.any():
+            keep = np.arange(T) >= np.where(converged, start, T)[:, None]
+            inside = inside_hull(pos[:, :, members[tid]][keep][..., [px, py]], x[:, :, M + j, 0:3:2][keep])
+            hit = np.bincount(np.repeat(np.arange(B), keep.sum(axis=1)), weights=inside, minlength=B)
+            fractions[tid] = [float(hit[b] / kept[b]) if converged[b] else None for b in range(B)]
+    return [
+        {
+            "simulated_time": float(t[b, -1]),
+            "final_error": float(final[b]),
+            "convergence_time": float(t[b, start[b]]) if converged[b] else None,
+            "max_error_after_convergence": float(after[b]) if converged[b] else None,
+            "xi_norm_final": float(xi_final[b]),
+            "enclosed_fraction": {tid: fractions[tid][b] for tid in targets},
+            "tolerance": tol,
+        }
+        for b in range(B)
+    ]
