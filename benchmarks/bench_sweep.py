@@ -6,8 +6,11 @@ time (best of ``--repeat``):
 - engine, one batch: one :func:`~corral.sim.engine.simulate_seeds` call of
   ``--batch`` copies in this process (one core), after a warm-up call (so the
   compiled engine's compilation or cache load is not counted);
-- sweep, all cores: :func:`corral.sweep.run` of the planned sweep (process pool,
-  one worker per core; worker start-up, the engine and the per-run summaries);
+- engine, all cores: the sweep's batches on one thread per core, the steps over
+  the engine's own clock (``wall_time_s``, summed per thread; the slowest thread);
+- sweep, all cores: :func:`corral.sweep.run` of the planned sweep (one thread per
+  core for the compiled engine, a process pool otherwise; the engine, the per-run
+  summaries and the rows);
 - whole command: ``corral sweep SCENARIO --seeds N --quiet`` as a subprocess
   (interpreter start-up, imports, planning and assembly, the compilation cache,
   the runs, ``runs.csv`` and ``sweep.png``).
@@ -60,6 +63,18 @@ def main() -> None:
     seeds = list(range(args.batch))
     t = best(lambda: simulate_seeds(pb, seeds), args.repeat)
     print(f"engine, one batch of {args.batch} copies, one core: {args.batch * steps / t:.3g} scenario-steps/s")
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    work = sweep.tasks(plan, sweep.batch_size(plan, os.cpu_count() or 1))
+    cores = os.cpu_count() or 1
+
+    def engine_clock(share: list[sweep.Task]) -> float:
+        return sum(simulate_seeds(t.problem, t.seeds)[0].wall_time_s for t in share)
+
+    with ThreadPoolExecutor(cores) as ex:
+        t = min(max(ex.map(engine_clock, [work[i::cores] for i in range(cores)])) for _ in range(args.repeat))
+    print(f"engine, all cores ({cores} threads, engine clock): {total / t:.3g} scenario-steps/s")
 
     t = best(lambda: sweep.run(plan), args.repeat)
     print(f"sweep.run, all cores: {total / t:.3g} scenario-steps/s ({t:.2f} s)")

@@ -218,3 +218,31 @@ def test_ctrl_c_during_a_threaded_sweep_keeps_the_finished_rows_and_leaves_no_th
     here = {r["run"]: r for r in sweep.run(p, workers=1)}
     assert _rows_without_times(rows) == _rows_without_times([here[r["run"]] for r in rows])
     assert not [t for t in threading.enumerate() if t.name.startswith("corral-sweep")]
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_corral_sweep_and_writes_the_finished_runs(tmp_path: Path) -> None:
+    """SIGINT to a running ``corral sweep`` (threads): exit 130, the finished runs in
+    runs.csv, each complete, and the process gone (its threads stopped)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "s"
+    corral_exe = Path(sys.executable).with_name("corral")
+    cmd = [str(corral_exe), "sweep", "enclosing", "--seeds", "2000", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None and "sweeping enclosing" in proc.stderr.readline()
+        time.sleep(1.0)  # into the runs (not a measurement)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 130, err
+    assert "runs finished and are in" in err and "Traceback" not in err
+    with (out / "runs.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) < 2000 and all(r["status"] == "complete" for r in rows)
