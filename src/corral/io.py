@@ -126,8 +126,11 @@ def _jsonable(o: Any) -> Any:
 
 
 def write_npz(path: str | Path, **arrays: Any) -> None:
+    """Atomic ``np.savez``, uncompressed: a run's logs are float noise to zlib
+    (measured on a 166 MB log: deflate saved 27 % and took 6.2 s, 3.3 s at level 1;
+    storing takes 0.2 s)."""
     with atomic_open(path, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+        np.savez(fh, **arrays)
 
 
 def write_with(path: str | Path, writer: Callable[[IO[Any]], None]) -> None:

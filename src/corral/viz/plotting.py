@@ -14,6 +14,35 @@ if TYPE_CHECKING:
 
 #: Largest team whose robots are named in the pictures (a swarm's would hide the plot).
 MAX_LABELLED = 24
+#: Most vertices a drawn line gets.  A long run logs 10^5 samples a robot or more,
+#: which matplotlib copies several times over while it draws (a 3-minute run logged
+#: at 1 kHz took 136 MB for its two pictures, as much as the log itself); a picture
+#: a thousand pixels wide shows no more than this.
+MAX_POINTS = 5000
+
+
+def thinned(n: int, limit: int = MAX_POINTS) -> Any:
+    """Indices of n samples thinned evenly to at most ``limit``, the first and last kept
+    (for paths in the plane: the robots move little between two kept samples)."""
+    if n <= limit:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, limit).round().astype(np.intp))
+
+
+def envelope(y: Any, limit: int = MAX_POINTS) -> Any:
+    """Indices of the time series y (n,) thinned to at most ``limit``: the first and
+    last sample and, in each of ``(limit - 2) // 2`` equal runs of samples, its
+    smallest and its largest, in time order, so that the drawn line has the
+    series' envelope (a spike one sample long is still drawn)."""
+    n = len(y)
+    if n <= limit:
+        return np.arange(n)
+    buckets = max(1, (limit - 2) // 2)
+    k = -(-n // buckets)
+    padded = np.concatenate([y, np.full(buckets * k - n, y[-1])]).reshape(buckets, k)
+    base = np.arange(buckets) * k
+    idx = np.concatenate([[0, n - 1], base + padded.argmin(axis=1), base + padded.argmax(axis=1)])
+    return np.unique(idx[idx < n])
 
 
 def _axes(ax: Any, size: tuple[float, float]) -> tuple[Figure, Any]:
@@ -40,7 +69,8 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
         "tab:olive",
         "tab:cyan",
     ]
-    paths = res.pose[:, :, :2] if res.pose is not None else res.x_F[:, :, [0, 2]]
+    keep = thinned(len(res.t))
+    paths = res.pose[keep, :, :2] if res.pose is not None else res.x_F[keep][:, :, [0, 2]]
     for i, fid in enumerate(res.followers):
         col = cmap[groups.index(res.follower_groups[i]) % len(cmap)]
         p = paths[:, i]
@@ -49,7 +79,7 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
         ax.plot(p[-1, 0], p[-1, 1], "D", color=col, ms=6)
         if res.M <= MAX_LABELLED:
             ax.annotate(fid, p[-1], textcoords="offset points", xytext=(4, 4), fontsize=8, color=col)
-    xe = res.x_E
+    xe = res.x_E[keep]
     for k, tid in enumerate(res.targets):
         ax.plot(xe[:, k, 0], xe[:, k, 2], ":", color="red", lw=1.0)
         ax.plot(xe[-1, k, 0], xe[-1, k, 2], "*", color="red", ms=12)
@@ -109,7 +139,8 @@ def _draw_world(res: Result, ax: Any, colours: list[str]) -> None:
         start, end = _box_outline(boxes[0, j], b.size), _box_outline(boxes[-1, j], b.size)
         ax.plot(start[:, 0], start[:, 1], "--", color="saddlebrown", lw=1.0)
         ax.fill(end[:, 0], end[:, 1], color="peru", alpha=0.5, ec="saddlebrown", lw=1.2)
-        ax.plot(boxes[:, j, 0], boxes[:, j, 1], "-", color="saddlebrown", lw=0.8, alpha=0.8)
+        path = boxes[thinned(len(boxes)), j]
+        ax.plot(path[:, 0], path[:, 1], "-", color="saddlebrown", lw=0.8, alpha=0.8)
         ax.plot(*b.goal, "x", color="k", ms=7)
         ax.add_patch(Circle(b.goal, tol, fill=False, ls=":", ec="k", lw=0.8))
         ax.annotate(b.id, end[:4].mean(axis=0), ha="center", va="center", fontsize=7, color="saddlebrown")
@@ -122,9 +153,11 @@ def plot_error(res: Result, ax: Any = None) -> Figure:
     """|xi_i(t)| of every follower against time (the paper's Fig. 3b), log scale."""
     fig, ax = _axes(ax, (7.0, 4.0))
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged run is drawn, not warned about
-        norms = np.sqrt((res.xi**2).sum(axis=2))
+        norms = np.sqrt(np.einsum("tmk,tmk->tm", res.xi, res.xi))  # no (T, M, 4) temporary
     for i, fid in enumerate(res.followers):
-        ax.semilogy(res.t, np.maximum(norms[:, i], 1e-12), lw=1.0 if res.M <= MAX_LABELLED else 0.5, label=fid)
+        y = np.maximum(norms[:, i], 1e-12)
+        keep = envelope(y)
+        ax.semilogy(res.t[keep], y[keep], lw=1.0 if res.M <= MAX_LABELLED else 0.5, label=fid)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("|xi_i| (local tracking error)")
     ax.set_title(f"{res.scenario.name}: group formation tracking error")
