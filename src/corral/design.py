@@ -190,20 +190,20 @@ def sdp_data(L: Array) -> tuple[Sparse, Array, Array]:
     ``NonnegativeConeT(M)``)."""
     M = L.shape[0]
     n = M + 1
-    rows, cols, vals = [], [], []
+    rows: list[int] = []
+    cols: list[int] = []
+    vals: list[float] = []
     k = 0
     r2 = math.sqrt(2.0)
     for c in range(M):
         for r in range(c + 1):  # entry (r, c) of S = phi_r L_rc + phi_c L_cr - t [r == c]
-            w = 1.0 if r == c else r2
+            rows += [k, k]
             if r == c:
-                rows += [k, k]
                 cols += [r, M]
                 vals += [-2.0 * L[r, r], 1.0]
             else:
-                rows += [k, k]
                 cols += [r, c]
-                vals += [-w * L[r, c], -w * L[c, r]]
+                vals += [-r2 * L[r, c], -r2 * L[c, r]]
             k += 1
     for i in range(M):  # -phi + s = 0, s >= 0
         rows.append(k + i)

@@ -419,9 +419,7 @@ def _mapped(
 ) -> list[Row]:
     """Map the tasks over ``executor``; ``stop`` (threads of this process only) is set
     when the sweep ends early, so that running batches stop at their next chunk."""
-    futures: list[Future[list[Row]]] = [
-        executor.submit(run_task, t) if stop is None else executor.submit(run_task, t, stop) for t in work
-    ]
+    futures: list[Future[list[Row]]] = [executor.submit(run_task, t, stop) for t in work]
     rows: list[Row] = []
     try:
         for f in as_completed(futures):

@@ -15,13 +15,20 @@ import numpy as np
 
 from .._arrays import Array, Mask
 
+#: float64 entries in a 4 KiB page.
+_PAGE = 4096 // 8
+
 
 def _buffer(shape: tuple[int, ...]) -> Array:
-    """A log buffer, not initialised: a copy's samples past its count are never read
-    (:meth:`Recorder.arrays`), and ``np.empty`` lets a batch of the size of the last
-    one reuse its freed memory (``np.zeros`` maps fresh pages, which fault on every
-    batch, and writing zeros first would cost a pass over the whole log)."""
-    return np.empty(shape)
+    """A log buffer, not initialised (a copy's samples past its count are never read,
+    :meth:`Recorder.arrays`), whose pages are touched now, one write a page: fresh
+    memory faults on its first write, which would otherwise land inside the
+    simulation's clock (halving a swarm's measured rate), and a full zero fill
+    would cost a pass over the whole log.  ``np.empty`` also lets a batch of the
+    size of the last one reuse its freed memory (no faults at all)."""
+    a = np.empty(shape)
+    a.reshape(-1)[::_PAGE] = 0.0
+    return a
 
 
 class Recorder:

@@ -230,9 +230,11 @@ def series_metrics(scenario: Scenario, arrays: Mapping[str, Array]) -> list[dict
     pose = arrays.get("pose")
     pos, px, py = (x, 0, 2) if pose is None else (np.ascontiguousarray(pose, dtype=float), 0, 1)
     owner = {tid: g.id for g in scenario.subgroups for tid in g.targets}
-    groups = [f.subgroup for f in scenario.followers]
-    members = {tid: [i for i, g in enumerate(groups) if g == owner[tid]] for tid in targets}
-    compiled = [j for j, tid in enumerate(targets) if 3 <= len(members[targets[j]]) <= HULL_TRIPLES]
+    of_group: dict[str, list[int]] = {g.id: [] for g in scenario.subgroups}
+    for i, f in enumerate(scenario.followers):
+        of_group[f.subgroup].append(i)
+    members = {tid: of_group[owner[tid]] for tid in targets}
+    compiled = [j for j, tid in enumerate(targets) if 3 <= len(members[tid]) <= HULL_TRIPLES]
     ptr = np.cumsum([0] + [len(members[targets[j]]) for j in compiled], dtype=np.int64)
     idx = np.array([i for j in compiled for i in members[targets[j]]], dtype=np.int64)
     final, after, xi_final = np.empty(B), np.empty(B), np.empty(B)

@@ -19,6 +19,15 @@ MAX_LABELLED = 24
 #: at 1 kHz took 136 MB for its two pictures, as much as the log itself); a picture
 #: a thousand pixels wide shows no more than this.
 MAX_POINTS = 5000
+#: Most vertices a picture gets over all its lines (a swarm's paths share them).
+MAX_VERTICES = 2_000_000
+#: Subgroup colours (they repeat beyond eight subgroups, without a legend entry).
+COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def per_line(lines: int) -> int:
+    """Vertices each of ``lines`` lines gets: :data:`MAX_POINTS`, fewer for many lines."""
+    return max(4, min(MAX_POINTS, MAX_VERTICES // max(1, lines)))
 
 
 def thinned(n: int, limit: int = MAX_POINTS) -> Any:
@@ -30,19 +39,24 @@ def thinned(n: int, limit: int = MAX_POINTS) -> Any:
 
 
 def envelope(y: Any, limit: int = MAX_POINTS) -> Any:
-    """Indices of the time series y (n,) thinned to at most ``limit``: the first and
-    last sample and, in each of ``(limit - 2) // 2`` equal runs of samples, its
-    smallest and its largest, in time order, so that the drawn line has the
-    series' envelope (a spike one sample long is still drawn)."""
+    """Indices of the time series y (n, ...) (a series a column) thinned to at most
+    ``limit`` a series, (P, ...): the first and last sample and, in each of
+    ``(limit - 2) // 2`` equal runs of samples, its smallest and its largest, in
+    time order, so that the drawn line has the series' envelope (a spike one
+    sample long is still drawn).  Indices repeat where a run's smallest sample is
+    its largest."""
     n = len(y)
     if n <= limit:
-        return np.arange(n)
+        return np.broadcast_to(np.arange(n).reshape((n,) + (1,) * (y.ndim - 1)), y.shape).copy()
     buckets = max(1, (limit - 2) // 2)
     k = -(-n // buckets)
-    padded = np.concatenate([y, np.full(buckets * k - n, y[-1])]).reshape(buckets, k)
-    base = np.arange(buckets) * k
-    idx = np.concatenate([[0, n - 1], base + padded.argmin(axis=1), base + padded.argmax(axis=1)])
-    return np.unique(idx[idx < n])
+    tail = np.broadcast_to(y[-1:], (buckets * k - n, *y.shape[1:]))
+    padded = np.concatenate([y, tail]).reshape(buckets, k, *y.shape[1:])
+    base = (np.arange(buckets) * k).reshape((buckets,) + (1,) * (y.ndim - 1))
+    lo, hi = base + padded.argmin(axis=1), base + padded.argmax(axis=1)
+    pairs = np.stack([np.minimum(lo, hi), np.maximum(lo, hi)], axis=1).reshape(2 * buckets, *y.shape[1:])
+    ends = np.zeros((1, *y.shape[1:]), dtype=np.intp)
+    return np.minimum(np.concatenate([ends, pairs, ends + n - 1]), n - 1)
 
 
 def _axes(ax: Any, size: tuple[float, float]) -> tuple[Figure, Any]:
@@ -56,49 +70,36 @@ def _axes(ax: Any, size: tuple[float, float]) -> tuple[Figure, Any]:
 
 def plot_trajectories(res: Result, ax: Any = None) -> Figure:
     """X-Y paths of the robots (head points; centres for the unicycle), start o,
-    end diamond, targets as red stars (as the paper's Fig. 3a)."""
+    end diamond, targets as red stars (as the paper's Fig. 3a).  Each kind of mark
+    is one artist for the whole team (a swarm of 10^4 draws in seconds)."""
+    from matplotlib.collections import LineCollection
+
     fig, ax = _axes(ax, (7.0, 5.0))
     groups = list(res.subgroups)
-    cmap = [
-        "tab:blue",
-        "tab:orange",
-        "tab:green",
-        "tab:purple",
-        "tab:brown",
-        "tab:pink",
-        "tab:olive",
-        "tab:cyan",
-    ]
-    keep = thinned(len(res.t))
-    paths = res.pose[keep, :, :2] if res.pose is not None else res.x_F[keep][:, :, [0, 2]]
-    for i, fid in enumerate(res.followers):
-        col = cmap[groups.index(res.follower_groups[i]) % len(cmap)]
-        p = paths[:, i]
-        ax.plot(p[:, 0], p[:, 1], color=col, lw=1.0, alpha=0.9)
-        ax.plot(p[0, 0], p[0, 1], "o", mfc="none", color=col, ms=7)
-        ax.plot(p[-1, 0], p[-1, 1], "D", color=col, ms=6)
-        if res.M <= MAX_LABELLED:
-            ax.annotate(fid, p[-1], textcoords="offset points", xytext=(4, 4), fontsize=8, color=col)
-    xe = res.x_E[keep]
-    for k, tid in enumerate(res.targets):
-        ax.plot(xe[:, k, 0], xe[:, k, 2], ":", color="red", lw=1.0)
-        ax.plot(xe[-1, k, 0], xe[-1, k, 2], "*", color="red", ms=12)
-        ax.annotate(
-            tid,
-            (xe[-1, k, 0], xe[-1, k, 2]),
-            textcoords="offset points",
-            xytext=(5, -10),
-            fontsize=8,
-            color="red",
-        )
+    colour_of = {g: COLOURS[i % len(COLOURS)] for i, g in enumerate(groups)}
+    cols = [colour_of[g] for g in res.follower_groups]
+    keep = thinned(len(res.t), per_line(res.M + len(res.targets)))
+    paths = res.pose[keep, :, :2] if res.pose is not None else res.x_F[keep][:, :, [0, 2]]  # (P, M, 2)
+    ax.add_collection(LineCollection(list(np.swapaxes(paths, 0, 1)), colors=cols, lw=1.0, alpha=0.9))
+    ax.scatter(paths[0, :, 0], paths[0, :, 1], s=49, marker="o", facecolors="none", edgecolors=cols, zorder=3)
+    ax.scatter(paths[-1, :, 0], paths[-1, :, 1], s=36, marker="D", c=cols, zorder=3)
+    if res.M <= MAX_LABELLED:
+        for i, fid in enumerate(res.followers):
+            ax.annotate(fid, paths[-1, i], textcoords="offset points", xytext=(4, 4), fontsize=8, color=cols[i])
+    xe = res.x_E[keep][:, :, 0:3:2]  # (P, T, 2)
+    ax.add_collection(LineCollection(list(np.swapaxes(xe, 0, 1)), colors="red", lw=1.0, linestyles=":"))
+    ax.scatter(xe[-1, :, 0], xe[-1, :, 1], s=144, marker="*", c="red", zorder=3)
+    if len(res.targets) <= MAX_LABELLED:
+        for k, tid in enumerate(res.targets):
+            ax.annotate(tid, xe[-1, k], textcoords="offset points", xytext=(5, -10), fontsize=8, color="red")
     if res.scenario.world is not None:
-        _draw_world(res, ax, [cmap[groups.index(g) % len(cmap)] for g in res.follower_groups])
-    for g in groups if len(groups) <= len(cmap) else ():  # beyond, colours repeat: no legend entry
-        col = cmap[groups.index(g) % len(cmap)]
-        ax.plot([], [], color=col, label=f"subgroup {g}")
+        _draw_world(res, ax, cols)
+    for g in groups if len(groups) <= len(COLOURS) else ():  # beyond, colours repeat: no legend entry
+        ax.plot([], [], color=colour_of[g], label=f"subgroup {g}")
     ax.plot([], [], "o", mfc="none", color="k", label="start")
     ax.plot([], [], "D", color="k", label="end")
     ax.plot([], [], "*", color="red", label="target")
+    ax.autoscale_view()
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -150,18 +151,27 @@ def _draw_world(res: Result, ax: Any, colours: list[str]) -> None:
 
 
 def plot_error(res: Result, ax: Any = None) -> Figure:
-    """|xi_i(t)| of every follower against time (the paper's Fig. 3b), log scale."""
+    """|xi_i(t)| of every follower against time (the paper's Fig. 3b), log scale: one
+    artist for the team, each follower's line its envelope (:func:`envelope`)."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
+
     fig, ax = _axes(ax, (7.0, 4.0))
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged run is drawn, not warned about
-        norms = np.sqrt(np.einsum("tmk,tmk->tm", res.xi, res.xi))  # no (T, M, 4) temporary
-    for i, fid in enumerate(res.followers):
-        y = np.maximum(norms[:, i], 1e-12)
-        keep = envelope(y)
-        ax.semilogy(res.t[keep], y[keep], lw=1.0 if res.M <= MAX_LABELLED else 0.5, label=fid)
+        norms = np.maximum(np.sqrt(np.einsum("tmk,tmk->tm", res.xi, res.xi)), 1e-12)  # no (T, M, 4) temporary
+    keep = envelope(norms, per_line(res.M))  # (P, M)
+    lines = np.stack([res.t[keep], np.take_along_axis(norms, keep, axis=0)], axis=-1)  # (P, M, 2)
+    cols = [f"C{i % 10}" for i in range(res.M)]
+    ax.add_collection(
+        LineCollection(list(np.swapaxes(lines, 0, 1)), colors=cols, lw=1.0 if res.M <= MAX_LABELLED else 0.5)
+    )
+    ax.set_yscale("log")
+    ax.autoscale_view()
     ax.set_xlabel("t (s)")
     ax.set_ylabel("|xi_i| (local tracking error)")
     ax.set_title(f"{res.scenario.name}: group formation tracking error")
     ax.grid(True, which="both", alpha=0.3)
     if res.M <= MAX_LABELLED:
-        ax.legend(loc="best", fontsize=8, ncol=2)
+        handles = [Line2D([], [], color=c, lw=1.0, label=f) for c, f in zip(cols, res.followers, strict=True)]
+        ax.legend(handles=handles, loc="best", fontsize=8, ncol=2)
     return fig
