@@ -80,15 +80,18 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
     cols = [colour_of[g] for g in res.follower_groups]
     keep = thinned(len(res.t), per_line(res.M + len(res.targets)))
     paths = res.pose[keep, :, :2] if res.pose is not None else res.x_F[keep][:, :, [0, 2]]  # (P, M, 2)
-    ax.add_collection(LineCollection(list(np.swapaxes(paths, 0, 1)), colors=cols, lw=1.0, alpha=0.9))
-    ax.scatter(paths[0, :, 0], paths[0, :, 1], s=49, marker="o", facecolors="none", edgecolors=cols, zorder=3)
-    ax.scatter(paths[-1, :, 0], paths[-1, :, 1], s=36, marker="D", c=cols, zorder=3)
+    # marks shrink with the team beyond MAX_LABELLED robots (a swarm's would cover its paths)
+    size = min(1.0, MAX_LABELLED / max(1, res.M + len(res.targets)))
+    lw = 1.0 if res.M <= MAX_LABELLED else 0.5
+    ax.add_collection(LineCollection(list(np.swapaxes(paths, 0, 1)), colors=cols, lw=lw, alpha=0.9))
+    ax.scatter(paths[0, :, 0], paths[0, :, 1], s=49 * size, marker="o", facecolors="none", edgecolors=cols, zorder=3)
+    ax.scatter(paths[-1, :, 0], paths[-1, :, 1], s=36 * size, marker="D", c=cols, zorder=3)
     if res.M <= MAX_LABELLED:
         for i, fid in enumerate(res.followers):
             ax.annotate(fid, paths[-1, i], textcoords="offset points", xytext=(4, 4), fontsize=8, color=cols[i])
     xe = res.x_E[keep][:, :, 0:3:2]  # (P, T, 2)
-    ax.add_collection(LineCollection(list(np.swapaxes(xe, 0, 1)), colors="red", lw=1.0, linestyles=":"))
-    ax.scatter(xe[-1, :, 0], xe[-1, :, 1], s=144, marker="*", c="red", zorder=3)
+    ax.add_collection(LineCollection(list(np.swapaxes(xe, 0, 1)), colors="red", lw=lw, linestyles=":"))
+    ax.scatter(xe[-1, :, 0], xe[-1, :, 1], s=144 * size, marker="*", c="red", zorder=3)
     if len(res.targets) <= MAX_LABELLED:
         for k, tid in enumerate(res.targets):
             ax.annotate(tid, xe[-1, k], textcoords="offset points", xytext=(5, -10), fontsize=8, color="red")
