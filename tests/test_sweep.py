@@ -79,6 +79,16 @@ def test_a_point_that_cannot_run_fails_before_anything_runs() -> None:
         sweep.plan("rendezvous", ["edges.0.weight=1,-1"])
 
 
+def test_a_rule_between_fields_names_the_sweep_point() -> None:
+    """dt = 0.1 is a valid dt, but not with the 50 Hz control rate: the error is
+    ``--set``'s (on control_rate), with the point that broke it."""
+    with pytest.raises(ScenarioError) as by_set:
+        corral.load("enclosing", ["dt=0.1"])
+    with pytest.raises(ScenarioError) as by_param:
+        sweep.plan("enclosing", ["dt=0.01,0.1"])
+    assert str(by_param.value) == f"{by_set.value} (at the sweep point dt=0.1)"
+
+
 def test_cli_errors_exit_2_and_write_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "s"
     assert main(["sweep", "enclosing", "--param", "controller.mu=0:1:x", "--out", str(out)]) == 2

@@ -231,7 +231,9 @@ def _assemble(source: str, overrides: Sequence[str], params: Sequence[Param], it
             named = culprit == item if culprit is not None else _inside(e.field, p.key)
             if named:
                 raise ScenarioError(p.where, e.field, e.problem) from None
-        raise
+        if not at:
+            raise
+        raise ScenarioError(e.source, e.field, e.problem + at) from None  # a rule between fields: say which point
     try:
         pb = assemble(sc)
     except AssumptionError as e:
