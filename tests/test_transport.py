@@ -475,3 +475,16 @@ def test_run_says_what_happened_to_the_boxes() -> None:
     assert "B1 delivered (0.012 m from its goal)" in text and "B2 NOT delivered (0.400 m" in text
     assert "not all delivered" in text and "box B2 left the cage at t = 12.50 s" in text
     assert "Boxes" not in _paragraph({k: v for k, v in s.items() if k != "boxes"}, Path("out"))
+
+
+def test_max_contact_force_is_over_every_plant_step_not_only_the_logged_ones() -> None:
+    """Logging changes nothing physical: logged every 7th step, the run reports the
+    largest contact force of the run logged at every step (where the logs hold every
+    step), and more than its own logs show."""
+    every = simulate(assemble(load("transport", ["duration=12", "log_every=1"])))
+    sparse = simulate(assemble(load("transport", ["duration=12", "log_every=7"])))
+    want = float(every.arrays["contact_force"].max())
+    assert want > 0.05  # the cage pushed
+    assert every.summary()["max_contact_force"] == want
+    assert sparse.summary()["max_contact_force"] == want
+    assert float(sparse.arrays["contact_force"].max()) < want

@@ -112,11 +112,13 @@ class HeldTargets:
 
 @dataclass(frozen=True)
 class WorldProbe:
-    """Logs what the world reports beyond the robots: ``boxes`` (B, nb, 3) and
-    ``contact_force`` (B, M); a channel the plant does not report is left out."""
+    """Logs what the world reports beyond the robots: ``boxes`` (B, nb, 3),
+    ``contact_force`` (B, M) and ``contact_force_peak`` (B, M), the largest contact
+    force of each robot over every plant step so far; a channel the plant does
+    not report is left out."""
 
     def __call__(self, obs: Observation) -> Mapping[str, Array]:
-        return {k: obs.extra[k] for k in ("boxes", "contact_force") if k in obs.extra}
+        return {k: obs.extra[k] for k in ("boxes", "contact_force", "contact_force_peak") if k in obs.extra}
 
 
 def loop_overrides(pb: Problem) -> dict[str, Any]:
@@ -175,7 +177,8 @@ def transport_summary(res: Result) -> dict[str, Any]:
     inside the convex hull of the robot centres); box_escaped : False, or the
     ``id`` and ``time`` of the first box whose centre left that hull after the
     cage had formed; max_contact_force : the largest contact force on a robot
-    (N, averaged over a plant step, at the logged steps); targets_arrival_time :
+    (N, averaged over a plant step; over every step, from ``contact_force_peak``,
+    or over the logged steps for logs without it); targets_arrival_time :
     when the waypoint targets reached their goals (later than the written
     motion by the time hold-back held them).
     """
@@ -213,7 +216,8 @@ def transport_summary(res: Result) -> dict[str, Any]:
             if rows.size:
                 k = k0 + int(rows[0])
                 escaped = {"id": sc.boxes[int(np.argmax(outside[k]))].id, "time": float(t[k])}
-    force = res.arrays.get("contact_force")
+    peak = res.arrays.get("contact_force_peak")
+    force = peak[-1:] if peak is not None and len(peak) else res.arrays.get("contact_force")
     return {
         "boxes": entries,
         "delivery_time": delivery,

@@ -112,7 +112,8 @@ class WorldState:
     reading : (M, 6) ``[x, y, heading, vx, vy, w]`` of the robot bodies as of the
     last sub-step; impulse : (M, 2) contact impulses on each robot summed over the
     current step; contact_force : (M,) each robot's contact force averaged over
-    the last step (N).
+    the last step (N); contact_force_peak : (M,) the largest of those over every
+    step so far (the logs see only the logged steps).
     """
 
     def __init__(self, space: pymunk.Space, robots: list[pymunk.Body], rails: list[pymunk.Body]) -> None:
@@ -123,6 +124,7 @@ class WorldState:
         self.index = {shape: i for i, body in enumerate(robots) for shape in body.shapes}
         self.impulse = np.zeros((len(robots), 2))
         self.contact_force = np.zeros(len(robots))
+        self.contact_force_peak = np.zeros(len(robots))
         self.reading = np.zeros((len(robots), 6))
         self.time = 0.0
         self.read()
@@ -240,7 +242,7 @@ class World:
 
     def sense(self, state: WorldState) -> Sensed:
         """Head points, centres and poses from the bodies' poses and velocities; ``extra``
-        holds ``boxes`` (1, nb, 3) and ``contact_force`` (1, M)."""
+        holds ``boxes`` (1, nb, 3), ``contact_force`` (1, M) and ``contact_force_peak`` (1, M)."""
         s = state.reading
         x, y, th, vx, vy, w = s.T
         l = self.robots.head_offset
@@ -251,7 +253,11 @@ class World:
             heads=heads,
             centres=s[None, :, :2].copy(),
             pose=s[None, :, :3].copy(),
-            extra={"boxes": boxes, "contact_force": state.contact_force[None].copy()},
+            extra={
+                "boxes": boxes,
+                "contact_force": state.contact_force[None].copy(),
+                "contact_force_peak": state.contact_force_peak[None].copy(),
+            },
         )
 
     def step(self, state: WorldState, u: Array, dt: float, actuator: Actuator) -> tuple[WorldState, Mask]:
@@ -282,6 +288,7 @@ class World:
                 for i in np.flatnonzero(over):
                     self._clip_speed(robots[i], r[i], float(v[i]), float(vmax[i]), float(wmax[i]))
         state.contact_force = np.sqrt((state.impulse * state.impulse).sum(axis=1)) / dt
+        np.maximum(state.contact_force_peak, state.contact_force, out=state.contact_force_peak)
         state.time += dt
         return state, np.array([limited])
 
