@@ -256,3 +256,23 @@ def test_ctrl_c_stops_corral_sweep_and_writes_the_finished_runs(tmp_path: Path) 
     with (out / "runs.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) < 2000 and all(r["status"] == "complete" for r in rows)
+
+
+def test_a_failing_batch_stops_the_running_ones_and_raises(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A batch that raises ends a threaded sweep with its error; the batches running
+    beside it are told to stop (they would otherwise run to their end)."""
+    p = sweep.plan("formation", [], 4, SHORT)
+    assert sweep._threaded(p, "auto")
+    real = sweep.run_task
+    told: list[bool] = []
+
+    def task(t: sweep.Task, stop: Any = None) -> list[dict[str, Any]]:
+        if t.seeds[0] == 0:
+            raise RuntimeError("boom")
+        told.append(stop.wait(timeout=60))  # released only by the sweep's stop event
+        return real(t, stop)
+
+    monkeypatch.setattr(sweep, "run_task", task)
+    with pytest.raises(RuntimeError, match="boom"):
+        sweep.run(p, workers=2, batch=1)
+    assert told and all(told)
