@@ -1,0 +1,138 @@
+"""How a run is stopped and watched: the one run control every engine polls.
+
+Drake stops a simulation through a monitor that returns a status and logs
+through sinks wired to output ports; here a :class:`RunControl` carries both.
+An engine asks :meth:`RunControl.should_stop` between chunks of steps (the
+compiled engine) or between steps (the reference loop) and, when it says yes,
+ends every copy still running as ``"interrupted"`` with what it computed.  After
+each chunk it hands the samples logged since the last one to
+:meth:`RunControl.block` as a :class:`LogBlock`, so a sink (a file writer, a
+live view, a network publisher) can consume a run while it goes.
+
+Nothing here raises: a signal handler, a sweep's stop event or a caller sets the
+stop request (:meth:`RunControl.request_stop`, safe from a signal handler and
+from another thread), and the engine polls it.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._arrays import Array
+
+#: ``progress(k, steps)``: step k of ``steps`` is done.
+ProgressFn = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class LogBlock:
+    """The samples logged since the previous block, for every copy of a batch.
+
+    Copy ``b``'s new samples are its log slots ``lo[b] <= s < hi[b]`` (empty
+    where ``lo[b] == hi[b]``, e.g. for a copy that had already stopped).
+
+    Parameters
+    ----------
+    lo, hi : (B,) ndarray of int
+        First and one-past-last new slot of each copy.
+    channels : mapping of str to ndarray
+        The recorder's buffers by name, ``"t"`` (B, n) and every channel
+        (B, n, ...), indexed by slot.  They are the engine's own buffers: read
+        them in the callback, copy what must outlive it.
+    """
+
+    lo: Array
+    hi: Array
+    channels: Mapping[str, Array]
+
+    @property
+    def batch(self) -> int:
+        """Number of copies B."""
+        return int(len(self.lo))
+
+    @property
+    def size(self) -> int:
+        """Number of new samples over all copies."""
+        return int(np.sum(np.asarray(self.hi) - np.asarray(self.lo)))
+
+    def samples(self, b: int) -> dict[str, Array]:
+        """Copy ``b``'s new samples: ``{"t": (n,), name: (n, ...)}`` (views)."""
+        lo, hi = int(self.lo[b]), int(self.hi[b])
+        return {name: buf[b, lo:hi] for name, buf in self.channels.items()}
+
+
+class RunControl:
+    """Stops and watches a run: what every engine polls and feeds.
+
+    Parameters
+    ----------
+    should_stop : callable, optional
+        Polled between chunks; a true answer stops the run (every copy still
+        running ends as ``"interrupted"``).  Combined with :meth:`request_stop`.
+    on_block : callable, optional
+        Called with a :class:`LogBlock` after every chunk (and once at the end)
+        with the samples logged since the last call.
+    progress : callable, optional
+        ``progress(k, steps)``, called as steps are done (a progress bar).
+
+    Examples
+    --------
+    >>> control = RunControl()
+    >>> control.should_stop()
+    False
+    >>> control.request_stop()
+    >>> control.should_stop()
+    True
+    """
+
+    def __init__(
+        self,
+        should_stop: Callable[[], bool] | None = None,
+        on_block: Callable[[LogBlock], None] | None = None,
+        progress: ProgressFn | None = None,
+    ) -> None:
+        self._poll = should_stop
+        self._on_block = on_block
+        self.progress = progress
+        self._stop = threading.Event()
+
+    def request_stop(self) -> None:
+        """Ask the run to stop at the engine's next poll (safe from a signal handler or a thread)."""
+        self._stop.set()
+
+    def should_stop(self) -> bool:
+        """Whether the run should stop now."""
+        if self._stop.is_set():
+            return True
+        if self._poll is not None and self._poll():
+            self._stop.set()
+            return True
+        return False
+
+    @property
+    def watched(self) -> bool:
+        """Whether anything consumes log blocks (engines skip building them otherwise)."""
+        return self._on_block is not None
+
+    def block(self, block: LogBlock) -> None:
+        """Hand ``block`` to the ``on_block`` sink, if any."""
+        if self._on_block is not None and block.size > 0:
+            self._on_block(block)
+
+    def report(self, k: int, steps: int) -> None:
+        """Report progress: step ``k`` of ``steps`` done."""
+        if self.progress is not None:
+            self.progress(k, steps)
+
+
+def as_control(control: RunControl | None, progress: ProgressFn | None) -> RunControl:
+    """The run control an engine uses: ``control``, or one that only reports ``progress``."""
+    if control is None:
+        return RunControl(progress=progress)
+    if progress is not None and control.progress is None:
+        control.progress = progress
+    return control
