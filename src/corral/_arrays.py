@@ -1,5 +1,6 @@
 """Array conventions shared by every module: the float array type and read-only copies
-for the frozen result objects."""
+for the frozen result objects.
+"""
 
 from __future__ import annotations
 

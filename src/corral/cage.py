@@ -44,7 +44,8 @@ def max_target_speed(targets: TargetSet) -> float:
 
 def held_sigma(pb: Problem) -> float:
     """The bound on the held targets' accelerations: ``sigma + v_max / hold_ramp``
-    (the clock's rate changes by at most ``1 / hold_ramp`` per second)."""
+    (the clock's rate changes by at most ``1 / hold_ramp`` per second).
+    """
     return pb.targets.sigma + max_target_speed(pb.targets) / pb.scenario.transport.hold_ramp
 
 
@@ -52,7 +53,8 @@ def _push_gains(pb: Problem) -> tuple[Array, float, Array]:
     """Per robot, for a lag e of its head point along one axis with its neighbours on
     their references and velocities matched: ``xi = d e`` (d its weighted in-degree),
     and ``|u| = c k_p d e + mu min(1, p d e / kappa)`` with ``k_p`` the position gain of
-    ``K`` and ``p`` the matching entry of ``B'P``.  Returns ``(c k_p d, mu, p d / kappa)``."""
+    ``K`` and ``p`` the matching entry of ``B'P``.  Returns ``(c k_p d, mu, p d / kappa)``.
+    """
     d = pb.require()
     deg = np.diag(pb.network.L1)
     kp = abs(float(d.K[0, 0]))  # the x-position gain of K = -R^-1 B'P
@@ -63,7 +65,8 @@ def _push_gains(pb: Problem) -> tuple[Array, float, Array]:
 
 def push_forces(pb: Problem, lag: float) -> Array:
     """(M,) the force (N) each robot pushes with when its head point lags its reference
-    by ``lag`` (m) as in :func:`_push_gains`, clipped to its ``max_force``."""
+    by ``lag`` (m) as in :func:`_push_gains`, clipped to its ``max_force``.
+    """
     g, mu, layer = _push_gains(pb)
     u = g * lag + mu * np.minimum(1.0, layer * lag)
     return np.asarray(np.minimum(pb.robots.mass * u, pb.robots.max_force))
@@ -71,7 +74,8 @@ def push_forces(pb: Problem, lag: float) -> Array:
 
 def push_lags(pb: Problem, force: float) -> Array:
     """(M,) the lag (m) at which each robot pushes with ``force`` (N) as in
-    :func:`_push_gains` (inf where ``max_force`` is below it)."""
+    :func:`_push_gains` (inf where ``max_force`` is below it).
+    """
     g, mu, layer = _push_gains(pb)
     a = force / pb.robots.mass
     inside = a / (g + mu * layer)  # within the boundary layer
@@ -84,7 +88,8 @@ def transport_check(pb: Problem) -> tuple[list[str], list[str]]:
     """``(notes, warnings)`` for ``corral check`` on a scenario with a world: one line
     each on the world, the force budget and what hold-back does to sigma and the
     Theorem 2 bound; warnings when the cage cannot push the heaviest box within the
-    hold threshold or mu does not exceed the held sigma.  Both empty without a world."""
+    hold threshold or mu does not exceed the held sigma.  Both empty without a world.
+    """
     sc = pb.scenario
     if sc.world is None:
         return [], []

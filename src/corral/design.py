@@ -82,7 +82,8 @@ PHI_METHODS = ("m-matrix", "block-scaled", "sdp", "per-subgroup")
 class DesignError(CorralError, ValueError):
     """The numerical design failed.  ``field`` names the scenario field most likely
     at fault (``controller.Q``, ``controller.R``, ``edges``, ...); ``problem`` says what is
-    wrong and what would work, in corral's words."""
+    wrong and what would work, in corral's words.
+    """
 
     def __init__(self, field: str, problem: str) -> None:
         self.field = field
@@ -187,7 +188,8 @@ def sdp_data(L: Array) -> tuple[Sparse, Array, Array]:
     the PSD cone (Clarabel's ``PSDTriangleConeT(M)``: the upper triangle by
     columns, off-diagonal entries times sqrt 2; ``s = b - A x = svec S(x)``, so
     ``A = -svec dS/dx`` and b = 0 there), then ``phi >= 0`` and ``phi <= 1`` (two
-    ``NonnegativeConeT(M)``)."""
+    ``NonnegativeConeT(M)``).
+    """
     M = L.shape[0]
     n = M + 1
     rows: list[int] = []
@@ -248,7 +250,8 @@ def _sdp_cached(data: bytes, M: int) -> tuple[float, ...] | None:
 def _sdp_phi(L: Array) -> Array | None:
     """The diagonal Phi maximising ``lambda_min(Phi L + L' Phi)`` with ``0 < phi_i <= 1``
     (after scaling, minimises the Theorem 1 bound), by Clarabel.  None if the
-    solver fails.  The same matrix (bit for bit) gives the same answer (cached)."""
+    solver fails.  The same matrix (bit for bit) gives the same answer (cached).
+    """
     L = np.ascontiguousarray(L, dtype=float)
     sol = _sdp_cached(L.tobytes(), L.shape[0])
     if sol is None:
@@ -271,7 +274,8 @@ class _Best:
 def _best(cands: dict[str, Array | None], min_eig: Callable[[Array], float]) -> _Best | None:
     """The candidate with the lowest Theorem 1 bound (ties to the earlier one);
     ``min_eig(phi)`` is ``lambda_min(Phi L + L' Phi)``.  None when no candidate
-    makes it positive definite."""
+    makes it positive definite.
+    """
     found: dict[str, tuple[Array, float]] = {}
     bounds: dict[str, float] = {}
     for k, v in cands.items():
@@ -340,7 +344,8 @@ class _Cut:
         """Depth of every block in the information flow (0 for blocks that hear no
         other subgroup, else one more than the deepest block they hear).  Independent
         of how ties in the subgroup order were broken.  None when L is not block
-        lower-triangular in the given order (Assumption 2 fails)."""
+        lower-triangular in the given order (Assumption 2 fails).
+        """
         if np.any(self.hears[:, 1] > self.hears[:, 0]):
             return None
         depth = [0] * len(self.rows)
@@ -411,7 +416,8 @@ def _cut(L1: Any, blocks: Sequence[Sequence[int]], labels: Sequence[str] | None)
 
 def _norm2(C: Sparse) -> float:
     """The spectral norm of a sparse matrix: of its non-zero columns, densely when
-    small, else from the smaller Gram matrix."""
+    small, else from the smaller Gram matrix.
+    """
     C = _as_csr(C)
     cols = np.unique(C.indices)
     if len(cols) == 0:
@@ -479,7 +485,8 @@ def _block_scaled(cut: _Cut, block_best: Sequence[_Best], levels: Sequence[int])
 
 def _blockwise_min_eig(cut: _Cut, phi: Array) -> float:
     """``lambda_min(Phi L1 + L1' Phi)`` of a block-diagonal L1: the smallest over its
-    blocks (identical blocks with identical Phi computed once)."""
+    blocks (identical blocks with identical Phi computed once).
+    """
     seen: dict[bytes, float] = {}
     out = math.inf
     for r, k in zip(cut.rows, cut.kind, strict=True):
@@ -511,7 +518,8 @@ def _per_subgroup(
     cut: _Cut, sub: Sequence[_Best], note: str, compared: tuple[tuple[str, float], ...] = ()
 ) -> PhiChoice:
     """Each subgroup's own Phi side by side: what the cascade proof uses, when no
-    global Theorem 1 bound is computed."""
+    global Theorem 1 bound is computed.
+    """
     phi = np.zeros(cut.M)
     for r, b in zip(cut.rows, sub, strict=True):
         phi[r] = b.phi
@@ -658,20 +666,23 @@ class CouplingBounds:
     def proven(self) -> float:
         """The bound some proof covers: Theorem 1/2 for non-negative weights, the
         cascade for signed weights (never above ``theorem1`` but for the SDP's
-        round-off).  Without Assumption 2 nothing is proven; ``theorem1`` is used."""
+        round-off).  Without Assumption 2 nothing is proven; ``theorem1`` is used.
+        """
         return self.cascade if self.proof == "cascade" else self.theorem1
 
     @property
     def proof(self) -> str:
         """Which proof ``proven`` comes from: ``"theorem"``, ``"cascade"`` or ``"none"``
-        (signed weights around a cycle of subgroups)."""
+        (signed weights around a cycle of subgroups).
+        """
         if not self.signed:
             return "theorem"
         return "cascade" if self.triangular and self.subgroups else "none"
 
     def auto(self, safety: float = DEFAULT_C_SAFETY) -> float:
         """``safety`` times the proven bound, rounded upward (continuous time only;
-        :func:`design` may step down toward the bound for the control rate)."""
+        :func:`design` may step down toward the bound for the control rate).
+        """
         return ceil_sig(safety * max(self.proven, self.margin))
 
 
@@ -690,7 +701,8 @@ def ceil_sig(x: float, digits: int = C_AUTO_DIGITS) -> float:
 
 def _distinct(eigs: ArrayLike) -> NDArray[np.complex128]:
     """Distinct eigenvalues up to conjugation (the modes of a conjugate pair are
-    conjugate, so have the same stability and spectral radius)."""
+    conjugate, so have the same stability and spectral radius).
+    """
     lam = np.asarray(eigs, dtype=complex)
     lam = np.where(lam.imag < 0, lam.conj(), lam)
     scale = max(1.0, float(np.abs(lam).max(initial=0.0)))
@@ -705,7 +717,8 @@ def _abscissa(A: Array, G: NDArray[np.complex128], c: float) -> float:
 
 def _abscissas(A: Array, Gs: NDArray[np.complex128], cs: Array) -> Array:
     """The spectral abscissa of ``A + c_k G_k`` for each k (one batched eigvals; each
-    matrix is computed as :func:`_abscissa` computes it, to the bit)."""
+    matrix is computed as :func:`_abscissa` computes it, to the bit).
+    """
     mats = A[None, :, :] + np.asarray(cs, dtype=float)[:, None, None] * Gs
     return np.asarray(np.linalg.eigvals(mats).real.max(axis=-1))
 
@@ -713,7 +726,8 @@ def _abscissas(A: Array, Gs: NDArray[np.complex128], cs: Array) -> Array:
 def _unrefined_sets(lams: Sequence[complex], BK: Array, A: Array) -> list[tuple[NDArray[np.complex128], list[Any]]]:
     """Each lambda's ``G = lambda BK`` and its stable intervals before their ends are
     refined (see :func:`stable_gains`), the one stability test per interval batched
-    over every lambda."""
+    over every lambda.
+    """
     n = A.shape[0]
     eye = np.eye(n)
     E = np.kron(A, eye) + np.kron(eye, A)
@@ -755,7 +769,8 @@ def _unrefined_sets(lams: Sequence[complex], BK: Array, A: Array) -> list[tuple[
 def _refine_all(A: Array, sets: Sequence[tuple[NDArray[np.complex128], Sequence[tuple[float, float]]]]) -> list[Any]:
     """Tighten the ends of every stable interval by bisection on the spectral
     abscissa, all ends at once: an end whose two sides (1 -+ 1e-6 of it) differ in
-    stability is bisected 60 times."""
+    stability is bisected 60 times.
+    """
     xs: list[float] = []
     ups: list[bool] = []
     gs: list[int] = []
@@ -819,7 +834,8 @@ def linear_threshold(
     """``(c_star, windows)``: every c >= c_star makes ``A + c lambda B K`` Hurwitz for
     every eigenvalue lambda of L1 (and c_star is the smallest such); ``windows`` are
     the bounded intervals below it where all modes are Hurwitz too.  inf when no c
-    stabilises every mode."""
+    stabilises every mode.
+    """
     BK = np.asarray(B @ K)
     A = np.asarray(A, dtype=float)
     common: list[tuple[float, float]] = [(0.0, math.inf)]
@@ -841,7 +857,8 @@ def coupling_bounds(
 ) -> CouplingBounds:
     """The bounds on c; ``eigs`` are the eigenvalues of L1 if already known, ``K``
     the feedback gain for c* (c* is 0, not computed, without it).  Dense: for small
-    teams (:func:`design` computes the same from the subgroups' blocks)."""
+    teams (:func:`design` computes the same from the subgroups' blocks).
+    """
     L1 = _dense_of(L1)
     lam = np.linalg.eigvals(L1) if eigs is None else np.asarray(eigs)
     min_re = float(lam.real.min())
@@ -864,7 +881,8 @@ def coupling_bounds(
 
 def beta(ric: Riccati) -> float:
     """``beta = lambda_min(Q) / lambda_max(P)`` (Theorem 2, using ``PA + A'P - PBR^-1B'P = -Q``).
-    V decays at least as exp(-beta t), so |xi_F| as exp(-beta t / 2)."""
+    V decays at least as exp(-beta t), so |xi_F| as exp(-beta t / 2).
+    """
     return float(np.linalg.eigvalsh(ric.Q).min() / np.linalg.eigvalsh(ric.P).max())
 
 
@@ -882,7 +900,8 @@ def theorem2_bound(ric: Riccati, phi: PhiChoice, target_weights: Array, sigma: f
 
 def decay_constant(ric: Riccati, phi: PhiChoice) -> float:
     """C in ``|xi_F(t)| <= C |xi_F(0)| exp(-beta t / 2)``:
-    ``sqrt(lambda_max(Phi) lambda_max(P) / (lambda_min(Phi) lambda_min(P)))``."""
+    ``sqrt(lambda_max(Phi) lambda_max(P) / (lambda_min(Phi) lambda_min(P)))``.
+    """
     ph = np.asarray(phi.phi)
     ev = np.linalg.eigvalsh(ric.P)
     return float(math.sqrt(ph.max() * ev.max() / (ph.min() * ev.min())))
@@ -955,7 +974,8 @@ class _Sampler:
 
     def min_rate(self, c: float, rate: float) -> float | None:
         """The smallest control rate (Hz, 3 significant figures, rounded up) at
-        which the loop with this c is stable, searched upward from ``rate``."""
+        which the loop with this c is stable, searched upward from ``rate``.
+        """
         hi = rate
         while not self.stable(c, 1.0 / hi):
             hi *= 2.0
@@ -981,7 +1001,8 @@ class _Sampler:
 
     def max_c(self, below: float, period: float) -> float | None:
         """The largest c < ``below`` (3 significant figures, rounded down) whose
-        sampled loop is stable, or None when none down to ``below * 1e-6`` is."""
+        sampled loop is stable, or None when none down to ``below * 1e-6`` is.
+        """
         prev = below
         for c in np.geomspace(below, below * 1e-6, 61)[1:]:
             if self.stable(float(c), period):
@@ -1233,7 +1254,8 @@ def design(
 
 def _riccati_or_fail(Q: Array, R: Array) -> Riccati:
     """:func:`riccati_gain`, or a :class:`DesignError` naming Q or R (the worse
-    conditioned) instead of the solver's words."""
+    conditioned) instead of the solver's words.
+    """
     Q = np.asarray(Q, dtype=float)
     R = np.asarray(R, dtype=float)
     try:
@@ -1263,7 +1285,8 @@ def _riccati_or_fail(Q: Array, R: Array) -> Riccati:
 def _spectrum(cut: _Cut, triangular: bool) -> NDArray[np.complex128]:
     """The eigenvalues of L1: the union of its distinct diagonal blocks' when it is
     block-triangular in the subgroup order (the spectrum of a block-triangular
-    matrix), else of the whole matrix (dense, for modest teams only)."""
+    matrix), else of the whole matrix (dense, for modest teams only).
+    """
     if triangular:
         used = sorted(set(cut.kind))
         return np.asarray(np.concatenate([np.linalg.eigvals(cut.unique[k]) for k in used]), dtype=complex)

@@ -1,5 +1,6 @@
 """Typed exceptions.  Every user-facing failure is one of these, and each renders
-as one line that names where the problem is and what is wrong."""
+as one line that names where the problem is and what is wrong.
+"""
 
 from __future__ import annotations
 

@@ -185,7 +185,8 @@ class Network:
     @cached_property
     def _quotient_pairs(self) -> NDArray[np.intp]:
         """(q, 2) the distinct pairs (a, b) of subgroup indices, a != b, where a
-        follower of a listens to one of b (sorted)."""
+        follower of a listens to one of b (sorted).
+        """
         W = self.WF_csr.tocoo()
         gi = self.group_index
         a, b = gi[W.row], gi[W.col]
@@ -206,7 +207,8 @@ def build_network(
     """Assemble W and L.  Structural rules are checked here and raise
     :class:`AssumptionError` (``assumption="structure"``): unknown nodes, self-loops,
     edges into a target, a follower listening to another subgroup's target, and
-    negative weights anywhere but on follower edges between subgroups."""
+    negative weights anywhere but on follower edges between subgroups.
+    """
     nodes = tuple(followers) + tuple(targets)
     idx = {n: i for i, n in enumerate(nodes)}
     M = len(followers)
@@ -282,7 +284,8 @@ def find_cycle(net: Network) -> tuple[str, ...] | None:
     Whether there is one is decided by the strongly connected components of the
     quotient graph (scipy.sparse.csgraph); the cycle reported is the first one a
     depth-first search in file order meets (iterative: a chain of 10^4 subgroups
-    is no deeper for it than one of two)."""
+    is no deeper for it than one of two).
+    """
     pairs = net._quotient_pairs
     p = len(net.groups)
     if len(pairs) == 0:
@@ -395,7 +398,8 @@ def check_assumption1(net: Network) -> list[AssumptionError]:
 def informed_targets(net: Network) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
     """The partially informed followers: ``{follower: (hears, misses)}``, the targets
     of its own subgroup it hears and those it does not, for every follower that
-    hears some but not all of them (file order throughout)."""
+    hears some but not all of them (file order throughout).
+    """
     WT = net.WT_csr
     gi, tg = net.group_index, net.target_group_index
     n_own = np.bincount(tg, minlength=len(net.groups))
@@ -417,7 +421,8 @@ def check_assumption1_paper(net: Network) -> list[str]:
     every target of its subgroup) or uninformed (hears none), and every uninformed
     one has a directed path from a well-informed one.  One message per partially
     informed follower (corral's weaker reading, :func:`check_assumption1`, accepts
-    them; the steady state S then says what each follower tracks)."""
+    them; the steady state S then says what each follower tracks).
+    """
     msgs = [
         f"follower {f} hears {', '.join(h)} but not {', '.join(m)} of its subgroup's targets: it is neither "
         "well-informed nor uninformed"
@@ -547,7 +552,8 @@ class _Singular(Exception):
 def _solve(D: Array, rhs: Array, cache: dict[bytes, Any]) -> Array:
     """``D^-1 rhs`` for a dense diagonal block: numpy's solve for small blocks (a
     fresh LU is cheaper than looking one up), else LU factors shared by identical
-    blocks.  Raises :class:`_Singular` for an exactly singular block."""
+    blocks.  Raises :class:`_Singular` for an exactly singular block.
+    """
     if D.shape[0] < LU_CACHE_FROM:
         try:
             return np.asarray(np.linalg.solve(D, rhs))
@@ -566,7 +572,8 @@ def _solve(D: Array, rhs: Array, cache: dict[bytes, Any]) -> Array:
 
 def _by_block(m: Sparse, block_of: Index) -> tuple[Index, Index, Array, Index]:
     """The entries (row, col, value) of ``m`` sorted by the block of their row, and
-    where each block's entries start (len = blocks + 1)."""
+    where each block's entries start (len = blocks + 1).
+    """
     C = m.tocoo()
     o = np.argsort(block_of[C.row], kind="stable")
     r, c, v = C.row[o].astype(np.intp), C.col[o].astype(np.intp), C.data[o]
@@ -633,7 +640,8 @@ def _triangular_solve(net: Network, order: Sequence[str]) -> tuple[list[tuple[In
 
 def _general_solve(net: Network) -> Sparse:
     """S for a network whose subgroups form a cycle (Assumption 2 fails): a dense
-    solve for small teams, a sparse LU (scipy's splu) beyond."""
+    solve for small teams, a sparse LU (scipy's splu) beyond.
+    """
     if net.M <= DENSE_SOLVE_MAX:
         try:
             S = -np.linalg.solve(net.L1, net.L2)
@@ -664,7 +672,8 @@ def steady_state(net: Network) -> SteadyState:
 
     With acyclic subgroups S is solved subgroup by subgroup (:func:`_triangular_solve`),
     in time linear in the number of subgroups; stored sparse, it holds one row of
-    the subgroup's own targets per follower when the upstream followers agree."""
+    the subgroup's own targets per follower when the upstream followers agree.
+    """
     try:
         order = subgroup_order(net)
     except AssumptionError:

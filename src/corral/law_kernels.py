@@ -130,7 +130,8 @@ def _switch(s0: float, s1: float, kappa: float, continuous: bool) -> tuple[float
 @njit(cache=True, inline="always")
 def switching(i: int, xi: Any, btp: Any, kappa: float, continuous: bool, out: Any) -> None:
     """``f(xi_i)`` into ``out[i]`` (2,): ``s = B'P xi_i``; eq. (22) ``s / max(|s|, kappa)``
-    when ``continuous``, else eq. (10) ``s / |s|`` (0 at s = 0).  Finite for finite xi."""
+    when ``continuous``, else eq. (10) ``s / |s|`` (0 at s = 0).  Finite for finite xi.
+    """
     x0, x1, x2, x3 = xi[i, 0], xi[i, 1], xi[i, 2], xi[i, 3]
     s0 = btp[0, 0] * x0 + btp[0, 1] * x1 + btp[0, 2] * x2 + btp[0, 3] * x3
     s1 = btp[1, 0] * x0 + btp[1, 1] * x1 + btp[1, 2] * x2 + btp[1, 3] * x3
@@ -142,7 +143,8 @@ def control(
     i: int, xi: Any, gamma: Any, K: Any, btp: Any, c: float, mu: float, kappa: float, continuous: bool, out: Any
 ) -> None:
     """``u_i = c K xi_i + gamma_i - mu f(xi_i)`` (eq. 8 / 21) into ``out[i]`` (2,), from
-    the rows i of xi (n, 4) and gamma (n, 2)."""
+    the rows i of xi (n, 4) and gamma (n, 2).
+    """
     x0, x1, x2, x3 = xi[i, 0], xi[i, 1], xi[i, 2], xi[i, 3]
     u0 = c * (K[0, 0] * x0 + K[0, 1] * x1 + K[0, 2] * x2 + K[0, 3] * x3) + gamma[i, 0]
     u1 = c * (K[1, 0] * x0 + K[1, 1] * x1 + K[1, 2] * x2 + K[1, 3] * x3) + gamma[i, 1]
@@ -175,7 +177,8 @@ def robot_step(
     """One robot from its own state and what it hears: ``(xi_i, u_i)``, as
     :func:`corral.law.robot_step` (x_self, h_self (4,); gamma_self (2,);
     z_neighbours (n, 4) with w_neighbours (n,); x_targets (k, 4) with w_targets (k,)):
-    its row as a one-row graph, through :func:`local_error` and :func:`control`."""
+    its row as a one-row graph, through :func:`local_error` and :func:`control`.
+    """
     n, k = z_neighbours.shape[0], x_targets.shape[0]
     z = np.empty((n + 1, 4))
     for a in range(4):

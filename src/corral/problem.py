@@ -62,14 +62,16 @@ class Problem:
         """Why this problem must not be run although its assumptions hold (``c = "auto"``
         found no c that is both proven and sampled-stable, and what would be), or None.
         ``corral check`` exits 2 with it; ``run`` should too unless forced
-        (:meth:`require` does not look at it, so a forced run uses ``design.c``)."""
+        (:meth:`require` does not look at it, so a forced run uses ``design.c``).
+        """
         return None if self.design is None else self.design.refusal
 
     @property
     def partially_informed(self) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
         """``{follower: (targets heard, targets missed)}`` of its own subgroup, for every
         follower that is neither well-informed nor uninformed (the paper's Assumption 1
-        fails for it; corral's weaker reading accepts it)."""
+        fails for it; corral's weaker reading accepts it).
+        """
         return informed_targets(self.network)
 
     @property
@@ -77,7 +79,8 @@ class Problem:
         """Every warning about this problem, one line each: the steady state (distorted
         formations, foreign targets), unheard targets, the paper's Assumption 1, and
         the design (a given c outside what the theory or the sampled loop allows,
-        mu not above sigma).  ``corral check`` prints them; ``run`` can too."""
+        mu not above sigma).  ``corral check`` prints them; ``run`` can too.
+        """
         net = self.network
         out: list[str] = list(self.steady.warnings) if self.steady is not None else []
         heard = np.bincount(net.WT_csr.indices, minlength=net.n_targets)
@@ -128,7 +131,8 @@ def shape(spec: FormationSpec, n: int) -> Formation:
 
 def _known_feasible(f: Formation, feasible: set[Formation]) -> bool:
     """``f`` equals a built-in formation already found feasible (the check depends
-    on the formation and the horizon only)."""
+    on the formation and the horizon only).
+    """
     try:
         return f in feasible
     except TypeError:  # unhashable

@@ -1,6 +1,7 @@
 """Target motion models.  Each gives the target's linear state ``[x, vx, y, vy]``
 and its input ``u_k`` (acceleration) in closed form at any time, and the bound
-``sigma >= |u_k(t)|`` for all t (Assumption 4), computed, never asked for."""
+``sigma >= |u_k(t)|`` for all t (Assumption 4), computed, never asked for.
+"""
 
 from __future__ import annotations
 

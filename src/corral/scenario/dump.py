@@ -28,7 +28,8 @@ _ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f
 
 def dump_toml(scenario: Scenario, origin: str | None = None) -> str:
     """The fully explicit TOML text of ``scenario``; ``origin`` (the file or built-in
-    it was read from) is named in the header comment."""
+    it was read from) is named in the header comment.
+    """
     from .. import __version__  # the package root only: no mathematics is imported
 
     what = f"from {string(origin)}" if origin is not None else f"for the scenario {string(scenario.name)}"
@@ -53,7 +54,8 @@ def document(doc: Mapping[str, Any]) -> str:
 
 def assignment(k: str, v: Any) -> str:
     """``key = value``, the value inline; an array of arrays or tables (a matrix, a
-    list of points) too long for one line gets one row per line."""
+    list of points) too long for one line gets one row per line.
+    """
     line = f"{key(k)} = {value(v)}"
     if len(line) <= LINE or not isinstance(v, list) or len(v) < 2 or not all(isinstance(x, list | Mapping) for x in v):
         return line

@@ -45,7 +45,8 @@ class Bad(Exception):
 
 class Table:
     """A mapping being validated: typed getters that name the field on error,
-    and :meth:`done` that rejects whatever key nobody asked for."""
+    and :meth:`done` that rejects whatever key nobody asked for.
+    """
 
     def __init__(self, data: Any, source: str, path: str) -> None:
         self.source, self.path = source, path
@@ -56,7 +57,8 @@ class Table:
 
     def field(self, key: str) -> str:
         """The dotted name of ``key`` in this table, as messages show it (a key that
-        is not printable or too long is shown escaped and cut)."""
+        is not printable or too long is shown escaped and cut).
+        """
         k = printable(key)
         return f"{self.path}.{k}" if self.path else k
 
@@ -69,7 +71,8 @@ class Table:
 
     def get(self, key: str, conv: Converter[Any], default: Any = ..., required: bool = False) -> Any:
         """``conv`` of the value at ``key``; ``default`` when absent (absent and no
-        default, or ``required``: a "missing required key" error)."""
+        default, or ``required``: a "missing required key" error).
+        """
         self.used.add(key)
         if key not in self.data:
             if required or default is ...:
@@ -94,7 +97,8 @@ class Table:
 
 def entries(top: Table, key: str, required: bool = True) -> list[Table]:
     """The entries of the array of tables ``[[key]]``, each named by its id when it
-    has one (``followers[R2]``), else by its index (``edges[0]``)."""
+    has one (``followers[R2]``), else by its index (``edges[0]``).
+    """
     top.used.add(key)
     raw = top.data.get(key)
     if raw is None:
@@ -115,7 +119,8 @@ def is_id(v: Any) -> bool:
 
 def entry_label(item: Any, index: int) -> str:
     """How messages name an entry of an array of tables: its id when it has a valid
-    one, else its index (``followers[R2]``, ``edges[0]``)."""
+    one, else its index (``followers[R2]``, ``edges[0]``).
+    """
     i = item.get("id") if isinstance(item, Mapping) else None
     return i if isinstance(i, str) and is_id(i) else str(index)
 
@@ -139,7 +144,8 @@ def unique_ids(tables: Iterable[Table], what: str) -> list[str]:
 def printable(s: str, limit: int = SHOWN) -> str:
     """``s`` for a one-line message: characters that are not printable escaped
     (a newline or an ANSI escape never reaches the terminal raw), at most ``limit``
-    characters."""
+    characters.
+    """
     out = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in s)
     return out if len(out) <= limit else out[: limit - 3] + "..."
 
@@ -206,7 +212,8 @@ def bounded(v: Any, _: str = "") -> float:
 
 def bounded_positive(v: Any, _: str = "") -> float:
     """A positive size, mass, speed, acceleration or limit, between
-    :data:`MIN_MAGNITUDE` and :data:`MAX_MAGNITUDE`."""
+    :data:`MIN_MAGNITUDE` and :data:`MAX_MAGNITUDE`.
+    """
     x = positive(v)
     if not MIN_MAGNITUDE <= x <= MAX_MAGNITUDE:
         lo, hi = magnitude_text(MIN_MAGNITUDE), magnitude_text(MAX_MAGNITUDE)
@@ -238,7 +245,8 @@ def string(v: Any, _: str = "") -> str:
 
 def ident(v: Any, _: str = "") -> str:
     """An id: letters, digits, '_' or '-', at most :data:`MAX_ID` characters (ids
-    label pictures and messages, and ``--set`` addresses entries by them)."""
+    label pictures and messages, and ``--set`` addresses entries by them).
+    """
     s = string(v)
     if not s.strip():
         raise Bad("must not be empty")
@@ -326,7 +334,8 @@ def id_list(v: Any, _: str = "") -> tuple[str, ...]:
 
 def spd_matrix(n: int) -> Converter[tuple[tuple[float, ...], ...]]:
     """A converter accepting a symmetric positive definite n x n matrix, given as
-    its ``n`` diagonal entries or as ``n`` rows; the result is always the rows."""
+    its ``n`` diagonal entries or as ``n`` rows; the result is always the rows.
+    """
 
     def conv(v: Any, k: str = "") -> tuple[tuple[float, ...], ...]:
         import numpy as np  # here, so that reading a scenario file without matrices needs no numpy

@@ -46,7 +46,8 @@ def _stat(p: Path) -> os.stat_result | None:
 
 def resolve(name_or_path: str | Path) -> Path:
     """A path to an existing regular file, or the path of a built-in scenario by
-    name (a built-in name wins over a folder of that name)."""
+    name (a built-in name wins over a folder of that name).
+    """
     p = Path(name_or_path)
     st = _stat(p)
     if st is not None and stat.S_ISREG(st.st_mode):
@@ -67,7 +68,8 @@ def _size(n: int) -> str:
 
 def read_raw(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file; errors name the file.  The file must be regular and at
-    most :data:`MAX_FILE_BYTES` long (checked before reading)."""
+    most :data:`MAX_FILE_BYTES` long (checked before reading).
+    """
     p = Path(path)
     limit = f"a scenario file may be at most {_size(MAX_FILE_BYTES)}"
     try:
@@ -106,7 +108,8 @@ def _parse(text: str, source: str) -> dict[str, Any]:
 def load(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
     """Load a scenario file (or built-in name), apply ``--set`` overrides, validate.
     An error in a value an override set names the override
-    (:class:`~corral.scenario.overrides.OverrideError`)."""
+    (:class:`~corral.scenario.overrides.OverrideError`).
+    """
     path = resolve(name_or_path)
     raw = read_raw(path)
     src = str(path) if path == Path(name_or_path) else str(name_or_path)

@@ -104,7 +104,8 @@ def swarm_dict(spec: SwarmSpec) -> dict[str, Any]:
 
 def swarm_lists(spec: SwarmSpec) -> dict[str, list[dict[str, Any]]]:
     """The raw ``targets``, ``subgroups``, ``followers`` and ``edges`` of a swarm, as
-    a file would hold them."""
+    a file would hold them.
+    """
     n, cols = spec.size, math.ceil(math.sqrt(spec.subgroups))
     turn = math.pi / 2 if spec.angular_speed >= 0 else -math.pi / 2
     formation = {"shape": "circle", "radius": spec.radius, "angular_speed": spec.angular_speed}
@@ -132,7 +133,8 @@ def swarm_lists(spec: SwarmSpec) -> dict[str, list[dict[str, Any]]]:
 def expand(data: Mapping[str, Any], source: str) -> Mapping[str, Any]:
     """``data`` with the lists its ``[swarm]`` generates (``data`` itself when it has
     none); the ``[swarm]`` table is validated here, and a file that has both a
-    swarm and one of the lists it generates is an error."""
+    swarm and one of the lists it generates is an error.
+    """
     if not isinstance(data, Mapping) or "swarm" not in data:
         return data
     t = Table(data["swarm"], source, "swarm")

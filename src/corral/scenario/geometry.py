@@ -64,7 +64,8 @@ def boxes_overlap(a: Sequence[Point], b: Sequence[Point]) -> bool:
 
 def outside_arena(points: Sequence[Point], size: Sequence[float], margin: float = 0.0) -> str | None:
     """The first arena edge that a point (grown by ``margin``) crosses, as ``"x = 0"``,
-    ``"x = w"``, ``"y = 0"`` or ``"y = h"``; None when every point is inside."""
+    ``"x = w"``, ``"y = 0"`` or ``"y = h"``; None when every point is inside.
+    """
     w, h = size
     for x, y in points:
         for crossed, edge in (

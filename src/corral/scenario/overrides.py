@@ -48,7 +48,8 @@ class Applied:
     def field(self, raw: Mapping[str, Any]) -> str | None:
         """The field this override set, named as validation messages name it
         (``followers[R1].pose``, ``edges[0].weight``), or None when a later
-        override replaced the table or entry it went into."""
+        override replaced the table or entry it went into.
+        """
         node: Any = raw
         out = ""
         for s in self.steps:
@@ -66,7 +67,8 @@ class Applied:
 
 def _parse_value(text: str) -> Any:
     """A TOML value; a bare word that is not one is taken as a string.  Raises
-    ValueError with the problem for what looks like a TOML value but is not one."""
+    ValueError with the problem for what looks like a TOML value but is not one.
+    """
     try:
         doc = tomllib.loads(f"v = {text}")
     except tomllib.TOMLDecodeError as e:
@@ -86,7 +88,8 @@ def apply_overrides(raw: dict[str, Any], overrides: Sequence[str], source: str) 
     subgroups, followers, edges) are addressed by id or by index
     (``followers.R1.pose=[0,0,0]``, ``edges.0.weight=2``).  Values are TOML values;
     anything that does not parse as one is taken as a string (``dynamics=unicycle``).
-    A malformed override raises :class:`OverrideError`."""
+    A malformed override raises :class:`OverrideError`.
+    """
     applied: list[Applied] = []
     for item in overrides:
         key, sep, value = item.partition("=")
@@ -145,7 +148,8 @@ def _entry(items: list[Any], label: str, table: str, source: str, fail: Any) -> 
 def blame(err: ScenarioError, applied: Sequence[Applied], raw: Mapping[str, Any]) -> ScenarioError:
     """``err`` as an :class:`OverrideError` when its field is one an override set
     (or lies inside one: ``--set followers=[]`` is blamed for ``followers[0].pose``),
-    the most specific override winning; else ``err`` itself."""
+    the most specific override winning; else ``err`` itself.
+    """
     best: tuple[int, Applied] | None = None
     for a in applied:
         f = a.field(raw)

@@ -161,7 +161,8 @@ def optional_table_section(
     write: Callable[[Scenario], dict[str, Any]],
 ) -> Section[Table | None]:
     """A ``[key]`` table whose absence means something (the reader gets None) and
-    whose writer writes nothing for a scenario without it."""
+    whose writer writes nothing for a scenario without it.
+    """
 
     def read_all(t: Table | None, ctx: Context) -> Fields:
         out = read(t, ctx)
@@ -184,7 +185,8 @@ def array_section(
     optional: bool = False,
 ) -> Section[list[Table]]:
     """A ``[[key]]`` array of tables (``required``: at least one entry).  The reader
-    calls :meth:`Table.done` on each entry itself, when that entry is complete."""
+    calls :meth:`Table.done` on each entry itself, when that entry is complete.
+    """
 
     def read_all(ts: list[Table], ctx: Context) -> Fields:
         ctx.tables[key] = ts
@@ -275,7 +277,8 @@ def _check_gains(t: Table, Q: tuple[tuple[float, ...], ...], R: tuple[tuple[floa
     """Q and R whose Riccati equation (eq. 9) scipy solves accurately: measured on
     3000 random pairs within these limits (rotated and diagonal), the largest
     residual was 4.5e-9 of the equation's terms and none failed; at a span of
-    1e10 solves fail ("Matrix r is numerically singular", failed reordering)."""
+    1e10 solves fail ("Matrix r is numerically singular", failed reordering).
+    """
     import numpy as np  # here, so that reading a scenario file without matrices needs no numpy
 
     ev = {"Q": np.linalg.eigvalsh(np.array(Q)), "R": np.linalg.eigvalsh(np.array(R))}
@@ -340,7 +343,8 @@ def write_controller(sc: Scenario) -> dict[str, Any]:
 
 def read_robot_keys(t: Table, base: RobotSpec, only_present: bool) -> RobotSpec:
     """The :data:`~.spec.ROBOT_KEYS` of ``t`` over ``base`` (``only_present``: the
-    keys ``t`` has, for a follower's overrides)."""
+    keys ``t`` has, for a follower's overrides).
+    """
     vals: dict[str, Any] = {}
     for k in ROBOT_KEYS:
         if only_present and not t.has(k):
@@ -588,7 +592,8 @@ def write_edges(sc: Scenario) -> dict[str, Any]:
 
 def read_world(t: Table | None, ctx: Context) -> Fields:
     """The arena; the followers must lie inside it and apart from each other (in a
-    world they are bodies)."""
+    world they are bodies).
+    """
     if t is None:
         return {"world": None}
     spec = WorldSpec(
@@ -614,7 +619,8 @@ def _inside(
     t: Table, key: str, what: str, centre: Any, outline: list[Any], world: WorldSpec, margin: float = 0.0
 ) -> None:
     """Fail on ``t.key`` when ``what`` (its ``centre``, and its ``outline`` points grown
-    by ``margin``) is not inside the arena: outside it, or across a wall or an edge."""
+    by ``margin``) is not inside the arena: outside it, or across a wall or an edge.
+    """
     w, h = world.size
     if not geometry.inside_arena(centre, world.size):
         t.fail(key, f"{what} lies outside the arena [0, {w:g}] x [0, {h:g}]")
@@ -801,7 +807,8 @@ LIST_TABLES = tuple(s.key for s in SECTIONS if s.kind == "array")
 
 def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     """Validate plain data (as parsed from TOML) into a :class:`~.spec.Scenario`
-    (a ``[swarm]`` first generates its lists: :func:`.generate.expand`)."""
+    (a ``[swarm]`` first generates its lists: :func:`.generate.expand`).
+    """
     data = generate.expand(data, source)
     top = Table(data, source, "")
     ctx = Context(source)
@@ -827,7 +834,8 @@ def _check_log_size(top: Table, v: Fields) -> None:
 
 def to_dict(sc: Scenario) -> dict[str, Any]:
     """Fully explicit plain data of a scenario (every default written out), in
-    section order: what :func:`from_dict` reads back into the same scenario."""
+    section order: what :func:`from_dict` reads back into the same scenario.
+    """
     out: dict[str, Any] = {}
     for section in SECTIONS:
         out |= section.write(sc)

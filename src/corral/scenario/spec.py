@@ -120,7 +120,8 @@ class EdgeSpec:
 class DivergenceSpec:
     """``[divergence]``: when a run whose error grows counts as diverged.  A follower
     whose formation error exceeds both ``growth`` times its initial error and
-    ``min_error`` (m) stops the run as diverged (non-finite states always do)."""
+    ``min_error`` (m) stops the run as diverged (non-finite states always do).
+    """
 
     growth: float = 1000.0
     min_error: float = 1.0
@@ -133,7 +134,8 @@ class WorldSpec:
     size : the arena (w, h), from (0, 0) to (w, h), m; walls : whether its edges
     are walls; substep : the longest physics sub-step (s); contact_friction :
     the Coulomb coefficient of every contact (robot-box, robot-robot, box-box,
-    walls)."""
+    walls).
+    """
 
     size: tuple[float, float]
     walls: bool = True
@@ -145,7 +147,8 @@ class WorldSpec:
 class BoxSpec:
     """One ``[[boxes]]`` entry: a rigid box moved only by contact.  size (w, h)
     along its own axes (m), centre position, heading (rad), mass (kg), ground
-    friction coefficient and the goal its centre is to be delivered to."""
+    friction coefficient and the goal its centre is to be delivered to.
+    """
 
     id: str
     size: tuple[float, float]
@@ -163,7 +166,8 @@ class TransportSpec:
     hold_back : pause the targets while the formation error is above
     ``hold_threshold`` (m); hold_ramp : seconds the targets' clock takes to
     slow from full speed to a stop (and back); deliver_tolerance : a box is
-    delivered when its centre ends within this distance of its goal (m)."""
+    delivered when its centre ends within this distance of its goal (m).
+    """
 
     hold_back: bool = True
     hold_threshold: float = 0.03
@@ -180,7 +184,8 @@ class SwarmSpec:
     each target; inside a subgroup a directed ring plus one informed follower,
     and from each subgroup to the next a signed zero-sum pair of ``link_weight``.
     Followers start at rest on a circle of ``start_radius`` around their target,
-    each at its own slot's phase, facing along the circle."""
+    each at its own slot's phase, facing along the circle.
+    """
 
     subgroups: int = 30
     size: int = 10
@@ -196,7 +201,8 @@ class RandomizeSpec:
     """``[randomize]``: uniform half-widths of random perturbations of the start,
     drawn from the scenario's ``seed`` (:mod:`corral.sim.starts`).  pose : added
     to every follower's initial ``[x, y, heading]``; target_position : added to
-    every target's position (its whole motion is shifted)."""
+    every target's position (its whole motion is shifted).
+    """
 
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     target_position: tuple[float, float] = (0.0, 0.0)
@@ -246,7 +252,8 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         """Fully explicit plain data (every default written out), TOML-ready: what
-        the writers of :data:`~corral.scenario.sections.SECTIONS` produce."""
+        the writers of :data:`~corral.scenario.sections.SECTIONS` produce.
+        """
         from .sections import to_dict
 
         return to_dict(self)

@@ -2,7 +2,8 @@
 
 These are the definitions; ``summary.json``'s numbers come from the compiled pass
 of :mod:`corral.sim.series`, which tests/test_metrics.py checks against them.
-The array functions take leading axes (``(B, T, ...)`` as well as ``(T, ...)``)."""
+The array functions take leading axes (``(B, T, ...)`` as well as ``(T, ...)``).
+"""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ from .._arrays import Array
 def formation_error(x_F: Array, ref: Array) -> Array:
     """(T, M) distance of each follower's head point from its reference position.
 
-    x_F, ref : (T, M, 4)."""
+    x_F, ref : (T, M, 4).
+    """
     dx = x_F[..., 0] - ref[..., 0]
     dy = x_F[..., 2] - ref[..., 2]
     return np.asarray(np.sqrt(dx * dx + dy * dy))
@@ -22,7 +24,8 @@ def formation_error(x_F: Array, ref: Array) -> Array:
 
 def convergence_index(max_err: Array, tolerance: float) -> Array:
     """(...,) index of the first logged sample from which ``max_err`` (..., T) stays
-    below ``tolerance``; T where it never does (it is not below at the last sample)."""
+    below ``tolerance``; T where it never does (it is not below at the last sample).
+    """
     above = np.asarray(max_err) >= tolerance
     T = above.shape[-1]
     last = T - 1 - np.argmax(above[..., ::-1], axis=-1)
@@ -93,7 +96,8 @@ def inside_hull(points: Array, q: Array) -> Array:
 def enclosed_fraction(t: Array, robots: Array, target: Array, since: float | None) -> float | None:
     """Share of the logged samples from ``since`` on at which ``target`` (T, 2) is
     inside the convex hull of ``robots`` (T, n, 2); None if ``since`` is None
-    (never converged), if no sample is left, or with fewer than three robots."""
+    (never converged), if no sample is left, or with fewer than three robots.
+    """
     if since is None or robots.shape[1] < 3:
         return None
     keep = t >= since

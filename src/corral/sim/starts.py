@@ -31,7 +31,8 @@ from ..problem import Problem
 class Starts:
     """The starts of B copies: pose0 (B, M, 3) centre poses; target_offsets
     (B, T, 2) shifts of the targets' positions, or None when the targets are
-    not randomised (every copy uses the file's)."""
+    not randomised (every copy uses the file's).
+    """
 
     pose0: Array
     target_offsets: Array | None

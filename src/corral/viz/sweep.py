@@ -1,6 +1,7 @@
 """The picture of a sweep (matplotlib, Agg-safe): the convergence time and the
 final error of every run against the first swept key, the seeds of each point
-as a spread.  Reads the rows of :mod:`corral.sweep` (plain dicts), knows no engine."""
+as a spread.  Reads the rows of :mod:`corral.sweep` (plain dicts), knows no engine.
+"""
 
 from __future__ import annotations
 
@@ -33,7 +34,8 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], keys: Sequence[str], title: st
     when its values are not all numbers).  Each run is a dot; each point's
     median over its seeds is a line and the range of its seeds a band; every
     combination of the other swept keys is a series of its own.  Runs that never
-    converged have no convergence time and are counted in the panel."""
+    converged have no convergence time and are counted in the panel.
+    """
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(9.0, 4.0), layout="constrained")
