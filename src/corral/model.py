@@ -35,7 +35,23 @@ BTILDE.flags.writeable = False
 
 @dataclass(frozen=True)
 class Robots:
-    """Per-follower physical parameters, each (M,); limits are +inf when off."""
+    """Per-follower physical parameters, each an (M,) array; limits are +inf when off.
+
+    Attributes
+    ----------
+    radius : (M,) ndarray
+        Body radius (m).
+    head_offset : (M,) ndarray
+        Distance ``l`` of the controlled head point ahead of the axle (m).
+    mass : (M,) ndarray
+        Mass (kg).
+    inertia : (M,) ndarray
+        Moment of inertia about the vertical axis (kg m^2).
+    max_speed, max_angular_speed : (M,) ndarray
+        Saturation of ``v`` (m/s) and ``w`` (rad/s).
+    max_force, max_torque : (M,) ndarray
+        Saturation of the force (N) and torque (N m).
+    """
 
     radius: Array
     head_offset: Array
@@ -52,16 +68,45 @@ VEL = (1, 3)  #: indices of the velocity entries
 
 
 def wrap_angle(theta: NDArray[np.float64] | float) -> NDArray[np.float64]:
-    """Wrap angles to ``[-pi, pi)``; the one helper used everywhere."""
+    """Wrap angles to ``[-pi, pi)``; the one helper used everywhere.
+
+    Parameters
+    ----------
+    theta : float or ndarray
+        Angles (rad), any shape.
+
+    Returns
+    -------
+    ndarray
+        The same angles in ``[-pi, pi)``, same shape.
+
+    Examples
+    --------
+    >>> float(wrap_angle(3 * np.pi / 2))
+    -1.5707963267948966
+    """
     return (np.asarray(theta, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def head_state(pose_vel: Array, head_offset: Array | float) -> Array:
-    """Linear head-point state of unicycles.
+    """Linear head-point state of unicycles (eq. 5 and its derivative).
 
-    pose_vel : (..., 5) ``[px, py, th, v, w]``; head_offset : scalar or broadcastable
-    to ``pose_vel.shape[:-1]`` (e.g. (M,)).  Returns (..., 4) ``[hx, hx', hy, hy']``
-    (eq. 5 and its derivative).
+    Parameters
+    ----------
+    pose_vel : (..., 5) ndarray
+        Unicycle states ``[px, py, th, v, w]`` (m, m, rad, m/s, rad/s).
+    head_offset : float or ndarray
+        ``l`` (m), a scalar or broadcastable to ``pose_vel.shape[:-1]`` (e.g. (M,)).
+
+    Returns
+    -------
+    (..., 4) ndarray
+        ``[hx, hx', hy, hy']``.
+
+    Examples
+    --------
+    >>> head_state(np.array([0.0, 0.0, np.pi / 2, 1.0, 0.0]), 0.1).round(12)
+    array([0. , 0. , 0.1, 1. ])
     """
     s = np.asarray(pose_vel, dtype=float)
     px, py, th, v, w = s[..., 0], s[..., 1], s[..., 2], s[..., 3], s[..., 4]
@@ -79,12 +124,25 @@ def inverse_input_map(
 ) -> Array:
     """Force and torque that make the head point accelerate by ``u``.
 
-    pose_vel : (..., 5); u : (..., 2) head-point accelerations; the parameters are
-    scalars or broadcast against the leading axes.  Returns (..., 2) ``[f, tau]``.
-    Corrected eq. (6) map (gcc-math.md section 2)::
+    The corrected eq. (6) map (gcc-math.md section 2)::
 
         [cos/m  -l sin/J] [f  ]   [u_x + v w sin + l w^2 cos]
         [sin/m   l cos/J] [tau] = [u_y - v w cos + l w^2 sin]
+
+    Parameters
+    ----------
+    pose_vel : (..., 5) ndarray
+        Unicycle states ``[px, py, th, v, w]``.
+    u : (..., 2) ndarray
+        Head-point accelerations (m/s^2).
+    head_offset, mass, inertia : float or ndarray
+        ``l`` (m), ``m`` (kg), ``J`` (kg m^2): scalars or broadcast against the
+        leading axes.
+
+    Returns
+    -------
+    (..., 2) ndarray
+        ``[f, tau]`` (N, N m).
     """
     acc = unicycle_accelerations(pose_vel, u, head_offset)
     return np.stack(
@@ -94,10 +152,24 @@ def inverse_input_map(
 
 
 def unicycle_accelerations(pose_vel: Array, u: Array, head_offset: Array | float) -> Array:
-    """``[v', w']`` (..., 2) that realise head-point acceleration ``u`` (..., 2).
+    """The ``[v', w']`` that realise head-point acceleration ``u``.
 
     ``v' = u_x cos th + u_y sin th + l w^2``, ``w' = (u_y cos th - u_x sin th - v w) / l``:
     the inverse input map with mass and inertia divided out.
+
+    Parameters
+    ----------
+    pose_vel : (..., 5) ndarray
+        Unicycle states ``[px, py, th, v, w]``.
+    u : (..., 2) ndarray
+        Head-point accelerations (m/s^2).
+    head_offset : float or ndarray
+        ``l`` (m), broadcast against the leading axes.
+
+    Returns
+    -------
+    (..., 2) ndarray
+        ``[v', w']`` (m/s^2, rad/s^2).
     """
     s = np.asarray(pose_vel, dtype=float)
     th, v, w = s[..., 2], s[..., 3], s[..., 4]
@@ -110,7 +182,19 @@ def unicycle_accelerations(pose_vel: Array, u: Array, head_offset: Array | float
 def unicycle_rhs(pose_vel: Array, force_torque: Array, mass: Array | float, inertia: Array | float) -> Array:
     """Time derivative of the unicycle state, eq. (4).
 
-    pose_vel : (..., 5); force_torque : (..., 2).  Returns (..., 5).
+    Parameters
+    ----------
+    pose_vel : (..., 5) ndarray
+        Unicycle states ``[px, py, th, v, w]``.
+    force_torque : (..., 2) ndarray
+        ``[f, tau]`` (N, N m).
+    mass, inertia : float or ndarray
+        Broadcast against the leading axes.
+
+    Returns
+    -------
+    (..., 5) ndarray
+        ``[px', py', th', v', w']``.
     """
     s = np.asarray(pose_vel, dtype=float)
     th, v, w = s[..., 2], s[..., 3], s[..., 4]
@@ -127,7 +211,20 @@ def unicycle_rhs(pose_vel: Array, force_torque: Array, mass: Array | float, iner
 
 
 def linear_rhs(x: Array, u: Array) -> Array:
-    """``x' = A x + B u`` for states x : (..., 4) and inputs u : (..., 2)."""
+    """The linear head-point dynamics ``x' = A x + B u``.
+
+    Parameters
+    ----------
+    x : (..., 4) ndarray
+        Head-point states ``[hx, hx', hy, hy']``.
+    u : (..., 2) ndarray
+        Head-point accelerations.
+
+    Returns
+    -------
+    (..., 4) ndarray
+        ``x'``.
+    """
     out = np.empty_like(x)
     out[..., 0] = x[..., 1]
     out[..., 1] = u[..., 0]
