@@ -15,6 +15,8 @@ import pytest
 WITH_EXAMPLES = [
     "corral.errors",
     "corral.model",
+    "corral.formation",
+    "corral.targets",
 ]
 
 

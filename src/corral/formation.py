@@ -21,27 +21,61 @@ from .model import BBAR, BTILDE, A
 
 
 class Formation(Protocol):
-    """What a formation must provide (shapes for n followers)."""
+    """What a formation must provide (shapes for n followers).
+
+    Attributes
+    ----------
+    size : int
+        The number n of followers it places.
+    exact : bool, optional
+        A class attribute: true when ``hdot`` is the analytic derivative of ``h``,
+        so :func:`check_feasible` evaluates eq. (7) from the closed forms.
+    """
 
     @property
-    def size(self) -> int: ...
+    def size(self) -> int:
+        """The number n of followers the formation places."""
+        ...
 
     def h(self, t: float) -> Array:
-        """(n, 4) formation vector at time t."""
+        """The formation vector at time ``t`` (s), (n, 4) ``[hx, hx', hy, hy']``."""
         ...
 
     def hdot(self, t: float) -> Array:
-        """(n, 4) its time derivative."""
+        """Its time derivative at ``t``, (n, 4)."""
         ...
 
 
 def gamma(h: Array, hdot: Array) -> Array:
-    """``gamma = B~ (h' - A h)`` for stacked (n, 4) arrays; returns (n, 2)."""
+    """The formation feed-forward ``gamma = B~ (h' - A h)``.
+
+    Parameters
+    ----------
+    h, hdot : (n, 4) ndarray
+        Formation vectors and their time derivatives, stacked per follower.
+
+    Returns
+    -------
+    (n, 2) ndarray
+        ``[hx'', hy'']``, the formation's own acceleration.
+    """
     return np.asarray((hdot - h @ A.T) @ BTILDE.T)
 
 
 def feasibility_residual(h: Array, hdot: Array) -> Array:
-    """``B-bar (A h - h')`` per follower, (n, 2); zero for a feasible formation (eq. 7)."""
+    """The residual ``B-bar (A h - h')`` of eq. (7) per follower.
+
+    Parameters
+    ----------
+    h, hdot : (n, 4) ndarray
+        Formation vectors and (claimed or estimated) time derivatives.
+
+    Returns
+    -------
+    (n, 2) ndarray
+        Zero for a feasible formation: the velocity entries of ``h`` minus the
+        time derivative of its position entries.
+    """
     return np.asarray((h @ A.T - hdot) @ BBAR.T)
 
 
@@ -51,6 +85,27 @@ class Ring:
 
     Follower j of n (file order) has phase ``rotation + 2 pi j / n``.  Serves the
     ``circle`` and ``polygon`` shapes (a regular n-gon is its vertices).
+
+    Parameters
+    ----------
+    size : int
+        The number n of followers.
+    radius : float
+        Circle radius (m).
+    angular_speed : float, optional
+        Turning rate (rad/s), counter-clockwise when positive; 0 by default.
+    rotation : float, optional
+        Phase of follower 0 at ``t = 0`` (rad).
+
+    Examples
+    --------
+    >>> ring = Ring(size=4, radius=2.0, angular_speed=0.5)
+    >>> ring.h(0.0).round(12) + 0.0  # rows [hx, hx', hy, hy'] of followers 0..3
+    array([[ 2.,  0.,  0.,  1.],
+           [ 0., -1.,  2.,  0.],
+           [-2.,  0.,  0., -1.],
+           [ 0.,  1., -2.,  0.]])
+    >>> check_feasible(ring, ["R1", "R2", "R3", "R4"], horizon=10.0)  # exact: passes
     """
 
     size: int
@@ -65,11 +120,13 @@ class Ring:
         return np.asarray(self.rotation + 2.0 * np.pi * j / self.size + self.angular_speed * t)
 
     def h(self, t: float) -> Array:
+        """The followers' places on the circle at ``t``, (n, 4)."""
         a = self._phase(t)
         r, w = self.radius, self.angular_speed
         return np.stack([r * np.cos(a), -r * w * np.sin(a), r * np.sin(a), r * w * np.cos(a)], axis=1)
 
     def hdot(self, t: float) -> Array:
+        """The analytic time derivative of :meth:`h`, (n, 4)."""
         a = self._phase(t)
         r, w = self.radius, self.angular_speed
         return np.stack([-r * w * np.sin(a), -r * w * w * np.cos(a), r * w * np.cos(a), -r * w * w * np.sin(a)], axis=1)
@@ -77,7 +134,25 @@ class Ring:
 
 @dataclass(frozen=True)
 class Offsets:
-    """Constant offsets ``[dx, dy]`` per follower; ``Offsets.zeros(n)`` is the ``none`` shape."""
+    """Constant offsets ``[dx, dy]`` per follower; ``Offsets.zeros(n)`` is the ``none`` shape.
+
+    Parameters
+    ----------
+    offsets : tuple of (float, float)
+        One ``(dx, dy)`` (m) per follower, in file order.
+
+    Examples
+    --------
+    >>> line = Offsets(((0.0, 0.0), (1.0, 0.0), (2.0, 0.0)))
+    >>> line.size
+    3
+    >>> line.h(5.0)
+    array([[0., 0., 0., 0.],
+           [1., 0., 0., 0.],
+           [2., 0., 0., 0.]])
+    >>> float(abs(gamma(line.h(0.0), line.hdot(0.0))).max())
+    0.0
+    """
 
     offsets: tuple[tuple[float, float], ...]
     #: Constant: feasible by construction.
@@ -85,18 +160,22 @@ class Offsets:
 
     @classmethod
     def zeros(cls, n: int) -> Offsets:
+        """No formation for ``n`` followers: every offset zero (rendezvous)."""
         return cls(tuple((0.0, 0.0) for _ in range(n)))
 
     @property
     def size(self) -> int:
+        """The number of followers."""
         return len(self.offsets)
 
     def h(self, t: float) -> Array:
+        """The offsets as linear states ``[dx, 0, dy, 0]``, (n, 4), at any ``t``."""
         o = np.asarray(self.offsets, dtype=float).reshape(-1, 2)
         z = np.zeros(len(o))
         return np.stack([o[:, 0], z, o[:, 1], z], axis=1)
 
     def hdot(self, t: float) -> Array:
+        """Zeros, (n, 4): the offsets do not move."""
         return np.zeros((self.size, 4))
 
 
@@ -105,6 +184,38 @@ class CallableFormation:
     """A user formation from Python: ``fn(t) -> (n, 4)`` and optionally ``dfn(t) -> (n, 4)``.
 
     Without ``dfn`` the derivative is a central difference with step ``step``.
+    Not ``exact``: :func:`check_feasible` checks it numerically, whatever ``dfn``
+    claims.
+
+    Parameters
+    ----------
+    size : int
+        The number n of followers.
+    fn : callable
+        ``fn(t)`` returns the formation vector, anything reshapeable to (n, 4).
+    dfn : callable or None, optional
+        ``dfn(t)``, its time derivative; a central difference when None.
+    step : float, optional
+        The central difference's step (s).
+
+    Examples
+    --------
+    A line of two followers sliding along x at 1 m/s (the velocity entries match
+    the motion of the position entries, so eq. (7) holds):
+
+    >>> slide = CallableFormation(2, lambda t: [[t, 1.0, 0.0, 0.0], [t + 1.0, 1.0, 0.0, 0.0]])
+    >>> slide.hdot(3.0).round(6)
+    array([[1., 0., 0., 0.],
+           [1., 0., 0., 0.]])
+    >>> check_feasible(slide, ["R1", "R2"], horizon=5.0)
+
+    A velocity entry that disagrees with the motion is infeasible:
+
+    >>> bad = CallableFormation(1, lambda t: [[t, 0.0, 0.0, 0.0]])
+    >>> check_feasible(bad, ["R1"], horizon=5.0)
+    Traceback (most recent call last):
+    ...
+    corral.errors.FeasibilityError: formation of follower R1 is infeasible (eq. 7) at t = 0 s: ...
     """
 
     size: int
@@ -113,9 +224,11 @@ class CallableFormation:
     step: float = 1e-5
 
     def h(self, t: float) -> Array:
+        """``fn(t)`` as an (n, 4) float array."""
         return np.asarray(self.fn(t), dtype=float).reshape(self.size, 4)
 
     def hdot(self, t: float) -> Array:
+        """``dfn(t)``, or the central difference of :meth:`h` at ``t``, (n, 4)."""
         if self.dfn is not None:
             return np.asarray(self.dfn(t), dtype=float).reshape(self.size, 4)
         e = self.step
@@ -124,24 +237,36 @@ class CallableFormation:
 
 @dataclass(frozen=True)
 class TeamFormation:
-    """All followers' formations: ``parts`` pairs follower indices with a formation."""
+    """All followers' formations: ``parts`` pairs follower indices with a formation.
+
+    Parameters
+    ----------
+    M : int
+        The number of followers of the team.
+    parts : tuple of (tuple of int, Formation)
+        Each subgroup's follower indices (rows of the team arrays) and the
+        formation that places them; followers in no part get zeros.
+    """
 
     M: int
     parts: tuple[tuple[tuple[int, ...], Formation], ...] = field(default=())
 
     def h(self, t: float) -> Array:
+        """The team's formation vector at ``t``, (M, 4)."""
         out = np.zeros((self.M, 4))
         for idx, f in self.parts:
             out[list(idx)] = f.h(t)
         return out
 
     def hdot(self, t: float) -> Array:
+        """Its time derivative, (M, 4)."""
         out = np.zeros((self.M, 4))
         for idx, f in self.parts:
             out[list(idx)] = f.hdot(t)
         return out
 
     def gamma(self, t: float) -> Array:
+        """The feed-forward :func:`gamma` of the whole team at ``t``, (M, 2)."""
         return gamma(self.h(t), self.hdot(t))
 
 
@@ -162,8 +287,26 @@ def check_feasible(
     entries of h must equal the time derivative of its position entries,
     estimated by a Richardson-extrapolated central difference (error O(step^4))
     with a step scaled to the time and a tolerance that adds the rounding error
-    of the difference to ``rtol * (1 + max |h|)``.  Raises
-    :class:`FeasibilityError` naming the first follower and time where they differ.
+    of the difference to ``rtol * (1 + max |h|)``.
+
+    Parameters
+    ----------
+    formation : Formation
+        The formation of n followers.
+    names : sequence of str
+        The n followers' names, for the error.
+    horizon : float
+        End of the checked interval (s); negative counts as 0.
+    samples : int, optional
+        Number of equally spaced times checked, both ends included.
+    rtol : float, optional
+        Relative tolerance of the numerical check.
+
+    Raises
+    ------
+    FeasibilityError
+        Naming the first follower and time where eq. (7) fails (a NaN residual
+        fails too).
     """
     ts = np.linspace(0.0, max(horizon, 0.0), samples)
     exact = getattr(formation, "exact", False)

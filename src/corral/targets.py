@@ -1,6 +1,8 @@
-"""Target motion models.  Each gives the target's linear state ``[x, vx, y, vy]``
-and its input ``u_k`` (acceleration) in closed form at any time, and the bound
-``sigma >= |u_k(t)|`` for all t (Assumption 4), computed, never asked for.
+"""Target motion models.
+
+Each gives the target's linear state ``[x, vx, y, vy]`` and its input ``u_k``
+(acceleration) in closed form at any time, and the bound ``sigma >= |u_k(t)|``
+for all t (Assumption 4), computed, never asked for.
 """
 
 from __future__ import annotations
@@ -15,34 +17,54 @@ from ._arrays import Array
 
 
 class TargetMotion(Protocol):
+    """What a target motion must provide: its state, its input and their bound."""
+
     @property
-    def sigma(self) -> float: ...
+    def sigma(self) -> float:
+        """A bound on ``|u_k(t)|`` over all t (m/s^2), Assumption 4."""
+        ...
 
     def state(self, t: float) -> Array:
-        """(4,) ``[x, vx, y, vy]`` at time t."""
+        """The target's linear state ``[x, vx, y, vy]`` at time ``t`` (s), (4,)."""
         ...
 
     def accel(self, t: float) -> Array:
-        """(2,) the target's input u_k at time t."""
+        """The target's input ``u_k`` (acceleration) at time ``t``, (2,)."""
         ...
 
 
 @dataclass(frozen=True)
 class ConstantVelocity:
-    """``x(t) = position + velocity t``; ``velocity = 0`` is a static target.  sigma = 0."""
+    """``x(t) = position + velocity t``; ``velocity = 0`` is a static target.  sigma = 0.
+
+    Parameters
+    ----------
+    position : (float, float)
+        Position at ``t = 0`` (m).
+    velocity : (float, float), optional
+        Constant velocity (m/s); at rest by default.
+
+    Examples
+    --------
+    >>> ConstantVelocity((1.0, 2.0), (0.5, 0.0)).state(4.0)
+    array([3. , 0.5, 2. , 0. ])
+    """
 
     position: tuple[float, float]
     velocity: tuple[float, float] = (0.0, 0.0)
 
     @property
     def sigma(self) -> float:
+        """Zero: the target does not accelerate."""
         return 0.0
 
     def state(self, t: float) -> Array:
+        """``[x, vx, y, vy]`` at ``t``, (4,)."""
         (x, y), (vx, vy) = self.position, self.velocity
         return np.array([x + vx * t, vx, y + vy * t, vy])
 
     def accel(self, t: float) -> Array:
+        """Zeros, (2,)."""
         return np.zeros(2)
 
 
@@ -77,6 +99,30 @@ class Waypoints:
     Each leg has a trapezoidal speed profile (accelerate at ``max_accel`` up to
     ``speed``, cruise, brake to rest at the waypoint); after the last waypoint the
     target stays there.  The input is piecewise constant, so sigma = max_accel.
+
+    Parameters
+    ----------
+    position : sequence of float
+        Start ``(x, y)`` (m), at rest at ``t = 0``.
+    waypoints : sequence of (float, float)
+        Visited in order; a waypoint equal to the previous one adds no leg.
+    speed : float
+        Cruise speed (m/s); a leg too short to reach it peaks lower.
+    max_accel : float
+        Acceleration and braking (m/s^2).
+
+    Attributes
+    ----------
+    arrival_time : float
+        When the target comes to rest at the last waypoint (s).
+
+    Examples
+    --------
+    >>> w = Waypoints((0.0, 0.0), [(4.0, 0.0)], speed=1.0, max_accel=0.5)
+    >>> w.arrival_time, w.sigma
+    (6.0, 0.5)
+    >>> w.state(3.0)  # halfway, cruising
+    array([2., 1., 0., 0.])
     """
 
     def __init__(
@@ -109,6 +155,7 @@ class Waypoints:
 
     @property
     def sigma(self) -> float:
+        """``max_accel``, or 0 when there is no leg to drive."""
         return self.max_accel if self._segments else 0.0
 
     def _find(self, t: float) -> tuple[Array, Array, Array]:
@@ -119,30 +166,40 @@ class Waypoints:
         return self._end, np.zeros(2), np.zeros(2)
 
     def state(self, t: float) -> Array:
+        """``[x, vx, y, vy]`` at ``t``, (4,); at rest at the last waypoint after arrival."""
         p, v, _ = self._find(t)
         return np.array([p[0], v[0], p[1], v[1]])
 
     def accel(self, t: float) -> Array:
+        """The piecewise constant input at ``t``, (2,)."""
         return self._find(t)[2]
 
 
 @dataclass(frozen=True)
 class TargetSet:
-    """All targets, in file order."""
+    """All targets, in file order.
+
+    Parameters
+    ----------
+    motions : tuple of TargetMotion
+        One motion per target.
+    """
 
     motions: tuple[TargetMotion, ...]
 
     @property
     def sigma(self) -> float:
+        """The largest of the targets' bounds (0 without targets)."""
         return max((m.sigma for m in self.motions), default=0.0)
 
     def states(self, t: float) -> Array:
-        """(T, 4) linear states of every target at time t."""
+        """Linear states of every target at time ``t``, (T, 4)."""
         if not self.motions:
             return np.zeros((0, 4))
         return np.stack([m.state(t) for m in self.motions])
 
     def accels(self, t: float) -> Array:
+        """Inputs of every target at time ``t``, (T, 2)."""
         if not self.motions:
             return np.zeros((0, 2))
         return np.stack([m.accel(t) for m in self.motions])
