@@ -17,6 +17,7 @@ WITH_EXAMPLES = [
     "corral.model",
     "corral.formation",
     "corral.targets",
+    "corral.law",
 ]
 
 

@@ -35,7 +35,18 @@ LAWS = ("continuous", "discontinuous")
 
 
 def formation_state(x: Array, h: Array) -> Array:
-    """``z = x - h``: what a follower publishes to its neighbours; (..., 4)."""
+    """``z = x - h``: what a follower publishes to its neighbours.
+
+    Parameters
+    ----------
+    x, h : (..., 4) ndarray
+        Head-point states and formation vectors ``[hx, hx', hy, hy']``.
+
+    Returns
+    -------
+    (..., 4) ndarray
+        ``z``.
+    """
     return np.asarray(np.asarray(x, dtype=float) - np.asarray(h, dtype=float))
 
 
@@ -52,10 +63,35 @@ def _nodes_apply(L: Any, z: Array) -> Array:
 
 
 def local_errors(L1: Any, L2: Any, z_F: Array, x_E: Array) -> Array:
-    """``xi_F = (L1 (x) I4) z_F + (L2 (x) I4) x_E`` (eq. 11) as (..., M, 4).
+    """The local errors of the whole team, ``xi_F = (L1 (x) I4) z_F + (L2 (x) I4) x_E`` (eq. 11).
 
-    L1 : (M, M), L2 : (M, T), dense or scipy sparse; z_F : (..., M, 4) ``x_i - h_i``;
-    x_E : (..., T, 4) target states.
+    Parameters
+    ----------
+    L1 : (M, M) ndarray or scipy sparse matrix
+        The follower block of the Laplacian (:attr:`corral.graph.Network.L1`).
+    L2 : (M, T) ndarray or scipy sparse matrix
+        The follower-to-target block.
+    z_F : (..., M, 4) ndarray
+        The followers' ``z_i = x_i - h_i`` (:func:`formation_state`).
+    x_E : (..., T, 4) ndarray
+        Target states.
+
+    Returns
+    -------
+    (..., M, 4) ndarray
+        ``xi_F``; row i equals :func:`local_error` of follower i.
+
+    Examples
+    --------
+    Two followers in a chain behind one target (R1 hears the target with weight 1,
+    R2 hears R1 with weight 2):
+
+    >>> L1 = np.array([[1.0, 0.0], [-2.0, 2.0]])
+    >>> L2 = np.array([[-1.0], [0.0]])
+    >>> z = np.array([[1.0, 0.0, 0.0, 0.0], [3.0, 0.0, 1.0, 0.0]])
+    >>> local_errors(L1, L2, z, np.zeros((1, 4)))
+    array([[1., 0., 0., 0.],
+           [4., 0., 2., 0.]])
     """
     return _nodes_apply(L1, np.asarray(z_F, dtype=float)) + _nodes_apply(L2, np.asarray(x_E, dtype=float))
 
@@ -69,8 +105,33 @@ def local_error(
 ) -> Array:
     """One follower's ``xi_i`` from what it hears (gcc-math.md section 3).
 
-    ``sum_j w_ij (z_i - z_j) + sum_k w_ik (z_i - x_k)``; z_self : (..., 4);
-    z_neighbours : (..., n, 4) with weights (n,); x_targets : (..., k, 4) with weights (k,).
+    ``xi_i = sum_j w_ij (z_i - z_j) + sum_k w_ik (z_i - x_k)``.
+
+    Parameters
+    ----------
+    z_self : (..., 4) ndarray
+        The follower's own ``z_i = x_i - h_i``.
+    z_neighbours : (..., n, 4) ndarray
+        Its in-neighbours' published ``z_j``.
+    w_neighbours : (n,) ndarray
+        Their weights ``w_ij`` (negative for an antagonistic edge between subgroups).
+    x_targets : (..., k, 4) ndarray
+        The states of the targets it sees.
+    w_targets : (k,) ndarray
+        Their weights ``w_ik``.
+
+    Returns
+    -------
+    (..., 4) ndarray
+        ``xi_i``; zero when it hears nothing.
+
+    Examples
+    --------
+    R2 of the chain in :func:`local_errors`, from R1's message alone:
+
+    >>> local_error(np.array([3.0, 0.0, 1.0, 0.0]), np.array([[1.0, 0.0, 0.0, 0.0]]),
+    ...             np.array([2.0]), np.zeros((0, 4)), np.zeros(0))
+    array([4., 0., 2., 0.])
     """
     zs = np.asarray(z_self, dtype=float)
     out = np.zeros(zs.shape)
@@ -85,11 +146,38 @@ def local_error(
 
 @dataclass(frozen=True)
 class ControlLaw:
-    """``u_i = c K xi_i + gamma_i - mu f(xi_i)`` (eq. 8 / 21).
+    """The input ``u_i = c K xi_i + gamma_i - mu f(xi_i)`` (eq. 8 / 21).
 
-    K : (2, 4); BtP : (2, 4) = B'P.  ``law = "discontinuous"``: ``f = s / |s|``
-    (0 at s = 0), eq. (10); ``"continuous"``: ``f = s / max(|s|, kappa)``, which
-    is eq. (22).  Pure: the same object serves one robot, a team and a batch.
+    ``law = "discontinuous"``: ``f = s / |s|`` (0 at s = 0), eq. (10);
+    ``"continuous"``: ``f = s / max(|s|, kappa)``, which is eq. (22); in both
+    ``s = B'P xi``.  Pure: the same object serves one robot, a team and a batch.
+    Usually built by :meth:`from_design`.
+
+    Parameters
+    ----------
+    K : (2, 4) ndarray
+        The feedback gain of the design.
+    BtP : (2, 4) ndarray
+        ``B'P``, with ``P`` the design's Riccati solution.
+    c : float
+        The coupling gain.
+    mu : float
+        The gain of the switching term (0 switches it off).
+    kappa : float
+        The boundary-layer width of the continuous law (unused by the discontinuous one).
+    law : {"continuous", "discontinuous"}
+        Which switching function.
+
+    Examples
+    --------
+    >>> K = np.array([[-1.0, -2.0, 0.0, 0.0], [0.0, 0.0, -1.0, -2.0]])
+    >>> BtP = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    >>> law = ControlLaw(K=K, BtP=BtP, c=1.0, mu=0.5, kappa=0.1, law="continuous")
+    >>> xi = np.array([1.0, 0.2, 0.0, 0.0])
+    >>> law.switching(xi)  # s = [0.2, 0], outside the boundary layer
+    array([1., 0.])
+    >>> law(xi, gamma=np.zeros(2))  # c K xi - mu f = [-1.4, 0] - [0.5, 0]
+    array([-1.9,  0. ])
     """
 
     K: Array = field(repr=False)
@@ -101,7 +189,24 @@ class ControlLaw:
 
     @classmethod
     def from_design(cls, d: Design, law: str | None = None) -> ControlLaw:
-        """The law of a design (``law`` overrides the design's law name)."""
+        """The law of a design.
+
+        Parameters
+        ----------
+        d : Design
+            The gains (:func:`corral.design.design`).
+        law : str or None, optional
+            Overrides the design's law name.
+
+        Returns
+        -------
+        ControlLaw
+
+        Raises
+        ------
+        ValueError
+            The law is not one of :data:`LAWS`, or the continuous law gets ``kappa <= 0``.
+        """
         law = d.law if law is None else law
         if law not in LAWS:
             raise ValueError(f"unknown law {law!r}; expected one of {LAWS}")
@@ -110,7 +215,18 @@ class ControlLaw:
         return cls(K=d.K, BtP=np.asarray(B.T @ d.P), c=d.c, mu=d.mu, kappa=d.kappa, law=law)
 
     def switching(self, xi: Array) -> Array:
-        """f(xi) for xi (..., 4); returns (..., 2), finite everywhere."""
+        """The switching function ``f(xi)``.
+
+        Parameters
+        ----------
+        xi : (..., 4) ndarray
+            Local errors.
+
+        Returns
+        -------
+        (..., 2) ndarray
+            ``f(xi)``, finite everywhere (0 at ``s = 0`` for the discontinuous law).
+        """
         s = np.asarray(xi) @ self.BtP.T
         n = np.hypot(s[..., 0], s[..., 1])[..., None]  # no underflow for tiny s
         if self.law == "continuous":
@@ -118,7 +234,7 @@ class ControlLaw:
         return np.asarray(np.divide(s, n, out=np.zeros_like(s), where=n > 0))
 
     def __call__(self, xi: Array, gamma: Array) -> Array:
-        """u : (..., 2) from xi : (..., 4) and gamma : (..., 2)."""
+        """The input ``u`` (..., 2) from ``xi`` (..., 4) and the feed-forward ``gamma`` (..., 2)."""
         xi = np.asarray(xi, dtype=float)
         u = self.c * (xi @ self.K.T) + gamma
         if self.mu != 0.0:
@@ -129,7 +245,41 @@ class ControlLaw:
 def team_step(law: ControlLaw, L1: Any, L2: Any, x_F: Array, h: Array, gamma: Array, x_E: Array) -> tuple[Array, Array]:
     """The whole team (or a batch of teams) at once: ``(xi, u)``.
 
-    x_F, h : (..., M, 4); gamma : (..., M, 2) (or broadcastable); x_E : (..., T, 4).
+    The simulator's composition of :func:`formation_state`, :func:`local_errors`
+    and the law.
+
+    Parameters
+    ----------
+    law : ControlLaw
+        The law.
+    L1, L2 : ndarray or scipy sparse matrix
+        The Laplacian blocks, (M, M) and (M, T) (see :func:`local_errors`).
+    x_F, h : (..., M, 4) ndarray
+        Followers' head-point states and formation vectors.
+    gamma : (..., M, 2) ndarray
+        Formation feed-forward (or broadcastable).
+    x_E : (..., T, 4) ndarray
+        Target states.
+
+    Returns
+    -------
+    xi : (..., M, 4) ndarray
+        Local errors.
+    u : (..., M, 2) ndarray
+        Inputs.
+
+    Examples
+    --------
+    One follower at (1, 0), at rest, hearing a static target at the origin with
+    weight 1, under a law without switching term:
+
+    >>> law = ControlLaw(K=-np.array([[1.0, 2, 0, 0], [0, 0, 1, 2]]), BtP=np.zeros((2, 4)),
+    ...                  c=1.0, mu=0.0, kappa=0.0, law="discontinuous")
+    >>> xi, u = team_step(law, np.array([[1.0]]), np.array([[-1.0]]),
+    ...                   x_F=np.array([[1.0, 0.0, 0.0, 0.0]]), h=np.zeros((1, 4)),
+    ...                   gamma=np.zeros((1, 2)), x_E=np.zeros((1, 4)))
+    >>> xi, u
+    (array([[1., 0., 0., 0.]]), array([[-1.,  0.]]))
     """
     xi = local_errors(L1, L2, formation_state(x_F, h), x_E)
     return xi, law(xi, gamma)
@@ -147,9 +297,41 @@ def robot_step(
 ) -> tuple[Array, Array]:
     """One robot from its own state and what it hears: ``(xi_i, u_i)``.
 
-    x_self, h_self : (..., 4); gamma_self : (..., 2); z_neighbours : (..., n, 4) the
-    neighbours' published ``z_j`` (:func:`formation_state`) with weights (n,);
-    x_targets : (..., k, 4) the targets it sees with weights (k,).
+    The per-robot agent's composition; it equals row i of :func:`team_step`.
+
+    Parameters
+    ----------
+    law : ControlLaw
+        The law.
+    x_self, h_self : (..., 4) ndarray
+        The robot's head-point state and formation vector.
+    gamma_self : (..., 2) ndarray
+        Its formation feed-forward.
+    z_neighbours : (..., n, 4) ndarray
+        The in-neighbours' published ``z_j`` (:func:`formation_state`).
+    w_neighbours : (n,) ndarray
+        Their weights.
+    x_targets : (..., k, 4) ndarray
+        The states of the targets it sees.
+    w_targets : (k,) ndarray
+        Their weights.
+
+    Returns
+    -------
+    xi_i : (..., 4) ndarray
+        Its local error.
+    u_i : (..., 2) ndarray
+        Its input.
+
+    Examples
+    --------
+    The follower of the :func:`team_step` example, on its own:
+
+    >>> law = ControlLaw(K=-np.array([[1.0, 2, 0, 0], [0, 0, 1, 2]]), BtP=np.zeros((2, 4)),
+    ...                  c=1.0, mu=0.0, kappa=0.0, law="discontinuous")
+    >>> robot_step(law, np.array([1.0, 0, 0, 0]), np.zeros(4), np.zeros(2),
+    ...            np.zeros((0, 4)), np.zeros(0), np.zeros((1, 4)), np.array([1.0]))
+    (array([1., 0., 0., 0.]), array([-1.,  0.]))
     """
     xi = local_error(formation_state(x_self, h_self), z_neighbours, w_neighbours, x_targets, w_targets)
     return xi, law(xi, gamma_self)

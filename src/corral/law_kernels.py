@@ -47,7 +47,19 @@ class _LawLike(Protocol):
 
 
 class Gains(NamedTuple):
-    """The law's numbers in the order the kernels take them."""
+    """The law's numbers in the order the kernels take them.
+
+    Attributes
+    ----------
+    K : (2, 4) ndarray
+        Feedback gain.
+    btp : (2, 4) ndarray
+        ``B'P``.
+    c, mu, kappa : float
+        Coupling gain, switching gain and boundary-layer width.
+    continuous : bool
+        True for the boundary-layer law (22), False for the discontinuous (10).
+    """
 
     K: Array
     btp: Array
@@ -58,7 +70,18 @@ class Gains(NamedTuple):
 
 
 def gains(law: _LawLike) -> Gains:
-    """The flat gains of a :class:`corral.law.ControlLaw` (contiguous, writable float64 copies)."""
+    """The flat gains of a :class:`corral.law.ControlLaw`.
+
+    Parameters
+    ----------
+    law : ControlLaw
+        Anything with its attributes ``K``, ``BtP``, ``c``, ``mu``, ``kappa``, ``law``.
+
+    Returns
+    -------
+    Gains
+        Contiguous, writable float64 copies of the arrays.
+    """
     return Gains(
         np.array(law.K, dtype=np.float64, order="C"),
         np.array(law.BtP, dtype=np.float64, order="C"),
@@ -85,10 +108,27 @@ def local_error(
     """Follower i's eq. (11) into ``out[i]`` (4,), from its row of the graph in CSR form.
 
     ``xi_i = sum_e weight[e] (z[i] - z[index[e]]) + sum_e t_weight[e] (z[i] - x_targets[t_index[e]])``
-    over ``e`` in ``ptr[i] .. ptr[i + 1]`` (and ``t_ptr[i] .. t_ptr[i + 1]``): z (n, 4)
-    the published ``z_j = x_j - h_j`` (the team's, or one robot's own row and its
-    neighbours' messages), x_targets (k, 4) target states; ptr / index int64 and
-    weight float64 (the edge weights ``w_ij``, ``w_ik``).
+    over ``e`` in ``ptr[i] .. ptr[i + 1]`` (and ``t_ptr[i] .. t_ptr[i + 1]``).
+
+    Parameters
+    ----------
+    i : int
+        The follower's row.
+    z : (n, 4) ndarray
+        The published ``z_j = x_j - h_j`` (the team's, or one robot's own row and
+        its neighbours' messages).
+    ptr, index : int64 ndarray
+        CSR row pointers (n + 1,) and column indices into ``z`` of the in-neighbours.
+    weight : float64 ndarray
+        The edge weights ``w_ij``, aligned with ``index``.
+    x_targets : (k, 4) ndarray
+        Target states.
+    t_ptr, t_index : int64 ndarray
+        CSR rows and target indices of the informed targets.
+    t_weight : float64 ndarray
+        The weights ``w_ik``, aligned with ``t_index``.
+    out : (n, 4) ndarray
+        Row ``i`` is written; nothing else is touched.
     """
     s0, s1, s2, s3 = z[i, 0], z[i, 1], z[i, 2], z[i, 3]
     o0 = o1 = o2 = o3 = 0.0
@@ -129,8 +169,25 @@ def _switch(s0: float, s1: float, kappa: float, continuous: bool) -> tuple[float
 
 @njit(cache=True, inline="always")
 def switching(i: int, xi: Any, btp: Any, kappa: float, continuous: bool, out: Any) -> None:
-    """``f(xi_i)`` into ``out[i]`` (2,): ``s = B'P xi_i``; eq. (22) ``s / max(|s|, kappa)``
-    when ``continuous``, else eq. (10) ``s / |s|`` (0 at s = 0).  Finite for finite xi.
+    """The switching function ``f(xi_i)`` into ``out[i]`` (2,).
+
+    With ``s = B'P xi_i``: eq. (22) ``s / max(|s|, kappa)`` when ``continuous``,
+    else eq. (10) ``s / |s|`` (0 at s = 0).  Finite for finite xi.
+
+    Parameters
+    ----------
+    i : int
+        The row of ``xi`` (n, 4) and ``out`` (n, 2).
+    xi : (n, 4) ndarray
+        Local errors.
+    btp : (2, 4) ndarray
+        ``B'P``.
+    kappa : float
+        Boundary-layer width.
+    continuous : bool
+        Which law.
+    out : (n, 2) ndarray
+        Row ``i`` is written.
     """
     x0, x1, x2, x3 = xi[i, 0], xi[i, 1], xi[i, 2], xi[i, 3]
     s0 = btp[0, 0] * x0 + btp[0, 1] * x1 + btp[0, 2] * x2 + btp[0, 3] * x3
@@ -142,8 +199,24 @@ def switching(i: int, xi: Any, btp: Any, kappa: float, continuous: bool, out: An
 def control(
     i: int, xi: Any, gamma: Any, K: Any, btp: Any, c: float, mu: float, kappa: float, continuous: bool, out: Any
 ) -> None:
-    """``u_i = c K xi_i + gamma_i - mu f(xi_i)`` (eq. 8 / 21) into ``out[i]`` (2,), from
-    the rows i of xi (n, 4) and gamma (n, 2).
+    """The input ``u_i = c K xi_i + gamma_i - mu f(xi_i)`` (eq. 8 / 21) into ``out[i]`` (2,).
+
+    Parameters
+    ----------
+    i : int
+        The row of ``xi`` (n, 4), ``gamma`` (n, 2) and ``out`` (n, 2).
+    xi : (n, 4) ndarray
+        Local errors.
+    gamma : (n, 2) ndarray
+        Formation feed-forward.
+    K, btp : (2, 4) ndarray
+        Feedback gain and ``B'P``.
+    c, mu, kappa : float
+        Coupling gain, switching gain (0: no switching term) and boundary-layer width.
+    continuous : bool
+        Which law.
+    out : (n, 2) ndarray
+        Row ``i`` is written.
     """
     x0, x1, x2, x3 = xi[i, 0], xi[i, 1], xi[i, 2], xi[i, 3]
     u0 = c * (K[0, 0] * x0 + K[0, 1] * x1 + K[0, 2] * x2 + K[0, 3] * x3) + gamma[i, 0]
@@ -174,10 +247,34 @@ def robot_step(
     kappa: float,
     continuous: bool,
 ) -> tuple[Any, Any]:
-    """One robot from its own state and what it hears: ``(xi_i, u_i)``, as
-    :func:`corral.law.robot_step` (x_self, h_self (4,); gamma_self (2,);
-    z_neighbours (n, 4) with w_neighbours (n,); x_targets (k, 4) with w_targets (k,)):
-    its row as a one-row graph, through :func:`local_error` and :func:`control`.
+    """One robot from its own state and what it hears: ``(xi_i, u_i)``.
+
+    As :func:`corral.law.robot_step`: its row as a one-row graph, through
+    :func:`local_error` and :func:`control`.
+
+    Parameters
+    ----------
+    x_self, h_self : (4,) ndarray
+        The robot's head-point state and formation vector.
+    gamma_self : (2,) ndarray
+        Its formation feed-forward.
+    z_neighbours : (n, 4) ndarray
+        The in-neighbours' published ``z_j``, with weights ``w_neighbours`` (n,).
+    w_neighbours : (n,) ndarray
+        Their weights.
+    x_targets : (k, 4) ndarray
+        The targets it sees, with weights ``w_targets`` (k,).
+    w_targets : (k,) ndarray
+        Their weights.
+    K, btp, c, mu, kappa, continuous
+        The gains (:func:`gains`).
+
+    Returns
+    -------
+    xi_i : (4,) ndarray
+        Its local error.
+    u_i : (2,) ndarray
+        Its input.
     """
     n, k = z_neighbours.shape[0], x_targets.shape[0]
     z = np.empty((n + 1, 4))
