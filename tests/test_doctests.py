@@ -18,6 +18,7 @@ WITH_EXAMPLES = [
     "corral.formation",
     "corral.targets",
     "corral.law",
+    "corral.graph",
 ]
 
 

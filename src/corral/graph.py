@@ -57,7 +57,26 @@ Index = NDArray[np.intp]
 
 
 def dense(m: Sparse, name: str) -> Array:
-    """``m`` as a read-only dense array, refused beyond :data:`DENSE_MAX_ENTRIES` entries."""
+    """``m`` as a read-only dense array, refused beyond :data:`DENSE_MAX_ENTRIES` entries.
+
+    Parameters
+    ----------
+    m : scipy sparse array
+        The matrix.
+    name : str
+        Its name, for the error (``W``, ``L1``, ``S``, ...).
+
+    Returns
+    -------
+    ndarray
+        ``m.toarray()``, read-only.
+
+    Raises
+    ------
+    ValueError
+        ``m`` has more than :data:`DENSE_MAX_ENTRIES` entries; the message points
+        to the sparse form ``{name}_csr``.
+    """
     r, c = m.shape
     if r * c > DENSE_MAX_ENTRIES:
         raise ValueError(
@@ -80,7 +99,17 @@ def _csr(rows: Any, cols: Any, vals: Any, shape: tuple[int, int]) -> Sparse:
 
 @dataclass(frozen=True)
 class Edge:
-    """Directed edge ``source -> sink``: ``sink`` listens to ``source`` with ``weight``."""
+    """Directed edge ``source -> sink``: ``sink`` listens to ``source`` with ``weight``.
+
+    Parameters
+    ----------
+    source : str
+        The node heard: a follower or a target.
+    sink : str
+        The follower that listens.
+    weight : float
+        ``w_ij``; negative only on follower edges between subgroups.
+    """
 
     source: str
     sink: str
@@ -91,13 +120,25 @@ class Edge:
 class Network:
     """Weighted digraph over followers and targets with a subgroup partition.
 
-    followers : ids, file order (M); targets : ids, file order (N - M);
-    follower_group : subgroup id of each follower; target_group : subgroup id of
-    each target; groups : subgroup ids in file order.
-    W_csr : (N, N) and L_csr : (N, N), sparse (CSR, no stored zeros); ``L1_csr``
-    (M, M) and ``L2_csr`` (M, N - M) are their follower blocks.  ``W``, ``L``,
-    ``L1`` and ``L2`` are the same as dense arrays, for small teams only (see
-    :func:`dense`).
+    Built by :func:`build_network`, which checks the structural rules.  ``W``,
+    ``L``, ``L1`` and ``L2`` are the sparse matrices as dense arrays, for small
+    teams only (see :func:`dense`).
+
+    Attributes
+    ----------
+    followers : tuple of str
+        Follower ids, file order (M).
+    targets : tuple of str
+        Target ids, file order (N - M).
+    groups : tuple of str
+        Subgroup ids, file order.
+    follower_group, target_group : tuple of str
+        The subgroup id of each follower, of each target.
+    edges : tuple of Edge
+        The edges as given.
+    W_csr, L_csr : (N, N) scipy sparse array
+        Weights and Laplacian ``L = D - W`` (CSR, no stored zeros); nodes are the
+        followers then the targets.
     """
 
     followers: tuple[str, ...]
@@ -111,22 +152,27 @@ class Network:
 
     @property
     def M(self) -> int:
+        """The number of followers."""
         return len(self.followers)
 
     @property
     def n_targets(self) -> int:
+        """The number of targets, N - M."""
         return len(self.targets)
 
     @property
     def nodes(self) -> tuple[str, ...]:
+        """All node ids: the followers, then the targets."""
         return self.followers + self.targets
 
     @cached_property
     def L1_csr(self) -> Sparse:
+        """(M, M) the follower block ``L[:M, :M]`` of the Laplacian, sparse."""
         return self.L_csr[: self.M, : self.M]
 
     @cached_property
     def L2_csr(self) -> Sparse:
+        """(M, N - M) the follower-to-target block ``L[:M, M:]``, sparse."""
         return self.L_csr[: self.M, self.M :]
 
     @cached_property
@@ -141,18 +187,22 @@ class Network:
 
     @cached_property
     def W(self) -> Array:
+        """(N, N) the weights, dense (small teams only, see :func:`dense`)."""
         return dense(self.W_csr, "W")
 
     @cached_property
     def L(self) -> Array:
+        """(N, N) the Laplacian, dense."""
         return dense(self.L_csr, "L")
 
     @cached_property
     def L1(self) -> Array:
+        """(M, M) the follower block of the Laplacian, dense."""
         return dense(self.L1_csr, "L1")
 
     @cached_property
     def L2(self) -> Array:
+        """(M, N - M) the follower-to-target block, dense."""
         return dense(self.L2_csr, "L2")
 
     @cached_property
@@ -184,8 +234,9 @@ class Network:
 
     @cached_property
     def _quotient_pairs(self) -> NDArray[np.intp]:
-        """(q, 2) the distinct pairs (a, b) of subgroup indices, a != b, where a
-        follower of a listens to one of b (sorted).
+        """(q, 2) the distinct pairs (a, b) of subgroup indices, a != b, sorted.
+
+        A pair is there when a follower of a listens to one of b.
         """
         W = self.WF_csr.tocoo()
         gi = self.group_index
@@ -204,10 +255,54 @@ def build_network(
     groups: Sequence[str],
     edges: Sequence[Edge],
 ) -> Network:
-    """Assemble W and L.  Structural rules are checked here and raise
-    :class:`AssumptionError` (``assumption="structure"``): unknown nodes, self-loops,
-    edges into a target, a follower listening to another subgroup's target, and
-    negative weights anywhere but on follower edges between subgroups.
+    """Assemble W and L.
+
+    Parallel edges add up, in exactly rounded sums: W and L are the same, bit for
+    bit, whatever the order of the nodes and edges.
+
+    Parameters
+    ----------
+    followers : sequence of str
+        Follower ids, file order (M).
+    follower_group : sequence of str
+        The subgroup of each follower.
+    targets : sequence of str
+        Target ids, file order.
+    target_group : sequence of str
+        The subgroup of each target.
+    groups : sequence of str
+        Subgroup ids, file order.
+    edges : sequence of Edge
+        Who listens to whom, with which weight.
+
+    Returns
+    -------
+    Network
+
+    Raises
+    ------
+    AssumptionError
+        With ``assumption="structure"``, when a structural rule fails: unknown
+        nodes, self-loops, edges into a target, a follower listening to another
+        subgroup's target, and negative weights anywhere but on follower edges
+        between subgroups.
+
+    Examples
+    --------
+    Two followers in a chain behind one target, all in subgroup ``g``:
+
+    >>> net = build_network(["R1", "R2"], ["g", "g"], ["T"], ["g"], ["g"],
+    ...                     [Edge("T", "R1", 1.0), Edge("R1", "R2", 2.0)])
+    >>> net.L1
+    array([[ 1.,  0.],
+           [-2.,  2.]])
+    >>> net.L2
+    array([[-1.],
+           [ 0.]])
+    >>> build_network(["R1"], ["g"], ["T"], ["g"], ["g"], [Edge("R1", "T", 1.0)])
+    Traceback (most recent call last):
+    ...
+    corral.errors.AssumptionError: graph: edge R1 -> T points into target T; targets receive nothing
     """
     nodes = tuple(followers) + tuple(targets)
     idx = {n: i for i, n in enumerate(nodes)}
@@ -322,8 +417,23 @@ def find_cycle(net: Network) -> tuple[str, ...] | None:
 def subgroup_order(net: Network) -> tuple[str, ...]:
     """Topological order of the subgroups (upstream first; ties in file order).
 
-    Derived from the graph, never demanded from the file.  Raises
-    :class:`AssumptionError` (Assumption 2) with the cycle when there is none.
+    Derived from the graph, never demanded from the file.
+
+    Parameters
+    ----------
+    net : Network
+        The network.
+
+    Returns
+    -------
+    tuple of str
+        Every subgroup id, each after the subgroups it listens to.
+
+    Raises
+    ------
+    AssumptionError
+        Assumption 2, with the cycle (:func:`find_cycle`) as culprits, when the
+        subgroups form a cycle and there is no such order.
     """
     cycle = find_cycle(net)
     if cycle is not None:
@@ -358,6 +468,24 @@ def block_permutation(net: Network) -> tuple[int, ...]:
 
 
 def check_assumption1(net: Network) -> list[AssumptionError]:
+    """Assumption 1 as corral reads it: every follower is reached by a target.
+
+    Every subgroup has a target, some follower of it listens to one, and every
+    follower of it has a directed path of positive weights, inside the subgroup,
+    from an informed follower (one that hears a target).  A partially informed
+    follower is accepted (see :func:`check_assumption1_paper` for the literal
+    reading).
+
+    Parameters
+    ----------
+    net : Network
+        The network.
+
+    Returns
+    -------
+    list of AssumptionError
+        One per failing subgroup (``assumption="1"``); empty when it holds.
+    """
     errs: list[AssumptionError] = []
     M = net.M
     informed = np.diff(net.WT_csr.indptr) > 0
@@ -396,9 +524,11 @@ def check_assumption1(net: Network) -> list[AssumptionError]:
 
 
 def informed_targets(net: Network) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
-    """The partially informed followers: ``{follower: (hears, misses)}``, the targets
-    of its own subgroup it hears and those it does not, for every follower that
-    hears some but not all of them (file order throughout).
+    """The partially informed followers: ``{follower: (hears, misses)}``.
+
+    ``hears`` and ``misses`` are the targets of its own subgroup it hears and
+    those it does not, for every follower that hears some but not all of them
+    (file order throughout).
     """
     WT = net.WT_csr
     gi, tg = net.group_index, net.target_group_index
@@ -417,11 +547,23 @@ def informed_targets(net: Network) -> dict[str, tuple[tuple[str, ...], tuple[str
 
 
 def check_assumption1_paper(net: Network) -> list[str]:
-    """The paper's Assumption 1, literally: every follower is well-informed (hears
-    every target of its subgroup) or uninformed (hears none), and every uninformed
-    one has a directed path from a well-informed one.  One message per partially
-    informed follower (corral's weaker reading, :func:`check_assumption1`, accepts
-    them; the steady state S then says what each follower tracks).
+    """The paper's Assumption 1, literally.
+
+    Every follower is well-informed (hears every target of its subgroup) or
+    uninformed (hears none), and every uninformed one has a directed path from a
+    well-informed one.  One message per partially informed follower (corral's
+    weaker reading, :func:`check_assumption1`, accepts them; the steady state S
+    then says what each follower tracks).
+
+    Parameters
+    ----------
+    net : Network
+        The network.
+
+    Returns
+    -------
+    list of str
+        The messages, then those of :func:`check_assumption1`; empty when it holds.
     """
     msgs = [
         f"follower {f} hears {', '.join(h)} but not {', '.join(m)} of its subgroup's targets: it is neither "
@@ -432,6 +574,18 @@ def check_assumption1_paper(net: Network) -> list[str]:
 
 
 def check_assumption2(net: Network) -> list[AssumptionError]:
+    """Assumption 2: the subgroups are acyclic (see :func:`subgroup_order`).
+
+    Parameters
+    ----------
+    net : Network
+        The network.
+
+    Returns
+    -------
+    list of AssumptionError
+        The cycle found, or empty when it holds.
+    """
     try:
         subgroup_order(net)
     except AssumptionError as e:
@@ -440,6 +594,23 @@ def check_assumption2(net: Network) -> list[AssumptionError]:
 
 
 def check_assumption3(net: Network) -> list[AssumptionError]:
+    """Assumption 3: each follower's weights towards another subgroup sum to zero.
+
+    The block of L1 between two different subgroups has zero row sums (relative
+    tolerance :data:`ZERO_TOL` of the largest weight), which signed weights such
+    as +1 and -1 give.
+
+    Parameters
+    ----------
+    net : Network
+        The network.
+
+    Returns
+    -------
+    list of AssumptionError
+        One per (follower, subgroup heard) whose weights do not sum to zero; empty
+        when it holds.
+    """
     errs: list[AssumptionError] = []
     W = net.WF_csr.tocoo()
     scale = max(1.0, float(np.abs(net.W_csr.data).max(initial=0.0)))
@@ -467,7 +638,29 @@ def check_assumption3(net: Network) -> list[AssumptionError]:
 
 
 def check_assumptions(net: Network) -> dict[str, list[AssumptionError]]:
-    """All violations, keyed by assumption number; an empty list means it holds."""
+    """All violations of Assumptions 1-3, keyed by assumption number.
+
+    Parameters
+    ----------
+    net : Network
+        The network (structurally valid: :func:`build_network` checked that).
+
+    Returns
+    -------
+    dict of str to list of AssumptionError
+        Keys ``"1"``, ``"2"``, ``"3"``; an empty list means it holds.  Nothing is
+        raised: the caller decides (the scenario loader raises the first).
+
+    Examples
+    --------
+    >>> ok = build_network(["R1", "R2"], ["g", "g"], ["T"], ["g"], ["g"],
+    ...                    [Edge("T", "R1", 1.0), Edge("R1", "R2", 2.0)])
+    >>> check_assumptions(ok)
+    {'1': [], '2': [], '3': []}
+    >>> lost = build_network(["R1", "R2"], ["g", "g"], ["T"], ["g"], ["g"], [Edge("T", "R1", 1.0)])
+    >>> [e.culprits for e in check_assumptions(lost)["1"]]
+    [('R2',)]
+    """
     return {"1": check_assumption1(net), "2": check_assumption2(net), "3": check_assumption3(net)}
 
 
@@ -478,9 +671,17 @@ def check_assumptions(net: Network) -> dict[str, list[AssumptionError]]:
 class SteadyState:
     """``S = -L1^-1 L2`` (eq. 19): follower i tracks ``h_i + sum_k S[i, k] x_k``.
 
-    S_csr : (M, N - M) sparse (CSR), rows follower file order, columns target file
-    order; entries below :data:`S_DROP_TOL` (relative) are round-off and not
-    stored.  ``S`` is the same as a dense array, for small teams (see :func:`dense`).
+    Built by :func:`steady_state`.
+
+    Attributes
+    ----------
+    S_csr : (M, N - M) scipy sparse array
+        CSR; rows follower file order, columns target file order; entries below
+        :data:`S_DROP_TOL` (relative) are round-off and not stored.
+    warnings : tuple of str
+        What the steady state tells about the formation (gcc-math.md section 4):
+        a subgroup whose followers track different combinations of targets, a
+        follower tracking another subgroup's targets.
     """
 
     S_csr: Sparse = field(repr=False)
@@ -488,10 +689,22 @@ class SteadyState:
 
     @cached_property
     def S(self) -> Array:
+        """(M, N - M) ``S`` as a dense array, for small teams (see :func:`dense`)."""
         return dense(self.S_csr, "S")
 
     def apply(self, x_E: Array) -> Array:
-        """``(S (x) I) x_E`` over the node axis: x_E (..., N - M, k) -> (..., M, k)."""
+        """The followers' references ``(S (x) I) x_E`` over the node axis.
+
+        Parameters
+        ----------
+        x_E : (..., N - M, k) ndarray
+            Target states (any trailing width k, e.g. 4).
+
+        Returns
+        -------
+        (..., M, k) ndarray
+            What each follower tracks, before its formation offset.
+        """
         x = np.asarray(x_E, dtype=float)
         if x.ndim == 2:
             return np.asarray(self.S_csr @ x)
@@ -508,6 +721,17 @@ def singular_cause(net: Network) -> AssumptionError:
     so a singular L1 means a follower no target reaches (Assumption 1) or signed
     weights around a cycle of subgroups (Assumption 2), e.g. two followers whose
     rows of L1 coincide.
+
+    Parameters
+    ----------
+    net : Network
+        A network whose L1 is singular.
+
+    Returns
+    -------
+    AssumptionError
+        Assumption 1 or 2, naming the followers (or the subgroup cycle) at fault;
+        returned, not raised.
     """
     a1 = check_assumption1(net)
     if a1:
@@ -550,9 +774,11 @@ class _Singular(Exception):
 
 
 def _solve(D: Array, rhs: Array, cache: dict[bytes, Any]) -> Array:
-    """``D^-1 rhs`` for a dense diagonal block: numpy's solve for small blocks (a
-    fresh LU is cheaper than looking one up), else LU factors shared by identical
-    blocks.  Raises :class:`_Singular` for an exactly singular block.
+    """``D^-1 rhs`` for a dense diagonal block.
+
+    numpy's solve for small blocks (a fresh LU is cheaper than looking one up),
+    else LU factors shared by identical blocks.  Raises :class:`_Singular` for an
+    exactly singular block.
     """
     if D.shape[0] < LU_CACHE_FROM:
         try:
@@ -571,8 +797,9 @@ def _solve(D: Array, rhs: Array, cache: dict[bytes, Any]) -> Array:
 
 
 def _by_block(m: Sparse, block_of: Index) -> tuple[Index, Index, Array, Index]:
-    """The entries (row, col, value) of ``m`` sorted by the block of their row, and
-    where each block's entries start (len = blocks + 1).
+    """The entries (row, col, value) of ``m`` sorted by the block of their row.
+
+    Also returns where each block's entries start (len = blocks + 1).
     """
     C = m.tocoo()
     o = np.argsort(block_of[C.row], kind="stable")
@@ -639,8 +866,9 @@ def _triangular_solve(net: Network, order: Sequence[str]) -> tuple[list[tuple[In
 
 
 def _general_solve(net: Network) -> Sparse:
-    """S for a network whose subgroups form a cycle (Assumption 2 fails): a dense
-    solve for small teams, a sparse LU (scipy's splu) beyond.
+    """S for a network whose subgroups form a cycle (Assumption 2 fails).
+
+    A dense solve for small teams, a sparse LU (scipy's splu) beyond.
     """
     if net.M <= DENSE_SOLVE_MAX:
         try:
@@ -667,12 +895,40 @@ def _general_solve(net: Network) -> Sparse:
 
 
 def steady_state(net: Network) -> SteadyState:
-    """Compute S and the warnings of gcc-math.md section 4.  Needs L1 nonsingular;
-    otherwise raises :func:`singular_cause`'s error.
+    """Compute S and the warnings of gcc-math.md section 4.
 
-    With acyclic subgroups S is solved subgroup by subgroup (:func:`_triangular_solve`),
-    in time linear in the number of subgroups; stored sparse, it holds one row of
-    the subgroup's own targets per follower when the upstream followers agree.
+    With acyclic subgroups S is solved subgroup by subgroup (forward substitution
+    over the block-triangular L1), in time linear in the number of subgroups;
+    stored sparse, it holds one row of the subgroup's own targets per follower
+    when the upstream followers agree.  With a cycle of subgroups it is a dense
+    solve (small teams) or a sparse LU.
+
+    Parameters
+    ----------
+    net : Network
+        The network; L1 must be nonsingular.
+
+    Returns
+    -------
+    SteadyState
+
+    Raises
+    ------
+    AssumptionError
+        L1 is singular (the error of :func:`singular_cause`, Assumption 1 or 2) or
+        numerically singular (badly scaled weights), or the subgroups of a team
+        too large for a dense S form a cycle.
+
+    Examples
+    --------
+    Both followers of the chain in :func:`build_network` track the target:
+
+    >>> net = build_network(["R1", "R2"], ["g", "g"], ["T"], ["g"], ["g"],
+    ...                     [Edge("T", "R1", 1.0), Edge("R1", "R2", 2.0)])
+    >>> ss = steady_state(net)
+    >>> ss.S, ss.warnings
+    (array([[1.],
+           [1.]]), ())
     """
     try:
         order = subgroup_order(net)
