@@ -19,6 +19,7 @@ WITH_EXAMPLES = [
     "corral.targets",
     "corral.law",
     "corral.graph",
+    "corral.problem",
 ]
 
 

@@ -1,5 +1,7 @@
-"""What a cage can do, before any run: the check-time analysis of a scenario with
-a rigid-body world (the paper's Experiment 2), for ``corral check``.
+"""What a cage can do, before any run.
+
+The check-time analysis of a scenario with a rigid-body world (the paper's
+Experiment 2), for ``corral check``:
 
 * the **force budget**: what each box needs to slide (``friction * mass * g``)
   against what a robot pushes with when its head point lags its reference, from
@@ -43,14 +45,18 @@ def max_target_speed(targets: TargetSet) -> float:
 
 
 def held_sigma(pb: Problem) -> float:
-    """The bound on the held targets' accelerations: ``sigma + v_max / hold_ramp``
-    (the clock's rate changes by at most ``1 / hold_ramp`` per second).
+    """The bound on the held targets' accelerations: ``sigma + v_max / hold_ramp`` (m/s^2).
+
+    The held targets' clock changes its rate by at most ``1 / hold_ramp`` per
+    second.
     """
     return pb.targets.sigma + max_target_speed(pb.targets) / pb.scenario.transport.hold_ramp
 
 
 def _push_gains(pb: Problem) -> tuple[Array, float, Array]:
-    """Per robot, for a lag e of its head point along one axis with its neighbours on
+    """The gains of each robot's push against a lag of its head point.
+
+    For a lag e of its head point along one axis with its neighbours on
     their references and velocities matched: ``xi = d e`` (d its weighted in-degree),
     and ``|u| = c k_p d e + mu min(1, p d e / kappa)`` with ``k_p`` the position gain of
     ``K`` and ``p`` the matching entry of ``B'P``.  Returns ``(c k_p d, mu, p d / kappa)``.
@@ -64,8 +70,27 @@ def _push_gains(pb: Problem) -> tuple[Array, float, Array]:
 
 
 def push_forces(pb: Problem, lag: float) -> Array:
-    """(M,) the force (N) each robot pushes with when its head point lags its reference
-    by ``lag`` (m) as in :func:`_push_gains`, clipped to its ``max_force``.
+    """The force each robot pushes with when its head point lags its reference.
+
+    The lag is along one axis with its neighbours on their references (see
+    :func:`push_lags`); the force is clipped to the robot's ``max_force``.
+
+    Parameters
+    ----------
+    pb : Problem
+        A problem with a design.
+    lag : float
+        The lag (m).
+
+    Returns
+    -------
+    (M,) ndarray
+        Forces (N).
+
+    Raises
+    ------
+    AssumptionError
+        The problem has no design (:meth:`corral.problem.Problem.require`).
     """
     g, mu, layer = _push_gains(pb)
     u = g * lag + mu * np.minimum(1.0, layer * lag)
@@ -73,8 +98,19 @@ def push_forces(pb: Problem, lag: float) -> Array:
 
 
 def push_lags(pb: Problem, force: float) -> Array:
-    """(M,) the lag (m) at which each robot pushes with ``force`` (N) as in
-    :func:`_push_gains` (inf where ``max_force`` is below it).
+    """The lag at which each robot pushes with ``force``; the inverse of :func:`push_forces`.
+
+    Parameters
+    ----------
+    pb : Problem
+        A problem with a design.
+    force : float
+        The force (N).
+
+    Returns
+    -------
+    (M,) ndarray
+        Lags (m); inf where ``max_force`` is below ``force``.
     """
     g, mu, layer = _push_gains(pb)
     a = force / pb.robots.mass
@@ -85,10 +121,22 @@ def push_lags(pb: Problem, force: float) -> Array:
 
 
 def transport_check(pb: Problem) -> tuple[list[str], list[str]]:
-    """``(notes, warnings)`` for ``corral check`` on a scenario with a world: one line
-    each on the world, the force budget and what hold-back does to sigma and the
-    Theorem 2 bound; warnings when the cage cannot push the heaviest box within the
-    hold threshold or mu does not exceed the held sigma.  Both empty without a world.
+    """The ``(notes, warnings)`` of ``corral check`` on a scenario with a world.
+
+    Notes are one line each on the world, the force budget and what hold-back
+    does to sigma and the Theorem 2 bound; warnings say when the cage cannot push
+    the heaviest box within the hold threshold or mu does not exceed the held
+    sigma.
+
+    Parameters
+    ----------
+    pb : Problem
+        The problem.
+
+    Returns
+    -------
+    notes, warnings : list of str
+        Both empty without a world.
     """
     sc = pb.scenario
     if sc.world is None:

@@ -1,6 +1,8 @@
-"""Assembly: a validated :class:`~corral.scenario.Scenario` becomes a GCC problem
-(network, assumption findings, steady state, design, formations, targets and
-initial states).  Pure; the engine, the check report and the agents all start here.
+"""Assembly: a validated :class:`~corral.scenario.Scenario` becomes a GCC problem.
+
+The problem holds the network, the assumption findings, the steady state, the
+design, the formations, the targets and the initial states.  Pure; the engine,
+the check report and the agents all start here.
 """
 
 from __future__ import annotations
@@ -30,15 +32,35 @@ from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
 
 @dataclass(frozen=True)
 class Problem:
-    """Everything needed to simulate or run a scenario.
+    """Everything needed to simulate or run a scenario; built by :func:`assemble`.
 
-    violations : typed errors per assumption ("1", "2", "3"); empty lists hold.
-    order : subgroup order, upstream first (None when Assumption 2 fails).
-    steady / design : None when L1 is singular (Assumption 1 fails); design is also
-    None when an assumption fails and the design cannot be computed for it (e.g.
-    a cycle of subgroups in a large team).  With the assumptions holding, a
-    numerical design that fails is an error (:func:`assemble` raises it).
-    x0 : (M, 4) initial head-point states; pose0 : (M, 3) initial centre poses.
+    Attributes
+    ----------
+    scenario : Scenario
+        The validated scenario it comes from.
+    network : Network
+        The communication graph.
+    violations : dict of str to list of AssumptionError
+        Typed errors per assumption (``"1"``, ``"2"``, ``"3"``); empty lists hold.
+    order : tuple of str or None
+        Subgroup order, upstream first (None when Assumption 2 fails).
+    steady : SteadyState or None
+        None when L1 is singular (Assumption 1 fails).
+    design : Design or None
+        None when L1 is singular, and also when an assumption fails and the design
+        cannot be computed for it (e.g. a cycle of subgroups in a large team).  With
+        the assumptions holding, a numerical design that fails is an error
+        (:func:`assemble` raises it).
+    formation : TeamFormation
+        Every follower's formation.
+    targets : TargetSet
+        The targets' motions.
+    robots : Robots
+        Per-follower physical parameters.
+    x0 : (M, 4) ndarray
+        Initial head-point states (at rest).
+    pose0 : (M, 3) ndarray
+        Initial centre poses ``[px, py, th]``.
     """
 
     scenario: Scenario
@@ -55,31 +77,37 @@ class Problem:
 
     @property
     def assumptions_hold(self) -> bool:
+        """True when no Assumption 1-3 is violated."""
         return not any(self.violations.values())
 
     @property
     def refusal(self) -> str | None:
-        """Why this problem must not be run although its assumptions hold (``c = "auto"``
-        found no c that is both proven and sampled-stable, and what would be), or None.
-        ``corral check`` exits 2 with it; ``run`` should too unless forced
-        (:meth:`require` does not look at it, so a forced run uses ``design.c``).
+        """Why this problem must not be run although its assumptions hold, or None.
+
+        Set when ``c = "auto"`` found no c that is both proven and sampled-stable
+        (and says what would be).  ``corral check`` exits 2 with it; ``run`` should
+        too unless forced (:meth:`require` does not look at it, so a forced run
+        uses ``design.c``).
         """
         return None if self.design is None else self.design.refusal
 
     @property
     def partially_informed(self) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
-        """``{follower: (targets heard, targets missed)}`` of its own subgroup, for every
-        follower that is neither well-informed nor uninformed (the paper's Assumption 1
-        fails for it; corral's weaker reading accepts it).
+        """``{follower: (targets heard, targets missed)}`` of its own subgroup.
+
+        For every follower that is neither well-informed nor uninformed (the
+        paper's Assumption 1 fails for it; corral's weaker reading accepts it).
         """
         return informed_targets(self.network)
 
     @property
     def warnings(self) -> tuple[str, ...]:
-        """Every warning about this problem, one line each: the steady state (distorted
-        formations, foreign targets), unheard targets, the paper's Assumption 1, and
-        the design (a given c outside what the theory or the sampled loop allows,
-        mu not above sigma).  ``corral check`` prints them; ``run`` can too.
+        """Every warning about this problem, one line each.
+
+        From the steady state (distorted formations, foreign targets), unheard
+        targets, the paper's Assumption 1, and the design (a given c outside what
+        the theory or the sampled loop allows, mu not above sigma).  ``corral
+        check`` prints them; ``run`` can too.
         """
         net = self.network
         out: list[str] = list(self.steady.warnings) if self.steady is not None else []
@@ -99,7 +127,19 @@ class Problem:
         return tuple(out)
 
     def require(self) -> Design:
-        """The design, or the first reason there is none (an :class:`AssumptionError`)."""
+        """The design, or the first reason there is none.
+
+        Returns
+        -------
+        Design
+
+        Raises
+        ------
+        AssumptionError
+            The first violated assumption.
+        CorralError
+            No design although no violation is recorded.
+        """
         for errs in self.violations.values():
             if errs:
                 raise errs[0]
@@ -108,13 +148,32 @@ class Problem:
         return self.design
 
     def reference(self, t: float, x_E: Array) -> Array:
-        """(M, 4) each follower's reference ``h_i + (S (x) I4) x_E`` (eq. 19)."""
+        """Each follower's reference ``h_i + (S (x) I4) x_E`` (eq. 19).
+
+        Parameters
+        ----------
+        t : float
+            Time (s), for the formation.
+        x_E : (T, 4) ndarray
+            Target states at ``t``.
+
+        Returns
+        -------
+        (M, 4) ndarray
+            Where each follower's head point should be.
+
+        Raises
+        ------
+        CorralError
+            There is no steady state (L1 is singular).
+        """
         if self.steady is None:
             raise CorralError("no steady state: L1 is singular")
         return np.asarray(self.formation.h(t) + self.steady.apply(x_E))
 
 
 def target_motion(t: TargetSpec) -> TargetMotion:
+    """The motion model of a target spec: :class:`Waypoints` or :class:`ConstantVelocity`."""
     if t.motion == "waypoints":
         assert t.speed is not None and t.max_accel is not None  # validated by scenario
         return Waypoints(t.position, t.waypoints, t.speed, t.max_accel)
@@ -122,6 +181,11 @@ def target_motion(t: TargetSpec) -> TargetMotion:
 
 
 def shape(spec: FormationSpec, n: int) -> Formation:
+    """The formation of a subgroup's spec for its ``n`` followers.
+
+    ``circle`` and ``polygon`` are a :class:`Ring`, ``offsets`` an
+    :class:`Offsets`, ``none`` zero offsets.
+    """
     if spec.shape in ("circle", "polygon"):
         return Ring(n, spec.radius, spec.angular_speed, spec.rotation)
     if spec.shape == "offsets":
@@ -130,8 +194,9 @@ def shape(spec: FormationSpec, n: int) -> Formation:
 
 
 def _known_feasible(f: Formation, feasible: set[Formation]) -> bool:
-    """``f`` equals a built-in formation already found feasible (the check depends
-    on the formation and the horizon only).
+    """``f`` equals a built-in formation already found feasible.
+
+    The check depends on the formation and the horizon only.
     """
     try:
         return f in feasible
@@ -140,15 +205,46 @@ def _known_feasible(f: Formation, feasible: set[Formation]) -> bool:
 
 
 def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Problem:
-    """Build the problem.  ``formations`` replaces a subgroup's file formation by a
-    Python one (e.g. :class:`~corral.formation.CallableFormation`), keyed by subgroup id.
+    """Build the problem of a scenario.
 
-    Raises :class:`AssumptionError` for structural graph errors,
-    :class:`~corral.errors.FeasibilityError` for an infeasible formation and
-    :class:`~corral.errors.ScenarioError` naming the field most likely at fault when
-    the numerical design fails; the Assumptions 1-3 are reported in
-    ``violations``, not raised.  Built-in formations that are equal are checked for
-    feasibility once (a swarm's subgroups share one).
+    The Assumptions 1-3 are reported in ``violations``, not raised.  Built-in
+    formations that are equal are checked for feasibility once (a swarm's
+    subgroups share one).
+
+    Parameters
+    ----------
+    sc : Scenario
+        A validated scenario (:func:`corral.scenario.load`).
+    formations : dict of str to Formation, optional
+        Replaces a subgroup's file formation by a Python one (e.g.
+        :class:`~corral.formation.CallableFormation`), keyed by subgroup id.
+
+    Returns
+    -------
+    Problem
+
+    Raises
+    ------
+    AssumptionError
+        A structural graph error (:func:`corral.graph.build_network`).
+    FeasibilityError
+        A formation is infeasible (eq. 7); it names the subgroup.
+    ScenarioError
+        The numerical design fails although the assumptions hold; it names the
+        field most likely at fault.
+    CorralError
+        A formation in ``formations`` has the wrong number of slots.
+
+    Examples
+    --------
+    >>> from corral.scenario import load
+    >>> pb = assemble(load("rendezvous"))
+    >>> pb.assumptions_hold, pb.order, pb.x0.shape
+    (True, ('G',), (4, 4))
+    >>> pb.steady.S.ravel()  # every follower tracks the one target
+    array([1., 1., 1., 1.])
+    >>> pb.reference(0.0, pb.targets.states(0.0))[0]
+    array([1.2, 0. , 0.5, 0. ])
     """
     followers = tuple(f.id for f in sc.followers)
     fgroup = tuple(f.subgroup for f in sc.followers)
