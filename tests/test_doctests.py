@@ -20,6 +20,7 @@ WITH_EXAMPLES = [
     "corral.law",
     "corral.graph",
     "corral.problem",
+    "corral.design",
 ]
 
 

@@ -1,6 +1,9 @@
-"""Gain design: Riccati gains, the Lyapunov weight Phi, bounds on the coupling
-gain c, the exact linear threshold c*, beta, the Theorem 2 ball and the choice of
-c at the scenario's control rate.  Pure functions returning frozen results.
+"""Gain design: Riccati gains, Phi, bounds on c, and c at the control rate.
+
+The Riccati gains, the Lyapunov weight Phi, bounds on the coupling gain c, the
+exact linear threshold c*, beta, the Theorem 2 ball and the choice of c at the
+scenario's control rate.  Pure functions returning frozen results; the entry
+point is :func:`design`.
 
 Maths: gcc-math.md sections 3 and 4, and README "Signed inter-subgroup weights:
 why the cascade converges".  No system classes: matrices in, results out.
@@ -80,9 +83,17 @@ PHI_METHODS = ("m-matrix", "block-scaled", "sdp", "per-subgroup")
 
 
 class DesignError(CorralError, ValueError):
-    """The numerical design failed.  ``field`` names the scenario field most likely
-    at fault (``controller.Q``, ``controller.R``, ``edges``, ...); ``problem`` says what is
-    wrong and what would work, in corral's words.
+    """The numerical design failed.
+
+    :func:`corral.problem.assemble` turns it into a :class:`~corral.errors.ScenarioError`.
+
+    Parameters
+    ----------
+    field : str
+        The scenario field most likely at fault (``controller.Q``,
+        ``controller.R``, ``edges``, ...).
+    problem : str
+        What is wrong and what would work, in corral's words.
     """
 
     def __init__(self, field: str, problem: str) -> None:
@@ -98,7 +109,18 @@ class DesignError(CorralError, ValueError):
 class Riccati:
     """Solution of ``PA + A'P - P B R^-1 B' P + Q = 0`` and ``K = -R^-1 B' P``.
 
-    P : (n, n) symmetric positive definite; K : (m, n); residual : max |ARE|.
+    Attributes
+    ----------
+    P : (n, n) ndarray
+        Symmetric positive definite.
+    K : (m, n) ndarray
+        The feedback gain.
+    Q : (n, n) ndarray
+        The state weight it was solved for.
+    R : (m, m) ndarray
+        The input weight.
+    residual : float
+        ``max |PA + A'P - P B R^-1 B' P + Q|``.
     """
 
     P: Array = field(repr=False)
@@ -109,7 +131,42 @@ class Riccati:
 
 
 def riccati_gain(Q: Array, R: Array, A: Array = A_HEAD, B: Array = B_HEAD) -> Riccati:
-    """Solve the continuous ARE (eq. 9) with :func:`scipy.linalg.solve_continuous_are`."""
+    """Solve the continuous ARE (eq. 9) with :func:`scipy.linalg.solve_continuous_are`.
+
+    Parameters
+    ----------
+    Q : (n, n) ndarray
+        State weight, symmetric positive (semi)definite.
+    R : (m, m) ndarray
+        Input weight, symmetric positive definite.
+    A : (n, n) ndarray, optional
+        Drift; the head-point model :data:`corral.model.A` by default.
+    B : (n, m) ndarray, optional
+        Input matrix; :data:`corral.model.B` by default.
+
+    Returns
+    -------
+    Riccati
+        ``P`` (symmetrised), ``K = -R^-1 B' P`` and the residual.
+
+    Raises
+    ------
+    ValueError, numpy.linalg.LinAlgError
+        From the solver, for weights it cannot handle (:func:`design` turns them
+        into a :class:`DesignError` naming Q or R).
+
+    Examples
+    --------
+    With ``Q = I`` and ``R = I`` each axis is the classic double-integrator LQR,
+    gains ``1`` and ``sqrt 3``:
+
+    >>> ric = riccati_gain(np.eye(4), np.eye(2))
+    >>> ric.K.round(4) + 0.0
+    array([[-1.    , -1.7321,  0.    ,  0.    ],
+           [ 0.    ,  0.    , -1.    , -1.7321]])
+    >>> ric.residual < 1e-12
+    True
+    """
     Q = np.asarray(Q, dtype=float)
     R = np.asarray(R, dtype=float)
     P = scipy.linalg.solve_continuous_are(A, B, Q, R)
@@ -126,15 +183,26 @@ def riccati_gain(Q: Array, R: Array, A: Array = A_HEAD, B: Array = B_HEAD) -> Ri
 class PhiChoice:
     """Positive diagonal Phi with ``Phi L1 + L1' Phi`` positive definite.
 
-    phi : (M,) diagonal, rows in the caller's (file) order, largest entry 1.
-    method : the candidate kept, one of :data:`PHI_METHODS`:
-    ``"m-matrix"`` (``q_i / p_i``, non-negative weights only), ``"block-scaled"``
-    (each subgroup's own best Phi, every level of the subgroup order scaled by a
-    factor from a Schur-complement bound) or ``"sdp"`` (the optimal diagonal Phi).
-    bound : ``lambda_max(Phi) / min_eig``, the Theorem 1 bound it gives.
-    compared : every candidate tried and its bound (inf when it failed).
-    level_scales : the factor of each level for ``"block-scaled"`` (else empty).
-    note : why a candidate was not tried (e.g. the SDP for a large team).
+    Attributes
+    ----------
+    phi : (M,) ndarray
+        The diagonal, rows in the caller's (file) order, largest entry 1.
+    method : str
+        The candidate kept, one of :data:`PHI_METHODS`: ``"m-matrix"``
+        (``q_i / p_i``, non-negative weights only), ``"block-scaled"`` (each
+        subgroup's own best Phi, every level of the subgroup order scaled by a
+        factor from a Schur-complement bound), ``"sdp"`` (the optimal diagonal
+        Phi) or ``"per-subgroup"`` (no global bound computed or certified).
+    min_eig : float
+        ``lambda_min(Phi L1 + L1' Phi)`` (nan for ``"per-subgroup"``).
+    bound : float
+        ``lambda_max(Phi) / min_eig``, the Theorem 1 bound it gives.
+    compared : tuple of (str, float)
+        Every candidate tried and its bound (inf when it failed).
+    level_scales : tuple of float
+        The factor of each level for ``"block-scaled"`` (else empty).
+    note : str
+        Why a candidate was not tried (e.g. the SDP for a large team).
     """
 
     phi: Array = field(repr=False)
@@ -181,14 +249,27 @@ def _normalised(phi: Array) -> Array:
 
 
 def sdp_data(L: Array) -> tuple[Sparse, Array, Array]:
-    """The SDP of :func:`_sdp_phi` for L (M, M) in Clarabel's form
-    ``min q'x  s.t.  A x + s = b,  s in K``: ``(A (CSC), b, q)``.
+    """The SDP of the optimal diagonal Phi in Clarabel's form ``min q'x  s.t.  A x + s = b,  s in K``.
 
     x = [phi_1..phi_M, t]; minimise -t subject to ``S(x) = Phi L + L' Phi - t I`` in
     the PSD cone (Clarabel's ``PSDTriangleConeT(M)``: the upper triangle by
     columns, off-diagonal entries times sqrt 2; ``s = b - A x = svec S(x)``, so
     ``A = -svec dS/dx`` and b = 0 there), then ``phi >= 0`` and ``phi <= 1`` (two
     ``NonnegativeConeT(M)``).
+
+    Parameters
+    ----------
+    L : (M, M) ndarray
+        The matrix (L1 or a block of it), dense.
+
+    Returns
+    -------
+    A : (M (M + 1) / 2 + 2 M, M + 1) scipy.sparse.csc_matrix
+        The constraint matrix.
+    b : ndarray
+        The constraint right-hand side.
+    q : (M + 1,) ndarray
+        The linear cost.
     """
     M = L.shape[0]
     n = M + 1
@@ -248,9 +329,10 @@ def _sdp_cached(data: bytes, M: int) -> tuple[float, ...] | None:
 
 
 def _sdp_phi(L: Array) -> Array | None:
-    """The diagonal Phi maximising ``lambda_min(Phi L + L' Phi)`` with ``0 < phi_i <= 1``
-    (after scaling, minimises the Theorem 1 bound), by Clarabel.  None if the
-    solver fails.  The same matrix (bit for bit) gives the same answer (cached).
+    """The diagonal Phi maximising ``lambda_min(Phi L + L' Phi)`` with ``0 < phi_i <= 1``.
+
+    After scaling it minimises the Theorem 1 bound; solved by Clarabel.  None if
+    the solver fails.  The same matrix (bit for bit) gives the same answer (cached).
     """
     L = np.ascontiguousarray(L, dtype=float)
     sol = _sdp_cached(L.tobytes(), L.shape[0])
@@ -272,7 +354,8 @@ class _Best:
 
 
 def _best(cands: dict[str, Array | None], min_eig: Callable[[Array], float]) -> _Best | None:
-    """The candidate with the lowest Theorem 1 bound (ties to the earlier one);
+    """The candidate with the lowest Theorem 1 bound (ties to the earlier one).
+
     ``min_eig(phi)`` is ``lambda_min(Phi L + L' Phi)``.  None when no candidate
     makes it positive definite.
     """
@@ -316,8 +399,7 @@ def _as_csr(L: Any) -> Sparse:
 
 @dataclass(frozen=True)
 class _Cut:
-    """L1 in the canonical order (followers sorted by label) cut into the diagonal
-    blocks of its subgroups.
+    """L1 in the canonical order (followers sorted by label), cut into its subgroups' blocks.
 
     L : (M, M) CSR in the canonical order; pos : pos[i] is follower i's canonical
     position; rows : each block's canonical positions (sorted), block order;
@@ -338,13 +420,16 @@ class _Cut:
 
     @property
     def coupled(self) -> bool:
+        """Some subgroup hears another."""
         return len(self.hears) > 0
 
     def levels(self) -> list[int] | None:
-        """Depth of every block in the information flow (0 for blocks that hear no
-        other subgroup, else one more than the deepest block they hear).  Independent
-        of how ties in the subgroup order were broken.  None when L is not block
-        lower-triangular in the given order (Assumption 2 fails).
+        """Depth of every block in the information flow.
+
+        0 for blocks that hear no other subgroup, else one more than the deepest
+        block they hear.  Independent of how ties in the subgroup order were
+        broken.  None when L is not block lower-triangular in the given order
+        (Assumption 2 fails).
         """
         if np.any(self.hears[:, 1] > self.hears[:, 0]):
             return None
@@ -415,8 +500,9 @@ def _cut(L1: Any, blocks: Sequence[Sequence[int]], labels: Sequence[str] | None)
 
 
 def _norm2(C: Sparse) -> float:
-    """The spectral norm of a sparse matrix: of its non-zero columns, densely when
-    small, else from the smaller Gram matrix.
+    """The spectral norm of a sparse matrix.
+
+    Of its non-zero columns: densely when small, else from the smaller Gram matrix.
     """
     C = _as_csr(C)
     cols = np.unique(C.indices)
@@ -484,8 +570,9 @@ def _block_scaled(cut: _Cut, block_best: Sequence[_Best], levels: Sequence[int])
 
 
 def _blockwise_min_eig(cut: _Cut, phi: Array) -> float:
-    """``lambda_min(Phi L1 + L1' Phi)`` of a block-diagonal L1: the smallest over its
-    blocks (identical blocks with identical Phi computed once).
+    """``lambda_min(Phi L1 + L1' Phi)`` of a block-diagonal L1: the smallest over its blocks.
+
+    Identical blocks with identical Phi are computed once.
     """
     seen: dict[bytes, float] = {}
     out = math.inf
@@ -517,8 +604,9 @@ def _canonical(M: int, labels: Sequence[str] | None) -> NDArray[np.intp]:
 def _per_subgroup(
     cut: _Cut, sub: Sequence[_Best], note: str, compared: tuple[tuple[str, float], ...] = ()
 ) -> PhiChoice:
-    """Each subgroup's own Phi side by side: what the cascade proof uses, when no
-    global Theorem 1 bound is computed.
+    """Each subgroup's own Phi side by side.
+
+    What the cascade proof uses, when no global Theorem 1 bound is computed.
     """
     phi = np.zeros(cut.M)
     for r, b in zip(cut.rows, sub, strict=True):
@@ -611,19 +699,50 @@ def _phi_design(L1: Any, blocks: Sequence[Sequence[int]], labels: Sequence[str] 
 
 
 def lyapunov_phi(L1: Any, blocks: Sequence[Sequence[int]] = (), labels: Sequence[str] | None = None) -> PhiChoice:
-    """Choose Phi for Theorem 1: the candidate with the lowest bound among the
-    M-matrix formula ``Phi = diag(q / p)``, ``p = L1^-1 1``, ``q = L1'^-1 1`` (all
-    weights non-negative), the block-scaled Phi (more than one subgroup, see
-    :func:`_block_scaled`) and the SDP optimum (up to :data:`SDP_MAX_FOLLOWERS`
-    followers): maximise t with ``Phi L1 + L1' Phi >= t I``, ``0 < phi_i <= 1``.
+    """Choose Phi for Theorem 1: the candidate with the lowest bound.
 
-    L1 : (M, M), dense or sparse.  blocks : follower indices of each subgroup in
-    subgroup order (upstream first).  labels : follower ids; when given the work is
-    done with the followers sorted by id, so that the result does not depend on the
-    file's order.  Computed from the subgroups' diagonal blocks (each distinct block
-    once); the global ``lambda_min(Phi L1 + L1' Phi)`` is exact from the blocks when
-    no subgroup hears another, dense up to :data:`THEOREM1_MAX_FOLLOWERS` followers
+    The candidates are the M-matrix formula ``Phi = diag(q / p)``,
+    ``p = L1^-1 1``, ``q = L1'^-1 1`` (all weights non-negative), the block-scaled
+    Phi (more than one subgroup, see :func:`_block_scaled`) and the SDP optimum (up
+    to :data:`SDP_MAX_FOLLOWERS` followers): maximise t with
+    ``Phi L1 + L1' Phi >= t I``, ``0 < phi_i <= 1``.
+
+    Computed from the subgroups' diagonal blocks (each distinct block once); the
+    global ``lambda_min(Phi L1 + L1' Phi)`` is exact from the blocks when no
+    subgroup hears another, dense up to :data:`THEOREM1_MAX_FOLLOWERS` followers
     otherwise, and not computed beyond (method ``"per-subgroup"``, bound inf).
+
+    Parameters
+    ----------
+    L1 : (M, M) ndarray or scipy sparse array
+        The follower block of the Laplacian.
+    blocks : sequence of sequence of int, optional
+        Follower indices of each subgroup in subgroup order (upstream first); one
+        subgroup of everyone by default.
+    labels : sequence of str, optional
+        Follower ids; when given the work is done with the followers sorted by id,
+        so that the result does not depend on the file's order.
+
+    Returns
+    -------
+    PhiChoice
+
+    Raises
+    ------
+    DesignError
+        No diagonal Phi makes ``Phi L1 + L1' Phi`` positive definite, or a
+        subgroup exceeds :data:`BLOCK_MAX` followers.
+
+    Examples
+    --------
+    The chain ``T -> R1 -> R2`` (weights 1 and 2): the SDP halves R2's weight and
+    beats the M-matrix formula.
+
+    >>> choice = lyapunov_phi(np.array([[1.0, 0.0], [-2.0, 2.0]]))
+    >>> choice.method, choice.phi.round(4), round(choice.bound, 4)
+    ('sdp', array([1. , 0.5]), 1.0)
+    >>> [(name, round(b, 4)) for name, b in choice.compared]
+    [('m-matrix', 1.7007), ('sdp', 1.0)]
     """
     M = _as_csr(L1).shape[0]
     return _phi_design(L1, tuple(blocks) or (tuple(range(M)),), labels).phi
@@ -636,17 +755,26 @@ def lyapunov_phi(L1: Any, blocks: Sequence[Sequence[int]] = (), labels: Sequence
 class CouplingBounds:
     """Lower bounds on c and the exact threshold of the linear part.
 
-    theorem1 : ``lambda_max(Phi) / lambda_min(Phi L1 + L1' Phi)`` for the chosen Phi
-    (the paper's condition, in Theorems 1 and 2).
-    margin : ``1 / (2 min Re lambda(L1))``, the LQR gain margin: makes the linear
-    part Hurwitz, says nothing about the nonlinear term.
-    c_star : the exact threshold of the linear part: for every c >= c_star,
-    ``A + c lambda B K`` is Hurwitz for every eigenvalue lambda of L1.
-    c_star_windows : bounded intervals of c below c_star where every mode is
-    Hurwitz as well (usually none).
-    subgroups : each subgroup's own Theorem 1 bound (its block L_kk), block order.
-    signed : some inter-subgroup weight is negative.
-    triangular : L1 is block lower-triangular in the subgroup order (Assumption 2).
+    Attributes
+    ----------
+    theorem1 : float
+        ``lambda_max(Phi) / lambda_min(Phi L1 + L1' Phi)`` for the chosen Phi (the
+        paper's condition, in Theorems 1 and 2).
+    margin : float
+        ``1 / (2 min Re lambda(L1))``, the LQR gain margin: makes the linear part
+        Hurwitz, says nothing about the nonlinear term.
+    c_star : float
+        The exact threshold of the linear part: for every c >= c_star,
+        ``A + c lambda B K`` is Hurwitz for every eigenvalue lambda of L1.
+    c_star_windows : tuple of (float, float)
+        Bounded intervals of c below c_star where every mode is Hurwitz as well
+        (usually none).
+    subgroups : tuple of float
+        Each subgroup's own Theorem 1 bound (its block L_kk), block order.
+    signed : bool
+        Some inter-subgroup weight is negative.
+    triangular : bool
+        L1 is block lower-triangular in the subgroup order (Assumption 2).
     """
 
     theorem1: float
@@ -664,30 +792,62 @@ class CouplingBounds:
 
     @property
     def proven(self) -> float:
-        """The bound some proof covers: Theorem 1/2 for non-negative weights, the
-        cascade for signed weights (never above ``theorem1`` but for the SDP's
-        round-off).  Without Assumption 2 nothing is proven; ``theorem1`` is used.
+        """The bound some proof covers.
+
+        Theorem 1/2 for non-negative weights, the cascade for signed weights
+        (never above ``theorem1`` but for the SDP's round-off).  Without
+        Assumption 2 nothing is proven; ``theorem1`` is used.
         """
         return self.cascade if self.proof == "cascade" else self.theorem1
 
     @property
     def proof(self) -> str:
-        """Which proof ``proven`` comes from: ``"theorem"``, ``"cascade"`` or ``"none"``
-        (signed weights around a cycle of subgroups).
+        """Which proof ``proven`` comes from: ``"theorem"``, ``"cascade"`` or ``"none"``.
+
+        ``"none"``: signed weights around a cycle of subgroups.
         """
         if not self.signed:
             return "theorem"
         return "cascade" if self.triangular and self.subgroups else "none"
 
     def auto(self, safety: float = DEFAULT_C_SAFETY) -> float:
-        """``safety`` times the proven bound, rounded upward (continuous time only;
-        :func:`design` may step down toward the bound for the control rate).
+        """``safety`` times the proven bound (at least the margin), rounded upward.
+
+        Continuous time only; :func:`design` may step down toward the bound for the
+        control rate.
+
+        Parameters
+        ----------
+        safety : float, optional
+            The factor, :data:`DEFAULT_C_SAFETY` by default.
+
+        Returns
+        -------
+        float
+            Rounded upward to :data:`C_AUTO_DIGITS` significant figures.
         """
         return ceil_sig(safety * max(self.proven, self.margin))
 
 
 def ceil_sig(x: float, digits: int = C_AUTO_DIGITS) -> float:
-    """``x`` rounded upward to ``digits`` significant figures (never below ``x``)."""
+    """``x`` rounded upward to ``digits`` significant figures (never below ``x``).
+
+    Parameters
+    ----------
+    x : float
+        The value; non-finite or non-positive values are returned as they are.
+    digits : int, optional
+        Significant figures, :data:`C_AUTO_DIGITS` by default.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> ceil_sig(3.14159), ceil_sig(2.0000001), ceil_sig(0.75)
+    (3.142, 2.001, 0.75)
+    """
     if not math.isfinite(x) or x <= 0:
         return x
     near = float(f"{x:.{digits - 1}e}")  # the nearest; a float prints as itself when it has <= digits
@@ -700,8 +860,10 @@ def ceil_sig(x: float, digits: int = C_AUTO_DIGITS) -> float:
 
 
 def _distinct(eigs: ArrayLike) -> NDArray[np.complex128]:
-    """Distinct eigenvalues up to conjugation (the modes of a conjugate pair are
-    conjugate, so have the same stability and spectral radius).
+    """Distinct eigenvalues up to conjugation.
+
+    The modes of a conjugate pair are conjugate, so have the same stability and
+    spectral radius.
     """
     lam = np.asarray(eigs, dtype=complex)
     lam = np.where(lam.imag < 0, lam.conj(), lam)
@@ -716,17 +878,19 @@ def _abscissa(A: Array, G: NDArray[np.complex128], c: float) -> float:
 
 
 def _abscissas(A: Array, Gs: NDArray[np.complex128], cs: Array) -> Array:
-    """The spectral abscissa of ``A + c_k G_k`` for each k (one batched eigvals; each
-    matrix is computed as :func:`_abscissa` computes it, to the bit).
+    """The spectral abscissa of ``A + c_k G_k`` for each k, in one batched eigvals.
+
+    Each matrix is computed as :func:`_abscissa` computes it, to the bit.
     """
     mats = A[None, :, :] + np.asarray(cs, dtype=float)[:, None, None] * Gs
     return np.asarray(np.linalg.eigvals(mats).real.max(axis=-1))
 
 
 def _unrefined_sets(lams: Sequence[complex], BK: Array, A: Array) -> list[tuple[NDArray[np.complex128], list[Any]]]:
-    """Each lambda's ``G = lambda BK`` and its stable intervals before their ends are
-    refined (see :func:`stable_gains`), the one stability test per interval batched
-    over every lambda.
+    """Each lambda's ``G = lambda BK`` and its stable intervals, before their ends are refined.
+
+    See :func:`stable_gains`; the one stability test per interval is batched over
+    every lambda.
     """
     n = A.shape[0]
     eye = np.eye(n)
@@ -767,8 +931,9 @@ def _unrefined_sets(lams: Sequence[complex], BK: Array, A: Array) -> list[tuple[
 
 
 def _refine_all(A: Array, sets: Sequence[tuple[NDArray[np.complex128], Sequence[tuple[float, float]]]]) -> list[Any]:
-    """Tighten the ends of every stable interval by bisection on the spectral
-    abscissa, all ends at once: an end whose two sides (1 -+ 1e-6 of it) differ in
+    """Tighten the ends of every stable interval by bisection on the spectral abscissa.
+
+    All ends at once: an end whose two sides (1 -+ 1e-6 of it) differ in
     stability is bisected 60 times.
     """
     xs: list[float] = []
@@ -805,14 +970,27 @@ def _refine_all(A: Array, sets: Sequence[tuple[NDArray[np.complex128], Sequence[
 
 
 def stable_gains(lam: complex, BK: Array, A: Array = A_HEAD) -> tuple[tuple[float, float], ...]:
-    """The set of c > 0 making ``A + c lambda B K`` Hurwitz, as disjoint intervals
-    ``(lo, hi)`` (hi may be inf), exact up to round-off.
+    """The set of c > 0 making ``A + c lambda B K`` Hurwitz, exact up to round-off.
 
     An eigenvalue can cross the imaginary axis only where ``A + c G`` (``G = lambda BK``)
     and ``-(A + c G)^*`` share an eigenvalue, i.e. where the Kronecker sum
     ``(A + cG) (x) I + I (x) conj(A + cG)`` is singular: at the real generalised
     eigenvalues c of the pencil ``(A (+) A, -(G (+) conj G))``.  Between consecutive
     candidates stability cannot change; one evaluation per interval decides it.
+
+    Parameters
+    ----------
+    lam : complex
+        An eigenvalue of L1.
+    BK : (n, n) ndarray
+        ``B K``.
+    A : (n, n) ndarray, optional
+        Drift; the head-point model by default.
+
+    Returns
+    -------
+    tuple of (float, float)
+        Disjoint intervals ``(lo, hi)`` in increasing order; ``hi`` may be inf.
     """
     A = np.asarray(A, dtype=float)
     return tuple(_refine_all(A, _unrefined_sets([lam], np.asarray(BK), A))[0])
@@ -831,10 +1009,25 @@ def _intersect(a: Sequence[tuple[float, float]], b: Sequence[tuple[float, float]
 def linear_threshold(
     eigs: ArrayLike, K: Array, A: Array = A_HEAD, B: Array = B_HEAD
 ) -> tuple[float, tuple[tuple[float, float], ...]]:
-    """``(c_star, windows)``: every c >= c_star makes ``A + c lambda B K`` Hurwitz for
-    every eigenvalue lambda of L1 (and c_star is the smallest such); ``windows`` are
-    the bounded intervals below it where all modes are Hurwitz too.  inf when no c
-    stabilises every mode.
+    """The exact threshold c* of the linear part, and the windows of c below it.
+
+    Parameters
+    ----------
+    eigs : array_like of complex
+        The eigenvalues of L1.
+    K : (m, n) ndarray
+        The feedback gain.
+    A, B : ndarray, optional
+        The model; the head-point model by default.
+
+    Returns
+    -------
+    c_star : float
+        Every c >= c_star makes ``A + c lambda B K`` Hurwitz for every eigenvalue
+        lambda of L1, and c_star is the smallest such; inf when no c stabilises
+        every mode.
+    windows : tuple of (float, float)
+        The bounded intervals below it where all modes are Hurwitz too.
     """
     BK = np.asarray(B @ K)
     A = np.asarray(A, dtype=float)
@@ -855,9 +1048,28 @@ def coupling_bounds(
     subgroups: tuple[float, ...] = (),
     triangular: bool = True,
 ) -> CouplingBounds:
-    """The bounds on c; ``eigs`` are the eigenvalues of L1 if already known, ``K``
-    the feedback gain for c* (c* is 0, not computed, without it).  Dense: for small
-    teams (:func:`design` computes the same from the subgroups' blocks).
+    """The bounds on c, densely: for small teams.
+
+    :func:`design` computes the same from the subgroups' blocks.
+
+    Parameters
+    ----------
+    L1 : (M, M) ndarray or scipy sparse array
+        The follower block of the Laplacian.
+    phi : PhiChoice
+        The Lyapunov weight (:func:`lyapunov_phi`).
+    eigs : (M,) ndarray, optional
+        The eigenvalues of L1, if already known.
+    K : (m, n) ndarray, optional
+        The feedback gain, for c*; without it c* is 0 (not computed).
+    subgroups : tuple of float, optional
+        Each subgroup's own bound, passed through.
+    triangular : bool, optional
+        Whether L1 is block-triangular in the subgroup order, passed through.
+
+    Returns
+    -------
+    CouplingBounds
     """
     L1 = _dense_of(L1)
     lam = np.linalg.eigvals(L1) if eigs is None else np.asarray(eigs)
@@ -881,16 +1093,34 @@ def coupling_bounds(
 
 def beta(ric: Riccati) -> float:
     """``beta = lambda_min(Q) / lambda_max(P)`` (Theorem 2, using ``PA + A'P - PBR^-1B'P = -Q``).
+
     V decays at least as exp(-beta t), so |xi_F| as exp(-beta t / 2).
     """
     return float(np.linalg.eigvalsh(ric.Q).min() / np.linalg.eigvalsh(ric.P).max())
 
 
 def theorem2_bound(ric: Riccati, phi: PhiChoice, target_weights: Array, sigma: float, kappa: float) -> float:
-    """Radius squared of the ball D of Theorem 2 (eq. 23), corrected per gcc-math.md:
+    """Radius squared of the ball D of Theorem 2 (eq. 23), corrected per gcc-math.md.
+
     ``2 sigma kappa sum_i phi_i sum_k w_ik / (beta lambda_min(Phi) lambda_min(P))``.
 
-    target_weights : (M,) ``sum_k w_ik`` per follower.
+    Parameters
+    ----------
+    ric : Riccati
+        The Riccati solution.
+    phi : PhiChoice
+        The Lyapunov weight.
+    target_weights : (M,) ndarray
+        ``sum_k w_ik`` per follower.
+    sigma : float
+        Bound on the targets' inputs (m/s^2).
+    kappa : float
+        Boundary-layer width.
+
+    Returns
+    -------
+    float
+        The bound on ``|xi_F|^2`` as t grows.
     """
     ph = np.asarray(phi.phi)
     num = 2.0 * sigma * kappa * float(ph @ np.asarray(target_weights, dtype=float))
@@ -899,8 +1129,9 @@ def theorem2_bound(ric: Riccati, phi: PhiChoice, target_weights: Array, sigma: f
 
 
 def decay_constant(ric: Riccati, phi: PhiChoice) -> float:
-    """C in ``|xi_F(t)| <= C |xi_F(0)| exp(-beta t / 2)``:
-    ``sqrt(lambda_max(Phi) lambda_max(P) / (lambda_min(Phi) lambda_min(P)))``.
+    """C in ``|xi_F(t)| <= C |xi_F(0)| exp(-beta t / 2)``.
+
+    ``C = sqrt(lambda_max(Phi) lambda_max(P) / (lambda_min(Phi) lambda_min(P)))``.
     """
     ph = np.asarray(phi.phi)
     ev = np.linalg.eigvalsh(ric.P)
@@ -922,7 +1153,28 @@ def _zoh(period: float, A_bytes: bytes, B_bytes: bytes, n: int, m: int) -> tuple
 
 
 def zoh(period: float, A: Array = A_HEAD, B: Array = B_HEAD) -> tuple[Array, Array]:
-    """``(Ad, Bd)``: the zero-order-hold discretisation of ``x' = Ax + Bu`` over ``period``."""
+    """``(Ad, Bd)``: the zero-order-hold discretisation of ``x' = Ax + Bu`` over ``period``.
+
+    Parameters
+    ----------
+    period : float
+        The hold (s).
+    A, B : ndarray, optional
+        The model; the head-point model by default.
+
+    Returns
+    -------
+    Ad : (n, n) ndarray
+        ``exp(A period)``, read-only.
+    Bd : (n, m) ndarray
+        ``int_0^period exp(A s) ds B``, read-only.
+
+    Examples
+    --------
+    >>> Ad, Bd = zoh(0.1)
+    >>> Ad[0], Bd[:2, 0]
+    (array([1. , 0.1, 0. , 0. ]), array([0.005, 0.1  ]))
+    """
     A = np.ascontiguousarray(A, dtype=float)
     B = np.ascontiguousarray(B, dtype=float)
     return _zoh(float(period), A.tobytes(), B.tobytes(), *B.shape)
@@ -942,6 +1194,24 @@ def sampled_spectral_radius(
     ``xi_{k+1} = (I (x) Ad + L1 (x) Bd K_eff) xi_k``; its eigenvalues are those of
     ``Ad + lambda Bd K_eff`` for the eigenvalues lambda of L1.  Below 1 the
     sampled loop is stable; the continuous-time theorems say nothing about it.
+
+    Parameters
+    ----------
+    L1 : (M, M) ndarray
+        The follower block of the Laplacian.
+    K_eff : (m, n) ndarray
+        The linear gain of the law: ``c K``, less ``(mu / kappa) B'P`` inside the
+        boundary layer of the continuous law.
+    period : float
+        The control period (s).
+    A, B : ndarray, optional
+        The model; the head-point model by default.
+    eigs : (M,) ndarray, optional
+        The eigenvalues of L1, if already known.
+
+    Returns
+    -------
+    float
     """
     Ad, Bd = zoh(period, A, B)
     lam_all = np.linalg.eigvals(_dense_of(L1)) if eigs is None else np.asarray(eigs)
@@ -960,21 +1230,26 @@ class _Sampler:
     law: str
 
     def K_eff(self, c: float) -> Array:
+        """The linear gain inside the boundary layer, ``c K - (mu / kappa) B'P``."""
         Ke = c * self.K
         if self.law == "continuous" and self.kappa > 0:
             Ke = Ke - (self.mu / self.kappa) * self.BtP
         return np.asarray(Ke)
 
     def radius(self, c: float, period: float) -> float:
+        """The spectral radius of the sampled loop with this c and period."""
         Ad, Bd = zoh(period)
         return _radius(self.lams, Ad, np.asarray(Bd @ self.K_eff(c)))
 
     def stable(self, c: float, period: float) -> bool:
+        """The sampled loop is stable (radius below 1)."""
         return self.radius(c, period) < 1.0
 
     def min_rate(self, c: float, rate: float) -> float | None:
-        """The smallest control rate (Hz, 3 significant figures, rounded up) at
-        which the loop with this c is stable, searched upward from ``rate``.
+        """The smallest control rate at which the loop with this c is stable.
+
+        In Hz, 3 significant figures, rounded up; searched upward from ``rate``.
+        None beyond :data:`RATE_CEILING`.
         """
         hi = rate
         while not self.stable(c, 1.0 / hi):
@@ -1000,8 +1275,10 @@ class _Sampler:
         return hi
 
     def max_c(self, below: float, period: float) -> float | None:
-        """The largest c < ``below`` (3 significant figures, rounded down) whose
-        sampled loop is stable, or None when none down to ``below * 1e-6`` is.
+        """The largest c < ``below`` whose sampled loop is stable.
+
+        3 significant figures, rounded down; None when none down to
+        ``below * 1e-6`` is.
         """
         prev = below
         for c in np.geomspace(below, below * 1e-6, 61)[1:]:
@@ -1027,27 +1304,58 @@ class _Sampler:
 
 @dataclass(frozen=True)
 class Design:
-    """Every gain the controller uses, and what the theory promises.
+    """Every gain the controller uses, and what the theory promises; built by :func:`design`.
 
-    c : the coupling gain used.  With ``c = "auto"`` it is ``c_safety`` times the
-    proven bound (rounded up to 4 significant figures), or the largest value of a
-    descending sequence from there down to the bound whose sampled loop at the
-    control rate is stable.  When none is, ``refusal`` says why and what would
-    work, and c is ``c_proposed`` (``c_safety`` times the bound), so that a forced
-    run has a number.
-    c_auto : whether c was chosen automatically; c_proposed : ``c_safety`` times the
-    proven bound (what auto picks before looking at the control rate).
-    sigma : bound on every target input; theorem2 : radius squared of the Theorem 2
-    ball, only when its conditions hold (continuous law, non-negative weights,
-    c >= theorem1, mu > sigma), else None.
-    period : control period (0: not sampled); sampled_radius : spectral radius of
-    the sampled linear loop at c (0 when period is 0).
-    refusal : why this design must not be run (None when it may); required_rate :
-    the smallest control rate (Hz) at which c = the proven bound is sampled-stable;
-    max_sampled_c : the largest c below the proven bound that is sampled-stable
-    at the control rate (not covered by any proof).
-    warnings : one line each: a given c outside what the theory or the sampled
-    loop allows, mu not above sigma.
+    Attributes
+    ----------
+    riccati : Riccati
+        ``P`` and ``K``.
+    phi : PhiChoice
+        The Lyapunov weight and its Theorem 1 bound.
+    bounds : CouplingBounds
+        The bounds on c.
+    c : float
+        The coupling gain used.  With ``c = "auto"`` it is ``c_safety`` times the
+        proven bound (rounded up to 4 significant figures), or the largest value of
+        a descending sequence from there down to the bound whose sampled loop at
+        the control rate is stable.  When none is, ``refusal`` says why and what
+        would work, and c is ``c_proposed`` (``c_safety`` times the bound), so that
+        a forced run has a number.
+    c_auto : bool
+        Whether c was chosen automatically.
+    c_safety : float
+        The factor of ``c = "auto"``.
+    mu, kappa : float
+        Switching gain and boundary-layer width.
+    law : str
+        ``"continuous"`` or ``"discontinuous"``.
+    sigma : float
+        Bound on every target input (m/s^2).
+    beta : float
+        The decay rate of Theorem 2 (:func:`beta`).
+    theorem2 : float or None
+        Radius squared of the Theorem 2 ball, only when its conditions hold
+        (continuous law, non-negative weights, c >= theorem1, mu > sigma).
+    period : float
+        Control period (s; 0: not sampled).
+    sampled_radius : float
+        Spectral radius of the sampled linear loop at c (0 when period is 0).
+    c_proposed : float
+        ``c_safety`` times the proven bound (what auto picks before looking at the
+        control rate).
+    subgroup_methods : tuple of str
+        The Phi method of each subgroup's block.
+    refusal : str or None
+        Why this design must not be run (None when it may).
+    required_rate : float or None
+        The smallest control rate (Hz) at which c = the proven bound is
+        sampled-stable (set with a refusal).
+    max_sampled_c : float or None
+        The largest c below the proven bound that is sampled-stable at the control
+        rate (not covered by any proof; set with a refusal).
+    warnings : tuple of str
+        One line each: a given c outside what the theory or the sampled loop
+        allows, mu not above sigma.
     """
 
     riccati: Riccati
@@ -1073,20 +1381,22 @@ class Design:
 
     @property
     def K(self) -> Array:
+        """(2, 4) the feedback gain ``K = -R^-1 B'P``."""
         return self.riccati.K
 
     @property
     def P(self) -> Array:
+        """(4, 4) the Riccati solution."""
         return self.riccati.P
 
     @property
     def c_satisfies_theorem1(self) -> bool:
-        """c at or above the paper's Theorem 1 bound (with the chosen Phi)."""
+        """Whether c is at or above the paper's Theorem 1 bound (with the chosen Phi)."""
         return self.c >= self.bounds.theorem1 * (1 - 1e-12)
 
     @property
     def c_proven(self) -> bool:
-        """c at or above the bound some proof covers (``bounds.proven``)."""
+        """Whether c is at or above the bound some proof covers (``bounds.proven``)."""
         return self.c >= self.bounds.proven * (1 - 1e-12)
 
     @property
@@ -1096,6 +1406,7 @@ class Design:
 
     @property
     def sampled_stable(self) -> bool:
+        """The sampled linear loop is stable at the control rate (or there is no sampling)."""
         return self.period <= 0 or self.sampled_radius < 1.0
 
     @property
@@ -1105,6 +1416,7 @@ class Design:
 
     @property
     def decay_constant(self) -> float:
+        """C in ``|xi_F(t)| <= C |xi_F(0)| exp(-beta t / 2)`` (:func:`decay_constant`)."""
         return decay_constant(self.riccati, self.phi)
 
 
@@ -1128,20 +1440,75 @@ def design(
     period: float = 0.0,
     labels: Sequence[str] | None = None,
 ) -> Design:
-    """Full design.  ``c=None`` means "auto" (see :class:`Design`).
-
-    ``blocks`` : follower indices of each subgroup, upstream first.  ``labels`` :
-    follower ids, which make the design independent of the file's order.
-    ``period`` is the control period (s) of a sampled implementation; when positive
-    the spectral radius of the sampled linear loop is computed (for the continuous
-    law inside the boundary layer, where the gain is largest: ``cK - (mu/kappa) B'P``)
-    and ``c = "auto"`` is chosen so that it is below 1.
+    """The full design: gains, Phi, the bounds on c, c itself and what the theory promises.
 
     L1 may be dense or sparse: everything is computed from the subgroups' diagonal
     blocks (each distinct block once), since in the subgroup order L1 is block
     lower-triangular and its spectrum is the union of theirs (see
-    :func:`lyapunov_phi` for the global Theorem 1 bound).  Raises
-    :class:`DesignError` naming the field most likely at fault when the numbers fail.
+    :func:`lyapunov_phi` for the global Theorem 1 bound).
+
+    Parameters
+    ----------
+    Q : (4, 4) ndarray
+        State weight of the Riccati equation.
+    R : (2, 2) ndarray
+        Input weight.
+    L1 : (M, M) ndarray or scipy sparse array
+        The follower block of the Laplacian.
+    blocks : tuple of tuple of int
+        Follower indices of each subgroup, upstream first (empty: one subgroup).
+    target_weights : (M,) ndarray
+        ``sum_k w_ik`` per follower (for the Theorem 2 ball).
+    c : float or None
+        The coupling gain; None means ``"auto"`` (see :class:`Design`).
+    mu : float
+        Switching gain.
+    kappa : float
+        Boundary-layer width of the continuous law.
+    law : str
+        ``"continuous"`` or ``"discontinuous"``.
+    sigma : float
+        Bound on every target input (m/s^2).
+    c_safety : float, optional
+        The factor of ``c = "auto"`` over the proven bound.
+    period : float, optional
+        The control period (s) of a sampled implementation; when positive the
+        spectral radius of the sampled linear loop is computed (for the continuous
+        law inside the boundary layer, where the gain is largest:
+        ``cK - (mu/kappa) B'P``) and ``c = "auto"`` is chosen so that it is below 1.
+    labels : sequence of str, optional
+        Follower ids, which make the design independent of the file's order.
+
+    Returns
+    -------
+    Design
+        A given c outside what the theory or the sampled loop allows is a warning,
+        not an error; an automatic c that no sampled loop accepts is a refusal.
+
+    Raises
+    ------
+    DesignError
+        Naming the field most likely at fault when the numbers fail: no accurate
+        Riccati solution (``controller.Q`` / ``controller.R``), no finite bound on
+        c or no certified Phi (``edges``), a subgroup too large (``subgroups``).
+
+    Examples
+    --------
+    One follower hearing its target with weight 1, a 100 Hz loop:
+
+    >>> d = design(np.eye(4), np.eye(2), np.array([[1.0]]), ((0,),), np.array([1.0]),
+    ...            c=None, mu=0.05, kappa=0.01, law="continuous", sigma=0.0, period=0.01)
+    >>> d.bounds.proven, d.c, d.refusal, d.sampled_stable
+    (0.5, 0.75, None, True)
+
+    At 1 Hz no c from the bound up to 1.5 times it is sampled-stable:
+
+    >>> slow = design(np.eye(4), np.eye(2), np.array([[1.0]]), ((0,),), np.array([1.0]),
+    ...               c=None, mu=0.05, kappa=0.01, law="continuous", sigma=0.0, period=1.0)
+    >>> slow.required_rate
+    4.77
+    >>> print(slow.refusal)  # doctest: +ELLIPSIS
+    c = "auto" found no c in [0.5, 0.75] ...: raise control_rate to at least 4.77 Hz ...
     """
     ric = _riccati_or_fail(Q, R)
     cut = _cut(L1, blocks or (tuple(range(_as_csr(L1).shape[0])),), None if labels is None else labels)
@@ -1253,8 +1620,9 @@ def design(
 
 
 def _riccati_or_fail(Q: Array, R: Array) -> Riccati:
-    """:func:`riccati_gain`, or a :class:`DesignError` naming Q or R (the worse
-    conditioned) instead of the solver's words.
+    """:func:`riccati_gain`, or a :class:`DesignError` naming Q or R.
+
+    The error names the worse conditioned of the two, instead of the solver's words.
     """
     Q = np.asarray(Q, dtype=float)
     R = np.asarray(R, dtype=float)
@@ -1283,9 +1651,11 @@ def _riccati_or_fail(Q: Array, R: Array) -> Riccati:
 
 
 def _spectrum(cut: _Cut, triangular: bool) -> NDArray[np.complex128]:
-    """The eigenvalues of L1: the union of its distinct diagonal blocks' when it is
-    block-triangular in the subgroup order (the spectrum of a block-triangular
-    matrix), else of the whole matrix (dense, for modest teams only).
+    """The eigenvalues of L1.
+
+    The union of its distinct diagonal blocks' when it is block-triangular in the
+    subgroup order (the spectrum of a block-triangular matrix), else of the whole
+    matrix (dense, for modest teams only).
     """
     if triangular:
         used = sorted(set(cut.kind))
