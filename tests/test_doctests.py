@@ -21,6 +21,8 @@ WITH_EXAMPLES = [
     "corral.graph",
     "corral.problem",
     "corral.design",
+    "corral.scenario.files",
+    "corral.scenario.dump",
 ]
 
 

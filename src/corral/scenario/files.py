@@ -1,5 +1,7 @@
-"""Where scenarios come from: the built-in files shipped in ``builtin/``, paths,
-and TOML text; every error names the file (or the ``--set`` argument at fault).
+"""Where scenarios come from: the built-in files, paths and TOML text.
+
+The built-in files are shipped in ``builtin/``; every error names the file (or
+the ``--set`` argument at fault).
 
 A scenario file is a regular file of at most :data:`MAX_FILE_BYTES`, UTF-8 (a
 byte-order mark is accepted and dropped); its size is checked before it is read.
@@ -45,8 +47,23 @@ def _stat(p: Path) -> os.stat_result | None:
 
 
 def resolve(name_or_path: str | Path) -> Path:
-    """A path to an existing regular file, or the path of a built-in scenario by
-    name (a built-in name wins over a folder of that name).
+    """A path to an existing regular file, or the path of a built-in scenario by name.
+
+    A built-in name wins over a folder of that name.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A file or the name of a built-in (:func:`builtin_names`).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ScenarioError
+        No such file or built-in, a folder, or not a regular file.
     """
     p = Path(name_or_path)
     st = _stat(p)
@@ -67,8 +84,24 @@ def _size(n: int) -> str:
 
 
 def read_raw(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; errors name the file.  The file must be regular and at
-    most :data:`MAX_FILE_BYTES` long (checked before reading).
+    """Parse a TOML file into plain data, unvalidated.
+
+    Parameters
+    ----------
+    path : str or Path
+        A regular file of at most :data:`MAX_FILE_BYTES` (checked before
+        reading), UTF-8 (a byte-order mark is dropped).
+
+    Returns
+    -------
+    dict
+        The TOML document.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file: unreadable, not a regular file, too large, not UTF-8 or
+        not valid TOML.
     """
     p = Path(path)
     limit = f"a scenario file may be at most {_size(MAX_FILE_BYTES)}"
@@ -107,8 +140,35 @@ def _parse(text: str, source: str) -> dict[str, Any]:
 
 def load(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
     """Load a scenario file (or built-in name), apply ``--set`` overrides, validate.
-    An error in a value an override set names the override
-    (:class:`~corral.scenario.overrides.OverrideError`).
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A scenario file, or the name of a built-in (:func:`builtin_names`).
+    overrides : sequence of str, optional
+        ``KEY=VALUE`` settings applied to the raw data before validation (see
+        :func:`~corral.scenario.overrides.apply_overrides`).
+
+    Returns
+    -------
+    Scenario
+        Validated and frozen.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file and the field; an error in a value an override set names
+        the override (:class:`~corral.scenario.overrides.OverrideError`).
+
+    Examples
+    --------
+    >>> sc = load("rendezvous", ["duration=2"])
+    >>> sc.name, sc.duration, [f.id for f in sc.followers]
+    ('rendezvous', 2.0, ['R1', 'R2', 'R3', 'R4'])
+    >>> load("rendezvous", ["controller.mu=-1"])
+    Traceback (most recent call last):
+    ...
+    corral.scenario.overrides.OverrideError: --set controller.mu=-1: controller.mu: must be non-negative, got -1
     """
     path = resolve(name_or_path)
     raw = read_raw(path)
@@ -121,5 +181,44 @@ def load(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
 
 
 def loads(text: str, source: str = "<string>") -> Scenario:
-    """Validate a scenario given as TOML text; ``source`` names it in messages."""
+    """Validate a scenario given as TOML text.
+
+    Parameters
+    ----------
+    text : str
+        The TOML document.
+    source : str, optional
+        Names it in messages.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``source`` and the field at fault.
+
+    Examples
+    --------
+    One unicycle following a static target (everything else takes its default):
+
+    >>> text = '''
+    ... name = "pair"
+    ... duration = 5.0
+    ... dt = 0.01
+    ... dynamics = "unicycle"
+    ... targets = [{ id = "T", position = [1.0, 0.0] }]
+    ... subgroups = [{ id = "G", targets = ["T"] }]
+    ... followers = [{ id = "R1", subgroup = "G", pose = [0.0, 0.0, 0.0] }]
+    ... edges = [{ from = "T", to = "R1", weight = 1.0 }]
+    ... '''
+    >>> sc = loads(text, "pair.toml")
+    >>> sc.control_rate, sc.controller.law, sc.subgroups[0].formation.shape
+    (100.0, 'continuous', 'none')
+    >>> loads(text.replace("weight = 1.0", 'weight = "one"'), "pair.toml")
+    Traceback (most recent call last):
+    ...
+    corral.errors.ScenarioError: pair.toml: edges[0].weight: must be a number, got a string
+    """
     return from_dict(_parse(text, source), source)

@@ -1,5 +1,7 @@
-"""Plane geometry for the load-time checks of a world: discs (robots) and
-rotated rectangles (boxes) against each other and against the arena.
+"""Plane geometry for the load-time checks of a world.
+
+Discs (robots) and rotated rectangles (boxes) against each other and against
+the arena.
 
 Pure Python (``math`` only), like the rest of the scenario package: no numpy
 and none of corral's mathematics.  Touching is allowed; overlapping by more
@@ -18,7 +20,22 @@ Point = tuple[float, float]
 
 
 def box_corners(centre: Sequence[float], size: Sequence[float], heading: float) -> list[Point]:
-    """The four corners of a w x h box centred at ``centre``, turned by ``heading``."""
+    """The four corners of a w x h box centred at ``centre``, turned by ``heading``.
+
+    Parameters
+    ----------
+    centre : (float, float)
+        Centre (m).
+    size : (float, float)
+        Width and height ``(w, h)`` (m) before turning.
+    heading : float
+        Rotation (rad), counter-clockwise.
+
+    Returns
+    -------
+    list of (float, float)
+        The corners, counter-clockwise from ``(+w/2, +h/2)``.
+    """
     c, s = math.cos(heading), math.sin(heading)
     hw, hh = 0.5 * size[0], 0.5 * size[1]
     return [
@@ -39,10 +56,12 @@ def point_box_distance(p: Sequence[float], centre: Sequence[float], size: Sequen
 def disc_overlaps_box(
     p: Sequence[float], radius: float, centre: Sequence[float], size: Sequence[float], heading: float
 ) -> bool:
+    """Whether a disc at ``p`` overlaps the box by more than :data:`TOUCH`."""
     return point_box_distance(p, centre, size, heading) < radius - TOUCH
 
 
 def discs_overlap(p: Sequence[float], r: float, q: Sequence[float], s: float) -> bool:
+    """Whether discs of radii ``r`` at ``p`` and ``s`` at ``q`` overlap by more than :data:`TOUCH`."""
     return math.hypot(p[0] - q[0], p[1] - q[1]) < r + s - TOUCH
 
 
@@ -63,8 +82,22 @@ def boxes_overlap(a: Sequence[Point], b: Sequence[Point]) -> bool:
 
 
 def outside_arena(points: Sequence[Point], size: Sequence[float], margin: float = 0.0) -> str | None:
-    """The first arena edge that a point (grown by ``margin``) crosses, as ``"x = 0"``,
-    ``"x = w"``, ``"y = 0"`` or ``"y = h"``; None when every point is inside.
+    """The first arena edge that a point (grown by ``margin``) crosses.
+
+    Parameters
+    ----------
+    points : sequence of (float, float)
+        The points (m).
+    size : (float, float)
+        The arena ``(w, h)`` (m), its corner at the origin.
+    margin : float, optional
+        How far each point reaches (a radius).
+
+    Returns
+    -------
+    str or None
+        ``"x = 0"``, ``"x = w"``, ``"y = 0"`` or ``"y = h"`` (w and h as numbers);
+        None when every point is inside.
     """
     w, h = size
     for x, y in points:
@@ -80,4 +113,5 @@ def outside_arena(points: Sequence[Point], size: Sequence[float], margin: float 
 
 
 def inside_arena(p: Sequence[float], size: Sequence[float]) -> bool:
+    """Whether ``p`` lies in the arena ``[0, w] x [0, h]`` (edges included)."""
     return 0.0 <= p[0] <= size[0] and 0.0 <= p[1] <= size[1]
