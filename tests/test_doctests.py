@@ -23,6 +23,7 @@ WITH_EXAMPLES = [
     "corral.design",
     "corral.scenario.files",
     "corral.scenario.dump",
+    "corral.scenario.fields",
 ]
 
 

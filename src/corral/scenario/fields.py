@@ -1,5 +1,7 @@
-"""The validation toolkit: a :class:`Table` being read, and converters that turn one
-raw value into a typed one or say, in a few words, what is wrong with it.
+"""The validation toolkit: a :class:`Table` being read, and converters.
+
+A converter turns one raw value into a typed one or says, in a few words, what
+is wrong with it.
 
 A converter takes ``(value, key)`` and returns the typed value or raises
 :class:`Bad` with the problem ("must be positive, got -1"); :meth:`Table.get`
@@ -44,8 +46,40 @@ class Bad(Exception):
 
 
 class Table:
-    """A mapping being validated: typed getters that name the field on error,
-    and :meth:`done` that rejects whatever key nobody asked for.
+    """A mapping being validated.
+
+    Typed getters name the field on error, and :meth:`done` rejects whatever key
+    nobody asked for.
+
+    Parameters
+    ----------
+    data : Any
+        The raw value; anything but a mapping is an error.
+    source : str
+        The file, for messages.
+    path : str
+        The table's dotted name (``""`` for the top level, ``followers[R2]``).
+
+    Raises
+    ------
+    ScenarioError
+        ``data`` is not a table.
+
+    Examples
+    --------
+    >>> t = Table({"radius": 0.04, "mass": -1.0, "colour": "red"}, "a.toml", "robot")
+    >>> t.get("radius", positive)
+    0.04
+    >>> t.get("inertia", positive, 1.6e-4)
+    0.00016
+    >>> t.get("mass", positive)
+    Traceback (most recent call last):
+    ...
+    corral.errors.ScenarioError: a.toml: robot.mass: must be positive, got -1
+    >>> t.done()
+    Traceback (most recent call last):
+    ...
+    corral.errors.ScenarioError: a.toml: robot.colour: unknown key
     """
 
     def __init__(self, data: Any, source: str, path: str) -> None:
@@ -56,8 +90,9 @@ class Table:
         self.used: set[str] = set()
 
     def field(self, key: str) -> str:
-        """The dotted name of ``key`` in this table, as messages show it (a key that
-        is not printable or too long is shown escaped and cut).
+        """The dotted name of ``key`` in this table, as messages show it.
+
+        A key that is not printable or too long is shown escaped and cut.
         """
         k = printable(key)
         return f"{self.path}.{k}" if self.path else k
@@ -67,11 +102,32 @@ class Table:
         raise ScenarioError(self.source, self.field(key) if key else self.path, problem)
 
     def has(self, key: str) -> bool:
+        """Whether the table holds ``key`` (it is not marked as asked for)."""
         return key in self.data
 
     def get(self, key: str, conv: Converter[Any], default: Any = ..., required: bool = False) -> Any:
-        """``conv`` of the value at ``key``; ``default`` when absent (absent and no
-        default, or ``required``: a "missing required key" error).
+        """The value at ``key``, converted; marks ``key`` as asked for.
+
+        Parameters
+        ----------
+        key : str
+            The key.
+        conv : Converter
+            ``conv(value, key)`` returns the typed value or raises :class:`Bad`.
+        default : Any, optional
+            Returned when the key is absent; without one the key is required.
+        required : bool, optional
+            The key must be there even though a default is given.
+
+        Returns
+        -------
+        Any
+            ``conv`` of the value, or ``default``.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the field: the converter's problem, or "missing required key".
         """
         self.used.add(key)
         if key not in self.data:
@@ -96,8 +152,28 @@ class Table:
 
 
 def entries(top: Table, key: str, required: bool = True) -> list[Table]:
-    """The entries of the array of tables ``[[key]]``, each named by its id when it
-    has one (``followers[R2]``), else by its index (``edges[0]``).
+    """The entries of the array of tables ``[[key]]``.
+
+    Each is named by its id when it has one (``followers[R2]``), else by its
+    index (``edges[0]``).
+
+    Parameters
+    ----------
+    top : Table
+        The table holding the array.
+    key : str
+        The array's key.
+    required : bool, optional
+        At least one entry is needed.
+
+    Returns
+    -------
+    list of Table
+
+    Raises
+    ------
+    ScenarioError
+        Not an array of tables, or empty (or absent) when required.
     """
     top.used.add(key)
     raw = top.data.get(key)
@@ -118,8 +194,9 @@ def is_id(v: Any) -> bool:
 
 
 def entry_label(item: Any, index: int) -> str:
-    """How messages name an entry of an array of tables: its id when it has a valid
-    one, else its index (``followers[R2]``, ``edges[0]``).
+    """How messages name an entry of an array of tables.
+
+    Its id when it has a valid one, else its index (``followers[R2]``, ``edges[0]``).
     """
     i = item.get("id") if isinstance(item, Mapping) else None
     return i if isinstance(i, str) and is_id(i) else str(index)
@@ -142,9 +219,15 @@ def unique_ids(tables: Iterable[Table], what: str) -> list[str]:
 
 
 def printable(s: str, limit: int = SHOWN) -> str:
-    """``s`` for a one-line message: characters that are not printable escaped
-    (a newline or an ANSI escape never reaches the terminal raw), at most ``limit``
-    characters.
+    r"""``s`` for a one-line message, at most ``limit`` characters.
+
+    Characters that are not printable are escaped (a newline or an ANSI escape
+    never reaches the terminal raw).
+
+    Examples
+    --------
+    >>> printable("R1\n\x1b[31m")
+    'R1\\n\\x1b[31m'
     """
     out = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in s)
     return out if len(out) <= limit else out[: limit - 3] + "..."
@@ -174,6 +257,7 @@ def kind(v: Any) -> str:
 
 
 def number(v: Any, _: str = "") -> float:
+    """A finite number (not a boolean), as a float."""
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise Bad(f"must be a number, got {kind(v)}")
     if not math.isfinite(v):
@@ -182,6 +266,7 @@ def number(v: Any, _: str = "") -> float:
 
 
 def positive(v: Any, _: str = "") -> float:
+    """A finite number above 0."""
     x = number(v)
     if x <= 0:
         raise Bad(f"must be positive, got {x:g}")
@@ -189,6 +274,7 @@ def positive(v: Any, _: str = "") -> float:
 
 
 def nonnegative(v: Any, _: str = "") -> float:
+    """A finite number at least 0."""
     x = number(v)
     if x < 0:
         raise Bad(f"must be non-negative, got {x:g}")
@@ -196,6 +282,7 @@ def nonnegative(v: Any, _: str = "") -> float:
 
 
 def boolean(v: Any, _: str = "") -> bool:
+    """``true`` or ``false``."""
     if not isinstance(v, bool):
         raise Bad(f"must be true or false, got {kind(v)}")
     return v
@@ -211,8 +298,9 @@ def bounded(v: Any, _: str = "") -> float:
 
 
 def bounded_positive(v: Any, _: str = "") -> float:
-    """A positive size, mass, speed, acceleration or limit, between
-    :data:`MIN_MAGNITUDE` and :data:`MAX_MAGNITUDE`.
+    """A positive size, mass, speed, acceleration or limit.
+
+    Between :data:`MIN_MAGNITUDE` and :data:`MAX_MAGNITUDE`.
     """
     x = positive(v)
     if not MIN_MAGNITUDE <= x <= MAX_MAGNITUDE:
@@ -231,6 +319,7 @@ def integer(v: Any, _: str = "") -> int:
 
 
 def positive_integer(v: Any, _: str = "") -> int:
+    """A whole number at least 1 (see :func:`integer`)."""
     x = integer(v)
     if x < 1:
         raise Bad(f"must be a positive whole number, got {x}")
@@ -238,14 +327,16 @@ def positive_integer(v: Any, _: str = "") -> int:
 
 
 def string(v: Any, _: str = "") -> str:
+    """A string, as it is."""
     if not isinstance(v, str):
         raise Bad(f"must be a string, got {kind(v)}")
     return v
 
 
 def ident(v: Any, _: str = "") -> str:
-    """An id: letters, digits, '_' or '-', at most :data:`MAX_ID` characters (ids
-    label pictures and messages, and ``--set`` addresses entries by them).
+    """An id: letters, digits, '_' or '-', at most :data:`MAX_ID` characters.
+
+    Ids label pictures and messages, and ``--set`` addresses entries by them.
     """
     s = string(v)
     if not s.strip():
@@ -333,8 +424,19 @@ def id_list(v: Any, _: str = "") -> tuple[str, ...]:
 
 
 def spd_matrix(n: int) -> Converter[tuple[tuple[float, ...], ...]]:
-    """A converter accepting a symmetric positive definite n x n matrix, given as
-    its ``n`` diagonal entries or as ``n`` rows; the result is always the rows.
+    """A converter accepting a symmetric positive definite n x n matrix.
+
+    Given as its ``n`` diagonal entries or as ``n`` rows; the result is always
+    the rows.
+
+    Examples
+    --------
+    >>> spd_matrix(2)([1.0, 2.0], "R")
+    ((1.0, 0.0), (0.0, 2.0))
+    >>> spd_matrix(2)([[1.0, 2.0], [2.0, 1.0]], "R")
+    Traceback (most recent call last):
+    ...
+    corral.scenario.fields.Bad: must be positive definite
     """
 
     def conv(v: Any, k: str = "") -> tuple[tuple[float, ...], ...]:
