@@ -24,6 +24,7 @@ WITH_EXAMPLES = [
     "corral.scenario.files",
     "corral.scenario.dump",
     "corral.scenario.fields",
+    "corral.scenario.overrides",
 ]
 
 

@@ -1,5 +1,6 @@
-"""Generated scenarios: a ``[swarm]`` table becomes the targets, subgroups,
-followers and edges it describes, before validation.
+"""Generated scenarios: a ``[swarm]`` table becomes the lists it describes.
+
+The targets, subgroups, followers and edges are generated before validation.
 
 :func:`expand` runs first in :func:`~.sections.from_dict`, on the raw data (after
 ``--set`` overrides, so ``--set swarm.size=20`` works), and adds the generated
@@ -103,8 +104,19 @@ def swarm_dict(spec: SwarmSpec) -> dict[str, Any]:
 
 
 def swarm_lists(spec: SwarmSpec) -> dict[str, list[dict[str, Any]]]:
-    """The raw ``targets``, ``subgroups``, ``followers`` and ``edges`` of a swarm, as
-    a file would hold them.
+    """The raw ``targets``, ``subgroups``, ``followers`` and ``edges`` of a swarm.
+
+    As a file would hold them (see the module docstring for the layout).
+
+    Parameters
+    ----------
+    spec : SwarmSpec
+        The validated ``[swarm]`` table.
+
+    Returns
+    -------
+    dict of str to list of dict
+        The four lists, keyed by their table names.
     """
     n, cols = spec.size, math.ceil(math.sqrt(spec.subgroups))
     turn = math.pi / 2 if spec.angular_speed >= 0 else -math.pi / 2
@@ -131,9 +143,25 @@ def swarm_lists(spec: SwarmSpec) -> dict[str, list[dict[str, Any]]]:
 
 
 def expand(data: Mapping[str, Any], source: str) -> Mapping[str, Any]:
-    """``data`` with the lists its ``[swarm]`` generates (``data`` itself when it has
-    none); the ``[swarm]`` table is validated here, and a file that has both a
-    swarm and one of the lists it generates is an error.
+    """``data`` with the lists its ``[swarm]`` generates (``data`` itself when it has none).
+
+    Parameters
+    ----------
+    data : Mapping
+        The raw scenario data (after overrides).
+    source : str
+        The file, for messages.
+
+    Returns
+    -------
+    Mapping
+        A new mapping with the generated lists added.
+
+    Raises
+    ------
+    ScenarioError
+        The ``[swarm]`` table is invalid, or the file has both a swarm and one of
+        the lists it generates.
     """
     if not isinstance(data, Mapping) or "swarm" not in data:
         return data

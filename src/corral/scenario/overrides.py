@@ -1,5 +1,7 @@
-"""The ``--set KEY=VALUE`` language: edits of the raw data, before validation (so
-an override is checked exactly like the file it changes).
+"""The ``--set KEY=VALUE`` language: edits of the raw data, before validation.
+
+Because the edits come before validation, an override is checked exactly like
+the file it changes.
 
 An error in a value an override set names the ``--set`` argument, not the file
 (``--set duration=abc: duration: must be a number, got a string``): every
@@ -22,8 +24,18 @@ from .sections import LIST_TABLES
 class OverrideError(ScenarioError):
     """A ``--set`` argument is malformed, or the value it set is invalid.
 
-    The message names the argument; ``scenario`` is the file or built-in it was
-    applied to, ``override`` the ``KEY=VALUE`` text.
+    The message names the argument.
+
+    Parameters
+    ----------
+    scenario : str
+        The file or built-in it was applied to.
+    override : str
+        The ``KEY=VALUE`` text.
+    field : str
+        The field at fault (empty for a malformed argument).
+    problem : str
+        What is wrong.
     """
 
     def __init__(self, scenario: str, override: str, field: str, problem: str) -> None:
@@ -46,8 +58,9 @@ class Applied:
     steps: list[str | _Entry] = field(default_factory=list)
 
     def field(self, raw: Mapping[str, Any]) -> str | None:
-        """The field this override set, named as validation messages name it
-        (``followers[R1].pose``, ``edges[0].weight``), or None when a later
+        """The field this override set, named as validation messages name it.
+
+        Such as ``followers[R1].pose`` or ``edges[0].weight``; None when a later
         override replaced the table or entry it went into.
         """
         node: Any = raw
@@ -66,8 +79,10 @@ class Applied:
 
 
 def _parse_value(text: str) -> Any:
-    """A TOML value; a bare word that is not one is taken as a string.  Raises
-    ValueError with the problem for what looks like a TOML value but is not one.
+    """A TOML value; a bare word that is not one is taken as a string.
+
+    Raises ValueError with the problem for what looks like a TOML value but is
+    not one.
     """
     try:
         doc = tomllib.loads(f"v = {text}")
@@ -83,12 +98,40 @@ def _parse_value(text: str) -> Any:
 
 
 def apply_overrides(raw: dict[str, Any], overrides: Sequence[str], source: str) -> list[Applied]:
-    """Apply ``KEY=VALUE`` strings in place and return what was applied (for
-    :func:`blame`).  Keys are dotted; entries of the list tables (targets,
-    subgroups, followers, edges) are addressed by id or by index
-    (``followers.R1.pose=[0,0,0]``, ``edges.0.weight=2``).  Values are TOML values;
-    anything that does not parse as one is taken as a string (``dynamics=unicycle``).
-    A malformed override raises :class:`OverrideError`.
+    """Apply ``KEY=VALUE`` strings to the raw data in place.
+
+    Keys are dotted; entries of the list tables (targets, subgroups, followers,
+    edges) are addressed by id or by index (``followers.R1.pose=[0,0,0]``,
+    ``edges.0.weight=2``).  Values are TOML values; anything that does not parse
+    as one is taken as a string (``dynamics=unicycle``).
+
+    Parameters
+    ----------
+    raw : dict
+        The raw scenario data (:func:`~corral.scenario.files.read_raw`), edited.
+    overrides : sequence of str
+        The ``KEY=VALUE`` strings, applied in order.
+    source : str
+        The file or built-in, for messages.
+
+    Returns
+    -------
+    list of Applied
+        What was applied, for :func:`blame`.
+
+    Raises
+    ------
+    OverrideError
+        A malformed override, or one addressing what the data does not hold.
+
+    Examples
+    --------
+    >>> raw = {"duration": 10.0, "followers": [{"id": "R1", "pose": [0, 0, 0]}]}
+    >>> done = apply_overrides(raw, ["duration=20", "followers.R1.pose=[1, 2, 0]", "dynamics=unicycle"], "a.toml")
+    >>> raw
+    {'duration': 20, 'followers': [{'id': 'R1', 'pose': [1, 2, 0]}], 'dynamics': 'unicycle'}
+    >>> [a.field(raw) for a in done]
+    ['duration', 'followers[R1].pose', 'dynamics']
     """
     applied: list[Applied] = []
     for item in overrides:
@@ -146,9 +189,10 @@ def _entry(items: list[Any], label: str, table: str, source: str, fail: Any) -> 
 
 
 def blame(err: ScenarioError, applied: Sequence[Applied], raw: Mapping[str, Any]) -> ScenarioError:
-    """``err`` as an :class:`OverrideError` when its field is one an override set
-    (or lies inside one: ``--set followers=[]`` is blamed for ``followers[0].pose``),
-    the most specific override winning; else ``err`` itself.
+    """``err`` as an :class:`OverrideError` when its field is one an override set; else ``err`` itself.
+
+    A field inside one counts too (``--set followers=[]`` is blamed for
+    ``followers[0].pose``); the most specific override wins.
     """
     best: tuple[int, Applied] | None = None
     for a in applied:
