@@ -1,5 +1,6 @@
-"""The sections of a scenario file, each a reader and a writer side by side, and the
-one registry, :data:`SECTIONS`, that :func:`from_dict` and :func:`to_dict` walk.
+"""The sections of a scenario file, each a reader and a writer side by side.
+
+The one registry, :data:`SECTIONS`, is what :func:`from_dict` and :func:`to_dict` walk.
 
 A section is one part of the file: the top-level keys, a table (``[controller]``)
 or an array of tables (``[[targets]]``).  Its *reader* takes the raw table (or the
@@ -160,8 +161,10 @@ def optional_table_section(
     read: Callable[[Table | None, Context], Fields],
     write: Callable[[Scenario], dict[str, Any]],
 ) -> Section[Table | None]:
-    """A ``[key]`` table whose absence means something (the reader gets None) and
-    whose writer writes nothing for a scenario without it.
+    """A ``[key]`` table whose absence means something.
+
+    The reader gets None for an absent table, and the writer writes nothing for a
+    scenario without it.
     """
 
     def read_all(t: Table | None, ctx: Context) -> Fields:
@@ -184,8 +187,10 @@ def array_section(
     required: bool = True,
     optional: bool = False,
 ) -> Section[list[Table]]:
-    """A ``[[key]]`` array of tables (``required``: at least one entry).  The reader
-    calls :meth:`Table.done` on each entry itself, when that entry is complete.
+    """A ``[[key]]`` array of tables (``required``: at least one entry).
+
+    The reader calls :meth:`Table.done` on each entry itself, when that entry is
+    complete.
     """
 
     def read_all(ts: list[Table], ctx: Context) -> Fields:
@@ -199,6 +204,7 @@ def array_section(
 
 
 def read_root(top: Table, ctx: Context) -> Fields:
+    """The top-level keys; ``duration`` is a whole number of steps ``dt``, a control period of steps."""
     name = top.get("name", run_name, required=True)
     description = top.get("description", line, "")
     duration = top.get("duration", positive, required=True)
@@ -239,6 +245,7 @@ ROOT_KEYS = ("name", "description", "duration", "dt", "control_rate", "dynamics"
 
 
 def write_root(sc: Scenario) -> dict[str, Any]:
+    """The top-level keys of ``sc``."""
     return {k: getattr(sc, k) for k in ROOT_KEYS}
 
 
@@ -274,8 +281,9 @@ def _mu(v: Any, k: str = "") -> float:
 
 
 def _check_gains(t: Table, Q: tuple[tuple[float, ...], ...], R: tuple[tuple[float, ...], ...]) -> None:
-    """Q and R whose Riccati equation (eq. 9) scipy solves accurately: measured on
-    3000 random pairs within these limits (rotated and diagonal), the largest
+    """Check that the Riccati equation (eq. 9) of Q and R is one scipy solves accurately.
+
+    Measured on 3000 random pairs within these limits (rotated and diagonal), the largest
     residual was 4.5e-9 of the equation's terms and none failed; at a span of
     1e10 solves fail ("Matrix r is numerically singular", failed reordering).
     """
@@ -303,6 +311,7 @@ def _check_gains(t: Table, Q: tuple[tuple[float, ...], ...], R: tuple[tuple[floa
 
 
 def read_controller(t: Table, ctx: Context) -> Fields:
+    """The ``[controller]`` table: law, c (a number or ``"auto"``), gains and Q, R (see :func:`_check_gains`)."""
     law = t.get("law", choice(LAW_NAMES), "continuous")
     spec = ControllerSpec(
         law=law,
@@ -324,6 +333,7 @@ def _matrix(m: tuple[tuple[float, ...], ...]) -> list[Any]:
 
 
 def write_controller(sc: Scenario) -> dict[str, Any]:
+    """The ``[controller]`` table of ``sc`` (diagonal Q and R as their diagonals)."""
     c = sc.controller
     return {
         "controller": {
@@ -342,8 +352,9 @@ def write_controller(sc: Scenario) -> dict[str, Any]:
 
 
 def read_robot_keys(t: Table, base: RobotSpec, only_present: bool) -> RobotSpec:
-    """The :data:`~.spec.ROBOT_KEYS` of ``t`` over ``base`` (``only_present``: the
-    keys ``t`` has, for a follower's overrides).
+    """The :data:`~.spec.ROBOT_KEYS` of ``t`` over ``base``.
+
+    ``only_present``: only the keys ``t`` has, for a follower's overrides.
     """
     vals: dict[str, Any] = {}
     for k in ROBOT_KEYS:
@@ -360,10 +371,12 @@ def robot_dict(r: RobotSpec) -> dict[str, Any]:
 
 
 def read_robot(t: Table, ctx: Context) -> Fields:
+    """The ``[robot]`` table: the parameters every follower starts from."""
     return {"robot": read_robot_keys(t, RobotSpec(), only_present=False)}
 
 
 def write_robot(sc: Scenario) -> dict[str, Any]:
+    """The ``[robot]`` table of ``sc``."""
     return {"robot": robot_dict(sc.robot)}
 
 
@@ -371,6 +384,7 @@ def write_robot(sc: Scenario) -> dict[str, Any]:
 
 
 def read_divergence(t: Table, ctx: Context) -> Fields:
+    """The ``[divergence]`` table: when a run counts as diverged (``growth`` above 1)."""
     growth = t.get("growth", positive, DivergenceSpec.growth)
     if growth <= 1:
         t.fail("growth", f"must be above 1 (a factor on each follower's initial error), got {growth:g}")
@@ -380,6 +394,7 @@ def read_divergence(t: Table, ctx: Context) -> Fields:
 
 
 def write_divergence(sc: Scenario) -> dict[str, Any]:
+    """The ``[divergence]`` table of ``sc``."""
     d = sc.divergence
     return {"divergence": {"growth": d.growth, "min_error": d.min_error}}
 
@@ -388,6 +403,7 @@ def write_divergence(sc: Scenario) -> dict[str, Any]:
 
 
 def read_targets(ts: list[Table], ctx: Context) -> Fields:
+    """The ``[[targets]]``: unique ids, a position and a motion with the keys that motion takes."""
     ctx.ids["targets"] = unique_ids(ts, "target")
     targets = []
     for t in ts:
@@ -416,6 +432,7 @@ def read_targets(ts: list[Table], ctx: Context) -> Fields:
 
 
 def write_targets(sc: Scenario) -> dict[str, Any]:
+    """The ``[[targets]]`` of ``sc``."""
     out = []
     for t in sc.targets:
         d: dict[str, Any] = {"id": t.id, "position": list(t.position), "velocity": list(t.velocity), "motion": t.motion}
@@ -429,6 +446,7 @@ def write_targets(sc: Scenario) -> dict[str, Any]:
 
 
 def read_subgroups(gs: list[Table], ctx: Context) -> Fields:
+    """The ``[[subgroups]]``: each owns targets no other does; its formation is read once the followers are known."""
     group_ids = ctx.ids["subgroups"] = unique_ids(gs, "subgroup")
     target_ids = ctx.ids["targets"]
     known_targets = set(target_ids)
@@ -494,6 +512,7 @@ def read_formation(t: Table, n: int) -> FormationSpec:
 
 
 def write_formation(f: FormationSpec) -> dict[str, Any]:
+    """A subgroup's ``formation`` inline table: only the keys its shape takes."""
     d: dict[str, Any] = {"shape": f.shape}
     if f.shape in ("circle", "polygon"):
         d |= {"radius": f.radius, "angular_speed": f.angular_speed, "rotation": f.rotation}
@@ -503,6 +522,7 @@ def write_formation(f: FormationSpec) -> dict[str, Any]:
 
 
 def write_subgroups(sc: Scenario) -> dict[str, Any]:
+    """The ``[[subgroups]]`` of ``sc``."""
     return {
         "subgroups": [
             {"id": g.id, "targets": list(g.targets), "formation": write_formation(g.formation)} for g in sc.subgroups
@@ -514,6 +534,7 @@ def write_subgroups(sc: Scenario) -> dict[str, Any]:
 
 
 def read_followers(fs: list[Table], ctx: Context) -> Fields:
+    """The ``[[followers]]``: unique ids (not a target's), a known subgroup, a pose and robot overrides."""
     follower_ids = ctx.ids["followers"] = unique_ids(fs, "follower")
     target_ids, group_ids = set(ctx.ids["targets"]), set(ctx.ids["subgroups"])
     for fid, f in zip(follower_ids, fs, strict=True):
@@ -533,6 +554,7 @@ def read_followers(fs: list[Table], ctx: Context) -> Fields:
 
 
 def write_followers(sc: Scenario) -> dict[str, Any]:
+    """The ``[[followers]]`` of ``sc``; robot keys only where they differ from ``[robot]``."""
     base = robot_dict(sc.robot)
     out = []
     for fo in sc.followers:
@@ -546,6 +568,7 @@ def write_followers(sc: Scenario) -> dict[str, Any]:
 
 
 def read_edges(es: list[Table], ctx: Context) -> Fields:
+    """The ``[[edges]]``: known ends, non-zero weights within :data:`WEIGHT_RATIO` of each other, no duplicates."""
     nodes = set(ctx.ids["followers"]) | set(ctx.ids["targets"])
     edges: list[EdgeSpec] = []
     seen: set[tuple[str, str]] = set()
@@ -584,6 +607,7 @@ def _weight(v: Any, k: str = "") -> float:
 
 
 def write_edges(sc: Scenario) -> dict[str, Any]:
+    """The ``[[edges]]`` of ``sc``."""
     return {"edges": [{"from": e.source, "to": e.sink, "weight": e.weight} for e in sc.edges]}
 
 
@@ -591,8 +615,10 @@ def write_edges(sc: Scenario) -> dict[str, Any]:
 
 
 def read_world(t: Table | None, ctx: Context) -> Fields:
-    """The arena; the followers must lie inside it and apart from each other (in a
-    world they are bodies).
+    """The ``[world]`` table: the arena.
+
+    The followers must lie inside it and apart from each other (in a world they
+    are bodies).
     """
     if t is None:
         return {"world": None}
@@ -618,8 +644,10 @@ def read_world(t: Table | None, ctx: Context) -> Fields:
 def _inside(
     t: Table, key: str, what: str, centre: Any, outline: list[Any], world: WorldSpec, margin: float = 0.0
 ) -> None:
-    """Fail on ``t.key`` when ``what`` (its ``centre``, and its ``outline`` points grown
-    by ``margin``) is not inside the arena: outside it, or across a wall or an edge.
+    """Fail on ``t.key`` when ``what`` is not inside the arena.
+
+    ``what`` is its ``centre`` and its ``outline`` points grown by ``margin``; it
+    fails outside the arena, or across a wall or an edge.
     """
     w, h = world.size
     if not geometry.inside_arena(centre, world.size):
@@ -632,6 +660,7 @@ def _inside(
 
 
 def write_world(sc: Scenario) -> dict[str, Any]:
+    """The ``[world]`` table of ``sc`` (nothing without a world)."""
     w = sc.world
     if w is None:
         return {}
@@ -682,6 +711,7 @@ def read_boxes(ts: list[Table], ctx: Context) -> Fields:
 
 
 def write_boxes(sc: Scenario) -> dict[str, Any]:
+    """The ``[[boxes]]`` of ``sc`` (nothing without boxes)."""
     if not sc.boxes:
         return {}
     return {
@@ -704,6 +734,7 @@ def write_boxes(sc: Scenario) -> dict[str, Any]:
 
 
 def read_transport(t: Table | None, ctx: Context) -> Fields:
+    """The ``[transport]`` table: how boxes are transported (only with ``[[boxes]]``)."""
     if t is None:
         return {"transport": TransportSpec()}
     if not ctx.values["boxes"]:
@@ -720,6 +751,7 @@ def read_transport(t: Table | None, ctx: Context) -> Fields:
 
 
 def write_transport(sc: Scenario) -> dict[str, Any]:
+    """The ``[transport]`` table of ``sc`` (nothing without boxes)."""
     if not sc.boxes:
         return {}
     tr = sc.transport
@@ -742,6 +774,7 @@ def read_swarm(t: Table | None, ctx: Context) -> Fields:
 
 
 def write_swarm(sc: Scenario) -> dict[str, Any]:
+    """The ``[swarm]`` table of ``sc`` (nothing when it is not a swarm)."""
     return {} if sc.swarm is None else {"swarm": generate.swarm_dict(sc.swarm)}
 
 
@@ -766,6 +799,7 @@ def half_width(v: Any, k: str = "") -> float:
 
 
 def read_randomize(t: Table | None, ctx: Context) -> Fields:
+    """The ``[randomize]`` table: half-widths of the random perturbations of the start."""
     if t is None:
         return {"randomize": RandomizeSpec()}
     spec = RandomizeSpec(
@@ -778,6 +812,7 @@ def read_randomize(t: Table | None, ctx: Context) -> Fields:
 
 
 def write_randomize(sc: Scenario) -> dict[str, Any]:
+    """The ``[randomize]`` table of ``sc`` (nothing when it perturbs nothing)."""
     r = sc.randomize
     return {"randomize": {"pose": list(r.pose), "target_position": list(r.target_position)}} if r.active else {}
 
@@ -806,8 +841,25 @@ LIST_TABLES = tuple(s.key for s in SECTIONS if s.kind == "array")
 
 
 def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
-    """Validate plain data (as parsed from TOML) into a :class:`~.spec.Scenario`
-    (a ``[swarm]`` first generates its lists: :func:`.generate.expand`).
+    """Validate plain data (as parsed from TOML) into a :class:`~.spec.Scenario`.
+
+    A ``[swarm]`` first generates its lists (:func:`.generate.expand`).
+
+    Parameters
+    ----------
+    data : Mapping
+        The raw document.
+    source : str, optional
+        The file, for messages.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Naming the field at fault (unknown keys included).
     """
     data = generate.expand(data, source)
     top = Table(data, source, "")
@@ -833,8 +885,19 @@ def _check_log_size(top: Table, v: Fields) -> None:
 
 
 def to_dict(sc: Scenario) -> dict[str, Any]:
-    """Fully explicit plain data of a scenario (every default written out), in
-    section order: what :func:`from_dict` reads back into the same scenario.
+    """Fully explicit plain data of a scenario (every default written out), in section order.
+
+    What :func:`from_dict` reads back into the same scenario.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+
+    Returns
+    -------
+    dict
+        Plain data (str, float, int, bool, lists and dicts), TOML-ready.
     """
     out: dict[str, Any] = {}
     for section in SECTIONS:
