@@ -1,5 +1,6 @@
-"""The typed scenario: frozen dataclasses, one per section of a scenario file, and
-the constants that name what a file may say.
+"""The typed scenario: frozen dataclasses, and the constants naming what a file may say.
+
+There is one dataclass per section of a scenario file.
 
 This module knows nothing of TOML or validation; :mod:`.sections` turns plain data
 into these objects and back.
@@ -39,7 +40,23 @@ _IDENTITY_4 = tuple(tuple(float(i == j) for j in range(4)) for i in range(4))
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """The ``[controller]`` table."""
+    """The ``[controller]`` table.
+
+    Attributes
+    ----------
+    law : str
+        One of :data:`LAW_NAMES`.
+    c : float or None
+        The coupling gain; None means ``"auto"``.
+    c_safety : float
+        The factor of ``c = "auto"`` over the proven bound.
+    mu, kappa : float
+        Switching gain and boundary-layer width.
+    Q : tuple of tuple of float
+        4 x 4 state weight, as rows.
+    R : tuple of tuple of float
+        2 x 2 input weight, as rows.
+    """
 
     law: str = "continuous"
     c: float | None = None  #: None means "auto"
@@ -52,7 +69,12 @@ class ControllerSpec:
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """Physical parameters of one follower (SI units); ``None`` limits are off."""
+    """Physical parameters of one follower (SI units); ``None`` limits are off.
+
+    The keys are :data:`ROBOT_KEYS`: ``radius`` (m), ``head_offset`` (m), ``mass``
+    (kg), ``inertia`` (kg m^2), ``max_speed`` (m/s), ``max_angular_speed``
+    (rad/s), ``max_force`` (N), ``max_torque`` (N m).
+    """
 
     radius: float = 0.04
     head_offset: float = 0.03
@@ -66,7 +88,23 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class TargetSpec:
-    """One ``[[targets]]`` entry."""
+    """One ``[[targets]]`` entry.
+
+    Attributes
+    ----------
+    id : str
+        Its id.
+    position : (float, float)
+        Start position (m).
+    velocity : (float, float)
+        Constant velocity (m/s); ``(0, 0)`` unless ``constant-velocity``.
+    motion : str
+        One of :data:`MOTIONS`.
+    waypoints : tuple of (float, float)
+        For ``waypoints``: the points visited in order.
+    speed, max_accel : float or None
+        For ``waypoints``: cruise speed (m/s) and acceleration (m/s^2).
+    """
 
     id: str
     position: tuple[float, float]
@@ -79,7 +117,17 @@ class TargetSpec:
 
 @dataclass(frozen=True)
 class FormationSpec:
-    """The ``formation`` of a subgroup."""
+    """The ``formation`` of a subgroup.
+
+    Attributes
+    ----------
+    shape : str
+        One of :data:`SHAPES`.
+    radius, angular_speed, rotation : float
+        For ``circle`` and ``polygon``: m, rad/s, rad.
+    offsets : tuple of (float, float)
+        For ``offsets``: one ``(dx, dy)`` per follower of the subgroup, file order.
+    """
 
     shape: str = "none"
     radius: float = 0.0
@@ -118,9 +166,11 @@ class EdgeSpec:
 
 @dataclass(frozen=True)
 class DivergenceSpec:
-    """``[divergence]``: when a run whose error grows counts as diverged.  A follower
-    whose formation error exceeds both ``growth`` times its initial error and
-    ``min_error`` (m) stops the run as diverged (non-finite states always do).
+    """``[divergence]``: when a run whose error grows counts as diverged.
+
+    A follower whose formation error exceeds both ``growth`` times its initial
+    error and ``min_error`` (m) stops the run as diverged (non-finite states
+    always do).
     """
 
     growth: float = 1000.0
@@ -131,10 +181,17 @@ class DivergenceSpec:
 class WorldSpec:
     """``[world]``: the rigid-body world the robots drive in (top-down).
 
-    size : the arena (w, h), from (0, 0) to (w, h), m; walls : whether its edges
-    are walls; substep : the longest physics sub-step (s); contact_friction :
-    the Coulomb coefficient of every contact (robot-box, robot-robot, box-box,
-    walls).
+    Attributes
+    ----------
+    size : (float, float)
+        The arena (w, h), from (0, 0) to (w, h), m.
+    walls : bool
+        Whether its edges are walls.
+    substep : float
+        The longest physics sub-step (s).
+    contact_friction : float
+        The Coulomb coefficient of every contact (robot-box, robot-robot,
+        box-box, walls).
     """
 
     size: tuple[float, float]
@@ -145,9 +202,24 @@ class WorldSpec:
 
 @dataclass(frozen=True)
 class BoxSpec:
-    """One ``[[boxes]]`` entry: a rigid box moved only by contact.  size (w, h)
-    along its own axes (m), centre position, heading (rad), mass (kg), ground
-    friction coefficient and the goal its centre is to be delivered to.
+    """One ``[[boxes]]`` entry: a rigid box moved only by contact.
+
+    Attributes
+    ----------
+    id : str
+        Its id.
+    size : (float, float)
+        (w, h) along its own axes (m).
+    position : (float, float)
+        Centre position (m).
+    mass : float
+        Mass (kg).
+    friction : float
+        Ground friction coefficient.
+    goal : (float, float)
+        Where its centre is to be delivered (m).
+    heading : float
+        Heading (rad).
     """
 
     id: str
@@ -163,10 +235,16 @@ class BoxSpec:
 class TransportSpec:
     """``[transport]``: the hold-back rule and the delivery criterion.
 
-    hold_back : pause the targets while the formation error is above
-    ``hold_threshold`` (m); hold_ramp : seconds the targets' clock takes to
-    slow from full speed to a stop (and back); deliver_tolerance : a box is
-    delivered when its centre ends within this distance of its goal (m).
+    Attributes
+    ----------
+    hold_back : bool
+        Pause the targets while the formation error is above ``hold_threshold``.
+    hold_threshold : float
+        The formation error (m) above which the targets are held.
+    deliver_tolerance : float
+        A box is delivered when its centre ends within this distance of its goal (m).
+    hold_ramp : float
+        Seconds the targets' clock takes to slow from full speed to a stop (and back).
     """
 
     hold_back: bool = True
@@ -177,8 +255,10 @@ class TransportSpec:
 
 @dataclass(frozen=True)
 class SwarmSpec:
-    """``[swarm]``: a generated team (:mod:`.generate` writes its targets,
-    subgroups, followers and edges).  ``subgroups`` subgroups of ``size``
+    """``[swarm]``: a generated team.
+
+    :mod:`.generate` writes its targets, subgroups, followers and edges:
+    ``subgroups`` subgroups of ``size``
     followers, one static target per subgroup on a square grid ``spacing`` m
     apart, a circle formation of ``radius`` turning at ``angular_speed`` around
     each target; inside a subgroup a directed ring plus one informed follower,
@@ -198,10 +278,16 @@ class SwarmSpec:
 
 @dataclass(frozen=True)
 class RandomizeSpec:
-    """``[randomize]``: uniform half-widths of random perturbations of the start,
-    drawn from the scenario's ``seed`` (:mod:`corral.sim.starts`).  pose : added
-    to every follower's initial ``[x, y, heading]``; target_position : added to
-    every target's position (its whole motion is shifted).
+    """``[randomize]``: uniform half-widths of random perturbations of the start.
+
+    Drawn from the scenario's ``seed`` (:mod:`corral.sim.starts`).
+
+    Attributes
+    ----------
+    pose : (float, float, float)
+        Added to every follower's initial ``[x, y, heading]`` (m, m, rad).
+    target_position : (float, float)
+        Added to every target's position (its whole motion is shifted), m.
     """
 
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -215,7 +301,49 @@ class RandomizeSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario.  ``source`` is where it came from (for messages)."""
+    """A validated scenario; built by :func:`~corral.scenario.load` or :func:`~corral.scenario.loads`.
+
+    Attributes
+    ----------
+    name : str
+        Names the output folder.
+    duration : float
+        Simulated time (s), a whole number of steps ``dt``.
+    dt : float
+        Plant step (s).
+    dynamics : str
+        One of :data:`DYNAMICS`.
+    controller : ControllerSpec
+        The ``[controller]`` table.
+    robot : RobotSpec
+        The ``[robot]`` table (each follower may override it).
+    targets, subgroups, followers, edges : tuple
+        The entries of the arrays of tables, file order.
+    control_rate : float
+        Control updates per second (Hz); ``1 / (control_rate dt)`` is whole.
+    description : str
+        One line.
+    seed : int
+        Seeds the random perturbations (``[randomize]``).
+    log_every : int
+        Log one sample every this many plant steps.
+    tolerance : float
+        The largest formation error (m) below which the run counts as converged.
+    divergence : DivergenceSpec
+        When a run counts as diverged.
+    world : WorldSpec or None
+        The rigid-body world, if any.
+    boxes : tuple of BoxSpec
+        The boxes of the world.
+    transport : TransportSpec
+        How the boxes are transported.
+    swarm : SwarmSpec or None
+        The ``[swarm]`` that generated the lists, if any.
+    randomize : RandomizeSpec
+        Perturbations of the start.
+    source : str
+        Where it came from (for messages).
+    """
 
     name: str
     duration: float
@@ -251,8 +379,10 @@ class Scenario:
         return round(1.0 / (self.control_rate * self.dt))
 
     def to_dict(self) -> dict[str, Any]:
-        """Fully explicit plain data (every default written out), TOML-ready: what
-        the writers of :data:`~corral.scenario.sections.SECTIONS` produce.
+        """Fully explicit plain data (every default written out), TOML-ready.
+
+        What the writers of :data:`~corral.scenario.sections.SECTIONS` produce
+        (:func:`~corral.scenario.sections.to_dict`).
         """
         from .sections import to_dict
 
