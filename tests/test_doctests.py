@@ -25,6 +25,8 @@ WITH_EXAMPLES = [
     "corral.scenario.dump",
     "corral.scenario.fields",
     "corral.scenario.overrides",
+    "corral.sim.metrics",
+    "corral.sim.starts",
 ]
 
 

@@ -13,9 +13,23 @@ from .._arrays import Array
 
 
 def formation_error(x_F: Array, ref: Array) -> Array:
-    """(T, M) distance of each follower's head point from its reference position.
+    """Distance of each follower's head point from its reference position.
 
-    x_F, ref : (T, M, 4).
+    Parameters
+    ----------
+    x_F, ref : (..., T, M, 4) ndarray
+        Logged head-point states and references (:meth:`corral.problem.Problem.reference`).
+
+    Returns
+    -------
+    (..., T, M) ndarray
+        The formation errors ``|e_i|`` (m), positions only.
+
+    Examples
+    --------
+    >>> x = np.array([[[3.0, 9.0, 4.0, 9.0]]])  # T = 1 sample, M = 1 follower
+    >>> formation_error(x, np.zeros((1, 1, 4)))
+    array([[5.]])
     """
     dx = x_F[..., 0] - ref[..., 0]
     dy = x_F[..., 2] - ref[..., 2]
@@ -23,8 +37,24 @@ def formation_error(x_F: Array, ref: Array) -> Array:
 
 
 def convergence_index(max_err: Array, tolerance: float) -> Array:
-    """(...,) index of the first logged sample from which ``max_err`` (..., T) stays
-    below ``tolerance``; T where it never does (it is not below at the last sample).
+    """Index of the first logged sample from which ``max_err`` stays below ``tolerance``.
+
+    Parameters
+    ----------
+    max_err : (..., T) ndarray
+        The largest formation error at each sample.
+    tolerance : float
+        The convergence tolerance (m).
+
+    Returns
+    -------
+    (...,) ndarray of int
+        The index; T where it never does (it is not below at the last sample).
+
+    Examples
+    --------
+    >>> convergence_index(np.array([0.5, 0.005, 0.02, 0.004, 0.001]), 0.01)
+    array(3)
     """
     above = np.asarray(max_err) >= tolerance
     T = above.shape[-1]
@@ -33,7 +63,21 @@ def convergence_index(max_err: Array, tolerance: float) -> Array:
 
 
 def convergence_time(t: Array, max_err: Array, tolerance: float) -> float | None:
-    """First logged time after which ``max_err`` stays below ``tolerance``; None if never."""
+    """First logged time after which ``max_err`` stays below ``tolerance``; None if never.
+
+    Parameters
+    ----------
+    t : (T,) ndarray
+        Logged times (s).
+    max_err : (T,) ndarray
+        The largest formation error at each sample.
+    tolerance : float
+        The convergence tolerance (m).
+
+    Returns
+    -------
+    float or None
+    """
     k = int(convergence_index(max_err, tolerance))
     return float(t[k]) if k < len(t) else None
 
@@ -56,10 +100,27 @@ def min_pairwise_distance(p: Array) -> float:
 def inside_hull(points: Array, q: Array) -> Array:
     """Whether q lies in the convex hull of ``points`` (closed), per sample.
 
-    points : (..., n, 2); q : (..., 2).  Returns (...) booleans.  In the plane a
-    point is in the hull exactly when it is in some triangle of three of the
-    points (Carathéodory), which is tested for every triple at once (n up to
-    about 12); beyond that, scipy's Delaunay triangulation per sample.
+    In the plane a point is in the hull exactly when it is in some triangle of
+    three of the points (Carathéodory), which is tested for every triple at once
+    (n up to about 12); beyond that, scipy's Delaunay triangulation per sample.
+
+    Parameters
+    ----------
+    points : (..., n, 2) ndarray
+        The hull's points at each sample.
+    q : (..., 2) ndarray
+        The point tested at each sample.
+
+    Returns
+    -------
+    (...) ndarray of bool
+        False with fewer than three points or when they are all on a line.
+
+    Examples
+    --------
+    >>> square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    >>> inside_hull(np.stack([square, square]), np.array([[0.5, 0.5], [1.5, 0.5]]))
+    array([ True, False])
     """
     lead, n = points.shape[:-2], points.shape[-2]
     if n < 3:
@@ -94,9 +155,24 @@ def inside_hull(points: Array, q: Array) -> Array:
 
 
 def enclosed_fraction(t: Array, robots: Array, target: Array, since: float | None) -> float | None:
-    """Share of the logged samples from ``since`` on at which ``target`` (T, 2) is
-    inside the convex hull of ``robots`` (T, n, 2); None if ``since`` is None
-    (never converged), if no sample is left, or with fewer than three robots.
+    """Share of the logged samples from ``since`` on at which the target is inside the robots' hull.
+
+    Parameters
+    ----------
+    t : (T,) ndarray
+        Logged times (s).
+    robots : (T, n, 2) ndarray
+        The robots' positions.
+    target : (T, 2) ndarray
+        The target's position.
+    since : float or None
+        The convergence time (s).
+
+    Returns
+    -------
+    float or None
+        None if ``since`` is None (never converged), if no sample is left, or
+        with fewer than three robots.
     """
     if since is None or robots.shape[1] < 3:
         return None

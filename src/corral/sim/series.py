@@ -31,7 +31,7 @@ HULL_TRIPLES = 12
 
 @njit(cache=True, nogil=True)
 def _nanmax(a: float, b: float) -> float:
-    """max that propagates nan, as ``ndarray.max``."""
+    """Max that propagates nan, as ``ndarray.max``."""
     if math.isnan(a) or math.isnan(b):
         return math.nan
     return a if a >= b else b
@@ -86,14 +86,32 @@ def series_pass(
 ) -> None:
     """One pass over B copies' logs (T samples each, T >= 1).
 
-    x (B, T, N, 4) linear states (followers, then targets); ref, xi (B, T, M, 4);
-    pos (B, T, M, >= 2) the robots' positions for the hull test, in columns px, py;
-    tol the tolerance; the hull tests in CSR form: test h checks whether target
-    ``hull_target[h]`` is in the hull of the followers ``hull_idx[hull_ptr[h]:hull_ptr[h+1]]``.
-    Writes per copy b: ``final[b]`` the max over followers of |e_i| at the last
-    sample, ``start[b]`` the convergence index (T if never), ``after[b]`` the max of
-    that error from ``start[b]`` on (-inf if none), ``xi_final[b]`` |xi_F| at the
-    last sample and ``hits[b, h]`` how many samples from ``start[b]`` on pass test h.
+    Parameters
+    ----------
+    x : (B, T, N, 4) ndarray
+        Linear states (followers, then targets).
+    ref, xi : (B, T, M, 4) ndarray
+        The followers' references and local errors.
+    pos : (B, T, M, >= 2) ndarray
+        The robots' positions for the hull test, in columns ``px``, ``py``.
+    px, py : int
+        The position columns of ``pos``.
+    tol : float
+        The convergence tolerance (m).
+    hull_ptr, hull_idx, hull_target : int ndarray
+        The hull tests in CSR form: test h checks whether target
+        ``hull_target[h]`` is in the hull of the followers
+        ``hull_idx[hull_ptr[h]:hull_ptr[h+1]]``.
+    final : (B,) ndarray
+        Written: the max over followers of |e_i| at the last sample.
+    start : (B,) int ndarray
+        Written: the convergence index (T if never).
+    after : (B,) ndarray
+        Written: the max of that error from ``start[b]`` on (-inf if none).
+    xi_final : (B,) ndarray
+        Written: |xi_F| at the last sample.
+    hits : (B, H) int ndarray
+        Written: how many samples from ``start[b]`` on pass test h.
     """
     B, T, M = ref.shape[0], ref.shape[1], ref.shape[2]
     me = np.empty(T)

@@ -1,7 +1,9 @@
-"""Randomised starts: the one place the ``[randomize]`` draws are made, for
-``corral run`` (:func:`~corral.sim.engine.simulate`, the scenario's own seed)
-and for batches over seeds (:func:`~corral.sim.engine.simulate_seeds`), so copy
-b of a batch over seeds is exactly the run with ``seed = seeds[b]``.
+"""Randomised starts: the one place the ``[randomize]`` draws are made.
+
+They are made for ``corral run`` (:func:`~corral.sim.engine.simulate`, the
+scenario's own seed) and for batches over seeds
+(:func:`~corral.sim.engine.simulate_seeds`), so copy b of a batch over seeds is
+exactly the run with ``seed = seeds[b]``.
 
 For one seed the generator is ``numpy.random.default_rng(seed)`` (a negative
 seed is taken modulo 2^64), and two draws are made, always, in this order:
@@ -29,9 +31,15 @@ from ..problem import Problem
 
 @dataclass(frozen=True)
 class Starts:
-    """The starts of B copies: pose0 (B, M, 3) centre poses; target_offsets
-    (B, T, 2) shifts of the targets' positions, or None when the targets are
-    not randomised (every copy uses the file's).
+    """The starts of B copies.
+
+    Attributes
+    ----------
+    pose0 : (B, M, 3) ndarray
+        Centre poses ``[x, y, heading]``.
+    target_offsets : (B, T, 2) ndarray or None
+        Shifts of the targets' positions (m), or None when the targets are not
+        randomised (every copy uses the file's).
     """
 
     pose0: Array
@@ -44,7 +52,31 @@ def rng(seed: int) -> np.random.Generator:
 
 
 def draw(pb: Problem, seeds: Sequence[int]) -> Starts:
-    """The randomised starts of ``pb`` for each of ``seeds`` (see the module docstring)."""
+    """The randomised starts of ``pb`` for each of ``seeds`` (see the module docstring).
+
+    Parameters
+    ----------
+    pb : Problem
+        The problem; its scenario's ``[randomize]`` gives the half-widths.
+    seeds : sequence of int
+        One seed per copy.
+
+    Returns
+    -------
+    Starts
+        Copy b is exactly the start of the run with ``seed = seeds[b]``.
+
+    Examples
+    --------
+    >>> from corral.problem import assemble
+    >>> from corral.scenario import load
+    >>> pb = assemble(load("rendezvous", ["randomize.pose=[0.1, 0.1, 0.0]"]))
+    >>> s = draw(pb, [0, 1, 0])
+    >>> s.pose0.shape, s.target_offsets is None
+    ((3, 4, 3), True)
+    >>> bool((s.pose0[0] == s.pose0[2]).all()), bool((s.pose0[0] != s.pose0[1]).any())
+    (True, True)
+    """
     spec = pb.scenario.randomize
     base = np.asarray(pb.pose0, dtype=float)
     M, T = base.shape[0], len(pb.network.targets)

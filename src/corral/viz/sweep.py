@@ -1,6 +1,8 @@
-"""The picture of a sweep (matplotlib, Agg-safe): the convergence time and the
-final error of every run against the first swept key, the seeds of each point
-as a spread.  Reads the rows of :mod:`corral.sweep` (plain dicts), knows no engine.
+"""The picture of a sweep (matplotlib, Agg-safe).
+
+The convergence time and the final error of every run against the first swept
+key, the seeds of each point as a spread.  Reads the rows of :mod:`corral.sweep`
+(plain dicts), knows no engine.
 """
 
 from __future__ import annotations
@@ -29,12 +31,28 @@ def _label(v: Any) -> str:
 
 
 def plot_sweep(rows: Sequence[Mapping[str, Any]], keys: Sequence[str], title: str = "") -> Figure:
-    """Two panels, convergence time and final error (log scale), against the first
-    swept key (the seed when nothing is swept; categories in order of appearance
-    when its values are not all numbers).  Each run is a dot; each point's
-    median over its seeds is a line and the range of its seeds a band; every
-    combination of the other swept keys is a series of its own.  Runs that never
-    converged have no convergence time and are counted in the panel.
+    """Two panels, convergence time and final error (log scale), against the first swept key.
+
+    The x axis is the seed when nothing is swept, and categories in order of
+    appearance when the key's values are not all numbers.  Each run is a dot;
+    each point's median over its seeds is a line and the range of its seeds a
+    band; every combination of the other swept keys is a series of its own.  Runs
+    that never converged have no convergence time and are counted in the panel.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        One row per run (:mod:`corral.sweep`): the swept keys, ``seed``,
+        ``convergence_time`` (s, None if never) and ``final_error`` (m).
+    keys : sequence of str
+        The swept keys, in order; the first is the x axis.
+    title : str, optional
+        The figure's title; ``"N runs"`` by default.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Not attached to pyplot (save it with ``fig.savefig``).
     """
     from matplotlib.figure import Figure
 
