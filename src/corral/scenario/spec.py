@@ -71,9 +71,20 @@ class ControllerSpec:
 class RobotSpec:
     """Physical parameters of one follower (SI units); ``None`` limits are off.
 
-    The keys are :data:`ROBOT_KEYS`: ``radius`` (m), ``head_offset`` (m), ``mass``
-    (kg), ``inertia`` (kg m^2), ``max_speed`` (m/s), ``max_angular_speed``
-    (rad/s), ``max_force`` (N), ``max_torque`` (N m).
+    Attributes
+    ----------
+    radius : float
+        Body radius (m).
+    head_offset : float
+        Distance of the head point ahead of the axle (m).
+    mass : float
+        Mass (kg).
+    inertia : float
+        Moment of inertia (kg m^2).
+    max_speed, max_angular_speed : float or None
+        Saturation of v (m/s) and w (rad/s).
+    max_force, max_torque : float or None
+        Saturation of the force (N) and torque (N m).
     """
 
     radius: float = 0.04
@@ -138,7 +149,17 @@ class FormationSpec:
 
 @dataclass(frozen=True)
 class SubgroupSpec:
-    """One ``[[subgroups]]`` entry."""
+    """One ``[[subgroups]]`` entry.
+
+    Attributes
+    ----------
+    id : str
+        Its id.
+    targets : tuple of str
+        The targets it owns (no other subgroup does).
+    formation : FormationSpec
+        Its formation.
+    """
 
     id: str
     targets: tuple[str, ...]
@@ -147,7 +168,19 @@ class SubgroupSpec:
 
 @dataclass(frozen=True)
 class FollowerSpec:
-    """One ``[[followers]]`` entry; ``robot`` is ``[robot]`` with its overrides."""
+    """One ``[[followers]]`` entry.
+
+    Attributes
+    ----------
+    id : str
+        Its id (no target has it).
+    subgroup : str
+        Its subgroup's id.
+    pose : (float, float, float)
+        Start pose ``[x, y, heading]`` of its centre (m, m, rad).
+    robot : RobotSpec
+        ``[robot]`` with its overrides.
+    """
 
     id: str
     subgroup: str
@@ -157,7 +190,17 @@ class FollowerSpec:
 
 @dataclass(frozen=True)
 class EdgeSpec:
-    """One ``[[edges]]`` entry: ``sink`` listens to ``source``."""
+    """One ``[[edges]]`` entry: ``sink`` listens to ``source``.
+
+    Attributes
+    ----------
+    source : str
+        The ``from`` node, a follower or a target.
+    sink : str
+        The ``to`` node, a follower.
+    weight : float
+        Non-zero; negative only between subgroups.
+    """
 
     source: str
     sink: str
@@ -171,6 +214,13 @@ class DivergenceSpec:
     A follower whose formation error exceeds both ``growth`` times its initial
     error and ``min_error`` (m) stops the run as diverged (non-finite states
     always do).
+
+    Attributes
+    ----------
+    growth : float
+        Above 1: the factor on each follower's initial error.
+    min_error : float
+        The error (m) below which a run never counts as diverged.
     """
 
     growth: float = 1000.0
@@ -258,13 +308,30 @@ class SwarmSpec:
     """``[swarm]``: a generated team.
 
     :mod:`.generate` writes its targets, subgroups, followers and edges:
-    ``subgroups`` subgroups of ``size``
-    followers, one static target per subgroup on a square grid ``spacing`` m
-    apart, a circle formation of ``radius`` turning at ``angular_speed`` around
-    each target; inside a subgroup a directed ring plus one informed follower,
-    and from each subgroup to the next a signed zero-sum pair of ``link_weight``.
-    Followers start at rest on a circle of ``start_radius`` around their target,
-    each at its own slot's phase, facing along the circle.
+    ``subgroups`` subgroups of ``size`` followers, one static target per subgroup
+    on a square grid ``spacing`` m apart, a circle formation of ``radius`` turning
+    at ``angular_speed`` around each target; inside a subgroup a directed ring
+    plus one informed follower, and from each subgroup to the next a signed
+    zero-sum pair of ``link_weight``.  Followers start at rest on a circle of
+    ``start_radius`` around their target, each at its own slot's phase, facing
+    along the circle.
+
+    Attributes
+    ----------
+    subgroups : int
+        Number of subgroups.
+    size : int
+        Followers per subgroup.
+    spacing : float
+        Grid spacing of the targets (m).
+    radius : float
+        Formation radius (m).
+    angular_speed : float
+        Formation turning rate (rad/s).
+    start_radius : float
+        Radius of the start circle (m).
+    link_weight : float
+        Magnitude of the signed pair between consecutive subgroups.
     """
 
     subgroups: int = 30
