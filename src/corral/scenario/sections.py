@@ -673,7 +673,7 @@ def write_world(sc: Scenario) -> dict[str, Any]:
 
 
 def read_boxes(ts: list[Table], ctx: Context) -> Fields:
-    """Boxes lie in the world's arena, apart from the robots and from each other."""
+    """The ``[[boxes]]``: they lie in the world's arena, apart from the robots and from each other."""
     ids = unique_ids(ts, "box")
     boxes = []
     for t in ts:
