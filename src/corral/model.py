@@ -42,7 +42,7 @@ class Robots:
     radius : (M,) ndarray
         Body radius (m).
     head_offset : (M,) ndarray
-        Distance ``l`` of the controlled head point ahead of the axle (m).
+        Distance ``l`` of the controlled head point ahead of the centre (m).
     mass : (M,) ndarray
         Mass (kg).
     inertia : (M,) ndarray

@@ -76,7 +76,7 @@ class RobotSpec:
     radius : float
         Body radius (m).
     head_offset : float
-        Distance of the head point ahead of the axle (m).
+        Distance of the head point ahead of the centre (m).
     mass : float
         Mass (kg).
     inertia : float
