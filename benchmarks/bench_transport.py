@@ -24,9 +24,9 @@ from collections.abc import Callable
 import numpy as np
 
 import corral
+from corral.sim.caging import world_plant
 from corral.sim.engine import simulate
 from corral.sim.plants import Unicycle
-from corral.sim.transport import world_plant
 
 
 def best_of(fn: Callable[[], object], repeat: int = 3, number: int = 1) -> float:

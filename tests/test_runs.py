@@ -14,6 +14,7 @@ from corral import runs
 from corral.cli import main
 from corral.errors import CorralError
 from corral.sim.engine import simulate, simulate_batch
+from corral.viz.plotting import plot_trajectories
 
 
 def _pb(name: str, *overrides: str) -> corral.Problem:
@@ -32,7 +33,7 @@ def test_save_then_load_gives_the_same_result(tmp_path: Path) -> None:
     for k, v in m.items():
         assert mb[k] == (pytest.approx(v, rel=1e-12) if isinstance(v, float) else v), k
     assert not hasattr(back, "problem")  # stands alone: no live problem
-    assert back.plot_trajectories() is not None  # everything that reads runs can plot them
+    assert plot_trajectories(back) is not None  # everything that reads runs can plot them
 
 
 def test_the_cli_run_folder_loads_and_reruns_identically(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

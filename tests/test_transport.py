@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,13 +22,14 @@ from corral.errors import ScenarioError
 from corral.problem import Problem, assemble
 from corral.report import check_report, format_report
 from corral.scenario import builtin_names, dump_toml, load, loads, resolve
+from corral.sim.caging import HeldTargets, WorldProbe, _outside_hull, loop_overrides
 from corral.sim.engine import build_loop, simulate, simulate_batch
 from corral.sim.gcc import ClosedFormTargets
 from corral.sim.plants import HeadPointActuator, Unicycle, plant_for
 from corral.sim.result import Result
 from corral.sim.stages import Observation
-from corral.sim.transport import HeldTargets, WorldProbe, _outside_hull, loop_overrides
 from corral.sim.world import Box, World, mean_radius
+from corral.viz.plotting import plot_trajectories
 
 G = 9.81
 TRANSPORT_TEXT = resolve("transport").read_text()
@@ -137,7 +140,7 @@ def test_a_box_that_leaves_the_cage_is_reported(transport: Result) -> None:
 
 
 def test_trajectories_draw_the_boxes(transport: Result) -> None:
-    fig = transport.plot_trajectories()
+    fig = plot_trajectories(transport)
     ax = fig.axes[0]
     labels = ax.get_legend_handles_labels()[1]
     assert {"box at start", "box at end"} <= set(labels)
@@ -444,6 +447,10 @@ def test_sections_that_need_another(header: str, field: str, words: str) -> None
 # ----------------------------------------------------------------------------- the command line
 
 
+#: The entries the caging code adds to a summary (corral.sim.caging.delivery_summary).
+DELIVERY = ("boxes", "delivery_time", "cage_time", "box_escaped", "max_contact_force", "targets_arrival_time")
+
+
 def test_corral_run_writes_boxes_and_delivery_metrics(tmp_path: Path) -> None:
     out = tmp_path / "tr"
     assert main(["run", "transport", "--out", str(out), "--quiet", "--set", "duration=3"]) == 0
@@ -457,6 +464,16 @@ def test_corral_run_writes_boxes_and_delivery_metrics(tmp_path: Path) -> None:
     assert "[[boxes]]" in (out / "scenario.toml").read_text()
     back = runs.load(out)  # a run folder stands alone: the metrics come back from its arrays
     assert back.summary()["boxes"] == s["boxes"] and back.summary()["max_contact_force"] == s["max_contact_force"]
+    # ... also in a fresh process, where nothing but runs.load has imported the caging code
+    code = (
+        "import json, sys; from corral import io, runs; "
+        "s = io.clean(runs.load(sys.argv[1]).summary()); "
+        "print(json.dumps([list(s), {k: s[k] for k in DELIVERY}, 'corral.sim.engine' in sys.modules]))"
+    ).replace("DELIVERY", repr(sorted(DELIVERY)))
+    r = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True, check=True)
+    keys, delivery, engine_loaded = json.loads(r.stdout)
+    assert keys == list(s) and not engine_loaded  # the same entries, in the same order
+    assert delivery == {k: s[k] for k in DELIVERY}
 
 
 def test_run_says_what_happened_to_the_boxes() -> None:

@@ -4,7 +4,7 @@ a rigid-body world (the paper's Experiment 2), for ``corral check``.
 * the **force budget**: what each box needs to slide (``friction * mass * g``)
   against what a robot pushes with when its head point lags its reference, from
   the designed law (:func:`push_forces`, :func:`push_lags`);
-* **hold-back and sigma**: the held targets of :class:`corral.sim.transport.HeldTargets`
+* **hold-back and sigma**: the held targets of :class:`corral.sim.caging.HeldTargets`
   run on a clock whose rate changes by at most ``1 / hold_ramp`` per second, so
   their accelerations are bounded by ``sigma + v_max / hold_ramp``
   (:func:`held_sigma`) instead of the motion's own sigma; the Theorem 2 bound,

@@ -97,15 +97,16 @@ exit codes:
   signal never loses it.
 """
 
+#: ``corral run --help``'s text; {files} is the run folder's files, from the
+#: registry of writers (:func:`corral.runs.describe`), so a new file lists itself.
 RUN_HELP = """\
-writes into DIR (default runs/NAME): scenario.toml (the resolved scenario),
-run.npz (the logged arrays), summary.json (metrics, status, warnings) and, with
-at least two samples, trajectories.png and error.png.  The files are written
-into a staging folder first and then moved in, so DIR never mixes two runs;
-corral outputs of an earlier run that this run does not replace are removed,
-other files in DIR are left alone.  DIR is checked before simulating; the
-scenario file itself is never overwritten.  Runs estimated at over a minute
-say so first; Ctrl-C (or SIGTERM) keeps what was computed.
+writes into DIR (default runs/NAME):
+{files}\
+The files are written into a staging folder first and then moved in, so DIR
+never mixes two runs; corral outputs of an earlier run that this run does not
+replace are removed, other files in DIR are left alone.  DIR is checked before
+simulating; the scenario file itself is never overwritten.  Runs estimated at
+over a minute say so first; Ctrl-C (or SIGTERM) keeps what was computed.
 """
 
 
@@ -117,6 +118,7 @@ def _parser() -> argparse.ArgumentParser:
     import argparse
     from typing import NoReturn
 
+    from .runs import describe
     from .scenario.spec import LAW_NAMES
 
     class _Parser(argparse.ArgumentParser):
@@ -150,7 +152,7 @@ def _parser() -> argparse.ArgumentParser:
         "run",
         help="simulate a scenario and write its results",
         description="Simulate a scenario and write its results.",
-        epilog=RUN_HELP + "\n" + SET_HELP + "\n" + EXIT_HELP,
+        epilog=RUN_HELP.format(files=describe()) + "\n" + SET_HELP + "\n" + EXIT_HELP,
         formatter_class=fmt,
     )
     r.add_argument("scenario", help="a scenario file or a built-in name (corral list)")

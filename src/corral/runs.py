@@ -2,10 +2,17 @@
 folder and :func:`load` reads one back as a Result that stands alone (the
 resolved scenario and the arrays; no live problem).
 
-A run folder holds ``scenario.toml`` (the resolved scenario: rerunning it
-reproduces the run), ``run.npz`` (every logged channel), ``summary.json``
-(:meth:`Result.summary`, non-finite numbers as null) and, when there are at
-least two samples, ``trajectories.png`` and ``error.png``.
+The files of a run folder are a registry of :class:`Writer` s,
+:data:`WRITERS`: each names its file, says whether a run wants it (the
+pictures need at least two samples and ``pictures=True``), writes it
+atomically and describes it in one line for ``corral run --help``.  Staging,
+the swap, the removal of stale files and the checks of :func:`check_folder`
+all read the registry, so a new file (``run.mcap``, ``animation.gif``) is one
+:func:`register` call.  The built-in files are ``scenario.toml`` (the
+resolved scenario: rerunning it reproduces the run), ``run.npz`` (every logged
+channel), ``trajectories.png`` and ``error.png`` (:mod:`corral.viz.plotting`),
+and ``summary.json`` (:meth:`Result.summary`, non-finite numbers as null),
+always last: a folder without it is not a run folder.
 
 A folder never mixes two runs: :func:`save` writes every file into a fresh
 staging folder inside the run folder, then moves them in, ``summary.json``
@@ -14,6 +21,9 @@ replace (the pictures, when it has a single sample).  Signals are held while the
 files move, and a failure before that leaves the folder as it was.  Other files
 in the folder (a user's notes) are left alone.  :func:`check_folder` says before
 a run whether :func:`save` could write there.
+
+Importing this module loads neither numpy nor a result (``corral --help`` lists
+the registry): they are imported where they are used.
 """
 
 from __future__ import annotations
@@ -25,36 +35,117 @@ import os
 import shutil
 import stat
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from . import io
 from .errors import CorralError
-from .sim.result import Result
 
-#: The files of a run folder, in the order they are written.
-FILES = ("scenario.toml", "run.npz", "summary.json", "trajectories.png", "error.png")
-#: The pictures, written only for runs with at least two samples.
-PICTURES = FILES[3:]
+if TYPE_CHECKING:
+    from .sim.result import Result
+
 #: Prefix of the staging folder :func:`save` writes into (inside the run folder).
 STAGING = ".corral-staging-"
+#: The file that makes a folder a run folder: removed first and moved in last.
+MARKER = "summary.json"
+#: The built-in pictures, written only for runs with at least two samples.
+PICTURES = ("trajectories.png", "error.png")
+#: The files :func:`load` reads.
+LOADED = ("scenario.toml", "run.npz", MARKER)
 
 
-def outputs(result: Result, pictures: bool = True) -> tuple[str, ...]:
-    """The files :func:`save` writes for ``result`` (no pictures for a single sample)."""
-    return FILES if pictures and len(result.t) > 1 else FILES[:3]
+@dataclass(frozen=True)
+class Options:
+    """What a caller of :func:`save` asks for beyond the result (keywords of
+    :func:`save`, :func:`outputs` and :func:`stale`).
+
+    pictures : write the pictures (they need at least two samples all the same).
+    """
+
+    pictures: bool = True
 
 
-def stale(result: Result, folder: str | Path, pictures: bool = True) -> list[str]:
+def always(result: Result, options: Options) -> bool:
+    """A file every run writes."""
+    return True
+
+
+def picture(result: Result, options: Options) -> bool:
+    """A picture: with ``pictures`` on and at least two samples to draw."""
+    return options.pictures and len(result.t) > 1
+
+
+@dataclass(frozen=True)
+class Writer:
+    """One file of a run folder.
+
+    name : the file's name in the folder; description : one line for ``corral run
+    --help``; write : ``write(result, path)`` writes the file at ``path``
+    atomically (through :mod:`corral.io`; an OSError is reported naming the
+    file in the run folder); wants : ``wants(result, options)``, whether the run
+    writes it (else an earlier run's file of that name is removed); order :
+    where it comes among the files, lowest first (they are written and moved in
+    in this order; ``summary.json`` comes last of all).
+    """
+
+    name: str
+    description: str
+    write: Callable[[Result, Path], None]
+    wants: Callable[[Result, Options], bool] = always
+    order: float = 50.0
+
+
+#: The run folder's files by name; :func:`writers` gives them in order.
+WRITERS: dict[str, Writer] = {}
+
+
+def register(writer: Writer, *, replace: bool = False) -> Writer:
+    """Add ``writer`` to :data:`WRITERS` (``replace`` one of the same name);
+    returns it.  Raises ValueError for a name that is not a plain file name or is
+    taken, or an order not below ``summary.json``'s."""
+    name = writer.name
+    if not name or name != Path(name).name or name.startswith(".") or name in (os.curdir, os.pardir):
+        raise ValueError(f"writer {name!r}: the name must be a plain file name, not hidden")
+    if name in WRITERS and not replace:
+        raise ValueError(f"writer {name!r}: already registered (replace=True replaces it)")
+    if name != MARKER and not writer.order < WRITERS[MARKER].order:
+        raise ValueError(f"writer {name!r}: order {writer.order} must be finite: {MARKER} comes last")
+    WRITERS[name] = writer
+    return writer
+
+
+def writers() -> tuple[Writer, ...]:
+    """The registered writers in their order (``summary.json`` last)."""
+    return tuple(sorted(WRITERS.values(), key=lambda w: w.order))
+
+
+def names() -> tuple[str, ...]:
+    """Every file name a run folder may hold, in order."""
+    return tuple(w.name for w in writers())
+
+
+def describe() -> str:
+    """The files of a run folder, a line each (name and description), for ``--help``."""
+    ws = writers()
+    width = max(len(w.name) for w in ws) + 2
+    return "".join(f"  {w.name:<{width}}{w.description}\n" for w in ws)
+
+
+def outputs(result: Result, **options: Any) -> tuple[str, ...]:
+    """The files :func:`save` writes for ``result`` with ``options`` (:class:`Options`),
+    in order (no pictures for a single sample)."""
+    opts = Options(**options)
+    return tuple(w.name for w in writers() if w.wants(result, opts))
+
+
+def stale(result: Result, folder: str | Path, **options: Any) -> list[str]:
     """The corral outputs of an earlier run in ``folder`` that :func:`save` would
     remove because this run does not write them."""
     d = Path(folder)
-    keep = outputs(result, pictures)
-    return [n for n in FILES if n not in keep and os.path.lexists(d / n)]
+    keep = outputs(result, **options)
+    return [n for n in names() if n not in keep and os.path.lexists(d / n)]
 
 
 def _same(a: Path, b: Path) -> bool:
@@ -66,7 +157,7 @@ def _same(a: Path, b: Path) -> bool:
 
 def _replaceable(out: Path, keep: Sequence[str | Path] = ()) -> None:
     """Every output name in ``out`` is absent or a file that may be replaced."""
-    for name in FILES:
+    for name in names():
         p = out / name
         try:
             mode = os.lstat(p).st_mode
@@ -114,20 +205,6 @@ def check_folder(folder: str | Path, keep: Sequence[str | Path] = ()) -> Path:
     return out
 
 
-def _write(name: str, result: Result, path: Path) -> None:
-    from .scenario import dump_toml
-
-    if name == "scenario.toml":
-        io.write_text(path, dump_toml(result.scenario))
-    elif name == "run.npz":
-        io.write_npz(path, **dict(result.arrays))
-    elif name == "summary.json":
-        io.write_json(path, io.clean(result.summary()))
-    else:
-        fig = result.plot_trajectories() if name == "trajectories.png" else result.plot_error()
-        io.write_with(path, partial(_savefig, fig))
-
-
 def _mkdirs(out: Path) -> list[Path]:
     """Create ``out`` and its missing parents; returns the folders created, deepest first."""
     created = []
@@ -138,20 +215,26 @@ def _mkdirs(out: Path) -> list[Path]:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
+        from . import io
+
         raise io.renamed(e, out) from None
     return created
 
 
-def save(result: Result, folder: str | Path, *, pictures: bool = True) -> Path:
+def save(result: Result, folder: str | Path, **options: Any) -> Path:
     """Write ``result`` into ``folder`` (created if needed); returns the folder.
 
-    Every file is written into a staging folder first; only when all are written
-    do they replace the folder's files (``summary.json`` last), and corral outputs
-    this run does not write are removed, so the folder holds one run, whole.  An
-    OSError (a full disk) names the file in ``folder`` and leaves it as it was."""
+    options : :class:`Options` (``pictures=False`` writes none).  Every file
+    :func:`outputs` names is written into a staging folder first; only when all
+    are written do they replace the folder's files (``summary.json`` last), and
+    corral outputs this run does not write are removed, so the folder holds one
+    run, whole.  An OSError (a full disk) names the file in ``folder`` and leaves
+    it as it was."""
+    from . import io
+
     out = Path(folder)
     created = _mkdirs(out)
-    names = outputs(result, pictures)
+    wanted = outputs(result, **options)
     try:
         _replaceable(out)
         try:
@@ -159,9 +242,9 @@ def save(result: Result, folder: str | Path, *, pictures: bool = True) -> Path:
         except OSError as e:
             raise io.renamed(e, out) from None
         try:
-            for name in names:
+            for name in wanted:
                 try:
-                    _write(name, result, staging / name)
+                    WRITERS[name].write(result, staging / name)
                 except OSError as e:
                     raise io.renamed(e, out / name) from None
         except BaseException:
@@ -174,38 +257,98 @@ def save(result: Result, folder: str | Path, *, pictures: bool = True) -> Path:
         raise
     with io.deferred_interrupt():  # the files move in whole, or not at all
         try:
-            _swap(staging, out, names)
+            _swap(staging, out, wanted)
         finally:
             shutil.rmtree(staging, ignore_errors=True)
     return out
 
 
-def _swap(staging: Path, out: Path, names: tuple[str, ...]) -> None:
+def _swap(staging: Path, out: Path, wanted: tuple[str, ...]) -> None:
     """Move the staged files in: the old summary goes first and the new one comes
     last (a folder without ``summary.json`` is not a run folder), and corral
-    outputs not in ``names`` are removed."""
-    for name in ("summary.json", *(n for n in FILES if n not in names)):
+    outputs not in ``wanted`` are removed."""
+    from . import io
+
+    for name in (MARKER, *(n for n in names() if n not in wanted)):
         try:
             (out / name).unlink(missing_ok=True)
         except OSError as e:
             raise io.renamed(e, out / name) from None
-    for name in (*(n for n in names if n != "summary.json"), "summary.json"):
+    for name in (*(n for n in wanted if n != MARKER), MARKER):
         try:
             os.replace(staging / name, out / name)
         except OSError as e:
             raise io.renamed(e, out / name) from None
 
 
+# ----------------------------------------------------------------------------- the built-in files
+
+
 def _savefig(fig: Any, fh: Any) -> None:
     fig.savefig(fh, format="png", dpi=120)
 
 
+def _write_scenario(result: Result, path: Path) -> None:
+    from . import io
+    from .scenario import dump_toml
+
+    io.write_text(path, dump_toml(result.scenario))
+
+
+def _write_arrays(result: Result, path: Path) -> None:
+    from . import io
+
+    io.write_npz(path, **dict(result.arrays))
+
+
+def _write_summary(result: Result, path: Path) -> None:
+    from . import io
+
+    io.write_json(path, io.clean(result.summary()))
+
+
+def _write_trajectories(result: Result, path: Path) -> None:
+    from . import io
+    from .viz.plotting import plot_trajectories
+
+    io.write_with(path, partial(_savefig, plot_trajectories(result)))
+
+
+def _write_error(result: Result, path: Path) -> None:
+    from . import io
+    from .viz.plotting import plot_error
+
+    io.write_with(path, partial(_savefig, plot_error(result)))
+
+
+WRITERS[MARKER] = Writer(MARKER, "metrics, status and warnings (moved in last)", _write_summary, order=math.inf)
+register(
+    Writer(
+        "scenario.toml",
+        "the resolved scenario (rerunning it reproduces the run)",
+        _write_scenario,
+        order=10,
+    )
+)
+register(Writer("run.npz", "the logged arrays (numpy's npz)", _write_arrays, order=20))
+register(Writer("trajectories.png", "X-Y paths (at least two samples)", _write_trajectories, wants=picture, order=30))
+register(
+    Writer(
+        "error.png", "|xi_i| of every follower against t (at least two samples)", _write_error, wants=picture, order=40
+    )
+)
+
+
 def load(folder: str | Path) -> Result:
     """Read a run folder written by :func:`save` (or ``corral run``)."""
+    import numpy as np
+
     from .scenario import load as load_scenario
+    from .sim import caging  # noqa: F401  (registers the delivery metrics of a run with boxes)
+    from .sim.result import Result
 
     d = Path(folder)
-    for name in FILES[:3]:
+    for name in LOADED:
         if not (d / name).is_file():
             raise CorralError(f"{d}: not a run folder ({name} is missing)")
     sc = load_scenario(d / "scenario.toml")

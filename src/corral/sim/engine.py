@@ -28,6 +28,7 @@ from ..errors import CorralError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
 from ..scenario import Scenario
+from .caging import loop_overrides
 from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
 from .metrics import min_pairwise_distance
 from .plants import plant_for
@@ -35,7 +36,6 @@ from .record import Recorder
 from .result import SERIES_CHANNELS, Result, series_metrics
 from .stages import Actuator, Controller, Filter, Monitor, Observation, Observer, Plant, Sensed, TargetSource
 from .starts import draw as draw_starts
-from .transport import loop_overrides
 
 ProgressFn = Callable[[int, int], None]
 Probe = Callable[[Observation], Mapping[str, Array]]
@@ -233,7 +233,7 @@ def build_loop(
 ) -> Loop:
     """The GCC loop of an assembled problem; every stage can be replaced.  A scenario
     with a ``[world]`` gets the rigid-body world, its hold-back targets and its probe
-    (:func:`~corral.sim.transport.loop_overrides`).  target_offsets : (B, T, 2)
+    (:func:`~corral.sim.caging.loop_overrides`).  target_offsets : (B, T, 2)
     per-copy shifts of the closed-form targets' positions (``[randomize]``)."""
     sc = pb.scenario
     world = loop_overrides(pb)

@@ -1,12 +1,17 @@
 """The result of a run: the resolved scenario, the logged arrays, the
 accumulated measures and the metrics.  It stands alone (no live problem or
-engine), so :mod:`corral.runs` saves and loads it; plotting lives in
-:mod:`corral.viz` and the ``plot_*`` methods only delegate.
+engine), so :mod:`corral.runs` saves and loads it.
+
+A ``Result`` knows no world and draws nothing: a kind of world adds the
+metrics of its own to :meth:`Result.summary` through :func:`register_summary`
+(:mod:`corral.sim.caging` adds the delivery metrics of a scenario with boxes),
+and the pictures are :func:`corral.viz.plotting.plot_trajectories` and
+:func:`~corral.viz.plotting.plot_error`, which read a Result.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -16,12 +21,44 @@ from .._arrays import Array
 from .metrics import formation_error
 
 if TYPE_CHECKING:
-    from matplotlib.figure import Figure
-
     from ..scenario import Scenario
 
 #: Statuses a run ends with.
 STATUSES = ("complete", "diverged", "interrupted")
+
+
+@dataclass(frozen=True)
+class SummaryExtension:
+    """Metrics a kind of world adds to :meth:`Result.summary` (and ``summary.json``).
+
+    name : what registered it (one entry per name); applies : whether a run of the
+    scenario gets them; metrics : the entries, from the Result (its arrays and
+    scenario), JSON-ready but for non-finite floats, added after the standard ones.
+    """
+
+    name: str
+    applies: Callable[[Scenario], bool]
+    metrics: Callable[[Result], Mapping[str, Any]]
+
+
+#: The summary extensions by name, in the order they were registered (the order
+#: their entries appear in a summary).  A module registers its extension when it
+#: is imported, so it must be imported before :meth:`Result.summary` is called:
+#: :mod:`corral.sim.engine` imports :mod:`corral.sim.caging`, which builds the
+#: loop of a world, and :func:`corral.runs.load` imports it too.
+SUMMARY_EXTENSIONS: dict[str, SummaryExtension] = {}
+
+
+def register_summary(
+    name: str, applies: Callable[[Scenario], bool], metrics: Callable[[Result], Mapping[str, Any]]
+) -> SummaryExtension:
+    """Add the metrics of a kind of world to the summaries of the runs it ``applies`` to.
+
+    Registering a ``name`` again replaces its entry (a reloaded module), keeping
+    its place.  Returns the :class:`SummaryExtension`."""
+    ext = SummaryExtension(name, applies, metrics)
+    SUMMARY_EXTENSIONS[name] = ext
+    return ext
 
 
 @dataclass(frozen=True)
@@ -165,9 +202,10 @@ class Result:
         }
 
     def summary(self) -> dict[str, Any]:
-        """What ``summary.json`` holds: :meth:`metrics` plus the scenario's name, c and the
-        Theorem 2 bound, and for a scenario with boxes the delivery metrics of
-        :func:`~corral.sim.transport.transport_summary`."""
+        """What ``summary.json`` holds: :meth:`metrics` plus the scenario's name, c, the
+        Theorem 2 bound and the warnings, then the entries of every
+        :data:`SUMMARY_EXTENSIONS` that applies to the scenario (for a scenario with
+        boxes the delivery metrics of :func:`corral.sim.caging.delivery_summary`)."""
         out = self.metrics() | {
             "scenario": self.scenario.name,
             "c": self.c,
@@ -175,22 +213,10 @@ class Result:
             "warnings": list(self.warnings),
             "forced": any(w.startswith("run with --force") for w in self.warnings),
         }
-        if self.scenario.boxes:
-            from .transport import transport_summary
-
-            out |= transport_summary(self)
+        for ext in SUMMARY_EXTENSIONS.values():
+            if ext.applies(self.scenario):
+                out |= ext.metrics(self)
         return out
-
-    # plotting delegates ------------------------------------------------------------
-    def plot_trajectories(self, ax: Any = None) -> Figure:
-        from ..viz.plotting import plot_trajectories
-
-        return plot_trajectories(self, ax=ax)
-
-    def plot_error(self, ax: Any = None) -> Figure:
-        from ..viz.plotting import plot_error
-
-        return plot_error(self, ax=ax)
 
 
 #: The channels :func:`series_metrics` reads.

@@ -10,7 +10,11 @@ ordinary loop.  Nothing in the controller knows about boxes:
   never outruns the boxes (beyond the paper);
 * :class:`WorldProbe` logs the box poses (``boxes`` (T, nb, 3)) and the contact
   forces on the robots (``contact_force`` (T, M), N, averaged over each step);
-* :func:`transport_summary` adds the delivery metrics to ``summary.json``
+* :func:`delivery_summary` adds the delivery metrics to ``summary.json``: this
+  module registers it with :func:`~corral.sim.result.register_summary` for
+  scenarios with ``[[boxes]]`` when it is imported, which
+  :mod:`corral.sim.engine` (it builds the loop) and :func:`corral.runs.load` do,
+  so :class:`~corral.sim.result.Result` itself knows nothing of boxes
   (:func:`corral.cage.transport_check` says, for ``corral check``, what the cage
   can push and what hold-back does to sigma).
 
@@ -27,12 +31,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._arrays import Array, Mask
-from ..problem import Problem
-from ..targets import TargetSet
+from .result import register_summary
 from .stages import Observation, Sensed
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # annotations only: loading a run folder registers the summary without the maths
+    from ..problem import Problem
     from ..scenario import Scenario
+    from ..targets import TargetSet
     from .result import Result
     from .world import World
 
@@ -166,7 +171,7 @@ def _arrival_time(sc: Scenario, t: Array, x_E: Array) -> float | None:
     return _first_stay(t, ok)
 
 
-def transport_summary(res: Result) -> dict[str, Any]:
+def delivery_summary(res: Result) -> dict[str, Any]:
     """The delivery metrics of a run with boxes (for ``summary.json``).
 
     boxes : per box ``id``, ``final_distance`` of its centre from its goal (m) and
@@ -226,3 +231,10 @@ def transport_summary(res: Result) -> dict[str, Any]:
         "max_contact_force": float(force.max()) if force is not None and force.size else None,
         "targets_arrival_time": _arrival_time(sc, t, res.x_E),
     }
+
+
+def _has_boxes(sc: Scenario) -> bool:
+    return bool(sc.boxes)
+
+
+register_summary("caging", _has_boxes, delivery_summary)
