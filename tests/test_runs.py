@@ -3,18 +3,34 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
+import math
+import re
+import subprocess
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import corral
-from corral import runs
+from corral import io, runs
 from corral.cli import main
 from corral.errors import CorralError
+from corral.runs import MARKER
 from corral.sim.engine import simulate, simulate_batch
+from corral.sim.result import SUMMARY_EXTENSIONS, Result, register_summary
 from corral.viz.plotting import plot_trajectories
+
+#: What a stub picture holds (drawing real ones would cost seconds).
+PNG = b"\x89PNG\r\n\x1a\n stub"
+
+
+@pytest.fixture
+def fast_pictures(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(runs, "_savefig", lambda fig, fh: fh.write(PNG))
 
 
 def _pb(name: str, *overrides: str) -> corral.Problem:
@@ -72,3 +88,120 @@ def test_batch_copies_equal_single_runs_and_keep_their_own_status() -> None:
             np.testing.assert_allclose(batch[b].arrays[k], one.arrays[k], rtol=0, atol=1e-12)
         assert batch[b].metrics()["control_effort"] == pytest.approx(one.metrics()["control_effort"], rel=1e-12)
         assert batch[b].min_distance == pytest.approx(one.min_distance, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- the registry of writers
+
+
+@pytest.fixture
+def notes() -> Iterator[list[Path]]:
+    """A writer of ``notes.txt`` (the number of samples), registered for one test
+    and wanted only with pictures on; the paths it was asked to write."""
+    asked: list[Path] = []
+
+    def write(result: Result, path: Path) -> None:
+        asked.append(path)
+        io.write_text(path, f"{len(result.t)} samples\n")
+
+    runs.register(runs.Writer("notes.txt", "how many samples the run logged", write, wants=lambda r, o: o.pictures))
+    try:
+        yield asked
+    finally:
+        del runs.WRITERS["notes.txt"]
+
+
+@pytest.fixture(scope="module")
+def short() -> Result:
+    return simulate(_pb("rendezvous", "duration=0.5"))
+
+
+def test_a_registered_writer_is_written_staged_removed_when_stale_and_listed(
+    notes: list[Path], short: Result, tmp_path: Path, capsys: pytest.CaptureFixture[str], fast_pictures: None
+) -> None:
+    out = tmp_path / "r"
+    assert runs.outputs(short) == ("scenario.toml", "run.npz", "trajectories.png", "error.png", "notes.txt", MARKER)
+    runs.save(short, out)
+    assert (out / "notes.txt").read_text() == f"{len(short.t)} samples\n"
+    (asked,) = notes  # written into the staging folder, then moved in
+    assert asked.name == "notes.txt" and asked.parent.parent == out and asked.parent.name.startswith(runs.STAGING)
+    assert not asked.parent.exists()
+
+    assert runs.stale(short, out, pictures=False) == ["trajectories.png", "error.png", "notes.txt"]
+    runs.save(short, out, pictures=False)  # a run that does not want it removes the earlier run's
+    assert sorted(p.name for p in out.iterdir()) == ["run.npz", "scenario.toml", "summary.json"]
+
+    (out / "notes.txt").mkdir()  # a folder where it goes is refused before anything is written
+    with pytest.raises(CorralError, match=r"notes.txt is a folder: corral cannot replace it with its notes.txt"):
+        runs.check_folder(out)
+
+    assert main(["run", "--help"]) == 0
+    help_text = capsys.readouterr().out
+    assert re.search(r"^  notes\.txt +how many samples the run logged$", help_text, flags=re.M), help_text
+
+
+def test_a_failing_writer_leaves_the_folder_as_it_was(short: Result, tmp_path: Path, fast_pictures: None) -> None:
+    out = runs.save(short, tmp_path / "r")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def full(result: Result, path: Path) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    runs.register(runs.Writer("full.bin", "never written", full))
+    try:
+        with pytest.raises(OSError, match="No space left") as ei:
+            runs.save(dataclasses.replace(short, steps=1), out)
+    finally:
+        del runs.WRITERS["full.bin"]
+    assert ei.value.filename == str(out / "full.bin")  # named in the run folder, not the staging folder
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_the_registry_keeps_summary_last_and_names_plain() -> None:
+    assert runs.names()[-1] == MARKER and set(runs.LOADED) <= set(runs.names())
+    assert set(runs.PICTURES) <= set(runs.names())
+
+    def write(result: Result, path: Path) -> None:
+        raise AssertionError("not called")
+
+    for name in ("", "sub/x.txt", ".hidden", "..", "summary.json", "run.npz"):
+        with pytest.raises(ValueError, match="writer"):
+            runs.register(runs.Writer(name, "bad", write))
+    with pytest.raises(ValueError, match="comes last"):
+        runs.register(runs.Writer("late.txt", "after the summary", write, order=math.inf))
+    assert "late.txt" not in runs.WRITERS
+
+
+def test_every_writer_is_in_the_help(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "--help"]) == 0
+    text = capsys.readouterr().out
+    for w in runs.writers():
+        assert f"  {w.name}" in text and w.description in text, w.name
+
+
+def test_run_folders_import_no_numpy_until_used() -> None:
+    """``corral --help`` lists the registry: importing corral.runs must stay cheap."""
+    code = (
+        "import sys, corral.runs; print(sorted(m for m in ('numpy', 'matplotlib', 'corral.sim') if m in sys.modules))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "[]"
+
+
+# ----------------------------------------------------------------------------- summary extensions
+
+
+def test_a_registered_summary_extension_adds_its_entries_after_the_standard_ones(short: Result) -> None:
+    plain = short.summary()
+    assert not any(ext.applies(short.scenario) for ext in SUMMARY_EXTENSIONS.values())  # no boxes here
+    register_summary("test-laps", lambda sc: sc.name == "rendezvous", lambda r: {"laps": len(r.t) // 2})
+    try:
+        s = short.summary()
+        other = simulate(_pb("formation", "duration=0.1")).summary()
+    finally:
+        del SUMMARY_EXTENSIONS["test-laps"]
+    assert list(s) == [*plain, "laps"] and s["laps"] == len(short.t) // 2
+    assert {k: v for k, v in s.items() if k not in ("laps", "wall_time_s")} == {
+        k: v for k, v in plain.items() if k != "wall_time_s"
+    }
+    assert "laps" not in other  # the extension applies to the scenarios it says
+    assert short.summary() == plain | {"wall_time_s": short.wall_time_s}
