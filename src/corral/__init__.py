@@ -1,19 +1,23 @@
 """corral: group coordinated control (GCC) of networked mobile robots.
 
-Layers, imports pointing down only (the README's architecture section; a test
-reads the imports and enforces it)::
+Layers, highest first; a module imports only the layers below its own (the list
+is :data:`corral._layers.LAYERS`, which the README's architecture section shows
+with the order inside the subpackages; tests/test_architecture.py reads every
+import and enforces it)::
 
-    cli                          the command line
-    runs                         run folders: save and load results
-    viz                          pictures (matplotlib)
-    sim                          the closed-loop simulator: stages, plants, engine, result
-    problem, report              a scenario assembled into maths; the check report
-    law                          the control law as pure functions
-    design                       gains and bounds
-    formation, targets, graph    formations, target motion, the network
-    model                        robot model
-    scenario                     typed scenario data (imports no maths)
-    io, errors, _arrays          atomic files, typed errors, array conventions
+    cli                        the command line
+    sweep                      sweeps: a grid of parameters times seeds, runs.csv
+    runs                       run folders: the registry of their files, save and load
+    viz                        pictures (matplotlib)
+    report, sim                the check report; the closed-loop simulator
+    cage                       what a transport cage can push and what hold-back does to sigma
+    view                       one robot's slice of a problem
+    problem                    a scenario assembled into maths
+    law, law_kernels           the control law as pure functions; the same as numba row kernels
+    design                     gains and bounds
+    graph, formation, targets  the network and its assumptions; formations; target motion
+    io, scenario, model        atomic files; typed scenario data (imports no maths); robot model
+    _arrays, errors, _layers   array conventions, typed errors, this list
 """
 
 from __future__ import annotations

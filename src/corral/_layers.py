@@ -1,0 +1,78 @@
+"""The architecture as data: the one list of corral's layers, lowest first.
+
+A module may import only modules of strictly lower layers, or of its own unit
+(a top-level module or subpackage).  Inside a subpackage listed in
+:data:`PACKAGES` the same holds between its modules, its ``__init__`` above
+them all.  :data:`MATHS` imports none of :data:`FORBIDDEN_FOR_MATHS`, and no
+module takes part in an import cycle.
+
+``tests/test_architecture.py`` reads every import of the source (lazy ones
+and ``importlib.import_module("corral...")`` too; those under ``if
+TYPE_CHECKING:`` count between units but not inside a subpackage nor for
+cycles) and enforces this list; it also checks that the package docstring
+and the README's architecture section show it as :func:`render` does.  A new
+module is one entry here, and the failing test prints the text to paste.
+This module imports nothing.
+"""
+
+from __future__ import annotations
+
+#: A layer: the names in it, and what they are (one line).
+Layer = tuple[tuple[str, ...], str]
+
+#: The top-level units, lowest first.
+LAYERS: tuple[Layer, ...] = (
+    (("_arrays", "errors", "_layers"), "array conventions, typed errors, this list"),
+    (("io", "scenario", "model"), "atomic files; typed scenario data (imports no maths); robot model"),
+    (("graph", "formation", "targets"), "the network and its assumptions; formations; target motion"),
+    (("design",), "gains and bounds"),
+    (("law", "law_kernels"), "the control law as pure functions; the same as numba row kernels"),
+    (("problem",), "a scenario assembled into maths"),
+    (("view",), "one robot's slice of a problem"),
+    (("cage",), "what a transport cage can push and what hold-back does to sigma"),
+    (("report", "sim"), "the check report; the closed-loop simulator"),
+    (("viz",), "pictures (matplotlib)"),
+    (("runs",), "run folders: the registry of their files, save and load"),
+    (("sweep",), "sweeps: a grid of parameters times seeds, runs.csv"),
+    (("cli",), "the command line"),
+)
+
+#: Inside a subpackage: its modules, lowest first (its ``__init__`` is above them all).
+PACKAGES: dict[str, tuple[Layer, ...]] = {
+    "sim": (
+        (("stages", "control", "layout"), "the stages' protocols and values; run control; the compiled layout"),
+        (("plants", "gcc", "record", "metrics", "series", "starts"), "the built-in stages; logs; metrics"),
+        (("world", "result"), "the rigid-body world (pymunk); a run's Result and its summary"),
+        (("caging",), "boxes in a world: its stages and delivery metrics"),
+        (("compiled",), "the numba loop"),
+        (("engine",), "the reference loop, build_loop, simulate"),
+    ),
+    "scenario": (
+        (("fields", "geometry", "spec"), "validation toolkit; plane geometry; the typed scenario"),
+        (("generate",), "[swarm] expanded before validation"),
+        (("sections",), "a reader and a writer per section"),
+        (("overrides", "dump"), "--set; TOML out"),
+        (("files",), "built-ins, paths and text"),
+    ),
+    "viz": ((("plotting", "sweep"), "a run's pictures; a sweep's picture"),),
+}
+
+#: The mathematics is pure: matrices in, results out ...
+MATHS = frozenset({"model", "graph", "formation", "targets", "design", "law", "law_kernels"})
+#: ... and imports none of these.
+FORBIDDEN_FOR_MATHS = frozenset({"scenario", "io", "problem", "view", "sim", "viz", "runs", "sweep", "cli"})
+
+
+def _block(layers: tuple[Layer, ...], indent: str = "") -> list[str]:
+    width = max(len(", ".join(names)) for names, _ in layers) + 2
+    return [f"{indent}{', '.join(names):<{width}}{what}".rstrip() for names, what in reversed(layers)]
+
+
+def render(packages: bool = True) -> str:
+    """The layers as text, highest first, a layer a line (what the README shows;
+    the package docstring shows it without ``packages``)."""
+    lines = _block(LAYERS)
+    if packages:
+        for name, layers in PACKAGES.items():
+            lines += ["", f"inside {name}/:", *_block(layers, "  ")]
+    return "\n".join(lines) + "\n"
