@@ -168,7 +168,9 @@ def test_the_registry_keeps_summary_last_and_names_plain() -> None:
             runs.register(runs.Writer(name, "bad", write))
     with pytest.raises(ValueError, match="comes last"):
         runs.register(runs.Writer("late.txt", "after the summary", write, order=math.inf))
-    assert "late.txt" not in runs.WRITERS
+    with pytest.raises(ValueError, match="comes last"):
+        runs.register(runs.Writer(MARKER, "not last", write, order=99), replace=True)
+    assert "late.txt" not in runs.WRITERS and runs.WRITERS[MARKER].write is not write
 
 
 def test_every_writer_is_in_the_help(capsys: pytest.CaptureFixture[str]) -> None:

@@ -104,14 +104,14 @@ WRITERS: dict[str, Writer] = {}
 def register(writer: Writer, *, replace: bool = False) -> Writer:
     """Add ``writer`` to :data:`WRITERS` (``replace`` one of the same name);
     returns it.  Raises ValueError for a name that is not a plain file name or is
-    taken, or an order not below ``summary.json``'s."""
+    taken, or an order that is not finite (``summary.json``'s alone is inf)."""
     name = writer.name
-    if not name or name != Path(name).name or name.startswith(".") or name in (os.curdir, os.pardir):
+    if not name or name != Path(name).name or name.startswith("."):
         raise ValueError(f"writer {name!r}: the name must be a plain file name, not hidden")
     if name in WRITERS and not replace:
         raise ValueError(f"writer {name!r}: already registered (replace=True replaces it)")
-    if name != MARKER and not writer.order < WRITERS[MARKER].order:
-        raise ValueError(f"writer {name!r}: order {writer.order} must be finite: {MARKER} comes last")
+    if math.isfinite(writer.order) == (name == MARKER):
+        raise ValueError(f"writer {name!r}: order {writer.order}: {MARKER}'s is inf (it comes last), any other finite")
     WRITERS[name] = writer
     return writer
 
