@@ -6,11 +6,13 @@ import dataclasses
 import errno
 import json
 import math
+import os
 import re
 import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -116,11 +118,26 @@ def short() -> Result:
 
 
 def test_a_registered_writer_is_written_staged_removed_when_stale_and_listed(
-    notes: list[Path], short: Result, tmp_path: Path, capsys: pytest.CaptureFixture[str], fast_pictures: None
+    notes: list[Path],
+    short: Result,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    fast_pictures: None,
 ) -> None:
     out = tmp_path / "r"
-    assert runs.outputs(short) == ("scenario.toml", "run.npz", "trajectories.png", "error.png", "notes.txt", MARKER)
+    assert runs.outputs(short) == ("scenario.toml", "run.npz", MARKER, "trajectories.png", "error.png", "notes.txt")
+    moved: list[str] = []
+    real_replace = os.replace
+
+    def replace(src: Any, dst: Any) -> None:
+        if Path(dst).parent == out:
+            moved.append(Path(dst).name)
+        real_replace(src, dst)
+
+    monkeypatch.setattr(runs.os, "replace", replace)
     runs.save(short, out)
+    assert moved == ["scenario.toml", "run.npz", "trajectories.png", "error.png", "notes.txt", MARKER]
     assert (out / "notes.txt").read_text() == f"{len(short.t)} samples\n"
     (asked,) = notes  # written into the staging folder, then moved in
     assert asked.name == "notes.txt" and asked.parent.parent == out and asked.parent.name.startswith(runs.STAGING)
@@ -157,7 +174,7 @@ def test_a_failing_writer_leaves_the_folder_as_it_was(short: Result, tmp_path: P
 
 
 def test_the_registry_keeps_summary_last_and_names_plain() -> None:
-    assert runs.names()[-1] == MARKER and set(runs.LOADED) <= set(runs.names())
+    assert set(runs.LOADED) <= set(runs.names())
     assert set(runs.PICTURES) <= set(runs.names())
 
     def write(result: Result, path: Path) -> None:
@@ -166,10 +183,9 @@ def test_the_registry_keeps_summary_last_and_names_plain() -> None:
     for name in ("", "sub/x.txt", ".hidden", "..", "summary.json", "run.npz"):
         with pytest.raises(ValueError, match="writer"):
             runs.register(runs.Writer(name, "bad", write))
-    with pytest.raises(ValueError, match="comes last"):
-        runs.register(runs.Writer("late.txt", "after the summary", write, order=math.inf))
-    with pytest.raises(ValueError, match="comes last"):
-        runs.register(runs.Writer(MARKER, "not last", write, order=99), replace=True)
+    for order in (math.inf, math.nan):
+        with pytest.raises(ValueError, match="finite"):
+            runs.register(runs.Writer("late.txt", "never", write, order=order))
     assert "late.txt" not in runs.WRITERS and runs.WRITERS[MARKER].write is not write
 
 

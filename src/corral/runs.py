@@ -2,7 +2,7 @@
 folder and :func:`load` reads one back as a Result that stands alone (the
 resolved scenario and the arrays; no live problem).
 
-The files of a run folder are a registry of :class:`Writer` s,
+The files of a run folder are a registry of writers (:class:`Writer`),
 :data:`WRITERS`: each names its file, says whether a run wants it (the
 pictures need at least two samples and ``pictures=True``), writes it
 atomically and describes it in one line for ``corral run --help``.  Staging,
@@ -10,9 +10,9 @@ the swap, the removal of stale files and the checks of :func:`check_folder`
 all read the registry, so a new file (``run.mcap``, ``animation.gif``) is one
 :func:`register` call.  The built-in files are ``scenario.toml`` (the
 resolved scenario: rerunning it reproduces the run), ``run.npz`` (every logged
-channel), ``trajectories.png`` and ``error.png`` (:mod:`corral.viz.plotting`),
-and ``summary.json`` (:meth:`Result.summary`, non-finite numbers as null),
-always last: a folder without it is not a run folder.
+channel), ``summary.json`` (:meth:`Result.summary`, non-finite numbers as null;
+always moved in last: a folder without it is not a run folder), and
+``trajectories.png`` and ``error.png`` (:mod:`corral.viz.plotting`).
 
 A folder never mixes two runs: :func:`save` writes every file into a fresh
 staging folder inside the run folder, then moves them in, ``summary.json``
@@ -86,15 +86,16 @@ class Writer:
     atomically (through :mod:`corral.io`; an OSError is reported naming the
     file in the run folder); wants : ``wants(result, options)``, whether the run
     writes it (else an earlier run's file of that name is removed); order :
-    where it comes among the files, lowest first (they are written and moved in
-    in this order; ``summary.json`` comes last of all).
+    where it comes among the files, lowest first: they are written, listed and
+    moved in in this order, but for ``summary.json``, which is always moved in
+    last (the built-in files are 10 to 50).
     """
 
     name: str
     description: str
     write: Callable[[Result, Path], None]
     wants: Callable[[Result, Options], bool] = always
-    order: float = 50.0
+    order: float = 100.0
 
 
 #: The run folder's files by name; :func:`writers` gives them in order.
@@ -104,20 +105,20 @@ WRITERS: dict[str, Writer] = {}
 def register(writer: Writer, *, replace: bool = False) -> Writer:
     """Add ``writer`` to :data:`WRITERS` (``replace`` one of the same name);
     returns it.  Raises ValueError for a name that is not a plain file name or is
-    taken, or an order that is not finite (``summary.json``'s alone is inf)."""
+    taken, or an order that is not a finite number."""
     name = writer.name
     if not name or name != Path(name).name or name.startswith("."):
         raise ValueError(f"writer {name!r}: the name must be a plain file name, not hidden")
     if name in WRITERS and not replace:
         raise ValueError(f"writer {name!r}: already registered (replace=True replaces it)")
-    if math.isfinite(writer.order) == (name == MARKER):
-        raise ValueError(f"writer {name!r}: order {writer.order}: {MARKER}'s is inf (it comes last), any other finite")
+    if not math.isfinite(writer.order):
+        raise ValueError(f"writer {name!r}: the order must be a finite number, got {writer.order}")
     WRITERS[name] = writer
     return writer
 
 
 def writers() -> tuple[Writer, ...]:
-    """The registered writers in their order (``summary.json`` last)."""
+    """The registered writers in their order."""
     return tuple(sorted(WRITERS.values(), key=lambda w: w.order))
 
 
@@ -321,22 +322,16 @@ def _write_error(result: Result, path: Path) -> None:
     io.write_with(path, partial(_savefig, plot_error(result)))
 
 
-WRITERS[MARKER] = Writer(MARKER, "metrics, status and warnings (moved in last)", _write_summary, order=math.inf)
-register(
+for _writer in (
+    Writer("scenario.toml", "the resolved scenario (rerunning it reproduces the run)", _write_scenario, order=10),
+    Writer("run.npz", "the logged arrays (numpy's npz)", _write_arrays, order=20),
+    Writer(MARKER, "metrics, status and warnings (moved in last)", _write_summary, order=30),
+    Writer("trajectories.png", "X-Y paths (at least two samples)", _write_trajectories, wants=picture, order=40),
     Writer(
-        "scenario.toml",
-        "the resolved scenario (rerunning it reproduces the run)",
-        _write_scenario,
-        order=10,
-    )
-)
-register(Writer("run.npz", "the logged arrays (numpy's npz)", _write_arrays, order=20))
-register(Writer("trajectories.png", "X-Y paths (at least two samples)", _write_trajectories, wants=picture, order=30))
-register(
-    Writer(
-        "error.png", "|xi_i| of every follower against t (at least two samples)", _write_error, wants=picture, order=40
-    )
-)
+        "error.png", "|xi_i| of every follower against t (at least two samples)", _write_error, wants=picture, order=50
+    ),
+):
+    register(_writer)
 
 
 def load(folder: str | Path) -> Result:
