@@ -69,8 +69,19 @@ def _block(layers: tuple[Layer, ...], indent: str = "") -> list[str]:
 
 
 def render(packages: bool = True) -> str:
-    """The layers as text, highest first, a layer a line (what the README shows;
-    the package docstring shows it without ``packages``)."""
+    """Give the layers as text, highest first, a layer a line.
+
+    Parameters
+    ----------
+    packages : bool
+        Add the order inside each subpackage of :data:`PACKAGES` (the README
+        shows it; the package docstring shows the layers without it).
+
+    Returns
+    -------
+    str
+        The lines, each ending in a newline.
+    """
     lines = _block(LAYERS)
     if packages:
         for name, layers in PACKAGES.items():
