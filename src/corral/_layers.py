@@ -44,8 +44,9 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
         (("plants", "gcc", "record", "metrics", "series", "starts"), "the built-in stages; logs; metrics"),
         (("world", "result"), "the rigid-body world (pymunk); a run's Result and its summary"),
         (("caging",), "boxes in a world: its stages and delivery metrics"),
+        (("loop",), "the wired stages of a problem (build_loop) and a run's per-copy outcome"),
         (("compiled",), "the numba loop"),
-        (("engine",), "the reference loop, build_loop, simulate"),
+        (("engine",), "the reference loop; simulate and its batches"),
     ),
     "scenario": (
         (("fields", "geometry", "spec"), "validation toolkit; plane geometry; the typed scenario"),
