@@ -17,7 +17,8 @@ import and enforces it)::
     design                     gains and bounds
     graph, formation, targets  the network and its assumptions; formations; target motion
     io, scenario, model        atomic files; typed scenario data (imports no maths); robot model
-    _arrays, errors, _layers   array conventions, typed errors, this list
+    _arrays, errors            array conventions, typed errors
+    _layers, _kernel_cache     this list; numba's cache for corral's kernels (import no corral module)
 """
 
 from __future__ import annotations

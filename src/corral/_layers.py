@@ -22,7 +22,8 @@ Layer = tuple[tuple[str, ...], str]
 
 #: The top-level units, lowest first.
 LAYERS: tuple[Layer, ...] = (
-    (("_arrays", "errors", "_layers"), "array conventions, typed errors, this list"),
+    (("_layers", "_kernel_cache"), "this list; numba's cache for corral's kernels (import no corral module)"),
+    (("_arrays", "errors"), "array conventions, typed errors"),
     (("io", "scenario", "model"), "atomic files; typed scenario data (imports no maths); robot model"),
     (("graph", "formation", "targets"), "the network and its assumptions; formations; target motion"),
     (("design",), "gains and bounds"),
