@@ -1,4 +1,11 @@
-"""Pictures of a run (matplotlib, Agg-safe).  Knows results, not engines."""
+"""Pictures of a run (matplotlib, Agg-safe).  Knows results, not engines.
+
+:func:`plot_trajectories` and :func:`plot_error` take a
+:class:`~corral.sim.result.Result` (a fresh one or one :func:`corral.runs.load`
+read back) and return a figure; the run folder's ``trajectories.png`` and
+``error.png`` are their writers in :mod:`corral.runs`.  A Result does not draw
+itself: the simulator stays below the pictures.
+"""
 
 from __future__ import annotations
 
