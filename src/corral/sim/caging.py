@@ -12,8 +12,8 @@ ordinary loop.  Nothing in the controller knows about boxes:
   forces on the robots (``contact_force`` (T, M), N, averaged over each step);
 * :func:`delivery_summary` adds the delivery metrics to ``summary.json``: this
   module registers it with :func:`~corral.sim.result.register_summary` for
-  scenarios with ``[[boxes]]`` when it is imported, which
-  :mod:`corral.sim.engine` (it builds the loop) and :func:`corral.runs.load` do,
+  scenarios with ``[[boxes]]`` when it is imported, which the loop builder
+  (``build_loop``, imported by both engines) and :func:`corral.runs.load` do,
   so :class:`~corral.sim.result.Result` itself knows nothing of boxes
   (:func:`corral.cage.transport_check` says, for ``corral check``, what the cage
   can push and what hold-back does to sigma).

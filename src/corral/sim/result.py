@@ -44,8 +44,9 @@ class SummaryExtension:
 #: The summary extensions by name, in the order they were registered (the order
 #: their entries appear in a summary).  A module registers its extension when it
 #: is imported, so it must be imported before :meth:`Result.summary` is called:
-#: :mod:`corral.sim.engine` imports :mod:`corral.sim.caging`, which builds the
-#: loop of a world, and :func:`corral.runs.load` imports it too.
+#: the code that builds the loop (``build_loop``, which both engines import)
+#: imports :mod:`corral.sim.caging` for a world's stages, and
+#: :func:`corral.runs.load` imports it for a run folder read in a fresh process.
 SUMMARY_EXTENSIONS: dict[str, SummaryExtension] = {}
 
 
