@@ -356,3 +356,15 @@ def test_views_of_ten_thousand_followers_are_built_in_one_pass() -> None:
 def test_the_examples_in_the_docstrings_run() -> None:
     result = doctest.testmod(corral.view, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted >= 10 and result.failed == 0
+
+
+@pytest.mark.parametrize("name", ["enclosing", "cluster", "swarm"])
+def test_the_compiled_pack_holds_the_rows_the_views_hold(name: str) -> None:
+    """The compiled engine's neighbour, target and S rows are :func:`team_csr`'s, bit for bit."""
+    from corral.sim import compiled
+
+    pb = assemble(load(name))
+    p, rows = compiled.pack(pb), team_csr(pb)
+    theirs = (p.nb_ptr, p.nb_idx, p.nb_w, p.tg_ptr, p.tg_idx, p.tg_w, p.s_ptr, p.s_idx, p.s_w)
+    for mine, packed in zip((*rows.neighbours, *rows.targets, *rows.reference), theirs, strict=True):
+        assert mine.dtype == packed.dtype and mine.tobytes() == packed.tobytes()

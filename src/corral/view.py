@@ -419,7 +419,16 @@ class _Team:
                 f"view: follower {net.followers[int(np.argmax(self.part < 0))]} is in no part of the team formation"
             )
         r = problem.robots
-        self.bodies = {k: np.asarray(getattr(r, k), dtype=float).tolist() for k in Robots.__dataclass_fields__}
+        cols = [np.asarray(getattr(r, k), dtype=float).tolist() for k in Robots.__dataclass_fields__]
+        self.bodies = list(zip(*cols, strict=True))  # one tuple of floats per follower
+        self._body: dict[tuple[float, ...], Body] = {}  # alike robots share one Body
+
+    def body(self, i: int) -> Body:
+        key = self.bodies[i]
+        b = self._body.get(key)
+        if b is None:
+            b = self._body[key] = Body(*key)
+        return b
 
     def view(self, i: int) -> RobotView:
         rows = self.rows
@@ -454,7 +463,7 @@ class _Team:
             formation=FormationSlot(f, int(self.slot[i])),
             law=self.law,
             period=self.period,
-            body=Body(**{k: v[i] for k, v in self.bodies.items()}),
+            body=self.body(i),
             reference_targets=tuple(t_ids[k] for k in ri.tolist()),
             reference_index=ri,
             reference_weights=rw,
@@ -463,6 +472,9 @@ class _Team:
 
 def robot_view(problem: Problem, robot_id: str, law: str | None = None) -> RobotView:
     """One follower's view of the problem.
+
+    Each call reads the team's arrays afresh (``O(M + E)``); for many followers
+    use :func:`robot_views`, which reads them once.
 
     Parameters
     ----------
