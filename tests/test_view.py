@@ -368,3 +368,26 @@ def test_the_compiled_pack_holds_the_rows_the_views_hold(name: str) -> None:
     theirs = (p.nb_ptr, p.nb_idx, p.nb_w, p.tg_ptr, p.tg_idx, p.tg_w, p.s_ptr, p.s_idx, p.s_w)
     for mine, packed in zip((*rows.neighbours, *rows.targets, *rows.reference), theirs, strict=True):
         assert mine.dtype == packed.dtype and mine.tobytes() == packed.tobytes()
+
+
+def test_a_python_formation_is_evaluated_for_its_slot_alone() -> None:
+    """A :class:`~corral.formation.CallableFormation` replacing a subgroup's: each
+    view's row is the team's row, and the controller takes ``[]`` when it hears nothing."""
+    from corral.formation import CallableFormation
+
+    def fn(t: float) -> np.ndarray:
+        return np.array([[np.cos(t + j), -np.sin(t + j), np.sin(t + j), np.cos(t + j)] for j in range(3)]) * 0.2
+
+    def dfn(t: float) -> np.ndarray:
+        return np.array([[-np.sin(t + j), -np.cos(t + j), np.cos(t + j), -np.sin(t + j)] for j in range(3)]) * 0.2
+
+    pb = assemble(load("enclosing"), formations={"G1": CallableFormation(3, fn, dfn)})
+    views = robot_views(pb)
+    for v in views:
+        for t in (0.0, 0.3, 7.0):
+            np.testing.assert_array_equal(v.formation.h(t), pb.formation.h(t)[v.index])
+            np.testing.assert_array_equal(v.formation.hdot(t), pb.formation.hdot(t)[v.index])
+    assert isinstance(views[0].formation.formation, CallableFormation) and views[2].formation.slot == 2
+    r3 = RobotController(views[2])
+    z = np.zeros((2, 4))
+    np.testing.assert_array_equal(r3.control(1.0, np.ones(4), z, []), r3.control(1.0, np.ones(4), z, np.zeros((0, 4))))

@@ -298,10 +298,10 @@ class Body:
 class RobotView:
     """Everything one follower's own controller needs, and nothing more.
 
-    Indices are into the team's file order (``index`` into the followers,
-    ``neighbour_index`` into the followers, ``target_index`` and
-    ``reference_index`` into the targets); the arrays are read-only and aligned
-    with the id tuples beside them (sorted by index).
+    Indices are into the team's file order (``index`` and ``neighbour_index``
+    into the followers, ``target_index`` and ``reference_index`` into the
+    targets); the arrays are read-only and aligned with the id tuples beside them
+    (sorted by index).  Views are compared by identity (they hold arrays).
 
     Attributes
     ----------
@@ -567,7 +567,9 @@ def robot_views(problem: Problem, law: str | None = None) -> tuple[RobotView, ..
 
 def _shaped(name: str, robot: str, a: Any, shape: tuple[int, ...]) -> Array:
     x = np.asarray(a, dtype=float)
-    if x.shape[x.ndim - len(shape) :] != shape or x.ndim < len(shape):
+    if x.size == 0 and x.ndim < len(shape) and 0 in shape:  # nothing heard: [] will do
+        x = x.reshape(shape)
+    if x.ndim < len(shape) or x.shape[x.ndim - len(shape) :] != shape:
         want = " x ".join(str(s) for s in shape)
         raise ValueError(f"robot {robot}: {name} must be (..., {want}), got shape {x.shape}")
     return x
@@ -609,6 +611,13 @@ class RobotController:
 
     view: RobotView
     compiled: bool = False
+    _gains: Any = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.compiled:
+            from . import law_kernels  # numba: imported only when asked for
+
+            object.__setattr__(self, "_gains", (law_kernels.robot_step, law_kernels.gains(self.view.law)))
 
     def publish(self, t: float, x_self: Array) -> Array:
         """What this follower sends its out-neighbours: ``z_i = x_i - h_i(t)``.
@@ -672,11 +681,9 @@ class RobotController:
             return robot_step(v.law, x, h, gam, zn, v.neighbour_weights, xt, v.target_weights)
         if x.ndim != 1 or zn.ndim != 2 or xt.ndim != 2:
             raise ValueError(f"robot {v.id}: the compiled controller takes one state (4,), not a batch")
-        from . import law_kernels  # numba: imported when first used
-
-        g = law_kernels.gains(v.law)
+        kernel, g = self._gains
         c = np.ascontiguousarray
-        xi, u = law_kernels.robot_step(
+        xi, u = kernel(
             c(x),
             c(h, dtype=float),
             c(gam, dtype=float),
