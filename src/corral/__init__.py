@@ -41,6 +41,8 @@ _EXPORTS = {
     "Offsets": "formation",
     "Problem": "problem",
     "Result": "sim.result",
+    "RobotController": "view",
+    "RobotView": "view",
     "Ring": "formation",
     "Scenario": "scenario",
     "ScenarioError": "errors",
@@ -53,11 +55,14 @@ _EXPORTS = {
     "local_error": "law",
     "local_errors": "law",
     "riccati_gain": "design",
+    "robot_view": "view",
+    "robot_views": "view",
     "robot_step": "law",
     "simulate": "sim.engine",
     "simulate_batch": "sim.engine",
     "team_step": "law",
     "steady_state": "graph",
+    "team_csr": "view",
 }
 
 __all__ = [
@@ -74,6 +79,8 @@ __all__ = [
     "Problem",
     "Result",
     "Ring",
+    "RobotController",
+    "RobotView",
     "Scenario",
     "ScenarioError",
     "SimulationError",
@@ -86,9 +93,12 @@ __all__ = [
     "local_errors",
     "riccati_gain",
     "robot_step",
+    "robot_view",
+    "robot_views",
     "simulate",
     "simulate_batch",
     "steady_state",
+    "team_csr",
     "team_step",
 ]
 __version__ = "0.1.0"
@@ -105,6 +115,7 @@ if TYPE_CHECKING:
     from .sim.gcc import GroupController
     from .sim.result import Result
     from .sim.stages import Observation
+    from .view import RobotController, RobotView, robot_view, robot_views, team_csr
 
 
 def __getattr__(name: str) -> Any:
