@@ -1,6 +1,8 @@
-"""Run folders: :func:`save` writes a :class:`~corral.sim.result.Result` as a
-folder and :func:`load` reads one back as a Result that stands alone (the
-resolved scenario and the arrays; no live problem).
+"""Run folders: a :class:`~corral.sim.result.Result` saved as files and loaded back.
+
+:func:`save` writes a Result as a folder and :func:`load` reads one back as a
+Result that stands alone (the resolved scenario and the arrays; no live
+problem).
 
 The files of a run folder are a registry of writers (:class:`Writer`),
 :data:`WRITERS`: each names its file, says whether a run wants it (the
@@ -58,37 +60,83 @@ LOADED = ("scenario.toml", "run.npz", MARKER)
 
 @dataclass(frozen=True)
 class Options:
-    """What a caller of :func:`save` asks for beyond the result (keywords of
-    :func:`save`, :func:`outputs` and :func:`stale`).
+    """What a caller of :func:`save` asks for beyond the result.
 
-    pictures : write the pictures (they need at least two samples all the same).
+    Its fields are the keywords ``**options`` of :func:`save`, :func:`outputs`
+    and :func:`stale`; a writer's ``wants`` reads them.
+
+    Attributes
+    ----------
+    pictures : bool
+        Write the pictures (they need at least two samples all the same).
     """
 
     pictures: bool = True
 
 
 def always(result: Result, options: Options) -> bool:
-    """A file every run writes."""
+    """A file every run writes: the default ``wants`` of a :class:`Writer`.
+
+    Parameters
+    ----------
+    result : Result
+        The run being saved (not read).
+    options : Options
+        What the caller asked for (not read).
+
+    Returns
+    -------
+    bool
+        Always True.
+    """
     return True
 
 
 def picture(result: Result, options: Options) -> bool:
-    """A picture: with ``pictures`` on and at least two samples to draw."""
+    """A picture: with ``pictures`` on and at least two samples to draw.
+
+    Parameters
+    ----------
+    result : Result
+        The run being saved; its ``t`` counts the samples.
+    options : Options
+        What the caller asked for; ``options.pictures`` must be on.
+
+    Returns
+    -------
+    bool
+        Whether the run writes the picture.
+    """
     return options.pictures and len(result.t) > 1
 
 
 @dataclass(frozen=True)
 class Writer:
-    """One file of a run folder.
+    """One file of a run folder; :func:`register` adds it to :data:`WRITERS`.
 
-    name : the file's name in the folder; description : one line for ``corral run
-    --help``; write : ``write(result, path)`` writes the file at ``path``
-    atomically (through :mod:`corral.io`; an OSError is reported naming the
-    file in the run folder); wants : ``wants(result, options)``, whether the run
-    writes it (else an earlier run's file of that name is removed); order :
-    where it comes among the files, lowest first: they are written, listed and
-    moved in in this order, but for ``summary.json``, which is always moved in
-    last (the built-in files are 10 to 50).
+    Attributes
+    ----------
+    name : str
+        The file's name in the folder (a plain file name, not hidden).
+    description : str
+        One line for ``corral run --help``.
+    write : callable
+        ``write(result, path)`` writes the file at ``path`` atomically (through
+        :mod:`corral.io`; an OSError is reported naming the file in the run
+        folder).
+    wants : callable, default :func:`always`
+        ``wants(result, options)`` (an :class:`Options`): whether the run writes
+        it (else an earlier run's file of that name is removed).
+    order : float, default 100.0
+        Where it comes among the files, lowest first: they are written, listed
+        and moved in in this order, but for ``summary.json``, which is always
+        moved in last (the built-in files are 10 to 50).
+
+    Examples
+    --------
+    >>> [(w.name, w.order) for w in writers()]  # doctest: +NORMALIZE_WHITESPACE
+    [('scenario.toml', 10), ('run.npz', 20), ('summary.json', 30),
+     ('trajectories.png', 40), ('error.png', 50)]
     """
 
     name: str
@@ -103,9 +151,26 @@ WRITERS: dict[str, Writer] = {}
 
 
 def register(writer: Writer, *, replace: bool = False) -> Writer:
-    """Add ``writer`` to :data:`WRITERS` (``replace`` one of the same name);
-    returns it.  Raises ValueError for a name that is not a plain file name or is
-    taken, or an order that is not a finite number."""
+    """Add ``writer`` to :data:`WRITERS`, so that every run folder may hold its file.
+
+    Parameters
+    ----------
+    writer : Writer
+        The file's writer.
+    replace : bool
+        Replace a writer of the same name (else that name being taken is an error).
+
+    Returns
+    -------
+    Writer
+        ``writer`` itself.
+
+    Raises
+    ------
+    ValueError
+        For a name that is not a plain file name (or is hidden) or is taken, or
+        an order that is not a finite number.
+    """
     name = writer.name
     if not name or name != Path(name).name or name.startswith("."):
         raise ValueError(f"writer {name!r}: the name must be a plain file name, not hidden")
@@ -118,32 +183,83 @@ def register(writer: Writer, *, replace: bool = False) -> Writer:
 
 
 def writers() -> tuple[Writer, ...]:
-    """The registered writers in their order."""
+    """The registered writers in their order.
+
+    Returns
+    -------
+    tuple of Writer
+        Every writer of :data:`WRITERS`, lowest ``order`` first.
+    """
     return tuple(sorted(WRITERS.values(), key=lambda w: w.order))
 
 
 def names() -> tuple[str, ...]:
-    """Every file name a run folder may hold, in order."""
+    """Every file name a run folder may hold, in order.
+
+    Returns
+    -------
+    tuple of str
+        The names of :func:`writers`.
+    """
     return tuple(w.name for w in writers())
 
 
 def describe() -> str:
-    """The files of a run folder, a line each (name and description), for ``--help``."""
+    """The files of a run folder, a line each (name and description), for ``--help``.
+
+    Returns
+    -------
+    str
+        The lines, each indented by two spaces and ending in a newline.
+    """
     ws = writers()
     width = max(len(w.name) for w in ws) + 2
     return "".join(f"  {w.name:<{width}}{w.description}\n" for w in ws)
 
 
 def outputs(result: Result, **options: Any) -> tuple[str, ...]:
-    """The files :func:`save` writes for ``result`` with ``options`` (:class:`Options`),
-    in order (no pictures for a single sample)."""
+    """The files :func:`save` writes for ``result`` with ``options``, in order.
+
+    Parameters
+    ----------
+    result : Result
+        The run to be saved.
+    **options
+        The fields of :class:`Options` (``pictures=False``: no pictures).
+
+    Returns
+    -------
+    tuple of str
+        The names of the writers whose ``wants`` says yes (no pictures for a
+        single sample).
+
+    Raises
+    ------
+    TypeError
+        For a keyword :class:`Options` does not have.
+    """
     opts = Options(**options)
     return tuple(w.name for w in writers() if w.wants(result, opts))
 
 
 def stale(result: Result, folder: str | Path, **options: Any) -> list[str]:
-    """The corral outputs of an earlier run in ``folder`` that :func:`save` would
-    remove because this run does not write them."""
+    """The corral outputs of an earlier run that :func:`save` would remove.
+
+    Parameters
+    ----------
+    result : Result
+        The run to be saved.
+    folder : str or Path
+        The run folder (it need not exist).
+    **options
+        The fields of :class:`Options`, as given to :func:`save`.
+
+    Returns
+    -------
+    list of str
+        The names, in order, of the files in ``folder`` that this run does not
+        write (a picture, for a run with a single sample).
+    """
     d = Path(folder)
     keep = outputs(result, **options)
     return [n for n in names() if n not in keep and os.path.lexists(d / n)]
@@ -178,9 +294,28 @@ def _replaceable(out: Path, keep: Sequence[str | Path] = ()) -> None:
 
 
 def check_folder(folder: str | Path, keep: Sequence[str | Path] = ()) -> Path:
-    """Raise :class:`CorralError` naming ``folder`` when :func:`save` could not write
-    a run there (not a folder, an output name taken by a folder, read-only, or
-    one of ``keep``, the input files, would be overwritten).  Creates nothing."""
+    """Check before a run that :func:`save` could write it into ``folder``; creates nothing.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The run folder (``--out``); it need not exist.
+    keep : sequence of str or Path
+        Files that must not be overwritten (the inputs: the scenario being run).
+
+    Returns
+    -------
+    Path
+        ``folder``.
+
+    Raises
+    ------
+    CorralError
+        Naming ``folder`` (or the file in it) when it is empty, not a folder, an
+        output name in it is taken by a folder (or anything but a regular file
+        or a link), it cannot be written (read-only), or one of ``keep`` would
+        be overwritten.
+    """
     if str(folder) == "":
         raise CorralError("the output folder must not be empty (use --out . for the current folder)")
     out = Path(folder)
@@ -223,14 +358,50 @@ def _mkdirs(out: Path) -> list[Path]:
 
 
 def save(result: Result, folder: str | Path, **options: Any) -> Path:
-    """Write ``result`` into ``folder`` (created if needed); returns the folder.
+    """Write ``result`` into ``folder`` (created if needed), one run, whole.
 
-    options : :class:`Options` (``pictures=False`` writes none).  Every file
-    :func:`outputs` names is written into a staging folder first; only when all
-    are written do they replace the folder's files (``summary.json`` last), and
-    corral outputs this run does not write are removed, so the folder holds one
-    run, whole.  An OSError (a full disk) names the file in ``folder`` and leaves
-    it as it was."""
+    Every file :func:`outputs` names is written into a staging folder first;
+    only when all are written do they replace the folder's files
+    (``summary.json`` last, with Ctrl-C and SIGTERM held while they move), and
+    corral outputs this run does not write are removed (:func:`stale`), so the
+    folder holds one run, whole.  Other files in it are left alone.
+
+    Parameters
+    ----------
+    result : Result
+        The run.
+    folder : str or Path
+        The run folder.
+    **options
+        The fields of :class:`Options` (``pictures=False`` writes none).
+
+    Returns
+    -------
+    Path
+        The folder.
+
+    Raises
+    ------
+    CorralError
+        When an output name in ``folder`` is taken by a folder (or anything but
+        a regular file or a link) or cannot be inspected; nothing is written.
+    OSError
+        When a file cannot be written (a full disk, a read-only folder): it
+        names the file in ``folder`` and leaves the folder as it was (folders
+        ``save`` created are removed again).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from corral import assemble, load, simulate
+    >>> res = simulate(assemble(load("rendezvous", ["duration=0.2"])), engine="reference")
+    >>> outputs(res)
+    ('scenario.toml', 'run.npz', 'summary.json', 'trajectories.png', 'error.png')
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     out = save(res, Path(d) / "run", pictures=False)
+    ...     sorted(p.name for p in out.iterdir())
+    ['run.npz', 'scenario.toml', 'summary.json']
+    """
     from . import io
 
     out = Path(folder)
@@ -265,9 +436,11 @@ def save(result: Result, folder: str | Path, **options: Any) -> Path:
 
 
 def _swap(staging: Path, out: Path, wanted: tuple[str, ...]) -> None:
-    """Move the staged files in: the old summary goes first and the new one comes
-    last (a folder without ``summary.json`` is not a run folder), and corral
-    outputs not in ``wanted`` are removed."""
+    """Move the staged files in, the summary last, and remove the outputs not in ``wanted``.
+
+    The old summary goes first and the new one comes last (a folder without
+    ``summary.json`` is not a run folder).
+    """
     from . import io
 
     for name in (MARKER, *(n for n in names() if n not in wanted)):
@@ -335,7 +508,41 @@ for _writer in (
 
 
 def load(folder: str | Path) -> Result:
-    """Read a run folder written by :func:`save` (or ``corral run``)."""
+    """Read a run folder written by :func:`save` (or ``corral run``).
+
+    Parameters
+    ----------
+    folder : str or Path
+        The run folder; it must hold ``scenario.toml``, ``run.npz`` and
+        ``summary.json`` (the pictures are not read).
+
+    Returns
+    -------
+    Result
+        The run as it was saved: the resolved scenario, every logged array and
+        the accumulated measures of the summary; it stands alone (its
+        :meth:`~corral.sim.result.Result.summary` is recomputed from them).
+
+    Raises
+    ------
+    CorralError
+        When one of the three files is missing: ``folder`` is not a run folder.
+    ScenarioError
+        When ``scenario.toml`` is malformed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import numpy as np
+    >>> from corral import assemble, load as load_scenario, simulate
+    >>> res = simulate(assemble(load_scenario("rendezvous", ["duration=0.2"])), engine="reference")
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     back = load(save(res, d, pictures=False))
+    >>> back.status, back.followers, np.array_equal(back.x, res.x)
+    ('complete', ('R1', 'R2', 'R3', 'R4'), True)
+    >>> back.summary()["final_error"] == res.summary()["final_error"]
+    True
+    """
     import numpy as np
 
     from .scenario import load as load_scenario

@@ -1,6 +1,7 @@
-"""The result of a run: the resolved scenario, the logged arrays, the
-accumulated measures and the metrics.  It stands alone (no live problem or
-engine), so :mod:`corral.runs` saves and loads it.
+"""The result of a run: the resolved scenario, the logged arrays, the measures and the metrics.
+
+A :class:`Result` stands alone (no live problem or engine), so
+:mod:`corral.runs` saves and loads it.
 
 A ``Result`` knows no world and draws nothing: a kind of world adds the
 metrics of its own to :meth:`Result.summary` through :func:`register_summary`
@@ -31,9 +32,16 @@ STATUSES = ("complete", "diverged", "interrupted")
 class SummaryExtension:
     """Metrics a kind of world adds to :meth:`Result.summary` (and ``summary.json``).
 
-    name : what registered it (one entry per name); applies : whether a run of the
-    scenario gets them; metrics : the entries, from the Result (its arrays and
-    scenario), JSON-ready but for non-finite floats, added after the standard ones.
+    Attributes
+    ----------
+    name : str
+        What registered it (one entry per name).
+    applies : callable
+        ``applies(scenario)``: whether a run of the scenario gets them.
+    metrics : callable
+        ``metrics(result)``: the entries, from the Result (its arrays and
+        scenario), JSON-ready but for non-finite floats, added after the
+        standard ones.
     """
 
     name: str
@@ -56,7 +64,23 @@ def register_summary(
     """Add the metrics of a kind of world to the summaries of the runs it ``applies`` to.
 
     Registering a ``name`` again replaces its entry (a reloaded module), keeping
-    its place.  Returns the :class:`SummaryExtension`."""
+    its place.
+
+    Parameters
+    ----------
+    name : str
+        What registers it (the module's kind of world: ``"caging"``).
+    applies : callable
+        ``applies(scenario) -> bool``: whether a run of the scenario gets the metrics.
+    metrics : callable
+        ``metrics(result) -> Mapping[str, Any]``: the entries to add, JSON-ready
+        but for non-finite floats (:mod:`corral.runs` writes those as null).
+
+    Returns
+    -------
+    SummaryExtension
+        The entry now in :data:`SUMMARY_EXTENSIONS`.
+    """
     ext = SummaryExtension(name, applies, metrics)
     SUMMARY_EXTENSIONS[name] = ext
     return ext
@@ -64,17 +88,74 @@ def register_summary(
 
 @dataclass(frozen=True)
 class Result:
-    """Arrays are logged samples (T of them, t = 0 and the last step included).
+    """One run: its scenario, its logged arrays and what the engine measured along it.
 
-    arrays : by name; always ``t`` (T,), ``x`` (T, N, 4) linear states, followers
-    (file order) then targets, ``ref`` (T, M, 4) references ``h_i + (S x_E)_i``,
-    ``u`` (T, M, 2), ``xi`` (T, M, 4), and for the unicycle ``pose`` (T, M, 3)
-    robot centres and headings; stages may add channels of their own.  ``u`` is
-    the input held at each logged time (zero-order hold), ``xi`` the local error
-    at that time.  scenario : the resolved scenario (``controller.c`` the number
-    used), so rerunning it reproduces the run.  effort : integral of |u|^2 dt
-    over all followers; variation : total variation of u (sum over control
-    updates and followers of |u_k - u_{k-1}|).
+    Arrays are logged samples (T of them, t = 0 and the last step included); N
+    robots, the M followers (file order) then the targets.  The engines
+    (:func:`corral.simulate`) build it; :func:`corral.runs.load` reads one back.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The resolved scenario (``controller.c`` the number used), so rerunning
+        it reproduces the run.
+    arrays : mapping of str to ndarray
+        The logged channels by name; always ``t`` (T,) (s), ``x`` (T, N, 4)
+        linear states ``[px, vx, py, vy]``, followers then targets, ``ref`` (T,
+        M, 4) references ``h_i + (S x_E)_i``, ``u`` (T, M, 2), ``xi`` (T, M, 4),
+        and for the unicycle ``pose`` (T, M, 3) robot centres and headings;
+        stages may add channels of their own.  ``u`` is the input held at each
+        logged time (zero-order hold), ``xi`` the local error at that time.
+    law : str
+        The control law, ``"continuous"`` or ``"discontinuous"``.
+    dynamics : str
+        The plant's name (``"unicycle"``, ``"double-integrator"``, ``"rigid-body unicycle"``).
+    steps : int
+        Simulation steps taken.
+    status : str
+        One of :data:`STATUSES`: ``"complete"``, ``"diverged"`` (a non-finite
+        state or input, or a monitor saw the error grow) or ``"interrupted"``
+        (Ctrl-C, SIGTERM or a stop request).
+    error : str or None
+        What ended a run that did not complete, in words.
+    wall_time_s : float
+        Wall-clock time of the run (s).
+    effort : float
+        Integral of |u|^2 dt over all followers.
+    variation : float
+        Total variation of u (sum over control updates and followers of
+        |u_k - u_{k-1}|).
+    saturated_steps : int
+        Plant steps at which a limit of the robots (force, torque, speed)
+        clipped what was asked.
+    min_distance : float
+        Smallest distance between two followers' centres over every step (m;
+        inf for fewer than two).
+    c : float
+        The coupling gain the run used.
+    theorem2_bound : float or None
+        The Theorem 2 bound on |xi_F|^2, where the design has one.
+    engine : str
+        ``"reference"`` or ``"compiled"``.
+    warnings : tuple of str
+        What ``corral check`` warns about the scenario (mu <= sigma, c below a
+        bound, ...).
+    series : mapping or None
+        The metrics of the logged series (:func:`series_metrics`) if the engine
+        computed them for its whole batch at once; :meth:`metrics` computes them
+        otherwise (not compared).
+
+    Examples
+    --------
+    >>> from corral import assemble, load, simulate
+    >>> res = simulate(assemble(load("rendezvous", ["duration=0.2"])), engine="reference")
+    >>> res.status, res.followers, res.t.tolist()
+    ('complete', ('R1', 'R2', 'R3', 'R4'), [0.0, 0.05, 0.1, 0.15, 0.2])
+    >>> res.x.shape, res.x_F.shape, res.pose.shape  # 4 followers and 1 target, 5 samples
+    ((5, 5, 4), (5, 4, 4), (5, 4, 3))
+    >>> s = res.summary()
+    >>> s["scenario"], s["simulated_time"], s["convergence_time"], round(s["final_error"], 3)
+    ('rendezvous', 0.2, None, 0.967)
     """
 
     scenario: Scenario = field(repr=False)
@@ -101,59 +182,73 @@ class Result:
     # the standard channels -----------------------------------------------------------
     @property
     def t(self) -> Array:
+        """(T,) logged times (s)."""
         return self.arrays["t"]
 
     @property
     def x(self) -> Array:
+        """(T, N, 4) linear states ``[px, vx, py, vy]``, followers then targets."""
         return self.arrays["x"]
 
     @property
     def ref(self) -> Array:
+        """(T, M, 4) the followers' references ``h_i + (S x_E)_i``."""
         return self.arrays["ref"]
 
     @property
     def u(self) -> Array:
+        """(T, M, 2) the inputs held at each logged time (zero-order hold)."""
         return self.arrays["u"]
 
     @property
     def xi(self) -> Array:
+        """(T, M, 4) the local errors ``xi_i`` at each logged time."""
         return self.arrays["xi"]
 
     @property
     def pose(self) -> Array | None:
+        """(T, M, 3) robot centres and headings ``[px, py, th]``; None but for the unicycle."""
         return self.arrays.get("pose")
 
     # names and derived arrays ----------------------------------------------------------
     @property
     def followers(self) -> tuple[str, ...]:
+        """The followers' ids, file order."""
         return tuple(f.id for f in self.scenario.followers)
 
     @property
     def follower_groups(self) -> tuple[str, ...]:
+        """Each follower's subgroup id, file order."""
         return tuple(f.subgroup for f in self.scenario.followers)
 
     @property
     def targets(self) -> tuple[str, ...]:
+        """The targets' ids, file order."""
         return tuple(t.id for t in self.scenario.targets)
 
     @property
     def subgroups(self) -> tuple[str, ...]:
+        """The subgroups' ids, file order."""
         return tuple(g.id for g in self.scenario.subgroups)
 
     @property
     def partial(self) -> bool:
+        """Whether the run ended early (its status is not ``"complete"``)."""
         return self.status != "complete"
 
     @property
     def M(self) -> int:
+        """The number of followers."""
         return len(self.scenario.followers)
 
     @property
     def x_F(self) -> Array:
+        """(T, M, 4) the followers' linear states."""
         return self.x[:, : self.M]
 
     @property
     def x_E(self) -> Array:
+        """(T, N - M, 4) the targets' linear states."""
         return self.x[:, self.M :]
 
     @property
@@ -175,7 +270,20 @@ class Result:
             return np.asarray(np.sqrt((self.xi**2).sum(axis=(1, 2))))
 
     def metrics(self) -> dict[str, Any]:
-        """Summary numbers (all on head points; SI units)."""
+        """Summary numbers (all on head points; SI units).
+
+        Returns
+        -------
+        dict
+            ``status``, ``partial``, ``error``, ``law``, ``dynamics``, ``steps``,
+            the metrics of the logged series (:func:`series_metrics`:
+            ``simulated_time``, ``final_error``, ``tolerance``,
+            ``convergence_time``, ``max_error_after_convergence``,
+            ``xi_norm_final``, ``enclosed_fraction``), ``min_distance``,
+            ``control_effort`` (:attr:`effort`), ``chattering`` (:attr:`variation`
+            per simulated second), ``saturated_steps``, ``wall_time_s`` and
+            ``engine``.
+        """
         tol = self.scenario.tolerance
         ser = self.series
         if ser is None or ser["tolerance"] != tol:
@@ -203,10 +311,18 @@ class Result:
         }
 
     def summary(self) -> dict[str, Any]:
-        """What ``summary.json`` holds: :meth:`metrics` plus the scenario's name, c, the
-        Theorem 2 bound and the warnings, then the entries of every
-        :data:`SUMMARY_EXTENSIONS` that applies to the scenario (for a scenario with
-        boxes the delivery metrics of :func:`corral.sim.caging.delivery_summary`)."""
+        """What ``summary.json`` holds.
+
+        Returns
+        -------
+        dict
+            :meth:`metrics` plus the scenario's name (``scenario``), ``c``,
+            ``theorem2_bound``, ``warnings`` and ``forced`` (run with
+            ``--force``), then the entries of every :data:`SUMMARY_EXTENSIONS`
+            that applies to the scenario (for a scenario with boxes the delivery
+            metrics of :func:`corral.sim.caging.delivery_summary`).  Non-finite
+            floats are left as they are (:mod:`corral.runs` writes them as null).
+        """
         out = self.metrics() | {
             "scenario": self.scenario.name,
             "c": self.c,
@@ -227,18 +343,32 @@ SERIES_CHANNELS = ("t", "x", "ref", "xi", "pose")
 def series_metrics(scenario: Scenario, arrays: Mapping[str, Array]) -> list[dict[str, Any]]:
     """The metrics of the logged series of B copies of ``scenario``, T samples each.
 
-    arrays : ``t`` (B, T), ``x`` (B, T, N, 4), ``ref`` and ``xi`` (B, T, M, 4) and,
-    for the unicycle, ``pose`` (B, T, M, 3) (others are ignored).  Per copy, what
-    :meth:`Result.metrics` reports of them: ``simulated_time``, ``final_error``
-    (max over followers of |e_i| at the last sample), ``convergence_time`` (the
-    first logged time from which that max stays below the tolerance; None if
-    never), ``max_error_after_convergence``, ``xi_norm_final`` and
-    ``enclosed_fraction`` (per target, the share of samples from the convergence
-    time on at which it is inside the convex hull of its subgroup's robot centres,
-    head points for the double integrator; None if never converged or the
-    subgroup has fewer than three robots), and the ``tolerance`` used.  One
-    implementation for a run and a batch: copy b of a batch gets exactly what
-    it gets alone (tests/test_metrics.py)."""
+    One implementation for a run and a batch: copy b of a batch gets exactly what
+    it gets alone (tests/test_metrics.py).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario every copy ran (its tolerance, subgroups and targets).
+    arrays : mapping of str to ndarray
+        ``t`` (B, T), ``x`` (B, T, N, 4), ``ref`` and ``xi`` (B, T, M, 4) and,
+        for the unicycle, ``pose`` (B, T, M, 3) (others are ignored).
+
+    Returns
+    -------
+    list of dict
+        Per copy, what :meth:`Result.metrics` reports of them:
+        ``simulated_time``, ``final_error`` (max over followers of |e_i| at the
+        last sample), ``convergence_time`` (the first logged time from which
+        that max stays below the tolerance; None if never),
+        ``max_error_after_convergence``, ``xi_norm_final`` and
+        ``enclosed_fraction`` (per target, the share of samples from the
+        convergence time on at which it is inside the convex hull of its
+        subgroup's robot centres, head points for the double integrator; None if
+        never converged or the subgroup has fewer than three robots), and the
+        ``tolerance`` used.  With no samples (T = 0) every metric but the time
+        (0.0) and the tolerance is None.
+    """
     from .metrics import inside_hull
     from .series import HULL_TRIPLES, series_pass
 
