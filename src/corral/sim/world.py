@@ -77,8 +77,29 @@ _set_angle = vars(pymunk.Body)["angle"].fset
 
 @dataclass(frozen=True)
 class Box:
-    """A box: ``size`` (w, h) along its own x and y, centre ``position`` and
-    ``heading`` (rad), ``mass`` (kg), ground ``friction`` coefficient."""
+    """A box of the world: a rigid rectangle that only contacts move.
+
+    Attributes
+    ----------
+    id : str
+        The box's id (the scenario's ``[[boxes]]``).
+    size : (float, float)
+        Its width and height (m) along its own x and y.
+    position : (float, float)
+        Its centre at the start (m).
+    heading : float
+        Its heading at the start (rad).
+    mass : float
+        Its mass (kg).
+    friction : float
+        Its ground (Coulomb) friction coefficient.
+
+    Examples
+    --------
+    >>> b = Box("B1", size=(1.0, 1.0), position=(0.0, 0.0), heading=0.0, mass=2.0, friction=0.5)
+    >>> round(b.friction_force, 3), round(b.mean_radius, 4)  # N; m
+    (9.81, 0.3826)
+    """
 
     id: str
     size: tuple[float, float]
@@ -99,7 +120,26 @@ class Box:
 
 
 def mean_radius(size: Sequence[float]) -> float:
-    """Mean distance from the centre of a w x h rectangle (closed form)."""
+    """Mean distance from the centre of a w x h rectangle (closed form).
+
+    Parameters
+    ----------
+    size : sequence of float
+        The rectangle's width and height (m), both positive.
+
+    Returns
+    -------
+    float
+        The mean distance (m) of its points from its centre: the lever arm of
+        the torsional friction of a uniformly loaded base.
+
+    Examples
+    --------
+    >>> round(mean_radius((1.0, 1.0)), 4)  # a unit square: (sqrt(2) + asinh(1)) / 6
+    0.3826
+    >>> round(mean_radius((2.0, 2.0)), 4)  # it scales with the size
+    0.7652
+    """
     p, q = 0.5 * float(size[0]), 0.5 * float(size[1])
     d = math.hypot(p, q)
     integral = (2 * p * q * d + p**3 * math.log((q + d) / p) + q**3 * math.log((p + d) / q)) / 6.0
@@ -109,11 +149,33 @@ def mean_radius(size: Sequence[float]) -> float:
 class WorldState:
     """The live pymunk space and its bodies (mutable; the engine only passes it back).
 
-    reading : (M, 6) ``[x, y, heading, vx, vy, w]`` of the robot bodies as of the
-    last sub-step; impulse : (M, 2) contact impulses on each robot summed over the
-    current step; contact_force : (M,) each robot's contact force averaged over
-    the last step (N); contact_force_peak : (M,) the largest of those over every
-    step so far (the logs see only the logged steps).
+    :meth:`World.initial_state` builds it; creating it registers the contact
+    handler that sums the impulses on the robots.
+
+    Parameters
+    ----------
+    space : pymunk.Space
+        The space, with the robots (and their rails) in it.
+    robots : list of pymunk.Body
+        The robot bodies, file order.
+    rails : list of pymunk.Body
+        Each robot's kinematic rail (its groove along the heading).
+
+    Attributes
+    ----------
+    boxes : list of pymunk.Body
+        The box bodies, in the order of :attr:`World.boxes`.
+    reading : (M, 6) ndarray
+        ``[x, y, heading, vx, vy, w]`` of the robot bodies as of the last sub-step.
+    impulse : (M, 2) ndarray
+        Contact impulses on each robot summed over the current step (N s).
+    contact_force : (M,) ndarray
+        Each robot's contact force averaged over the last step (N).
+    contact_force_peak : (M,) ndarray
+        The largest of those over every step so far (N; the logs see only the
+        logged steps).
+    time : float
+        The simulated time (s).
     """
 
     def __init__(self, space: pymunk.Space, robots: list[pymunk.Body], rails: list[pymunk.Body]) -> None:
@@ -131,13 +193,22 @@ class WorldState:
         space.on_collision(_ROBOT, None, post_solve=self._contact)
 
     def read(self) -> Array:
-        """Refresh :attr:`reading` from the bodies."""
+        """Refresh :attr:`reading` from the bodies.
+
+        Returns
+        -------
+        (M, 6) ndarray
+            :attr:`reading` itself (updated in place).
+        """
         self.reading[:] = [(*b.position, b.angle, *b.velocity, b.angular_velocity) for b in self.robots]
         return self.reading
 
     def _contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
-        """Post-solve: add a contact's impulse to its robot (pymunk calls this once per
-        robot of a touching pair, that robot's shape first; the impulse is the one on it)."""
+        """Post-solve: add a contact's impulse to its robot.
+
+        pymunk calls this once per robot of a touching pair, that robot's shape
+        first; the impulse is the one on it.
+        """
         i = self.index[arbiter.shapes[0]]
         j = arbiter.total_impulse
         self.impulse[i, 0] += j[0]
@@ -146,14 +217,29 @@ class WorldState:
 
 @dataclass(frozen=True)
 class World:
-    """The rigid-body world as a plant (see the module docstring).
+    """The rigid-body world as a plant (see the module docstring); one copy (batch size 1).
 
-    robots : the followers' parameters; boxes : the boxes; size : the arena
-    (w, h) from (0, 0), or None for an unbounded floor; walls : whether the
-    arena has walls; substep : the longest physics sub-step (s);
-    contact_friction : Coulomb coefficient of every contact (robot-box,
-    robot-robot, box-box, against the walls); iterations : solver iterations
-    per sub-step.
+    Attributes
+    ----------
+    robots : Robots
+        The followers' parameters (radius, mass, inertia, head offset, limits).
+    boxes : tuple of Box
+        The boxes.
+    size : (float, float) or None
+        The arena (w, h) from (0, 0) (m), or None for an unbounded floor.
+    walls : bool
+        Whether the arena has walls.
+    substep : float
+        The longest physics sub-step (s).
+    contact_friction : float
+        Coulomb coefficient of every contact (robot-box, robot-robot, box-box,
+        against the walls).
+    iterations : int
+        Solver iterations per sub-step.
+    name : str
+        The plant's name (a Result's ``dynamics``).
+    speed_limit : (M, 2) ndarray
+        Each robot's ``[max_speed, max_angular_speed]`` (derived from ``robots``).
     """
 
     robots: Robots
@@ -172,7 +258,23 @@ class World:
 
     # ----------------------------------------------------------------------------- building
     def initial_state(self, pose0: Array) -> WorldState:
-        """A new space with the robots at rest in ``pose0`` (1, M, 3) and the boxes in place."""
+        """A new space with the robots at rest in ``pose0`` and the boxes in place.
+
+        Parameters
+        ----------
+        pose0 : (1, M, 3) ndarray
+            The robot centres' poses ``[x, y, heading]`` (m, rad).
+
+        Returns
+        -------
+        WorldState
+            The live space, the arena's walls (if any), robots and boxes in it.
+
+        Raises
+        ------
+        ValueError
+            When ``pose0`` is not of shape (1, M, 3): the world runs one copy at a time.
+        """
         pose0 = np.asarray(pose0, dtype=float)
         if pose0.ndim != 3 or pose0.shape[0] != 1:
             raise ValueError(
@@ -241,8 +343,20 @@ class World:
         return np.stack([x, y, th, vx * np.cos(th) + vy * np.sin(th), w], axis=-1)[None]
 
     def sense(self, state: WorldState) -> Sensed:
-        """Head points, centres and poses from the bodies' poses and velocities; ``extra``
-        holds ``boxes`` (1, nb, 3), ``contact_force`` (1, M) and ``contact_force_peak`` (1, M)."""
+        """Head points, centres and poses from the bodies' poses and velocities.
+
+        Parameters
+        ----------
+        state : WorldState
+            The live space (its :attr:`~WorldState.reading`).
+
+        Returns
+        -------
+        Sensed
+            ``heads`` (1, M, 4), ``centres`` (1, M, 2) and ``pose`` (1, M, 3);
+            ``extra`` holds ``boxes`` (1, nb, 3) ``[x, y, heading]``,
+            ``contact_force`` (1, M) and ``contact_force_peak`` (1, M) (N).
+        """
         s = state.reading
         x, y, th, vx, vy, w = s.T
         l = self.robots.head_offset
@@ -261,7 +375,31 @@ class World:
         )
 
     def step(self, state: WorldState, u: Array, dt: float, actuator: Actuator) -> tuple[WorldState, Mask]:
-        """Advance the space by dt under head accelerations u (1, M, 2) held over the step."""
+        """Advance the space by dt under head accelerations u held over the step.
+
+        The step is split into ``ceil(dt / substep)`` equal sub-steps; the
+        actuator runs at each on the current unicycle state, and speeds over the
+        limits are clipped after each.
+
+        Parameters
+        ----------
+        state : WorldState
+            The live space; it is advanced in place.
+        u : (1, M, 2) ndarray
+            The head accelerations (m/s^2).
+        dt : float
+            The plant step (s).
+        actuator : Actuator
+            The robots' inner loop: ``[x, y, heading, v, w]`` rows and u to
+            force and torque (e.g. :meth:`actuator`).
+
+        Returns
+        -------
+        state : WorldState
+            ``state`` itself, advanced by dt.
+        limited : (1,) bool ndarray
+            Whether the actuator clipped an input or a speed was clipped in the step.
+        """
         n = max(1, math.ceil(dt / self.substep - 1e-9))
         h = dt / n
         vmax, wmax = self.speed_limit[:, 0], self.speed_limit[:, 1]
@@ -306,4 +444,11 @@ class World:
             body.angular_velocity = float(row[5])
 
     def actuator(self) -> Actuator:
+        """The world's default actuator: the robots' head-point inner loop.
+
+        Returns
+        -------
+        HeadPointActuator
+            For :attr:`robots`, with their ``max_force`` / ``max_torque`` clipping.
+        """
         return HeadPointActuator(self.robots)
