@@ -1,6 +1,7 @@
-"""The ``corral check`` report: which assumptions hold, the gains, the bounds and
-what is guaranteed, each guarantee with its basis.  :func:`check_report` builds
-plain data (the JSON form); :func:`format_report` turns it into words.
+"""The ``corral check`` report: the assumptions, the gains, the bounds and what is guaranteed.
+
+Each guarantee comes with its basis.  :func:`check_report` builds plain data
+(the JSON form); :func:`format_report` turns it into words.
 
 A guarantee's ``basis`` is ``"theorem"`` (the paper's theorem, all of whose
 conditions are listed), ``"corral-proof"`` (an extension proven in the README,
@@ -40,8 +41,26 @@ SUBGROUPS_LISTED = 32
 
 
 def order_text(order: list[str] | tuple[str, ...]) -> str:
-    """``G1 -> G2 -> ...``: every subgroup up to :data:`SUBGROUPS_LISTED`, else the
-    first four, the last and how many."""
+    """A subgroup order as text, ``G1 -> G2 -> ...``.
+
+    Parameters
+    ----------
+    order : list or tuple of str
+        Subgroup ids, upstream first.
+
+    Returns
+    -------
+    str
+        Every subgroup up to :data:`SUBGROUPS_LISTED` of them, else the first
+        four, the last and how many.
+
+    Examples
+    --------
+    >>> order_text(["G1", "G2", "G3"])
+    'G1 -> G2 -> G3'
+    >>> order_text([f"G{k}" for k in range(100)])
+    'G0 -> G1 -> G2 -> G3 -> ... -> G99 (100 subgroups)'
+    """
     if len(order) <= SUBGROUPS_LISTED:
         return " -> ".join(order)
     return " -> ".join(order[:4]) + f" -> ... -> {order[-1]} ({len(order)} subgroups)"
@@ -70,7 +89,26 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
     """What is guaranteed for this problem, each with its basis and conditions.
 
     Entries whose ``holds`` is false say which theorem does *not* cover the problem
-    and which of its conditions fails.  Empty when there is no design.
+    and which of its conditions fails.
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled scenario (its design, bounds and network).
+
+    Returns
+    -------
+    list of dict
+        One entry per statement: ``statement`` (str), ``basis`` (one of
+        :data:`BASES`), ``reference`` (where it is proven, str), ``conditions``
+        (a list of ``{"text": str, "holds": bool}``) and ``holds`` (all the
+        conditions hold).  Empty when there is no design.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> [(g["basis"], g["holds"]) for g in guarantees(assemble(load("rendezvous")))]
+    [('theorem', True), ('numerical', True)]
     """
     d = pb.design
     if d is None:
@@ -185,6 +223,47 @@ def _c_section(d: Design, net_groups: list[str], blocks_in_order: list[str]) -> 
 
 
 def check_report(pb: Problem) -> dict[str, Any]:
+    """The ``corral check`` report of a problem as plain data (``corral check --json``).
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled scenario (:func:`corral.assemble`); a problem whose
+        assumptions fail or whose design is refused is reported, not raised.
+
+    Returns
+    -------
+    dict
+        JSON-ready but for non-finite floats.  Always: ``scenario``, ``source``,
+        ``ok`` (the assumptions hold and a design that is not refused exists),
+        ``assumptions`` (``"1"``, ``"2"``, ``"3"`` and ``"1_paper"``, the paper's
+        reading of Assumption 1, to whether it holds), ``violations`` (the same
+        keys to messages), ``partially_informed`` (follower to the targets it
+        ``hears`` and ``misses``), ``followers``, ``targets``, ``subgroups`` (id
+        to members), ``law``, ``sigma``, ``mu``, ``kappa``, ``guarantees``
+        (:func:`guarantees`), ``guarantee`` (the main one that holds, in words,
+        or None), ``refusal``, ``warnings``, and ``steady_state`` (S as rows,
+        followers by targets; None without a steady state, and also above
+        :data:`S_REPORT_MAX` entries, where ``steady_state_entries`` holds its
+        shape, non-zero count and ``[follower, target, weight]`` entries).  With a
+        subgroup order, ``subgroup_order``; with a ``[world]``, ``transport``
+        (the lines of :func:`corral.cage.transport_check`, whose cautions join
+        the warnings).  With a design, ``P`` and ``K`` (matrices as rows),
+        ``are_residual``, ``c`` (its bounds and how it was chosen), ``phi``,
+        ``signed_weights``, ``beta``, ``theorem2_bound``, ``mu_exceeds_sigma``
+        and ``sampled_data`` (control period and rate, spectral radius, whether
+        stable, the required rate, the largest stable c); without one, ``P``,
+        ``K``, ``c``, ``phi``, ``beta`` and ``theorem2_bound`` are None.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> r = check_report(assemble(load("rendezvous")))
+    >>> r["ok"], r["assumptions"], r["steady_state"]
+    (True, {'1': True, '2': True, '3': True, '1_paper': True}, [[1.0], [1.0], [1.0], [1.0]])
+    >>> r["c"]["auto"], r["sampled_data"]["stable"]  # c = "auto": chosen from the proven bound
+    (True, True)
+    """
     net, d, sc = pb.network, pb.design, pb.scenario
     partial = pb.partially_informed
     paper1 = check_assumption1_paper(net)
@@ -282,6 +361,30 @@ def _g(x: float | None) -> str:
 
 
 def format_report(r: dict[str, Any]) -> str:
+    """The words of a :func:`check_report`, as ``corral check`` prints them.
+
+    Parameters
+    ----------
+    r : dict
+        A report built by :func:`check_report` (or read back from its JSON).
+
+    Returns
+    -------
+    str
+        The lines (no final newline): the scenario, each assumption and why it
+        fails, the gains and the bounds on c, the steady state, what is
+        guaranteed and what is not (with the conditions that fail), the
+        transport notes, the warnings, a refusal and a one-line result.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> text = format_report(check_report(assemble(load("rendezvous"))))
+    >>> print(text.splitlines()[0])
+    scenario rendezvous (rendezvous)
+    >>> print(text.splitlines()[-1])
+    result: all assumptions hold
+    """
     lines = [f"scenario {r['scenario']} ({r['source']})"]
     lines.append(
         f"  {len(r['followers'])} followers, {len(r['targets'])} targets, {len(r['subgroups'])} subgroups"
