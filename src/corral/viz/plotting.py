@@ -33,25 +33,85 @@ COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "ta
 
 
 def per_line(lines: int) -> int:
-    """Vertices each of ``lines`` lines gets: :data:`MAX_POINTS`, fewer for many lines."""
+    """Vertices each of ``lines`` lines gets: :data:`MAX_POINTS`, fewer for many lines.
+
+    Parameters
+    ----------
+    lines : int
+        How many lines the picture draws.
+
+    Returns
+    -------
+    int
+        :data:`MAX_VERTICES` shared among them, at most :data:`MAX_POINTS` and
+        at least 4.
+
+    Examples
+    --------
+    >>> per_line(5), per_line(10_000)
+    (5000, 200)
+    """
     return max(4, min(MAX_POINTS, MAX_VERTICES // max(1, lines)))
 
 
 def thinned(n: int, limit: int = MAX_POINTS) -> Any:
-    """Indices of n samples thinned evenly to at most ``limit``, the first and last kept
-    (for paths in the plane: the robots move little between two kept samples)."""
+    """Indices of n samples thinned evenly to at most ``limit``, the first and last kept.
+
+    For paths in the plane: the robots move little between two kept samples.
+
+    Parameters
+    ----------
+    n : int
+        The number of samples.
+    limit : int
+        The most indices to keep.
+
+    Returns
+    -------
+    (P,) ndarray of int
+        Increasing indices, P <= ``limit`` (all n of them when n <= ``limit``).
+
+    Examples
+    --------
+    >>> thinned(10, 4)
+    array([0, 3, 6, 9])
+    """
     if n <= limit:
         return np.arange(n)
     return np.unique(np.linspace(0, n - 1, limit).round().astype(np.intp))
 
 
 def envelope(y: Any, limit: int = MAX_POINTS) -> Any:
-    """Indices of the time series y (n, ...) (a series a column) thinned to at most
-    ``limit`` a series, (P, ...): the first and last sample and, in each of
+    """Indices of time series thinned so that the drawn lines keep their envelopes.
+
+    For each series: the first and last sample and, in each of
     ``(limit - 2) // 2`` equal runs of samples, its smallest and its largest, in
     time order, so that the drawn line has the series' envelope (a spike one
     sample long is still drawn).  Indices repeat where a run's smallest sample is
-    its largest."""
+    its largest.
+
+    Parameters
+    ----------
+    y : (n, ...) ndarray
+        The time series, a series a column.
+    limit : int
+        The most indices to keep a series.
+
+    Returns
+    -------
+    (P, ...) ndarray of int
+        Indices into ``y``'s first axis, a column per series (P <= ``limit``;
+        every index when n <= ``limit``); ``np.take_along_axis(y, idx, axis=0)``
+        gives the values.
+
+    Examples
+    --------
+    >>> y = np.array([0.0, 1.0, 0.0, 5.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
+    >>> envelope(y, 6)  # two runs of five: each keeps its low and its high
+    array([0, 0, 3, 5, 6, 9])
+    >>> y[envelope(y, 6)]  # the spike at 5 is kept
+    array([0., 0., 5., 0., 2., 0.])
+    """
     n = len(y)
     if n <= limit:
         return np.broadcast_to(np.arange(n).reshape((n,) + (1,) * (y.ndim - 1)), y.shape).copy()
@@ -76,9 +136,33 @@ def _axes(ax: Any, size: tuple[float, float]) -> tuple[Figure, Any]:
 
 
 def plot_trajectories(res: Result, ax: Any = None) -> Figure:
-    """X-Y paths of the robots (head points; centres for the unicycle), start o,
-    end diamond, targets as red stars (as the paper's Fig. 3a).  Each kind of mark
-    is one artist for the whole team (a swarm of 10^4 draws in seconds)."""
+    """X-Y paths of the robots and the targets (as the paper's Fig. 3a).
+
+    Head points (centres for the unicycle), start o, end diamond, targets as red
+    stars; a run in a world adds the arena, the robots' bodies and the boxes.
+    Each kind of mark is one artist for the whole team (a swarm of 10^4 draws in
+    seconds); long runs are thinned (:func:`thinned`, :func:`per_line`).
+
+    Parameters
+    ----------
+    res : Result
+        The run, with at least one sample.
+    ax : matplotlib Axes, optional
+        Where to draw; by default a new figure (not attached to pyplot).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (``ax``'s, if given).
+
+    Examples
+    --------
+    >>> from corral import assemble, load, simulate
+    >>> res = simulate(assemble(load("rendezvous", ["duration=0.2"])), engine="reference")
+    >>> fig = plot_trajectories(res)
+    >>> fig.axes[0].get_title()
+    'rendezvous: trajectories (unicycle, continuous law)'
+    """
     from matplotlib.collections import LineCollection
 
     fig, ax = _axes(ax, (7.0, 5.0))
@@ -129,9 +213,11 @@ def _box_outline(pose: Any, size: Any) -> Any:
 
 
 def _draw_world(res: Result, ax: Any, colours: list[str]) -> None:
-    """The arena, the robots' bodies at the end, and each box: its outline at the
-    start (dashed) and at the end (filled), the path of its centre and its goal
-    (x, with the delivery tolerance as a circle)."""
+    """The arena, the robots' bodies at the end, and each box.
+
+    Each box: its outline at the start (dashed) and at the end (filled), the
+    path of its centre and its goal (x, with the delivery tolerance as a circle).
+    """
     from matplotlib.patches import Circle, Rectangle
 
     sc = res.scenario
@@ -161,8 +247,31 @@ def _draw_world(res: Result, ax: Any, colours: list[str]) -> None:
 
 
 def plot_error(res: Result, ax: Any = None) -> Figure:
-    """|xi_i(t)| of every follower against time (the paper's Fig. 3b), log scale: one
-    artist for the team, each follower's line its envelope (:func:`envelope`)."""
+    """|xi_i(t)| of every follower against time, log scale (the paper's Fig. 3b).
+
+    One artist for the team, each follower's line its envelope
+    (:func:`envelope`); a diverged run is drawn without warnings.
+
+    Parameters
+    ----------
+    res : Result
+        The run, with at least one sample.
+    ax : matplotlib Axes, optional
+        Where to draw; by default a new figure (not attached to pyplot).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (``ax``'s, if given).
+
+    Examples
+    --------
+    >>> from corral import assemble, load, simulate
+    >>> res = simulate(assemble(load("rendezvous", ["duration=0.2"])), engine="reference")
+    >>> ax = plot_error(res).axes[0]
+    >>> ax.get_yscale(), len(ax.collections[0].get_paths())  # one line per follower
+    ('log', 4)
+    """
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
 
