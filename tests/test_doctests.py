@@ -40,6 +40,13 @@ WITH_EXAMPLES = [
     "corral.scenario.overrides",
     "corral.sim.metrics",
     "corral.sim.starts",
+    "corral",
+    "corral.report",
+    "corral.runs",
+    "corral.sim.result",
+    "corral.sim.world",
+    "corral.sim.caging",
+    "corral.viz.plotting",
 ]
 #: converted modules without examples of their own (numpydoc sections all the same)
 CONVERTED = [
@@ -53,8 +60,12 @@ CONVERTED = [
     "corral.scenario.sections",
     "corral.scenario.spec",
     "corral.sim.series",
+    "corral.viz",
     "corral.viz.sweep",
+    "corral._layers",
 ]
+#: converted modules that define no public callable with parameters (packages, specs)
+WITHOUT_PARAMETERS = ("corral", "corral.viz", "corral.scenario", "corral.scenario.spec", "corral.scenario.sections")
 #: the main entry points: each keeps an Examples section that runs
 ENTRY_POINTS = [
     "corral.problem.assemble",
@@ -74,6 +85,14 @@ ENTRY_POINTS = [
     "corral.formation.Ring",
     "corral.formation.Offsets",
     "corral.formation.CallableFormation",
+    "corral.report.check_report",
+    "corral.report.format_report",
+    "corral.runs.save",
+    "corral.runs.load",
+    "corral.sim.result.Result",
+    "corral.sim.caging.loop_overrides",
+    "corral.viz.plotting.plot_trajectories",
+    "corral.viz.plotting.plot_error",
 ]
 
 
@@ -198,7 +217,7 @@ def test_parameters_sections_name_the_real_parameters(name: str) -> None:
         if dataclasses.is_dataclass(obj) and "Attributes" in secs:
             missing = {f.name for f in dataclasses.fields(obj)} - documented_names(secs["Attributes"])
             assert not missing, f"{name}.{qual}: Attributes misses the fields {sorted(missing)}"
-    assert checked or name in ("corral.scenario", "corral.scenario.spec", "corral.scenario.sections")
+    assert checked or name in WITHOUT_PARAMETERS
 
 
 @pytest.mark.parametrize("path", ENTRY_POINTS)

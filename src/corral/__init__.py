@@ -19,6 +19,25 @@ import and enforces it)::
     io, scenario, model        atomic files; typed scenario data (imports no maths); robot model
     _arrays, errors            array conventions, typed errors
     _layers, _kernel_cache     this list; numba's cache for corral's kernels (import no corral module)
+
+The names of ``corral.__all__`` are the public API, each imported from its
+module on first use (so that ``corral --help`` and ``import corral.errors``
+stay fast): a scenario is read (:func:`load`, :func:`loads`), assembled into
+maths (:func:`assemble`, a :class:`Problem`) and simulated (:func:`simulate`,
+or :func:`simulate_batch` for many starts at once: a :class:`Result` per run);
+:mod:`corral.runs` saves a Result as a run folder and :mod:`corral.report`
+gives ``corral check``'s report.  The errors corral raises on purpose are
+:class:`CorralError` and its subclasses.
+
+Examples
+--------
+>>> import corral
+>>> pb = corral.assemble(corral.load("rendezvous", ["duration=0.2"]))
+>>> pb.assumptions_hold
+True
+>>> res = corral.simulate(pb, engine="reference")
+>>> res.status, res.summary()["scenario"], res.x.shape
+('complete', 'rendezvous', (5, 5, 4))
 """
 
 from __future__ import annotations
