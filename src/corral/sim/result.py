@@ -207,7 +207,7 @@ class Result:
 
     @property
     def pose(self) -> Array | None:
-        """(T, M, 3) robot centres and headings ``[px, py, th]``; None but for the unicycle."""
+        """(T, M, 3) robot centres and headings ``[px, py, th]``; None without headings (double integrator)."""
         return self.arrays.get("pose")
 
     # names and derived arrays ----------------------------------------------------------
