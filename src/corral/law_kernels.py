@@ -26,9 +26,9 @@ import math
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
-from numba import njit
 
 from ._arrays import Array
+from ._kernel_cache import kernel_jit
 
 
 class _LawLike(Protocol):
@@ -69,7 +69,7 @@ def gains(law: _LawLike) -> Gains:
     )
 
 
-@njit(cache=True, inline="always")
+@kernel_jit(cache=True, inline="always")
 def local_error(
     i: int,
     z: Any,
@@ -112,7 +112,7 @@ def local_error(
     out[i, 3] = o3
 
 
-@njit(cache=True, inline="always")
+@kernel_jit(cache=True, inline="always")
 def _switch(s0: float, s1: float, kappa: float, continuous: bool) -> tuple[float, float]:
     n2 = s0 * s0 + s1 * s1
     # |s|: the square root when nothing under- or overflows, else hypot (as numpy's)
@@ -127,7 +127,7 @@ def _switch(s0: float, s1: float, kappa: float, continuous: bool) -> tuple[float
     return s0 * inv, s1 * inv
 
 
-@njit(cache=True, inline="always")
+@kernel_jit(cache=True, inline="always")
 def switching(i: int, xi: Any, btp: Any, kappa: float, continuous: bool, out: Any) -> None:
     """``f(xi_i)`` into ``out[i]`` (2,): ``s = B'P xi_i``; eq. (22) ``s / max(|s|, kappa)``
     when ``continuous``, else eq. (10) ``s / |s|`` (0 at s = 0).  Finite for finite xi."""
@@ -137,7 +137,7 @@ def switching(i: int, xi: Any, btp: Any, kappa: float, continuous: bool, out: An
     out[i, 0], out[i, 1] = _switch(s0, s1, kappa, continuous)
 
 
-@njit(cache=True, inline="always")
+@kernel_jit(cache=True, inline="always")
 def control(
     i: int, xi: Any, gamma: Any, K: Any, btp: Any, c: float, mu: float, kappa: float, continuous: bool, out: Any
 ) -> None:
@@ -156,7 +156,7 @@ def control(
     out[i, 1] = u1
 
 
-@njit(cache=True)
+@kernel_jit(cache=True)
 def robot_step(
     x_self: Any,
     h_self: Any,

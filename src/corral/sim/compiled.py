@@ -33,13 +33,13 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Final, TypeVar, cast
+from typing import TYPE_CHECKING, Any, Final, TypeVar
 
 import numpy as np
 import scipy.sparse
-from numba import njit
 
 from .._arrays import Array
+from .._kernel_cache import kernel_jit as njit  # numba's njit; its cache sees every file a kernel compiles in
 from ..errors import SimulationError
 from ..formation import Offsets, Ring
 from ..law import ControlLaw
@@ -79,7 +79,7 @@ def _counted(fn: _F) -> _F:
     """A cached numba kernel without reference counting of its arrays (``_nrt=False``):
     it allocates nothing, and a call that passes arrays then costs no atomic counts
     (two per array otherwise, which cost more than a block of work)."""
-    return cast(_F, njit(cache=True, nogil=True, _nrt=False)(fn))  # type: ignore[call-overload]
+    return njit(cache=True, nogil=True, _nrt=False)(fn)
 
 
 # status codes of a copy (kernel side)
