@@ -14,7 +14,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "corral"
 
 #: Lowest first.  A module may import only modules of strictly lower layers (and its own unit).
 LAYERS: list[set[str]] = [
-    {"_arrays", "errors"},
+    {"_arrays", "errors", "_kernel_cache"},
     {"io", "scenario", "model"},
     {"graph", "formation", "targets"},
     {"design"},

@@ -22,14 +22,15 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
+
+from .._kernel_cache import kernel_jit
 
 #: Subgroups of up to this many robots get the hull test in the compiled pass
 #: (every triple of robots, as :func:`corral.sim.metrics.inside_hull` tests them).
 HULL_TRIPLES = 12
 
 
-@njit(cache=True, nogil=True)
+@kernel_jit(cache=True, nogil=True)
 def _nanmax(a: float, b: float) -> float:
     """max that propagates nan, as ``ndarray.max``."""
     if math.isnan(a) or math.isnan(b):
@@ -37,12 +38,12 @@ def _nanmax(a: float, b: float) -> float:
     return a if a >= b else b
 
 
-@njit(cache=True, nogil=True)
+@kernel_jit(cache=True, nogil=True)
 def _cross(ox: float, oy: float, ux: float, uy: float, vx: float, vy: float) -> float:
     return (ux - ox) * (vy - oy) - (uy - oy) * (vx - ox)
 
 
-@njit(cache=True, nogil=True)
+@kernel_jit(cache=True, nogil=True)
 def _inside(pos: Any, b: int, s: int, members: Any, px: int, py: int, qx: float, qy: float) -> bool:
     """Whether (qx, qy) is in some triangle of three members' positions (closed)."""
     n = members.shape[0]
@@ -66,7 +67,7 @@ def _inside(pos: Any, b: int, s: int, members: Any, px: int, py: int, qx: float,
     return False
 
 
-@njit(cache=True, nogil=True)
+@kernel_jit(cache=True, nogil=True)
 def series_pass(
     x: Any,
     ref: Any,
