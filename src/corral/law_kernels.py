@@ -14,10 +14,9 @@ passed flat: ``K`` (2, 4), ``btp`` = B'P (2, 4), ``c``, ``mu``, ``kappa`` and
 ``continuous`` (True for the boundary-layer law (22), False for the
 discontinuous (10)); :func:`gains` takes them from a :class:`corral.law.ControlLaw`.
 
-numba's on-disk cache (``cache=True``, in ``__pycache__`` beside this file) is
-keyed on each file's own source: after editing this file, delete the ``*.nbi`` /
-``*.nbc`` files of :mod:`corral.sim.compiled` too, whose loop compiles these
-kernels into itself.
+The kernels are cached on disk by :func:`corral._kernel_cache.kernel_jit`, whose
+key covers every file a kernel compiles in: an edit here also recompiles the
+compiled engine's loop, which inlines these kernels.
 """
 
 from __future__ import annotations
