@@ -9,10 +9,16 @@ by Ctrl-C (SIGINT) and 143 terminated by SIGTERM: a run writes what was
 computed, marked partial.
 
 Signals: :func:`main` installs corral's own SIGINT and SIGTERM handler first
-thing.  The first signal raises KeyboardInterrupt: inside the simulation loop,
-which stops and returns what it computed; before it, so that nothing is
-written.  Every later signal, and any signal once the loop is over, is only
-recorded, so results are always written whole.
+thing; it raises nothing and walks no frame.  Before the simulation loop starts
+(reading, assembling, checking, the time-estimate probe) nothing has been
+computed that is worth keeping, so a signal ends the command with nothing
+written: the ``corral`` executable exits at once (as before :func:`main` took
+over); :func:`main` called with arguments (tests, scripts) stops at its next
+safe point, the probe stopping through the run control.  Once the loop runs, a
+signal asks it to stop (:meth:`corral.sim.control.RunControl.request_stop`,
+polled by the engines), and the run returns what it computed; every later
+signal, and any signal once the loop is over, is only recorded, so results are
+always written whole.
 
 stderr carries corral's own lines only (``corral: ...``, each one line):
 library warnings are silenced.  A closed stdout (``corral list | head -1``) is
@@ -265,22 +271,30 @@ class _Stdout:
 # ----------------------------------------------------------------------------- signals
 
 
+class _Interrupted(Exception):
+    """A signal before the simulation loop started: the command ends, nothing written.
+
+    Raised by :meth:`_Signals.check` at safe points (never from the handler)."""
+
+
 class _Signals:
     """corral's own SIGINT and SIGTERM handler (see the module docstring).
 
-    The first signal raises KeyboardInterrupt, unless the simulation loop is over
-    (its last progress call, or the engine building its results from the loop's
-    output): then, as for every later signal, it is only recorded, and the
-    results are written whole.  A signal while the results are written says so,
-    once."""
+    It records every signal and raises nothing.  Its ``phase`` says what a signal
+    does: ``"before"`` the loop, end the command with nothing written (at once in
+    the executable, else at the next :meth:`check`); while the loop ``"runs"``,
+    stop it through ``control``; ``"after"`` it, nothing (the results are being
+    written whole; a signal while they are says so, once)."""
 
-    def __init__(self) -> None:
+    def __init__(self, exit_at_once: bool = False) -> None:
         self.received: list[int] = []
-        self.raised = False
-        #: Set by the engine's last progress call, and once it returned.
-        self.loop_done = False
-        #: Code objects of what runs after the loop (a signal there is only recorded).
-        self.after_loop: tuple[Any, ...] = ()
+        self.phase = "before"
+        #: Whether a signal before the loop ends the process at once (the executable).
+        self.exit_at_once = exit_at_once
+        #: Whether a signal came before the loop started (then nothing is kept).
+        self.early = False
+        #: The run control of the command's runs (the probe's and the loop's).
+        self.control: Any = None
         #: Where the results are being written (said once if a signal arrives then).
         self.writing: str | None = None
         self.said_writing = False
@@ -307,20 +321,28 @@ class _Signals:
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.received.append(signum)
-        if self.raised or self.loop_done or self._after_loop(frame):
-            if self.writing is not None and not self.said_writing:
-                self.said_writing = True
-                _note(f"writing the results into {self.writing}; they will be whole (then corral stops)")
-            return
-        self.raised = True
-        raise KeyboardInterrupt
+        if self.phase != "after" and self.control is not None:
+            self.control.request_stop()  # the loop, or the probe, stops at its next poll
+        if self.phase == "before" and self.exit_at_once:
+            os.write(2, f"corral: error: {self.stopped_line}\n".encode())
+            os._exit(self.code)
+        if self.writing is not None and not self.said_writing:
+            self.said_writing = True
+            _note(f"writing the results into {self.writing}; they will be whole (then corral stops)")
 
-    def _after_loop(self, frame: FrameType | None) -> bool:
-        while frame is not None:
-            if frame.f_code in self.after_loop:
-                return True
-            frame = frame.f_back
-        return False
+    def check(self) -> None:
+        """A safe point: raise :class:`_Interrupted` if a signal came before the loop started."""
+        if self.received and (self.phase == "before" or self.early):
+            raise _Interrupted
+
+    def start(self) -> None:
+        """The simulation loop starts: from now on a signal stops it, keeping what it computed."""
+        self.early = bool(self.received)
+        self.phase = "runs"
+
+    def finish(self) -> None:
+        """The loop is over: from now on a signal is only recorded."""
+        self.phase = "after"
 
     @property
     def code(self) -> int:
@@ -330,6 +352,11 @@ class _Signals:
     def what(self) -> str:
         first = self.received[0] if self.received else signal.SIGINT
         return "terminated (SIGTERM)" if first == signal.SIGTERM else "interrupted"
+
+    @property
+    def stopped_line(self) -> str:
+        """What corral says when a signal ended the command before the loop."""
+        return f"{self.what}; nothing was written" if self.command == "run" else self.what
 
 
 # ----------------------------------------------------------------------------- commands
@@ -347,24 +374,29 @@ def _assemble(sc: Scenario) -> Problem:
         raise ScenarioError(sc.source, f"subgroups[{e.subgroup}].formation", str(e)) from None
 
 
-def cmd_list(stdout: _Stdout) -> int:
+def cmd_list(stdout: _Stdout, signals: _Signals) -> int:
     from .scenario import builtin_names, load
 
     for name in builtin_names():
         sc = load(name)
+        signals.check()
         stdout.say(_line(f"{name:16s} {sc.description}"))
     return EXIT_OK
 
 
-def cmd_check(args: argparse.Namespace, stdout: _Stdout) -> int:
+def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
     import json
 
     from .io import clean
     from .report import check_report, format_report
     from .scenario import load
 
-    pb = _assemble(load(args.scenario, args.set))
+    sc = load(args.scenario, args.set)
+    signals.check()
+    pb = _assemble(sc)
+    signals.check()
     rep = check_report(pb)
+    signals.check()
     if args.json:
         stdout.say(json.dumps(clean(rep), indent=2))
     else:
@@ -373,10 +405,9 @@ def cmd_check(args: argparse.Namespace, stdout: _Stdout) -> int:
 
 
 class _Progress:
-    """Prints the start line on the engine's first call (inside its Ctrl-C
-    protection, so an interrupt from then on always writes partial results),
-    tells the signal handler where the loop is, and drives a tqdm bar when
-    stderr is a terminal and the run lasts over a second."""
+    """Tells the signal handler that the loop starts and prints the start line on
+    the engine's first call (a signal from then on keeps what was computed), and
+    drives a tqdm bar when stderr is a terminal and the run lasts over a second."""
 
     def __init__(self, quiet: bool, banner: str, signals: _Signals) -> None:
         self.quiet, self.banner, self.signals = quiet, banner, signals
@@ -386,15 +417,14 @@ class _Progress:
     def __call__(self, k: int, steps: int) -> None:
         if not self.started:
             self.started = True
-            if not self.quiet:
+            self.signals.start()
+            if not self.quiet and not self.signals.early:
                 _note(self.banner)
                 if sys.stderr.isatty():
                     from tqdm import tqdm
 
                     delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))  # tests set 0
                     self.bar = tqdm(total=steps, unit="step", delay=delay, file=sys.stderr, leave=False)
-        if k >= steps:
-            self.signals.loop_done = True
         if self.bar is not None:
             self.bar.update(k - self.bar.n)
 
@@ -421,11 +451,12 @@ def _count(n: int) -> str:
     return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
 
 
-def _estimate(pb: Problem, simulate: Any) -> float | None:
+def _estimate(pb: Problem, simulate: Any, control: Any = None) -> float | None:
     """Seconds the run of ``pb`` should take, timed by probes: runs of
     :data:`PROBE_STEPS` steps, four times longer each time, until one takes
     :data:`PROBE_SECONDS` (an engine's fixed costs then no longer dominate); None
-    for runs too short to need one, or when the probes say nothing."""
+    for runs too short to need one, or when the probes say nothing.  The probes
+    run under ``control``: a stop request ends them."""
     from dataclasses import replace
 
     sc = pb.scenario
@@ -434,7 +465,7 @@ def _estimate(pb: Problem, simulate: Any) -> float | None:
     n, rate = PROBE_STEPS, None
     while n < sc.steps // 4:
         try:
-            res = simulate(replace(pb, scenario=replace(sc, duration=n * sc.dt)))
+            res = simulate(replace(pb, scenario=replace(sc, duration=n * sc.dt)), control=control)
         except Exception:  # the estimate is a courtesy; the run itself will say what is wrong
             return None
         if res.steps < 50 or res.wall_time_s <= 0:
@@ -455,12 +486,16 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
     from .report import check_report
     from .scenario import load, resolve
     from .sim import engine
+    from .sim.control import RunControl
 
+    signals.control = control = RunControl()  # the signal handler stops the probe and the loop through it
     if args.out == "":
         raise _UsageError("--out must not be empty (use --out . for the current folder)")
     overrides = list(args.set) + ([f"controller.law={args.law}"] if args.law else [])
     sc = load(args.scenario, overrides)
+    signals.check()
     pb = _assemble(sc)
+    signals.check()
     try:
         pb.require()
     except CorralError as e:
@@ -470,27 +505,28 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
         raise ScenarioError(sc.source, "controller.c", f"{forced} (corral run --force runs it all the same)")
     out = Path(args.out) if args.out is not None else Path("runs") / sc.name
     runs.check_folder(out, keep=[resolve(args.scenario)])  # fail before simulating, not after
+    signals.check()
     warned = tuple(str(w) for w in check_report(pb)["warnings"])
+    signals.check()
     if forced is not None:
         warned += (f"run with --force although check refuses it: {forced}",)
     for w in warned:
         _warn(w)
 
-    signals.after_loop = tuple(getattr(f, "__code__", None) for f in (getattr(engine, "_results", None),))
     if not args.quiet:
-        est = _estimate(pb, engine.simulate)
-        if signals.received:  # Ctrl-C during the probe
-            raise KeyboardInterrupt
+        est = _estimate(pb, engine.simulate, control)
+        signals.check()  # a signal during the probe stopped it
         if est is not None and est > LONG_RUN_S:
             _note(f"about {_duration(est)} for {_count(sc.steps)} steps; Ctrl-C keeps what was computed")
     progress = _Progress(
         args.quiet, f"simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots", signals
     )
     try:
-        res = engine.simulate(pb, progress=progress)
+        res = engine.simulate(pb, progress=progress, control=control)
     finally:
         progress.close()
-    signals.loop_done = True  # from here on a signal is only recorded: the results will be written
+    signals.finish()  # from here on a signal is only recorded: the results will be written
+    signals.check()  # a signal before the loop started: it stopped at once, nothing is kept
     res = _finish(res, warned, signals)
 
     stale = runs.stale(res, out)
@@ -600,12 +636,16 @@ def _error_json(e: BaseException) -> dict[str, Any]:
 
 
 def cmd_sweep(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    from .sim.control import RunControl
     from .sweep import command
 
-    def finished() -> None:  # from here on a signal is only recorded: the files are written whole
-        signals.loop_done = True
+    signals.control = control = RunControl()  # the signal handler stops the runs through it
 
-    return command(
+    def started() -> None:  # planned: from here on a signal stops the runs, keeping the finished ones
+        signals.check()
+        signals.start()
+
+    code = command(
         args.scenario,
         args.param,
         args.seeds,
@@ -615,17 +655,21 @@ def cmd_sweep(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
         quiet=args.quiet,
         note=_note,
         say=stdout.say,
-        finished=finished,
+        control=control,
+        started=started,
+        finished=signals.finish,  # from here on a signal is only recorded: the files are written whole
     )
+    return signals.code if code == EXIT_INTERRUPTED and signals.received else code
 
 
 def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
     args = _parser().parse_args(argv)
     signals.command = args.command
+    signals.check()
     if args.command == "list":
-        return cmd_list(stdout)
+        return cmd_list(stdout, signals)
     if args.command == "check":
-        return cmd_check(args, stdout)
+        return cmd_check(args, signals, stdout)
     if args.command == "sweep":
         return cmd_sweep(args, signals, stdout)
     return cmd_run(args, signals, stdout)
@@ -634,13 +678,15 @@ def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code.
 
-    Called without ``argv`` (the ``corral`` executable) the signal handler stays
-    installed until the process ends, so a signal during exit is only recorded;
-    called with ``argv`` (tests, scripts) the previous handlers return."""
+    Called without ``argv`` (the ``corral`` executable) the process is corral's:
+    a signal before the simulation loop exits at once, and the signal handler
+    stays installed until the process ends, so a signal during exit is only
+    recorded; called with ``argv`` (tests, scripts) a signal before the loop ends
+    the command at its next safe point, and the previous handlers return."""
     import json
     import warnings
 
-    signals = _Signals()
+    signals = _Signals(exit_at_once=argv is None)
     signals.install()
     args = list(sys.argv[1:] if argv is None else argv)
     stdout = _Stdout()
@@ -649,9 +695,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # stderr carries corral's own lines only
             code = _dispatch(args, signals, stdout)
-    except KeyboardInterrupt:
+    except (_Interrupted, KeyboardInterrupt):  # KeyboardInterrupt: the handler was not ours (main from a thread)
         code = signals.code
-        _err(f"{signals.what}; nothing was written" if signals.command == "run" else signals.what)
+        _err(signals.stopped_line)
     except SystemExit as e:  # --help, --version
         code = e.code if isinstance(e.code, int) else EXIT_OK
     except CorralError as e:
@@ -671,7 +717,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
         _err(f"internal error (a bug in corral): {type(e).__name__}: {e} (CORRAL_TRACEBACK=1 shows where)")
     finally:
-        signals.raised = True  # from here on a signal is only recorded
+        signals.finish()  # from here on a signal is only recorded
         if argv is not None:
             signals.restore()
     json_errors = (signals.command or ("check" if "check" in args else None)) == "check" and "--json" in args

@@ -37,10 +37,11 @@ import json
 import math
 import os
 import re
+import signal
 import threading
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -51,6 +52,7 @@ from .scenario.dump import value as toml_value
 
 if TYPE_CHECKING:
     from .problem import Problem
+    from .sim.control import RunControl
     from .sim.result import Result
 
 #: A row of ``runs.csv``: column name to plain value (numbers, strings, None).
@@ -63,12 +65,14 @@ MAX_BATCH = 64
 MAX_BATCH_ROBOTS = 2**15
 #: Most runs in one sweep.
 MAX_RUNS = 10**7
+#: How often (s) a sweep under a run control looks at it while its batches run.
+POLL_S = 0.1
 _RANGE = re.compile(r"([^:,\[\]{}\"']+):([^:,\[\]{}\"']+):([^:,\[\]{}\"']+)")
 _SYNTAX = "must look like KEY=START:STOP:COUNT or KEY=v1,v2,... (e.g. --param controller.mu=0:0.2:5)"
 
 
 class SweepInterrupted(CorralError):
-    """Ctrl-C during :func:`run`; ``rows`` are the runs that had finished."""
+    """Ctrl-C or a stop request during :func:`run`; ``rows`` are the runs that had finished."""
 
     def __init__(self, rows: list[Row]) -> None:
         self.rows = rows
@@ -306,18 +310,43 @@ class Task:
     engine: str = "auto"
 
 
-def run_task(task: Task, stop: threading.Event | None = None) -> list[Row]:
+def run_task(task: Task, stop: threading.Event | None = None, control: RunControl | None = None) -> list[Row]:
     """Run one task (in a worker): one :func:`~corral.sim.engine.simulate_seeds`
-    batch, one row per copy.  ``stop`` (a worker thread's): once set, the batch is
-    interrupted at the engine's next chunk (a fraction of a second)."""
+    batch, one row per copy.  The batch runs under ``control``, or one whose
+    :meth:`~corral.sim.control.RunControl.should_stop` reads ``stop`` (a worker
+    thread's event), or in a worker process of :func:`run`'s pool one that a
+    SIGINT or SIGTERM of that process sets: once it says stop, the batch is
+    interrupted at the engine's next chunk (a fraction of a second) and its
+    copies still running say ``"interrupted"``."""
+    from .sim.control import RunControl
     from .sim.engine import simulate_seeds
 
-    def check(done: int, total: int) -> None:
-        if stop is not None and stop.is_set():
-            raise KeyboardInterrupt  # the engine's own interruption: it stops and keeps what it has
-
-    results = simulate_seeds(task.problem, task.seeds, engine=task.engine, progress=None if stop is None else check)
+    if control is None and stop is not None:
+        control = RunControl(should_stop=stop.is_set)
+    elif control is None and _signalled is not None:
+        control = RunControl(should_stop=lambda: bool(_signalled))
+    results = simulate_seeds(task.problem, task.seeds, engine=task.engine, control=control)
     return [_row(r, s, task.keys, task.values, res) for r, s, res in zip(task.runs, task.seeds, results, strict=True)]
+
+
+#: In a worker process of :func:`run`'s pool: the signals it received (see :func:`_worker_init`).
+_signalled: list[int] | None = None
+
+
+def _worker_init() -> None:
+    """Start a worker process of :func:`run`'s pool: a SIGINT or SIGTERM (Ctrl-C
+    reaches the whole process group) stops its batch through the batch's run
+    control, as the sweep in the main process stops; it raises nothing."""
+    global _signalled
+    _signalled = []
+    received = _signalled
+
+    def handle(signum: int, frame: object) -> None:
+        received.append(signum)
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(s) != signal.SIG_IGN:
+            signal.signal(s, handle)
 
 
 def _row(run: int, seed: int, keys: Sequence[str], values: Sequence[Any], res: Result) -> Row:
@@ -369,6 +398,7 @@ def run(
     batch: int | None = None,
     progress: ProgressFn | None = None,
     engine: str = "auto",
+    control: RunControl | None = None,
 ) -> list[Row]:
     """Run a plan; returns one row per run, in run order.
 
@@ -379,30 +409,47 @@ def run(
     ``workers`` processes; this process alone for ``workers=1`` or a single
     batch.  batch : copies per batch (default
     :func:`batch_size`).  progress : called with (runs done, runs in all).
-    A failing batch cancels the rest and raises; Ctrl-C raises
-    :class:`SweepInterrupted` with the rows that finished."""
+    control : a :class:`~corral.sim.control.RunControl` (the command line's, set
+    by its signal handler); once it says stop, the batches running in this
+    process are stopped (a pool's processes stop on their own SIGINT or
+    SIGTERM), the others cancelled, and :class:`SweepInterrupted` raised with
+    the rows that finished.  A failing batch cancels the rest and raises; a
+    KeyboardInterrupt raises :class:`SweepInterrupted` with the rows that
+    finished."""
     n_workers = workers or os.cpu_count() or 1
     work = tasks(plan, batch or batch_size(plan, n_workers), engine)
     total = plan.total
     if progress is not None:
         progress(0, total)
     if executor is not None:
-        return _mapped(executor, work, total, progress)
+        return _mapped(executor, work, total, progress, control=control)
     if n_workers <= 1 or len(work) <= 1:
-        rows: list[Row] = []
-        try:
-            for t in work:
-                rows += run_task(t)
-                if progress is not None:
-                    progress(len(rows), total)
-        except KeyboardInterrupt:
-            raise SweepInterrupted(sorted(rows, key=lambda r: r["run"])) from None
-        return rows
+        return _here(work, total, progress, control)
     if _threaded(plan, engine):
         with ThreadPoolExecutor(min(n_workers, len(work)), thread_name_prefix="corral-sweep") as threads:
-            return _mapped(threads, work, total, progress, threading.Event())
-    with ProcessPoolExecutor(min(n_workers, len(work))) as pool:
-        return _mapped(pool, work, total, progress)
+            return _mapped(threads, work, total, progress, threading.Event(), control)
+    with ProcessPoolExecutor(min(n_workers, len(work)), initializer=_worker_init) as pool:
+        return _mapped(pool, work, total, progress, control=control)
+
+
+def _here(work: Sequence[Task], total: int, progress: ProgressFn | None, control: RunControl | None) -> list[Row]:
+    """Run the tasks one after the other in this process, each under ``control``."""
+    rows: list[Row] = []
+    try:
+        for t in work:
+            if control is not None and control.should_stop():
+                break
+            done = run_task(t, control=control)
+            if control is not None and control.should_stop() and any(r["status"] == "interrupted" for r in done):
+                break  # stopped inside the batch: its runs did not finish
+            rows += done
+            if progress is not None:
+                progress(len(rows), total)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(sorted(rows, key=lambda r: r["run"])) from None
+    if control is not None and control.should_stop():
+        raise SweepInterrupted(rows)
+    return rows
 
 
 def _threaded(plan: Plan, engine: str) -> bool:
@@ -418,19 +465,30 @@ def _mapped(
     total: int,
     progress: ProgressFn | None,
     stop: threading.Event | None = None,
+    control: RunControl | None = None,
 ) -> list[Row]:
     """Map the tasks over ``executor``; ``stop`` (threads of this process only) is set
-    when the sweep ends early, so that running batches stop at their next chunk."""
+    when the sweep ends early, so that running batches stop at their next chunk.
+    ``control`` is looked at every :data:`POLL_S` while the batches run."""
     futures: list[Future[list[Row]]] = [executor.submit(run_task, t, stop) for t in work]
+    order = {f: i for i, f in enumerate(futures)}
+    pending = set(futures)
     rows: list[Row] = []
     try:
-        for f in as_completed(futures):
-            rows += f.result()
-            if progress is not None:
-                progress(len(rows), total)
+        while pending:
+            done, pending = wait(pending, timeout=None if control is None else POLL_S, return_when=FIRST_COMPLETED)
+            for f in sorted(done, key=order.__getitem__):
+                rows += f.result()
+                if progress is not None:
+                    progress(len(rows), total)
+            if control is not None and control.should_stop():
+                _cancel(futures, stop)
+                raise SweepInterrupted(sorted(rows, key=lambda r: r["run"]))
     except KeyboardInterrupt:
         _cancel(futures, stop)
         raise SweepInterrupted(sorted(rows, key=lambda r: r["run"])) from None
+    except SweepInterrupted:
+        raise
     except BaseException:
         _cancel(futures, stop)
         raise
@@ -535,6 +593,8 @@ def command(
     quiet: bool = False,
     note: Callable[[str], None] = print,
     say: Callable[[str], None] = print,
+    control: RunControl | None = None,
+    started: Callable[[], None] | None = None,
     finished: Callable[[], None] | None = None,
 ) -> int:
     """``corral sweep``: plan, run (a progress bar over the runs on a terminal),
@@ -542,7 +602,9 @@ def command(
     and say what was done.  Returns the exit code: 0 when every run was computed
     (diverged runs are rows that say so), 130 when interrupted (the runs that had
     finished are written).  ``note`` prints a line on stderr, ``say`` on stdout;
-    ``finished`` is called once the runs are over (before anything is written)."""
+    ``control`` stops the runs (:func:`run`); ``started`` is called once the sweep
+    is planned and its folder made, just before the runs start, and ``finished``
+    once they are over (before anything is written)."""
     import sys
     import time
 
@@ -553,6 +615,8 @@ def command(
         folder.mkdir(parents=True, exist_ok=True)  # fail before running, not after
     except OSError as e:
         raise CorralError(f"{folder}: cannot be the output folder: {e.strerror or e}") from None
+    if started is not None:
+        started()
     n_workers = workers or os.cpu_count() or 1
     bar: Any = None
     if not quiet:
@@ -572,7 +636,7 @@ def command(
 
     code = 0
     try:
-        rows = run(p, workers=n_workers, progress=progress)
+        rows = run(p, workers=n_workers, progress=progress, control=control)
     except SweepInterrupted as e:
         rows, code = e.rows, 130
     finally:
