@@ -20,6 +20,7 @@ from corral.law import ControlLaw, robot_step, team_step
 from corral.problem import Problem, assemble
 from corral.scenario import builtin_names, load
 from corral.sim import compiled
+from corral.sim.control import RunControl
 from corral.sim.engine import Copies, build_loop, run_loop
 from corral.sim.gcc import GroupController
 from corral.sim.stages import Observation
@@ -296,22 +297,18 @@ def test_diverging_runs_equal_reference(overrides: tuple[str, ...]) -> None:
 
 
 def test_interrupted_run_keeps_what_was_computed(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A KeyboardInterrupt between chunks: "interrupted" at the step reached, and the
-    samples logged so far equal the reference run's."""
-    calls = {"n": 0}
-    real = compiled._run_chunk
+    """A stop asked through the run control after three chunks: "interrupted" at the
+    step reached, and the samples logged so far equal the reference run's."""
+    polls = {"n": 0}
 
-    def interrupt_after_three(run: Any, k_stop: int) -> None:
-        if calls["n"] == 3:
-            raise KeyboardInterrupt
-        calls["n"] += 1
-        real(run, k_stop)
+    def after_three() -> bool:
+        polls["n"] += 1
+        return polls["n"] > 3
 
-    monkeypatch.setattr(compiled, "_run_chunk", interrupt_after_three)
     monkeypatch.setattr(compiled, "CHUNK_WORK", 6 * 40)  # 40 steps in the first chunk
     pb = problem("enclosing", "duration=10", "log_every=1")
     loop = build_loop(pb)
-    got = compiled.run_compiled(pb, pb.pose0[None], loop=loop)
+    got = compiled.run_compiled(pb, pb.pose0[None], loop=loop, control=RunControl(should_stop=after_three))
     k = int(got.steps[0])
     assert got.status == ["interrupted"]
     assert 40 * 3 <= k < pb.scenario.steps
@@ -323,7 +320,10 @@ def test_interrupted_run_keeps_what_was_computed(monkeypatch: pytest.MonkeyPatch
         close(a, ref[name][:k], name)
 
 
-def test_interrupt_before_the_first_chunk(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_pythons_own_keyboard_interrupt_is_caught(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A Ctrl-C with no handler of corral's (a notebook): Python raises KeyboardInterrupt
+    inside the first chunk; the run still returns, "interrupted" with nothing logged."""
+
     def interrupt(run: Any, k_stop: int) -> None:
         raise KeyboardInterrupt
 

@@ -15,6 +15,7 @@ from conftest import MINIMAL_TEXT, SIGNED_DISAGREE_TEXT, mutate, write_scenario
 from corral.law import ControlLaw, team_step
 from corral.problem import Problem, Robots, assemble
 from corral.scenario import Scenario, builtin_names, load
+from corral.sim.control import RunControl
 from corral.sim.engine import simulate
 from corral.sim.gcc import GroupController
 from corral.sim.plants import DoubleIntegrator, Unicycle
@@ -511,7 +512,8 @@ def test_divergence_names_the_first_bad_time_and_robot() -> None:
 
 
 class _InterruptAfter:
-    """A controller that behaves like the real one, then raises KeyboardInterrupt."""
+    """A controller that behaves like the real one, then raises KeyboardInterrupt (as
+    Python does at a Ctrl-C when no handler of corral's is installed)."""
 
     def __init__(self, inner: GroupController, calls: int) -> None:
         self.inner, self.calls = inner, calls
@@ -537,9 +539,11 @@ def test_keyboard_interrupt_returns_what_was_computed() -> None:
     np.testing.assert_array_equal(res.x, ref.x[: len(res.t)])
 
 
-def test_interrupt_before_the_first_sample_gives_empty_partial_result() -> None:
+def test_stop_before_the_first_sample_gives_empty_partial_result() -> None:
     pb = problem("formation", "duration=1")
-    res = simulate(pb, controller=_InterruptAfter(GroupController.for_problem(pb), calls=0))
+    control = RunControl()
+    control.request_stop()
+    res = simulate(pb, control=control, engine="reference")
     assert res.status == "interrupted"
     assert len(res.t) == 0
     m = res.metrics()

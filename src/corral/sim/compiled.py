@@ -47,12 +47,11 @@ from ..law_kernels import control, gains, local_error
 from ..model import head_state
 from ..problem import Problem
 from ..targets import ConstantVelocity, Waypoints
+from .control import LogBlock, ProgressFn, RunControl, as_control
 from .record import Recorder
 
 if TYPE_CHECKING:
     from .engine import Copies, Loop
-
-ProgressFn = Callable[[int, int], None]
 
 #: Robot-steps in the first chunk; later chunks are sized to take about ``CHUNK_SECONDS``.
 CHUNK_WORK = 200_000
@@ -1443,12 +1442,23 @@ def neighbour_lists(B: int, M: int, listed: bool) -> tuple[Any, ...]:
 
 
 def run_packed(
-    pk: Packed, pose0: Array, progress: ProgressFn | None = None, target_offsets: Array | None = None
+    pk: Packed,
+    pose0: Array,
+    progress: ProgressFn | None = None,
+    target_offsets: Array | None = None,
+    control: RunControl | None = None,
 ) -> Copies:
     """Run the packed problem from the centre poses pose0 (B, M, 3), at rest;
-    target_offsets (B, T, 2) shift each copy's target positions (None: no shift)."""
+    target_offsets (B, T, 2) shift each copy's target positions (None: no shift).
+
+    ``control`` is polled before every chunk of steps (the first chunks are short,
+    so a stop is seen within about ``CHUNK_SECONDS``): a stop ends every running
+    copy as ``"interrupted"``; after every chunk, and once at the end, it is handed
+    the samples logged since the last block.  ``progress`` is the same as
+    ``RunControl(progress=...)``."""
     from .engine import Copies
 
+    ctl = as_control(control, progress)
     pose0 = np.asarray(pose0, dtype=float)
     B, M, T = pose0.shape[0], pk.M, pk.T
     if pose0.shape[1:] != (M, 3):
@@ -1518,25 +1528,42 @@ def run_packed(
     out.engine = "compiled"
     chunk = max(1, CHUNK_WORK // max(1, B * M))
     k_next = 0
+    sent = np.zeros(B, dtype=int)  # the first slot of each copy not yet handed to a block
+
+    def flush() -> None:
+        """Hand the samples logged since the last block to the control's sink."""
+        nonlocal sent
+        if ctl.watched:
+            hi = rec.count.copy()
+            ctl.block(LogBlock(sent, hi, rec.channels))
+            sent = hi
+
+    stopped = False
     start = time.perf_counter()
     try:
-        if progress is not None:
-            progress(0, steps)
+        ctl.report(0, steps)
         while (run.status == _RUNNING).any():
+            if ctl.should_stop():
+                stopped = True
+                break
             k_stop = min(steps + 1, k_next + chunk)
             t0 = time.perf_counter()
             _run_chunk(run, k_stop)
             took = time.perf_counter() - t0
             k_next = k_stop
             chunk = max(1, min(4 * chunk, int(chunk * CHUNK_SECONDS / max(took, 1e-6))))
-            if progress is not None and (run.status == _RUNNING).any():
-                progress(min(k_next, steps), steps)
-        if progress is not None and (run.status == _COMPLETE).all():
-            progress(steps, steps)  # inside the try: an interrupt here still keeps every result
-    except KeyboardInterrupt:
+            if (run.status == _RUNNING).any():
+                ctl.report(min(k_next, steps), steps)
+            flush()
+        if not stopped and (run.status == _COMPLETE).all():
+            ctl.report(steps, steps)  # inside the try: an interrupt here still keeps every result
+    except KeyboardInterrupt:  # Python's own Ctrl-C (no handler of corral's installed)
+        stopped = True
+    if stopped:
         for b in map(int, np.flatnonzero(run.status == _RUNNING)):
             out.status[b], out.error[b] = "interrupted", f"interrupted at t = {int(run.kk[b]) * pk.dt:.6g} s"
     out.wall_time_s = time.perf_counter() - start
+    flush()
     dt = pk.dt
     for b in range(B):
         code, k, i = int(run.status[b]), int(run.kk[b]), int(run.who[b])
@@ -1563,11 +1590,13 @@ def run_compiled(
     *,
     loop: Loop | None = None,
     law: str | None = None,
+    control: RunControl | None = None,
 ) -> Copies:
     """The compiled :func:`~corral.sim.engine.run_loop` of ``pb`` from the centre poses
     pose0 (B, M, 3): the same per-copy outcome.  ``loop`` (the stages of
     :func:`~corral.sim.engine.build_loop`) gives the law, timing and per-copy target
-    offsets; without it they are the scenario's, ``law`` overriding its law.  Raises
+    offsets; without it they are the scenario's, ``law`` overriding its law.
+    ``control`` stops and watches the run (:func:`run_packed`).  Raises
     ValueError for a problem :func:`supports` refuses."""
     offsets = None if loop is None else getattr(loop.targets, "offsets", None)
-    return run_packed(pack(pb, loop, law), pose0, progress, offsets)
+    return run_packed(pack(pb, loop, law), pose0, progress, offsets, control)

@@ -52,7 +52,7 @@ class LogBlock:
     @property
     def batch(self) -> int:
         """Number of copies B."""
-        return int(len(self.lo))
+        return len(self.lo)
 
     @property
     def size(self) -> int:

@@ -9,8 +9,11 @@ Bookkeeping lives here once: the zero-order hold of the controller over
 accumulated measures (control effort, input variation, saturation, closest
 robots), and per-copy status.  A copy whose sensed state or input turns
 non-finite stops as ``"diverged"`` while the other copies of a batch go on; a
-Ctrl-C ends every copy still running as ``"interrupted"``.  The loop never
-raises for a run that goes wrong: the results carry what was computed.
+stop asked through the run's :class:`~corral.sim.control.RunControl` (polled
+every step), or a KeyboardInterrupt raised by Python itself (a Ctrl-C with no
+handler of corral's installed), ends every copy still running as
+``"interrupted"``.  The loop never raises for a run that goes wrong: the results
+carry what was computed.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from ..errors import CorralError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
 from ..scenario import Scenario
+from .control import LogBlock, ProgressFn, RunControl, as_control
 from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
 from .metrics import min_pairwise_distance
 from .plants import plant_for
@@ -37,7 +41,6 @@ from .stages import Actuator, Controller, Filter, Monitor, Observation, Observer
 from .starts import draw as draw_starts
 from .transport import loop_overrides
 
-ProgressFn = Callable[[int, int], None]
 Probe = Callable[[Observation], Mapping[str, Array]]
 
 
@@ -97,14 +100,19 @@ def _logged(loop: Loop, obs: Observation, u: Array) -> dict[str, Array]:
     return values
 
 
-def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Copies:
+def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, control: RunControl | None = None) -> Copies:
     """Run ``loop`` from the centre poses ``pose0`` (B, M, 3), at rest.
 
     observe -> control -> filters -> (actuate inside) the plant step -> record,
     with the controller sampled every ``hold`` steps and held in between.  A copy
     that diverges (a non-finite input or state, or a monitor's verdict) stops
-    with its last finite state logged at the time it was computed.
+    with its last finite state logged at the time it was computed.  ``control``
+    is polled before every step (a stop ends every running copy as
+    ``"interrupted"``) and fed the samples logged since the last block at the
+    progress points (about every 1/200 of the run) and once at the end;
+    ``progress`` is the same as ``RunControl(progress=...)``.
     """
+    ctl = as_control(control, progress)
     pose0 = np.asarray(pose0, dtype=float)
     B, M = pose0.shape[0], pose0.shape[1]
     steps, hold, dt = loop.steps, loop.hold, loop.dt
@@ -130,7 +138,17 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
     monitor_state: list[Any] = []
     k = 0
     t = 0.0
+    stopped = False
     every = max(1, steps // 200)
+    sent = np.zeros(B, dtype=int)  # the first slot of each copy not yet handed to a block
+
+    def flush() -> None:
+        """Hand the samples logged since the last block to the control's sink."""
+        nonlocal sent
+        if ctl.watched:
+            hi = rec.count.copy()
+            ctl.block(LogBlock(sent, hi, rec.channels))
+            sent = hi
 
     def stop(stopped: Mask, k_end: int, reasons: Sequence[str], last: Observation, u_last: Array) -> None:
         """End the ``stopped`` copies at step k_end, logging ``last`` for those whose
@@ -157,10 +175,12 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
     start = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
-            if progress is not None:
-                progress(0, steps)
+            ctl.report(0, steps)
             for k in range(steps + 1):
                 t = k * dt
+                if ctl.should_stop():
+                    stopped = True
+                    break
                 update = k % hold == 0 and k < steps  # sample, then hold over the control period
                 log = rec.wants(k)
                 if update or log:
@@ -208,15 +228,19 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
                         break
                 closest = _min_distances(sensed.centres)
                 out.min_distance = np.where(alive, np.minimum(out.min_distance, closest), out.min_distance)
-                if progress is not None and k % every == 0:
-                    progress(k, steps)
-            if progress is not None and all(st == "complete" for st in out.status):
-                progress(steps, steps)  # inside the try: an interrupt here still keeps every result
-        except KeyboardInterrupt:
+                if k % every == 0:
+                    ctl.report(k, steps)
+                    flush()
+            if not stopped and all(st == "complete" for st in out.status):
+                ctl.report(steps, steps)  # inside the try: an interrupt here still keeps every result
+        except KeyboardInterrupt:  # Python's own Ctrl-C (no handler of corral's installed)
+            stopped = True
+        if stopped:
             for b in np.flatnonzero(alive):
                 out.status[b], out.error[b] = "interrupted", f"interrupted at t = {t:.6g} s"
                 out.steps[b] = k
     out.wall_time_s = time.perf_counter() - start
+    flush()
     return out
 
 
@@ -290,19 +314,19 @@ def engine_for(pb: Problem, engine: str = "auto") -> str:
     return "compiled" if _compiled_for(pb, build_loop(pb), False)[0] is not None else "reference"
 
 
-def _run(pb: Problem, loop: Loop, pose0: Array, progress: ProgressFn | None, engine: str, custom: bool) -> Copies:
+def _run(pb: Problem, loop: Loop, pose0: Array, control: RunControl | None, engine: str, custom: bool) -> Copies:
     """Run with the engine asked for; returns the per-copy outcome and records which engine ran."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     if engine != "reference":
         compiled, reason = _compiled_for(pb, loop, custom)
         if reason is None:
-            out: Copies = compiled.run_compiled(pb, pose0, progress, loop=loop)
+            out: Copies = compiled.run_compiled(pb, pose0, loop=loop, control=control)
             out.engine = "compiled"
             return out
         if engine == "compiled":
             raise CorralError(f"the compiled engine cannot run this scenario: {reason}")
-    return run_loop(loop, pose0, progress)
+    return run_loop(loop, pose0, control=control)
 
 
 def _series(sc: Scenario, rec: Recorder) -> list[Any]:
@@ -357,14 +381,17 @@ def simulate(
     law: str | None = None,
     progress: ProgressFn | None = None,
     engine: str = "auto",
+    control: RunControl | None = None,
 ) -> Result:
     """Run the closed loop of ``pb`` for its duration; every stage can be replaced.
 
     engine : ``"auto"`` (the compiled engine where it supports the problem and
     the stages are the default ones, else the reference loop), ``"compiled"``
     or ``"reference"`` (:data:`ENGINES`).  Returns a :class:`Result`; ``status``
-    is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (KeyboardInterrupt),
-    with the arrays up to that point; ``engine`` says which engine ran.  A scenario
+    is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (a stop asked through
+    ``control``, or Python's KeyboardInterrupt), with the arrays up to that point;
+    ``control`` (:class:`~corral.sim.control.RunControl`) stops and watches the
+    run, ``progress`` is its progress callback; ``engine`` says which engine ran.  A scenario
     with ``[randomize]`` starts from the draws of its ``seed``
     (:func:`corral.sim.starts.draw`).
     """
@@ -380,7 +407,7 @@ def simulate(
         target_offsets=starts.target_offsets,
     )
     custom = any(x is not None for x in (plant, actuator, controller, targets)) or bool(filters)
-    return _results(pb, loop, _run(pb, loop, starts.pose0, progress, engine, custom))[0]
+    return _results(pb, loop, _run(pb, loop, starts.pose0, as_control(control, progress), engine, custom))[0]
 
 
 def simulate_batch(
@@ -391,12 +418,15 @@ def simulate_batch(
     law: str | None = None,
     progress: ProgressFn | None = None,
     engine: str = "auto",
+    control: RunControl | None = None,
 ) -> list[Result]:
     """B copies of the closed loop of ``pb`` from the centre poses ``pose0`` (B, M, 3),
     along a leading batch axis; each copy has its own status and result.
-    target_offsets : (B, T, 2) shifts of each copy's target positions, or None."""
+    target_offsets : (B, T, 2) shifts of each copy's target positions, or None;
+    control stops and watches the batch (:func:`simulate`)."""
     loop = build_loop(pb, law=law, target_offsets=target_offsets)
-    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), progress, engine, False))
+    ctl = as_control(control, progress)
+    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), ctl, engine, False))
 
 
 def simulate_seeds(
@@ -406,12 +436,19 @@ def simulate_seeds(
     law: str | None = None,
     progress: ProgressFn | None = None,
     engine: str = "auto",
+    control: RunControl | None = None,
 ) -> list[Result]:
     """One copy per seed, in one batch: copy b starts from the ``[randomize]`` draws
     of ``seeds[b]`` and equals :func:`simulate` of the scenario with ``seed =
     seeds[b]`` (its result's scenario says that seed)."""
     starts = draw_starts(pb, seeds)
     out = simulate_batch(
-        pb, starts.pose0, target_offsets=starts.target_offsets, law=law, progress=progress, engine=engine
+        pb,
+        starts.pose0,
+        target_offsets=starts.target_offsets,
+        law=law,
+        progress=progress,
+        engine=engine,
+        control=control,
     )
     return [replace(r, scenario=replace(r.scenario, seed=int(s))) for r, s in zip(out, seeds, strict=True)]
