@@ -16,7 +16,6 @@ from another thread), and the engine polls it.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -98,18 +97,20 @@ class RunControl:
         self._poll = should_stop
         self._on_block = on_block
         self.progress = progress
-        self._stop = threading.Event()
+        # A plain flag, not a threading.Event: setting it takes no lock, so a signal
+        # handler interrupted by a second signal (its handler then sets it again) cannot deadlock.
+        self._stop = False
 
     def request_stop(self) -> None:
         """Ask the run to stop at the engine's next poll (safe from a signal handler or a thread)."""
-        self._stop.set()
+        self._stop = True
 
     def should_stop(self) -> bool:
         """Whether the run should stop now."""
-        if self._stop.is_set():
+        if self._stop:
             return True
         if self._poll is not None and self._poll():
-            self._stop.set()
+            self._stop = True
             return True
         return False
 
