@@ -212,6 +212,8 @@ def _note(msg: str) -> None:
         print(f"corral: {_line(msg)}", file=sys.stderr, flush=True)
     except (OSError, ValueError):  # stderr closed: nothing more to say
         return
+    except RuntimeError:  # from a signal handler that interrupted a print to stderr (re-entrant)
+        return
 
 
 def _err(msg: str) -> None:
@@ -271,6 +273,14 @@ class _Stdout:
 # ----------------------------------------------------------------------------- signals
 
 
+def _say_now(msg: str) -> None:
+    """:func:`_note` just before ``os._exit``: straight to file descriptor 2."""
+    try:
+        os.write(2, f"corral: {_line(msg)}\n".encode(errors="backslashreplace"))
+    except OSError:  # stderr closed: nothing more to say
+        return
+
+
 class _Interrupted(Exception):
     """A signal before the simulation loop started: the command ends, nothing written.
 
@@ -324,7 +334,7 @@ class _Signals:
         if self.phase != "after" and self.control is not None:
             self.control.request_stop()  # the loop, or the probe, stops at its next poll
         if self.phase == "before" and self.exit_at_once:
-            os.write(2, f"corral: error: {self.stopped_line}\n".encode())
+            _say_now(f"error: {self.stopped_line}")
             os._exit(self.code)
         if self.writing is not None and not self.said_writing:
             self.said_writing = True
