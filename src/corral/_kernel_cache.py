@@ -204,15 +204,11 @@ def _token(name: str, value: Any, root: Path | None, tokens: set[str], seen: set
     if text is not None:
         tokens.add(f"value {name} {text}")
         return
-    try:
-        file = inspect.getsourcefile(value) if inspect.isclass(value) or inspect.isfunction(value) else None
-    except TypeError:
+    owner = value if inspect.isclass(value) or inspect.isfunction(value) else type(value)
+    try:  # a class or function of the package (or an object of one of its classes): its file
+        file = inspect.getsourcefile(owner)
+    except (TypeError, OSError):  # built in, or without a source file: not the package's
         file = None
-    if file is None and not isinstance(value, type):
-        try:
-            file = inspect.getsourcefile(type(value))
-        except TypeError:
-            file = None
     if _inside(file, root):
         tokens.add(_source_token(file))  # type: ignore[arg-type]
 
