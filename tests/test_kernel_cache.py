@@ -166,3 +166,30 @@ def test_an_edit_of_the_law_kernels_recompiles_the_compiled_loop(tmp_path: Path)
     _edit(copy / "law_kernels.py", "u0 = c * (", "u0 = 0.5 * c * (")
     edited = run()
     assert edited["misses"] > 0 and edited["u"] != before["u"]
+
+
+def test_the_dependency_key_follows_what_a_kernel_reads() -> None:
+    """In process, on kernels defined from text: the key changes with a constant a
+    kernel reads, however many calls deep and through a tuple of kernels, and not
+    with a global nothing reads."""
+    from corral._kernel_cache import dependency_key
+
+    ns: dict[str, Any] = {"kernel_jit": kernel_jit}
+    # kernels from text: they have no file, so only their globals count
+    exec(
+        "SCALE = 2.0\nOFFSETS = (0.5, 1.0)\nUNUSED = 1\n"
+        "@kernel_jit(inline='always')\ndef inner(x):\n    return x * SCALE + OFFSETS[0]\n"
+        "TABLE = (inner,)\n"
+        "@kernel_jit()\ndef outer(x):\n    return TABLE[0](x)\n",
+        ns,
+    )
+    key = dependency_key(ns["outer"].py_func)
+    assert dependency_key(ns["outer"].py_func) == key
+    ns["UNUSED"] = 2
+    assert dependency_key(ns["outer"].py_func) == key
+    for name, value in [("SCALE", 3.0), ("OFFSETS", (0.25, 1.0))]:
+        old = ns[name]
+        ns[name] = value
+        assert dependency_key(ns["outer"].py_func) != key, name
+        ns[name] = old
+    assert dependency_key(ns["outer"].py_func) == key

@@ -16,7 +16,8 @@ code nested in it), the key covers
   many calls deep and in whatever module (also through ``module.name``);
 - the value of every plain global those read (numbers, strings, tuples,
   arrays, enums): a constant imported from a module without kernels (the
-  compiled engine's layout constants) counts by its value;
+  compiled engine's layout constants) counts by its value, and a tuple of
+  kernels by its kernels;
 - the source file of any other object of the package they reference
   (a class, a function).
 
@@ -203,6 +204,10 @@ def _token(name: str, value: Any, root: Path | None, tokens: set[str], seen: set
     text = _value(value)
     if text is not None:
         tokens.add(f"value {name} {text}")
+        return
+    if isinstance(value, tuple | list):  # a table of kernels, say
+        for i, item in enumerate(value):
+            _token(f"{name}[{i}]", item, root, tokens, seen)
         return
     owner = value if inspect.isclass(value) or inspect.isfunction(value) else type(value)
     try:  # a class or function of the package (or an object of one of its classes): its file
