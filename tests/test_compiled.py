@@ -381,22 +381,27 @@ def test_progress_is_reported_to_the_end() -> None:
 def test_supports_names_what_it_cannot_run() -> None:
     for name in builtin_names():
         pb = problem(name)
-        assert compiled.supports(pb, build_loop(pb)) == (None if name in BUILTINS else "a rigid-body world")
+        expected = None if name in BUILTINS else "the plant World has no compiled form"
+        assert compiled.supports(pb, build_loop(pb)) == expected
     pb = problem("formation")
     circle = CallableFormation(5, lambda t: np.zeros((5, 4)))
     odd = problem("formation", formations={"G": circle})
-    assert "Python-callable formation" in str(compiled.supports(odd, build_loop(odd)))
+    assert compiled.supports(odd, build_loop(odd)) == (
+        "the observer GroupObserver has no compiled form: a Python-callable formation (CallableFormation)"
+    )
 
     class Custom(GroupController):
         pass
 
     custom = Custom.for_problem(pb)
-    assert compiled.supports(pb, build_loop(pb, controller=custom)) == "a custom controller"
+    assert compiled.supports(pb, build_loop(pb, controller=custom)) == (
+        "the controller Custom has no compiled form of its own (it inherits GroupController.kernel)"
+    )
 
     def passthrough(obs: Observation, u: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         return u, {}
 
-    assert compiled.supports(pb, build_loop(pb, filters=[passthrough])) == "filters"
+    assert compiled.supports(pb, build_loop(pb, filters=[passthrough])) == "the filter function has no compiled form"
     with pytest.raises(ValueError, match="Python-callable formation"):
         compiled.run_compiled(odd, odd.pose0[None])
 

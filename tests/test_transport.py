@@ -332,7 +332,7 @@ def test_a_run_without_a_world_is_the_one_it_was() -> None:
     """The same arrays and summary as the loop wired by hand with the pre-world stages."""
     pb = assemble(load("enclosing", ["duration=3"]))
     now = simulate(pb, engine="reference")
-    before = simulate(pb, plant=Unicycle(pb.robots), targets=ClosedFormTargets(pb.targets))  # custom: reference loop
+    before = simulate(pb, plant=Unicycle(pb.robots), targets=ClosedFormTargets(pb.targets), engine="reference")
     assert now.arrays.keys() == before.arrays.keys()
     for k in now.arrays:
         assert np.array_equal(now.arrays[k], before.arrays[k]), k

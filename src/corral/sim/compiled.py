@@ -1,18 +1,24 @@
-"""The compiled engine: :func:`corral.sim.engine.run_loop` for the built-in GCC stages, in numba.
+"""The compiled engine: :func:`corral.sim.engine.run_loop` in numba, for loops whose every stage has a kernel.
 
-The problem is packed into plain arrays once (:func:`pack`: the adjacency of the
-graph in CSR form, the gains, per-follower formation and robot parameters,
-target motions, the steady state S, sparse), then an ``@njit`` loop runs chunks
-of steps, returning to Python between chunks (about every 0.2 s of work) to
-report progress and to let a Ctrl-C end the run with what was computed.  The
-per-step cost is O(M + E): one pass over the followers and the edges, and the
-closest pair of robots kept by a neighbour list rebuilt on a hashed grid only
-when the robots have moved far enough.  The plant state is stored by rows (a
-state entry a row) so that the loops over robots vectorise; the unicycle's RK4
-step runs stage by stage over blocks of robots (see :func:`_step_unicycle`).
+Every stage of a loop declares its compiled form (``stage.kernel()``, a
+:class:`~corral.sim.layout.KernelSpec`: a kernel of its slot and the parameters
+it computes with, packed by the stage itself).  :func:`pack` puts the specs of a
+loop's stages together into the records of :mod:`corral.sim.layout` (a fixed
+slot for timing, plant, observer, law, filters, monitor and probe; no stage is
+recognised by its type here), and :func:`supports` is "every stage has a kernel
+this engine has", naming the first that does not.  Then an ``@njit`` loop
+(:func:`_advance`, which takes the problem, state, logs and scratch records) runs
+chunks of steps, returning to Python between chunks (about every 0.2 s of work,
+the first ones short) to poll the run's :class:`~corral.sim.control.RunControl`
+(a stop, progress, the log blocks of a sink).  The per-step cost is O(M + E):
+one pass over the followers and the edges, and the closest pair of robots kept
+by a neighbour list rebuilt on a hashed grid only when the robots have moved far
+enough.  The plant state is stored by rows (a state entry a row) so that the
+loops over robots vectorise; the unicycle's RK4 step runs stage by stage over
+blocks of robots (see :func:`_step_unicycle`).
 
 Every step reproduces the reference loop (:func:`~corral.sim.engine.run_loop`
-with the stages of :func:`~corral.sim.engine.build_loop`) operation for
+with the stages of :func:`~corral.sim.loop.build_loop`) operation for
 operation: observe at control and log steps, the law at ``k % hold == 0``,
 logging every ``log_every``-th step and the last, RK4 with the actuator (the
 inverse input map, force/torque limits) and the speed limits inside every
@@ -22,9 +28,14 @@ growth monitor of the scenario's ``[divergence]`` table.  Floating-point
 results differ from NumPy's by rounding only.  The law is the row kernels of
 :mod:`corral.law_kernels`, which a single robot's controller calls too.
 
-:func:`supports` says whether a problem and loop can run here (None) or why not;
-:func:`run_compiled` returns the same per-copy :class:`~corral.sim.engine.Copies`
-as the reference loop.
+To add a kernel (say a safety filter's): give the stage a ``kernel()``, add its
+code to :data:`KERNELS`, its arrays to its record in :mod:`corral.sim.layout`
+(``FilterRecord``), fill them in :func:`_compose`, and call it in
+:func:`_advance` at its slot.
+
+:func:`run_compiled` returns the same per-copy :class:`~corral.sim.loop.Copies`
+as the reference loop.  This module imports :mod:`corral.sim.loop`, never
+:mod:`corral.sim.engine` (which loads it lazily).
 """
 
 from __future__ import annotations
@@ -32,26 +43,70 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Final, TypeVar, cast
+from dataclasses import dataclass
+from typing import Any, Final, TypeVar, cast
 
 import numpy as np
-import scipy.sparse
 from numba import njit
 
 from .._arrays import Array
 from ..errors import SimulationError
-from ..formation import Offsets, Ring
 from ..law import ControlLaw
 from ..law_kernels import control, gains, local_error
 from ..model import head_state
 from ..problem import Problem
-from ..targets import ConstantVelocity, Waypoints
 from .control import LogBlock, ProgressFn, RunControl, as_control
+from .gcc import ring_rows
+from .layout import (
+    BAD_INPUT,
+    BAD_STATE,
+    COMPLETE,
+    GROWN,
+    H_COS,
+    H_DX,
+    H_DY,
+    H_R,
+    H_RING,
+    H_SIN,
+    H_W,
+    R_FMAX,
+    R_IJ,
+    R_IL,
+    R_IM,
+    R_J,
+    R_L,
+    R_M,
+    R_TMAX,
+    R_VMAX,
+    R_WMAX,
+    RUNNING,
+    SLOTS,
+    T_HI,
+    T_LO,
+    T_VX,
+    T_VY,
+    T_WAYPOINTS,
+    T_X,
+    T_Y,
+    FilterRecord,
+    KernelSpec,
+    LawRecord,
+    LogRecord,
+    MonitorRecord,
+    ObserverRecord,
+    PlantRecord,
+    ProbeRecord,
+    ProblemRecord,
+    ScratchRecord,
+    StateRecord,
+    Timing,
+    csr,
+    f64,
+)
+from .loop import Copies, Loop, build_loop
 from .record import Recorder
 
-if TYPE_CHECKING:
-    from .engine import Copies, Loop
+__all__ = ["Packed", "pack", "pack_arrays", "ring_rows", "run_compiled", "run_packed", "supports"]
 
 #: Robot-steps in the first chunk; later chunks are sized to take about ``CHUNK_SECONDS``.
 CHUNK_WORK = 200_000
@@ -81,61 +136,27 @@ def _counted(fn: _F) -> _F:
     return cast(_F, njit(cache=True, nogil=True, _nrt=False)(fn))  # type: ignore[call-overload]
 
 
-# status codes of a copy (kernel side)
-_RUNNING, _COMPLETE, _BAD_INPUT, _BAD_STATE, _GROWN = 0, 1, 2, 3, 4
-# integer and float parameters, by position
-_I_STEPS, _I_HOLD, _I_EVERY, _I_UNICYCLE, _I_CONTINUOUS, _I_MONITOR, _I_BRUTE, _I_LIMITED, _I_FEW, _I_UNIFORM = range(
-    10
-)
-_F_DT, _F_C, _F_MU, _F_KAPPA, _F_GROWTH, _F_MIN_ERROR, _F_SKIN = range(7)
-# per-robot columns of ``robot``, ``formation`` and per-target columns of ``target``
-_R_L, _R_M, _R_J, _R_VMAX, _R_WMAX, _R_FMAX, _R_TMAX, _R_IL, _R_IM, _R_IJ = range(10)
-_H_RING, _H_R, _H_W, _H_PHASE, _H_DX, _H_DY, _H_COS, _H_SIN = range(8)
-_T_WAYPOINTS, _T_X, _T_Y, _T_VX, _T_VY, _T_LO, _T_HI = range(7)
-
-
 # ----------------------------------------------------------------------------- the problem as arrays
 
 
 @dataclass(frozen=True)
 class Packed:
-    """A GCC problem as the arrays the compiled loop reads (built once by :func:`pack`).
+    """A loop as the records the compiled loop reads (built once by :func:`pack`).
 
-    ints / floats : the scalar parameters (see the ``_I_*`` / ``_F_*`` indices);
-    robot (10, M) ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque,
-    1/l, 1/m, 1/J]`` by rows (one row a parameter: the loops over robots vectorise);
-    formation (M, 8) ``[ring?, radius, angular_speed, phase0, dx, dy, cos phase0,
-    sin phase0]`` (a ring's follower at phase ``phase0 + angular_speed t``, else
-    constant offsets);
-    target (T, 7) ``[waypoints?, x, y, vx, vy, first leg, end of legs]`` (a
-    waypoint target's (x, y) is where it rests after its legs) and legs (n, 9)
-    ``[t0, start x, start y, direction x, direction y, t_acc, t_cruise, v_peak, accel]``
-    as :class:`corral.targets.Waypoints` computes them; the adjacency of the
-    graph in CSR form: follower-follower (``nb_*``, weights ``w_ij``) and
-    target-follower (``tg_*``, weights ``w_ik``); S (M, T) in CSR form without its
-    zeros (``s_*``); the gains K and B'P (2, 4).
+    problem : the :class:`~corral.sim.layout.ProblemRecord` (a slot a stage:
+    timing, plant, observer, law, filters, monitor, probe); names : the follower
+    ids, for messages; offsets : (B, T, 2) per-copy target offsets from the target
+    source, or None.
     """
 
-    ints: Any
-    floats: Any
-    robot: Any
-    formation: Any
-    target: Any
-    legs: Any
-    nb_ptr: Any
-    nb_idx: Any
-    nb_w: Any
-    tg_ptr: Any
-    tg_idx: Any
-    tg_w: Any
-    s_ptr: Any
-    s_idx: Any
-    s_w: Any
-    K: Any
-    btp: Any
+    problem: ProblemRecord
     names: tuple[str, ...]
-    growth: float = math.inf
-    min_error: float = math.inf
+    offsets: Array | None = None
+
+    @property
+    def robot(self) -> Array:
+        """(10, M) the robot rows ``R_*``."""
+        return self.problem.plant.robot
 
     @property
     def M(self) -> int:
@@ -143,39 +164,76 @@ class Packed:
 
     @property
     def T(self) -> int:
-        return int(self.target.shape[0])
+        return int(self.problem.observer.target.shape[0])
 
     @property
     def steps(self) -> int:
-        return int(self.ints[_I_STEPS])
+        return self.problem.timing.steps
 
     @property
     def dt(self) -> float:
-        return float(self.floats[_F_DT])
+        return self.problem.timing.dt
 
     @property
     def every(self) -> int:
-        return int(self.ints[_I_EVERY])
+        return self.problem.timing.every
 
     @property
     def unicycle(self) -> bool:
-        return bool(self.ints[_I_UNICYCLE])
+        return self.problem.plant.unicycle
+
+    @property
+    def growth(self) -> float:
+        return self.problem.monitor.growth
+
+    @property
+    def min_error(self) -> float:
+        return self.problem.monitor.min_error
 
 
-def _f64(a: Any) -> Any:
-    return np.array(a, dtype=np.float64, order="C")
+def _records(
+    *,
+    robot: Any,
+    formation: Any,
+    target: Any,
+    legs: Any,
+    graph: tuple[tuple[Any, Any, Any], tuple[Any, Any, Any]],
+    S: tuple[Any, Any, Any],
+    law: LawRecord,
+    steps: int,
+    dt: float,
+    hold: int,
+    log_every: int,
+    unicycle: bool,
+    growth: float | None,
+    min_error: float | None,
+    brute_max: int | None,
+) -> ProblemRecord:
+    """The problem record of the packed parameters (robot (M, 7) as :func:`pack_arrays`)."""
+    rob = f64(robot)[:, :7]
+    plant = PlantRecord(
+        unicycle=bool(unicycle),
+        robot=np.ascontiguousarray(np.hstack([rob, 1.0 / rob[:, :3]]).T),
+        limited=bool(np.isfinite(rob[:, 3:7]).any()),
+        uniform=bool((rob == rob[:1]).all()),
+        few=FEW,
+    )
+    (nb_ptr, nb_idx, nb_w), (tg_ptr, tg_idx, tg_w) = graph
+    observer = ObserverRecord(
+        f64(formation), f64(target).reshape(-1, 7), f64(legs).reshape(-1, 9), nb_ptr, nb_idx, nb_w, tg_ptr, tg_idx, tg_w
+    )
+    on = growth is not None and min_error is not None
+    monitor = MonitorRecord(
+        on, math.inf if growth is None else float(growth), math.inf if min_error is None else float(min_error)
+    )
+    timing = Timing(
+        int(steps), int(hold), int(log_every), float(dt), BRUTE_MAX if brute_max is None else int(brute_max), SKIN
+    )
+    return ProblemRecord(timing, plant, observer, law, FilterRecord(0), monitor, ProbeRecord(*S))
 
 
-def _i64(a: Any) -> Any:
-    return np.array(a, dtype=np.int64, order="C")
-
-
-def _csr(a: Any) -> tuple[Any, Any, Any]:
-    """(indptr, indices, data) of a dense or sparse matrix, without explicit zeros."""
-    m = scipy.sparse.csr_array(a)
-    m.eliminate_zeros()
-    m.sort_indices()
-    return _i64(m.indptr), _i64(m.indices), _f64(m.data)
+def _law_record(K: Any, btp: Any, c: float, mu: float, kappa: float, continuous: bool) -> LawRecord:
+    return LawRecord(f64(K), f64(btp), float(c), float(mu), float(kappa), bool(continuous))
 
 
 def pack_arrays(
@@ -198,209 +256,173 @@ def pack_arrays(
     min_error: float | None = None,
     brute_max: int | None = None,
 ) -> Packed:
-    """A :class:`Packed` from arrays (what :func:`pack` does for a problem; the
-    benchmarks call it directly).  robot (M, 7) ``[l, m, J, max_speed,
-    max_angular_speed, max_force, max_torque]`` (inf: no limit); formation (M, 8)
-    rows as :func:`ring_rows` makes them (offsets in columns 4 and 5); target (T, 7)
-    and legs (n, 9) as in :class:`Packed`; W_F (M, M) and W_T (M, T) the follower
-    and target columns of the weight matrix W (dense or sparse); S (M, T); growth /
-    min_error None turn the growth monitor off."""
+    """A :class:`Packed` from arrays, without stages (the benchmarks call it directly).
+    robot (M, 7) ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque]``
+    (inf: no limit); formation (M, 8) rows as :func:`ring_rows` makes them (offsets
+    in columns ``H_DX``, ``H_DY``); target (T, 7) and legs (n, 9) as
+    :func:`corral.sim.gcc.target_rows` makes them; W_F (M, M) and W_T (M, T) the
+    follower and target columns of the weight matrix W (dense or sparse); S (M, T);
+    growth / min_error None turn the growth monitor off."""
     g = gains(law)
-    monitor = growth is not None and min_error is not None
-    ints = _i64(
-        [
-            steps,
-            hold,
-            log_every,
-            int(unicycle),
-            int(g.continuous),
-            int(monitor),
-            BRUTE_MAX if brute_max is None else brute_max,
-            int(bool(np.isfinite(np.asarray(robot, dtype=float)[:, 3:7]).any())),
-            FEW,
-            int(bool((np.asarray(robot, dtype=float) == np.asarray(robot, dtype=float)[:1]).all())),
-        ]
-    )
-    floats = _f64(
-        [
-            dt,
-            g.c,
-            g.mu,
-            g.kappa,
-            growth if growth is not None else math.inf,
-            min_error if min_error is not None else math.inf,
-            SKIN,
-        ]
-    )
-    rob = _f64(robot)[:, :7]
-    rob = np.ascontiguousarray(np.hstack([rob, 1.0 / rob[:, :3]]).T)
-    nb = _csr(W_F)
-    tg = _csr(W_T)
-    ss = _csr(S)
-    return Packed(
-        ints,
-        floats,
-        rob,
-        _f64(formation),
-        _f64(target).reshape(-1, 7),
-        _f64(legs).reshape(-1, 9),
-        *nb,
-        *tg,
-        *ss,
-        g.K,
-        g.btp,
-        names=names,
-        growth=math.inf if growth is None else float(growth),
-        min_error=math.inf if min_error is None else float(min_error),
-    )
-
-
-def ring_rows(n: int, radius: float, angular_speed: float, rotation: float = 0.0) -> Array:
-    """(n, 8) formation rows of a :class:`corral.formation.Ring` (phases as it computes them)."""
-    rows = np.zeros((n, 8))
-    rows[:, _H_RING] = 1.0
-    rows[:, _H_R] = radius
-    rows[:, _H_W] = angular_speed
-    rows[:, _H_PHASE] = rotation + 2.0 * np.pi * np.arange(n) / n
-    rows[:, _H_COS] = np.cos(rows[:, _H_PHASE])
-    rows[:, _H_SIN] = np.sin(rows[:, _H_PHASE])
-    return rows
-
-
-def _formation_rows(pb: Problem) -> tuple[Array | None, str | None]:
-    rows = np.zeros((pb.network.M, 8))
-    for idx, f in pb.formation.parts:
-        ix = list(idx)
-        if type(f) is Ring:
-            rows[ix] = ring_rows(f.size, f.radius, f.angular_speed, f.rotation)
-        elif type(f) is Offsets:
-            o = np.asarray(f.offsets, dtype=float).reshape(-1, 2)
-            rows[ix, _H_DX], rows[ix, _H_DY] = o[:, 0], o[:, 1]
-        else:
-            return None, f"a Python-callable formation ({type(f).__name__})"
-    return rows, None
-
-
-def _target_rows(pb: Problem) -> tuple[Array | None, Array | None, str | None]:
-    rows: list[list[float]] = []
-    legs: list[list[float]] = []
-    for m in pb.targets.motions:
-        if type(m) is ConstantVelocity:
-            (x, y), (vx, vy) = m.position, m.velocity
-            rows.append([0.0, x, y, vx, vy, 0.0, 0.0])
-        elif type(m) is Waypoints:
-            lo = len(legs)
-            for s in m._segments:
-                legs.append([s.t0, *s.start, *s.direction, s.t_acc, s.t_cruise, s.v_peak, s.accel])
-            end = m._end
-            rows.append([1.0, float(end[0]), float(end[1]), 0.0, 0.0, float(lo), float(len(legs))])
-        else:
-            return None, None, f"a target motion of type {type(m).__name__}"
-    return np.array(rows, dtype=float).reshape(-1, 7), np.array(legs, dtype=float).reshape(-1, 9), None
-
-
-def _robot_rows(pb: Problem) -> Array:
-    r = pb.robots
-    return np.stack(
-        [r.head_offset, r.mass, r.inertia, r.max_speed, r.max_angular_speed, r.max_force, r.max_torque], axis=-1
-    )
-
-
-def pack(pb: Problem, loop: Loop | None = None, law: str | None = None) -> Packed:
-    """The arrays of problem ``pb`` (with the law and timing of ``loop`` if given,
-    else of the scenario, ``law`` overriding the scenario's law).  Raises ValueError
-    for what :func:`supports` refuses."""
-    why = supports(pb, loop)
-    if why is not None:
-        raise ValueError(f"the compiled engine cannot run this problem: {why}")
-    sc = pb.scenario
-    if loop is not None:
-        control_law = loop.controller.control_law  # type: ignore[attr-defined]
-        steps, dt, hold, every = loop.steps, loop.dt, loop.hold, loop.log_every
-        unicycle = loop.plant.name == "unicycle"
-        monitors = [m for m in loop.monitors]
-        growth = float(monitors[0].growth) if monitors else None  # type: ignore[attr-defined]
-        min_error = float(monitors[0].min_error) if monitors else None  # type: ignore[attr-defined]
-    else:
-        control_law = ControlLaw.from_design(pb.require(), law)
-        steps, dt, hold, every = sc.steps, sc.dt, sc.hold, sc.log_every
-        unicycle = sc.dynamics == "unicycle"
-        div = getattr(sc, "divergence", None)
-        growth = None if div is None else float(div.growth)
-        min_error = None if div is None else float(div.min_error)
-    formation, _ = _formation_rows(pb)
-    target, legs, _ = _target_rows(pb)
-    assert pb.steady is not None  # supports() checked
-    net = pb.network
-    M = net.M
-    if hasattr(net, "WF_csr"):  # the sparse blocks of W, never densified
-        W_F, W_T = net.WF_csr, net.WT_csr
-    else:
-        W_F, W_T = net.W[:M, :M], net.W[:M, M:]
-    S = loop.probes[0].S if loop is not None else getattr(pb.steady, "S_csr", pb.steady.S)  # type: ignore[attr-defined]
-    return pack_arrays(
-        robot=_robot_rows(pb),
+    problem = _records(
+        robot=robot,
         formation=formation,
         target=target,
         legs=legs,
-        W_F=W_F,
-        W_T=W_T,
-        S=S,
-        law=control_law,
+        graph=(csr(W_F), csr(W_T)),
+        S=csr(S),
+        law=_law_record(g.K, g.btp, g.c, g.mu, g.kappa, g.continuous),
         steps=steps,
         dt=dt,
         hold=hold,
-        log_every=every,
+        log_every=log_every,
         unicycle=unicycle,
-        names=net.followers,
         growth=growth,
         min_error=min_error,
+        brute_max=brute_max,
     )
+    return Packed(problem, names)
+
+
+# ----------------------------------------------------------------------------- a loop's stages, put together
+
+#: The kernels the compiled loop has, by slot (a stage's ``KernelSpec.code``).
+KERNELS: Final[dict[str, frozenset[str]]] = {
+    "plant": frozenset({"unicycle", "double-integrator"}),
+    "actuator": frozenset({"head-point", "acceleration"}),
+    "targets": frozenset({"closed-form"}),
+    "observer": frozenset({"gcc"}),
+    "controller": frozenset({"continuous", "discontinuous"}),
+    "filter": frozenset(),  # the safety filter's kernel goes here (and its arrays into FilterRecord)
+    "monitor": frozenset({"growth"}),
+    "probe": frozenset({"reference"}),
+}
+#: The actuator kernel each plant kernel is driven through.
+ACTUATOR_OF: Final = {"unicycle": "head-point", "double-integrator": "acceleration"}
+
+
+def _stages(loop: Loop) -> list[tuple[str, Any]]:
+    """(slot, stage) of every stage of ``loop``, in the order of a step."""
+    return [
+        ("plant", loop.plant),
+        ("actuator", loop.actuator),
+        ("targets", loop.targets),
+        ("observer", loop.observer),
+        ("controller", loop.controller),
+        *(("filter", f) for f in loop.filters),
+        *(("monitor", m) for m in loop.monitors),
+        *(("probe", p) for p in loop.probes),
+    ]
+
+
+def kernel_of(slot: str, stage: Any) -> KernelSpec | str:
+    """The compiled form of ``stage`` in ``slot``, or why it has none (naming it).
+
+    A subclass of a stage with a kernel has none unless it declares its own: it may
+    compute otherwise than the class it derives from."""
+    what = f"the {slot} {type(stage).__name__}"
+    owner = next((k for k in type(stage).__mro__ if "kernel" in vars(k)), None)
+    if owner is not None and owner is not type(stage):  # it may compute otherwise than its base
+        return f"{what} has no compiled form of its own (it inherits {owner.__name__}.kernel)"
+    make = getattr(stage, "kernel", None)
+    spec = make() if callable(make) else None
+    if not isinstance(spec, KernelSpec):
+        return f"{what} has no compiled form"
+    if spec.why_not is not None:
+        return f"{what} has no compiled form: {spec.why_not}"
+    if spec.slot != slot or spec.code not in KERNELS[slot]:
+        return f"{what} declares a kernel the compiled engine does not have ({spec.slot} {spec.code!r})"
+    return spec
+
+
+def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
+    """The loop's stages put together into a :class:`Packed`, or why they cannot be."""
+    if pb.steady is None or pb.design is None:
+        return "no design (the problem cannot run)"
+    if loop is None:
+        loop = build_loop(pb, law=law)
+    specs: dict[str, list[KernelSpec]] = {slot: [] for slot in SLOTS}
+    names: dict[str, str] = {}
+    for slot, stage in _stages(loop):
+        spec = kernel_of(slot, stage)
+        if isinstance(spec, str):
+            return spec
+        specs[slot].append(spec)
+        names.setdefault(slot, type(stage).__name__)
+    if len(specs["monitor"]) > 1:
+        return f"{len(specs['monitor'])} monitors (the compiled loop has one monitor slot)"
+    if len(specs["probe"]) != 1:
+        return f"{len(specs['probe'])} probes (the compiled loop logs one reference probe)"
+    (plant,), (act,), (targets,), (observer,), (ctrl,), (probe,) = (
+        specs[k] for k in ("plant", "actuator", "targets", "observer", "controller", "probe")
+    )
+    if ACTUATOR_OF[plant.code] != act.code:
+        return f"the actuator {names['actuator']} has no compiled form with the plant {names['plant']}"
+    p, a = plant.arrays, act.arrays
+    M = len(p["head_offset"])
+    inf = np.full(M, math.inf)
+    if plant.code == "unicycle":
+        if not all(np.array_equal(p[k], a[k]) for k in ("head_offset", "mass", "inertia")):
+            return f"the actuator {names['actuator']} drives other robots than the plant {names['plant']}"
+        body = [p[k] for k in ("head_offset", "mass", "inertia", "max_speed", "max_angular_speed")]
+        robot = np.stack([*body, a["max_force"], a["max_torque"]], axis=-1)
+    else:  # the double integrator reads the head offsets only (the initial head points)
+        one = np.ones(M)
+        robot = np.stack([p["head_offset"], one, one, inf, inf, inf, inf], axis=-1)
+    o, t, s = observer.arrays, targets.arrays, probe.arrays
+    T = len(t["target"])
+    if not (
+        len(loop.names) == M
+        and len(o["formation"]) == M
+        and len(o["nb_ptr"]) == len(o["tg_ptr"]) == len(s["s_ptr"]) == M + 1
+        and all(len(x) == 0 or int(x.max()) < T for x in (o["tg_idx"], s["s_idx"]))
+    ):
+        return "stages of different teams (the plant, observer, targets and probe disagree on M or T)"
+    (monitor,) = specs["monitor"] or (None,)
+    mp = {} if monitor is None else monitor.params
+    problem = _records(
+        robot=robot,
+        formation=o["formation"],
+        target=t["target"],
+        legs=t["legs"],
+        graph=((o["nb_ptr"], o["nb_idx"], o["nb_w"]), (o["tg_ptr"], o["tg_idx"], o["tg_w"])),
+        S=(s["s_ptr"], s["s_idx"], s["s_w"]),
+        law=_law_record(
+            ctrl.arrays["K"],
+            ctrl.arrays["btp"],
+            ctrl.params["c"],
+            ctrl.params["mu"],
+            ctrl.params["kappa"],
+            ctrl.code == "continuous",
+        ),
+        steps=loop.steps,
+        dt=loop.dt,
+        hold=loop.hold,
+        log_every=loop.log_every,
+        unicycle=plant.code == "unicycle",
+        growth=mp.get("growth"),
+        min_error=mp.get("min_error"),
+        brute_max=None,
+    )
+    return Packed(problem, tuple(loop.names), t.get("offsets"))
+
+
+def pack(pb: Problem, loop: Loop | None = None, law: str | None = None) -> Packed:
+    """The records of ``loop``'s stages (default: :func:`~corral.sim.loop.build_loop`
+    of ``pb``, ``law`` overriding the scenario's law), each packed by its own
+    ``kernel()``.  Raises ValueError for what :func:`supports` refuses."""
+    packed = _compose(pb, loop, law)
+    if isinstance(packed, str):
+        raise ValueError(f"the compiled engine cannot run this problem: {packed}")
+    return packed
 
 
 def supports(pb: Problem, loop: Loop | None = None) -> str | None:
     """None if the compiled engine runs ``pb`` with ``loop`` (default: the stages of
-    :func:`~corral.sim.engine.build_loop`), else the reason it does not."""
-    from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
-    from .plants import AccelerationActuator, DoubleIntegrator, HeadPointActuator, Unicycle
-
-    if getattr(pb.scenario, "world", None) is not None:
-        return "a rigid-body world"
-    if pb.steady is None or pb.design is None:
-        return "no design (the problem cannot run)"
-    _, why = _formation_rows(pb)
-    if why is None:
-        _, _, why = _target_rows(pb)
-    if why is not None or loop is None:
-        return why
-    plant, act = loop.plant, loop.actuator
-    if type(plant) is Unicycle:
-        if type(act) is not HeadPointActuator or act.robots is not plant.robots:
-            return "a custom actuator"
-    elif type(plant) is DoubleIntegrator:
-        if type(act) is not AccelerationActuator:
-            return "a custom actuator"
-    else:
-        return f"a custom plant ({type(plant).__name__})"
-    if plant.robots is not pb.robots and not all(
-        np.array_equal(getattr(plant.robots, k), getattr(pb.robots, k)) for k in pb.robots.__dataclass_fields__
-    ):
-        return "a plant with other robots than the problem's"
-    if type(loop.controller) is not GroupController:
-        return "a custom controller"
-    if loop.filters:
-        return "filters"
-    if type(loop.targets) is not ClosedFormTargets or loop.targets.targets is not pb.targets:
-        return "a custom target source"
-    obs = loop.observer
-    if type(obs) is not GroupObserver or obs.formation is not pb.formation:
-        return "a custom observer"
-    if len(loop.probes) != 1 or type(loop.probes[0]) is not ReferenceProbe:
-        return "custom probes"
-    monitors = getattr(loop, "monitors", ())
-    if len(monitors) > 1 or any(type(m) is not GrowthMonitor for m in monitors):
-        return "custom monitors"
-    return None
+    :func:`~corral.sim.loop.build_loop`): every stage declares a compiled form the
+    engine has; else the reason, naming the first stage that does not."""
+    packed = _compose(pb, loop, None)
+    return packed if isinstance(packed, str) else None
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -433,18 +455,18 @@ def _targets_at(t: float, target: Any, legs: Any, shift: Any, xE: Any) -> None:
     """Target states at t into xE (T, 4), as :class:`ConstantVelocity` / :class:`Waypoints`,
     each position shifted by ``shift`` (T, 2) (a copy's ``[randomize]`` offsets)."""
     for k in range(target.shape[0]):
-        if target[k, _T_WAYPOINTS] == 0.0:
-            x, y, vx, vy = target[k, _T_X], target[k, _T_Y], target[k, _T_VX], target[k, _T_VY]
+        if target[k, T_WAYPOINTS] == 0.0:
+            x, y, vx, vy = target[k, T_X], target[k, T_Y], target[k, T_VX], target[k, T_VY]
             xE[k, 0] = x + vx * t
             xE[k, 1] = vx
             xE[k, 2] = y + vy * t
             xE[k, 3] = vy
         else:
-            xE[k, 0] = target[k, _T_X]
+            xE[k, 0] = target[k, T_X]
             xE[k, 1] = 0.0
-            xE[k, 2] = target[k, _T_Y]
+            xE[k, 2] = target[k, T_Y]
             xE[k, 3] = 0.0
-            for g in range(int(target[k, _T_LO]), int(target[k, _T_HI])):
+            for g in range(int(target[k, T_LO]), int(target[k, T_HI])):
                 t0 = legs[g, 0]
                 a, ta, tc, vp = legs[g, 8], legs[g, 5], legs[g, 6], legs[g, 7]
                 if t < t0 + (2.0 * ta + tc):
@@ -488,24 +510,24 @@ def _formation_heads(
     cosine a subgroup instead of one a follower."""
     w_last, cw, sw = math.nan, 1.0, 0.0
     for i in range(h.shape[0]):
-        if formation[i, _H_RING] != 0.0:
-            r, w = formation[i, _H_R], formation[i, _H_W]
+        if formation[i, H_RING] != 0.0:
+            r, w = formation[i, H_R], formation[i, H_W]
             if w != w_last:
                 cw, sw, w_last = math.cos(w * t), math.sin(w * t), w
-            c0, s0 = formation[i, _H_COS], formation[i, _H_SIN]
+            c0, s0 = formation[i, H_COS], formation[i, H_SIN]
             ca = c0 * cw - s0 * sw
             sa = s0 * cw + c0 * sw
             h0, h1, h2, h3 = r * ca, -r * w * sa, r * sa, r * w * ca
             gam[i, 0] = -r * w * w * ca
             gam[i, 1] = -r * w * w * sa
         else:
-            h0, h1, h2, h3 = formation[i, _H_DX], 0.0, formation[i, _H_DY], 0.0
+            h0, h1, h2, h3 = formation[i, H_DX], 0.0, formation[i, H_DY], 0.0
             gam[i, 0] = 0.0
             gam[i, 1] = 0.0
         h[i, 0], h[i, 1], h[i, 2], h[i, 3] = h0, h1, h2, h3
         if unicycle:
             px, py, v, w = st[0, i], st[1, i], st[3, i], st[4, i]
-            l = robot[_R_L, i]
+            l = robot[R_L, i]
             c, s = cs[0, i], cs[1, i]
             x0, x1, x2, x3 = px + l * c, v * c - l * w * s, py + l * s, v * s + l * w * c
         else:
@@ -790,9 +812,9 @@ def _step_unicycle_few(st: Any, cs: Any, ub: Any, robot: Any, dt: float) -> bool
     sixth = dt / 6.0
     hit = False
     for i in range(st.shape[1]):
-        l, m, J = robot[_R_L, i], robot[_R_M, i], robot[_R_J, i]
-        il, im, iJ = robot[_R_IL, i], robot[_R_IM, i], robot[_R_IJ, i]
-        vm, wm, fm, tm = robot[_R_VMAX, i], robot[_R_WMAX, i], robot[_R_FMAX, i], robot[_R_TMAX, i]
+        l, m, J = robot[R_L, i], robot[R_M, i], robot[R_J, i]
+        il, im, iJ = robot[R_IL, i], robot[R_IM, i], robot[R_IJ, i]
+        vm, wm, fm, tm = robot[R_VMAX, i], robot[R_WMAX, i], robot[R_FMAX, i], robot[R_TMAX, i]
         ux, uy = ub[0, i], ub[1, i]
         th, v0, w0, c0, s0 = st[2, i], st[3, i], st[4, i], cs[0, i], cs[1, i]
         a0, a1, a2, a3, a4, h1 = _unicycle_rhs(c0, s0, v0, w0, ux, uy, l, il, m, im, J, iJ, vm, wm, fm, tm)
@@ -849,7 +871,7 @@ def _step_unicycle(
         hit = _step_unicycle_few(st, cs, ub, robot, dt)
         if resync:
             _headings(st[2], cs)
-        return hit, _bad_heads(st[0], st[1], st[2], st[3], st[4], cs[0], cs[1], robot[_R_L])
+        return hit, _bad_heads(st[0], st[1], st[2], st[3], st[4], cs[0], cs[1], robot[R_L])
     hdt = 0.5 * dt
     sixth = dt / 6.0
     hits = 0
@@ -860,9 +882,9 @@ def _step_unicycle(
         c0, s0, ux, uy = cs[0, lo:hi], cs[1, lo:hi], ub[0, lo:hi], ub[1, lo:hi]
         # identical robots: every block reads the first block's parameters (they stay in cache)
         p0, p1 = (0, hi - lo) if uniform else (lo, hi)
-        L, Mm, Jj = robot[_R_L, p0:p1], robot[_R_M, p0:p1], robot[_R_J, p0:p1]
-        IL, IM, IJ = robot[_R_IL, p0:p1], robot[_R_IM, p0:p1], robot[_R_IJ, p0:p1]
-        VM, WM, FM, TM = robot[_R_VMAX, p0:p1], robot[_R_WMAX, p0:p1], robot[_R_FMAX, p0:p1], robot[_R_TMAX, p0:p1]
+        L, Mm, Jj = robot[R_L, p0:p1], robot[R_M, p0:p1], robot[R_J, p0:p1]
+        IL, IM, IJ = robot[R_IL, p0:p1], robot[R_IM, p0:p1], robot[R_IJ, p0:p1]
+        VM, WM, FM, TM = robot[R_VMAX, p0:p1], robot[R_WMAX, p0:p1], robot[R_FMAX, p0:p1], robot[R_TMAX, p0:p1]
         n = hi - lo  # the work rows are the block's
         v, w, c, s = rk[0, :n], rk[1, :n], rk[2, :n], rk[3, :n]
         D0, D1, D2, D3, D4 = rk[4, :n], rk[5, :n], rk[6, :n], rk[7, :n], rk[8, :n]
@@ -955,12 +977,12 @@ def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
     """The first robot whose sensed head state or centre is not finite, or -1 (counted
     first, found only then).  A unicycle's head state is non-finite with its heading."""
     if unicycle:
-        if _bad_heads(st[0], st[1], st[2], st[3], st[4], cs[0], cs[1], robot[_R_L]) == 0:
+        if _bad_heads(st[0], st[1], st[2], st[3], st[4], cs[0], cs[1], robot[R_L]) == 0:
             return -1
         for i in range(st.shape[1]):
             one = slice(i, i + 1)
             if _bad_heads(st[0, one], st[1, one], st[2, one], st[3, one], st[4, one], cs[0, one], cs[1, one],
-                          robot[_R_L, one]) > 0:  # fmt: skip
+                          robot[R_L, one]) > 0:  # fmt: skip
                 return i
         return -1
     if _bad_rows(st[0], st[1], st[2], st[3]) == 0:
@@ -1179,90 +1201,41 @@ def _closest(
 
 
 @_counted
-def _advance(
-    k_stop: int,
-    ints: Any,
-    floats: Any,
-    robot: Any,
-    formation: Any,
-    target: Any,
-    legs: Any,
-    nb_ptr: Any,
-    nb_idx: Any,
-    nb_w: Any,
-    tg_ptr: Any,
-    tg_idx: Any,
-    tg_w: Any,
-    s_ptr: Any,
-    s_idx: Any,
-    s_w: Any,
-    K: Any,
-    btp: Any,
-    state: Any,
-    prev: Any,
-    trig: Any,
-    u: Any,
-    shift: Any,
-    kk: Any,
-    status: Any,
-    who: Any,
-    worst: Any,
-    sums: Any,
-    sat: Any,
-    thr: Any,
-    heads: Any,
-    h: Any,
-    gam: Any,
-    xE: Any,
-    z: Any,
-    xi: Any,
-    un: Any,
-    rk: Any,
-    log_t: Any,
-    log_x: Any,
-    log_u: Any,
-    log_xi: Any,
-    log_ref: Any,
-    log_pose: Any,
-    count: Any,
-    mind: Any,
-    rpref: Any,
-    nl_ref: Any,
-    nl_ptr: Any,
-    nl_idx: Any,
-    nl_skin: Any,
-    nl_valid: Any,
-    nl_age: Any,
-    cx: Any,
-    cy: Any,
-    bk: Any,
-    order: Any,
-    start: Any,
-) -> None:
+def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> None:
     """Run every running copy from its step ``kk[b]`` up to (not including) ``k_stop``:
-    the body of :func:`corral.sim.engine.run_loop`, copy by copy."""
-    steps, hold, every = ints[_I_STEPS], ints[_I_HOLD], ints[_I_EVERY]
-    unicycle = ints[_I_UNICYCLE] != 0
-    continuous = ints[_I_CONTINUOUS] != 0
-    monitor = ints[_I_MONITOR] != 0
-    brute_max = ints[_I_BRUTE]
-    limited = ints[_I_LIMITED] != 0
-    few = ints[_I_FEW]
-    uniform = ints[_I_UNIFORM] != 0
-    dt, c, mu, kappa = floats[_F_DT], floats[_F_C], floats[_F_MU], floats[_F_KAPPA]
-    growth, min_error, skin = floats[_F_GROWTH], floats[_F_MIN_ERROR], floats[_F_SKIN]
+    the body of :func:`corral.sim.engine.run_loop`, copy by copy.  problem
+    (:class:`~corral.sim.layout.ProblemRecord`), run (its
+    :class:`~corral.sim.layout.StateRecord`), logs (:class:`~corral.sim.layout.LogRecord`)
+    and scratch (:class:`~corral.sim.layout.ScratchRecord`): their fields are taken
+    out once, here (a record is a struct: no cost in the loop)."""
+    timing, plant, observer, law = problem.timing, problem.plant, problem.observer, problem.law
+    steps, hold, every, dt = timing.steps, timing.hold, timing.every, timing.dt
+    brute_max, skin = timing.brute_max, timing.skin
+    unicycle, robot, limited, uniform, few = plant.unicycle, plant.robot, plant.limited, plant.uniform, plant.few
+    formation, target, legs = observer.formation, observer.target, observer.legs
+    nb_ptr, nb_idx, nb_w = observer.nb_ptr, observer.nb_idx, observer.nb_w
+    tg_ptr, tg_idx, tg_w = observer.tg_ptr, observer.tg_idx, observer.tg_w
+    K, btp, c, mu, kappa, continuous = law.K, law.btp, law.c, law.mu, law.kappa, law.continuous
+    monitor, growth, min_error = problem.monitor.on, problem.monitor.growth, problem.monitor.min_error
+    s_ptr, s_idx, s_w = problem.probe.s_ptr, problem.probe.s_idx, problem.probe.s_w
+    state, prev, trig, u, shift, kk = run.state, run.prev, run.trig, run.u, run.shift, run.kk
+    status, who, worst, sums, sat, thr, mind = run.status, run.who, run.worst, run.sums, run.sat, run.thr, run.mind
+    rpref, nl_ref, nl_ptr, nl_idx = run.rpref, run.nl_ref, run.nl_ptr, run.nl_idx
+    nl_skin, nl_valid, nl_age = run.nl_skin, run.nl_valid, run.nl_age
+    log_t, log_x, log_u, log_xi, log_ref, log_pose, count = logs
+    heads, h, gam, xE, z, xi, un, rk, cx, cy, bk, order, start = scratch
     S, M = state.shape[1], state.shape[2]
     for b in range(state.shape[0]):
-        if status[b] != _RUNNING:
+        if status[b] != RUNNING:
             continue
         st, pv, cs, ub, sh = state[b], prev[b], trig[b], u[b], shift[b]
         cx_row, cy_row = st[0], st[1] if unicycle else st[2]  # the robots' centres
         k = kk[b]
         kh, ke = k % hold, k % every  # k modulo hold and every, kept as k advances
-        pending = _RUNNING  # a stop whose last sample is still to be logged
+        pending = RUNNING  # a stop whose last sample is still to be logged
         while k < k_stop:
             t = k * dt
-            if pending == _RUNNING:
+            if pending == RUNNING:
                 update = kh == 0 and k < steps
                 log = ke == 0 or k == steps
             else:  # log the stopped copy's last sample: the state it stopped from, at step k
@@ -1274,6 +1247,8 @@ def _advance(
                     tg_ptr, tg_idx, tg_w, heads, h, gam, xE, z, xi,
                 )  # fmt: skip
             bad_u = -1
+            # (the filters' slot, problem.filters, acts here, between the law and the held
+            # input: no filter has a kernel yet, so a loop with filters never runs here)
             if update:  # the law, the input's variation, the held input, its first non-finite row
                 var = 0.0
                 for i in range(M):
@@ -1291,7 +1266,7 @@ def _advance(
                     b, slot, t, st, unicycle, heads, xE, ub, xi, h, s_ptr, s_idx, s_w,
                     log_t, log_x, log_u, log_xi, log_ref, log_pose, count,
                 )  # fmt: skip
-                if pending != _RUNNING:
+                if pending != RUNNING:
                     status[b] = pending
                     break
                 if monitor:  # GrowthMonitor: |head - ref| against max(growth e_0, min_error)
@@ -1306,17 +1281,17 @@ def _advance(
                         if e > thr[b, i] and e > e_bad:
                             bad, e_bad = i, e
                     if bad >= 0:
-                        status[b], who[b], worst[b] = _GROWN, bad, e_bad
+                        status[b], who[b], worst[b] = GROWN, bad, e_bad
                         break
             if bad_u >= 0:  # (found only at control steps)
                 who[b] = bad_u
                 if log:
-                    status[b] = _BAD_INPUT
+                    status[b] = BAD_INPUT
                     break
-                pending = _BAD_INPUT  # logged with the state this input came from
+                pending = BAD_INPUT  # logged with the state this input came from
                 continue
             if k == steps:
-                status[b] = _COMPLETE
+                status[b] = COMPLETE
                 break
             if unicycle:  # the steps keep the state before them in pv
                 hit, nbad = _step_unicycle(st, cs, ub, robot, dt, rk, limited, (k + 1) % RESYNC == 0, few, pv, uniform)
@@ -1333,14 +1308,14 @@ def _advance(
             if bad >= 0:
                 who[b] = bad
                 if log:
-                    status[b] = _BAD_STATE
+                    status[b] = BAD_STATE
                     break
                 for a in range(S):  # logged: the last finite state, at step k
                     for i in range(M):
                         st[a, i] = pv[a, i]
                 if unicycle:
                     _headings(st[2], cs)
-                pending = _BAD_STATE
+                pending = BAD_STATE
                 continue
             if brute_max >= M:  # every pair (as in _closest, inline: a call would cost more)
                 m2 = math.inf
@@ -1364,44 +1339,19 @@ def _advance(
 # ----------------------------------------------------------------------------- the driver
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Run:
-    """Everything the kernel reads and writes for a batch, in the kernel's argument order."""
+    """Everything the kernel reads and writes for a batch: its four records."""
 
-    pk: Packed
-    state: Any
-    prev: Any
-    trig: Any
-    u: Any
-    shift: Any
-    kk: Any
-    status: Any
-    who: Any
-    worst: Any
-    sums: Any
-    sat: Any
-    thr: Any
-    scratch: tuple[Any, ...]
-    logs: tuple[Any, ...]
-    count: Any
-    mind: Any
-    lists: tuple[Any, ...]
-    grid: tuple[Any, ...]
-    args: tuple[Any, ...] = field(init=False)
-
-    def __post_init__(self) -> None:
-        p = self.pk
-        self.args = (
-            p.ints, p.floats, p.robot, p.formation, p.target, p.legs,
-            p.nb_ptr, p.nb_idx, p.nb_w, p.tg_ptr, p.tg_idx, p.tg_w, p.s_ptr, p.s_idx, p.s_w, p.K, p.btp,
-            self.state, self.prev, self.trig, self.u, self.shift, self.kk, self.status, self.who, self.worst,
-            self.sums, self.sat, self.thr, *self.scratch, *self.logs, self.count, self.mind, *self.lists, *self.grid,
-        )  # fmt: skip
+    problem: ProblemRecord
+    state: StateRecord
+    logs: LogRecord
+    scratch: ScratchRecord
 
 
 def _run_chunk(run: _Run, k_stop: int) -> None:
     """Advance every running copy to step ``k_stop`` (the tests replace this to interrupt a run)."""
-    _advance(k_stop, *run.args)
+    _advance(k_stop, run.problem, run.state, run.logs, run.scratch)
 
 
 def initial_state(pk: Packed, pose0: Array) -> Array:
@@ -1411,7 +1361,7 @@ def initial_state(pk: Packed, pose0: Array) -> Array:
     s = np.zeros((*pose0.shape[:-1], 5))
     s[..., :3] = pose0
     if not pk.unicycle:
-        s = head_state(s, pk.robot[_R_L])
+        s = head_state(s, pk.robot[R_L])
     return np.ascontiguousarray(np.swapaxes(s, -1, -2))
 
 
@@ -1449,14 +1399,14 @@ def run_packed(
     control: RunControl | None = None,
 ) -> Copies:
     """Run the packed problem from the centre poses pose0 (B, M, 3), at rest;
-    target_offsets (B, T, 2) shift each copy's target positions (None: no shift).
+    target_offsets (B, T, 2) shift each copy's target positions (None: the packed
+    target source's offsets, if any, else no shift).
 
     ``control`` is polled before every chunk of steps (the first chunks are short,
     so a stop is seen within about ``CHUNK_SECONDS``): a stop ends every running
     copy as ``"interrupted"``; after every chunk, and once at the end, it is handed
     the samples logged since the last block.  ``progress`` is the same as
     ``RunControl(progress=...)``."""
-    from .engine import Copies
 
     ctl = as_control(control, progress)
     pose0 = np.asarray(pose0, dtype=float)
@@ -1468,7 +1418,8 @@ def run_packed(
     trig = np.zeros((B, 2, M if pk.unicycle else 1))
     if pk.unicycle:
         trig[:, 0], trig[:, 1] = np.cos(state[:, 2]), np.sin(state[:, 2])
-    shift = np.zeros((B, T, 2)) if target_offsets is None else np.array(target_offsets, dtype=np.float64, order="C")
+    offsets = pk.offsets if target_offsets is None else target_offsets
+    shift = np.zeros((B, T, 2)) if offsets is None else np.array(offsets, dtype=np.float64, order="C")
     if shift.shape != (B, T, 2):
         raise ValueError(f"target_offsets must be (B, {T}, 2), got {shift.shape}")
     rec = Recorder(steps, every, B)
@@ -1482,46 +1433,56 @@ def run_packed(
         channels["pose"] = np.zeros((B, M, 3))
     rec.declare(channels)
     ch = rec.channels  # (their pages are touched by the recorder, outside the clock)
-    logs = (ch["t"], ch["x"], ch["u"], ch["xi"], ch["ref"], ch["pose"] if pk.unicycle else np.zeros((1, 1, 1, 3)))
     rec.count = np.zeros(B, dtype=np.int64)
-    # heads, h, gamma, x_E, z, xi, the new inputs (M, 2), the RK4 work rows
-    shapes = ((M, 4), (M, 4), (M, 2), (T, 4), (M, 4), (M, 4), (M, 2), (15, min(M, BLOCK) if pk.unicycle else 1))
-    scratch = tuple(np.zeros(shape) for shape in shapes)
+    logs = LogRecord(
+        ch["t"], ch["x"], ch["u"], ch["xi"], ch["ref"], ch["pose"] if pk.unicycle else np.zeros((1, 1, 1, 3)), rec.count
+    )
     grid = grid_scratch(M)
-    lists = neighbour_lists(B, M, int(pk.ints[_I_BRUTE]) < M)
+    scratch = ScratchRecord(
+        heads=np.zeros((M, 4)),
+        h=np.zeros((M, 4)),
+        gam=np.zeros((M, 2)),
+        xE=np.zeros((T, 4)),
+        z=np.zeros((M, 4)),
+        xi=np.zeros((M, 4)),
+        un=np.zeros((M, 2)),  # the new inputs
+        rk=np.zeros((15, min(M, BLOCK) if pk.unicycle else 1)),  # the RK4 work rows
+        cx=grid[0],
+        cy=grid[1],
+        bk=grid[2],
+        order=grid[3],
+        start=grid[4],
+    )
+    lists = neighbour_lists(B, M, pk.problem.timing.brute_max < M)
     mind = np.empty(B)
     for b in range(B):
         mind[b] = _initial_min(state[b, 0], state[b, 1 if pk.unicycle else 2], *grid, *_NO_LIST)
-    run = _Run(
-        pk=pk,
-        state=state,
-        prev=state.copy(),
-        trig=trig,
-        u=np.zeros((B, 2, M)),
-        shift=shift,
-        kk=np.zeros(B, dtype=np.int64),
-        status=np.zeros(B, dtype=np.int64),
-        who=np.full(B, -1, dtype=np.int64),
-        worst=np.zeros(B),
-        sums=np.zeros((B, 2)),
-        sat=np.zeros(B, dtype=np.int64),
-        thr=np.zeros((B, M)),
-        scratch=scratch,
-        logs=logs,
-        count=rec.count,
-        mind=mind,
-        lists=lists,
-        grid=grid,
+    sv = StateRecord(
+        state,
+        state.copy(),
+        trig,
+        np.zeros((B, 2, M)),
+        shift,
+        np.zeros(B, dtype=np.int64),
+        np.zeros(B, dtype=np.int64),
+        np.full(B, -1, dtype=np.int64),
+        np.zeros(B),
+        np.zeros((B, 2)),
+        np.zeros(B, dtype=np.int64),
+        np.zeros((B, M)),
+        mind,
+        *lists,
     )
-    _advance(0, *run.args)  # compiles, or loads the cache, outside the timed part
+    run = _Run(pk.problem, sv, logs, scratch)
+    _advance(0, run.problem, run.state, run.logs, run.scratch)  # compiles, or loads the cache, outside the clock
     out = Copies(
         recorder=rec,
         status=["complete"] * B,
         error=[None] * B,
-        steps=run.kk,
-        effort=run.sums[:, 0],
-        variation=run.sums[:, 1],
-        saturated=run.sat,
+        steps=sv.kk,
+        effort=sv.sums[:, 0],
+        variation=sv.sums[:, 1],
+        saturated=sv.sat,
         min_distance=mind,
         alive=np.ones(B, dtype=bool),
     )
@@ -1542,7 +1503,7 @@ def run_packed(
     start = time.perf_counter()
     try:
         ctl.report(0, steps)
-        while (run.status == _RUNNING).any():
+        while (sv.status == RUNNING).any():
             if ctl.should_stop():
                 stopped = True
                 break
@@ -1552,31 +1513,31 @@ def run_packed(
             took = time.perf_counter() - t0
             k_next = k_stop
             chunk = max(1, min(4 * chunk, int(chunk * CHUNK_SECONDS / max(took, 1e-6))))
-            if (run.status == _RUNNING).any():
+            if (sv.status == RUNNING).any():
                 ctl.report(min(k_next, steps), steps)
             flush()
-        if not stopped and (run.status == _COMPLETE).all():
+        if not stopped and (sv.status == COMPLETE).all():
             ctl.report(steps, steps)  # inside the try: an interrupt here still keeps every result
     except KeyboardInterrupt:  # Python's own Ctrl-C (no handler of corral's installed)
         stopped = True
     if stopped:
-        for b in map(int, np.flatnonzero(run.status == _RUNNING)):
-            out.status[b], out.error[b] = "interrupted", f"interrupted at t = {int(run.kk[b]) * pk.dt:.6g} s"
+        for b in map(int, np.flatnonzero(sv.status == RUNNING)):
+            out.status[b], out.error[b] = "interrupted", f"interrupted at t = {int(sv.kk[b]) * pk.dt:.6g} s"
     out.wall_time_s = time.perf_counter() - start
     flush()
     dt = pk.dt
     for b in range(B):
-        code, k, i = int(run.status[b]), int(run.kk[b]), int(run.who[b])
-        if code in (_BAD_INPUT, _BAD_STATE, _GROWN):
+        code, k, i = int(sv.status[b]), int(sv.kk[b]), int(sv.who[b])
+        if code in (BAD_INPUT, BAD_STATE, GROWN):
             out.alive[b] = False
             out.status[b] = "diverged"
-        if code == _BAD_INPUT:
+        if code == BAD_INPUT:
             out.error[b] = str(SimulationError(k * dt, pk.names[i], "control input"))
-        elif code == _BAD_STATE:
+        elif code == BAD_STATE:
             out.error[b] = str(SimulationError(k * dt + dt, pk.names[i], "state"))
-        elif code == _GROWN:
+        elif code == GROWN:
             out.error[b] = (
-                f"the formation error of robot {pk.names[i]} grew to {float(run.worst[b]):.3g} m at "
+                f"the formation error of robot {pk.names[i]} grew to {float(sv.worst[b]):.3g} m at "
                 f"t = {k * dt:.6g} s (over {pk.growth:g} x its initial error and {pk.min_error:g} m; "
                 "see [divergence]); the run was stopped"
             )
@@ -1598,5 +1559,4 @@ def run_compiled(
     offsets; without it they are the scenario's, ``law`` overriding its law.
     ``control`` stops and watches the run (:func:`run_packed`).  Raises
     ValueError for a problem :func:`supports` refuses."""
-    offsets = None if loop is None else getattr(loop.targets, "offsets", None)
-    return run_packed(pack(pb, loop, law), pose0, progress, offsets, control)
+    return run_packed(pack(pb, loop, law), pose0, progress, None, control)

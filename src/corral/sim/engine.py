@@ -1,8 +1,10 @@
 """The closed-loop simulator: one loop over the stages of :mod:`corral.sim.stages`.
 
 :func:`run_loop` is the loop; it knows no GCC, no plant and no file format.
-:func:`build_loop` wires the GCC stages of an assembled problem, and
-:func:`simulate` / :func:`simulate_batch` are the conveniences on top.
+:func:`~corral.sim.loop.build_loop` (in :mod:`corral.sim.loop`, with
+:class:`~corral.sim.loop.Loop` and :class:`~corral.sim.loop.Copies`, re-exported
+here) wires the GCC stages of an assembled problem, and :func:`simulate` /
+:func:`simulate_batch` are the conveniences on top.
 
 Bookkeeping lives here once: the zero-order hold of the controller over
 ``hold`` plant steps, logging every ``log_every``-th step (and the last), the
@@ -20,8 +22,8 @@ from __future__ import annotations
 
 import importlib
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -32,58 +34,25 @@ from ..model import wrap_angle
 from ..problem import Problem
 from ..scenario import Scenario
 from .control import LogBlock, ProgressFn, RunControl, as_control
-from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
+from .loop import Copies, Loop, Probe, build_loop
 from .metrics import min_pairwise_distance
-from .plants import plant_for
 from .record import Recorder
 from .result import SERIES_CHANNELS, Result, series_metrics
-from .stages import Actuator, Controller, Filter, Monitor, Observation, Observer, Plant, Sensed, TargetSource
+from .stages import Actuator, Controller, Filter, Observation, Plant, Sensed, TargetSource
 from .starts import draw as draw_starts
-from .transport import loop_overrides
 
-Probe = Callable[[Observation], Mapping[str, Array]]
-
-
-@dataclass(frozen=True)
-class Loop:
-    """The wired stages of one closed loop and its timing.
-
-    steps : plant steps; dt : plant step (s); hold : plant steps per control
-    update; log_every : keep every n-th step; names : follower ids (for messages);
-    probes : extra channels computed from the observation at logged steps.
-    """
-
-    plant: Plant
-    actuator: Actuator
-    targets: TargetSource
-    observer: Observer
-    controller: Controller
-    steps: int
-    dt: float
-    hold: int
-    log_every: int
-    names: tuple[str, ...]
-    law: str = ""
-    filters: tuple[Filter, ...] = ()
-    probes: tuple[Probe, ...] = ()
-    monitors: tuple[Monitor, ...] = ()
-
-
-@dataclass
-class Copies:
-    """Per-copy outcome of :func:`run_loop`: every field is indexed by copy."""
-
-    recorder: Recorder
-    status: list[str]
-    error: list[str | None]
-    steps: Any
-    effort: Array
-    variation: Array
-    saturated: Any
-    min_distance: Array
-    wall_time_s: float = 0.0
-    engine: str = "reference"
-    alive: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
+__all__ = [
+    "ENGINES",
+    "Copies",
+    "Loop",
+    "Probe",
+    "build_loop",
+    "engine_for",
+    "run_loop",
+    "simulate",
+    "simulate_batch",
+    "simulate_seeds",
+]
 
 
 def _min_distances(centres: Array) -> Array:
@@ -244,58 +213,14 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     return out
 
 
-def build_loop(
-    pb: Problem,
-    *,
-    plant: Plant | None = None,
-    actuator: Actuator | None = None,
-    controller: Controller | None = None,
-    filters: Sequence[Filter] = (),
-    targets: TargetSource | None = None,
-    law: str | None = None,
-    target_offsets: Array | None = None,
-) -> Loop:
-    """The GCC loop of an assembled problem; every stage can be replaced.  A scenario
-    with a ``[world]`` gets the rigid-body world, its hold-back targets and its probe
-    (:func:`~corral.sim.transport.loop_overrides`).  target_offsets : (B, T, 2)
-    per-copy shifts of the closed-form targets' positions (``[randomize]``)."""
-    sc = pb.scenario
-    world = loop_overrides(pb)
-    if target_offsets is not None and (targets is not None or "targets" in world):
-        raise CorralError("randomised target positions shift the closed-form targets only, not a custom target source")
-    p: Any = (world.get("plant") or plant_for(sc.dynamics, pb.robots)) if plant is None else plant
-    ctrl: Controller = GroupController.for_problem(pb, law) if controller is None else controller
-    if actuator is None:
-        if not hasattr(p, "actuator"):
-            raise TypeError("a plant without a default actuator needs actuator=")
-        actuator = p.actuator()
-    return Loop(
-        plant=p,
-        actuator=actuator,
-        targets=(world.get("targets") or ClosedFormTargets(pb.targets, target_offsets)) if targets is None else targets,
-        observer=GroupObserver.for_problem(pb),
-        controller=ctrl,
-        steps=sc.steps,
-        dt=sc.dt,
-        hold=sc.hold,
-        log_every=sc.log_every,
-        names=pb.network.followers,
-        law=getattr(ctrl, "law", law or sc.controller.law),
-        filters=tuple(filters),
-        probes=(ReferenceProbe.for_problem(pb), *world.get("probes", ())),
-        monitors=(GrowthMonitor.for_problem(pb),),
-    )
-
-
 #: Engines :func:`simulate` can use: ``"auto"`` is the compiled one wherever it
 #: supports the problem and its stages, else this reference loop.
 ENGINES = ("auto", "compiled", "reference")
 
 
-def _compiled_for(pb: Problem, loop: Loop, custom: bool) -> tuple[Any, str | None]:
-    """(the compiled engine's module, None) if it runs ``pb`` with ``loop``, else (None, why not)."""
-    if custom:
-        return None, "custom stages"
+def _compiled_for(pb: Problem, loop: Loop) -> tuple[Any, str | None]:
+    """(the compiled engine's module, None) if it runs ``pb`` with ``loop`` (every stage
+    declares a compiled form, :func:`corral.sim.compiled.supports`), else (None, why not)."""
     try:
         compiled = importlib.import_module("corral.sim.compiled")
     except ImportError as e:
@@ -311,15 +236,15 @@ def engine_for(pb: Problem, engine: str = "auto") -> str:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     if engine == "reference":
         return engine
-    return "compiled" if _compiled_for(pb, build_loop(pb), False)[0] is not None else "reference"
+    return "compiled" if _compiled_for(pb, build_loop(pb))[0] is not None else "reference"
 
 
-def _run(pb: Problem, loop: Loop, pose0: Array, control: RunControl | None, engine: str, custom: bool) -> Copies:
+def _run(pb: Problem, loop: Loop, pose0: Array, control: RunControl | None, engine: str) -> Copies:
     """Run with the engine asked for; returns the per-copy outcome and records which engine ran."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     if engine != "reference":
-        compiled, reason = _compiled_for(pb, loop, custom)
+        compiled, reason = _compiled_for(pb, loop)
         if reason is None:
             out: Copies = compiled.run_compiled(pb, pose0, loop=loop, control=control)
             out.engine = "compiled"
@@ -385,8 +310,8 @@ def simulate(
 ) -> Result:
     """Run the closed loop of ``pb`` for its duration; every stage can be replaced.
 
-    engine : ``"auto"`` (the compiled engine where it supports the problem and
-    the stages are the default ones, else the reference loop), ``"compiled"``
+    engine : ``"auto"`` (the compiled engine where every stage declares a compiled
+    form it has, :func:`corral.sim.compiled.supports`, else the reference loop), ``"compiled"``
     or ``"reference"`` (:data:`ENGINES`).  Returns a :class:`Result`; ``status``
     is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (a stop asked through
     ``control``, or Python's KeyboardInterrupt), with the arrays up to that point;
@@ -406,8 +331,7 @@ def simulate(
         law=law,
         target_offsets=starts.target_offsets,
     )
-    custom = any(x is not None for x in (plant, actuator, controller, targets)) or bool(filters)
-    return _results(pb, loop, _run(pb, loop, starts.pose0, as_control(control, progress), engine, custom))[0]
+    return _results(pb, loop, _run(pb, loop, starts.pose0, as_control(control, progress), engine))[0]
 
 
 def simulate_batch(
@@ -426,7 +350,7 @@ def simulate_batch(
     control stops and watches the batch (:func:`simulate`)."""
     loop = build_loop(pb, law=law, target_offsets=target_offsets)
     ctl = as_control(control, progress)
-    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), ctl, engine, False))
+    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), ctl, engine))
 
 
 def simulate_seeds(

@@ -1,7 +1,14 @@
 """The GCC stages of the loop, built from an assembled problem: the observer
 (formation and local errors, eq. 11), the group controller (the shared
 :class:`~corral.law.ControlLaw` over all rows), the closed-form target source
-and the reference probe that the recorder logs."""
+and the reference probe that the recorder logs.
+
+Each declares its compiled form (``kernel()``, a
+:class:`~corral.sim.layout.KernelSpec`) by packing what it computes with: the
+observer its formation (:func:`formation_rows`) and graph, the target source its
+target motions (:func:`target_rows`), the controller its gains, the probe S and
+the monitor its thresholds.  The formations and target motions of the maths
+modules are packed here, beside the stages that own them."""
 
 from __future__ import annotations
 
@@ -10,13 +17,16 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.sparse
 
 from .._arrays import Array, Mask
-from ..formation import TeamFormation
+from ..formation import Offsets, Ring, TeamFormation
 from ..formation import gamma as feed_forward
 from ..law import ControlLaw, formation_state, local_errors
+from ..law_kernels import gains
 from ..problem import Problem
-from ..targets import TargetSet
+from ..targets import ConstantVelocity, TargetSet, Waypoints
+from .layout import H_COS, H_DX, H_DY, H_PHASE, H_R, H_RING, H_SIN, H_W, KernelSpec, csr, f64
 from .stages import Observation, Sensed
 
 #: From this many followers on, L1 and L2 are applied as sparse matrices.
@@ -28,6 +38,65 @@ def laplacian_blocks(pb: Problem) -> tuple[Any, Any]:
     if pb.network.M >= SPARSE_FROM:
         return pb.network.L1_csr, pb.network.L2_csr
     return pb.network.L1, pb.network.L2
+
+
+def ring_rows(n: int, radius: float, angular_speed: float, rotation: float = 0.0) -> Array:
+    """(n, 8) formation rows of a :class:`corral.formation.Ring` (phases as it computes them)."""
+    rows = np.zeros((n, 8))
+    rows[:, H_RING] = 1.0
+    rows[:, H_R] = radius
+    rows[:, H_W] = angular_speed
+    rows[:, H_PHASE] = rotation + 2.0 * np.pi * np.arange(n) / n
+    rows[:, H_COS] = np.cos(rows[:, H_PHASE])
+    rows[:, H_SIN] = np.sin(rows[:, H_PHASE])
+    return rows
+
+
+def formation_rows(formation: TeamFormation, M: int) -> Array | str:
+    """(M, 8) rows ``H_*`` of every follower's formation (a ring's, or constant
+    offsets), or why it has no compiled form (a part given as a Python callable)."""
+    rows = np.zeros((M, 8))
+    for idx, f in formation.parts:
+        ix = list(idx)
+        if type(f) is Ring:
+            rows[ix] = ring_rows(f.size, f.radius, f.angular_speed, f.rotation)
+        elif type(f) is Offsets:
+            o = np.asarray(f.offsets, dtype=float).reshape(-1, 2)
+            rows[ix, H_DX], rows[ix, H_DY] = o[:, 0], o[:, 1]
+        else:
+            return f"a Python-callable formation ({type(f).__name__})"
+    return rows
+
+
+def target_rows(targets: TargetSet) -> tuple[Array, Array] | str:
+    """(T, 7) rows ``T_*`` and (n, 9) waypoint legs ``L_*`` of the target motions, or
+    why they have no compiled form (a motion of another type).  A waypoint target's
+    (x, y) is where it rests after its legs."""
+    rows: list[list[float]] = []
+    legs: list[list[float]] = []
+    for m in targets.motions:
+        if type(m) is ConstantVelocity:
+            (x, y), (vx, vy) = m.position, m.velocity
+            rows.append([0.0, x, y, vx, vy, 0.0, 0.0])
+        elif type(m) is Waypoints:
+            lo = len(legs)
+            for seg in m._segments:
+                legs.append([seg.t0, *seg.start, *seg.direction, seg.t_acc, seg.t_cruise, seg.v_peak, seg.accel])
+            end = m._end
+            rows.append([1.0, float(end[0]), float(end[1]), 0.0, 0.0, float(lo), float(len(legs))])
+        else:
+            return f"a target motion of type {type(m).__name__}"
+    return np.array(rows, dtype=float).reshape(-1, 7), np.array(legs, dtype=float).reshape(-1, 9)
+
+
+def _weights(L1: Any, L2: Any) -> tuple[Any, Any]:
+    """The follower-follower and target-follower weights ``(W_F, W_T)`` of the
+    Laplacian blocks ``L1 = D - W_F`` and ``L2 = -W_T`` (no self-loops: the diagonal
+    of L1 is the degrees), exactly: the off-diagonal entries are ``-w``."""
+    A = scipy.sparse.coo_array(L1)
+    off = A.row != A.col
+    W_F = scipy.sparse.csr_array((-A.data[off], (A.row[off], A.col[off])), shape=A.shape)
+    return W_F, -scipy.sparse.csr_array(L2)
 
 
 @dataclass(frozen=True)
@@ -60,6 +129,17 @@ class GroupObserver:
             extra=sensed.extra,
         )
 
+    def kernel(self) -> KernelSpec:
+        """The compiled form: ``formation`` (M, 8) rows and the graph of eq. (11) in CSR
+        form, follower-follower ``nb_*`` and target-follower ``tg_*``."""
+        rows = formation_rows(self.formation, int(self.L1.shape[0]))
+        if isinstance(rows, str):
+            return KernelSpec.refused("observer", rows)
+        W_F, W_T = _weights(self.L1, self.L2)
+        (nb_ptr, nb_idx, nb_w), (tg_ptr, tg_idx, tg_w) = csr(W_F), csr(W_T)
+        arrays = {"formation": f64(rows), "nb_ptr": nb_ptr, "nb_idx": nb_idx, "nb_w": nb_w}
+        return KernelSpec("observer", "gcc", arrays | {"tg_ptr": tg_ptr, "tg_idx": tg_idx, "tg_w": tg_w})
+
 
 @dataclass(frozen=True)
 class GroupController:
@@ -79,6 +159,11 @@ class GroupController:
 
     def __call__(self, obs: Observation) -> Array:
         return self.control_law(obs.xi, obs.gamma)
+
+    def kernel(self) -> KernelSpec:
+        """The compiled form: :func:`corral.law_kernels.control` with these gains (code: the law)."""
+        g = gains(self.control_law)
+        return KernelSpec("controller", self.law, {"K": g.K, "btp": g.btp}, {"c": g.c, "mu": g.mu, "kappa": g.kappa})
 
 
 @dataclass(frozen=True)
@@ -112,6 +197,17 @@ class ClosedFormTargets:
     def advance(self, ts: Any, obs: Observation, dt: float) -> Any:
         return None
 
+    def kernel(self) -> KernelSpec:
+        """The compiled form: ``target`` (T, 7) and ``legs`` (n, 9) rows of the motions,
+        and the per-copy ``offsets`` (B, T, 2) if any."""
+        rows = target_rows(self.targets)
+        if isinstance(rows, str):
+            return KernelSpec.refused("targets", rows)
+        arrays = {"target": rows[0], "legs": rows[1]}
+        if self.offsets is not None:
+            arrays["offsets"] = f64(self.offsets)
+        return KernelSpec("targets", "closed-form", arrays)
+
 
 @dataclass(frozen=True)
 class ReferenceProbe:
@@ -133,6 +229,11 @@ class ReferenceProbe:
         flat = np.moveaxis(x, -2, 0).reshape(x.shape[-2], -1)
         out = np.asarray(self.S @ flat).reshape((self.S.shape[0], *x.shape[:-2], x.shape[-1]))
         return {"ref": obs.h + np.moveaxis(out, 0, -2)}
+
+    def kernel(self) -> KernelSpec:
+        """The compiled form: S in CSR form without its zeros (``s_ptr``, ``s_idx``, ``s_w``)."""
+        s_ptr, s_idx, s_w = csr(self.S)
+        return KernelSpec("probe", "reference", {"s_ptr": s_ptr, "s_idx": s_idx, "s_w": s_w})
 
 
 @dataclass(frozen=True)
@@ -160,6 +261,12 @@ class GrowthMonitor:
 
     def initial(self, values: Mapping[str, Array]) -> Array:
         return np.maximum(self.growth * self.errors(values), self.min_error)
+
+    def kernel(self) -> KernelSpec:
+        """The compiled form: the thresholds ``growth`` and ``min_error``."""
+        return KernelSpec(
+            "monitor", "growth", params={"growth": float(self.growth), "min_error": float(self.min_error)}
+        )
 
     def check(self, state: Array, t: float, values: Mapping[str, Array]) -> tuple[Mask, list[str]]:
         e = self.errors(values)

@@ -7,6 +7,10 @@ over the step and drive themselves through an :class:`~corral.sim.stages.Actuato
 called inside every RK4 stage (the robot's own inner loop, which needs only its
 own state).  A rigid-body world (boxes pushed by contact) is another plant with
 the same three methods.
+
+Each plant and actuator here also declares its compiled form (``kernel()``, a
+:class:`~corral.sim.layout.KernelSpec` with the robot parameters it integrates
+with), which :mod:`corral.sim.compiled` runs.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import numpy as np
 
 from .._arrays import Array, Mask
 from ..model import Robots, head_state, inverse_input_map, linear_rhs, unicycle_rhs
+from .layout import KernelSpec, f64
 from .stages import Actuator, Sensed
 
 
@@ -45,6 +50,10 @@ class AccelerationActuator:
     def __call__(self, state: Array, u: Array) -> tuple[Array, Mask]:
         return u, np.zeros(u.shape[:-2], dtype=bool)
 
+    def kernel(self) -> KernelSpec:
+        """The compiled form: the identity, no parameters."""
+        return KernelSpec("actuator", "acceleration")
+
 
 @dataclass(frozen=True)
 class HeadPointActuator:
@@ -64,6 +73,12 @@ class HeadPointActuator:
         if hit.any():
             ft = np.clip(ft, -self.limit, self.limit)
         return ft, np.asarray(hit)
+
+    def kernel(self) -> KernelSpec:
+        """The compiled form: the inverse input map of these robots, with their limits."""
+        r = self.robots
+        names = ("head_offset", "mass", "inertia", "max_force", "max_torque")
+        return KernelSpec("actuator", "head-point", {k: f64(getattr(r, k)) for k in names})
 
 
 @dataclass(frozen=True)
@@ -85,6 +100,10 @@ class DoubleIntegrator:
 
     def actuator(self) -> Actuator:
         return AccelerationActuator()
+
+    def kernel(self) -> KernelSpec:
+        """The compiled form: RK4 of eq. (6); the head offsets place the initial head points."""
+        return KernelSpec("plant", "double-integrator", {"head_offset": f64(self.robots.head_offset)})
 
 
 @dataclass(frozen=True)
@@ -142,6 +161,13 @@ class Unicycle:
 
     def actuator(self) -> Actuator:
         return HeadPointActuator(self.robots)
+
+    def kernel(self) -> KernelSpec:
+        """The compiled form: RK4 of eq. (4) with these robots' bodies and speed limits
+        (the actuator, run inside every stage, brings the inverse input map)."""
+        r = self.robots
+        names = ("head_offset", "mass", "inertia", "max_speed", "max_angular_speed")
+        return KernelSpec("plant", "unicycle", {k: f64(getattr(r, k)) for k in names})
 
 
 def plant_for(dynamics: str, robots: Robots) -> DoubleIntegrator | Unicycle:

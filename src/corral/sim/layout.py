@@ -1,0 +1,266 @@
+"""The compiled engine's data layout: what a stage declares and the records its loop reads.
+
+A stage of the loop (:mod:`corral.sim.stages`) that the compiled engine can run
+says so through ``stage.kernel()``, a :class:`KernelSpec`: which kernel of its
+slot runs it (its ``code``) and the parameters that kernel reads, packed as
+arrays and numbers.  A stage without a ``kernel`` method, or whose ``kernel()``
+returns None, has no compiled form (the loop then runs on the reference engine,
+:func:`corral.sim.compiled.supports` says why).  :mod:`corral.sim.compiled`
+puts the specs of a loop's stages together into the records below, a fixed
+slot for each kind of stage, and its ``@njit`` loop takes four of them::
+
+    problem  (ProblemRecord: Timing, PlantRecord, ObserverRecord, LawRecord,
+              FilterRecord, MonitorRecord, ProbeRecord)   read only, the same for every copy
+    state    (StateRecord)                                 per copy, advanced in place
+    logs     (LogRecord)                                   the recorder's buffers
+    scratch  (ScratchRecord)                               work arrays of one step
+
+They are NamedTuples of arrays and numbers, which numba passes into compiled
+code as plain structs (no per-call cost in the loop).  This module imports no
+numba: the stages import it whether or not the compiled engine is installed.
+
+The index constants of the packed arrays (robot rows, formation and target
+columns) and the status codes of a copy are here too, once.  numba compiles
+the constants into the kernels: after editing this module, delete the numba
+cache of :mod:`corral.sim.compiled` (``*.nbi`` / ``*.nbc``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+import scipy.sparse
+
+from .._arrays import Array
+
+# ----------------------------------------------------------------------------- what a stage declares
+
+#: The slots of a loop, in the order of a step (the kinds of stage a kernel can be for).
+SLOTS = ("plant", "actuator", "targets", "observer", "controller", "filter", "monitor", "probe")
+
+
+@dataclass(frozen=True)
+class KernelSpec:
+    """How the compiled engine runs a stage: a kernel of a slot and its packed parameters.
+
+    Parameters
+    ----------
+    slot : str
+        The kind of stage (one of :data:`SLOTS`).
+    code : str
+        Which kernel of that slot runs it (e.g. ``"unicycle"`` for a plant).
+    arrays : mapping of str to ndarray
+        The parameters the kernel reads, by name (float64 or int64, contiguous).
+    params : mapping of str to float
+        Its scalar parameters, by name.
+    why_not : str, optional
+        Set (by :meth:`refused`) for a stage of a kind the engine knows whose
+        particular content it cannot run (e.g. a formation given as a Python
+        callable): the reason, and nothing else is filled in.
+    """
+
+    slot: str
+    code: str
+    arrays: Mapping[str, Any] = field(default_factory=dict)
+    params: Mapping[str, float] = field(default_factory=dict)
+    why_not: str | None = None
+
+    @classmethod
+    def refused(cls, slot: str, why: str) -> KernelSpec:
+        """The spec of a stage that cannot be compiled, with the reason."""
+        return cls(slot, "", why_not=why)
+
+
+def f64(a: Any) -> Array:
+    """A contiguous float64 copy of ``a``."""
+    return np.array(a, dtype=np.float64, order="C")
+
+
+def i64(a: Any) -> Any:
+    """A contiguous int64 copy of ``a``."""
+    return np.array(a, dtype=np.int64, order="C")
+
+
+def csr(a: Any) -> tuple[Any, Array, Array]:
+    """(indptr, indices, data) of a dense or sparse matrix, without explicit zeros,
+    indices sorted: a row's entries in column order."""
+    m = scipy.sparse.csr_array(a)
+    m.eliminate_zeros()
+    m.sort_indices()
+    return i64(m.indptr), i64(m.indices), f64(m.data)
+
+
+# ----------------------------------------------------------------------------- index constants
+
+# status codes of a copy (kernel side)
+RUNNING, COMPLETE, BAD_INPUT, BAD_STATE, GROWN = 0, 1, 2, 3, 4
+# rows of the plant's ``robot`` (10, M): a parameter a row, then the inverses of the first three
+R_L, R_M, R_J, R_VMAX, R_WMAX, R_FMAX, R_TMAX, R_IL, R_IM, R_IJ = range(10)
+# columns of the observer's ``formation`` (M, 8): a ring's radius, rate, phase and its
+# cosine and sine, or constant offsets
+H_RING, H_R, H_W, H_PHASE, H_DX, H_DY, H_COS, H_SIN = range(8)
+# columns of the observer's ``target`` (T, 7); a waypoint target's legs are ``legs``
+# rows T_LO .. T_HI
+T_WAYPOINTS, T_X, T_Y, T_VX, T_VY, T_LO, T_HI = range(7)
+# columns of ``legs`` (n, 9), as :class:`corral.targets.Waypoints` computes them
+L_T0, L_X, L_Y, L_DX, L_DY, L_TACC, L_TCRUISE, L_VPEAK, L_ACCEL = range(9)
+
+
+# ----------------------------------------------------------------------------- the problem records
+
+
+class Timing(NamedTuple):
+    """The loop's timing and the closest-pair search's parameters."""
+
+    steps: int
+    hold: int
+    every: int
+    dt: float
+    brute_max: int  # up to this many robots every pair is checked
+    skin: float  # the neighbour list's radius over the closest distance, minus one
+
+
+class PlantRecord(NamedTuple):
+    """The plant slot (and its actuator): ``unicycle`` picks the kernel (else the
+    double integrator); robot (10, M) rows ``R_*``; limited: a speed, force or
+    torque limit is finite; uniform: every robot has the same parameters; few: teams
+    smaller than this are stepped a robot at a time."""
+
+    unicycle: bool
+    robot: Array
+    limited: bool
+    uniform: bool
+    few: int
+
+
+class ObserverRecord(NamedTuple):
+    """The observer slot (formation, target motions and graph): formation (M, 8),
+    target (T, 7), legs (n, 9) and the follower-follower (``nb_*``) and
+    target-follower (``tg_*``) weights in CSR form."""
+
+    formation: Array
+    target: Array
+    legs: Array
+    nb_ptr: Any
+    nb_idx: Any
+    nb_w: Array
+    tg_ptr: Any
+    tg_idx: Any
+    tg_w: Array
+
+
+class LawRecord(NamedTuple):
+    """The controller slot: the gains of :func:`corral.law_kernels.control`."""
+
+    K: Array
+    btp: Array
+    c: float
+    mu: float
+    kappa: float
+    continuous: bool
+
+
+class FilterRecord(NamedTuple):
+    """The filters' slot, between the law and the plant: ``n`` filters (none has
+    a kernel yet; the safety filter's arrays will be fields of this record)."""
+
+    n: int
+
+
+class MonitorRecord(NamedTuple):
+    """The monitor slot: the growth monitor when ``on``."""
+
+    on: bool
+    growth: float
+    min_error: float
+
+
+class ProbeRecord(NamedTuple):
+    """The probe slot: the steady state S (M, T) in CSR form, for the logged reference."""
+
+    s_ptr: Any
+    s_idx: Any
+    s_w: Array
+
+
+class ProblemRecord(NamedTuple):
+    """Everything the compiled loop reads and never writes, a slot a field."""
+
+    timing: Timing
+    plant: PlantRecord
+    observer: ObserverRecord
+    law: LawRecord
+    filters: FilterRecord
+    monitor: MonitorRecord
+    probe: ProbeRecord
+
+
+# ----------------------------------------------------------------------------- per-run records
+
+
+class StateRecord(NamedTuple):
+    """What the loop advances, per copy b (the first axis of every field).
+
+    state / prev (B, S, M): the plant state by rows and the one before the last
+    step; trig (B, 2, M): cosine and sine of the headings; u (B, 2, M): the held
+    input; shift (B, T, 2): target offsets; kk: the next step; status: ``RUNNING``
+    etc.; who / worst: the robot a stop names and its error; sums (B, 2): effort
+    and input variation; sat: saturated steps; thr (B, M): the growth monitor's
+    thresholds; mind: the closest distance so far; then the neighbour list of the
+    closest-pair search (radius, positions at the rebuild, CSR pairs, skin, valid,
+    age)."""
+
+    state: Array
+    prev: Array
+    trig: Array
+    u: Array
+    shift: Array
+    kk: Any
+    status: Any
+    who: Any
+    worst: Array
+    sums: Array
+    sat: Any
+    thr: Array
+    mind: Array
+    rpref: Array
+    nl_ref: Array
+    nl_ptr: Any
+    nl_idx: Any
+    nl_skin: Array
+    nl_valid: Any
+    nl_age: Any
+
+
+class LogRecord(NamedTuple):
+    """The recorder's buffers the loop writes (copy-major, (B, n, ...)) and each copy's count."""
+
+    t: Array
+    x: Array
+    u: Array
+    xi: Array
+    ref: Array
+    pose: Array
+    count: Any
+
+
+class ScratchRecord(NamedTuple):
+    """Work arrays of one step: heads, h, gamma, x_E, z, xi, the new inputs, the
+    unicycle's RK4 rows, and the hashed grid of the closest-pair search."""
+
+    heads: Array
+    h: Array
+    gam: Array
+    xE: Array
+    z: Array
+    xi: Array
+    un: Array
+    rk: Array
+    cx: Any
+    cy: Any
+    bk: Any
+    order: Any
+    start: Any
