@@ -36,10 +36,6 @@ EXEMPTIONS: dict[tuple[str, str], str] = {
         "Scenario.to_dict() is sections.to_dict(self), imported lazily: removing the method "
         "(callers use corral.scenario.to_dict) breaks this cycle"
     ),
-    ("corral.sim.compiled", "corral.sim.engine"): (
-        "the compiled engine builds engine.Copies at runtime: issue 14 item 1 removes the import "
-        "(compiled.py may import engine.py for annotations only); delete this entry then"
-    ),
 }
 
 UNITS = {u for names, _ in LAYERS for u in names}

@@ -14,10 +14,9 @@ passed flat: ``K`` (2, 4), ``btp`` = B'P (2, 4), ``c``, ``mu``, ``kappa`` and
 ``continuous`` (True for the boundary-layer law (22), False for the
 discontinuous (10)); :func:`gains` takes them from a :class:`corral.law.ControlLaw`.
 
-numba's on-disk cache (``cache=True``, in ``__pycache__`` beside this file) is
-keyed on each file's own source: after editing this file, delete the ``*.nbi`` /
-``*.nbc`` files of :mod:`corral.sim.compiled` too, whose loop compiles these
-kernels into itself.
+The kernels are cached on disk by :func:`corral._kernel_cache.kernel_jit`, whose
+key covers every file a kernel compiles in: an edit here also recompiles the
+compiled engine's loop, which inlines these kernels.
 """
 
 from __future__ import annotations
@@ -26,9 +25,9 @@ import math
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
-from numba import njit
 
 from ._arrays import Array
+from ._kernel_cache import kernel_jit
 
 
 class _LawLike(Protocol):
@@ -92,7 +91,7 @@ def gains(law: _LawLike) -> Gains:
     )
 
 
-@njit(cache=True, inline="always")
+@kernel_jit(cache=True, inline="always")
 def local_error(
     i: int,
     z: Any,
@@ -152,7 +151,7 @@ def local_error(
     out[i, 3] = o3
 
 
-@njit(cache=True, inline="always")
+@kernel_jit(cache=True, inline="always")
 def _switch(s0: float, s1: float, kappa: float, continuous: bool) -> tuple[float, float]:
     n2 = s0 * s0 + s1 * s1
     # |s|: the square root when nothing under- or overflows, else hypot (as numpy's)
@@ -167,7 +166,7 @@ def _switch(s0: float, s1: float, kappa: float, continuous: bool) -> tuple[float
     return s0 * inv, s1 * inv
 
 
-@njit(cache=True, inline="always")
+@kernel_jit(cache=True, inline="always")
 def switching(i: int, xi: Any, btp: Any, kappa: float, continuous: bool, out: Any) -> None:
     """The switching function ``f(xi_i)`` into ``out[i]`` (2,).
 
@@ -195,7 +194,7 @@ def switching(i: int, xi: Any, btp: Any, kappa: float, continuous: bool, out: An
     out[i, 0], out[i, 1] = _switch(s0, s1, kappa, continuous)
 
 
-@njit(cache=True, inline="always")
+@kernel_jit(cache=True, inline="always")
 def control(
     i: int, xi: Any, gamma: Any, K: Any, btp: Any, c: float, mu: float, kappa: float, continuous: bool, out: Any
 ) -> None:
@@ -231,7 +230,7 @@ def control(
     out[i, 1] = u1
 
 
-@njit(cache=True)
+@kernel_jit(cache=True)
 def robot_step(
     x_self: Any,
     h_self: Any,

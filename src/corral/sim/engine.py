@@ -1,24 +1,29 @@
 """The closed-loop simulator: one loop over the stages of :mod:`corral.sim.stages`.
 
 :func:`run_loop` is the loop; it knows no GCC, no plant and no file format.
-:func:`build_loop` wires the GCC stages of an assembled problem, and
-:func:`simulate` / :func:`simulate_batch` are the conveniences on top.
+:func:`~corral.sim.loop.build_loop` (in :mod:`corral.sim.loop`, with
+:class:`~corral.sim.loop.Loop` and :class:`~corral.sim.loop.Copies`, re-exported
+here) wires the GCC stages of an assembled problem, and :func:`simulate` /
+:func:`simulate_batch` are the conveniences on top.
 
 Bookkeeping lives here once: the zero-order hold of the controller over
 ``hold`` plant steps, logging every ``log_every``-th step (and the last), the
 accumulated measures (control effort, input variation, saturation, closest
 robots), and per-copy status.  A copy whose sensed state or input turns
 non-finite stops as ``"diverged"`` while the other copies of a batch go on; a
-Ctrl-C ends every copy still running as ``"interrupted"``.  The loop never
-raises for a run that goes wrong: the results carry what was computed.
+stop asked through the run's :class:`~corral.sim.control.RunControl` (polled
+every step), or a KeyboardInterrupt raised by Python itself (a Ctrl-C with no
+handler of corral's installed), ends every copy still running as
+``"interrupted"``.  The loop never raises for a run that goes wrong: the results
+carry what was computed.
 """
 
 from __future__ import annotations
 
 import importlib
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -28,59 +33,26 @@ from ..errors import CorralError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
 from ..scenario import Scenario
-from .caging import loop_overrides
-from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
+from .control import LogBlock, ProgressFn, RunControl, as_control
+from .loop import Copies, Loop, Probe, build_loop
 from .metrics import min_pairwise_distance
-from .plants import plant_for
 from .record import Recorder
 from .result import SERIES_CHANNELS, Result, series_metrics
-from .stages import Actuator, Controller, Filter, Monitor, Observation, Observer, Plant, Sensed, TargetSource
+from .stages import Actuator, Controller, Filter, Observation, Plant, Sensed, TargetSource
 from .starts import draw as draw_starts
 
-ProgressFn = Callable[[int, int], None]
-Probe = Callable[[Observation], Mapping[str, Array]]
-
-
-@dataclass(frozen=True)
-class Loop:
-    """The wired stages of one closed loop and its timing.
-
-    steps : plant steps; dt : plant step (s); hold : plant steps per control
-    update; log_every : keep every n-th step; names : follower ids (for messages);
-    probes : extra channels computed from the observation at logged steps.
-    """
-
-    plant: Plant
-    actuator: Actuator
-    targets: TargetSource
-    observer: Observer
-    controller: Controller
-    steps: int
-    dt: float
-    hold: int
-    log_every: int
-    names: tuple[str, ...]
-    law: str = ""
-    filters: tuple[Filter, ...] = ()
-    probes: tuple[Probe, ...] = ()
-    monitors: tuple[Monitor, ...] = ()
-
-
-@dataclass
-class Copies:
-    """Per-copy outcome of :func:`run_loop`: every field is indexed by copy."""
-
-    recorder: Recorder
-    status: list[str]
-    error: list[str | None]
-    steps: Any
-    effort: Array
-    variation: Array
-    saturated: Any
-    min_distance: Array
-    wall_time_s: float = 0.0
-    engine: str = "reference"
-    alive: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
+__all__ = [
+    "ENGINES",
+    "Copies",
+    "Loop",
+    "Probe",
+    "build_loop",
+    "engine_for",
+    "run_loop",
+    "simulate",
+    "simulate_batch",
+    "simulate_seeds",
+]
 
 
 def _min_distances(centres: Array) -> Array:
@@ -97,14 +69,19 @@ def _logged(loop: Loop, obs: Observation, u: Array) -> dict[str, Array]:
     return values
 
 
-def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Copies:
+def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, control: RunControl | None = None) -> Copies:
     """Run ``loop`` from the centre poses ``pose0`` (B, M, 3), at rest.
 
     observe -> control -> filters -> (actuate inside) the plant step -> record,
     with the controller sampled every ``hold`` steps and held in between.  A copy
     that diverges (a non-finite input or state, or a monitor's verdict) stops
-    with its last finite state logged at the time it was computed.
+    with its last finite state logged at the time it was computed.  ``control``
+    is polled before every step (a stop ends every running copy as
+    ``"interrupted"``) and fed the samples logged since the last block at the
+    progress points (about every 1/200 of the run) and once at the end;
+    ``progress`` is the same as ``RunControl(progress=...)``.
     """
+    ctl = as_control(control, progress)
     pose0 = np.asarray(pose0, dtype=float)
     B, M = pose0.shape[0], pose0.shape[1]
     steps, hold, dt = loop.steps, loop.hold, loop.dt
@@ -130,7 +107,17 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
     monitor_state: list[Any] = []
     k = 0
     t = 0.0
+    stopped = False
     every = max(1, steps // 200)
+    sent = np.zeros(B, dtype=int)  # the first slot of each copy not yet handed to a block
+
+    def flush() -> None:
+        """Hand the samples logged since the last block to the control's sink."""
+        nonlocal sent
+        if ctl.watched:
+            hi = rec.count.copy()
+            ctl.block(LogBlock(sent, hi, rec.channels))
+            sent = hi
 
     def stop(stopped: Mask, k_end: int, reasons: Sequence[str], last: Observation, u_last: Array) -> None:
         """End the ``stopped`` copies at step k_end, logging ``last`` for those whose
@@ -157,10 +144,12 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
     start = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
-            if progress is not None:
-                progress(0, steps)
+            ctl.report(0, steps)
             for k in range(steps + 1):
                 t = k * dt
+                if ctl.should_stop():
+                    stopped = True
+                    break
                 update = k % hold == 0 and k < steps  # sample, then hold over the control period
                 log = rec.wants(k)
                 if update or log:
@@ -208,59 +197,20 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None) -> Co
                         break
                 closest = _min_distances(sensed.centres)
                 out.min_distance = np.where(alive, np.minimum(out.min_distance, closest), out.min_distance)
-                if progress is not None and k % every == 0:
-                    progress(k, steps)
-            if progress is not None and all(st == "complete" for st in out.status):
-                progress(steps, steps)  # inside the try: an interrupt here still keeps every result
-        except KeyboardInterrupt:
+                if k % every == 0:
+                    ctl.report(k, steps)
+                    flush()
+            if not stopped and all(st == "complete" for st in out.status):
+                ctl.report(steps, steps)  # inside the try: an interrupt here still keeps every result
+        except KeyboardInterrupt:  # Python's own Ctrl-C (no handler of corral's installed)
+            stopped = True
+        if stopped:
             for b in np.flatnonzero(alive):
                 out.status[b], out.error[b] = "interrupted", f"interrupted at t = {t:.6g} s"
                 out.steps[b] = k
     out.wall_time_s = time.perf_counter() - start
+    flush()
     return out
-
-
-def build_loop(
-    pb: Problem,
-    *,
-    plant: Plant | None = None,
-    actuator: Actuator | None = None,
-    controller: Controller | None = None,
-    filters: Sequence[Filter] = (),
-    targets: TargetSource | None = None,
-    law: str | None = None,
-    target_offsets: Array | None = None,
-) -> Loop:
-    """The GCC loop of an assembled problem; every stage can be replaced.  A scenario
-    with a ``[world]`` gets the rigid-body world, its hold-back targets and its probe
-    (:func:`~corral.sim.caging.loop_overrides`).  target_offsets : (B, T, 2)
-    per-copy shifts of the closed-form targets' positions (``[randomize]``)."""
-    sc = pb.scenario
-    world = loop_overrides(pb)
-    if target_offsets is not None and (targets is not None or "targets" in world):
-        raise CorralError("randomised target positions shift the closed-form targets only, not a custom target source")
-    p: Any = (world.get("plant") or plant_for(sc.dynamics, pb.robots)) if plant is None else plant
-    ctrl: Controller = GroupController.for_problem(pb, law) if controller is None else controller
-    if actuator is None:
-        if not hasattr(p, "actuator"):
-            raise TypeError("a plant without a default actuator needs actuator=")
-        actuator = p.actuator()
-    return Loop(
-        plant=p,
-        actuator=actuator,
-        targets=(world.get("targets") or ClosedFormTargets(pb.targets, target_offsets)) if targets is None else targets,
-        observer=GroupObserver.for_problem(pb),
-        controller=ctrl,
-        steps=sc.steps,
-        dt=sc.dt,
-        hold=sc.hold,
-        log_every=sc.log_every,
-        names=pb.network.followers,
-        law=getattr(ctrl, "law", law or sc.controller.law),
-        filters=tuple(filters),
-        probes=(ReferenceProbe.for_problem(pb), *world.get("probes", ())),
-        monitors=(GrowthMonitor.for_problem(pb),),
-    )
 
 
 #: Engines :func:`simulate` can use: ``"auto"`` is the compiled one wherever it
@@ -268,10 +218,9 @@ def build_loop(
 ENGINES = ("auto", "compiled", "reference")
 
 
-def _compiled_for(pb: Problem, loop: Loop, custom: bool) -> tuple[Any, str | None]:
-    """(the compiled engine's module, None) if it runs ``pb`` with ``loop``, else (None, why not)."""
-    if custom:
-        return None, "custom stages"
+def _compiled_for(pb: Problem, loop: Loop) -> tuple[Any, str | None]:
+    """(the compiled engine's module, None) if it runs ``pb`` with ``loop`` (every stage
+    declares a compiled form, :func:`corral.sim.compiled.supports`), else (None, why not)."""
     try:
         compiled = importlib.import_module("corral.sim.compiled")
     except ImportError as e:
@@ -287,22 +236,22 @@ def engine_for(pb: Problem, engine: str = "auto") -> str:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     if engine == "reference":
         return engine
-    return "compiled" if _compiled_for(pb, build_loop(pb), False)[0] is not None else "reference"
+    return "compiled" if _compiled_for(pb, build_loop(pb))[0] is not None else "reference"
 
 
-def _run(pb: Problem, loop: Loop, pose0: Array, progress: ProgressFn | None, engine: str, custom: bool) -> Copies:
+def _run(pb: Problem, loop: Loop, pose0: Array, control: RunControl | None, engine: str) -> Copies:
     """Run with the engine asked for; returns the per-copy outcome and records which engine ran."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     if engine != "reference":
-        compiled, reason = _compiled_for(pb, loop, custom)
+        compiled, reason = _compiled_for(pb, loop)
         if reason is None:
-            out: Copies = compiled.run_compiled(pb, pose0, progress, loop=loop)
+            out: Copies = compiled.run_compiled(pb, pose0, loop=loop, control=control)
             out.engine = "compiled"
             return out
         if engine == "compiled":
             raise CorralError(f"the compiled engine cannot run this scenario: {reason}")
-    return run_loop(loop, pose0, progress)
+    return run_loop(loop, pose0, control=control)
 
 
 def _series(sc: Scenario, rec: Recorder) -> list[Any]:
@@ -357,14 +306,17 @@ def simulate(
     law: str | None = None,
     progress: ProgressFn | None = None,
     engine: str = "auto",
+    control: RunControl | None = None,
 ) -> Result:
     """Run the closed loop of ``pb`` for its duration; every stage can be replaced.
 
-    engine : ``"auto"`` (the compiled engine where it supports the problem and
-    the stages are the default ones, else the reference loop), ``"compiled"``
+    engine : ``"auto"`` (the compiled engine where every stage declares a compiled
+    form it has, :func:`corral.sim.compiled.supports`, else the reference loop), ``"compiled"``
     or ``"reference"`` (:data:`ENGINES`).  Returns a :class:`Result`; ``status``
-    is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (KeyboardInterrupt),
-    with the arrays up to that point; ``engine`` says which engine ran.  A scenario
+    is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (a stop asked through
+    ``control``, or Python's KeyboardInterrupt), with the arrays up to that point;
+    ``control`` (:class:`~corral.sim.control.RunControl`) stops and watches the
+    run, ``progress`` is its progress callback; ``engine`` says which engine ran.  A scenario
     with ``[randomize]`` starts from the draws of its ``seed``
     (:func:`corral.sim.starts.draw`).
     """
@@ -379,8 +331,7 @@ def simulate(
         law=law,
         target_offsets=starts.target_offsets,
     )
-    custom = any(x is not None for x in (plant, actuator, controller, targets)) or bool(filters)
-    return _results(pb, loop, _run(pb, loop, starts.pose0, progress, engine, custom))[0]
+    return _results(pb, loop, _run(pb, loop, starts.pose0, as_control(control, progress), engine))[0]
 
 
 def simulate_batch(
@@ -391,12 +342,15 @@ def simulate_batch(
     law: str | None = None,
     progress: ProgressFn | None = None,
     engine: str = "auto",
+    control: RunControl | None = None,
 ) -> list[Result]:
     """B copies of the closed loop of ``pb`` from the centre poses ``pose0`` (B, M, 3),
     along a leading batch axis; each copy has its own status and result.
-    target_offsets : (B, T, 2) shifts of each copy's target positions, or None."""
+    target_offsets : (B, T, 2) shifts of each copy's target positions, or None;
+    control stops and watches the batch (:func:`simulate`)."""
     loop = build_loop(pb, law=law, target_offsets=target_offsets)
-    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), progress, engine, False))
+    ctl = as_control(control, progress)
+    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), ctl, engine))
 
 
 def simulate_seeds(
@@ -406,12 +360,19 @@ def simulate_seeds(
     law: str | None = None,
     progress: ProgressFn | None = None,
     engine: str = "auto",
+    control: RunControl | None = None,
 ) -> list[Result]:
     """One copy per seed, in one batch: copy b starts from the ``[randomize]`` draws
     of ``seeds[b]`` and equals :func:`simulate` of the scenario with ``seed =
     seeds[b]`` (its result's scenario says that seed)."""
     starts = draw_starts(pb, seeds)
     out = simulate_batch(
-        pb, starts.pose0, target_offsets=starts.target_offsets, law=law, progress=progress, engine=engine
+        pb,
+        starts.pose0,
+        target_offsets=starts.target_offsets,
+        law=law,
+        progress=progress,
+        engine=engine,
+        control=control,
     )
     return [replace(r, scenario=replace(r.scenario, seed=int(s))) for r, s in zip(out, seeds, strict=True)]
