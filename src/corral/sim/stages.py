@@ -22,6 +22,11 @@ one) is, in order::
 Arrays carry a leading batch axis ``B`` (copies of the run; ``B = 1`` for a
 single run): ``heads`` is (B, M, 4), per-robot parameters such as ``radii``
 are (M,).
+
+Any stage may also declare how the compiled engine runs it (:class:`Compiled`):
+``kernel()`` returns a :class:`~corral.sim.layout.KernelSpec` (a kernel of its
+slot and the parameters it packs), or None.  A stage without one runs on the
+reference engine only; :func:`corral.sim.compiled.supports` names it.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from .._arrays import Array, Mask
+from .layout import KernelSpec
 
 
 @dataclass(frozen=True)
@@ -142,3 +148,12 @@ class Filter(Protocol):
     (e.g. ``{"u_nominal": u}``), each (B, ...)."""
 
     def __call__(self, obs: Observation, u: Array) -> tuple[Array, Mapping[str, Array]]: ...
+
+
+class Compiled(Protocol):
+    """A stage with a compiled form: what :mod:`corral.sim.compiled` runs it by."""
+
+    def kernel(self) -> KernelSpec | None:
+        """The kernel of the stage's slot and its packed parameters, or None (no compiled
+        form; :meth:`KernelSpec.refused` carries a reason)."""
+        ...
