@@ -133,8 +133,8 @@ def test_the_probe_packs_s_and_the_monitor_its_thresholds(name: str) -> None:
 
 def test_the_packed_problem_has_a_fixed_filter_slot() -> None:
     pk = compiled.pack(problem("enclosing"))
-    assert pk.problem.filters == FilterRecord(0)
-    assert pk.problem._fields == ("timing", "plant", "observer", "law", "filters", "monitor", "probe")
+    assert isinstance(pk.problem.filters, FilterRecord) and len(pk.problem.filters.codes) == 0
+    assert pk.problem._fields == ("ints", "floats", "plant", "observer", "law", "filters", "probe")
 
 
 # ----------------------------------------------------------------------------- naming the stage without one

@@ -61,6 +61,13 @@ from .layout import (
     BAD_INPUT,
     BAD_STATE,
     COMPLETE,
+    F_C,
+    F_DT,
+    F_GROWTH,
+    F_KAPPA,
+    F_MIN_ERROR,
+    F_MU,
+    F_SKIN,
     GROWN,
     H_COS,
     H_DX,
@@ -69,6 +76,16 @@ from .layout import (
     H_RING,
     H_SIN,
     H_W,
+    I_BRUTE,
+    I_CONTINUOUS,
+    I_EVERY,
+    I_FEW,
+    I_HOLD,
+    I_LIMITED,
+    I_MONITOR,
+    I_STEPS,
+    I_UNICYCLE,
+    I_UNIFORM,
     R_FMAX,
     R_IJ,
     R_IL,
@@ -92,16 +109,15 @@ from .layout import (
     KernelSpec,
     LawRecord,
     LogRecord,
-    MonitorRecord,
     ObserverRecord,
     PlantRecord,
     ProbeRecord,
     ProblemRecord,
     ScratchRecord,
     StateRecord,
-    Timing,
     csr,
     f64,
+    i64,
 )
 from .loop import Copies, Loop, build_loop
 from .record import Recorder
@@ -168,27 +184,31 @@ class Packed:
 
     @property
     def steps(self) -> int:
-        return self.problem.timing.steps
+        return int(self.problem.ints[I_STEPS])
 
     @property
     def dt(self) -> float:
-        return self.problem.timing.dt
+        return float(self.problem.floats[F_DT])
 
     @property
     def every(self) -> int:
-        return self.problem.timing.every
+        return int(self.problem.ints[I_EVERY])
 
     @property
     def unicycle(self) -> bool:
-        return self.problem.plant.unicycle
+        return bool(self.problem.ints[I_UNICYCLE])
+
+    @property
+    def brute_max(self) -> int:
+        return int(self.problem.ints[I_BRUTE])
 
     @property
     def growth(self) -> float:
-        return self.problem.monitor.growth
+        return float(self.problem.floats[F_GROWTH])
 
     @property
     def min_error(self) -> float:
-        return self.problem.monitor.min_error
+        return float(self.problem.floats[F_MIN_ERROR])
 
 
 def _records(
@@ -199,7 +219,7 @@ def _records(
     legs: Any,
     graph: tuple[tuple[Any, Any, Any], tuple[Any, Any, Any]],
     S: tuple[Any, Any, Any],
-    law: LawRecord,
+    law: tuple[Any, Any, float, float, float, bool],
     steps: int,
     dt: float,
     hold: int,
@@ -209,31 +229,42 @@ def _records(
     min_error: float | None,
     brute_max: int | None,
 ) -> ProblemRecord:
-    """The problem record of the packed parameters (robot (M, 7) as :func:`pack_arrays`)."""
+    """The problem record of the packed parameters (robot (M, 7) as :func:`pack_arrays`;
+    law (K, B'P, c, mu, kappa, continuous))."""
     rob = f64(robot)[:, :7]
-    plant = PlantRecord(
-        unicycle=bool(unicycle),
-        robot=np.ascontiguousarray(np.hstack([rob, 1.0 / rob[:, :3]]).T),
-        limited=bool(np.isfinite(rob[:, 3:7]).any()),
-        uniform=bool((rob == rob[:1]).all()),
-        few=FEW,
-    )
+    K, btp, c, mu, kappa, continuous = law
+    monitor = growth is not None and min_error is not None
+    ints = i64([0] * 10)
+    ints[I_STEPS], ints[I_HOLD], ints[I_EVERY] = steps, hold, log_every
+    ints[I_UNICYCLE], ints[I_CONTINUOUS], ints[I_MONITOR] = int(unicycle), int(continuous), int(monitor)
+    ints[I_BRUTE] = BRUTE_MAX if brute_max is None else brute_max
+    ints[I_LIMITED] = int(bool(np.isfinite(rob[:, 3:7]).any()))
+    ints[I_FEW], ints[I_UNIFORM] = FEW, int(bool((rob == rob[:1]).all()))
+    floats = f64([0.0] * 7)
+    floats[F_DT], floats[F_C], floats[F_MU], floats[F_KAPPA] = dt, c, mu, kappa
+    floats[F_GROWTH] = math.inf if growth is None else growth
+    floats[F_MIN_ERROR] = math.inf if min_error is None else min_error
+    floats[F_SKIN] = SKIN
     (nb_ptr, nb_idx, nb_w), (tg_ptr, tg_idx, tg_w) = graph
-    observer = ObserverRecord(
-        f64(formation), f64(target).reshape(-1, 7), f64(legs).reshape(-1, 9), nb_ptr, nb_idx, nb_w, tg_ptr, tg_idx, tg_w
+    return ProblemRecord(
+        ints=ints,
+        floats=floats,
+        plant=PlantRecord(np.ascontiguousarray(np.hstack([rob, 1.0 / rob[:, :3]]).T)),
+        observer=ObserverRecord(
+            f64(formation),
+            f64(target).reshape(-1, 7),
+            f64(legs).reshape(-1, 9),
+            nb_ptr,
+            nb_idx,
+            nb_w,
+            tg_ptr,
+            tg_idx,
+            tg_w,
+        ),
+        law=LawRecord(f64(K), f64(btp)),
+        filters=FilterRecord(np.zeros(0, dtype=np.int64)),
+        probe=ProbeRecord(*S),
     )
-    on = growth is not None and min_error is not None
-    monitor = MonitorRecord(
-        on, math.inf if growth is None else float(growth), math.inf if min_error is None else float(min_error)
-    )
-    timing = Timing(
-        int(steps), int(hold), int(log_every), float(dt), BRUTE_MAX if brute_max is None else int(brute_max), SKIN
-    )
-    return ProblemRecord(timing, plant, observer, law, FilterRecord(0), monitor, ProbeRecord(*S))
-
-
-def _law_record(K: Any, btp: Any, c: float, mu: float, kappa: float, continuous: bool) -> LawRecord:
-    return LawRecord(f64(K), f64(btp), float(c), float(mu), float(kappa), bool(continuous))
 
 
 def pack_arrays(
@@ -271,7 +302,7 @@ def pack_arrays(
         legs=legs,
         graph=(csr(W_F), csr(W_T)),
         S=csr(S),
-        law=_law_record(g.K, g.btp, g.c, g.mu, g.kappa, g.continuous),
+        law=(g.K, g.btp, g.c, g.mu, g.kappa, g.continuous),
         steps=steps,
         dt=dt,
         hold=hold,
@@ -387,7 +418,7 @@ def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
         legs=t["legs"],
         graph=((o["nb_ptr"], o["nb_idx"], o["nb_w"]), (o["tg_ptr"], o["tg_idx"], o["tg_w"])),
         S=(s["s_ptr"], s["s_idx"], s["s_w"]),
-        law=_law_record(
+        law=(
             ctrl.arrays["K"],
             ctrl.arrays["btp"],
             ctrl.params["c"],
@@ -1208,15 +1239,21 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     :class:`~corral.sim.layout.StateRecord`), logs (:class:`~corral.sim.layout.LogRecord`)
     and scratch (:class:`~corral.sim.layout.ScratchRecord`): their fields are taken
     out once, here (a record is a struct: no cost in the loop)."""
-    timing, plant, observer, law = problem.timing, problem.plant, problem.observer, problem.law
-    steps, hold, every, dt = timing.steps, timing.hold, timing.every, timing.dt
-    brute_max, skin = timing.brute_max, timing.skin
-    unicycle, robot, limited, uniform, few = plant.unicycle, plant.robot, plant.limited, plant.uniform, plant.few
+    ints, floats, robot, observer = problem.ints, problem.floats, problem.plant.robot, problem.observer
+    steps, hold, every = ints[I_STEPS], ints[I_HOLD], ints[I_EVERY]
+    unicycle = ints[I_UNICYCLE] != 0
+    continuous = ints[I_CONTINUOUS] != 0
+    monitor = ints[I_MONITOR] != 0
+    brute_max = ints[I_BRUTE]
+    limited = ints[I_LIMITED] != 0
+    few = ints[I_FEW]
+    uniform = ints[I_UNIFORM] != 0
+    dt, c, mu, kappa = floats[F_DT], floats[F_C], floats[F_MU], floats[F_KAPPA]
+    growth, min_error, skin = floats[F_GROWTH], floats[F_MIN_ERROR], floats[F_SKIN]
     formation, target, legs = observer.formation, observer.target, observer.legs
     nb_ptr, nb_idx, nb_w = observer.nb_ptr, observer.nb_idx, observer.nb_w
     tg_ptr, tg_idx, tg_w = observer.tg_ptr, observer.tg_idx, observer.tg_w
-    K, btp, c, mu, kappa, continuous = law.K, law.btp, law.c, law.mu, law.kappa, law.continuous
-    monitor, growth, min_error = problem.monitor.on, problem.monitor.growth, problem.monitor.min_error
+    K, btp = problem.law.K, problem.law.btp
     s_ptr, s_idx, s_w = problem.probe.s_ptr, problem.probe.s_idx, problem.probe.s_w
     state, prev, trig, u, shift, kk = run.state, run.prev, run.trig, run.u, run.shift, run.kk
     status, who, worst, sums, sat, thr, mind = run.status, run.who, run.worst, run.sums, run.sat, run.thr, run.mind
@@ -1453,7 +1490,7 @@ def run_packed(
         order=grid[3],
         start=grid[4],
     )
-    lists = neighbour_lists(B, M, pk.problem.timing.brute_max < M)
+    lists = neighbour_lists(B, M, pk.brute_max < M)
     mind = np.empty(B)
     for b in range(B):
         mind[b] = _initial_min(state[b, 0], state[b, 1 if pk.unicycle else 2], *grid, *_NO_LIST)

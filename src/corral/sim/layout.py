@@ -9,8 +9,8 @@ returns None, has no compiled form (the loop then runs on the reference engine,
 puts the specs of a loop's stages together into the records below, a fixed
 slot for each kind of stage, and its ``@njit`` loop takes four of them::
 
-    problem  (ProblemRecord: Timing, PlantRecord, ObserverRecord, LawRecord,
-              FilterRecord, MonitorRecord, ProbeRecord)   read only, the same for every copy
+    problem  (ProblemRecord: ints, floats, PlantRecord, ObserverRecord,
+              LawRecord, FilterRecord, ProbeRecord)       read only, the same for every copy
     state    (StateRecord)                                 per copy, advanced in place
     logs     (LogRecord)                                   the recorder's buffers
     scratch  (ScratchRecord)                               work arrays of one step
@@ -107,33 +107,22 @@ H_RING, H_R, H_W, H_PHASE, H_DX, H_DY, H_COS, H_SIN = range(8)
 T_WAYPOINTS, T_X, T_Y, T_VX, T_VY, T_LO, T_HI = range(7)
 # columns of ``legs`` (n, 9), as :class:`corral.targets.Waypoints` computes them
 L_T0, L_X, L_Y, L_DX, L_DY, L_TACC, L_TCRUISE, L_VPEAK, L_ACCEL = range(9)
+# the problem's scalars: ``ints`` (steps, hold, log_every, unicycle?, continuous law?,
+# growth monitor on?, brute-force pairs up to, a limit is finite?, teams stepped a
+# robot at a time below, identical robots?) and ``floats`` (dt, c, mu, kappa, growth,
+# min_error, the neighbour list's skin)
+I_STEPS, I_HOLD, I_EVERY, I_UNICYCLE, I_CONTINUOUS, I_MONITOR, I_BRUTE, I_LIMITED, I_FEW, I_UNIFORM = range(10)
+F_DT, F_C, F_MU, F_KAPPA, F_GROWTH, F_MIN_ERROR, F_SKIN = range(7)
 
 
 # ----------------------------------------------------------------------------- the problem records
 
 
-class Timing(NamedTuple):
-    """The loop's timing and the closest-pair search's parameters."""
-
-    steps: int
-    hold: int
-    every: int
-    dt: float
-    brute_max: int  # up to this many robots every pair is checked
-    skin: float  # the neighbour list's radius over the closest distance, minus one
-
-
 class PlantRecord(NamedTuple):
-    """The plant slot (and its actuator): ``unicycle`` picks the kernel (else the
-    double integrator); robot (10, M) rows ``R_*``; limited: a speed, force or
-    torque limit is finite; uniform: every robot has the same parameters; few: teams
-    smaller than this are stepped a robot at a time."""
+    """The plant slot (and its actuator): robot (10, M) rows ``R_*`` (which plant
+    kernel runs is ``ints[I_UNICYCLE]``)."""
 
-    unicycle: bool
     robot: Array
-    limited: bool
-    uniform: bool
-    few: int
 
 
 class ObserverRecord(NamedTuple):
@@ -153,29 +142,18 @@ class ObserverRecord(NamedTuple):
 
 
 class LawRecord(NamedTuple):
-    """The controller slot: the gains of :func:`corral.law_kernels.control`."""
+    """The controller slot: the gains K and B'P (2, 4) of :func:`corral.law_kernels.control`
+    (c, mu, kappa are ``floats[F_C]`` ..., the law ``ints[I_CONTINUOUS]``)."""
 
     K: Array
     btp: Array
-    c: float
-    mu: float
-    kappa: float
-    continuous: bool
 
 
 class FilterRecord(NamedTuple):
-    """The filters' slot, between the law and the plant: ``n`` filters (none has
-    a kernel yet; the safety filter's arrays will be fields of this record)."""
+    """The filters' slot, between the law and the plant: one kernel code a filter
+    (none has a kernel yet; the safety filter's arrays will be fields of this record)."""
 
-    n: int
-
-
-class MonitorRecord(NamedTuple):
-    """The monitor slot: the growth monitor when ``on``."""
-
-    on: bool
-    growth: float
-    min_error: float
+    codes: Any
 
 
 class ProbeRecord(NamedTuple):
@@ -187,14 +165,17 @@ class ProbeRecord(NamedTuple):
 
 
 class ProblemRecord(NamedTuple):
-    """Everything the compiled loop reads and never writes, a slot a field."""
+    """Everything the compiled loop reads and never writes, a slot a field: the
+    scalars (``ints`` by the ``I_*`` indices, ``floats`` by the ``F_*``: timing,
+    which plant and law, the monitor's thresholds, the closest-pair search's
+    parameters), then a record for each slot."""
 
-    timing: Timing
+    ints: Any
+    floats: Array
     plant: PlantRecord
     observer: ObserverRecord
     law: LawRecord
     filters: FilterRecord
-    monitor: MonitorRecord
     probe: ProbeRecord
 
 
