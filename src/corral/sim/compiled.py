@@ -3,9 +3,9 @@
 Every stage of a loop declares its compiled form (``stage.kernel()``, a
 :class:`~corral.sim.layout.KernelSpec`: a kernel of its slot and the parameters
 it computes with, packed by the stage itself).  :func:`pack` puts the specs of a
-loop's stages together into the records of :mod:`corral.sim.layout` (a fixed
-slot for timing, plant, observer, law, filters, monitor and probe; no stage is
-recognised by its type here), and :func:`supports` is "every stage has a kernel
+loop's stages together into the records of :mod:`corral.sim.layout` (the
+scalars, then a fixed slot for plant, observer, law, filters and probe; no stage
+is recognised by its type here), and :func:`supports` is "every stage has a kernel
 this engine has", naming the first that does not.  Then an ``@njit`` loop
 (:func:`_advance`, which takes the problem, state, logs and scratch records) runs
 chunks of steps, returning to Python between chunks (about every 0.2 s of work,

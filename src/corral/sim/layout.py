@@ -15,12 +15,16 @@ slot for each kind of stage, and its ``@njit`` loop takes four of them::
     logs     (LogRecord)                                   the recorder's buffers
     scratch  (ScratchRecord)                               work arrays of one step
 
-They are NamedTuples of arrays and numbers, which numba passes into compiled
-code as plain structs (no per-call cost in the loop).  This module imports no
-numba: the stages import it whether or not the compiled engine is installed.
+They are NamedTuples of arrays, which numba passes into compiled code as plain
+structs (no cost in the loop).  The problem's scalars (timing, which plant and
+law, the monitor's thresholds) are two small arrays, ``ints`` and ``floats``,
+read once by the loop: as record fields of their own they measured about 1%
+slower on small teams.  This module imports no numba: the stages import it
+whether or not the compiled engine is installed.
 
-The index constants of the packed arrays (robot rows, formation and target
-columns) and the status codes of a copy are here too, once.  numba compiles
+The index constants of the packed arrays (the scalars ``I_*`` / ``F_*``, robot
+rows, formation and target columns) and the status codes of a copy are here
+too, once.  numba compiles
 the constants into the kernels: after editing this module, delete the numba
 cache of :mod:`corral.sim.compiled` (``*.nbi`` / ``*.nbc``).
 """
