@@ -365,7 +365,8 @@ def test_the_compiled_pack_holds_the_rows_the_views_hold(name: str) -> None:
 
     pb = assemble(load(name))
     p, rows = compiled.pack(pb), team_csr(pb)
-    theirs = (p.nb_ptr, p.nb_idx, p.nb_w, p.tg_ptr, p.tg_idx, p.tg_w, p.s_ptr, p.s_idx, p.s_w)
+    o, s = p.problem.observer, p.problem.probe
+    theirs = (o.nb_ptr, o.nb_idx, o.nb_w, o.tg_ptr, o.tg_idx, o.tg_w, s.s_ptr, s.s_idx, s.s_w)
     for mine, packed in zip((*rows.neighbours, *rows.targets, *rows.reference), theirs, strict=True):
         assert mine.dtype == packed.dtype and mine.tobytes() == packed.tobytes()
 

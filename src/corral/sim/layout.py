@@ -24,9 +24,9 @@ whether or not the compiled engine is installed.
 
 The index constants of the packed arrays (the scalars ``I_*`` / ``F_*``, robot
 rows, formation and target columns) and the status codes of a copy are here
-too, once.  numba compiles
-the constants into the kernels: after editing this module, delete the numba
-cache of :mod:`corral.sim.compiled` (``*.nbi`` / ``*.nbc``).
+too, once.  numba compiles the constants into the kernels; the kernel cache
+(:mod:`corral._kernel_cache`) keys every kernel on the values of the constants
+it reads, so an edit here recompiles what uses it.
 """
 
 from __future__ import annotations
