@@ -41,7 +41,8 @@ LAYERS: tuple[Layer, ...] = (
 #: Inside a subpackage: its modules, lowest first (its ``__init__`` is above them all).
 PACKAGES: dict[str, tuple[Layer, ...]] = {
     "sim": (
-        (("stages", "control", "layout"), "the stages' protocols and values; run control; the compiled layout"),
+        (("layout", "control"), "what a stage's compiled form is, the kernels' records and indices; run control"),
+        (("stages",), "the stages' protocols and the values between them"),
         (("plants", "gcc", "record", "metrics", "series", "starts"), "the built-in stages; logs; metrics"),
         (("world", "result"), "the rigid-body world (pymunk); a run's Result and its summary"),
         (("caging",), "boxes in a world: its stages and delivery metrics"),
