@@ -84,7 +84,8 @@ def kernel_jit(**options: Any) -> Callable[[_F], _F]:
 
 class KernelCache(_FunctionCache):  # type: ignore[misc]
     """numba's cache of one function whose index is fresh only while the
-    function's :func:`dependency_key` is unchanged (see the module docstring)."""
+    function's :func:`dependency_key` is unchanged (see the module docstring).
+    """
 
     def __init__(self, py_func: Callable[..., Any]) -> None:
         super().__init__(py_func)
@@ -100,7 +101,8 @@ class KernelCache(_FunctionCache):  # type: ignore[misc]
 class _Index(_IndexDataCacheFile):  # type: ignore[misc]
     """numba's index file of one function; its freshness stamp is numba's (the
     function's own file) together with the function's dependency key, computed
-    when first needed (the first call, once every module is imported)."""
+    when first needed (the first call, once every module is imported).
+    """
 
     def __init__(self, cache_path: str, filename_base: str, source_stamp: Any, py_func: Callable[..., Any]) -> None:
         self._py_func = py_func
@@ -120,7 +122,8 @@ class _Index(_IndexDataCacheFile):  # type: ignore[misc]
 
 def dependency_key(fn: Callable[..., Any]) -> str:
     """A hash of everything ``fn`` compiles in (see the module docstring): equal
-    keys mean the same sources and the same global values."""
+    keys mean the same sources and the same global values.
+    """
     root = _package_root(fn)
     tokens: set[str] = set()
     seen: set[int] = set()
@@ -243,7 +246,8 @@ def _value(v: Any, depth: int = 0) -> str | None:
 
 def _prune_moved(cache_path: Path, filename_base: str) -> None:
     """Remove the index and data files the same function left at other line
-    numbers of its file (``name-LINE.pyXY.nbi`` / ``name-LINE.pyXY.N.nbc``)."""
+    numbers of its file (``name-LINE.pyXY.nbi`` / ``name-LINE.pyXY.N.nbc``).
+    """
     m = re.fullmatch(r"(.*)-(\d+)(\.py\d+.*)", filename_base)
     if m is None:
         return

@@ -204,7 +204,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def _line(msg: str) -> str:
     """``msg`` as one terminal line: characters that are not printable (a newline,
-    an ANSI escape) escaped, at most :data:`MAX_LINE` characters."""
+    an ANSI escape) escaped, at most :data:`MAX_LINE` characters.
+    """
     s = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in msg)
     return s if len(s) <= MAX_LINE else s[: MAX_LINE - 3] + "..."
 
@@ -241,7 +242,8 @@ def _silence_stdout() -> None:
 
 class _Stdout:
     """stdout that may be closed by the reader (``| head``: not a failure) or
-    fail (``> /dev/full``: said once, on stderr)."""
+    fail (``> /dev/full``: said once, on stderr).
+    """
 
     def __init__(self) -> None:
         self.closed = False
@@ -286,7 +288,8 @@ def _say_now(msg: str) -> None:
 class _Interrupted(Exception):
     """A signal before the simulation loop started: the command ends, nothing written.
 
-    Raised by :meth:`_Signals.check` at safe points (never from the handler)."""
+    Raised by :meth:`_Signals.check` at safe points (never from the handler).
+    """
 
 
 class _Signals:
@@ -296,7 +299,8 @@ class _Signals:
     does: ``"before"`` the loop, end the command with nothing written (at once in
     the executable, else at the next :meth:`check`); while the loop ``"runs"``,
     stop it through ``control``; ``"after"`` it, nothing (the results are being
-    written whole; a signal while they are says so, once)."""
+    written whole; a signal while they are says so, once).
+    """
 
     def __init__(self, exit_at_once: bool = False) -> None:
         self.received: list[int] = []
@@ -419,7 +423,8 @@ def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
 class _Progress:
     """Tells the signal handler that the loop starts and prints the start line on
     the engine's first call (a signal from then on keeps what was computed), and
-    drives a tqdm bar when stderr is a terminal and the run lasts over a second."""
+    drives a tqdm bar when stderr is a terminal and the run lasts over a second.
+    """
 
     def __init__(self, quiet: bool, banner: str, signals: _Signals) -> None:
         self.quiet, self.banner, self.signals = quiet, banner, signals
@@ -468,7 +473,8 @@ def _estimate(pb: Problem, simulate: Any, control: Any = None) -> float | None:
     :data:`PROBE_STEPS` steps, four times longer each time, until one takes
     :data:`PROBE_SECONDS` (an engine's fixed costs then no longer dominate); None
     for runs too short to need one, or when the probes say nothing.  The probes
-    run under ``control``: a stop request ends them."""
+    run under ``control``: a stop request ends them.
+    """
     from dataclasses import replace
 
     sc = pb.scenario
@@ -694,7 +700,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     a signal before the simulation loop exits at once, and the signal handler
     stays installed until the process ends, so a signal during exit is only
     recorded; called with ``argv`` (tests, scripts) a signal before the loop ends
-    the command at its next safe point, and the previous handlers return."""
+    the command at its next safe point, and the previous handlers return.
+    """
     import json
     import warnings
 

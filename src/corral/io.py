@@ -2,7 +2,8 @@
 folder, flushed, then renamed over the destination, so a crash never leaves a
 half-written file behind.  Files get the usual permissions (``0666`` less the
 umask, as ``open`` would give), and an error names the destination, never the
-temporary file."""
+temporary file.
+"""
 
 from __future__ import annotations
 
@@ -44,7 +45,8 @@ def renamed(e: OSError, path: str | Path) -> OSError:
 @contextlib.contextmanager
 def atomic_open(path: str | Path, mode: str = "wb", encoding: str | None = None) -> Iterator[IO[Any]]:
     """Open a temporary sibling of ``path``; on success it replaces ``path``.  An
-    OSError (a full disk, a read-only folder) names ``path``."""
+    OSError (a full disk, a read-only folder) names ``path``.
+    """
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -74,7 +76,8 @@ def deferred_interrupt() -> Iterator[list[bool]]:
     When the block ends the previous handlers return and each held signal is
     delivered to them (the default SIGINT handler then raises KeyboardInterrupt,
     after the files are whole).  Outside the main thread it only yields (signals
-    cannot be handled there)."""
+    cannot be handled there).
+    """
     got = [False]
     if threading.current_thread() is not threading.main_thread():
         yield got
@@ -128,7 +131,8 @@ def _jsonable(o: Any) -> Any:
 def write_npz(path: str | Path, **arrays: Any) -> None:
     """Atomic ``np.savez``, uncompressed: a run's logs are float noise to zlib
     (measured on a 166 MB log: deflate saved 27 % and took 6.2 s, 3.3 s at level 1;
-    storing takes 0.2 s)."""
+    storing takes 0.2 s).
+    """
     with atomic_open(path, "wb") as fh:
         np.savez(fh, **arrays)
 

@@ -85,7 +85,8 @@ class SweepInterrupted(CorralError):
 @dataclass(frozen=True)
 class Param:
     """One swept key: its values (as TOML reads them, for the CSV and the plot),
-    their texts (as ``--set`` takes them) and the ``--param`` argument."""
+    their texts (as ``--set`` takes them) and the ``--param`` argument.
+    """
 
     key: str
     values: tuple[Any, ...]
@@ -126,7 +127,8 @@ def _number(text: str, spec: str, key: str, what: str) -> int | float:
 
 def split_values(text: str) -> list[str]:
     """``text`` split at the commas outside brackets, braces and quotes
-    (``[0,0,1],[0,0,2]`` is two values)."""
+    (``[0,0,1],[0,0,2]`` is two values).
+    """
     out, depth, quote, start = [], 0, "", 0
     for i, ch in enumerate(text):
         if quote:
@@ -149,7 +151,8 @@ def parse_param(spec: str) -> Param:
     """One ``--param`` argument: ``KEY=START:STOP:COUNT`` (COUNT evenly spaced numbers
     from START to STOP, whole numbers when START and STOP are and the step is) or
     ``KEY=v1,v2,...`` (TOML values, as ``--set`` takes them).  Raises
-    :class:`~corral.errors.ScenarioError` naming the argument."""
+    :class:`~corral.errors.ScenarioError` naming the argument.
+    """
     key, sep, rest = spec.partition("=")
     key, rest = key.strip(), rest.strip()
     if not sep or not key:
@@ -187,7 +190,8 @@ def parse_param(spec: str) -> Param:
 @dataclass(frozen=True)
 class Point:
     """One point of the grid: its values (one per swept key), the overrides that
-    make it, and its assembled problem."""
+    make it, and its assembled problem.
+    """
 
     index: int
     values: tuple[Any, ...]
@@ -222,7 +226,8 @@ class Plan:
 
 def _assemble(source: str, overrides: Sequence[str], params: Sequence[Param], items: Sequence[str]) -> Problem:
     """Load and assemble one grid point (``items``: its ``KEY=VALUE`` overrides, one
-    per param); errors as ``corral run`` gives them, naming the ``--param`` or the point."""
+    per param); errors as ``corral run`` gives them, naming the ``--param`` or the point.
+    """
     from .problem import assemble
     from .scenario import load
 
@@ -268,7 +273,8 @@ def plan(
     seeds themselves; overrides : ``--set`` strings applied to every point before
     its swept values.  Raises :class:`~corral.errors.ScenarioError` (a bad
     argument or value) or :class:`~corral.errors.CorralError` (a point that cannot
-    run: failed assumptions, no design)."""
+    run: failed assumptions, no design).
+    """
     ps = tuple(p if isinstance(p, Param) else parse_param(p) for p in params)
     seen: set[str] = set()
     for p in ps:
@@ -317,7 +323,8 @@ def run_task(task: Task, stop: threading.Event | None = None, control: RunContro
     thread's event), or in a worker process of :func:`run`'s pool one that a
     SIGINT or SIGTERM of that process sets: once it says stop, the batch is
     interrupted at the engine's next chunk (a fraction of a second) and its
-    copies still running say ``"interrupted"``."""
+    copies still running say ``"interrupted"``.
+    """
     from .sim.control import RunControl
     from .sim.engine import simulate_seeds
 
@@ -336,7 +343,8 @@ _signalled: list[int] | None = None
 def _worker_init() -> None:
     """Start a worker process of :func:`run`'s pool: a SIGINT or SIGTERM (Ctrl-C
     reaches the whole process group) stops its batch through the batch's run
-    control, as the sweep in the main process stops; it raises nothing."""
+    control, as the sweep in the main process stops; it raises nothing.
+    """
     global _signalled
     _signalled = []
     received = _signalled
@@ -370,7 +378,8 @@ def flat(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def batch_size(plan: Plan, workers: int) -> int:
     """Copies per batch: at most :data:`MAX_BATCH` (and :data:`MAX_BATCH_ROBOTS`
-    robot-copies), and small enough that every worker gets a batch."""
+    robot-copies), and small enough that every worker gets a batch.
+    """
     n, points = len(plan.seeds), len(plan.points)
     robots = max(p.problem.network.M for p in plan.points)
     cap = max(1, min(MAX_BATCH, MAX_BATCH_ROBOTS // max(1, robots)))
@@ -415,7 +424,8 @@ def run(
     SIGTERM), the others cancelled, and :class:`SweepInterrupted` raised with
     the rows that finished.  A failing batch cancels the rest and raises; a
     KeyboardInterrupt raises :class:`SweepInterrupted` with the rows that
-    finished."""
+    finished.
+    """
     n_workers = workers or os.cpu_count() or 1
     work = tasks(plan, batch or batch_size(plan, n_workers), engine)
     total = plan.total
@@ -469,7 +479,8 @@ def _mapped(
 ) -> list[Row]:
     """Map the tasks over ``executor``; ``stop`` (threads of this process only) is set
     when the sweep ends early, so that running batches stop at their next chunk.
-    ``control`` is looked at every :data:`POLL_S` while the batches run."""
+    ``control`` is looked at every :data:`POLL_S` while the batches run.
+    """
     futures: list[Future[list[Row]]] = [executor.submit(run_task, t, stop) for t in work]
     order = {f: i for i, f in enumerate(futures)}
     pending = set(futures)
@@ -538,7 +549,8 @@ def columns(rows: Sequence[Row]) -> list[str]:
 def cell(v: Any) -> str:
     """One CSV cell: numbers as Python writes them (floats read back exactly),
     booleans as true/false, None as empty, a list of texts (warnings) joined by
-    "; ", other arrays as TOML (JSON when TOML cannot hold them)."""
+    "; ", other arrays as TOML (JSON when TOML cannot hold them).
+    """
     if v is None:
         return ""
     if isinstance(v, bool):
@@ -604,7 +616,8 @@ def command(
     finished are written).  ``note`` prints a line on stderr, ``say`` on stdout;
     ``control`` stops the runs (:func:`run`); ``started`` is called once the sweep
     is planned and its folder made, just before the runs start, and ``finished``
-    once they are over (before anything is written)."""
+    once they are over (before anything is written).
+    """
     import sys
     import time
 

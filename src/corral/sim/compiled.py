@@ -148,7 +148,8 @@ _F = TypeVar("_F", bound=Callable[..., Any])
 def _counted(fn: _F) -> _F:
     """A cached numba kernel without reference counting of its arrays (``_nrt=False``):
     it allocates nothing, and a call that passes arrays then costs no atomic counts
-    (two per array otherwise, which cost more than a block of work)."""
+    (two per array otherwise, which cost more than a block of work).
+    """
     return njit(cache=True, nogil=True, _nrt=False)(fn)
 
 
@@ -230,7 +231,8 @@ def _records(
     brute_max: int | None,
 ) -> ProblemRecord:
     """The problem record of the packed parameters (robot (M, 7) as :func:`pack_arrays`;
-    law (K, B'P, c, mu, kappa, continuous))."""
+    law (K, B'P, c, mu, kappa, continuous)).
+    """
     rob = f64(robot)[:, :7]
     K, btp, c, mu, kappa, continuous = law
     monitor = growth is not None and min_error is not None
@@ -293,7 +295,8 @@ def pack_arrays(
     in columns ``H_DX``, ``H_DY``); target (T, 7) and legs (n, 9) as
     :func:`corral.sim.gcc.target_rows` makes them; W_F (M, M) and W_T (M, T) the
     follower and target columns of the weight matrix W (dense or sparse); S (M, T);
-    growth / min_error None turn the growth monitor off."""
+    growth / min_error None turn the growth monitor off.
+    """
     g = gains(law)
     problem = _records(
         robot=robot,
@@ -350,7 +353,8 @@ def kernel_of(slot: str, stage: Any) -> KernelSpec | str:
     """The compiled form of ``stage`` in ``slot``, or why it has none (naming it).
 
     A subclass of a stage with a kernel has none unless it declares its own: it may
-    compute otherwise than the class it derives from."""
+    compute otherwise than the class it derives from.
+    """
     what = f"the {slot} {type(stage).__name__}"
     owner = next((k for k in type(stage).__mro__ if "kernel" in vars(k)), None)
     if owner is not None and owner is not type(stage):  # it may compute otherwise than its base
@@ -441,7 +445,8 @@ def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
 def pack(pb: Problem, loop: Loop | None = None, law: str | None = None) -> Packed:
     """The records of ``loop``'s stages (default: :func:`~corral.sim.loop.build_loop`
     of ``pb``, ``law`` overriding the scenario's law), each packed by its own
-    ``kernel()``.  Raises ValueError for what :func:`supports` refuses."""
+    ``kernel()``.  Raises ValueError for what :func:`supports` refuses.
+    """
     packed = _compose(pb, loop, law)
     if isinstance(packed, str):
         raise ValueError(f"the compiled engine cannot run this problem: {packed}")
@@ -451,7 +456,8 @@ def pack(pb: Problem, loop: Loop | None = None, law: str | None = None) -> Packe
 def supports(pb: Problem, loop: Loop | None = None) -> str | None:
     """None if the compiled engine runs ``pb`` with ``loop`` (default: the stages of
     :func:`~corral.sim.loop.build_loop`): every stage declares a compiled form the
-    engine has; else the reason, naming the first stage that does not."""
+    engine has; else the reason, naming the first stage that does not.
+    """
     packed = _compose(pb, loop, None)
     return packed if isinstance(packed, str) else None
 
@@ -484,7 +490,8 @@ def _norm(a: float, b: float) -> float:
 @njit(cache=True, inline=_INLINE)
 def _targets_at(t: float, target: Any, legs: Any, shift: Any, xE: Any) -> None:
     """Target states at t into xE (T, 4), as :class:`ConstantVelocity` / :class:`Waypoints`,
-    each position shifted by ``shift`` (T, 2) (a copy's ``[randomize]`` offsets)."""
+    each position shifted by ``shift`` (T, 2) (a copy's ``[randomize]`` offsets).
+    """
     for k in range(target.shape[0]):
         if target[k, T_WAYPOINTS] == 0.0:
             x, y, vx, vy = target[k, T_X], target[k, T_Y], target[k, T_VX], target[k, T_VY]
@@ -538,7 +545,8 @@ def _formation_heads(
     A ring's phase is ``a = phase0 + w t``; its cosine and sine come from those of
     phase0 (stored) and of ``w t`` (once for every run of followers turning at the
     same rate): a few ulps from ``cos(a)``, without a drift, and one sine and
-    cosine a subgroup instead of one a follower."""
+    cosine a subgroup instead of one a follower.
+    """
     w_last, cw, sw = math.nan, 1.0, 0.0
     for i in range(h.shape[0]):
         if formation[i, H_RING] != 0.0:
@@ -690,7 +698,8 @@ def _rhs_limited(
 ) -> int:  # fmt: skip
     """One stage's derivative with the speed limits (v and w clipped: the robot moves
     and turns at the clipped speeds) and the force and torque limits; returns how many
-    robots a limit acted on."""
+    robots a limit acted on.
+    """
     hits = 0
     for i in range(c.shape[0]):
         ci, si, vi, wi, uxi, uyi = c[i], s[i], v[i], w[i], ux[i], uy[i]
@@ -747,7 +756,8 @@ def _stage_input(
     v: Any, w: Any, c: Any, s: Any, turn: Any,
 ) -> int:  # fmt: skip
     """The next stage's speeds ``v0 + ahead D`` and heading (cos, sin) turned by
-    ``ahead D2``; returns how many turns exceed 0.1 rad."""
+    ``ahead D2``; returns how many turns exceed 0.1 rad.
+    """
     big = 0
     for i in range(v0.shape[0]):
         v[i] = v0[i] + ahead * D3[i]
@@ -776,7 +786,8 @@ def _finish(
     """``s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` in place, v and w clipped after the step, the
     headings' cosine and sine turned; returns (robots clipped, turns over 0.1 rad,
     robots whose new state or head state is not finite: :func:`_bad_heads`, counted
-    here while the block is in cache)."""
+    here while the block is in cache).
+    """
     hits = 0
     big = 0
     bad = 0
@@ -838,7 +849,8 @@ def _stage_trig(th: float, c: float, s: float, d: float) -> tuple[float, float]:
 @njit(cache=True, inline=_INLINE)
 def _step_unicycle_few(st: Any, cs: Any, ub: Any, robot: Any, dt: float) -> bool:
     """:func:`_step_unicycle` one robot at a time, all four stages in registers: for small
-    teams, where the blocks' calls would cost more than their work (same arithmetic)."""
+    teams, where the blocks' calls would cost more than their work (same arithmetic).
+    """
     hdt = 0.5 * dt
     sixth = dt / 6.0
     hit = False
@@ -893,7 +905,8 @@ def _step_unicycle(
     when ``resync``); returns whether a limit acted and how many robots' state or head
     state is not finite.  rk (15, BLOCK): a stage's v, w, cos, sin
     (rows 0-3), its derivative (4-8), the sum ``k1 + 2 k2 + 2 k3 + k4`` (9-13) and the
-    turns (14)."""
+    turns (14).
+    """
     M = st.shape[1]
     if few > M:
         for a in range(5):
@@ -959,7 +972,8 @@ def _step_double_integrator(
     x0: Any, x1: Any, x2: Any, x3: Any, ux: Any, uy: Any, dt: float, p0: Any, p1: Any, p2: Any, p3: Any
 ) -> None:
     """One RK4 step of ``x' = A x + B u`` in place (the state's rows), as
-    ``DoubleIntegrator.step``; the state before it into p0..p3."""
+    ``DoubleIntegrator.step``; the state before it into p0..p3.
+    """
     hdt = 0.5 * dt
     sixth = dt / 6.0
     for i in range(x0.shape[0]):
@@ -1006,7 +1020,8 @@ def _bad_rows(x0: Any, x1: Any, x2: Any, x3: Any) -> int:
 @_counted
 def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
     """The first robot whose sensed head state or centre is not finite, or -1 (counted
-    first, found only then).  A unicycle's head state is non-finite with its heading."""
+    first, found only then).  A unicycle's head state is non-finite with its heading.
+    """
     if unicycle:
         if _bad_heads(st[0], st[1], st[2], st[3], st[4], cs[0], cs[1], robot[R_L]) == 0:
             return -1
@@ -1052,7 +1067,8 @@ def _grid_pass(
 
     Returns the smallest distance among the pairs looked at (all pairs closer
     than h are), and, with ``store``, the pairs closer than r (<= h) as a CSR list
-    (ptr (M + 1), idx): their number, and whether ``idx`` was too short."""
+    (ptr (M + 1), idx): their number, and whether ``idx`` was too short.
+    """
     M = x.shape[0]
     xmin, xmax, ymin, ymax = x[0], x[0], y[0], y[0]
     for i in range(1, M):
@@ -1117,7 +1133,8 @@ def _grid_pass(
 def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any, no_ptr: Any, no_idx: Any) -> float:
     """The smallest distance between any two of the points (x, y), exactly; inf for fewer
     than 2 (no_ptr, no_idx: one-element int64 and int32 arrays, the pair list it does
-    not keep)."""
+    not keep).
+    """
     M = x.shape[0]
     if M < 2:
         return math.inf
@@ -1176,7 +1193,8 @@ def _closest(
     distance, no other pair can come closer than it, so only the listed pairs are
     checked.  A rebuild (hashed grid) keeps the list within 8 M pairs: points at
     least d apart have at most 15 others within 1.5 d.  The smallest squared
-    distance is kept, its root taken once (the root is monotonic)."""
+    distance is kept, its root taken once (the root is monotonic).
+    """
     D = mind[b]
     M = x.shape[0]
     if M < 2 or not D > 0.0:
@@ -1238,7 +1256,8 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     (:class:`~corral.sim.layout.ProblemRecord`), run (its
     :class:`~corral.sim.layout.StateRecord`), logs (:class:`~corral.sim.layout.LogRecord`)
     and scratch (:class:`~corral.sim.layout.ScratchRecord`): their fields are taken
-    out once, here (a record is a struct: no cost in the loop)."""
+    out once, here (a record is a struct: no cost in the loop).
+    """
     ints, floats, robot, observer = problem.ints, problem.floats, problem.plant.robot, problem.observer
     steps, hold, every = ints[I_STEPS], ints[I_HOLD], ints[I_EVERY]
     unicycle = ints[I_UNICYCLE] != 0
@@ -1393,7 +1412,8 @@ def _run_chunk(run: _Run, k_stop: int) -> None:
 
 def initial_state(pk: Packed, pose0: Array) -> Array:
     """(B, 5, M) unicycle states or (B, 4, M) head states at rest in the centre poses
-    pose0 (B, M, 3), as the reference plants' ``initial_state`` (a state entry a row)."""
+    pose0 (B, M, 3), as the reference plants' ``initial_state`` (a state entry a row).
+    """
     pose0 = np.asarray(pose0, dtype=float)
     s = np.zeros((*pose0.shape[:-1], 5))
     s[..., :3] = pose0
@@ -1415,7 +1435,8 @@ def grid_scratch(M: int) -> tuple[Any, Any, Any, Any, Any]:
 
 def neighbour_lists(B: int, M: int, listed: bool) -> tuple[Any, ...]:
     """Per-copy neighbour-list state (radius, positions at the rebuild (B, 2, M), CSR
-    pairs, skin, valid, age); one-element placeholders when the pairs are all checked."""
+    pairs, skin, valid, age); one-element placeholders when the pairs are all checked.
+    """
     ml = M if listed else 1
     return (
         np.zeros(B),
@@ -1443,8 +1464,8 @@ def run_packed(
     so a stop is seen within about ``CHUNK_SECONDS``): a stop ends every running
     copy as ``"interrupted"``; after every chunk, and once at the end, it is handed
     the samples logged since the last block.  ``progress`` is the same as
-    ``RunControl(progress=...)``."""
-
+    ``RunControl(progress=...)``.
+    """
     ctl = as_control(control, progress)
     pose0 = np.asarray(pose0, dtype=float)
     B, M, T = pose0.shape[0], pk.M, pk.T
@@ -1595,5 +1616,6 @@ def run_compiled(
     :func:`~corral.sim.engine.build_loop`) gives the law, timing and per-copy target
     offsets; without it they are the scenario's, ``law`` overriding its law.
     ``control`` stops and watches the run (:func:`run_packed`).  Raises
-    ValueError for a problem :func:`supports` refuses."""
+    ValueError for a problem :func:`supports` refuses.
+    """
     return run_packed(pack(pb, loop, law), pose0, progress, None, control)

@@ -70,16 +70,44 @@ def _logged(loop: Loop, obs: Observation, u: Array) -> dict[str, Array]:
 
 
 def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, control: RunControl | None = None) -> Copies:
-    """Run ``loop`` from the centre poses ``pose0`` (B, M, 3), at rest.
+    """Run ``loop`` from the centre poses ``pose0``, at rest: the reference engine.
 
     observe -> control -> filters -> (actuate inside) the plant step -> record,
     with the controller sampled every ``hold`` steps and held in between.  A copy
     that diverges (a non-finite input or state, or a monitor's verdict) stops
-    with its last finite state logged at the time it was computed.  ``control``
-    is polled before every step (a stop ends every running copy as
-    ``"interrupted"``) and fed the samples logged since the last block at the
-    progress points (about every 1/200 of the run) and once at the end;
-    ``progress`` is the same as ``RunControl(progress=...)``.
+    with its last finite state logged at the time it was computed.
+
+    Parameters
+    ----------
+    loop : Loop
+        The wired stages and timing (:func:`build_loop`).
+    pose0 : (B, M, 3) array_like
+        Start pose ``(x, y, theta)`` of each robot's centre in each of the B copies
+        (m, m, rad).
+    progress : callable, optional
+        ``progress(k, steps)``; the same as ``RunControl(progress=...)``.
+    control : RunControl, optional
+        Polled before every step (a stop ends every running copy as
+        ``"interrupted"``) and fed the samples logged since the last block at the
+        progress points (about every 1/200 of the run) and once at the end.
+
+    Returns
+    -------
+    Copies
+        The per-copy outcome: recorder, status, error, steps and measures.  It
+        never raises for a run that goes wrong.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> from corral.sim.starts import draw
+    >>> pb = assemble(load("rendezvous", ["duration=0.2"]))
+    >>> pose0 = draw(pb, [0, 1]).pose0  # two copies of the four robots
+    >>> pose0.shape
+    (2, 4, 3)
+    >>> out = run_loop(build_loop(pb), pose0)
+    >>> out.status, out.steps.tolist(), out.recorder.count.tolist()
+    (['complete', 'complete'], [20, 20], [5, 5])
     """
     ctl = as_control(control, progress)
     pose0 = np.asarray(pose0, dtype=float)
@@ -120,8 +148,10 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
             sent = hi
 
     def stop(stopped: Mask, k_end: int, reasons: Sequence[str], last: Observation, u_last: Array) -> None:
-        """End the ``stopped`` copies at step k_end, logging ``last`` for those whose
-        last sample is not already step k_end."""
+        """End the ``stopped`` copies at step k_end.
+
+        Logs ``last`` for those whose last sample is not already step k_end.
+        """
         force = np.array([bool(stopped[b]) and not rec.logged(b, k_end) for b in range(B)])
         if force.any():
             rec.record(k_end, k_end * dt, _logged(loop, last, u_last), force)
@@ -219,8 +249,11 @@ ENGINES = ("auto", "compiled", "reference")
 
 
 def _compiled_for(pb: Problem, loop: Loop) -> tuple[Any, str | None]:
-    """(the compiled engine's module, None) if it runs ``pb`` with ``loop`` (every stage
-    declares a compiled form, :func:`corral.sim.compiled.supports`), else (None, why not)."""
+    """(the compiled engine's module, None) if it runs ``pb`` with ``loop``, else (None, why not).
+
+    It runs it if every stage declares a compiled form
+    (:func:`corral.sim.compiled.supports`).
+    """
     try:
         compiled = importlib.import_module("corral.sim.compiled")
     except ImportError as e:
@@ -230,8 +263,26 @@ def _compiled_for(pb: Problem, loop: Loop) -> tuple[Any, str | None]:
 
 
 def engine_for(pb: Problem, engine: str = "auto") -> str:
-    """The engine :func:`simulate` and :func:`simulate_seeds` run ``pb`` on with its
-    default stages and ``engine`` asked for: ``"compiled"`` or ``"reference"``."""
+    """The engine :func:`simulate` would run ``pb`` on with its default stages.
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled problem.
+    engine : {"auto", "compiled", "reference"}
+        The engine asked for (:data:`ENGINES`).
+
+    Returns
+    -------
+    str
+        ``"compiled"`` or ``"reference"``: the one :func:`simulate` and
+        :func:`simulate_seeds` run.
+
+    Raises
+    ------
+    ValueError
+        If ``engine`` is not one of :data:`ENGINES`.
+    """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     if engine == "reference":
@@ -255,8 +306,11 @@ def _run(pb: Problem, loop: Loop, pose0: Array, control: RunControl | None, engi
 
 
 def _series(sc: Scenario, rec: Recorder) -> list[Any]:
-    """:func:`~corral.sim.result.series_metrics` of every copy, computed for the copies
-    with the same number of samples at once (all of them, unless some stopped early)."""
+    """:func:`~corral.sim.result.series_metrics` of every copy.
+
+    Computed for the copies with the same number of samples at once (all of them,
+    unless some stopped early).
+    """
     out: list[Any] = [None] * rec.batch
     counts = rec.count
     for n in map(int, np.unique(counts)):
@@ -310,15 +364,49 @@ def simulate(
 ) -> Result:
     """Run the closed loop of ``pb`` for its duration; every stage can be replaced.
 
-    engine : ``"auto"`` (the compiled engine where every stage declares a compiled
-    form it has, :func:`corral.sim.compiled.supports`, else the reference loop), ``"compiled"``
-    or ``"reference"`` (:data:`ENGINES`).  Returns a :class:`Result`; ``status``
-    is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (a stop asked through
-    ``control``, or Python's KeyboardInterrupt), with the arrays up to that point;
-    ``control`` (:class:`~corral.sim.control.RunControl`) stops and watches the
-    run, ``progress`` is its progress callback; ``engine`` says which engine ran.  A scenario
-    with ``[randomize]`` starts from the draws of its ``seed``
+    A scenario with ``[randomize]`` starts from the draws of its ``seed``
     (:func:`corral.sim.starts.draw`).
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled problem (:func:`corral.problem.assemble`).
+    plant, actuator, controller, targets : stage, optional
+        Replace the default stage (:func:`build_loop`).
+    filters : sequence of Filter
+        Input filters applied after the controller, in order.
+    law : str, optional
+        The control law; default the scenario's ``controller.law``.
+    progress : callable, optional
+        ``progress(k, steps)``: the progress callback of ``control``.
+    engine : {"auto", "compiled", "reference"}
+        ``"auto"`` is the compiled engine where every stage declares a compiled
+        form (:func:`corral.sim.compiled.supports`), else the reference loop
+        (:data:`ENGINES`).
+    control : RunControl, optional
+        Stops and watches the run (:class:`~corral.sim.control.RunControl`).
+
+    Returns
+    -------
+    Result
+        ``status`` is ``"complete"``, ``"diverged"`` or ``"interrupted"`` (a stop
+        asked through ``control``, or Python's KeyboardInterrupt), with the arrays
+        up to that point; ``engine`` says which engine ran.
+
+    Raises
+    ------
+    ValueError
+        If ``engine`` is not one of :data:`ENGINES`.
+    CorralError
+        If ``engine="compiled"`` and the compiled engine cannot run the loop (the
+        message says which stage), or the loop cannot be built (:func:`build_loop`).
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> res = simulate(assemble(load("rendezvous", ["duration=0.2"])), engine="reference")
+    >>> res.status, res.engine, res.x.shape  # 5 samples of 4 followers and 1 target
+    ('complete', 'reference', (5, 5, 4))
     """
     starts = draw_starts(pb, [pb.scenario.seed])
     loop = build_loop(
@@ -344,10 +432,47 @@ def simulate_batch(
     engine: str = "auto",
     control: RunControl | None = None,
 ) -> list[Result]:
-    """B copies of the closed loop of ``pb`` from the centre poses ``pose0`` (B, M, 3),
-    along a leading batch axis; each copy has its own status and result.
-    target_offsets : (B, T, 2) shifts of each copy's target positions, or None;
-    control stops and watches the batch (:func:`simulate`)."""
+    """B copies of the closed loop of ``pb``, along a leading batch axis.
+
+    Each copy has its own status and result.
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled problem.
+    pose0 : (B, M, 3) array_like
+        Start pose ``(x, y, theta)`` of each robot's centre in each copy (m, m, rad).
+    target_offsets : (B, T, 2) ndarray, optional
+        Shifts of each copy's target positions (m), or None.
+    law : str, optional
+        The control law; default the scenario's.
+    progress : callable, optional
+        ``progress(k, steps)``: the progress callback of ``control``.
+    engine : {"auto", "compiled", "reference"}
+        As for :func:`simulate`.
+    control : RunControl, optional
+        Stops and watches the batch (:func:`simulate`).
+
+    Returns
+    -------
+    list of Result
+        One per copy, in the order of ``pose0``.
+
+    Raises
+    ------
+    ValueError, CorralError
+        As for :func:`simulate`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from corral import assemble, load
+    >>> pb = assemble(load("rendezvous", ["duration=0.2"]))
+    >>> pose0 = np.zeros((2, 4, 3))
+    >>> pose0[:, :, 0] = [[0, 1, 2, 3], [0, -1, -2, -3]]  # two rows of robots
+    >>> [r.status for r in simulate_batch(pb, pose0, engine="reference")]
+    ['complete', 'complete']
+    """
     loop = build_loop(pb, law=law, target_offsets=target_offsets)
     ctl = as_control(control, progress)
     return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), ctl, engine))
@@ -362,9 +487,44 @@ def simulate_seeds(
     engine: str = "auto",
     control: RunControl | None = None,
 ) -> list[Result]:
-    """One copy per seed, in one batch: copy b starts from the ``[randomize]`` draws
-    of ``seeds[b]`` and equals :func:`simulate` of the scenario with ``seed =
-    seeds[b]`` (its result's scenario says that seed)."""
+    """One copy per seed, in one batch.
+
+    Copy b starts from the ``[randomize]`` draws of ``seeds[b]`` and equals
+    :func:`simulate` of the scenario with ``seed = seeds[b]`` (its result's scenario
+    says that seed).
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled problem.
+    seeds : sequence of int
+        One seed per copy.
+    law : str, optional
+        The control law; default the scenario's.
+    progress : callable, optional
+        ``progress(k, steps)``: the progress callback of ``control``.
+    engine : {"auto", "compiled", "reference"}
+        As for :func:`simulate`.
+    control : RunControl, optional
+        Stops and watches the batch.
+
+    Returns
+    -------
+    list of Result
+        One per seed, in the order of ``seeds``.
+
+    Raises
+    ------
+    ValueError, CorralError
+        As for :func:`simulate`.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> pb = assemble(load("rendezvous", ["duration=0.2"]))
+    >>> [(r.status, r.scenario.seed) for r in simulate_seeds(pb, [1, 2], engine="reference")]
+    [('complete', 1), ('complete', 2)]
+    """
     starts = draw_starts(pb, seeds)
     out = simulate_batch(
         pb,

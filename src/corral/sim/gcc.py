@@ -8,7 +8,8 @@ Each declares its compiled form (``kernel()``, a
 observer its formation (:func:`formation_rows`) and graph, the target source its
 target motions (:func:`target_rows`), the controller its gains, the probe S and
 the monitor its thresholds.  The formations and target motions of the maths
-modules are packed here, beside the stages that own them."""
+modules are packed here, beside the stages that own them.
+"""
 
 from __future__ import annotations
 
@@ -54,7 +55,8 @@ def ring_rows(n: int, radius: float, angular_speed: float, rotation: float = 0.0
 
 def formation_rows(formation: TeamFormation, M: int) -> Array | str:
     """(M, 8) rows ``H_*`` of every follower's formation (a ring's, or constant
-    offsets), or why it has no compiled form (a part given as a Python callable)."""
+    offsets), or why it has no compiled form (a part given as a Python callable).
+    """
     rows = np.zeros((M, 8))
     for idx, f in formation.parts:
         ix = list(idx)
@@ -71,7 +73,8 @@ def formation_rows(formation: TeamFormation, M: int) -> Array | str:
 def target_rows(targets: TargetSet) -> tuple[Array, Array] | str:
     """(T, 7) rows ``T_*`` and (n, 9) waypoint legs ``L_*`` of the target motions, or
     why they have no compiled form (a motion of another type).  A waypoint target's
-    (x, y) is where it rests after its legs."""
+    (x, y) is where it rests after its legs.
+    """
     rows: list[list[float]] = []
     legs: list[list[float]] = []
     for m in targets.motions:
@@ -92,7 +95,8 @@ def target_rows(targets: TargetSet) -> tuple[Array, Array] | str:
 def _weights(L1: Any, L2: Any) -> tuple[Any, Any]:
     """The follower-follower and target-follower weights ``(W_F, W_T)`` of the
     Laplacian blocks ``L1 = D - W_F`` and ``L2 = -W_T`` (no self-loops: the diagonal
-    of L1 is the degrees), exactly: the off-diagonal entries are ``-w``."""
+    of L1 is the degrees), exactly: the off-diagonal entries are ``-w``.
+    """
     A = scipy.sparse.coo_array(L1)
     off = A.row != A.col
     W_F = scipy.sparse.csr_array((-A.data[off], (A.row[off], A.col[off])), shape=A.shape)
@@ -131,7 +135,8 @@ class GroupObserver:
 
     def kernel(self) -> KernelSpec:
         """The compiled form: ``formation`` (M, 8) rows and the graph of eq. (11) in CSR
-        form, follower-follower ``nb_*`` and target-follower ``tg_*``."""
+        form, follower-follower ``nb_*`` and target-follower ``tg_*``.
+        """
         rows = formation_rows(self.formation, int(self.L1.shape[0]))
         if isinstance(rows, str):
             return KernelSpec.refused("observer", rows)
@@ -145,7 +150,8 @@ class GroupObserver:
 class GroupController:
     """All followers' law at once: ``u = c K xi + gamma - mu f(xi)`` on the
     observation's local errors.  A safety filter wraps its output; a per-robot
-    agent calls the same :class:`ControlLaw` on its own row."""
+    agent calls the same :class:`ControlLaw` on its own row.
+    """
 
     control_law: ControlLaw
 
@@ -172,7 +178,8 @@ class ClosedFormTargets:
 
     offsets : optional (B, T, 2) per-copy shifts of every target's position (the
     ``[randomize] target_position`` draws of :mod:`corral.sim.starts`): copy b's
-    target k moves as its model, shifted by ``offsets[b, k]``."""
+    target k moves as its model, shifted by ``offsets[b, k]``.
+    """
 
     targets: TargetSet
     offsets: Array | None = None
@@ -199,7 +206,8 @@ class ClosedFormTargets:
 
     def kernel(self) -> KernelSpec:
         """The compiled form: ``target`` (T, 7) and ``legs`` (n, 9) rows of the motions,
-        and the per-copy ``offsets`` (B, T, 2) if any."""
+        and the per-copy ``offsets`` (B, T, 2) if any.
+        """
         rows = target_rows(self.targets)
         if isinstance(rows, str):
             return KernelSpec.refused("targets", rows)
@@ -212,7 +220,8 @@ class ClosedFormTargets:
 @dataclass(frozen=True)
 class ReferenceProbe:
     """Logs each follower's reference ``h_i + (S x_E)_i`` (eq. 19); S dense for
-    small teams, sparse (CSR) from ``SPARSE_FROM`` followers on."""
+    small teams, sparse (CSR) from ``SPARSE_FROM`` followers on.
+    """
 
     S: Any
 
@@ -241,7 +250,8 @@ class GrowthMonitor:
     """Divergence without overflow: a follower whose formation error (head
     position against its reference, the summary's error) exceeds both ``growth``
     times its initial error and ``min_error`` (m).  From the scenario's
-    ``[divergence]`` table."""
+    ``[divergence]`` table.
+    """
 
     growth: float
     min_error: float

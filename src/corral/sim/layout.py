@@ -90,7 +90,8 @@ def i64(a: Any) -> Any:
 
 def csr(a: Any) -> tuple[Any, Array, Array]:
     """(indptr, indices, data) of a dense or sparse matrix, without explicit zeros,
-    indices sorted: a row's entries in column order."""
+    indices sorted: a row's entries in column order.
+    """
     m = scipy.sparse.csr_array(a)
     m.eliminate_zeros()
     m.sort_indices()
@@ -124,7 +125,8 @@ F_DT, F_C, F_MU, F_KAPPA, F_GROWTH, F_MIN_ERROR, F_SKIN = range(7)
 
 class PlantRecord(NamedTuple):
     """The plant slot (and its actuator): robot (10, M) rows ``R_*`` (which plant
-    kernel runs is ``ints[I_UNICYCLE]``)."""
+    kernel runs is ``ints[I_UNICYCLE]``).
+    """
 
     robot: Array
 
@@ -132,7 +134,8 @@ class PlantRecord(NamedTuple):
 class ObserverRecord(NamedTuple):
     """The observer slot (formation, target motions and graph): formation (M, 8),
     target (T, 7), legs (n, 9) and the follower-follower (``nb_*``) and
-    target-follower (``tg_*``) weights in CSR form."""
+    target-follower (``tg_*``) weights in CSR form.
+    """
 
     formation: Array
     target: Array
@@ -147,7 +150,8 @@ class ObserverRecord(NamedTuple):
 
 class LawRecord(NamedTuple):
     """The controller slot: the gains K and B'P (2, 4) of :func:`corral.law_kernels.control`
-    (c, mu, kappa are ``floats[F_C]`` ..., the law ``ints[I_CONTINUOUS]``)."""
+    (c, mu, kappa are ``floats[F_C]`` ..., the law ``ints[I_CONTINUOUS]``).
+    """
 
     K: Array
     btp: Array
@@ -155,7 +159,8 @@ class LawRecord(NamedTuple):
 
 class FilterRecord(NamedTuple):
     """The filters' slot, between the law and the plant: one kernel code a filter
-    (none has a kernel yet; the safety filter's arrays will be fields of this record)."""
+    (none has a kernel yet; the safety filter's arrays will be fields of this record).
+    """
 
     codes: Any
 
@@ -172,7 +177,8 @@ class ProblemRecord(NamedTuple):
     """Everything the compiled loop reads and never writes, a slot a field: the
     scalars (``ints`` by the ``I_*`` indices, ``floats`` by the ``F_*``: timing,
     which plant and law, the monitor's thresholds, the closest-pair search's
-    parameters), then a record for each slot."""
+    parameters), then a record for each slot.
+    """
 
     ints: Any
     floats: Array
@@ -196,7 +202,8 @@ class StateRecord(NamedTuple):
     and input variation; sat: saturated steps; thr (B, M): the growth monitor's
     thresholds; mind: the closest distance so far; then the neighbour list of the
     closest-pair search (radius, positions at the rebuild, CSR pairs, skin, valid,
-    age)."""
+    age).
+    """
 
     state: Array
     prev: Array
@@ -234,7 +241,8 @@ class LogRecord(NamedTuple):
 
 class ScratchRecord(NamedTuple):
     """Work arrays of one step: heads, h, gamma, x_E, z, xi, the new inputs, the
-    unicycle's RK4 rows, and the hashed grid of the closest-pair search."""
+    unicycle's RK4 rows, and the hashed grid of the closest-pair search.
+    """
 
     heads: Array
     h: Array

@@ -83,7 +83,8 @@ def build_loop(
     """The GCC loop of an assembled problem; every stage can be replaced.  A scenario
     with a ``[world]`` gets the rigid-body world, its hold-back targets and its probe
     (:func:`~corral.sim.caging.loop_overrides`).  target_offsets : (B, T, 2)
-    per-copy shifts of the closed-form targets' positions (``[randomize]``)."""
+    per-copy shifts of the closed-form targets' positions (``[randomize]``).
+    """
     sc = pb.scenario
     world = loop_overrides(pb)
     if target_offsets is not None and (targets is not None or "targets" in world):

@@ -58,7 +58,8 @@ class AccelerationActuator:
 @dataclass(frozen=True)
 class HeadPointActuator:
     """Force and torque through the corrected inverse input map (gcc-math.md s.2),
-    clipped to ``max_force`` / ``max_torque``."""
+    clipped to ``max_force`` / ``max_torque``.
+    """
 
     robots: Robots
     limit: Array = field(init=False, repr=False)
@@ -164,7 +165,8 @@ class Unicycle:
 
     def kernel(self) -> KernelSpec:
         """The compiled form: RK4 of eq. (4) with these robots' bodies and speed limits
-        (the actuator, run inside every stage, brings the inverse input map)."""
+        (the actuator, run inside every stage, brings the inverse input map).
+        """
         r = self.robots
         names = ("head_offset", "mass", "inertia", "max_speed", "max_angular_speed")
         return KernelSpec("plant", "unicycle", {k: f64(getattr(r, k)) for k in names})

@@ -93,7 +93,8 @@ class Plant(Protocol):
 
     def step(self, state: Any, u: Array, dt: float, actuator: Actuator) -> tuple[Any, Mask]:
         """Advance by dt under head accelerations u (B, M, 2) held over the step,
-        driven through ``actuator``; returns the new state and (B,) whether a limit acted."""
+        driven through ``actuator``; returns the new state and (B,) whether a limit acted.
+        """
         ...
 
 
@@ -132,7 +133,8 @@ class Controller(Protocol):
 class Monitor(Protocol):
     """Watches the logged values of a run for divergence that is not a non-finite
     number (e.g. a formation error that keeps growing).  Its state (e.g. the
-    initial errors) is kept by the engine."""
+    initial errors) is kept by the engine.
+    """
 
     def initial(self, values: Mapping[str, Array]) -> Any:
         """The monitor's state from the first logged values."""
@@ -145,7 +147,8 @@ class Monitor(Protocol):
 
 class Filter(Protocol):
     """Corrects the inputs before the plant; returns them and channels to log
-    (e.g. ``{"u_nominal": u}``), each (B, ...)."""
+    (e.g. ``{"u_nominal": u}``), each (B, ...).
+    """
 
     def __call__(self, obs: Observation, u: Array) -> tuple[Array, Mapping[str, Array]]: ...
 
@@ -155,5 +158,6 @@ class Compiled(Protocol):
 
     def kernel(self) -> KernelSpec | None:
         """The kernel of the stage's slot and its packed parameters, or None (no compiled
-        form; :meth:`KernelSpec.refused` carries a reason)."""
+        form; :meth:`KernelSpec.refused` carries a reason).
+        """
         ...
