@@ -1,5 +1,7 @@
-"""The wired loop: its stages and timing (:class:`Loop`), the GCC loop of a problem
-(:func:`build_loop`) and what a run of it gives per copy (:class:`Copies`).
+"""The wired loop: its stages and timing, the GCC loop of a problem, a run's outcome.
+
+:class:`Loop` holds the stages and timing, :func:`build_loop` wires the GCC loop of
+a problem and :class:`Copies` is what a run of it gives per copy.
 
 Both engines take a :class:`Loop` and return :class:`Copies`: the reference loop
 (:func:`corral.sim.engine.run_loop`) and the compiled one
@@ -31,9 +33,28 @@ Probe = Callable[[Observation], Mapping[str, Array]]
 class Loop:
     """The wired stages of one closed loop and its timing.
 
-    steps : plant steps; dt : plant step (s); hold : plant steps per control
-    update; log_every : keep every n-th step; names : follower ids (for messages);
-    probes : extra channels computed from the observation at logged steps.
+    Attributes
+    ----------
+    plant, actuator, targets, observer, controller : stage
+        The stages of :mod:`corral.sim.stages`.
+    steps : int
+        Plant steps of the run.
+    dt : float
+        Plant step (s).
+    hold : int
+        Plant steps per control update (the zero-order hold).
+    log_every : int
+        Keep every n-th step (and the last).
+    names : tuple of str
+        Follower ids (for messages).
+    law : str
+        The control law's name, for the result.
+    filters : tuple of Filter
+        Input filters applied after the controller, in order.
+    probes : tuple of callable
+        Extra channels computed from the observation at logged steps.
+    monitors : tuple of Monitor
+        Checks of the logged values that stop a copy (growth of the error).
     """
 
     plant: Plant
@@ -54,7 +75,33 @@ class Loop:
 
 @dataclass
 class Copies:
-    """Per-copy outcome of :func:`run_loop`: every field is indexed by copy."""
+    """Per-copy outcome of :func:`~corral.sim.engine.run_loop`: every field is indexed by copy.
+
+    Attributes
+    ----------
+    recorder : Recorder
+        The logged channels of every copy.
+    status : list of str
+        ``"complete"``, ``"diverged"`` or ``"interrupted"``.
+    error : list of str or None
+        Why a copy did not complete.
+    steps : (B,) ndarray of int
+        Plant steps each copy ran.
+    effort : (B,) ndarray
+        Accumulated control effort, the integral of ``|u|^2`` over time.
+    variation : (B,) ndarray
+        Accumulated input variation, the sum of ``|u_new - u|`` over updates.
+    saturated : (B,) ndarray of int
+        Plant steps with a saturated actuator.
+    min_distance : (B,) ndarray
+        Closest approach of two robot centres (m).
+    wall_time_s : float
+        Wall time of the run (s).
+    engine : str
+        ``"reference"`` or ``"compiled"``: the engine that ran.
+    alive : (B,) ndarray of bool
+        The copies still running at the end.
+    """
 
     recorder: Recorder
     status: list[str]
@@ -80,10 +127,44 @@ def build_loop(
     law: str | None = None,
     target_offsets: Array | None = None,
 ) -> Loop:
-    """The GCC loop of an assembled problem; every stage can be replaced.  A scenario
-    with a ``[world]`` gets the rigid-body world, its hold-back targets and its probe
-    (:func:`~corral.sim.caging.loop_overrides`).  target_offsets : (B, T, 2)
-    per-copy shifts of the closed-form targets' positions (``[randomize]``).
+    """The GCC loop of an assembled problem; every stage can be replaced.
+
+    A scenario with a ``[world]`` gets the rigid-body world, its hold-back targets
+    and its probe (:func:`~corral.sim.caging.loop_overrides`).
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled problem.
+    plant, actuator, controller, targets : stage, optional
+        Replace the default: the plant of the scenario's dynamics (or the world's),
+        the plant's own actuator, the :class:`~corral.sim.gcc.GroupController` of
+        ``law``, the closed-form targets (or the world's).
+    filters : sequence of Filter
+        Input filters applied after the controller, in order.
+    law : str, optional
+        The control law; default the scenario's ``controller.law``.
+    target_offsets : (B, T, 2) ndarray, optional
+        Per-copy shifts of the closed-form targets' positions (m, ``[randomize]``).
+
+    Returns
+    -------
+    Loop
+        The wired stages, with the scenario's timing.
+
+    Raises
+    ------
+    CorralError
+        If ``target_offsets`` is given with a custom target source or a world's.
+    TypeError
+        If ``plant`` has no default actuator and no ``actuator`` is given.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> loop = build_loop(assemble(load("rendezvous", ["duration=0.2"])))
+    >>> type(loop.plant).__name__, loop.steps, loop.dt, loop.hold, loop.names, loop.law
+    ('Unicycle', 20, 0.01, 1, ('R1', 'R2', 'R3', 'R4'), 'continuous')
     """
     sc = pb.scenario
     world = loop_overrides(pb)
