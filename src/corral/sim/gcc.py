@@ -1,7 +1,8 @@
-"""The GCC stages of the loop, built from an assembled problem: the observer
-(formation and local errors, eq. 11), the group controller (the shared
-:class:`~corral.law.ControlLaw` over all rows), the closed-form target source
-and the reference probe that the recorder logs.
+"""The GCC stages of the loop, built from an assembled problem.
+
+The observer (formation and local errors, eq. 11), the group controller (the
+shared :class:`~corral.law.ControlLaw` over all rows), the closed-form target
+source and the reference probe that the recorder logs.
 
 Each declares its compiled form (``kernel()``, a
 :class:`~corral.sim.layout.KernelSpec`) by packing what it computes with: the
@@ -42,7 +43,24 @@ def laplacian_blocks(pb: Problem) -> tuple[Any, Any]:
 
 
 def ring_rows(n: int, radius: float, angular_speed: float, rotation: float = 0.0) -> Array:
-    """(n, 8) formation rows of a :class:`corral.formation.Ring` (phases as it computes them)."""
+    """(n, 8) formation rows of a :class:`corral.formation.Ring` (phases as it computes them).
+
+    Parameters
+    ----------
+    n : int
+        Robots on the ring.
+    radius : float
+        Ring radius (m).
+    angular_speed : float
+        Rotation rate of the ring (rad/s).
+    rotation : float
+        Phase of the first robot (rad).
+
+    Returns
+    -------
+    (n, 8) ndarray
+        Rows indexed by the ``H_*`` constants of :mod:`corral.sim.layout`.
+    """
     rows = np.zeros((n, 8))
     rows[:, H_RING] = 1.0
     rows[:, H_R] = radius
@@ -54,8 +72,19 @@ def ring_rows(n: int, radius: float, angular_speed: float, rotation: float = 0.0
 
 
 def formation_rows(formation: TeamFormation, M: int) -> Array | str:
-    """(M, 8) rows ``H_*`` of every follower's formation (a ring's, or constant
-    offsets), or why it has no compiled form (a part given as a Python callable).
+    """(M, 8) rows ``H_*`` of every follower's formation, or why it has no compiled form.
+
+    Parameters
+    ----------
+    formation : TeamFormation
+        The team's formation: parts that are rings or constant offsets pack.
+    M : int
+        Followers.
+
+    Returns
+    -------
+    (M, 8) ndarray or str
+        The rows, or the reason (a part given as a Python callable).
     """
     rows = np.zeros((M, 8))
     for idx, f in formation.parts:
@@ -71,9 +100,19 @@ def formation_rows(formation: TeamFormation, M: int) -> Array | str:
 
 
 def target_rows(targets: TargetSet) -> tuple[Array, Array] | str:
-    """(T, 7) rows ``T_*`` and (n, 9) waypoint legs ``L_*`` of the target motions, or
-    why they have no compiled form (a motion of another type).  A waypoint target's
-    (x, y) is where it rests after its legs.
+    """(T, 7) rows ``T_*`` and (n, 9) waypoint legs ``L_*`` of the target motions.
+
+    A waypoint target's (x, y) is where it rests after its legs.
+
+    Parameters
+    ----------
+    targets : TargetSet
+        The target motions: constant-velocity and waypoint motions pack.
+
+    Returns
+    -------
+    tuple of ndarray or str
+        ``(rows, legs)``, or why they have no compiled form (a motion of another type).
     """
     rows: list[list[float]] = []
     legs: list[list[float]] = []
@@ -93,9 +132,10 @@ def target_rows(targets: TargetSet) -> tuple[Array, Array] | str:
 
 
 def _weights(L1: Any, L2: Any) -> tuple[Any, Any]:
-    """The follower-follower and target-follower weights ``(W_F, W_T)`` of the
-    Laplacian blocks ``L1 = D - W_F`` and ``L2 = -W_T`` (no self-loops: the diagonal
-    of L1 is the degrees), exactly: the off-diagonal entries are ``-w``.
+    """The follower-follower and target-follower weights ``(W_F, W_T)``, exactly.
+
+    From the Laplacian blocks ``L1 = D - W_F`` and ``L2 = -W_T`` (no self-loops: the
+    diagonal of L1 is the degrees): the off-diagonal entries are ``-w``.
     """
     A = scipy.sparse.coo_array(L1)
     off = A.row != A.col
@@ -105,7 +145,17 @@ def _weights(L1: Any, L2: Any) -> tuple[Any, Any]:
 
 @dataclass(frozen=True)
 class GroupObserver:
-    """Every follower's view at once: the formation at t and the local errors."""
+    """Every follower's view at once: the formation at t and the local errors.
+
+    Attributes
+    ----------
+    L1, L2 : (M, M) and (M, T) ndarray or sparse array
+        Laplacian blocks (:func:`laplacian_blocks`).
+    formation : TeamFormation
+        The team's formation.
+    radii : (M,) ndarray
+        Robot radii (m).
+    """
 
     L1: Any
     L2: Any
@@ -114,10 +164,12 @@ class GroupObserver:
 
     @classmethod
     def for_problem(cls, pb: Problem) -> GroupObserver:
+        """The observer of ``pb``: its Laplacian blocks, formation and radii."""
         L1, L2 = laplacian_blocks(pb)
         return cls(L1, L2, pb.formation, pb.robots.radius)
 
     def __call__(self, t: float, sensed: Sensed, targets: Array) -> Observation:
+        """The observation at t: formation, feed-forward and local errors (eq. 11)."""
         h, hdot = self.formation.h(t), self.formation.hdot(t)
         xi = local_errors(self.L1, self.L2, formation_state(sensed.heads, h), targets)
         return Observation(
@@ -134,8 +186,10 @@ class GroupObserver:
         )
 
     def kernel(self) -> KernelSpec:
-        """The compiled form: ``formation`` (M, 8) rows and the graph of eq. (11) in CSR
-        form, follower-follower ``nb_*`` and target-follower ``tg_*``.
+        """The compiled form: ``formation`` (M, 8) rows and the graph of eq. (11) in CSR form.
+
+        The graph is follower-follower ``nb_*`` and target-follower ``tg_*``; a
+        refusal if the formation has no compiled form.
         """
         rows = formation_rows(self.formation, int(self.L1.shape[0]))
         if isinstance(rows, str):
@@ -148,22 +202,51 @@ class GroupObserver:
 
 @dataclass(frozen=True)
 class GroupController:
-    """All followers' law at once: ``u = c K xi + gamma - mu f(xi)`` on the
-    observation's local errors.  A safety filter wraps its output; a per-robot
-    agent calls the same :class:`ControlLaw` on its own row.
+    """All followers' law at once: ``u = c K xi + gamma - mu f(xi)`` on the local errors.
+
+    A safety filter wraps its output; a per-robot agent calls the same
+    :class:`ControlLaw` on its own row.
+
+    Attributes
+    ----------
+    control_law : ControlLaw
+        The law, its gains and parameters.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> ctrl = GroupController.for_problem(assemble(load("rendezvous", ["duration=0.2"])))
+    >>> ctrl.law, ctrl.kernel().code, sorted(ctrl.kernel().arrays)
+    ('continuous', 'continuous', ['K', 'btp'])
     """
 
     control_law: ControlLaw
 
     @classmethod
     def for_problem(cls, pb: Problem, law: str | None = None) -> GroupController:
+        """The controller of ``pb``'s design with ``law`` (default the scenario's).
+
+        Parameters
+        ----------
+        pb : Problem
+            The assembled problem; its design is required.
+        law : str, optional
+            The control law's name.
+
+        Returns
+        -------
+        GroupController
+            The controller.
+        """
         return cls(ControlLaw.from_design(pb.require(), law))
 
     @property
     def law(self) -> str:
+        """The control law's name."""
         return self.control_law.law
 
     def __call__(self, obs: Observation) -> Array:
+        """(B, M, 2) head-point accelerations from the observation's local errors."""
         return self.control_law(obs.xi, obs.gamma)
 
     def kernel(self) -> KernelSpec:
@@ -176,9 +259,14 @@ class GroupController:
 class ClosedFormTargets:
     """Targets moving by their motion models, independent of the run (no state).
 
-    offsets : optional (B, T, 2) per-copy shifts of every target's position (the
-    ``[randomize] target_position`` draws of :mod:`corral.sim.starts`): copy b's
-    target k moves as its model, shifted by ``offsets[b, k]``.
+    Attributes
+    ----------
+    targets : TargetSet
+        The target motions.
+    offsets : (B, T, 2) ndarray or None
+        Per-copy shifts of every target's position (m; the ``[randomize]
+        target_position`` draws of :mod:`corral.sim.starts`): copy b's target k moves
+        as its model, shifted by ``offsets[b, k]``.
     """
 
     targets: TargetSet
@@ -193,20 +281,25 @@ class ClosedFormTargets:
             object.__setattr__(self, "_shift", shift)
 
     def initial(self, batch: int) -> Any:
+        """No state: None."""
         return None
 
     def states(self, ts: Any, t: float, sensed: Sensed) -> Array:
+        """(B, T, 4) target states ``[x, vx, y, vy]`` at time t."""
         x = self.targets.states(t)
         if self._shift is not None:
             return np.asarray(x + self._shift)
         return np.broadcast_to(x, (*sensed.heads.shape[:-2], *x.shape))
 
     def advance(self, ts: Any, obs: Observation, dt: float) -> Any:
+        """No state: None."""
         return None
 
     def kernel(self) -> KernelSpec:
-        """The compiled form: ``target`` (T, 7) and ``legs`` (n, 9) rows of the motions,
-        and the per-copy ``offsets`` (B, T, 2) if any.
+        """The compiled form: ``target`` (T, 7) and ``legs`` (n, 9) rows of the motions.
+
+        With the per-copy ``offsets`` (B, T, 2) if any; a refusal if a motion has no
+        compiled form.
         """
         rows = target_rows(self.targets)
         if isinstance(rows, str):
@@ -219,19 +312,42 @@ class ClosedFormTargets:
 
 @dataclass(frozen=True)
 class ReferenceProbe:
-    """Logs each follower's reference ``h_i + (S x_E)_i`` (eq. 19); S dense for
-    small teams, sparse (CSR) from ``SPARSE_FROM`` followers on.
+    """Logs each follower's reference ``h_i + (S x_E)_i`` (eq. 19).
+
+    Attributes
+    ----------
+    S : (M, T) ndarray or sparse array
+        The steady-state map; dense for small teams, sparse (CSR) from
+        ``SPARSE_FROM`` followers on.
     """
 
     S: Any
 
     @classmethod
     def for_problem(cls, pb: Problem) -> ReferenceProbe:
+        """The probe of ``pb``'s steady state.
+
+        Parameters
+        ----------
+        pb : Problem
+            The assembled problem.
+
+        Returns
+        -------
+        ReferenceProbe
+            The probe.
+
+        Raises
+        ------
+        ValueError
+            If ``pb`` has no steady state (L1 is singular).
+        """
         if pb.steady is None:
             raise ValueError("no steady state: L1 is singular")
         return cls(pb.steady.S_csr if pb.network.M >= SPARSE_FROM else pb.steady.S)
 
     def __call__(self, obs: Observation) -> Mapping[str, Array]:
+        """``{"ref": (B, M, 4)}``: each follower's reference at the observation's time."""
         if isinstance(self.S, np.ndarray):
             return {"ref": obs.h + np.matmul(self.S, obs.targets)}
         x = np.asarray(obs.targets)
@@ -247,10 +363,20 @@ class ReferenceProbe:
 
 @dataclass(frozen=True)
 class GrowthMonitor:
-    """Divergence without overflow: a follower whose formation error (head
-    position against its reference, the summary's error) exceeds both ``growth``
-    times its initial error and ``min_error`` (m).  From the scenario's
-    ``[divergence]`` table.
+    """Divergence without overflow: a formation error over its threshold.
+
+    A follower diverges when its formation error (head position against its
+    reference, the summary's error) exceeds both ``growth`` times its initial error
+    and ``min_error``.  From the scenario's ``[divergence]`` table.
+
+    Attributes
+    ----------
+    growth : float
+        Factor over the initial error.
+    min_error : float
+        Least error that counts (m).
+    names : tuple of str
+        Follower ids (for the reasons).
     """
 
     growth: float
@@ -259,6 +385,7 @@ class GrowthMonitor:
 
     @classmethod
     def for_problem(cls, pb: Problem) -> GrowthMonitor:
+        """The monitor of ``pb``'s ``[divergence]`` table."""
         d = pb.scenario.divergence
         return cls(d.growth, d.min_error, pb.network.followers)
 
@@ -270,6 +397,7 @@ class GrowthMonitor:
         return np.asarray(np.hypot(d[..., 0], d[..., 1]))  # no overflow short of the largest float
 
     def initial(self, values: Mapping[str, Array]) -> Array:
+        """(B, M) thresholds from the first logged values."""
         return np.maximum(self.growth * self.errors(values), self.min_error)
 
     def kernel(self) -> KernelSpec:
@@ -279,6 +407,7 @@ class GrowthMonitor:
         )
 
     def check(self, state: Array, t: float, values: Mapping[str, Array]) -> tuple[Mask, list[str]]:
+        """(B, M) which robots are over their threshold, and per copy a one-line reason."""
         e = self.errors(values)
         bad = e > state
         reasons = []
