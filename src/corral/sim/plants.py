@@ -27,7 +27,22 @@ from .stages import Actuator, Sensed
 
 
 def rk4(f: Callable[[Array], Array], s: Array, dt: float) -> Array:
-    """One classical Runge-Kutta step of ``s' = f(s)``."""
+    """One classical Runge-Kutta step of ``s' = f(s)``.
+
+    Parameters
+    ----------
+    f : callable
+        The right-hand side, ``f(s)`` of the shape of ``s``.
+    s : ndarray
+        The state.
+    dt : float
+        The step (s).
+
+    Returns
+    -------
+    ndarray
+        The state after ``dt``.
+    """
     k1 = f(s)
     k2 = f(s + 0.5 * dt * k1)
     k3 = f(s + 0.5 * dt * k2)
@@ -48,6 +63,7 @@ class AccelerationActuator:
     """The double integrator's actuator: the head acceleration is the input; no limits."""
 
     def __call__(self, state: Array, u: Array) -> tuple[Array, Mask]:
+        """``u`` itself, and (B,) False: no limit acts."""
         return u, np.zeros(u.shape[:-2], dtype=bool)
 
     def kernel(self) -> KernelSpec:
@@ -57,8 +73,16 @@ class AccelerationActuator:
 
 @dataclass(frozen=True)
 class HeadPointActuator:
-    """Force and torque through the corrected inverse input map (gcc-math.md s.2),
-    clipped to ``max_force`` / ``max_torque``.
+    """Force and torque through the corrected inverse input map (gcc-math.md s.2).
+
+    Clipped to ``max_force`` / ``max_torque``.
+
+    Attributes
+    ----------
+    robots : Robots
+        The robots' bodies and limits.
+    limit : (M, 2) ndarray
+        ``[max_force, max_torque]`` per robot (N, N m), from ``robots``.
     """
 
     robots: Robots
@@ -68,6 +92,10 @@ class HeadPointActuator:
         object.__setattr__(self, "limit", np.stack([self.robots.max_force, self.robots.max_torque], axis=-1))
 
     def __call__(self, state: Array, u: Array) -> tuple[Array, Mask]:
+        """(B, M, 2) force and torque for the unicycle states (B, M, 5) and ``u`` (B, M, 2).
+
+        Returns them clipped to the limits, and (B,) whether a limit acted.
+        """
         r = self.robots
         ft = inverse_input_map(state, u, r.head_offset, r.mass, r.inertia)
         hit = (np.abs(ft) > self.limit).any(axis=(-2, -1))
@@ -84,22 +112,34 @@ class HeadPointActuator:
 
 @dataclass(frozen=True)
 class DoubleIntegrator:
-    """Eq. (6): ``x' = A x + B u`` per robot; state (B, M, 4), the head points."""
+    """Eq. (6): ``x' = A x + B u`` per robot; state (B, M, 4), the head points.
+
+    Attributes
+    ----------
+    robots : Robots
+        The robots (their head offsets place the initial head points).
+    name : str
+        The dynamics' name.
+    """
 
     robots: Robots
     name: str = "double-integrator"
 
     def initial_state(self, pose0: Array) -> Array:
+        """(B, M, 4) head points at rest for the centre poses ``pose0`` (B, M, 3)."""
         return head_state(_at_rest(pose0), self.robots.head_offset)
 
     def sense(self, state: Array) -> Sensed:
+        """The head points; the centres are taken at the head points (no heading)."""
         return Sensed(heads=state, centres=state[..., [0, 2]])
 
     def step(self, state: Array, u: Array, dt: float, actuator: Actuator) -> tuple[Array, Mask]:
+        """One RK4 step of dt under ``u`` (B, M, 2) through ``actuator``; and (B,) saturation."""
         acc, hit = actuator(state, u)
         return rk4(lambda x: linear_rhs(x, acc), state, dt), hit
 
     def actuator(self) -> Actuator:
+        """The default actuator: :class:`AccelerationActuator`."""
         return AccelerationActuator()
 
     def kernel(self) -> KernelSpec:
@@ -118,6 +158,30 @@ class Unicycle:
     after each step v and w are clipped, so the logged poses never move faster
     than the limits (the RK4 weights are positive and sum to one).  A step where
     any limit acted is reported as saturated.
+
+    Attributes
+    ----------
+    robots : Robots
+        The robots' bodies and limits.
+    name : str
+        The dynamics' name.
+    speed_limit : (M, 2) ndarray
+        ``[max_speed, max_angular_speed]`` per robot (m/s, rad/s), from ``robots``.
+    limited : bool
+        Whether any speed limit is finite.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from corral import assemble, load
+    >>> pb = assemble(load("rendezvous", ["duration=0.2"]))
+    >>> plant = plant_for(pb.scenario.dynamics, pb.robots)
+    >>> plant.name, type(plant.actuator()).__name__
+    ('unicycle', 'HeadPointActuator')
+    >>> s = plant.initial_state(np.zeros((1, 4, 3)))  # one copy, four robots at the origin
+    >>> s, saturated = plant.step(s, np.ones((1, 4, 2)), 0.01, plant.actuator())
+    >>> s.shape, saturated.tolist(), plant.sense(s).heads.shape
+    ((1, 4, 5), [False], (1, 4, 4))
     """
 
     robots: Robots
@@ -131,12 +195,32 @@ class Unicycle:
         object.__setattr__(self, "limited", bool(np.isfinite(lim).any()))
 
     def initial_state(self, pose0: Array) -> Array:
+        """(B, M, 5) states at rest in the centre poses ``pose0`` (B, M, 3)."""
         return _at_rest(pose0)
 
     def sense(self, state: Array) -> Sensed:
+        """The head points, centres and poses of the states (B, M, 5)."""
         return Sensed(heads=head_state(state, self.robots.head_offset), centres=state[..., :2], pose=state[..., :3])
 
     def step(self, state: Array, u: Array, dt: float, actuator: Actuator) -> tuple[Array, Mask]:
+        """One RK4 step of dt under ``u`` (B, M, 2) held over it, through ``actuator``.
+
+        Parameters
+        ----------
+        state : (B, M, 5) ndarray
+            ``[px, py, th, v, w]`` per robot.
+        u : (B, M, 2) ndarray
+            Head-point accelerations (m/s^2).
+        dt : float
+            The step (s).
+        actuator : Actuator
+            Turns ``u`` into force and torque inside every RK4 stage.
+
+        Returns
+        -------
+        tuple of ndarray
+            The new state (B, M, 5) and (B,) whether any limit acted.
+        """
         r = self.robots
         sat = np.zeros(state.shape[:-2], dtype=bool)
 
@@ -161,11 +245,13 @@ class Unicycle:
         return out, sat | over
 
     def actuator(self) -> Actuator:
+        """The default actuator: :class:`HeadPointActuator` of these robots."""
         return HeadPointActuator(self.robots)
 
     def kernel(self) -> KernelSpec:
-        """The compiled form: RK4 of eq. (4) with these robots' bodies and speed limits
-        (the actuator, run inside every stage, brings the inverse input map).
+        """The compiled form: RK4 of eq. (4) with these robots' bodies and speed limits.
+
+        The actuator, run inside every stage, brings the inverse input map.
         """
         r = self.robots
         names = ("head_offset", "mass", "inertia", "max_speed", "max_angular_speed")
@@ -173,5 +259,18 @@ class Unicycle:
 
 
 def plant_for(dynamics: str, robots: Robots) -> DoubleIntegrator | Unicycle:
-    """The plant named by a scenario's ``dynamics``."""
+    """The plant named by a scenario's ``dynamics``.
+
+    Parameters
+    ----------
+    dynamics : str
+        ``"unicycle"``, else the double integrator.
+    robots : Robots
+        The robots' bodies and limits.
+
+    Returns
+    -------
+    DoubleIntegrator or Unicycle
+        The plant.
+    """
     return Unicycle(robots) if dynamics == "unicycle" else DoubleIntegrator(robots)

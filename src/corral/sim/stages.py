@@ -43,10 +43,17 @@ from .layout import KernelSpec
 class Sensed:
     """What a plant reports about its state.
 
-    heads : (B, M, 4) linear head-point states; centres : (B, M, 2) robot
-    centres; pose : (B, M, 3) ``[x, y, heading]`` of the centres, or None for a
-    plant without headings; extra : world-specific arrays (e.g. ``"boxes"``
-    (B, nb, 3)), which observers and target sources may read.
+    Attributes
+    ----------
+    heads : (B, M, 4) ndarray
+        Linear head-point states ``[x, vx, y, vy]``.
+    centres : (B, M, 2) ndarray
+        Robot centres (m).
+    pose : (B, M, 3) ndarray or None
+        ``[x, y, heading]`` of the centres, or None for a plant without headings.
+    extra : mapping of str to ndarray
+        World-specific arrays (e.g. ``"boxes"`` (B, nb, 3)), which observers and
+        target sources may read.
     """
 
     heads: Array
@@ -59,10 +66,28 @@ class Sensed:
 class Observation:
     """What a stage may see at time ``t``.
 
-    heads : (B, M, 4); targets : (B, T, 4) target states; centres : (B, M, 2);
-    radii : (M,); pose : (B, M, 3) or None; h : (M, 4) formation vector and
-    gamma : (M, 2) its feed-forward at t; xi : (B, M, 4) local errors (eq. 11);
-    extra : world-specific arrays (boxes, obstacles).
+    Attributes
+    ----------
+    t : float
+        Time (s).
+    heads : (B, M, 4) ndarray
+        Head-point states.
+    targets : (B, T, 4) ndarray
+        Target states.
+    centres : (B, M, 2) ndarray
+        Robot centres (m).
+    radii : (M,) ndarray
+        Robot radii (m).
+    pose : (B, M, 3) ndarray or None
+        Centre poses, or None for a plant without headings.
+    h : (M, 4) ndarray
+        Formation vector at t.
+    gamma : (M, 2) ndarray
+        Its feed-forward at t.
+    xi : (B, M, 4) ndarray
+        Local errors (eq. 11).
+    extra : mapping of str to ndarray
+        World-specific arrays (boxes, obstacles).
     """
 
     t: float
@@ -81,7 +106,9 @@ class Plant(Protocol):
     """Dynamics that never change while they run; the engine keeps the state."""
 
     @property
-    def name(self) -> str: ...
+    def name(self) -> str:
+        """The dynamics' name (the result's ``dynamics``)."""
+        ...
 
     def initial_state(self, pose0: Array) -> Any:
         """The state at rest in the poses ``pose0`` (B, M, 3) of the robot centres."""
@@ -92,8 +119,9 @@ class Plant(Protocol):
         ...
 
     def step(self, state: Any, u: Array, dt: float, actuator: Actuator) -> tuple[Any, Mask]:
-        """Advance by dt under head accelerations u (B, M, 2) held over the step,
-        driven through ``actuator``; returns the new state and (B,) whether a limit acted.
+        """Advance by dt under head accelerations u (B, M, 2) held over the step.
+
+        Driven through ``actuator``; returns the new state and (B,) whether a limit acted.
         """
         ...
 
@@ -109,7 +137,9 @@ class Actuator(Protocol):
 class TargetSource(Protocol):
     """Target states over a run; may keep state (e.g. a paused virtual clock)."""
 
-    def initial(self, batch: int) -> Any: ...
+    def initial(self, batch: int) -> Any:
+        """The source's state for ``batch`` copies."""
+        ...
 
     def states(self, ts: Any, t: float, sensed: Sensed) -> Array:
         """(B, T, 4) target states ``[x, vx, y, vy]`` at time t."""
@@ -121,19 +151,26 @@ class TargetSource(Protocol):
 
 
 class Observer(Protocol):
-    def __call__(self, t: float, sensed: Sensed, targets: Array) -> Observation: ...
+    """Turns what is sensed and the target states into the :class:`Observation`."""
+
+    def __call__(self, t: float, sensed: Sensed, targets: Array) -> Observation:
+        """The observation at time t."""
+        ...
 
 
 class Controller(Protocol):
     """Maps an observation to head-point accelerations (B, M, 2)."""
 
-    def __call__(self, obs: Observation) -> Array: ...
+    def __call__(self, obs: Observation) -> Array:
+        """(B, M, 2) head-point accelerations."""
+        ...
 
 
 class Monitor(Protocol):
-    """Watches the logged values of a run for divergence that is not a non-finite
-    number (e.g. a formation error that keeps growing).  Its state (e.g. the
-    initial errors) is kept by the engine.
+    """Watches the logged values of a run for divergence that is not a non-finite number.
+
+    E.g. a formation error that keeps growing.  Its state (e.g. the initial errors)
+    is kept by the engine.
     """
 
     def initial(self, values: Mapping[str, Array]) -> Any:
@@ -146,18 +183,22 @@ class Monitor(Protocol):
 
 
 class Filter(Protocol):
-    """Corrects the inputs before the plant; returns them and channels to log
-    (e.g. ``{"u_nominal": u}``), each (B, ...).
+    """Corrects the inputs before the plant; returns them and channels to log.
+
+    The channels are e.g. ``{"u_nominal": u}``, each (B, ...).
     """
 
-    def __call__(self, obs: Observation, u: Array) -> tuple[Array, Mapping[str, Array]]: ...
+    def __call__(self, obs: Observation, u: Array) -> tuple[Array, Mapping[str, Array]]:
+        """The corrected inputs (B, M, 2) and the channels to log."""
+        ...
 
 
 class Compiled(Protocol):
     """A stage with a compiled form: what :mod:`corral.sim.compiled` runs it by."""
 
     def kernel(self) -> KernelSpec | None:
-        """The kernel of the stage's slot and its packed parameters, or None (no compiled
-        form; :meth:`KernelSpec.refused` carries a reason).
+        """The kernel of the stage's slot and its packed parameters, or None.
+
+        None means no compiled form; :meth:`KernelSpec.refused` carries a reason.
         """
         ...
