@@ -146,8 +146,9 @@ _F = TypeVar("_F", bound=Callable[..., Any])
 
 
 def _counted(fn: _F) -> _F:
-    """A cached numba kernel without reference counting of its arrays (``_nrt=False``):
-    it allocates nothing, and a call that passes arrays then costs no atomic counts
+    """A cached numba kernel without reference counting of its arrays (``_nrt=False``).
+
+    It allocates nothing, and a call that passes arrays then costs no atomic counts
     (two per array otherwise, which cost more than a block of work).
     """
     return njit(cache=True, nogil=True, _nrt=False)(fn)
@@ -160,10 +161,22 @@ def _counted(fn: _F) -> _F:
 class Packed:
     """A loop as the records the compiled loop reads (built once by :func:`pack`).
 
-    problem : the :class:`~corral.sim.layout.ProblemRecord` (a slot a stage:
-    timing, plant, observer, law, filters, monitor, probe); names : the follower
-    ids, for messages; offsets : (B, T, 2) per-copy target offsets from the target
-    source, or None.
+    Attributes
+    ----------
+    problem : ProblemRecord
+        The :class:`~corral.sim.layout.ProblemRecord` (a slot a stage: timing,
+        plant, observer, law, filters, monitor, probe).
+    names : tuple of str
+        The follower ids, for messages.
+    offsets : (B, T, 2) ndarray or None
+        Per-copy target offsets from the target source (m), or None.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> pk = pack(assemble(load("rendezvous", ["duration=0.2"])))  # packs only: nothing compiles
+    >>> pk.M, pk.T, pk.steps, pk.dt, pk.unicycle, pk.names
+    (4, 1, 20, 0.01, True, ('R1', 'R2', 'R3', 'R4'))
     """
 
     problem: ProblemRecord
@@ -177,38 +190,47 @@ class Packed:
 
     @property
     def M(self) -> int:
+        """Followers."""
         return int(self.robot.shape[1])
 
     @property
     def T(self) -> int:
+        """Targets."""
         return int(self.problem.observer.target.shape[0])
 
     @property
     def steps(self) -> int:
+        """Plant steps of the run."""
         return int(self.problem.ints[I_STEPS])
 
     @property
     def dt(self) -> float:
+        """Plant step (s)."""
         return float(self.problem.floats[F_DT])
 
     @property
     def every(self) -> int:
+        """Log every n-th step."""
         return int(self.problem.ints[I_EVERY])
 
     @property
     def unicycle(self) -> bool:
+        """Whether the plant is the unicycle (else the double integrator)."""
         return bool(self.problem.ints[I_UNICYCLE])
 
     @property
     def brute_max(self) -> int:
+        """Up to this many robots the closest pair is found by checking every pair."""
         return int(self.problem.ints[I_BRUTE])
 
     @property
     def growth(self) -> float:
+        """The growth monitor's factor (inf: no monitor)."""
         return float(self.problem.floats[F_GROWTH])
 
     @property
     def min_error(self) -> float:
+        """The growth monitor's least error (m; inf: no monitor)."""
         return float(self.problem.floats[F_MIN_ERROR])
 
 
@@ -230,8 +252,9 @@ def _records(
     min_error: float | None,
     brute_max: int | None,
 ) -> ProblemRecord:
-    """The problem record of the packed parameters (robot (M, 7) as :func:`pack_arrays`;
-    law (K, B'P, c, mu, kappa, continuous)).
+    """The problem record of the packed parameters.
+
+    robot (M, 7) as :func:`pack_arrays`; law (K, B'P, c, mu, kappa, continuous).
     """
     rob = f64(robot)[:, :7]
     K, btp, c, mu, kappa, continuous = law
@@ -290,12 +313,39 @@ def pack_arrays(
     brute_max: int | None = None,
 ) -> Packed:
     """A :class:`Packed` from arrays, without stages (the benchmarks call it directly).
-    robot (M, 7) ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque]``
-    (inf: no limit); formation (M, 8) rows as :func:`ring_rows` makes them (offsets
-    in columns ``H_DX``, ``H_DY``); target (T, 7) and legs (n, 9) as
-    :func:`corral.sim.gcc.target_rows` makes them; W_F (M, M) and W_T (M, T) the
-    follower and target columns of the weight matrix W (dense or sparse); S (M, T);
-    growth / min_error None turn the growth monitor off.
+
+    Parameters
+    ----------
+    robot : (M, 7) array_like
+        ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque]`` per robot
+        (inf: no limit).
+    formation : (M, 8) array_like
+        Formation rows as :func:`~corral.sim.gcc.ring_rows` makes them (offsets in
+        columns ``H_DX``, ``H_DY``).
+    target, legs : (T, 7) and (n, 9) array_like
+        Target rows and waypoint legs as :func:`corral.sim.gcc.target_rows` makes them.
+    W_F, W_T : (M, M) and (M, T) ndarray or sparse array
+        The follower and target columns of the weight matrix W.
+    S : (M, T) ndarray or sparse array
+        The steady-state map of the reference probe.
+    law : ControlLaw
+        The law and its gains.
+    steps, dt, hold, log_every : int, float, int, int
+        Timing as :class:`~corral.sim.loop.Loop` has it (dt in s).
+    unicycle : bool
+        The unicycle plant, else the double integrator.
+    names : tuple of str
+        Follower ids, for messages.
+    growth, min_error : float or None
+        The growth monitor's thresholds; None turns it off.
+    brute_max : int or None
+        Check every pair for the closest robots up to this many robots (None: the
+        default ``BRUTE_MAX``).
+
+    Returns
+    -------
+    Packed
+        The records the compiled loop reads.
     """
     g = gains(law)
     problem = _records(
@@ -443,9 +493,26 @@ def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
 
 
 def pack(pb: Problem, loop: Loop | None = None, law: str | None = None) -> Packed:
-    """The records of ``loop``'s stages (default: :func:`~corral.sim.loop.build_loop`
-    of ``pb``, ``law`` overriding the scenario's law), each packed by its own
-    ``kernel()``.  Raises ValueError for what :func:`supports` refuses.
+    """The records of ``loop``'s stages, each packed by its own ``kernel()``.
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled problem.
+    loop : Loop, optional
+        The stages; default :func:`~corral.sim.loop.build_loop` of ``pb``.
+    law : str, optional
+        Overrides the scenario's law (without ``loop`` only).
+
+    Returns
+    -------
+    Packed
+        The records the compiled loop reads.
+
+    Raises
+    ------
+    ValueError
+        For what :func:`supports` refuses (the message says why).
     """
     packed = _compose(pb, loop, law)
     if isinstance(packed, str):
@@ -454,9 +521,32 @@ def pack(pb: Problem, loop: Loop | None = None, law: str | None = None) -> Packe
 
 
 def supports(pb: Problem, loop: Loop | None = None) -> str | None:
-    """None if the compiled engine runs ``pb`` with ``loop`` (default: the stages of
-    :func:`~corral.sim.loop.build_loop`): every stage declares a compiled form the
-    engine has; else the reason, naming the first stage that does not.
+    """None if the compiled engine runs ``pb`` with ``loop``, else the reason.
+
+    It runs it when every stage declares a compiled form the engine has; the reason
+    names the first stage that does not.  It only packs: nothing is compiled.
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled problem.
+    loop : Loop, optional
+        The stages; default :func:`~corral.sim.loop.build_loop` of ``pb``.
+
+    Returns
+    -------
+    str or None
+        None, or the reason in one line.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> from corral.sim.loop import build_loop
+    >>> pb = assemble(load("rendezvous", ["duration=0.2"]))
+    >>> supports(pb) is None
+    True
+    >>> supports(pb, build_loop(pb, filters=[lambda obs, u: (u, {})]))
+    'the filter function has no compiled form'
     """
     packed = _compose(pb, loop, None)
     return packed if isinstance(packed, str) else None
@@ -489,8 +579,9 @@ def _norm(a: float, b: float) -> float:
 
 @njit(cache=True, inline=_INLINE)
 def _targets_at(t: float, target: Any, legs: Any, shift: Any, xE: Any) -> None:
-    """Target states at t into xE (T, 4), as :class:`ConstantVelocity` / :class:`Waypoints`,
-    each position shifted by ``shift`` (T, 2) (a copy's ``[randomize]`` offsets).
+    """Target states at t into xE (T, 4), as :class:`ConstantVelocity` / :class:`Waypoints`.
+
+    Each position is shifted by ``shift`` (T, 2) (a copy's ``[randomize]`` offsets).
     """
     for k in range(target.shape[0]):
         if target[k, T_WAYPOINTS] == 0.0:
@@ -536,7 +627,9 @@ def _targets_at(t: float, target: Any, legs: Any, shift: Any, xE: Any) -> None:
 def _formation_heads(
     t: float, formation: Any, st: Any, cs: Any, robot: Any, unicycle: bool, h: Any, gam: Any, heads: Any, z: Any
 ) -> None:
-    """Every follower's formation h (M, 4) and feed-forward gamma (M, 2) at t (as
+    """Every follower's formation, head-point state and published state at t, in one pass.
+
+    The formation h (M, 4) and feed-forward gamma (M, 2) at t (as
     :class:`Ring` / :class:`Offsets` and ``formation.gamma``), its head-point state
     (M, 4) from the plant state st (S, M) (as ``model.head_state``, with cs (2, M) the
     cosine and sine of the headings; the double integrator's state is its head) and
@@ -577,7 +670,7 @@ def _formation_heads(
 
 @njit(cache=True, inline=_INLINE)
 def _headings(th: Any, cs: Any) -> None:
-    """cs (2, M) = cosine and sine of the headings th (M,)."""
+    """Cosine and sine of the headings th (M,) into cs (2, M)."""
     for i in range(th.shape[0]):
         cs[0, i] = math.cos(th[i])
         cs[1, i] = math.sin(th[i])
@@ -696,9 +789,10 @@ def _rhs_limited(
     c: Any, s: Any, v: Any, w: Any, ux: Any, uy: Any, L: Any, IL: Any, Mm: Any, IM: Any, Jj: Any, IJ: Any,
     VM: Any, WM: Any, FM: Any, TM: Any, D0: Any, D1: Any, D2: Any, D3: Any, D4: Any,
 ) -> int:  # fmt: skip
-    """One stage's derivative with the speed limits (v and w clipped: the robot moves
-    and turns at the clipped speeds) and the force and torque limits; returns how many
-    robots a limit acted on.
+    """One stage's derivative with the speed, force and torque limits.
+
+    v and w are clipped (the robot moves and turns at the clipped speeds); returns
+    how many robots a limit acted on.
     """
     hits = 0
     for i in range(c.shape[0]):
@@ -743,7 +837,7 @@ def _last(A0: Any, A1: Any, A2: Any, A3: Any, A4: Any, D0: Any, D1: Any, D2: Any
 
 @njit(cache=True)
 def _turn(c: float, s: float, d: float) -> tuple[float, float]:
-    """cos and sin of ``th + d`` from those of th (c, s), by the Taylor series of d's."""
+    """Cosine and sine of ``th + d`` from those of th (c, s), by the Taylor series of d's."""
     q = d * d
     cd = 1.0 - q * (0.5 - q * (1.0 / 24.0 - q * (1.0 / 720.0 - q * (1.0 / 40320.0))))
     sd = d * (1.0 - q * (1.0 / 6.0 - q * (1.0 / 120.0 - q * (1.0 / 5040.0 - q * (1.0 / 362880.0)))))
@@ -755,8 +849,9 @@ def _stage_input(
     ahead: float, v0: Any, w0: Any, c0: Any, s0: Any, D2: Any, D3: Any, D4: Any,
     v: Any, w: Any, c: Any, s: Any, turn: Any,
 ) -> int:  # fmt: skip
-    """The next stage's speeds ``v0 + ahead D`` and heading (cos, sin) turned by
-    ``ahead D2``; returns how many turns exceed 0.1 rad.
+    """The next stage's speeds ``v0 + ahead D`` and heading (cos, sin) turned by ``ahead D2``.
+
+    Returns how many turns exceed 0.1 rad.
     """
     big = 0
     for i in range(v0.shape[0]):
@@ -771,7 +866,7 @@ def _stage_input(
 
 @_counted
 def _exact_turns(th: Any, turn: Any, c: Any, s: Any) -> None:
-    """cos and sin of ``th + turn`` directly where the turn is over 0.1 rad."""
+    """Cosine and sine of ``th + turn``, directly, where the turn is over 0.1 rad."""
     for i in range(th.shape[0]):
         if abs(turn[i]) > 0.1:
             a = th[i] + turn[i]
@@ -783,8 +878,9 @@ def _finish(
     sixth: float, limited: bool, px: Any, py: Any, th: Any, v0: Any, w0: Any, c0: Any, s0: Any,
     A0: Any, A1: Any, A2: Any, A3: Any, A4: Any, VM: Any, WM: Any, turn: Any, L: Any,
 ) -> tuple[int, int, int]:  # fmt: skip
-    """``s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` in place, v and w clipped after the step, the
-    headings' cosine and sine turned; returns (robots clipped, turns over 0.1 rad,
+    """``s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` in place, v and w clipped after the step.
+
+    The headings' cosine and sine are turned; returns (robots clipped, turns over 0.1 rad,
     robots whose new state or head state is not finite: :func:`_bad_heads`, counted
     here while the block is in cache).
     """
@@ -840,7 +936,7 @@ def _unicycle_rhs(
 
 @njit(cache=True)
 def _stage_trig(th: float, c: float, s: float, d: float) -> tuple[float, float]:
-    """cos and sin of ``th + d``: :func:`_turn` for |d| <= 0.1, else directly."""
+    """Cosine and sine of ``th + d``: :func:`_turn` for |d| <= 0.1, else directly."""
     if abs(d) <= 0.1:
         return _turn(c, s, d)
     return math.cos(th + d), math.sin(th + d)
@@ -848,8 +944,10 @@ def _stage_trig(th: float, c: float, s: float, d: float) -> tuple[float, float]:
 
 @njit(cache=True, inline=_INLINE)
 def _step_unicycle_few(st: Any, cs: Any, ub: Any, robot: Any, dt: float) -> bool:
-    """:func:`_step_unicycle` one robot at a time, all four stages in registers: for small
-    teams, where the blocks' calls would cost more than their work (same arithmetic).
+    """:func:`_step_unicycle` one robot at a time, all four stages in registers.
+
+    For small teams, where the blocks' calls would cost more than their work (same
+    arithmetic).
     """
     hdt = 0.5 * dt
     sixth = dt / 6.0
@@ -900,8 +998,9 @@ def _step_unicycle(
     pv: Any,
     uniform: bool,
 ) -> tuple[bool, int]:
-    """One RK4 step of every unicycle (st (5, M)) in place, as ``Unicycle.step``, and the
-    cosine and sine of the new headings into cs (2, M) (recomputed from the headings
+    """One RK4 step of every unicycle (st (5, M)) in place, as ``Unicycle.step``.
+
+    The cosine and sine of the new headings go into cs (2, M) (recomputed from the headings
     when ``resync``); returns whether a limit acted and how many robots' state or head
     state is not finite.  rk (15, BLOCK): a stage's v, w, cos, sin
     (rows 0-3), its derivative (4-8), the sum ``k1 + 2 k2 + 2 k3 + k4`` (9-13) and the
@@ -971,8 +1070,9 @@ def _step_unicycle(
 def _step_double_integrator(
     x0: Any, x1: Any, x2: Any, x3: Any, ux: Any, uy: Any, dt: float, p0: Any, p1: Any, p2: Any, p3: Any
 ) -> None:
-    """One RK4 step of ``x' = A x + B u`` in place (the state's rows), as
-    ``DoubleIntegrator.step``; the state before it into p0..p3.
+    """One RK4 step of ``x' = A x + B u`` in place (the state's rows), as ``DoubleIntegrator.step``.
+
+    The state before it goes into p0..p3.
     """
     hdt = 0.5 * dt
     sixth = dt / 6.0
@@ -1019,8 +1119,10 @@ def _bad_rows(x0: Any, x1: Any, x2: Any, x3: Any) -> int:
 
 @_counted
 def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
-    """The first robot whose sensed head state or centre is not finite, or -1 (counted
-    first, found only then).  A unicycle's head state is non-finite with its heading.
+    """The first robot whose sensed head state or centre is not finite, or -1.
+
+    Counted first, found only then.  A unicycle's head state is non-finite with its
+    heading.
     """
     if unicycle:
         if _bad_heads(st[0], st[1], st[2], st[3], st[4], cs[0], cs[1], robot[R_L]) == 0:
@@ -1062,8 +1164,7 @@ def _grid_pass(
     order: Any,
     start: Any,
 ) -> tuple[float, int, bool]:
-    """Every pair of the points (x, y) in neighbouring cells of a hashed grid of cell
-    size >= h.
+    """Every pair of the points (x, y) in neighbouring cells of a hashed grid of cell size >= h.
 
     Returns the smallest distance among the pairs looked at (all pairs closer
     than h are), and, with ``store``, the pairs closer than r (<= h) as a CSR list
@@ -1131,9 +1232,10 @@ def _grid_pass(
 
 @_counted
 def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any, no_ptr: Any, no_idx: Any) -> float:
-    """The smallest distance between any two of the points (x, y), exactly; inf for fewer
-    than 2 (no_ptr, no_idx: one-element int64 and int32 arrays, the pair list it does
-    not keep).
+    """The smallest distance between any two of the points (x, y), exactly; inf for fewer than 2.
+
+    no_ptr, no_idx: one-element int64 and int32 arrays, the pair list it does not
+    keep.
     """
     M = x.shape[0]
     if M < 2:
@@ -1251,8 +1353,9 @@ def _closest(
 
 @_counted
 def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> None:
-    """Run every running copy from its step ``kk[b]`` up to (not including) ``k_stop``:
-    the body of :func:`corral.sim.engine.run_loop`, copy by copy.  problem
+    """Run every running copy from its step ``kk[b]`` up to (not including) ``k_stop``.
+
+    The body of :func:`corral.sim.engine.run_loop`, copy by copy.  problem
     (:class:`~corral.sim.layout.ProblemRecord`), run (its
     :class:`~corral.sim.layout.StateRecord`), logs (:class:`~corral.sim.layout.LogRecord`)
     and scratch (:class:`~corral.sim.layout.ScratchRecord`): their fields are taken
@@ -1411,8 +1514,21 @@ def _run_chunk(run: _Run, k_stop: int) -> None:
 
 
 def initial_state(pk: Packed, pose0: Array) -> Array:
-    """(B, 5, M) unicycle states or (B, 4, M) head states at rest in the centre poses
-    pose0 (B, M, 3), as the reference plants' ``initial_state`` (a state entry a row).
+    """The packed plant's states at rest in the centre poses, a state entry a row.
+
+    As the reference plants' ``initial_state``.
+
+    Parameters
+    ----------
+    pk : Packed
+        The packed problem (its plant).
+    pose0 : (B, M, 3) array_like
+        Centre poses (m, m, rad).
+
+    Returns
+    -------
+    (B, 5, M) or (B, 4, M) ndarray
+        Unicycle states ``[px, py, th, v, w]`` or head states ``[x, vx, y, vy]``.
     """
     pose0 = np.asarray(pose0, dtype=float)
     s = np.zeros((*pose0.shape[:-1], 5))
@@ -1434,8 +1550,20 @@ def grid_scratch(M: int) -> tuple[Any, Any, Any, Any, Any]:
 
 
 def neighbour_lists(B: int, M: int, listed: bool) -> tuple[Any, ...]:
-    """Per-copy neighbour-list state (radius, positions at the rebuild (B, 2, M), CSR
-    pairs, skin, valid, age); one-element placeholders when the pairs are all checked.
+    """Per-copy neighbour-list state for B copies of M robots.
+
+    Parameters
+    ----------
+    B, M : int
+        Copies and robots.
+    listed : bool
+        Whether the closest pair is kept by a neighbour list; if not, the arrays
+        are one-element placeholders (the pairs are all checked).
+
+    Returns
+    -------
+    tuple of ndarray
+        Radius, positions at the rebuild (B, 2, M), CSR pairs, skin, valid, age.
     """
     ml = M if listed else 1
     return (
@@ -1456,15 +1584,29 @@ def run_packed(
     target_offsets: Array | None = None,
     control: RunControl | None = None,
 ) -> Copies:
-    """Run the packed problem from the centre poses pose0 (B, M, 3), at rest;
-    target_offsets (B, T, 2) shift each copy's target positions (None: the packed
-    target source's offsets, if any, else no shift).
+    """Run the packed problem from the centre poses ``pose0``, at rest.
 
-    ``control`` is polled before every chunk of steps (the first chunks are short,
-    so a stop is seen within about ``CHUNK_SECONDS``): a stop ends every running
-    copy as ``"interrupted"``; after every chunk, and once at the end, it is handed
-    the samples logged since the last block.  ``progress`` is the same as
-    ``RunControl(progress=...)``.
+    Parameters
+    ----------
+    pk : Packed
+        The packed problem (:func:`pack`).
+    pose0 : (B, M, 3) array_like
+        Centre poses of the B copies (m, m, rad).
+    progress : callable, optional
+        ``progress(k, steps)``; the same as ``RunControl(progress=...)``.
+    target_offsets : (B, T, 2) ndarray, optional
+        Shifts of each copy's target positions (m); None: the packed target
+        source's offsets, if any, else no shift.
+    control : RunControl, optional
+        Polled before every chunk of steps (the first chunks are short, so a stop is
+        seen within about ``CHUNK_SECONDS``): a stop ends every running copy as
+        ``"interrupted"``; after every chunk, and once at the end, it is handed the
+        samples logged since the last block.
+
+    Returns
+    -------
+    Copies
+        The per-copy outcome, as :func:`~corral.sim.engine.run_loop` gives it.
     """
     ctl = as_control(control, progress)
     pose0 = np.asarray(pose0, dtype=float)
@@ -1611,11 +1753,32 @@ def run_compiled(
     law: str | None = None,
     control: RunControl | None = None,
 ) -> Copies:
-    """The compiled :func:`~corral.sim.engine.run_loop` of ``pb`` from the centre poses
-    pose0 (B, M, 3): the same per-copy outcome.  ``loop`` (the stages of
-    :func:`~corral.sim.engine.build_loop`) gives the law, timing and per-copy target
-    offsets; without it they are the scenario's, ``law`` overriding its law.
-    ``control`` stops and watches the run (:func:`run_packed`).  Raises
-    ValueError for a problem :func:`supports` refuses.
+    """The compiled :func:`~corral.sim.engine.run_loop` of ``pb``: the same per-copy outcome.
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled problem.
+    pose0 : (B, M, 3) array_like
+        Centre poses of the B copies (m, m, rad).
+    progress : callable, optional
+        ``progress(k, steps)``: the progress callback of ``control``.
+    loop : Loop, optional
+        The stages of :func:`~corral.sim.engine.build_loop`: they give the law,
+        timing and per-copy target offsets; without it they are the scenario's.
+    law : str, optional
+        Overrides the scenario's law (without ``loop`` only).
+    control : RunControl, optional
+        Stops and watches the run (:func:`run_packed`).
+
+    Returns
+    -------
+    Copies
+        The per-copy outcome.
+
+    Raises
+    ------
+    ValueError
+        For a problem :func:`supports` refuses.
     """
     return run_packed(pack(pb, loop, law), pose0, progress, None, control)
