@@ -89,8 +89,25 @@ def i64(a: Any) -> Any:
 
 
 def csr(a: Any) -> tuple[Any, Array, Array]:
-    """(indptr, indices, data) of a dense or sparse matrix, without explicit zeros,
-    indices sorted: a row's entries in column order.
+    """(indptr, indices, data) of a dense or sparse matrix, without explicit zeros.
+
+    Indices are sorted: a row's entries in column order.
+
+    Parameters
+    ----------
+    a : (n, m) ndarray or sparse array
+        The matrix.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``indptr`` (n + 1,) and ``indices`` int64, ``data`` float64.
+
+    Examples
+    --------
+    >>> ptr, idx, w = csr([[0.0, 2.0], [3.0, 0.0]])
+    >>> ptr.tolist(), idx.tolist(), w.tolist()
+    ([0, 1, 2], [1, 0], [2.0, 3.0])
     """
     m = scipy.sparse.csr_array(a)
     m.eliminate_zeros()
@@ -124,17 +141,34 @@ F_DT, F_C, F_MU, F_KAPPA, F_GROWTH, F_MIN_ERROR, F_SKIN = range(7)
 
 
 class PlantRecord(NamedTuple):
-    """The plant slot (and its actuator): robot (10, M) rows ``R_*`` (which plant
-    kernel runs is ``ints[I_UNICYCLE]``).
+    """The plant slot (and its actuator).
+
+    Which plant kernel runs is ``ints[I_UNICYCLE]``.
+
+    Attributes
+    ----------
+    robot : (10, M) ndarray
+        Robot parameters, a row ``R_*`` each.
     """
 
     robot: Array
 
 
 class ObserverRecord(NamedTuple):
-    """The observer slot (formation, target motions and graph): formation (M, 8),
-    target (T, 7), legs (n, 9) and the follower-follower (``nb_*``) and
-    target-follower (``tg_*``) weights in CSR form.
+    """The observer slot: formation, target motions and graph.
+
+    Attributes
+    ----------
+    formation : (M, 8) ndarray
+        Formation rows, columns ``H_*``.
+    target : (T, 7) ndarray
+        Target motions, columns ``T_*``.
+    legs : (n, 9) ndarray
+        Waypoint legs, columns ``L_*``.
+    nb_ptr, nb_idx, nb_w : ndarray
+        Follower-follower weights in CSR form.
+    tg_ptr, tg_idx, tg_w : ndarray
+        Target-follower weights in CSR form.
     """
 
     formation: Array
@@ -149,8 +183,14 @@ class ObserverRecord(NamedTuple):
 
 
 class LawRecord(NamedTuple):
-    """The controller slot: the gains K and B'P (2, 4) of :func:`corral.law_kernels.control`
-    (c, mu, kappa are ``floats[F_C]`` ..., the law ``ints[I_CONTINUOUS]``).
+    """The controller slot: the gains of :func:`corral.law_kernels.control`.
+
+    c, mu, kappa are ``floats[F_C]`` ..., the law ``ints[I_CONTINUOUS]``.
+
+    Attributes
+    ----------
+    K, btp : (2, 4) ndarray
+        The gains K and B'P.
     """
 
     K: Array
@@ -158,15 +198,27 @@ class LawRecord(NamedTuple):
 
 
 class FilterRecord(NamedTuple):
-    """The filters' slot, between the law and the plant: one kernel code a filter
-    (none has a kernel yet; the safety filter's arrays will be fields of this record).
+    """The filters' slot, between the law and the plant.
+
+    None has a kernel yet; the safety filter's arrays will be fields of this record.
+
+    Attributes
+    ----------
+    codes : (n,) ndarray of int64
+        One kernel code a filter.
     """
 
     codes: Any
 
 
 class ProbeRecord(NamedTuple):
-    """The probe slot: the steady state S (M, T) in CSR form, for the logged reference."""
+    """The probe slot: the steady state S (M, T) in CSR form, for the logged reference.
+
+    Attributes
+    ----------
+    s_ptr, s_idx, s_w : ndarray
+        S in CSR form, without its zeros.
+    """
 
     s_ptr: Any
     s_idx: Any
@@ -174,10 +226,18 @@ class ProbeRecord(NamedTuple):
 
 
 class ProblemRecord(NamedTuple):
-    """Everything the compiled loop reads and never writes, a slot a field: the
-    scalars (``ints`` by the ``I_*`` indices, ``floats`` by the ``F_*``: timing,
-    which plant and law, the monitor's thresholds, the closest-pair search's
-    parameters), then a record for each slot.
+    """Everything the compiled loop reads and never writes, a slot a field.
+
+    Attributes
+    ----------
+    ints : (10,) ndarray of int64
+        Scalars by the ``I_*`` indices: timing, which plant and law, whether the
+        monitor is on, the closest-pair search's parameters.
+    floats : (7,) ndarray
+        Scalars by the ``F_*`` indices: dt, the law's, the monitor's thresholds,
+        the neighbour list's skin.
+    plant, observer, law, filters, probe : record
+        A record for each slot.
     """
 
     ints: Any
@@ -240,8 +300,10 @@ class LogRecord(NamedTuple):
 
 
 class ScratchRecord(NamedTuple):
-    """Work arrays of one step: heads, h, gamma, x_E, z, xi, the new inputs, the
-    unicycle's RK4 rows, and the hashed grid of the closest-pair search.
+    """Work arrays of one step.
+
+    heads, h, gamma, x_E, z, xi, the new inputs, the unicycle's RK4 rows, and the
+    hashed grid of the closest-pair search.
     """
 
     heads: Array
