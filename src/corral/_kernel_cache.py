@@ -67,6 +67,16 @@ def kernel_jit(**options: Any) -> Callable[[_F], _F]:
     Use it where ``@njit(cache=True, ...)`` would go: ``@kernel_jit(cache=True,
     inline="always")``.  Without ``cache`` (or with ``NUMBA_DISABLE_JIT=1``) it
     is ``njit`` itself.
+
+    Parameters
+    ----------
+    **options
+        numba's ``njit`` options; ``cache`` selects this module's cache.
+
+    Returns
+    -------
+    callable
+        A decorator of a Python function, giving its numba dispatcher.
     """
     from numba import njit
 
@@ -83,8 +93,14 @@ def kernel_jit(**options: Any) -> Callable[[_F], _F]:
 
 
 class KernelCache(_FunctionCache):  # type: ignore[misc]
-    """numba's cache of one function whose index is fresh only while the
-    function's :func:`dependency_key` is unchanged (see the module docstring).
+    """numba's cache of one function, fresh only while its :func:`dependency_key` is unchanged.
+
+    See the module docstring.
+
+    Parameters
+    ----------
+    py_func : callable
+        The Python function of the dispatcher.
     """
 
     def __init__(self, py_func: Callable[..., Any]) -> None:
@@ -94,14 +110,17 @@ class KernelCache(_FunctionCache):  # type: ignore[misc]
         )
 
     def save_overload(self, sig: Any, data: Any) -> None:
+        """Save a compiled overload as numba does, then remove the files it left at old line numbers."""
         super().save_overload(sig, data)
         _prune_moved(Path(self._cache_path), self._impl.filename_base)
 
 
 class _Index(_IndexDataCacheFile):  # type: ignore[misc]
-    """numba's index file of one function; its freshness stamp is numba's (the
-    function's own file) together with the function's dependency key, computed
-    when first needed (the first call, once every module is imported).
+    """numba's index file of one function, stamped with the function's dependency key too.
+
+    Its freshness stamp is numba's (the function's own file) together with the
+    function's dependency key, computed when first needed (the first call, once
+    every module is imported).
     """
 
     def __init__(self, cache_path: str, filename_base: str, source_stamp: Any, py_func: Callable[..., Any]) -> None:
@@ -121,8 +140,25 @@ class _Index(_IndexDataCacheFile):  # type: ignore[misc]
 
 
 def dependency_key(fn: Callable[..., Any]) -> str:
-    """A hash of everything ``fn`` compiles in (see the module docstring): equal
-    keys mean the same sources and the same global values.
+    """A hash of everything ``fn`` compiles in (see the module docstring).
+
+    Parameters
+    ----------
+    fn : callable
+        A Python function (a kernel's ``py_func``).
+
+    Returns
+    -------
+    str
+        A SHA-256 hex digest: equal keys mean the same sources and the same global
+        values.
+
+    Examples
+    --------
+    >>> from corral import law_kernels
+    >>> key = dependency_key(law_kernels.control.py_func)
+    >>> len(key), key == dependency_key(law_kernels.control.py_func)
+    (64, True)
     """
     root = _package_root(fn)
     tokens: set[str] = set()
@@ -245,8 +281,9 @@ def _value(v: Any, depth: int = 0) -> str | None:
 
 
 def _prune_moved(cache_path: Path, filename_base: str) -> None:
-    """Remove the index and data files the same function left at other line
-    numbers of its file (``name-LINE.pyXY.nbi`` / ``name-LINE.pyXY.N.nbc``).
+    """Remove the index and data files the same function left at other line numbers of its file.
+
+    Those are ``name-LINE.pyXY.nbi`` / ``name-LINE.pyXY.N.nbc``.
     """
     m = re.fullmatch(r"(.*)-(\d+)(\.py\d+.*)", filename_base)
     if m is None:

@@ -1,6 +1,7 @@
-"""Atomic file output: everything is written to a temporary file in the target
-folder, flushed, then renamed over the destination, so a crash never leaves a
-half-written file behind.  Files get the usual permissions (``0666`` less the
+"""Atomic file output: a crash never leaves a half-written file behind.
+
+Everything is written to a temporary file in the target folder, flushed, then
+renamed over the destination.  Files get the usual permissions (``0666`` less the
 umask, as ``open`` would give), and an error names the destination, never the
 temporary file.
 """
@@ -44,8 +45,37 @@ def renamed(e: OSError, path: str | Path) -> OSError:
 
 @contextlib.contextmanager
 def atomic_open(path: str | Path, mode: str = "wb", encoding: str | None = None) -> Iterator[IO[Any]]:
-    """Open a temporary sibling of ``path``; on success it replaces ``path``.  An
-    OSError (a full disk, a read-only folder) names ``path``.
+    """Open a temporary sibling of ``path``; on success it replaces ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The destination; its folder is made if missing.
+    mode : str
+        The file mode, ``"wb"`` or ``"w"``.
+    encoding : str, optional
+        The text encoding (text mode).
+
+    Yields
+    ------
+    file object
+        The temporary file, flushed and synced before the rename.
+
+    Raises
+    ------
+    OSError
+        A full disk, a read-only folder: the error names ``path``, not the
+        temporary file (which is removed).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     with atomic_open(Path(d) / "a.txt", "w", encoding="utf-8") as fh:
+    ...         _ = fh.write("whole")
+    ...     sorted(p.name for p in Path(d).iterdir()), (Path(d) / "a.txt").read_text()
+    (['a.txt'], 'whole')
     """
     path = Path(path)
     try:
@@ -71,12 +101,17 @@ def atomic_open(path: str | Path, mode: str = "wb", encoding: str | None = None)
 
 @contextlib.contextmanager
 def deferred_interrupt() -> Iterator[list[bool]]:
-    """Hold Ctrl-C (SIGINT) and SIGTERM while the block runs, so a set of files is
-    written whole; yields a one-element list that is ``[True]`` if one arrived.
+    """Hold Ctrl-C (SIGINT) and SIGTERM while the block runs, so a set of files is written whole.
+
     When the block ends the previous handlers return and each held signal is
     delivered to them (the default SIGINT handler then raises KeyboardInterrupt,
     after the files are whole).  Outside the main thread it only yields (signals
     cannot be handled there).
+
+    Yields
+    ------
+    list of bool
+        A one-element list that is ``[True]`` if a held signal arrived.
     """
     got = [False]
     if threading.current_thread() is not threading.main_thread():
@@ -112,11 +147,24 @@ def clean(o: Any) -> Any:
 
 
 def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically, as UTF-8 (:func:`atomic_open`)."""
     with atomic_open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
 
 
 def write_json(path: str | Path, data: Any) -> None:
+    """Write ``data`` to ``path`` atomically as indented JSON.
+
+    NumPy scalars and arrays become numbers and lists; pass the data through
+    :func:`clean` first if it may hold non-finite floats.
+
+    Raises
+    ------
+    ValueError
+        For a non-finite float (JSON has none).
+    TypeError
+        For a value JSON cannot hold.
+    """
     write_text(path, json.dumps(data, indent=2, allow_nan=False, default=_jsonable) + "\n")
 
 
@@ -129,8 +177,9 @@ def _jsonable(o: Any) -> Any:
 
 
 def write_npz(path: str | Path, **arrays: Any) -> None:
-    """Atomic ``np.savez``, uncompressed: a run's logs are float noise to zlib
-    (measured on a 166 MB log: deflate saved 27 % and took 6.2 s, 3.3 s at level 1;
+    """Atomic ``np.savez``, uncompressed.
+
+    A run's logs are float noise to zlib (measured on a 166 MB log: deflate saved 27 % and took 6.2 s, 3.3 s at level 1;
     storing takes 0.2 s).
     """
     with atomic_open(path, "wb") as fh:
