@@ -72,7 +72,13 @@ _SYNTAX = "must look like KEY=START:STOP:COUNT or KEY=v1,v2,... (e.g. --param co
 
 
 class SweepInterrupted(CorralError):
-    """Ctrl-C or a stop request during :func:`run`; ``rows`` are the runs that had finished."""
+    """Ctrl-C or a stop request during :func:`run`; ``rows`` are the runs that had finished.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The rows of the runs that had finished, in run order.
+    """
 
     def __init__(self, rows: list[Row]) -> None:
         self.rows = rows
@@ -84,8 +90,18 @@ class SweepInterrupted(CorralError):
 
 @dataclass(frozen=True)
 class Param:
-    """One swept key: its values (as TOML reads them, for the CSV and the plot),
-    their texts (as ``--set`` takes them) and the ``--param`` argument.
+    """One swept key: its values, their texts and the ``--param`` argument.
+
+    Attributes
+    ----------
+    key : str
+        The dotted scenario key (``controller.mu``).
+    values : tuple
+        The values as TOML reads them, for the CSV and the plot.
+    texts : tuple of str
+        The values as ``--set`` takes them.
+    spec : str
+        The ``--param`` argument, for messages.
     """
 
     key: str
@@ -106,6 +122,7 @@ def printable(s: str, limit: int = 40) -> str:
 
 
 def where(spec: str) -> str:
+    """How messages name the ``--param`` argument ``spec``."""
     return f"--param {printable(spec, 80)}"
 
 
@@ -126,8 +143,12 @@ def _number(text: str, spec: str, key: str, what: str) -> int | float:
 
 
 def split_values(text: str) -> list[str]:
-    """``text`` split at the commas outside brackets, braces and quotes
-    (``[0,0,1],[0,0,2]`` is two values).
+    """``text`` split at the commas outside brackets, braces and quotes.
+
+    Examples
+    --------
+    >>> split_values("[0,0,1],[0,0,2]")  # two values
+    ['[0,0,1]', '[0,0,2]']
     """
     out, depth, quote, start = [], 0, "", 0
     for i, ch in enumerate(text):
@@ -148,10 +169,32 @@ def split_values(text: str) -> list[str]:
 
 
 def parse_param(spec: str) -> Param:
-    """One ``--param`` argument: ``KEY=START:STOP:COUNT`` (COUNT evenly spaced numbers
-    from START to STOP, whole numbers when START and STOP are and the step is) or
-    ``KEY=v1,v2,...`` (TOML values, as ``--set`` takes them).  Raises
-    :class:`~corral.errors.ScenarioError` naming the argument.
+    """One ``--param`` argument as a :class:`Param`.
+
+    Parameters
+    ----------
+    spec : str
+        ``KEY=START:STOP:COUNT`` (COUNT evenly spaced numbers from START to STOP,
+        whole numbers when START and STOP are and the step is) or
+        ``KEY=v1,v2,...`` (TOML values, as ``--set`` takes them).
+
+    Returns
+    -------
+    Param
+        The key and its values.
+
+    Raises
+    ------
+    ScenarioError
+        For a malformed argument, naming it (a key swept by ``--seeds``, an empty
+        value, a COUNT that is not a whole number >= 1 or over :data:`MAX_RUNS`).
+
+    Examples
+    --------
+    >>> parse_param("robots.count=2:8:4").values
+    (2, 4, 6, 8)
+    >>> parse_param("controller.mu=0.05,0.1").texts
+    ('0.05', '0.1')
     """
     key, sep, rest = spec.partition("=")
     key, rest = key.strip(), rest.strip()
@@ -189,8 +232,18 @@ def parse_param(spec: str) -> Param:
 
 @dataclass(frozen=True)
 class Point:
-    """One point of the grid: its values (one per swept key), the overrides that
-    make it, and its assembled problem.
+    """One point of the grid: its values, the overrides that make it, and its problem.
+
+    Attributes
+    ----------
+    index : int
+        The point's place in the grid (the first key outermost).
+    values : tuple
+        One value per swept key.
+    overrides : tuple of str
+        The ``KEY=VALUE`` overrides that make it.
+    problem : Problem
+        Its assembled problem.
     """
 
     index: int
@@ -201,7 +254,21 @@ class Point:
 
 @dataclass(frozen=True)
 class Plan:
-    """A validated sweep: every grid point assembled, the seeds of each."""
+    """A validated sweep: every grid point assembled, the seeds of each.
+
+    Attributes
+    ----------
+    source : str
+        The scenario (a file or built-in name).
+    name : str
+        The scenario's name.
+    params : tuple of Param
+        The swept keys.
+    seeds : tuple of int
+        The seeds of every point.
+    points : tuple of Point
+        The grid points, in run order.
+    """
 
     source: str
     name: str
@@ -211,6 +278,7 @@ class Plan:
 
     @property
     def keys(self) -> tuple[str, ...]:
+        """The swept keys, in grid order."""
         return tuple(p.key for p in self.params)
 
     @property
@@ -225,8 +293,10 @@ class Plan:
 
 
 def _assemble(source: str, overrides: Sequence[str], params: Sequence[Param], items: Sequence[str]) -> Problem:
-    """Load and assemble one grid point (``items``: its ``KEY=VALUE`` overrides, one
-    per param); errors as ``corral run`` gives them, naming the ``--param`` or the point.
+    """Load and assemble one grid point.
+
+    ``items`` are its ``KEY=VALUE`` overrides, one per param; errors are as
+    ``corral run`` gives them, naming the ``--param`` or the point.
     """
     from .problem import assemble
     from .scenario import load
@@ -269,11 +339,34 @@ def plan(
 ) -> Plan:
     """Parse, validate and assemble a sweep of ``scenario`` (a file or built-in name).
 
-    params : ``--param`` specs (or :class:`Param`); seeds : N (seeds 0..N-1) or the
-    seeds themselves; overrides : ``--set`` strings applied to every point before
-    its swept values.  Raises :class:`~corral.errors.ScenarioError` (a bad
-    argument or value) or :class:`~corral.errors.CorralError` (a point that cannot
-    run: failed assumptions, no design).
+    Parameters
+    ----------
+    scenario : str or Path
+        A scenario file or built-in name.
+    params : iterable of str or Param
+        ``--param`` specs (:func:`parse_param`).
+    seeds : int or sequence of int
+        N (seeds 0..N-1) or the seeds themselves.
+    overrides : sequence of str
+        ``--set`` strings applied to every point before its swept values.
+
+    Returns
+    -------
+    Plan
+        Every grid point assembled.
+
+    Raises
+    ------
+    ScenarioError
+        A bad argument or value (the ``--set`` message, naming the ``--param``).
+    CorralError
+        A point that cannot run (failed assumptions, no design), naming the point.
+
+    Examples
+    --------
+    >>> p = plan("rendezvous", ["controller.mu=0.05,0.1"], seeds=2, overrides=["duration=0.2"])
+    >>> p.keys, p.seeds, p.total, [pt.overrides for pt in p.points]
+    (('controller.mu',), (0, 1), 4, [('controller.mu=0.05',), ('controller.mu=0.1',)])
     """
     ps = tuple(p if isinstance(p, Param) else parse_param(p) for p in params)
     seen: set[str] = set()
@@ -306,7 +399,21 @@ def plan(
 
 @dataclass(frozen=True)
 class Task:
-    """One batch: a grid point's problem and a chunk of its seeds (what a worker runs)."""
+    """One batch: a grid point's problem and a chunk of its seeds (what a worker runs).
+
+    Attributes
+    ----------
+    problem : Problem
+        The grid point's assembled problem.
+    keys, values : tuple
+        The swept keys and the point's values (columns of its rows).
+    seeds : tuple of int
+        The seeds of the batch, a copy each.
+    runs : tuple of int
+        Their run numbers.
+    engine : str
+        The engine asked for (:data:`corral.sim.engine.ENGINES`).
+    """
 
     problem: Problem
     keys: tuple[str, ...]
@@ -317,13 +424,26 @@ class Task:
 
 
 def run_task(task: Task, stop: threading.Event | None = None, control: RunControl | None = None) -> list[Row]:
-    """Run one task (in a worker): one :func:`~corral.sim.engine.simulate_seeds`
-    batch, one row per copy.  The batch runs under ``control``, or one whose
-    :meth:`~corral.sim.control.RunControl.should_stop` reads ``stop`` (a worker
-    thread's event), or in a worker process of :func:`run`'s pool one that a
-    SIGINT or SIGTERM of that process sets: once it says stop, the batch is
-    interrupted at the engine's next chunk (a fraction of a second) and its
-    copies still running say ``"interrupted"``.
+    """Run one task (in a worker): one :func:`~corral.sim.engine.simulate_seeds` batch.
+
+    Parameters
+    ----------
+    task : Task
+        The batch.
+    stop : threading.Event, optional
+        A worker thread's event: the batch runs under a control whose
+        :meth:`~corral.sim.control.RunControl.should_stop` reads it.
+    control : RunControl, optional
+        The batch's run control (over ``stop``).  With neither, in a worker
+        process of :func:`run`'s pool, it is one that a SIGINT or SIGTERM of that
+        process sets.  Once it says stop, the batch is interrupted at the engine's
+        next chunk (a fraction of a second) and its copies still running say
+        ``"interrupted"``.
+
+    Returns
+    -------
+    list of dict
+        One row per copy.
     """
     from .sim.control import RunControl
     from .sim.engine import simulate_seeds
@@ -341,9 +461,11 @@ _signalled: list[int] | None = None
 
 
 def _worker_init() -> None:
-    """Start a worker process of :func:`run`'s pool: a SIGINT or SIGTERM (Ctrl-C
-    reaches the whole process group) stops its batch through the batch's run
-    control, as the sweep in the main process stops; it raises nothing.
+    """Start a worker process of :func:`run`'s pool.
+
+    A SIGINT or SIGTERM (Ctrl-C reaches the whole process group) stops its batch
+    through the batch's run control, as the sweep in the main process stops; it
+    raises nothing.
     """
     global _signalled
     _signalled = []
@@ -377,8 +499,21 @@ def flat(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def batch_size(plan: Plan, workers: int) -> int:
-    """Copies per batch: at most :data:`MAX_BATCH` (and :data:`MAX_BATCH_ROBOTS`
-    robot-copies), and small enough that every worker gets a batch.
+    """Copies per batch, small enough that every worker gets a batch.
+
+    At most :data:`MAX_BATCH` (and :data:`MAX_BATCH_ROBOTS` robot-copies).
+
+    Parameters
+    ----------
+    plan : Plan
+        The sweep.
+    workers : int
+        Workers that share the batches.
+
+    Returns
+    -------
+    int
+        Copies per batch, at least 1.
     """
     n, points = len(plan.seeds), len(plan.points)
     robots = max(p.problem.network.M for p in plan.points)
@@ -411,20 +546,49 @@ def run(
 ) -> list[Row]:
     """Run a plan; returns one row per run, in run order.
 
-    executor : any :class:`concurrent.futures.Executor` (a dask.distributed
-    ``client.get_executor()``, a Ray or MPI executor); without one, ``workers``
-    threads of this process (default: one per core) where the compiled engine
-    runs every point (:func:`~corral.sim.engine.engine_for`), else a pool of
-    ``workers`` processes; this process alone for ``workers=1`` or a single
-    batch.  batch : copies per batch (default
-    :func:`batch_size`).  progress : called with (runs done, runs in all).
-    control : a :class:`~corral.sim.control.RunControl` (the command line's, set
-    by its signal handler); once it says stop, the batches running in this
-    process are stopped (a pool's processes stop on their own SIGINT or
-    SIGTERM), the others cancelled, and :class:`SweepInterrupted` raised with
-    the rows that finished.  A failing batch cancels the rest and raises; a
-    KeyboardInterrupt raises :class:`SweepInterrupted` with the rows that
-    finished.
+    Parameters
+    ----------
+    plan : Plan
+        The validated sweep (:func:`plan`).
+    executor : concurrent.futures.Executor, optional
+        Any executor (a dask.distributed ``client.get_executor()``, a Ray or MPI
+        executor); without one, ``workers`` threads of this process where the
+        compiled engine runs every point (:func:`~corral.sim.engine.engine_for`),
+        else a pool of ``workers`` processes; this process alone for
+        ``workers=1`` or a single batch.
+    workers : int, optional
+        Workers; default one per core.
+    batch : int, optional
+        Copies per batch; default :func:`batch_size`.
+    progress : callable, optional
+        Called with (runs done, runs in all).
+    engine : {"auto", "compiled", "reference"}
+        The engine of every run (:func:`corral.sim.engine.simulate`).
+    control : RunControl, optional
+        The command line's (set by its signal handler); once it says stop, the
+        batches running in this process are stopped (a pool's processes stop on
+        their own SIGINT or SIGTERM) and the others cancelled.
+
+    Returns
+    -------
+    list of dict
+        One row per run (``run``, ``seed``, each swept key, then every metric of
+        ``summary.json``), in run order.
+
+    Raises
+    ------
+    SweepInterrupted
+        On a stop through ``control`` or a KeyboardInterrupt, with the rows that
+        finished.
+    Exception
+        What a failing batch raised (the rest are cancelled).
+
+    Examples
+    --------
+    >>> p = plan("rendezvous", ["controller.mu=0.05,0.1"], seeds=2, overrides=["duration=0.2"])
+    >>> rows = run(p, workers=1, engine="reference")
+    >>> [(r["run"], r["controller.mu"], r["seed"], r["status"]) for r in rows]
+    [(0, 0.05, 0, 'complete'), (1, 0.05, 1, 'complete'), (2, 0.1, 0, 'complete'), (3, 0.1, 1, 'complete')]
     """
     n_workers = workers or os.cpu_count() or 1
     work = tasks(plan, batch or batch_size(plan, n_workers), engine)
@@ -477,9 +641,10 @@ def _mapped(
     stop: threading.Event | None = None,
     control: RunControl | None = None,
 ) -> list[Row]:
-    """Map the tasks over ``executor``; ``stop`` (threads of this process only) is set
-    when the sweep ends early, so that running batches stop at their next chunk.
-    ``control`` is looked at every :data:`POLL_S` while the batches run.
+    """Map the tasks over ``executor``.
+
+    ``stop`` (threads of this process only) is set when the sweep ends early, so
+    that running batches stop at their next chunk.  ``control`` is looked at every :data:`POLL_S` while the batches run.
     """
     futures: list[Future[list[Row]]] = [executor.submit(run_task, t, stop) for t in work]
     order = {f: i for i, f in enumerate(futures)}
@@ -526,7 +691,28 @@ def sweep(
 ) -> list[Row]:
     """:func:`plan` then :func:`run`: the rows of a sweep of ``scenario``.
 
-    >>> rows = sweep("enclosing", ["controller.mu=0.05,0.1"], seeds=2, overrides=["duration=1"], workers=1)
+    Parameters
+    ----------
+    scenario, params, seeds, overrides
+        As for :func:`plan`.
+    executor, workers, progress, engine
+        As for :func:`run`.
+
+    Returns
+    -------
+    list of dict
+        One row per run, in run order.
+
+    Raises
+    ------
+    ScenarioError, CorralError, SweepInterrupted
+        As :func:`plan` and :func:`run` raise them.
+
+    Examples
+    --------
+    >>> rows = sweep(
+    ...     "rendezvous", ["controller.mu=0.05,0.1"], seeds=2, overrides=["duration=0.2"], workers=1, engine="reference"
+    ... )
     >>> [(r["controller.mu"], r["seed"], r["status"]) for r in rows]
     [(0.05, 0, 'complete'), (0.05, 1, 'complete'), (0.1, 0, 'complete'), (0.1, 1, 'complete')]
     """
@@ -547,9 +733,16 @@ def columns(rows: Sequence[Row]) -> list[str]:
 
 
 def cell(v: Any) -> str:
-    """One CSV cell: numbers as Python writes them (floats read back exactly),
-    booleans as true/false, None as empty, a list of texts (warnings) joined by
-    "; ", other arrays as TOML (JSON when TOML cannot hold them).
+    """One CSV cell of the value ``v``.
+
+    Numbers as Python writes them (floats read back exactly), booleans as
+    true/false, None as empty, a list of texts (warnings) joined by "; ", other
+    arrays as TOML (JSON when TOML cannot hold them).
+
+    Examples
+    --------
+    >>> [cell(v) for v in (None, True, 0.1, 3, ["a", "b"])]
+    ['', 'true', '0.1', '3', 'a; b']
     """
     if v is None:
         return ""
@@ -609,14 +802,40 @@ def command(
     started: Callable[[], None] | None = None,
     finished: Callable[[], None] | None = None,
 ) -> int:
-    """``corral sweep``: plan, run (a progress bar over the runs on a terminal),
-    write ``runs.csv`` and ``sweep.png`` into ``out`` (default ``runs/NAME-sweep``)
-    and say what was done.  Returns the exit code: 0 when every run was computed
-    (diverged runs are rows that say so), 130 when interrupted (the runs that had
-    finished are written).  ``note`` prints a line on stderr, ``say`` on stdout;
-    ``control`` stops the runs (:func:`run`); ``started`` is called once the sweep
-    is planned and its folder made, just before the runs start, and ``finished``
-    once they are over (before anything is written).
+    """``corral sweep``: plan, run, write ``runs.csv`` and ``sweep.png``, say what was done.
+
+    A progress bar over the runs is shown on a terminal.
+
+    Parameters
+    ----------
+    scenario, params, seeds, overrides
+        As for :func:`plan`.
+    out : str or Path, optional
+        The output folder; default ``runs/NAME-sweep``.
+    workers : int, optional
+        As for :func:`run`.
+    quiet : bool
+        Say nothing but errors.
+    note, say : callable
+        Print a line on stderr and on stdout.
+    control : RunControl, optional
+        Stops the runs (:func:`run`).
+    started : callable, optional
+        Called once the sweep is planned and its folder made, just before the runs
+        start.
+    finished : callable, optional
+        Called once they are over (before anything is written).
+
+    Returns
+    -------
+    int
+        The exit code: 0 when every run was computed (diverged runs are rows that
+        say so), 130 when interrupted (the runs that had finished are written).
+
+    Raises
+    ------
+    ScenarioError, CorralError
+        As :func:`plan` raises them, or for an output folder that cannot be made.
     """
     import sys
     import time
