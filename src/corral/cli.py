@@ -203,8 +203,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _line(msg: str) -> str:
-    """``msg`` as one terminal line: characters that are not printable (a newline,
-    an ANSI escape) escaped, at most :data:`MAX_LINE` characters.
+    """``msg`` as one terminal line, at most :data:`MAX_LINE` characters.
+
+    Characters that are not printable (a newline, an ANSI escape) are escaped.
     """
     s = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in msg)
     return s if len(s) <= MAX_LINE else s[: MAX_LINE - 3] + "..."
@@ -241,8 +242,10 @@ def _silence_stdout() -> None:
 
 
 class _Stdout:
-    """stdout that may be closed by the reader (``| head``: not a failure) or
-    fail (``> /dev/full``: said once, on stderr).
+    """stdout that may be closed by the reader or fail.
+
+    Closed by the reader (``| head``) is not a failure; a failure (``> /dev/full``)
+    is said once, on stderr.
     """
 
     def __init__(self) -> None:
@@ -391,6 +394,7 @@ def _assemble(sc: Scenario) -> Problem:
 
 
 def cmd_list(stdout: _Stdout, signals: _Signals) -> int:
+    """``corral list``: every built-in scenario and its description, a line each; returns the exit code."""
     from .scenario import builtin_names, load
 
     for name in builtin_names():
@@ -401,6 +405,13 @@ def cmd_list(stdout: _Stdout, signals: _Signals) -> int:
 
 
 def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral check``: the scenario's report (text, or JSON with ``--json``).
+
+    Returns
+    -------
+    int
+        0 if every check holds, else 2.
+    """
     import json
 
     from .io import clean
@@ -421,8 +432,10 @@ def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
 
 
 class _Progress:
-    """Tells the signal handler that the loop starts and prints the start line on
-    the engine's first call (a signal from then on keeps what was computed), and
+    """The run's progress callback: marks the loop's start, prints the start line, drives a bar.
+
+    On the engine's first call it tells the signal handler that the loop starts (a
+    signal from then on keeps what was computed) and prints the start line; it
     drives a tqdm bar when stderr is a terminal and the run lasts over a second.
     """
 
@@ -469,8 +482,9 @@ def _count(n: int) -> str:
 
 
 def _estimate(pb: Problem, simulate: Any, control: Any = None) -> float | None:
-    """Seconds the run of ``pb`` should take, timed by probes: runs of
-    :data:`PROBE_STEPS` steps, four times longer each time, until one takes
+    """Seconds the run of ``pb`` should take, timed by probes.
+
+    The probes are runs of :data:`PROBE_STEPS` steps, four times longer each time, until one takes
     :data:`PROBE_SECONDS` (an engine's fixed costs then no longer dominate); None
     for runs too short to need one, or when the probes say nothing.  The probes
     run under ``control``: a stop request ends them.
@@ -496,6 +510,11 @@ def _estimate(pb: Problem, simulate: Any, control: Any = None) -> float | None:
 
 
 def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral run``: simulate a scenario and write its run folder; returns the exit code.
+
+    The exit codes are the module docstring's: 0 complete, 1 diverged (what was
+    computed is written, marked partial), 130 or 143 stopped by a signal.
+    """
     import logging
     from pathlib import Path
 
@@ -654,6 +673,10 @@ def _error_json(e: BaseException) -> dict[str, Any]:
 
 
 def cmd_sweep(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral sweep`` (:func:`corral.sweep.command`) under the signal handler's run control.
+
+    Returns the exit code: the signal's (130 or 143) when one stopped the runs.
+    """
     from .sim.control import RunControl
     from .sweep import command
 
@@ -694,13 +717,34 @@ def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+    """Run the command line ``argv``; returns the exit code.
 
     Called without ``argv`` (the ``corral`` executable) the process is corral's:
     a signal before the simulation loop exits at once, and the signal handler
     stays installed until the process ends, so a signal during exit is only
     recorded; called with ``argv`` (tests, scripts) a signal before the loop ends
     the command at its next safe point, and the previous handlers return.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after ``corral``; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit code (the module docstring's list).  It raises nothing: an error
+        is one line on stderr (``corral: error: ...``) and its code.
+
+    Examples
+    --------
+    >>> main(["list"])  # doctest: +ELLIPSIS
+    cluster          Remark 1: ...
+    rendezvous       Remark 1: 4 unicycles on a directed chain meet at one static target (h = 0)
+    ...
+    0
+    >>> main(["check", "rendezvous", "--set", "robots.count=-1"])  # the error goes to stderr
+    2
     """
     import json
     import warnings
