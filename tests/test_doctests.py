@@ -47,6 +47,16 @@ WITH_EXAMPLES = [
     "corral.sim.world",
     "corral.sim.caging",
     "corral.viz.plotting",
+    "corral.sim.engine",
+    "corral.sim.loop",
+    "corral.sim.gcc",
+    "corral.sim.plants",
+    "corral.sim.compiled",
+    "corral.sim.layout",
+    "corral.sweep",
+    "corral.io",
+    "corral._kernel_cache",
+    "corral.cli",
 ]
 #: converted modules without examples of their own (numpydoc sections all the same)
 CONVERTED = [
@@ -63,6 +73,7 @@ CONVERTED = [
     "corral.viz",
     "corral.viz.sweep",
     "corral._layers",
+    "corral.sim.stages",
 ]
 #: converted modules that define no public callable with parameters (packages, specs)
 WITHOUT_PARAMETERS = ("corral", "corral.viz", "corral.scenario", "corral.scenario.spec", "corral.scenario.sections")
@@ -93,6 +104,19 @@ ENTRY_POINTS = [
     "corral.sim.caging.loop_overrides",
     "corral.viz.plotting.plot_trajectories",
     "corral.viz.plotting.plot_error",
+    "corral.sim.engine.simulate",
+    "corral.sim.engine.simulate_batch",
+    "corral.sim.engine.simulate_seeds",
+    "corral.sim.engine.run_loop",
+    "corral.sim.loop.build_loop",
+    "corral.sim.compiled.supports",
+    "corral.sim.gcc.GroupController",
+    "corral.sim.plants.Unicycle",
+    "corral.sweep.plan",
+    "corral.sweep.run",
+    "corral.sweep.sweep",
+    "corral.sweep.parse_param",
+    "corral.cli.main",
 ]
 
 

@@ -267,6 +267,8 @@ class ClosedFormTargets:
         Per-copy shifts of every target's position (m; the ``[randomize]
         target_position`` draws of :mod:`corral.sim.starts`): copy b's target k moves
         as its model, shifted by ``offsets[b, k]``.
+    _shift : (B, T, 4) ndarray or None
+        Private: ``offsets`` as shifts of the states ``[x, vx, y, vy]``, made once.
     """
 
     targets: TargetSet

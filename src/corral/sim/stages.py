@@ -119,9 +119,23 @@ class Plant(Protocol):
         ...
 
     def step(self, state: Any, u: Array, dt: float, actuator: Actuator) -> tuple[Any, Mask]:
-        """Advance by dt under head accelerations u (B, M, 2) held over the step.
+        """Advance by dt under head accelerations u held over the step, through ``actuator``.
 
-        Driven through ``actuator``; returns the new state and (B,) whether a limit acted.
+        Parameters
+        ----------
+        state : object
+            The plant's state (from :meth:`initial_state` or a previous step).
+        u : (B, M, 2) ndarray
+            Head-point accelerations (m/s^2), held over the step.
+        dt : float
+            The step (s).
+        actuator : Actuator
+            Turns ``u`` into what drives the plant, called inside the integration.
+
+        Returns
+        -------
+        tuple
+            The new state and (B,) whether a limit acted.
         """
         ...
 
@@ -178,7 +192,22 @@ class Monitor(Protocol):
         ...
 
     def check(self, state: Any, t: float, values: Mapping[str, Array]) -> tuple[Mask, list[str]]:
-        """(B, M) which robots diverged, and per copy a one-line reason naming the first of them."""
+        """(B, M) which robots diverged, and per copy a one-line reason naming the first of them.
+
+        Parameters
+        ----------
+        state : object
+            The monitor's state (:meth:`initial`).
+        t : float
+            Time of the logged values (s).
+        values : mapping of str to ndarray
+            The channels logged at t, each (B, ...).
+
+        Returns
+        -------
+        tuple
+            (B, M) bool array and a list of B reasons (empty where none diverged).
+        """
         ...
 
 
