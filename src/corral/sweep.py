@@ -523,7 +523,22 @@ def batch_size(plan: Plan, workers: int) -> int:
 
 
 def tasks(plan: Plan, batch: int, engine: str = "auto") -> list[Task]:
-    """The batches of a plan: each grid point's seeds in chunks of ``batch``."""
+    """The batches of a plan: each grid point's seeds in chunks of ``batch``.
+
+    Parameters
+    ----------
+    plan : Plan
+        The sweep.
+    batch : int
+        Copies per batch (:func:`batch_size`).
+    engine : str
+        The engine of every batch.
+
+    Returns
+    -------
+    list of Task
+        In run order.
+    """
     out = []
     n = len(plan.seeds)
     for p in plan.points:
@@ -777,7 +792,17 @@ def write_csv(path: str | Path, rows: Sequence[Row]) -> None:
 
 
 def write_plot(path: str | Path, plan: Plan, rows: Sequence[Row]) -> None:
-    """Write ``sweep.png`` atomically (:func:`corral.viz.sweep.plot_sweep`)."""
+    """Write ``sweep.png`` atomically (:func:`corral.viz.sweep.plot_sweep`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The destination.
+    plan : Plan
+        The sweep (its keys and name).
+    rows : sequence of dict
+        The rows of its runs.
+    """
     from .viz.sweep import plot_sweep
 
     fig = plot_sweep(rows, plan.keys, title=f"{plan.name}: {len(rows)} runs")
@@ -888,7 +913,25 @@ def command(
 
 
 def summary_line(p: Plan, rows: Sequence[Row], wall: float, folder: Path) -> str:
-    """What ``corral sweep`` says when it is done."""
+    """What ``corral sweep`` says when it is done.
+
+    Parameters
+    ----------
+    p : Plan
+        The sweep.
+    rows : sequence of dict
+        The rows of its runs.
+    wall : float
+        Wall time of the sweep (s).
+    folder : Path
+        Where its files are.
+
+    Returns
+    -------
+    str
+        One line: the runs, scenario-steps per second, how many completed, diverged
+        and converged, and the folder.
+    """
     status = [r.get("status") for r in rows]
     converged = sum(r.get("convergence_time") is not None for r in rows)
     steps = sum(int(r.get("steps") or 0) for r in rows)

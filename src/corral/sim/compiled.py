@@ -404,6 +404,18 @@ def kernel_of(slot: str, stage: Any) -> KernelSpec | str:
 
     A subclass of a stage with a kernel has none unless it declares its own: it may
     compute otherwise than the class it derives from.
+
+    Parameters
+    ----------
+    slot : str
+        The slot the stage fills (one of :data:`~corral.sim.layout.SLOTS`).
+    stage : object
+        The stage.
+
+    Returns
+    -------
+    KernelSpec or str
+        Its spec, or a one-line reason naming the slot and the stage's type.
     """
     what = f"the {slot} {type(stage).__name__}"
     owner = next((k for k in type(stage).__mro__ if "kernel" in vars(k)), None)

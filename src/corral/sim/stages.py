@@ -156,11 +156,31 @@ class TargetSource(Protocol):
         ...
 
     def states(self, ts: Any, t: float, sensed: Sensed) -> Array:
-        """(B, T, 4) target states ``[x, vx, y, vy]`` at time t."""
+        """(B, T, 4) target states ``[x, vx, y, vy]`` at time t.
+
+        Parameters
+        ----------
+        ts : object
+            The source's state (:meth:`initial`, then :meth:`advance`).
+        t : float
+            Time (s).
+        sensed : Sensed
+            What the plant reports now (a hold-back rule may read it).
+        """
         ...
 
     def advance(self, ts: Any, obs: Observation, dt: float) -> Any:
-        """The source's state after a step of dt; ``obs`` is the latest observation."""
+        """The source's state after a step of dt.
+
+        Parameters
+        ----------
+        ts : object
+            The source's state before the step.
+        obs : Observation
+            The latest observation.
+        dt : float
+            The step (s).
+        """
         ...
 
 
