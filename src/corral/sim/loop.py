@@ -88,11 +88,11 @@ class Copies:
     steps : (B,) ndarray of int
         Plant steps each copy ran.
     effort : (B,) ndarray
-        Accumulated control effort, the integral of ``|u|^2`` over time.
+        Accumulated control effort: ``|u|^2`` summed over the robots, integrated over time.
     variation : (B,) ndarray
-        Accumulated input variation, the sum of ``|u_new - u|`` over updates.
+        Accumulated input variation: ``|u_new - u|`` summed over the robots and updates.
     saturated : (B,) ndarray of int
-        Plant steps with a saturated actuator.
+        Plant steps where a limit acted (force, torque or speed).
     min_distance : (B,) ndarray
         Closest approach of two robot centres (m).
     wall_time_s : float
