@@ -1459,7 +1459,7 @@ def run_packed(
     shift = np.zeros((B, T, 2)) if offsets is None else np.array(offsets, dtype=np.float64, order="C")
     if shift.shape != (B, T, 2):
         raise ValueError(f"target_offsets must be (B, {T}, 2), got {shift.shape}")
-    rec = Recorder(steps, every, B)
+    rec = Recorder(steps, every, B, ctl.log_dir)
     channels: dict[str, Array] = {
         "x": np.zeros((B, M + T, 4)),
         "u": np.zeros((B, M, 2)),
@@ -1535,6 +1535,7 @@ def run_packed(
             hi = rec.count.copy()
             ctl.block(LogBlock(sent, hi, rec.channels))
             sent = hi
+        rec.release()  # a log in files: its written pages leave memory
 
     stopped = False
     start = time.perf_counter()
@@ -1549,7 +1550,7 @@ def run_packed(
             _run_chunk(run, k_stop)
             took = time.perf_counter() - t0
             k_next = k_stop
-            chunk = max(1, min(4 * chunk, int(chunk * CHUNK_SECONDS / max(took, 1e-6))))
+            chunk = max(1, min(4 * chunk, int(chunk * CHUNK_SECONDS / max(took, 1e-6)), rec.block_steps()))
             if (sv.status == RUNNING).any():
                 ctl.report(min(k_next, steps), steps)
             flush()

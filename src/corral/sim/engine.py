@@ -89,7 +89,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     s = plant.initial_state(pose0)
     ts = loop.targets.initial(B)
     sensed: Sensed = plant.sense(s)
-    rec = Recorder(steps, loop.log_every, B)
+    rec = Recorder(steps, loop.log_every, B, ctl.log_dir)
     out = Copies(
         recorder=rec,
         status=["complete"] * B,
@@ -118,6 +118,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
             hi = rec.count.copy()
             ctl.block(LogBlock(sent, hi, rec.channels))
             sent = hi
+        rec.release()  # a log in files: its written pages leave memory
 
     def stop(stopped: Mask, k_end: int, reasons: Sequence[str], last: Observation, u_last: Array) -> None:
         """End the ``stopped`` copies at step k_end, logging ``last`` for those whose
