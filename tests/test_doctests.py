@@ -47,6 +47,7 @@ WITH_EXAMPLES = [
     "corral.sim.world",
     "corral.sim.caging",
     "corral.viz.plotting",
+    "corral.sim.control",
 ]
 #: converted modules without examples of their own (numpydoc sections all the same)
 CONVERTED = [
@@ -63,6 +64,7 @@ CONVERTED = [
     "corral.viz",
     "corral.viz.sweep",
     "corral._layers",
+    "corral.sim.record",
 ]
 #: converted modules that define no public callable with parameters (packages, specs)
 WITHOUT_PARAMETERS = ("corral", "corral.viz", "corral.scenario", "corral.scenario.spec", "corral.scenario.sections")
@@ -91,6 +93,8 @@ ENTRY_POINTS = [
     "corral.runs.load",
     "corral.sim.result.Result",
     "corral.sim.caging.loop_overrides",
+    "corral.sim.control.RunControl",
+    "corral.sim.control.LogBlock",
     "corral.viz.plotting.plot_trajectories",
     "corral.viz.plotting.plot_error",
 ]

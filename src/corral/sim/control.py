@@ -126,6 +126,7 @@ class RunControl:
     A run watched by a sink, its log kept in files:
 
     >>> import tempfile
+    >>> from pathlib import Path
     >>> from corral.problem import assemble
     >>> from corral.scenario import load
     >>> from corral.sim.engine import simulate
@@ -133,8 +134,8 @@ class RunControl:
     >>> with tempfile.TemporaryDirectory() as folder:
     ...     control = RunControl(on_block=lambda block: seen.append(block.size), log_dir=folder)
     ...     res = simulate(assemble(load("formation", ["duration=1"])), control=control)
-    ...     sum(seen) == len(res.arrays["t"]), type(res.arrays["t"].base).__name__
-    (True, 'memmap')
+    ...     print(sum(seen) == len(res.arrays["t"]), sorted(p.name for p in Path(folder).glob("log-*/*.npy")))
+    True ['pose.npy', 'ref.npy', 't.npy', 'u.npy', 'x.npy', 'xi.npy']
     """
 
     def __init__(
