@@ -1524,7 +1524,7 @@ def run_packed(
         alive=np.ones(B, dtype=bool),
     )
     out.engine = "compiled"
-    chunk = max(1, CHUNK_WORK // max(1, B * M))
+    chunk = max(1, min(CHUNK_WORK // max(1, B * M), rec.block_steps()))
     k_next = 0
     sent = np.zeros(B, dtype=int)  # the first slot of each copy not yet handed to a block
 
