@@ -138,7 +138,7 @@ def test_on_files_a_block_logs_about_block_bytes(tmp_path: Path) -> None:
 
 PEAK = textwrap.dedent(
     """
-    import json, resource, sys, tempfile
+    import json, sys, tempfile
     from corral.problem import assemble
     from corral.scenario import load
     from corral.sim import compiled
@@ -146,13 +146,18 @@ PEAK = textwrap.dedent(
     from corral.sim.engine import build_loop
 
     def peak():
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: KiB
+        # this process's own peak (VmHWM, bytes), reset below: getrusage's ru_maxrss
+        # also counts the parent's peak inherited at exec and the numba compile's
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmHWM"))
 
     fine = ["dt=0.001", "control_rate=1000", "log_every=1"]
     warm = assemble(load("enclosing", ["duration=1", *fine]))
     compiled.run_compiled(warm, warm.pose0[None], loop=build_loop(warm))
     pb = assemble(load("enclosing", ["duration=60", *fine]))
     loop = build_loop(pb)
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")  # reset the peak resident set size to the current one
     before = peak()
     with tempfile.TemporaryDirectory() as folder:
         control = RunControl(log_dir=folder) if sys.argv[1] == "files" else None
@@ -176,7 +181,7 @@ def peak_growth(where: str) -> dict[str, float]:
     return json.loads(proc.stdout)
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ru_maxrss in KiB and madvise as on Linux")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="VmHWM, clear_refs and madvise as on Linux")
 def test_a_long_run_on_files_holds_far_less_than_its_log() -> None:
     """The peak resident memory of a 55 MB log's run grows by most of the log in
     memory and by well under half of it in files (blocks of ~16 MB released)."""
