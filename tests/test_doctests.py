@@ -57,6 +57,7 @@ WITH_EXAMPLES = [
     "corral.io",
     "corral._kernel_cache",
     "corral.cli",
+    "corral.sim.control",
 ]
 #: converted modules without examples of their own (numpydoc sections all the same)
 CONVERTED = [
@@ -74,6 +75,7 @@ CONVERTED = [
     "corral.viz.sweep",
     "corral._layers",
     "corral.sim.stages",
+    "corral.sim.record",
 ]
 #: converted modules that define no public callable with parameters (packages, specs)
 WITHOUT_PARAMETERS = ("corral", "corral.viz", "corral.scenario", "corral.scenario.spec", "corral.scenario.sections")
@@ -102,6 +104,8 @@ ENTRY_POINTS = [
     "corral.runs.load",
     "corral.sim.result.Result",
     "corral.sim.caging.loop_overrides",
+    "corral.sim.control.RunControl",
+    "corral.sim.control.LogBlock",
     "corral.viz.plotting.plot_trajectories",
     "corral.viz.plotting.plot_error",
     "corral.sim.engine.simulate",
