@@ -12,14 +12,18 @@ section "Signed inter-subgroup weights: why the cascade converges") or
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .cage import transport_check
 from .design import Design
+from .formation import Offsets, Ring
 from .graph import check_assumption1_paper
+from .model import B as B_HEAD
 from .problem import Problem
+from .sampled import DENSE_MAX, Envelope, envelope, not_computed
 
 ASSUMPTION_TITLES = {
     "1": "every subgroup has a target, and every follower is reached from one that sees it",
@@ -32,6 +36,9 @@ PAPER_ASSUMPTION1 = (
 )
 CASCADE_REF = 'README, "Signed inter-subgroup weights: why the cascade converges"'
 BASES = ("theorem", "corral-proof", "numerical")
+#: A guarantee is about the simulated run (sampled, held, limited: ``"run"``) or about
+#: the paper's idealised loop (continuous time, no input limits: ``"continuous-time"``).
+SCOPES = ("run", "continuous-time")
 #: Largest S (entries, followers x targets) reported as a matrix; a larger one is
 #: reported by its non-zero entries (``steady_state_entries``) and summarised in text.
 S_REPORT_MAX = 10**5
@@ -74,14 +81,17 @@ def _cond(text: str, holds: bool) -> dict[str, Any]:
     return {"text": text, "holds": bool(holds)}
 
 
-def _guarantee(statement: str, basis: str, reference: str, conditions: list[dict[str, Any]]) -> dict[str, Any]:
-    assert basis in BASES
+def _guarantee(
+    statement: str, basis: str, reference: str, conditions: list[dict[str, Any]], scope: str = "continuous-time"
+) -> dict[str, Any]:
+    assert basis in BASES and scope in SCOPES
     return {
         "statement": statement,
         "basis": basis,
         "reference": reference,
         "conditions": conditions,
         "holds": all(c["holds"] for c in conditions),
+        "scope": scope,
     }
 
 
@@ -182,25 +192,251 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
                 "upstream switching term does not vanish)"
             )
         out.append(_guarantee(stmt, "corral-proof", CASCADE_REF, [assumptions, mu, c_casc]))
-    if d.period > 0:
-        what = (
-            "inside the boundary layer the sampled errors obey this linear loop (driven by the targets' "
-            "inputs), so they decay there exponentially"
-            if d.law == "continuous"
-            else "the switching term, held between samples, leaves a chattering band this does not analyse"
-        )
-        out.append(
-            _guarantee(
-                f"the sampled linear loop at {1 / d.period:g} Hz (zero-order hold"
-                + (", the law's gain inside the boundary layer" if d.law == "continuous" else ", the linear part")
-                + f") is stable: spectral radius {d.sampled_radius:.4g} < 1; {what}; the theorems above are "
-                "continuous-time results",
-                "numerical",
-                "eigenvalues of Ad + lambda Bd K_eff for every eigenvalue lambda of L1",
-                [_cond(f"spectral radius {d.sampled_radius:.4g} < 1", d.sampled_radius < 1.0)],
-            )
-        )
+    for g in out:
+        g["scope"] = "continuous-time"
+    out += run_guarantees(pb)
     return out
+
+
+RUN_REF = (
+    "corral.sampled: matrix powers of the held loop I (x) Ad + L1 (x) Bd K_eff with the intersample maximum "
+    "over [0, T] (README, \"What check guarantees for the run\")"
+)
+
+
+@dataclass(frozen=True)
+class _Motion:
+    """What the references demand over the run, from the closed-form motions (sampled on a grid)."""
+
+    accel: float  #: largest |gamma_i(t)| (m/s^2)
+    jerk: float  #: sqrt(sum_i sup |gamma_i'|^2) (m/s^3)
+    speed: float  #: largest reference speed of a follower (m/s)
+    target_input: float  #: bound on |u_E| (m/s^2)
+
+
+def _motion(pb: Problem) -> _Motion:
+    sc = pb.scenario
+    ts = np.linspace(0.0, float(sc.duration), 801)
+    dt = ts[1] - ts[0]
+    acc = np.stack([pb.formation.hdot(float(t))[:, [1, 3]] for t in ts])  # (n, M, 2): gamma
+    hv = np.stack([pb.formation.h(float(t))[:, [1, 3]] for t in ts])
+    jerk_i = np.zeros(pb.formation.M)
+    exact = np.zeros(pb.formation.M, dtype=bool)
+    for idx, f in pb.formation.parts:
+        if isinstance(f, Ring):  # |gamma'| = r w^3, exactly
+            jerk_i[list(idx)] = abs(f.radius) * abs(f.angular_speed) ** 3
+            exact[list(idx)] = True
+        elif isinstance(f, Offsets):
+            exact[list(idx)] = True
+    if not exact.all() and len(ts) > 1:  # finite differences, with a margin
+        fd = np.linalg.norm(np.diff(acc, axis=0), axis=2).max(axis=0) / dt * 1.25
+        jerk_i = np.where(exact, jerk_i, fd)
+    vt = np.zeros(len(pb.targets.motions))
+    for k, m in enumerate(pb.targets.motions):
+        vt[k] = float(getattr(m, "speed", 0.0))
+    if len(vt):
+        states = np.stack([pb.targets.states(float(t)) for t in ts])
+        vt = np.maximum(vt, np.linalg.norm(states[:, :, [1, 3]], axis=2).max(axis=0))
+    ref_speed = float(np.linalg.norm(hv, axis=2).max(initial=0.0))
+    if pb.steady is not None and len(vt):
+        ref_speed += float((abs(pb.steady.S_csr) @ vt).max(initial=0.0))
+    sig = np.array([m.sigma for m in pb.targets.motions])
+    return _Motion(
+        accel=float(np.linalg.norm(acc, axis=2).max(initial=0.0)),
+        jerk=float(np.linalg.norm(jerk_i)),
+        speed=ref_speed,
+        target_input=float(np.linalg.norm(sig)),
+    )
+
+
+def _xi0(pb: Problem) -> float:
+    net = pb.network
+    e = np.asarray(pb.x0) - pb.formation.h(0.0)
+    xi = net.L1_csr @ e + net.L2_csr @ pb.targets.states(0.0)
+    return float(np.linalg.norm(xi))
+
+
+def _limits(pb: Problem, d: Design, peak_xi: float, mo: _Motion, L1: np.ndarray) -> tuple[bool, str]:
+    """Whether the run's input limits can act along an envelope of peak |xi_F| ``peak_xi``.
+
+    Returns (cannot act, the condition's words).
+    """
+    rb = pb.robots
+    if pb.scenario.dynamics != "unicycle":
+        return True, "no input limit can act (the double integrator has none)"
+    lims = [rb.max_speed, rb.max_angular_speed, rb.max_force, rb.max_torque]
+    if not any(np.isfinite(x).any() for x in lims):
+        return True, "no input limit can act (the robots have none)"
+    if not math.isfinite(peak_xi):
+        return False, "no input limit can act (not shown: no envelope of |xi_F| is computed)"
+    Kn = float(np.linalg.norm(d.K, 2))
+    u = d.c * Kn * peak_xi + mo.accel + d.mu  # |u_i| <= c |K| |xi_i| + |gamma_i| + mu
+    hv = mo.speed + float(np.linalg.norm(np.linalg.inv(L1), 2)) * peak_xi  # head speed
+    l = np.asarray(rb.head_offset, dtype=float)
+    v = np.full_like(l, hv)
+    w = hv / l  # |hdot|^2 = v^2 + l^2 w^2
+    force = np.asarray(rb.mass) * (u + l * w**2)
+    torque = np.asarray(rb.inertia) * (u + v * w) / l
+    over = []
+    for name, demand, lim, unit in (
+        ("speed", v, rb.max_speed, "m/s"),
+        ("angular_speed", w, rb.max_angular_speed, "rad/s"),
+        ("force", force, rb.max_force, "N"),
+        ("torque", torque, rb.max_torque, "N m"),
+    ):
+        k = int(np.argmax(demand - lim))
+        if demand[k] > lim[k]:
+            over.append(f"peak {name} demand {demand[k]:.3g} {unit} > max_{name} {lim[k]:.3g}")
+    base = f"no input limit can act (from the design's peak input: |u_i| <= {u:.3g} m/s^2, head speed <= {hv:.3g} m/s)"
+    if over:
+        return False, base + ": " + "; ".join(over)
+    return True, base
+
+
+def run_guarantees(pb: Problem) -> list[dict[str, Any]]:
+    """The run-scope guarantees: the sampled loop's rate and the chattering band.
+
+    Both bound ``|xi_F(t)|`` at every time of the run (not only at the samples,
+    see :mod:`corral.sampled`), for the law held over the control period, and
+    only while no input limit acts and nothing pushes the robots (a ``[world]``).
+
+    Parameters
+    ----------
+    pb : Problem
+        The assembled scenario.
+
+    Returns
+    -------
+    list of dict
+        As :func:`guarantees`, each with ``scope`` ``"run"`` and the numbers in
+        ``envelope`` (``C``, ``rate``, ``offset``, ``own_rate``, ``radius``; None
+        where not computed).
+    """
+    d = pb.design
+    if d is None:
+        return []
+    M = len(pb.network.followers)
+    T = d.period
+    rate_hz = f"{1 / T:g} Hz" if T > 0 else "(not sampled)"
+    assumptions = _cond("Assumptions 1-3 (corral's reading)", pb.assumptions_hold)
+    no_world = _cond("nothing pushes the robots (no [world] bodies)", pb.scenario.world is None)
+    sampler_K = np.asarray(d.K)
+    BtP = np.asarray(B_HEAD.T @ d.P)
+    K_layer = d.c * sampler_K - ((d.mu / d.kappa) * BtP if d.law == "continuous" and d.kappa > 0 else 0.0)
+    mo = _motion(pb)
+    dense = T > 0 and M <= DENSE_MAX
+    if dense:
+        L1 = np.asarray(pb.network.L1, dtype=float)
+        nL1 = float(np.linalg.norm(L1, 2))
+        nL2 = float(np.linalg.norm(np.asarray(pb.network.L2, dtype=float), 2)) if pb.network.n_targets else 0.0
+        reach = T * math.sqrt(1.0 + T * T)  # int_0^T |e^{A s} B| ds
+        W = reach * (nL1 * mo.jerk * T + nL2 * mo.target_input)
+        rate_env = envelope(L1, K_layer, T, d.beta / 2, disturbance=W)
+        band_env = envelope(L1, d.c * sampler_K, T, d.beta / 2, switching=d.mu * math.sqrt(M), disturbance=W)
+    else:
+        why = "not sampled" if T <= 0 else f"not computed for more than {DENSE_MAX} followers"
+        L1 = np.zeros((0, 0))
+        rate_env = not_computed(d.sampled_radius, T if T > 0 else 1.0, why)
+        band_env = rate_env
+    xi0 = _xi0(pb)
+    peak = band_env.peak(xi0)
+    ok_lim, lim_text = _limits(pb, d, peak, mo, L1) if dense else (False, "no input limit can act (not shown)")
+    limits = _cond(lim_text, ok_lim)
+    out = []
+    # the rate line
+    if rate_env.computed:
+        C = max(d.decay_constant, rate_env.C or 0.0)
+        plus = f" + {rate_env.offset:.3g}" if rate_env.offset else ""
+        rate_stmt = (
+            f"the run at {rate_hz}: |xi_F(t)| <= {C:.3g} |xi_F(0)| exp(-{rate_env.rate:.3g} t){plus} at every time "
+            f"(the sampled loop's own rate -ln({rate_env.radius:.5g}) x {1 / T:g} = {rate_env.own_rate:.3g}/s beside "
+            f"beta/2 = {d.beta / 2:.3g}/s; promised: the slower, at most {RATE_MARGIN_TEXT} of the sampled rate)"
+        )
+    else:
+        C = None
+        rate_stmt = f"the run at {rate_hz}: an exponential rate for |xi_F(t)|: none ({rate_env.why})"
+    rate_conds = [
+        assumptions,
+        _cond(f"c >= the proven bound {d.bounds.proven:.4g} (c = {d.c:.4g})", d.c_proven),
+        _cond(
+            f"mu > sigma (mu = {d.mu:g}, sigma = {d.sigma:g})" if d.sigma > 0 else f"mu >= 0 with sigma = 0",
+            d.mu_exceeds_sigma,
+        ),
+        _cond(
+            f"the sampled loop is stable (spectral radius {rate_env.radius:.4g} < 1)"
+            if rate_env.radius < 1
+            else f"needs a stable sampled loop (spectral radius {rate_env.radius:.4g} >= 1)",
+            rate_env.radius < 1.0 and rate_env.computed,
+        ),
+        _cond(
+            "the law is continuous (boundary layer)"
+            if d.law == "continuous"
+            else "needs a continuous-time law: the sampled discontinuous law chatters",
+            d.law == "continuous",
+        ),
+        limits,
+        no_world,
+    ]
+    if not rate_env.computed and rate_env.why and rate_env.radius < 1:
+        rate_conds.append(_cond(f"the bound is computed ({rate_env.why})", False))
+    g = _guarantee(
+        rate_stmt,
+        "numerical",
+        RUN_REF + "; inside the boundary layer the held loop is exactly this linear one, with K_eff = cK - "
+        "(mu/kappa) B'P; outside it C is at least the continuous-time constant of Theorem 1/2 "
+        "(the sampled nonlinear loop there is not proven, only checked on runs: tests/test_guarantees_hold.py)",
+        rate_conds,
+        scope="run",
+    )
+    g["envelope"] = _env_json(rate_env, C)
+    out.append(g)
+    # the band line
+    if band_env.computed:
+        band_stmt = (
+            f"the run at {rate_hz}, either law: |xi_F(t)| <= {band_env.C:.3g} |xi_F(0)| exp(-{band_env.rate:.3g} t)"
+            f" + {band_env.offset:.3g} at every time (the switching term as an input of size <= mu per robot: "
+            f"the chattering band {band_env.offset:.3g})"
+        )
+    else:
+        band_stmt = f"the run at {rate_hz}, either law: a chattering band: none ({band_env.why})"
+    g = _guarantee(
+        band_stmt,
+        "numerical",
+        RUN_REF + "; with K_eff = cK and the switching term mu f (|f_i| <= 1 for both laws), the targets' inputs "
+        "(<= sigma) and the held feed-forward as bounded inputs: a bound for the linear held loop, no theorem needed",
+        [
+            assumptions,
+            _cond(
+                f"the sampled loop at gain c is stable (spectral radius {band_env.radius:.4g} < 1)"
+                if band_env.radius < 1
+                else f"needs a stable sampled loop at gain c (spectral radius {band_env.radius:.4g} >= 1)",
+                band_env.radius < 1.0 and band_env.computed,
+            ),
+            limits,
+            no_world,
+        ]
+        + ([_cond(f"the bound is computed ({band_env.why})", False)] if not band_env.computed else []),
+        scope="run",
+    )
+    g["envelope"] = _env_json(band_env, band_env.C)
+    out.append(g)
+    return out
+
+
+RATE_MARGIN_TEXT = "0.95"
+
+
+def _env_json(e: Envelope, C: float | None) -> dict[str, Any]:
+    def fin(x: float | None) -> float | None:
+        return None if x is None or not math.isfinite(x) else float(x)
+
+    return {
+        "C": fin(C),
+        "rate": fin(e.rate) if e.computed else None,
+        "offset": fin(e.offset),
+        "own_rate": fin(e.own_rate),
+        "radius": fin(e.radius),
+    }
 
 
 def _c_section(d: Design, net_groups: list[str], blocks_in_order: list[str]) -> dict[str, Any]:
