@@ -577,15 +577,22 @@ def check_report(pb: Problem) -> dict[str, Any]:
                 "max_stable_c": d.max_sampled_c,
             },
         }
-        main = [g for g in out["guarantees"] if g["basis"] != "numerical" and g["holds"]]
+        main = [g for g in out["guarantees"] if g.get("scope") == "run" and g["holds"]]
         if out["ok"] and main:
-            g = main[-1]
-            out["guarantee"] = f"[{g['basis']}] {g['statement']}" + (
-                " (a continuous-time result; the sampled loop is stable)"
-                if d.sampled_radius < 1.0
-                else " (in continuous time only: the sampled loop is UNSTABLE)"
-            )
+            g = main[0]
+            out["guarantee"] = f"[{g['basis']}] {g['statement']}"
     return out
+
+
+#: The headings of the held guarantees, by scope, in the order printed.
+SCOPE_TITLES = {
+    "run": "guarantees for this run (sampled, held and limited as configured)",
+    "continuous-time": "the continuous-time loop (the paper's theorems; not this sampled run)",
+}
+
+
+def _needs(text: str) -> str:
+    return text if text.startswith("needs ") else "needs " + text
 
 
 def _fmt_row(vals: list[float]) -> str:
@@ -709,14 +716,17 @@ def format_report(r: dict[str, Any]) -> str:
         )
     held = [g for g in r["guarantees"] if g["holds"]] if r["ok"] else []
     missed = [g for g in r["guarantees"] if g not in held]
-    if held:
-        lines.append("guarantees")
-        lines += [f"  [{g['basis']}] {g['statement']}" for g in held]
+    for scope, title in SCOPE_TITLES.items():
+        mine = [g for g in held if g.get("scope", "continuous-time") == scope]
+        if mine:
+            lines.append(title)
+            lines += [f"  [{g['basis']}] {g['statement']}" for g in mine]
     if missed:
         lines.append("not guaranteed")
         for g in missed:
-            fails = "; ".join(c["text"] for c in g["conditions"] if not c["holds"]) or "the design is refused"
-            lines.append(f"  [{g['basis']}] {g['statement']}")
+            fails = "; ".join(_needs(c["text"]) for c in g["conditions"] if not c["holds"]) or "the design is refused"
+            where = "" if g.get("scope", "continuous-time") == "run" else " (continuous time)"
+            lines.append(f"  [{g['basis']}]{where} {g['statement']}")
             lines.append(f"      does not apply: {fails}")
     if r.get("transport"):
         lines.append("transport")
