@@ -567,11 +567,15 @@ def test_c_below_the_bounds_is_warned(capsys: pytest.CaptureFixture[str]) -> Non
     c = 0.5 * (r["c"]["cascade"] + r["c"]["theorem1"])
     rc, r = run_json(capsys, "enclosing", "--set", f"controller.c={c}")
     assert not [w for w in r["warnings"] if "below the" in w]
-    assert r["guarantee"] is not None and r["guarantee"].startswith("[corral-proof]")
+    casc = [g for g in r["guarantees"] if g["holds"] and "cascade" in g["statement"]]
+    assert casc and casc[0]["scope"] == "continuous-time"
+    # enclosing's speed limits can act: no run-scope line, hence no headline
+    assert r["guarantee"] is None
+    assert all(any("> max_speed" in c["text"] for c in g["conditions"]) for g in r["guarantees"] if g["scope"] == "run")
     # at the auto value nothing is said
     rc, r = run_json(capsys, "enclosing")
     assert not [w for w in r["warnings"] if "below the" in w]
-    assert r["guarantee"] is not None
+    assert [g for g in r["guarantees"] if g["holds"] and "cascade" in g["statement"]]
 
 
 def test_mu_not_above_sigma_is_warned(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -590,7 +594,9 @@ def test_mu_not_above_sigma_is_warned(capsys: pytest.CaptureFixture[str], tmp_pa
         assert r["mu_exceeds_sigma"] is (not warned)
         hits = [w for w in r["warnings"] if "does not exceed sigma" in w]
         assert len(hits) == int(warned), (mu, r["warnings"])
-        assert (r["guarantee"] is None) is warned
+        (rate,) = [g for g in r["guarantees"] if g["scope"] == "run" and "either law" not in g["statement"]]
+        assert rate["holds"] is (not warned)  # the rate needs mu > sigma; the chattering band does not
+        assert r["guarantee"] is not None and ("either law" in r["guarantee"]) is warned
 
 
 def sampled_radius(L1: np.ndarray, c: float, mu: float, kappa: float, rate: float) -> float:

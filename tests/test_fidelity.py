@@ -26,7 +26,7 @@ from corral.design import ceil_sig, design, lyapunov_phi, stable_gains
 from corral.errors import AssumptionError
 from corral.graph import Edge, build_network, check_assumptions, steady_state
 from corral.model import A, B
-from corral.report import BASES, check_report, format_report
+from corral.report import BASES, SCOPE_TITLES, SCOPES, check_report, format_report
 
 SQ3 = math.sqrt(3.0)
 K_I = np.kron(np.eye(2), [[-1.0, -SQ3]])  # the gain for Q = I, R = I, by hand
@@ -365,7 +365,7 @@ def report(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict[st
 def guarantee_lines(text: str) -> list[str]:
     lines, on = [], False
     for ln in text.splitlines():
-        if ln in ("guarantees", "not guaranteed"):
+        if ln in (*SCOPE_TITLES.values(), "not guaranteed"):
             on = True
             continue
         if on and not ln.startswith("  "):
@@ -391,18 +391,22 @@ def test_every_guarantee_carries_its_basis(args: tuple[str, ...], capsys: pytest
     rc, r, text = report(capsys, *args)
     assert r["guarantees"], "no guarantee listed"
     for g in r["guarantees"]:
-        assert set(g) == {"statement", "basis", "reference", "conditions", "holds"}
-        assert g["basis"] in BASES and g["reference"]
+        run = g["scope"] == "run"
+        assert set(g) == {"statement", "basis", "reference", "conditions", "holds", "scope"} | (
+            {"envelope"} if run else set()
+        )
+        assert g["basis"] in BASES and g["scope"] in SCOPES and g["reference"]
+        assert "nan" not in g["statement"] and " inf" not in g["statement"]
         assert all(set(c) == {"text", "holds"} for c in g["conditions"])
         assert g["holds"] == all(c["holds"] for c in g["conditions"])
     lines = guarantee_lines(text)
     assert len(lines) == len(r["guarantees"])
     for ln in lines:
         assert any(ln.startswith(f"[{b}] ") for b in BASES), ln
-    if r["guarantee"] is not None:
-        assert any(r["guarantee"].startswith(f"[{b}] ") for b in BASES)
+    if r["guarantee"] is not None:  # the headline is a run-scope line that holds
+        assert any(r["guarantee"] == f"[{g['basis']}] {g['statement']}" for g in r["guarantees"] if g["scope"] == "run")
     if rc != 0:  # a refused design guarantees nothing
-        assert "guarantees\n" not in text and r["guarantee"] is None
+        assert not any(t in text for t in SCOPE_TITLES.values()) and r["guarantee"] is None
 
 
 def test_signed_weights_are_the_cascade_not_the_theorem(capsys: pytest.CaptureFixture[str]) -> None:
@@ -417,11 +421,16 @@ def test_signed_weights_are_the_cascade_not_the_theorem(capsys: pytest.CaptureFi
         assert "all weights non-negative (the paper's (15)/(26))" in [
             c["text"] for c in thm["conditions"] if not c["holds"]
         ]
-        (casc,) = [g for g in r["guarantees"] if g["basis"] == "corral-proof"]
-        assert casc["holds"] and "cascade" in casc["statement"] and "README" in casc["reference"]
+        (casc,) = [g for g in r["guarantees"] if "cascade" in g["statement"]]
+        # the boundary-layer cascade rests on the paper's Case III, checked numerically (issue 15)
+        assert casc["basis"] == "numerical" and casc["scope"] == "continuous-time"
+        assert casc["holds"] and "README" in casc["reference"] and "Case III" in casc["reference"]
         assert any("per-subgroup (cascade) bound" in c["text"] for c in casc["conditions"])
         assert r["theorem2_bound"] is None and "Theorem 2 bound" not in text
-        assert r["guarantee"].startswith("[corral-proof] ")
+        assert r["guarantee"] is None or r["guarantee"].startswith("[numerical] the run at ")
+    _, r, _ = report(capsys, "cluster", "--set", "controller.law=discontinuous")
+    (casc,) = [g for g in r["guarantees"] if "cascade" in g["statement"]]
+    assert casc["basis"] == "corral-proof"  # no boundary layer, no Case III
 
 
 def test_rates_are_those_proven(capsys: pytest.CaptureFixture[str]) -> None:

@@ -176,34 +176,36 @@ def test_envelope_bounds_the_held_transition_everywhere(T: float) -> None:
             worst = max(worst, np.linalg.norm(Ps_ @ P, 2) * math.exp(env.rate * (k * T + tau)))
         P = Phi @ P
     assert worst <= env.C
-    assert env.C < 50 * worst  # and not vacuous
+    assert 50 * worst > env.C  # and not vacuous
 
 
 # --------------------------------------------------------------------------- Case III of the cascade
 
 
-def case_iii_search(L: np.ndarray, b: np.ndarray, n: int, seed: int, mu: float = 0.1, kappa: float = 0.01) -> float:
-    """max of (V' + beta V) / V over ``n`` states with followers on both sides of the
-    boundary layer, for one subgroup block (non-negative weights, sigma = 0, c = auto).
+def case_iii_search(L: np.ndarray, b: np.ndarray, n: int, seed: int, mu: float, kappa: float) -> float:
+    """max of (V' + beta V) / V over ``n`` states, mostly with followers on both sides
+    of the boundary layer, for one subgroup block (non-negative weights, sigma = 0) at
+    c = the proven bound itself (the least slack any accepted c has).
 
-    States: s_i = B'P xi_i of size kappa (0.05..1) inside and kappa (1..10) outside,
-    directions clustered around one direction (where the inside rows lose most),
-    xi_i = pinv(B'P) s_i plus a random null-space part.  Positive: the rate fails.
+    States: s_i = B'P xi_i of size kappa (0..1) inside and kappa (1 + exponential)
+    outside, the fraction inside random per state; directions clustered around one
+    (where the inside rows lose most) with a random spread; xi_i = pinv(B'P) s_i plus
+    a random null-space part.  Positive: the rate V' <= -beta V fails at some state.
     """
     m = len(L)
     d = design(np.eye(4), np.eye(2), L, (tuple(range(m)),), b, c=None, mu=mu, kappa=kappa, law="continuous", sigma=0.0)
-    P, K, phi, c, beta = np.asarray(d.P), np.asarray(d.K), np.asarray(d.phi.phi), d.c, d.beta
+    P, K, phi, c, beta = np.asarray(d.P), np.asarray(d.K), np.asarray(d.phi.phi), d.bounds.proven, d.beta
     BtP = B.T @ P
     pinv, null = np.linalg.pinv(BtP), scipy_null(BtP)
     rng = np.random.default_rng(seed)
-    inside = rng.random((n, m)) < 0.5
-    inside[:, 0] = ~inside[:, 1] if m > 1 else inside[:, 0]  # both sides present
-    size = np.where(inside, rng.uniform(0.05, 1.0, (n, m)), rng.uniform(1.0, 10.0, (n, m))) * kappa
-    ang = rng.uniform(0, 2 * np.pi, (n, 1)) + rng.normal(0, 0.3, (n, m)) * rng.random((n, 1))
+    inside = rng.random((n, m)) < rng.random((n, 1))
+    scale = rng.choice([0.1, 1.0, 10.0], (n, 1))
+    size = np.where(inside, rng.uniform(0.0, 1.0, (n, m)), 1.0 + rng.exponential(scale, (n, m))) * kappa
+    ang = rng.uniform(0, 2 * np.pi, (n, 1)) + rng.normal(0, 1, (n, m)) * rng.choice([0, 0.01, 0.1, 1], (n, 1))
     s = size[..., None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
-    xi = s @ pinv.T + (rng.normal(size=(n, m, 2)) * rng.choice([0, 1e-3, 1e-2], (n, 1, 1))) @ null.T
-    ns = np.linalg.norm(s, axis=-1, keepdims=True)
-    f = s / np.maximum(ns, kappa)
+    extra = rng.normal(size=(n, m, 2)) * rng.choice([0, 1e-2, 1e-1, 1], (n, 1, 1)) * kappa
+    xi = s @ pinv.T + extra @ null.T
+    f = s / np.maximum(np.linalg.norm(s, axis=-1, keepdims=True), kappa)
     u = c * np.einsum("ij,njk->nik", L, xi @ K.T) - mu * np.einsum("ij,njk->nik", L, f)
     xd = xi @ A.T + u @ B.T
     V = np.einsum("i,nij,jk,nik->n", phi, xi, P, xi)
@@ -238,9 +240,11 @@ def random_block(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     ("networks", "states"), [(3, 4000), pytest.param(40, 80000, marks=pytest.mark.slow)], ids=["quick", "slow"]
 )
 def test_case_iii_keeps_the_rate_numerically(networks: int, states: int) -> None:
-    """The evidence behind the cascade's [numerical] basis: no state with followers on
-    both sides of the boundary layer breaks V' <= -beta V on random subgroup blocks."""
+    """The evidence behind the boundary-layer cascade's [numerical] basis: on random
+    subgroup blocks, for mu/kappa from 0.5 to 500, no state with followers on both sides
+    of the boundary layer breaks V' <= -beta V (sigma = 0)."""
     rng = np.random.default_rng(15)
     for k in range(networks):
         L, b = random_block(rng)
-        assert case_iii_search(L, b, states, seed=k) <= 0.0, (k, L, b)
+        for mu, kappa in ((0.05, 0.1), (0.05, 0.01), (5.0, 0.01)):
+            assert case_iii_search(L, b, states, seed=k, mu=mu, kappa=kappa) <= 0.0, (k, mu, kappa, L, b)

@@ -6,7 +6,11 @@ Each guarantee comes with its basis.  :func:`check_report` builds plain data
 A guarantee's ``basis`` is ``"theorem"`` (the paper's theorem, all of whose
 conditions are listed), ``"corral-proof"`` (an extension proven in the README,
 section "Signed inter-subgroup weights: why the cascade converges") or
-``"numerical"`` (an eigenvalue computation, not a proof about the nonlinear loop).
+``"numerical"`` (a matrix computation or a numerical search, not a proof about the
+nonlinear loop).  Its ``scope`` is ``"run"`` (a statement about the simulated run:
+sampled at the control rate, the input held between samples, with the robots'
+limits; :func:`run_guarantees`) or ``"continuous-time"`` (the paper's idealised
+loop, without sampling or limits; printed apart and never as holding for the run).
 """
 
 from __future__ import annotations
@@ -34,8 +38,16 @@ ASSUMPTION_TITLES = {
 PAPER_ASSUMPTION1 = (
     "the paper's reading: every follower is well-informed (hears all its subgroup's targets) or uninformed"
 )
+#: The note on the paper's own Theorem 2 (its Case III is the same step).
+CASE_III_PAPER = "its Case III, (31), is the paper's step as printed (corral checks it numerically, see the README)"
 CASCADE_REF = 'README, "Signed inter-subgroup weights: why the cascade converges"'
 BASES = ("theorem", "corral-proof", "numerical")
+#: Why the boundary-layer cascade is ``numerical``: its step 2 uses the paper's Case III.
+CASE_III = (
+    "its step 2 uses the paper's Case III inequality (31) (followers on both sides of the boundary layer), "
+    "which is not proven: a search of 40 random subgroup blocks x 80 000 such states at c = the proven bound "
+    "finds none breaking V' <= -beta V (tests/test_guarantees_hold.py::test_case_iii_keeps_the_rate_numerically)"
+)
 #: A guarantee is about the simulated run (sampled, held, limited: ``"run"``) or about
 #: the paper's idealised loop (continuous time, no input limits: ``"continuous-time"``).
 SCOPES = ("run", "continuous-time")
@@ -111,14 +123,16 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
     list of dict
         One entry per statement: ``statement`` (str), ``basis`` (one of
         :data:`BASES`), ``reference`` (where it is proven, str), ``conditions``
-        (a list of ``{"text": str, "holds": bool}``) and ``holds`` (all the
-        conditions hold).  Empty when there is no design.
+        (a list of ``{"text": str, "holds": bool}``), ``holds`` (all the
+        conditions hold) and ``scope`` (one of :data:`SCOPES`); the run-scope
+        lines (:func:`run_guarantees`) also carry ``envelope``.  Empty when
+        there is no design.
 
     Examples
     --------
     >>> from corral import assemble, load
-    >>> [(g["basis"], g["holds"]) for g in guarantees(assemble(load("rendezvous")))]
-    [('theorem', True), ('numerical', True)]
+    >>> [(g["scope"], g["basis"], g["holds"]) for g in guarantees(assemble(load("rendezvous")))]
+    [('continuous-time', 'theorem', True), ('run', 'numerical', True), ('run', 'numerical', True)]
     """
     d = pb.design
     if d is None:
@@ -139,10 +153,10 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
         paper = ("Theorem 1", "Theorem 1, proof (14)-(18); the rate from V' <= -xi'(Phi (x) Q)xi <= -beta V")
         claim = f"xi_F -> 0 and {rate} (V decays as exp(-{d.beta:.3g} t)); {limit}"
     elif d.sigma == 0.0:
-        paper = ("Theorem 2 with sigma = 0", "Theorem 2, (35)-(36) with sigma = 0")
+        paper = ("Theorem 2 with sigma = 0", "Theorem 2, (35)-(36) with sigma = 0; " + CASE_III_PAPER)
         claim = f"xi_F -> 0 and {rate} (V decays as exp(-{d.beta:.3g} t)); {limit}"
     else:
-        paper = ("Theorem 2", "Theorem 2, (23) and (35)-(36)")
+        paper = ("Theorem 2", "Theorem 2, (23) and (35)-(36); " + CASE_III_PAPER)
         r2 = d.theorem2 if d.theorem2 is not None else float("nan")
         claim = (
             f"|xi_F|^2 <= {r2:.3g} (|xi_F| <= {math.sqrt(r2):.3g}) for all large t, entered at rate "
@@ -191,7 +205,10 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
                 "block); downstream errors are ultimately bounded (their convergence to 0 is not proven: the "
                 "upstream switching term does not vanish)"
             )
-        out.append(_guarantee(stmt, "corral-proof", CASCADE_REF, [assumptions, mu, c_casc]))
+        if d.law == "continuous":  # step 2 takes the paper's Case III (31) as given: checked, not proven
+            out.append(_guarantee(stmt, "numerical", f"{CASCADE_REF}; {CASE_III}", [assumptions, mu, c_casc]))
+        else:
+            out.append(_guarantee(stmt, "corral-proof", CASCADE_REF, [assumptions, mu, c_casc]))
     for g in out:
         g["scope"] = "continuous-time"
     out += run_guarantees(pb)
@@ -200,7 +217,7 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
 
 RUN_REF = (
     "corral.sampled: matrix powers of the held loop I (x) Ad + L1 (x) Bd K_eff with the intersample maximum "
-    "over [0, T] (README, \"What check guarantees for the run\")"
+    'over [0, T] (README, "What check guarantees for the run")'
 )
 
 
@@ -359,7 +376,7 @@ def run_guarantees(pb: Problem) -> list[dict[str, Any]]:
         assumptions,
         _cond(f"c >= the proven bound {d.bounds.proven:.4g} (c = {d.c:.4g})", d.c_proven),
         _cond(
-            f"mu > sigma (mu = {d.mu:g}, sigma = {d.sigma:g})" if d.sigma > 0 else f"mu >= 0 with sigma = 0",
+            f"mu > sigma (mu = {d.mu:g}, sigma = {d.sigma:g})" if d.sigma > 0 else "mu >= 0 with sigma = 0",
             d.mu_exceeds_sigma,
         ),
         _cond(
@@ -477,8 +494,8 @@ def check_report(pb: Problem) -> dict[str, Any]:
         keys to messages), ``partially_informed`` (follower to the targets it
         ``hears`` and ``misses``), ``followers``, ``targets``, ``subgroups`` (id
         to members), ``law``, ``sigma``, ``mu``, ``kappa``, ``guarantees``
-        (:func:`guarantees`), ``guarantee`` (the main one that holds, in words,
-        or None), ``refusal``, ``warnings``, and ``steady_state`` (S as rows,
+        (:func:`guarantees`), ``guarantee`` (the first run-scope one that holds,
+        in words, or None), ``refusal``, ``warnings``, and ``steady_state`` (S as rows,
         followers by targets; None without a steady state, and also above
         :data:`S_REPORT_MAX` entries, where ``steady_state_entries`` holds its
         shape, non-zero count and ``[follower, target, weight]`` entries).  With a

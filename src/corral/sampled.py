@@ -32,8 +32,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ._arrays import Array
 from .model import A as A_HEAD
@@ -52,7 +54,7 @@ MAX_BLOCKS = 20000
 TAU_GRID = 33
 
 
-def _norm(X: Array) -> float:
+def _norm(X: NDArray[np.floating[Any]]) -> float:
     return float(np.linalg.norm(X, 2)) if X.size else 0.0
 
 
