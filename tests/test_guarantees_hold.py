@@ -44,7 +44,7 @@ def assert_run_keeps_its_guarantees(pb: Any) -> dict[str, Any]:
         bound = e["C"] * xi[0] * np.exp(-e["rate"] * t) + e["offset"]
         worst = int(np.argmax(xi - bound))
         assert xi[worst] <= bound[worst] * (1 + 1e-9) + 1e-12, (g["statement"], t[worst], xi[worst], bound[worst])
-        if any(c["text"].startswith("no input limit can act") for c in g["conditions"]):
+        if any(c["text"].startswith("no input limit acting") for c in g["conditions"]):
             assert res.saturated_steps == 0, g["statement"]
     return out
 
@@ -82,7 +82,7 @@ def test_the_issues_three_examples() -> None:
     pb = corral.assemble(corral.load("rendezvous", ["controller.law=discontinuous"]))
     (rate,) = [g for g in guarantees(pb) if g["scope"] == "run" and "either law" not in g["statement"]]
     assert not rate["holds"]
-    assert "needs a continuous-time law: the sampled discontinuous law chatters" in [
+    assert "needs the continuous (boundary-layer) law: the sampled discontinuous law chatters" in [
         c["text"] for c in rate["conditions"] if not c["holds"]
     ]
     pb = corral.assemble(corral.load("rendezvous", ["robot.max_speed=0.02"]))

@@ -233,7 +233,7 @@ class _Motion:
 
 def _motion(pb: Problem) -> _Motion:
     sc = pb.scenario
-    ts = np.linspace(0.0, float(sc.duration), 801)
+    ts = np.linspace(0.0, float(sc.duration), 401)
     dt = ts[1] - ts[0]
     acc = np.stack([pb.formation.hdot(float(t))[:, [1, 3]] for t in ts])  # (n, M, 2): gamma
     hv = np.stack([pb.formation.h(float(t))[:, [1, 3]] for t in ts])
@@ -280,12 +280,12 @@ def _limits(pb: Problem, d: Design, peak_xi: float, mo: _Motion, L1: np.ndarray)
     """
     rb = pb.robots
     if pb.scenario.dynamics != "unicycle":
-        return True, "no input limit can act (the double integrator has none)"
+        return True, "no input limit acting (the double integrator has none)"
     lims = [rb.max_speed, rb.max_angular_speed, rb.max_force, rb.max_torque]
     if not any(np.isfinite(x).any() for x in lims):
-        return True, "no input limit can act (the robots have none)"
+        return True, "no input limit acting (the robots have none)"
     if not math.isfinite(peak_xi):
-        return False, "no input limit can act (not shown: no envelope of |xi_F| is computed)"
+        return False, "no input limit acting (not shown: no envelope of |xi_F| is computed)"
     Kn = float(np.linalg.norm(d.K, 2))
     u = d.c * Kn * peak_xi + mo.accel + d.mu  # |u_i| <= c |K| |xi_i| + |gamma_i| + mu
     hv = mo.speed + float(np.linalg.norm(np.linalg.inv(L1), 2)) * peak_xi  # head speed
@@ -304,7 +304,7 @@ def _limits(pb: Problem, d: Design, peak_xi: float, mo: _Motion, L1: np.ndarray)
         k = int(np.argmax(demand - lim))
         if demand[k] > lim[k]:
             over.append(f"peak {name} demand {demand[k]:.3g} {unit} > max_{name} {lim[k]:.3g}")
-    base = f"no input limit can act (from the design's peak input: |u_i| <= {u:.3g} m/s^2, head speed <= {hv:.3g} m/s)"
+    base = f"no input limit acting (from the design's peak input: |u_i| <= {u:.3g} m/s^2, head speed <= {hv:.3g} m/s)"
     if over:
         return False, base + ": " + "; ".join(over)
     return True, base
@@ -336,17 +336,17 @@ def run_guarantees(pb: Problem) -> list[dict[str, Any]]:
     T = d.period
     rate_hz = f"{1 / T:g} Hz" if T > 0 else "(not sampled)"
     assumptions = _cond("Assumptions 1-3 (corral's reading)", pb.assumptions_hold)
-    no_world = _cond("nothing pushes the robots (no [world] bodies)", pb.scenario.world is None)
+    no_world = _cond("nothing pushing the robots (no [world] bodies)", pb.scenario.world is None)
     sampler_K = np.asarray(d.K)
     BtP = np.asarray(B_HEAD.T @ d.P)
     K_layer = d.c * sampler_K - ((d.mu / d.kappa) * BtP if d.law == "continuous" and d.kappa > 0 else 0.0)
-    mo = _motion(pb)
     dense = T > 0 and M <= DENSE_MAX
     if dense:
         L1 = np.asarray(pb.network.L1, dtype=float)
         nL1 = float(np.linalg.norm(L1, 2))
         nL2 = float(np.linalg.norm(np.asarray(pb.network.L2, dtype=float), 2)) if pb.network.n_targets else 0.0
         reach = T * math.sqrt(1.0 + T * T)  # int_0^T |e^{A s} B| ds
+        mo = _motion(pb)
         W = reach * (nL1 * mo.jerk * T + nL2 * mo.target_input)
         rate_env = envelope(L1, K_layer, T, d.beta / 2, disturbance=W)
         band_env = envelope(L1, d.c * sampler_K, T, d.beta / 2, switching=d.mu * math.sqrt(M), disturbance=W)
@@ -357,7 +357,10 @@ def run_guarantees(pb: Problem) -> list[dict[str, Any]]:
         band_env = rate_env
     xi0 = _xi0(pb)
     peak = band_env.peak(xi0)
-    ok_lim, lim_text = _limits(pb, d, peak, mo, L1) if dense else (False, "no input limit can act (not shown)")
+    if dense:
+        ok_lim, lim_text = _limits(pb, d, peak, mo, L1)
+    else:
+        ok_lim, lim_text = False, "no input limit acting (not shown: no envelope is computed)"
     limits = _cond(lim_text, ok_lim)
     out = []
     # the rate line
@@ -380,22 +383,22 @@ def run_guarantees(pb: Problem) -> list[dict[str, Any]]:
             d.mu_exceeds_sigma,
         ),
         _cond(
-            f"the sampled loop is stable (spectral radius {rate_env.radius:.4g} < 1)"
+            f"a stable sampled loop (spectral radius {rate_env.radius:.4g} < 1)"
             if rate_env.radius < 1
-            else f"needs a stable sampled loop (spectral radius {rate_env.radius:.4g} >= 1)",
-            rate_env.radius < 1.0 and rate_env.computed,
+            else f"a stable sampled loop (spectral radius {rate_env.radius:.4g} >= 1)",
+            rate_env.radius < 1.0,
         ),
         _cond(
             "the law is continuous (boundary layer)"
             if d.law == "continuous"
-            else "needs a continuous-time law: the sampled discontinuous law chatters",
+            else "needs the continuous (boundary-layer) law: the sampled discontinuous law chatters",
             d.law == "continuous",
         ),
         limits,
         no_world,
     ]
-    if not rate_env.computed and rate_env.why and rate_env.radius < 1:
-        rate_conds.append(_cond(f"the bound is computed ({rate_env.why})", False))
+    if not rate_env.computed and rate_env.radius < 1:
+        rate_conds.append(_cond(f"an envelope computed ({rate_env.why})", False))
     g = _guarantee(
         rate_stmt,
         "numerical",
@@ -424,15 +427,19 @@ def run_guarantees(pb: Problem) -> list[dict[str, Any]]:
         [
             assumptions,
             _cond(
-                f"the sampled loop at gain c is stable (spectral radius {band_env.radius:.4g} < 1)"
+                f"a stable sampled loop at gain c (spectral radius {band_env.radius:.4g} < 1)"
                 if band_env.radius < 1
-                else f"needs a stable sampled loop at gain c (spectral radius {band_env.radius:.4g} >= 1)",
-                band_env.radius < 1.0 and band_env.computed,
+                else f"a stable sampled loop at gain c (spectral radius {band_env.radius:.4g} >= 1)",
+                band_env.radius < 1.0,
             ),
             limits,
             no_world,
         ]
-        + ([_cond(f"the bound is computed ({band_env.why})", False)] if not band_env.computed else []),
+        + (
+            [_cond(f"an envelope computed ({band_env.why})", False)]
+            if not band_env.computed and band_env.radius < 1
+            else []
+        ),
         scope="run",
     )
     g["envelope"] = _env_json(band_env, band_env.C)
