@@ -64,6 +64,7 @@ BUILTIN_SLOW = [
     ("formation", ("controller.law=discontinuous", "control_rate=20")),
     ("moving-targets", ("controller.law=discontinuous",)),
     ("cluster", ("control_rate=20",)),
+    ("enclosing", ("robot.max_speed=8", "robot.max_angular_speed=300")),  # the README's: limits that cannot act
 ]
 
 
@@ -108,21 +109,30 @@ def test_headline_is_a_run_line_and_continuous_time_lines_say_so() -> None:
             assert "nan" not in g["statement"] and "inf" not in g["statement"].replace("info", "")
 
 
-def random_case(seed: int, law: str, limits: bool, rate: float) -> dict[str, Any]:
+#: Robot limits of the random cases: none (double integrator), tight (they act) and
+#: loose (unicycles whose limits the design's peak input shows cannot act, on some).
+LIMITS = {
+    "none": None,
+    "tight": {"max_speed": 0.3, "max_angular_speed": 6.0},
+    "loose": {"max_speed": 2.0, "max_angular_speed": 60.0},
+}
+
+
+def random_case(seed: int, law: str, limits: str, rate: float) -> dict[str, Any]:
     raw = random_scenario(seed, rate=rate, dt=1.0 / rate, duration=10.0, mu=0.1, groups=(1, 3))
     raw["controller"]["law"] = law
-    if limits:
+    if LIMITS[limits] is not None:
         raw["dynamics"] = "unicycle"
-        raw["robot"] = {"max_speed": 0.3, "max_angular_speed": 6.0}
+        raw["robot"] = dict(LIMITS[limits])
     return raw
 
 
-QUICK_RANDOM = [(1, "continuous", False, 50.0), (2, "discontinuous", True, 20.0)]
+QUICK_RANDOM = [(1, "continuous", "none", 50.0), (2, "discontinuous", "tight", 20.0), (11, "continuous", "loose", 50.0)]
 SLOW_RANDOM = [
     (seed, law, limits, rate)
     for seed in range(10, 16)
     for law in ("continuous", "discontinuous")
-    for limits in (False, True)
+    for limits in LIMITS
     for rate in (20.0, 50.0, 100.0)
 ]
 
@@ -132,7 +142,7 @@ SLOW_RANDOM = [
     [*QUICK_RANDOM, *(pytest.param(*c, marks=pytest.mark.slow) for c in SLOW_RANDOM)],
 )
 def test_random_networks_keep_what_check_promises(
-    seed: int, law: str, limits: bool, rate: float, tmp_path: Path
+    seed: int, law: str, limits: str, rate: float, tmp_path: Path
 ) -> None:
     pb = corral.assemble(load_raw(tmp_path, random_case(seed, law, limits, rate)))
     if pb.design is None or pb.refusal is not None:
