@@ -27,7 +27,7 @@ from .formation import Offsets, Ring
 from .graph import check_assumption1_paper
 from .model import B as B_HEAD
 from .problem import Problem
-from .sampled import DENSE_MAX, Envelope, envelope, not_computed
+from .sampled import DENSE_MAX, Envelope, envelope, not_computed, own_rate
 
 ASSUMPTION_TITLES = {
     "1": "every subgroup has a target, and every follower is reached from one that sees it",
@@ -157,9 +157,13 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
         claim = f"xi_F -> 0 and {rate} (V decays as exp(-{d.beta:.3g} t)); {limit}"
     else:
         paper = ("Theorem 2", "Theorem 2, (23) and (35)-(36); " + CASE_III_PAPER)
-        r2 = d.theorem2 if d.theorem2 is not None else float("nan")
+        ball = (
+            f"|xi_F|^2 <= {d.theorem2:.3g} (|xi_F| <= {math.sqrt(d.theorem2):.3g})"
+            if d.theorem2 is not None
+            else "|xi_F|^2 <= the ball D of (23) (radius: none, its conditions fail)"
+        )
         claim = (
-            f"|xi_F|^2 <= {r2:.3g} (|xi_F| <= {math.sqrt(r2):.3g}) for all large t, entered at rate "
+            f"{ball} for all large t, entered at rate "
             f"exp(-{d.beta:.3g} t) in V (exp(-{d.beta / 2:.3g} t) in |xi_F|); "
             "every follower stays near h_i(t) + (S x_E(t))_i"
         )
@@ -512,7 +516,8 @@ def check_report(pb: Problem) -> dict[str, Any]:
         ``are_residual``, ``c`` (its bounds and how it was chosen), ``phi``,
         ``signed_weights``, ``beta``, ``theorem2_bound``, ``mu_exceeds_sigma``
         and ``sampled_data`` (control period and rate, spectral radius, whether
-        stable, the required rate, the largest stable c); without one, ``P``,
+        stable, its own decay rate ``-ln(radius) / period``, the required rate,
+        the largest stable c); without one, ``P``,
         ``K``, ``c``, ``phi``, ``beta`` and ``theorem2_bound`` are None.
 
     Examples
@@ -597,6 +602,7 @@ def check_report(pb: Problem) -> dict[str, Any]:
                 "control_rate": 1.0 / d.period if d.period > 0 else None,
                 "spectral_radius": d.sampled_radius,
                 "stable": d.sampled_radius < 1.0,
+                "decay_rate": own_rate(d.sampled_radius, d.period) if d.period > 0 else None,
                 "required_rate": d.required_rate,
                 "max_stable_c": d.max_sampled_c,
             },
@@ -722,9 +728,12 @@ def format_report(r: dict[str, Any]) -> str:
         lines.append(f"  beta = {r['beta']:.4g} (V decays as exp(-beta t), |xi_F| as exp(-beta t / 2))")
         sd = r["sampled_data"]
         if sd["control_rate"] is not None:
+            rate = sd.get("decay_rate")
             lines.append(
                 f"  sampled loop at {sd['control_rate']:g} Hz: spectral radius {sd['spectral_radius']:.4f} "
-                f"({'stable' if sd['stable'] else 'UNSTABLE'})"
+                f"({'stable' if sd['stable'] else 'UNSTABLE'}"
+                + (f"; decays at {rate:.3g}/s beside beta/2 = {r['beta'] / 2:.3g}/s" if sd["stable"] and rate else "")
+                + ")"
             )
         if r["theorem2_bound"] is not None:
             lines.append(f"  Theorem 2 bound on |xi_F|^2: {r['theorem2_bound']:.4g}")
