@@ -14,7 +14,7 @@ import and enforces it)::
     view                       one robot's slice of a problem
     problem                    a scenario assembled into maths
     law, law_kernels           the control law as pure functions; the same as numba row kernels
-    design                     gains and bounds
+    design, sampled            gains and bounds; envelopes of the sampled, held loop
     graph, formation, targets  the network and its assumptions; formations; target motion
     io, scenario, model        atomic files; typed scenario data (imports no maths); robot model
     _arrays, errors            array conventions, typed errors

@@ -26,7 +26,7 @@ LAYERS: tuple[Layer, ...] = (
     (("_arrays", "errors"), "array conventions, typed errors"),
     (("io", "scenario", "model"), "atomic files; typed scenario data (imports no maths); robot model"),
     (("graph", "formation", "targets"), "the network and its assumptions; formations; target motion"),
-    (("design",), "gains and bounds"),
+    (("design", "sampled"), "gains and bounds; envelopes of the sampled, held loop"),
     (("law", "law_kernels"), "the control law as pure functions; the same as numba row kernels"),
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
