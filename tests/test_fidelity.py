@@ -422,15 +422,15 @@ def test_signed_weights_are_the_cascade_not_the_theorem(capsys: pytest.CaptureFi
             c["text"] for c in thm["conditions"] if not c["holds"]
         ]
         (casc,) = [g for g in r["guarantees"] if "cascade" in g["statement"]]
-        # the boundary-layer cascade rests on the paper's Case III, checked numerically (issue 15)
-        assert casc["basis"] == "numerical" and casc["scope"] == "continuous-time"
+        # the boundary-layer cascade needs the paper's Case III, which the README proves (issue 15)
+        assert casc["basis"] == "corral-proof" and casc["scope"] == "continuous-time"
         assert casc["holds"] and "README" in casc["reference"] and "Case III" in casc["reference"]
         assert any("per-subgroup (cascade) bound" in c["text"] for c in casc["conditions"])
         assert r["theorem2_bound"] is None and "Theorem 2 bound" not in text
         assert r["guarantee"] is None or r["guarantee"].startswith("[numerical] the run at ")
     _, r, _ = report(capsys, "cluster", "--set", "controller.law=discontinuous")
     (casc,) = [g for g in r["guarantees"] if "cascade" in g["statement"]]
-    assert casc["basis"] == "corral-proof"  # no boundary layer, no Case III
+    assert casc["basis"] == "corral-proof" and "Case III" not in casc["reference"]  # no boundary layer
 
 
 def test_rates_are_those_proven(capsys: pytest.CaptureFixture[str]) -> None:

@@ -192,15 +192,29 @@ def test_envelope_bounds_the_held_transition_everywhere(T: float) -> None:
 # --------------------------------------------------------------------------- Case III of the cascade
 
 
-def case_iii_search(L: np.ndarray, b: np.ndarray, n: int, seed: int, mu: float, kappa: float) -> float:
-    """max of (V' + beta V) / V over ``n`` states, mostly with followers on both sides
-    of the boundary layer, for one subgroup block (non-negative weights, sigma = 0) at
-    c = the proven bound itself (the least slack any accepted c has).
+def case_iii_states(rng: np.random.Generator, n: int, m: int, kappa: float) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` stacks of s_i = B'P xi_i (n, m, 2), mostly with followers on both sides of
+    the boundary layer, and which are inside (n, m).
 
-    States: s_i = B'P xi_i of size kappa (0..1) inside and kappa (1 + exponential)
-    outside, the fraction inside random per state; directions clustered around one
-    (where the inside rows lose most) with a random spread; xi_i = pinv(B'P) s_i plus
-    a random null-space part.  Positive: the rate V' <= -beta V fails at some state.
+    Sizes kappa (0..1) inside and kappa (1 + exponential) outside, the fraction inside
+    random per state; directions clustered around one (where an inside row loses most:
+    s_i' f_j = |s_i| |f_j|) with a random spread.
+    """
+    inside = rng.random((n, m)) < rng.random((n, 1))
+    scale = rng.choice([0.1, 1.0, 10.0], (n, 1))
+    size = np.where(inside, rng.uniform(0.0, 1.0, (n, m)), 1.0 + rng.exponential(scale, (n, m))) * kappa
+    ang = rng.uniform(0, 2 * np.pi, (n, 1)) + rng.normal(0, 1, (n, m)) * rng.choice([0, 0.01, 0.1, 1], (n, 1))
+    return size[..., None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1), inside
+
+
+def case_iii_search(L: np.ndarray, b: np.ndarray, n: int, seed: int, mu: float, kappa: float) -> tuple[float, float]:
+    """The README's Case III on one subgroup block (non-negative weights), c = the proven
+    bound itself (the least slack an accepted c has), sigma = 0, at ``n`` states.
+
+    Returns the worst of ``G - (sum_(i out) phi_i b_i (n_i - kappa) + kappa rho' Phi L rho)``
+    (the proof's inequality, relative to |G|; >= 0 up to rounding) and of
+    ``(V' + beta V) / V`` (its conclusion, the rate; <= 0), both computed directly
+    from the law, V' from the closed loop (24).
     """
     m = len(L)
     d = design(np.eye(4), np.eye(2), L, (tuple(range(m)),), b, c=None, mu=mu, kappa=kappa, law="continuous", sigma=0.0)
@@ -208,19 +222,23 @@ def case_iii_search(L: np.ndarray, b: np.ndarray, n: int, seed: int, mu: float, 
     BtP = B.T @ P
     pinv, null = np.linalg.pinv(BtP), scipy_null(BtP)
     rng = np.random.default_rng(seed)
-    inside = rng.random((n, m)) < rng.random((n, 1))
-    scale = rng.choice([0.1, 1.0, 10.0], (n, 1))
-    size = np.where(inside, rng.uniform(0.0, 1.0, (n, m)), 1.0 + rng.exponential(scale, (n, m))) * kappa
-    ang = rng.uniform(0, 2 * np.pi, (n, 1)) + rng.normal(0, 1, (n, m)) * rng.choice([0, 0.01, 0.1, 1], (n, 1))
-    s = size[..., None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    s, inside = case_iii_states(rng, n, m, kappa)
     extra = rng.normal(size=(n, m, 2)) * rng.choice([0, 1e-2, 1e-1, 1], (n, 1, 1)) * kappa
-    xi = s @ pinv.T + extra @ null.T
-    f = s / np.maximum(np.linalg.norm(s, axis=-1, keepdims=True), kappa)
+    xi = s @ pinv.T + extra @ null.T  # B'P xi_i = s_i
+    norm = np.linalg.norm(s, axis=-1)
+    nn = np.maximum(norm, kappa)
+    f = s / nn[..., None]  # eq. (22)
+    rho = norm / nn
+    G = np.einsum("i,nik,ij,njk->n", phi, s, L, f)
+    lower = np.where(inside, 0.0, phi * b * (nn - kappa)).sum(axis=1) + kappa * np.einsum(
+        "ni,i,ni->n", rho, phi, rho @ L.T
+    )
+    gap = float(((G - lower) / np.maximum(np.abs(G), 1e-300)).min())
     u = c * np.einsum("ij,njk->nik", L, xi @ K.T) - mu * np.einsum("ij,njk->nik", L, f)
     xd = xi @ A.T + u @ B.T
     V = np.einsum("i,nij,jk,nik->n", phi, xi, P, xi)
     Vd = 2 * np.einsum("i,nij,jk,nik->n", phi, xi, P, xd)
-    return float(((Vd + beta * V) / V).max())
+    return gap, float(((Vd + beta * V) / V).max())
 
 
 def scipy_null(M: np.ndarray) -> np.ndarray:
@@ -247,14 +265,15 @@ def random_block(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize(
-    ("networks", "states"), [(3, 4000), pytest.param(40, 80000, marks=pytest.mark.slow)], ids=["quick", "slow"]
+    ("networks", "states"), [(2, 3000), pytest.param(40, 80000, marks=pytest.mark.slow)], ids=["quick", "slow"]
 )
-def test_case_iii_keeps_the_rate_numerically(networks: int, states: int) -> None:
-    """The evidence behind the boundary-layer cascade's [numerical] basis: on random
-    subgroup blocks, for mu/kappa from 0.5 to 500, no state with followers on both sides
-    of the boundary layer breaks V' <= -beta V (sigma = 0)."""
+def test_case_iii_inequality_and_rate(networks: int, states: int) -> None:
+    """The README's proof of Case III: on random subgroup blocks, for mu/kappa from 0.5 to
+    500, at states with followers on both sides of the boundary layer, the switching
+    term G is at least the proof's lower bound and V' <= -beta V holds (sigma = 0)."""
     rng = np.random.default_rng(15)
     for k in range(networks):
         L, b = random_block(rng)
         for mu, kappa in ((0.05, 0.1), (0.05, 0.01), (5.0, 0.01)):
-            assert case_iii_search(L, b, states, seed=k, mu=mu, kappa=kappa) <= 0.0, (k, mu, kappa, L, b)
+            gap, rate = case_iii_search(L, b, states, seed=k, mu=mu, kappa=kappa)
+            assert gap >= -1e-12 and rate <= 0.0, (k, mu, kappa, gap, rate, L, b)

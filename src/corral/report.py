@@ -39,14 +39,16 @@ PAPER_ASSUMPTION1 = (
     "the paper's reading: every follower is well-informed (hears all its subgroup's targets) or uninformed"
 )
 #: The note on the paper's own Theorem 2 (its Case III is the same step).
-CASE_III_PAPER = "its Case III, (31), is the paper's step as printed (corral checks it numerically, see the README)"
+CASE_III_PAPER = (
+    "its Case III, (31), is asserted in the paper and proven in the README "
+    '("Signed inter-subgroup weights: why the cascade converges", "Case III")'
+)
 CASCADE_REF = 'README, "Signed inter-subgroup weights: why the cascade converges"'
 BASES = ("theorem", "corral-proof", "numerical")
-#: Why the boundary-layer cascade is ``numerical``: its step 2 uses the paper's Case III.
+#: The boundary-layer cascade's step 2 needs the paper's Case III, which the README proves.
 CASE_III = (
-    "its step 2 uses the paper's Case III inequality (31) (followers on both sides of the boundary layer), "
-    "which is not proven: a search of 40 random subgroup blocks x 80 000 such states at c = the proven bound "
-    "finds none breaking V' <= -beta V (tests/test_guarantees_hold.py::test_case_iii_keeps_the_rate_numerically)"
+    "with the boundary layer its step 2 needs the paper's Case III inequality (31) (followers on both sides "
+    'of the layer), which the paper asserts and the README proves ("Case III")'
 )
 #: A guarantee is about the simulated run (sampled, held, limited: ``"run"``) or about
 #: the paper's idealised loop (continuous time, no input limits: ``"continuous-time"``).
@@ -209,10 +211,8 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
                 "block); downstream errors are ultimately bounded (their convergence to 0 is not proven: the "
                 "upstream switching term does not vanish)"
             )
-        if d.law == "continuous":  # step 2 takes the paper's Case III (31) as given: checked, not proven
-            out.append(_guarantee(stmt, "numerical", f"{CASCADE_REF}; {CASE_III}", [assumptions, mu, c_casc]))
-        else:
-            out.append(_guarantee(stmt, "corral-proof", CASCADE_REF, [assumptions, mu, c_casc]))
+        ref = f"{CASCADE_REF}; {CASE_III}" if d.law == "continuous" else CASCADE_REF
+        out.append(_guarantee(stmt, "corral-proof", ref, [assumptions, mu, c_casc]))
     for g in out:
         g["scope"] = "continuous-time"
     out += run_guarantees(pb)
