@@ -54,6 +54,7 @@ BUILTIN_QUICK = [
     ("rendezvous", ("controller.law=discontinuous",)),
     ("rendezvous", ("robot.max_speed=0.02",)),
     ("formation", ("control_rate=20",)),
+    ("formation", ("control_rate=20", "dt=0.005", "log_every=1")),  # every plant step: 9 of 10 between samples
 ]
 BUILTIN_SLOW = [
     ("formation", ()),

@@ -24,8 +24,10 @@ where ``C = max_tau |Psi(tau)| e^{r T} sup_k |Phi^k| e^{r k T}`` and ``D`` sums
 the disturbances through ``sum_k |Phi^k E|`` and ``sum_k |Phi^k|``.  The sups
 and sums are computed exactly from matrix powers: once ``|Phi^(mB)| e^{r m B T}
 <= 1/2`` every later power is covered (``|Phi^(a+b)| <= |Phi^a| |Phi^b|``).
-Matrix norms are spectral norms of dense ``4M x 4M`` matrices, so the bounds are
-computed up to :data:`DENSE_MAX` followers and reported as not computed beyond.
+Matrix norms are spectral norms of dense ``4M x 4M`` matrices (beyond
+:data:`EXACT_NORM_MAX` rows an upper bound on them, which keeps every bound
+valid), so the bounds are computed up to :data:`DENSE_MAX` followers and
+reported as not computed beyond.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from .model import A as A_HEAD
 from .model import B as B_HEAD
 
 #: Largest team (followers) for which the dense sampled-loop bounds are computed.
-DENSE_MAX = 150
+DENSE_MAX = 64
 #: The promised rate is at most this fraction of the sampled loop's own rate, so
 #: that ``sup_k |Phi^k| exp(r k T)`` is finite even for defective (Jordan) modes.
 RATE_MARGIN = 0.95
@@ -50,12 +52,24 @@ RATE_MARGIN = 0.95
 BLOCK = 64
 #: Give up (no bound) beyond this many blocks.
 MAX_BLOCKS = 20000
+#: Matrices up to this many rows get exact spectral norms (an SVD), larger ones a bound.
+EXACT_NORM_MAX = 96
 #: Grid points on ``[0, T]`` for the intersample maximum (plus a Lipschitz margin).
 TAU_GRID = 33
 
 
 def _norm(X: NDArray[np.floating[Any]]) -> float:
-    return float(np.linalg.norm(X, 2)) if X.size else 0.0
+    """The spectral norm (exact up to :data:`EXACT_NORM_MAX` rows), else an upper bound on it.
+
+    The bound is ``min(|X|_F, sqrt(|X|_1 |X|_inf))``: every use below needs only an
+    upper bound, and an SVD per power is too slow for large teams.
+    """
+    if not X.size:
+        return 0.0
+    if max(X.shape) <= EXACT_NORM_MAX:
+        return float(np.linalg.norm(X, 2))
+    a = np.abs(X)
+    return float(min(np.sqrt((a * a).sum()), math.sqrt(a.sum(axis=0).max() * a.sum(axis=1).max())))
 
 
 @dataclass(frozen=True)
