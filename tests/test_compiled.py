@@ -15,7 +15,7 @@ import scipy.spatial
 
 from conftest import write_scenario
 from corral import law_kernels
-from corral.formation import CallableFormation
+from corral.formation import CallableFormation, team_reference
 from corral.law import ControlLaw, robot_step, team_step
 from corral.problem import Problem, assemble
 from corral.scenario import builtin_names, load
@@ -450,7 +450,7 @@ def test_logged_u_and_xi_equal_team_step_on_the_logged_states() -> None:
     L1, L2 = np.asarray(pb.network.L1), np.asarray(pb.network.L2)
     M = pb.network.M
     for k, t in enumerate(a["t"]):
-        h, gam = pb.formation.h(float(t)), pb.formation.gamma(float(t))
+        h, gam = team_reference(pb.formation, float(t), pb.feedforward_period)  # the sampled feed-forward
         xi, u = team_step(law, L1, L2, a["x"][k, :M], h, gam, a["x"][k, M:])
         np.testing.assert_allclose(a["xi"][k], xi, rtol=TOL, atol=TOL)
         if k % sc.hold == 0 and k < sc.steps:

@@ -12,6 +12,7 @@ import pytest
 import scipy.linalg
 
 from conftest import MINIMAL_TEXT, SIGNED_DISAGREE_TEXT, mutate, write_scenario
+from corral.formation import team_reference
 from corral.law import ControlLaw, team_step
 from corral.problem import Problem, Robots, assemble
 from corral.scenario import Scenario, builtin_names, load
@@ -568,14 +569,16 @@ def test_logged_xi_is_the_error_at_the_logged_time() -> None:
     res = simulate(pb)
     L1, L2 = np.asarray(pb.network.L1), np.asarray(pb.network.L2)
     for k, t in enumerate(res.t):
-        xi = L1 @ (res.x_F[k] - pb.formation.h(float(t))) + L2 @ res.x_E[k]
+        h = team_reference(pb.formation, float(t), pb.feedforward_period)[0]  # what the law tracks
+        xi = L1 @ (res.x_F[k] - h) + L2 @ res.x_E[k]
         np.testing.assert_allclose(res.xi[k], xi, rtol=0, atol=1e-12)
     # u changes only at control instants: logged samples at odd plant steps repeat the held value
     law = ControlLaw.from_design(pb.require())
     k5 = 5  # plant step 5 is between the instants 4 and 6; the logged u is the one sampled at step 4
     assert res.t[1] == k5 * sc.dt
     t5 = float(res.t[1])
-    _, u_now = team_step(law, L1, L2, res.x_F[1], pb.formation.h(t5), pb.formation.gamma(t5), res.x_E[1])
+    h5, g5 = team_reference(pb.formation, t5, pb.feedforward_period)
+    _, u_now = team_step(law, L1, L2, res.x_F[1], h5, g5, res.x_E[1])
     assert not np.array_equal(res.u[1], u_now)
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import scipy.sparse
 
+from corral.formation import team_reference
 from corral.problem import Problem, assemble
 from corral.scenario import load
 from corral.sim import compiled
@@ -64,11 +65,17 @@ def test_the_observers_formation_rows_reproduce_h_of_t(name: str) -> None:
     rows = spec.arrays["formation"]
     for t in (0.0, 0.37, 5.0, 123.4):
         ring = rows[:, 0] != 0.0
-        r, w, a = rows[:, 1], rows[:, 2], rows[:, 3] + rows[:, 2] * t
-        h = np.stack([r * np.cos(a), -r * w * np.sin(a), r * np.sin(a), r * w * np.cos(a)], axis=-1)
+        r, a = rows[:, 1], rows[:, 3] + rows[:, 2] * t
+        vs, g1, g2 = rows[:, 8], rows[:, 9], rows[:, 10]  # the sampled velocity and feed-forward's coefficients
+        c, s = np.cos(a), np.sin(a)
+        h = np.stack([r * c, -vs * s, r * s, vs * c], axis=-1)
         offsets = np.stack([rows[:, 4], 0 * r, rows[:, 5], 0 * r], axis=-1)
         h = np.where(ring[:, None], h, offsets)
-        np.testing.assert_allclose(h, pb.formation.h(t), rtol=0, atol=1e-12)
+        gam = np.where(ring[:, None], np.stack([g1 * s - g2 * c, -g1 * c - g2 * s], axis=-1), 0.0)
+        want_h, want_gam = team_reference(pb.formation, t, pb.feedforward_period)
+        np.testing.assert_allclose(h, want_h, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(gam, want_gam, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(h[:, [0, 2]], pb.formation.h(t)[:, [0, 2]], rtol=0, atol=1e-12)  # positions: h
         phase = rows[ring, 3]
         np.testing.assert_allclose(rows[ring, 6:8], np.stack([np.cos(phase), np.sin(phase)], -1), atol=1e-15)
 

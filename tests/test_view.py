@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 
 import corral.view
 from corral.errors import AssumptionError, CorralError
-from corral.formation import Offsets, Ring
+from corral.formation import Offsets, Ring, team_reference
 from corral.graph import Network, SteadyState
 from corral.law import ControlLaw, team_step
 from corral.model import Robots
@@ -99,7 +99,8 @@ def in_edges(g: Graph, sink: str) -> tuple[dict[str, float], dict[str, float]]:
 def team_rows(pb: Problem, t: float, x_F: np.ndarray, x_E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The simulator's team step: every row at once, through L1 and L2."""
     law = ControlLaw.from_design(pb.require())
-    return team_step(law, pb.network.L1, pb.network.L2, x_F, pb.formation.h(t), pb.formation.gamma(t), x_E)
+    h, gam = team_reference(pb.formation, t, pb.feedforward_period)  # what the observer feeds the law
+    return team_step(law, pb.network.L1, pb.network.L2, x_F, h, gam, x_E)
 
 
 def agents_step(
@@ -132,11 +133,12 @@ def test_each_robots_controller_equals_its_row_of_the_team_step(law: str, data: 
         x_F, x_E = rng.normal(size=(M, 4)), rng.normal(size=(T, 4))
         xi, u = team_rows(pb, t, x_F, x_E)
         xi_a, u_a = agents_step(ctl, t, x_F, x_E)
+        h = team_reference(pb.formation, t, pb.feedforward_period)[0]
         np.testing.assert_allclose(xi_a, xi, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(u_a, u, rtol=1e-12, atol=1e-12)
         for i, c in enumerate(ctl):  # control() is step()'s u
             np.testing.assert_array_equal(
-                c.control(t, x_F[i], (x_F - pb.formation.h(t))[c.view.neighbour_index], x_E[c.view.target_index]),
+                c.control(t, x_F[i], (x_F - h)[c.view.neighbour_index], x_E[c.view.target_index]),
                 u_a[i],
             )
     # a batch of copies goes through the same rows
@@ -207,11 +209,15 @@ def test_views_hold_their_csr_rows_their_formation_slot_body_and_reference(data:
         assert v.subgroup == d.graph.follower_group[v.index]
         assert v.informed == bool(in_edges(d.graph, v.id)[1])
         # the formation row is the team's row, evaluated for this robot alone
-        np.testing.assert_array_equal(v.formation.h(t), pb.formation.h(t)[v.index])
+        # (the sampled reference and feed-forward the team's observer feeds the law)
+        h, gam = team_reference(pb.formation, t, pb.feedforward_period)
+        np.testing.assert_array_equal(v.formation.h(t), h[v.index])
         np.testing.assert_array_equal(v.formation.hdot(t), pb.formation.hdot(t)[v.index])
-        np.testing.assert_allclose(v.formation.gamma(t), pb.formation.gamma(t)[v.index], rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(v.formation.gamma(t), gam[v.index], rtol=1e-14, atol=1e-14)
         assert isinstance(v.formation.formation, Ring | Offsets)
-        np.testing.assert_allclose(v.reference(t, x_E[v.reference_index]), pb.reference(t, x_E)[v.index], atol=1e-12)
+        ref = pb.reference(t, x_E)[v.index]
+        ref[[1, 3]] += (h - pb.formation.h(t))[v.index, [1, 3]]  # eq. 19 with the sampled velocity entries
+        np.testing.assert_allclose(v.reference(t, x_E[v.reference_index]), ref, atol=1e-12)
         # the body the file gave it (and the [robot] defaults for the rest)
         assert v.body.mass == d.bodies[v.id]["mass"] and v.body.head_offset == d.bodies[v.id]["head_offset"]
         assert v.body.inertia == float(pb.robots.inertia[v.index]) and v.body.max_speed == np.inf
@@ -386,8 +392,10 @@ def test_a_python_formation_is_evaluated_for_its_slot_alone() -> None:
     views = robot_views(pb)
     for v in views:
         for t in (0.0, 0.3, 7.0):
-            np.testing.assert_array_equal(v.formation.h(t), pb.formation.h(t)[v.index])
+            h, gam = team_reference(pb.formation, t, pb.feedforward_period)  # G1: (h'(t + T) - h'(t)) / T
+            np.testing.assert_array_equal(v.formation.h(t), h[v.index])
             np.testing.assert_array_equal(v.formation.hdot(t), pb.formation.hdot(t)[v.index])
+            np.testing.assert_array_equal(v.formation.gamma(t), gam[v.index])
     assert isinstance(views[0].formation.formation, CallableFormation) and views[2].formation.slot == 2
     r3 = RobotController(views[2])
     z = np.zeros((2, 4))

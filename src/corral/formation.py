@@ -5,10 +5,17 @@ in the linear-state layout ``[hx, hx', hy, hy']``.  ``gamma_i = B~ (h_i' - A h_i
 with ``B~ = (B'B)^-1 B'`` (gcc-math.md section 3; the paper prints the annihilator
 ``B-bar`` there, which would make gamma identically zero): the formation's own
 acceleration ``[hx'', hy'']``.
+
+Sampled control (``[controller] feedforward``): the law is computed at ``t_k = k T``
+and held over the period T.  ``"continuous"`` feeds ``gamma_i(t_k)`` forward and
+leaves an O(T) residual on a moving formation; ``"sampled"`` (the default, see
+:func:`sampled_reference`) feeds forward what is exact for the zero-order hold of
+the double integrator: a ring is tracked exactly at the samples.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
@@ -332,3 +339,108 @@ def check_feasible(
         if bad.size:
             i = int(bad[0])
             raise FeasibilityError(names[i], t, float(res[i]))
+
+
+def ring_velocity_scale(angular_speed: float, period: float) -> float:
+    """``alpha = tan(wT/2) / (wT/2)``: a ring's velocity scale exact for the zero-order hold.
+
+    The double integrator with ``u`` held over ``[t_k, t_k + T]`` moves as
+    ``p_{k+1} = p_k + T v_k + T^2/2 u_k``, ``v_{k+1} = v_k + T u_k``.  With
+    ``p_k = r e^{i w k T}`` (a ring turning at w) this is consistent, with
+    ``u_k = (v_{k+1} - v_k) / T``, iff ``v_k = alpha i w p_k``: then
+    ``1 + alpha i w T (1 + e^{iwT}) / 2 = e^{iwT}``, i.e.
+    ``alpha = 2 (e^{iwT} - 1) / (i w T (e^{iwT} + 1)) = tan(wT/2) / (wT/2)``.
+
+    Examples
+    --------
+    >>> ring_velocity_scale(0.0, 0.05), round(ring_velocity_scale(1.0, 0.05), 9)
+    (1.0, 1.000208385)
+    """
+    x = 0.5 * angular_speed * period
+    if x == 0.0:
+        return 1.0
+    return math.tan(x) / x
+
+
+def ring_coefficients(radius: float, angular_speed: float, period: float | None) -> tuple[float, float, float]:
+    """``(vs, g1, g2)``: a ring's velocity amplitude and feed-forward coefficients.
+
+    At phase ``a`` the reference's velocity is ``vs (-sin a, cos a)`` and the
+    feed-forward ``(g1 sin a - g2 cos a, -g1 cos a - g2 sin a)``.
+
+    ``period`` None is the continuous feed-forward (``vs = r w``, ``g1 = 0``,
+    ``g2 = r w^2``: ``gamma = h''``); a period T the one exact for the zero-order
+    hold: ``vs = alpha r w`` (:func:`ring_velocity_scale`) and ``gamma_k = (v(a_k +
+    wT) - v(a_k)) / T``, i.e. ``g1 = vs (1 - cos wT) / T`` (as ``2 sin^2(wT/2)``)
+    and ``g2 = vs sin(wT) / T``.
+    """
+    r, w = float(radius), float(angular_speed)
+    if period is None or period <= 0.0:
+        return r * w, 0.0, r * w * w
+    vs = ring_velocity_scale(w, period) * r * w
+    half = math.sin(0.5 * w * period)
+    return vs, vs * 2.0 * half * half / period, vs * math.sin(w * period) / period
+
+
+def sampled_reference(f: Formation, t: float, period: float | None) -> tuple[Array, Array]:
+    """The reference the sampled law tracks at ``t`` and the feed-forward held from ``t``.
+
+    Parameters
+    ----------
+    f : Formation
+        A subgroup's formation.
+    t : float
+        A sampling instant (s).
+    period : float or None
+        The control period T (s) for the feed-forward exact for the zero-order
+        hold; None for the continuous one, ``(f.h(t), gamma(f.h(t), f.hdot(t)))``.
+
+    Returns
+    -------
+    h : (n, 4) ndarray
+        A :class:`Ring`'s places with velocity entries scaled by
+        :func:`ring_velocity_scale` (the velocity the held input realises at the
+        samples); any other formation's own ``h(t)``.
+    gamma : (n, 2) ndarray
+        A ring's ``(v(t + T) - v(t)) / T`` of that velocity (its position is then
+        tracked exactly at the samples); zero for :class:`Offsets`; for any other
+        formation ``(h'(t + T) - h'(t)) / T`` of its velocity entries (velocity
+        exact at the samples, position within O(T^3)).
+
+    Examples
+    --------
+    >>> ring = Ring(3, 0.2, 0.5)
+    >>> h, g = sampled_reference(ring, 0.0, None)
+    >>> bool(np.allclose(g, gamma(ring.h(0.0), ring.hdot(0.0))))
+    True
+    >>> h, g = sampled_reference(ring, 0.0, 0.1)  # the held input lands on the ring at t = T
+    >>> p = h[:, [0, 2]] + 0.1 * h[:, [1, 3]] + 0.005 * g
+    >>> bool(np.allclose(p, ring.h(0.1)[:, [0, 2]], rtol=0, atol=1e-15))
+    True
+    """
+    if period is None or period <= 0.0:
+        h = f.h(t)
+        return h, gamma(h, f.hdot(t))
+    if type(f) is Ring:
+        vs, g1, g2 = ring_coefficients(f.radius, f.angular_speed, period)
+        a = f._phase(t)
+        ca, sa = np.cos(a), np.sin(a)
+        r = f.radius
+        h = np.stack([r * ca, -vs * sa, r * sa, vs * ca], axis=1)
+        return h, np.stack([g1 * sa - g2 * ca, -g1 * ca - g2 * sa], axis=1)
+    h = f.h(t)
+    if type(f) is Offsets:
+        return h, np.zeros((f.size, 2))
+    ahead = np.asarray(f.h(t + period))
+    return h, np.asarray((ahead[:, [1, 3]] - h[:, [1, 3]]) / period)
+
+
+def team_reference(team: TeamFormation, t: float, period: float | None) -> tuple[Array, Array]:
+    """:func:`sampled_reference` of every part of a team: ``(h (M, 4), gamma (M, 2))``."""
+    if period is None or period <= 0.0:
+        h = team.h(t)
+        return h, gamma(h, team.hdot(t))
+    h, g = np.zeros((team.M, 4)), np.zeros((team.M, 2))
+    for idx, f in team.parts:
+        h[list(idx)], g[list(idx)] = sampled_reference(f, t, period)
+    return h, g

@@ -8,6 +8,8 @@ the check report and the agents all start here.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +30,9 @@ from .graph import (
 from .model import Robots, head_state
 from .scenario import FormationSpec, Scenario, TargetSpec
 from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
+
+if TYPE_CHECKING:
+    from .references import ReferenceCheck
 
 
 @dataclass(frozen=True)
@@ -81,15 +86,43 @@ class Problem:
         return not any(self.violations.values())
 
     @property
+    def feedforward_period(self) -> float | None:
+        """The control period the formation feed-forward is exact for, or None.
+
+        ``dt * hold`` (the period the law is held over) with ``[controller]
+        feedforward = "sampled"``, None with ``"continuous"`` (``gamma(t_k)`` is
+        held); see :func:`corral.formation.sampled_reference`.
+        """
+        sc = self.scenario
+        return float(sc.dt * sc.hold) if sc.controller.feedforward == "sampled" else None
+
+    @property
     def refusal(self) -> str | None:
         """Why this problem must not be run although its assumptions hold, or None.
 
         Set when ``c = "auto"`` found no c that is both proven and sampled-stable
-        (and says what would be).  ``corral check`` exits 2 with it; ``run`` should
-        too unless forced (:meth:`require` does not look at it, so a forced run
-        uses ``design.c``).
+        (and says what would be), else when a follower cannot follow its
+        reference (:attr:`references`: too fast, too far, out of the world, or a
+        residual of the held feed-forward above the tolerance).  ``corral check``
+        exits 2 with it; ``run`` refuses too unless forced (:meth:`require` does
+        not look at it, so a forced run uses ``design.c``).
         """
-        return None if self.design is None else self.design.refusal
+        if self.design is None:
+            return None
+        if self.design.refusal is not None:
+            return self.design.refusal
+        refs = self.references
+        return None if refs is None else refs.refusal
+
+    @cached_property
+    def references(self) -> ReferenceCheck | None:
+        """Whether the robots can follow their references over the run (:func:`corral.references.check_references`).
+
+        Computed once, when first asked for; None without a steady state.
+        """
+        from .references import check_references  # the layer above: imported when asked for
+
+        return check_references(self)
 
     @property
     def partially_informed(self) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:

@@ -44,8 +44,7 @@ from numpy.typing import NDArray
 
 from ._arrays import Array
 from .errors import CorralError
-from .formation import Formation
-from .formation import gamma as feed_forward
+from .formation import Formation, sampled_reference
 from .law import ControlLaw, formation_state, robot_step
 from .model import Robots
 from .problem import Problem
@@ -202,6 +201,11 @@ class FormationSlot:
     slot : int
         The follower's row in it (its position among its subgroup's followers,
         file order).
+    period : float or None
+        The control period of the feed-forward exact for the zero-order hold
+        (``[controller] feedforward = "sampled"``), None for the continuous one:
+        :meth:`h` and :meth:`gamma` are then those of
+        :func:`corral.formation.sampled_reference`, as the team's observer has them.
 
     Examples
     --------
@@ -212,9 +216,13 @@ class FormationSlot:
 
     formation: Formation
     slot: int
+    period: float | None = None
 
     def h(self, t: float) -> Array:
-        """The formation vector ``h_i(t)``.
+        """The formation vector ``h_i(t)`` the law tracks.
+
+        With the sampled feed-forward a ring's velocity entries are those the held
+        input realises at the samples.
 
         Parameters
         ----------
@@ -226,7 +234,9 @@ class FormationSlot:
         (4,) float64 ndarray
             ``[hx, hx', hy, hy']`` of this slot.
         """
-        return np.asarray(self.formation.h(t)[self.slot], dtype=float)
+        if self.period is None:
+            return np.asarray(self.formation.h(t)[self.slot], dtype=float)
+        return np.asarray(sampled_reference(self.formation, t, self.period)[0][self.slot], dtype=float)
 
     def hdot(self, t: float) -> Array:
         """Its time derivative ``h_i'(t)``.
@@ -243,7 +253,10 @@ class FormationSlot:
         return np.asarray(self.formation.hdot(t)[self.slot], dtype=float)
 
     def gamma(self, t: float) -> Array:
-        """The feed-forward ``gamma_i(t) = B~ (h_i' - A h_i)``, the formation's own acceleration.
+        """The feed-forward held from ``t``.
+
+        ``gamma_i(t) = B~ (h_i' - A h_i)``, the formation's own acceleration, or with
+        a ``period`` the one exact for the zero-order hold.
 
         Parameters
         ----------
@@ -253,9 +266,9 @@ class FormationSlot:
         Returns
         -------
         (2,) float64 ndarray
-            Computed by :func:`corral.formation.gamma`, as for the team.
+            Computed by :func:`corral.formation.sampled_reference`, as for the team.
         """
-        return np.asarray(feed_forward(self.h(t), self.hdot(t)))
+        return np.asarray(sampled_reference(self.formation, t, self.period)[1][self.slot], dtype=float)
 
 
 @dataclass(frozen=True)
@@ -408,6 +421,7 @@ class _Team:
         self.rows = team_csr(problem)
         sc = problem.scenario
         self.period = float(sc.dt * sc.hold)
+        self.feedforward = problem.feedforward_period
         self.part = np.full(net.M, -1, dtype=np.int64)
         self.slot = np.zeros(net.M, dtype=np.int64)
         for p, (idx, _) in enumerate(problem.formation.parts):
@@ -460,7 +474,7 @@ class _Team:
             targets=tuple(t_ids[k] for k in ti.tolist()),
             target_index=ti,
             target_weights=tw,
-            formation=FormationSlot(f, int(self.slot[i])),
+            formation=FormationSlot(f, int(self.slot[i]), self.feedforward),
             law=self.law,
             period=self.period,
             body=self.body(i),
@@ -675,8 +689,8 @@ class RobotController:
         x = _shaped("x_self", v.id, x_self, (4,))
         zn = _shaped("z_neighbours", v.id, z_neighbours, (n, 4))
         xt = _shaped("x_targets", v.id, x_targets, (k, 4))
-        h, hdot = v.formation.h(t), v.formation.hdot(t)
-        gam = feed_forward(h, hdot)
+        h, gam = sampled_reference(v.formation.formation, t, v.formation.period)
+        h, gam = h[v.formation.slot], gam[v.formation.slot]
         if not self.compiled:
             return robot_step(v.law, x, h, gam, zn, v.neighbour_weights, xt, v.target_weights)
         if x.ndim != 1 or zn.ndim != 2 or xt.ndim != 2:

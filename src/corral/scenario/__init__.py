@@ -28,6 +28,7 @@ from .sections import LIST_TABLES, SECTIONS, Context, Section, from_dict, to_dic
 from .spec import (
     DEFAULT_C_SAFETY,
     DYNAMICS,
+    FEEDFORWARDS,
     LAW_NAMES,
     MAX_LOG_BYTES,
     MAX_STEPS,
@@ -53,6 +54,7 @@ from .spec import (
 __all__ = [
     "DEFAULT_C_SAFETY",
     "DYNAMICS",
+    "FEEDFORWARDS",
     "LAW_NAMES",
     "LIST_TABLES",
     "MAX_LOG_BYTES",

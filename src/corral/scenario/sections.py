@@ -54,6 +54,7 @@ from .fields import (
 from .spec import (
     DEFAULT_C_SAFETY,
     DYNAMICS,
+    FEEDFORWARDS,
     LAW_NAMES,
     MAX_LOG_BYTES,
     MAX_STEPS,
@@ -311,7 +312,7 @@ def _check_gains(t: Table, Q: tuple[tuple[float, ...], ...], R: tuple[tuple[floa
 
 
 def read_controller(t: Table, ctx: Context) -> Fields:
-    """The ``[controller]`` table: law, c (a number or ``"auto"``), gains and Q, R (see :func:`_check_gains`)."""
+    """The ``[controller]`` table: law, c (a number or ``"auto"``), gains, Q, R (:func:`_check_gains`), feedforward."""
     law = t.get("law", choice(LAW_NAMES), "continuous")
     spec = ControllerSpec(
         law=law,
@@ -321,6 +322,7 @@ def read_controller(t: Table, ctx: Context) -> Fields:
         kappa=t.get("kappa", _kappa(law), 0.01),
         Q=t.get("Q", spd_matrix(4), ControllerSpec.Q),
         R=t.get("R", spd_matrix(2), ControllerSpec.R),
+        feedforward=t.get("feedforward", choice(FEEDFORWARDS), "sampled"),
     )
     _check_gains(t, spec.Q, spec.R)
     return {"controller": spec}
@@ -344,6 +346,7 @@ def write_controller(sc: Scenario) -> dict[str, Any]:
             "kappa": c.kappa,
             "Q": _matrix(c.Q),
             "R": _matrix(c.R),
+            "feedforward": c.feedforward,
         }
     }
 

@@ -17,6 +17,8 @@ SHAPES = ("circle", "polygon", "offsets", "none")
 #: The control laws (the same names as :data:`corral.law.LAWS`, kept here so that
 #: reading a scenario needs none of the mathematics).
 LAW_NAMES = ("continuous", "discontinuous")
+#: The ``[controller] feedforward`` modes: exact for the zero-order hold, or gamma(t_k) held.
+FEEDFORWARDS = ("sampled", "continuous")
 #: Factor applied to the larger c bound when ``c = "auto"`` (equals
 #: :data:`corral.design.DEFAULT_C_SAFETY`; a test keeps the two equal).
 DEFAULT_C_SAFETY = 1.5
@@ -56,6 +58,11 @@ class ControllerSpec:
         4 x 4 state weight, as rows.
     R : tuple of tuple of float
         2 x 2 input weight, as rows.
+    feedforward : str
+        ``"sampled"`` (the formation feed-forward exact for the zero-order hold:
+        a ring is tracked exactly at the samples) or ``"continuous"`` (its
+        acceleration at the sampling instant, held: an O(T) residual); see
+        :func:`corral.formation.sampled_reference`.
     """
 
     law: str = "continuous"
@@ -65,6 +72,7 @@ class ControllerSpec:
     kappa: float = 0.01
     Q: tuple[tuple[float, ...], ...] = _IDENTITY_4
     R: tuple[tuple[float, ...], ...] = ((1.0, 0.0), (0.0, 1.0))
+    feedforward: str = "sampled"
 
 
 @dataclass(frozen=True)

@@ -72,9 +72,12 @@ from .layout import (
     H_COS,
     H_DX,
     H_DY,
+    H_G1,
+    H_G2,
     H_R,
     H_RING,
     H_SIN,
+    H_VS,
     H_W,
     I_BRUTE,
     I_CONTINUOUS,
@@ -289,7 +292,7 @@ def pack_arrays(
 ) -> Packed:
     """A :class:`Packed` from arrays, without stages (the benchmarks call it directly).
     robot (M, 7) ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque]``
-    (inf: no limit); formation (M, 8) rows as :func:`ring_rows` makes them (offsets
+    (inf: no limit); formation (M, 11) rows as :func:`ring_rows` makes them (offsets
     in columns ``H_DX``, ``H_DY``); target (T, 7) and legs (n, 9) as
     :func:`corral.sim.gcc.target_rows` makes them; W_F (M, M) and W_T (M, T) the
     follower and target columns of the weight matrix W (dense or sparse); S (M, T);
@@ -530,7 +533,9 @@ def _formation_heads(
     t: float, formation: Any, st: Any, cs: Any, robot: Any, unicycle: bool, h: Any, gam: Any, heads: Any, z: Any
 ) -> None:
     """Every follower's formation h (M, 4) and feed-forward gamma (M, 2) at t (as
-    :class:`Ring` / :class:`Offsets` and ``formation.gamma``), its head-point state
+    :func:`corral.formation.sampled_reference`: a ring's velocity ``vs (-sin a, cos a)``
+    and feed-forward ``(g1 sin a - g2 cos a, -g1 cos a - g2 sin a)``, continuous or
+    exact for the zero-order hold by its row's coefficients), its head-point state
     (M, 4) from the plant state st (S, M) (as ``model.head_state``, with cs (2, M) the
     cosine and sine of the headings; the double integrator's state is its head) and
     what it publishes, ``z = x - h``: one pass over the team.
@@ -548,9 +553,10 @@ def _formation_heads(
             c0, s0 = formation[i, H_COS], formation[i, H_SIN]
             ca = c0 * cw - s0 * sw
             sa = s0 * cw + c0 * sw
-            h0, h1, h2, h3 = r * ca, -r * w * sa, r * sa, r * w * ca
-            gam[i, 0] = -r * w * w * ca
-            gam[i, 1] = -r * w * w * sa
+            vs, g1, g2 = formation[i, H_VS], formation[i, H_G1], formation[i, H_G2]
+            h0, h1, h2, h3 = r * ca, -vs * sa, r * sa, vs * ca
+            gam[i, 0] = g1 * sa - g2 * ca
+            gam[i, 1] = -g1 * ca - g2 * sa
         else:
             h0, h1, h2, h3 = formation[i, H_DX], 0.0, formation[i, H_DY], 0.0
             gam[i, 0] = 0.0

@@ -20,13 +20,28 @@ import numpy as np
 import scipy.sparse
 
 from .._arrays import Array, Mask
-from ..formation import Offsets, Ring, TeamFormation
-from ..formation import gamma as feed_forward
+from ..formation import Offsets, Ring, TeamFormation, ring_coefficients, team_reference
 from ..law import ControlLaw, formation_state, local_errors
 from ..law_kernels import gains
 from ..problem import Problem
 from ..targets import ConstantVelocity, TargetSet, Waypoints
-from .layout import H_COS, H_DX, H_DY, H_PHASE, H_R, H_RING, H_SIN, H_W, KernelSpec, csr, f64
+from .layout import (
+    H_COLUMNS,
+    H_COS,
+    H_DX,
+    H_DY,
+    H_G1,
+    H_G2,
+    H_PHASE,
+    H_R,
+    H_RING,
+    H_SIN,
+    H_VS,
+    H_W,
+    KernelSpec,
+    csr,
+    f64,
+)
 from .stages import Observation, Sensed
 
 #: From this many followers on, L1 and L2 are applied as sparse matrices.
@@ -40,26 +55,30 @@ def laplacian_blocks(pb: Problem) -> tuple[Any, Any]:
     return pb.network.L1, pb.network.L2
 
 
-def ring_rows(n: int, radius: float, angular_speed: float, rotation: float = 0.0) -> Array:
-    """(n, 8) formation rows of a :class:`corral.formation.Ring` (phases as it computes them)."""
-    rows = np.zeros((n, 8))
+def ring_rows(n: int, radius: float, angular_speed: float, rotation: float = 0.0, period: float | None = None) -> Array:
+    """(n, 11) formation rows of a :class:`corral.formation.Ring` (phases as it computes them);
+    the feed-forward's coefficients :func:`corral.formation.ring_coefficients` for ``period``
+    (None: the continuous feed-forward)."""
+    rows = np.zeros((n, H_COLUMNS))
     rows[:, H_RING] = 1.0
     rows[:, H_R] = radius
     rows[:, H_W] = angular_speed
     rows[:, H_PHASE] = rotation + 2.0 * np.pi * np.arange(n) / n
     rows[:, H_COS] = np.cos(rows[:, H_PHASE])
     rows[:, H_SIN] = np.sin(rows[:, H_PHASE])
+    rows[:, H_VS], rows[:, H_G1], rows[:, H_G2] = ring_coefficients(radius, angular_speed, period)
     return rows
 
 
-def formation_rows(formation: TeamFormation, M: int) -> Array | str:
-    """(M, 8) rows ``H_*`` of every follower's formation (a ring's, or constant
-    offsets), or why it has no compiled form (a part given as a Python callable)."""
-    rows = np.zeros((M, 8))
+def formation_rows(formation: TeamFormation, M: int, period: float | None = None) -> Array | str:
+    """(M, 11) rows ``H_*`` of every follower's formation (a ring's, or constant
+    offsets), or why it has no compiled form (a part given as a Python callable);
+    ``period`` as for :func:`ring_rows`."""
+    rows = np.zeros((M, H_COLUMNS))
     for idx, f in formation.parts:
         ix = list(idx)
         if type(f) is Ring:
-            rows[ix] = ring_rows(f.size, f.radius, f.angular_speed, f.rotation)
+            rows[ix] = ring_rows(f.size, f.radius, f.angular_speed, f.rotation, period)
         elif type(f) is Offsets:
             o = np.asarray(f.offsets, dtype=float).reshape(-1, 2)
             rows[ix, H_DX], rows[ix, H_DY] = o[:, 0], o[:, 1]
@@ -101,20 +120,26 @@ def _weights(L1: Any, L2: Any) -> tuple[Any, Any]:
 
 @dataclass(frozen=True)
 class GroupObserver:
-    """Every follower's view at once: the formation at t and the local errors."""
+    """Every follower's view at once: the formation at t and the local errors.
+
+    ``period`` is the control period of the feed-forward exact for the zero-order
+    hold (``[controller] feedforward = "sampled"``): h then carries the velocity
+    the held input realises at the samples and gamma the one held from t
+    (:func:`corral.formation.team_reference`); None feeds ``gamma(t)`` forward."""
 
     L1: Any
     L2: Any
     formation: TeamFormation
     radii: Array
+    period: float | None = None
 
     @classmethod
     def for_problem(cls, pb: Problem) -> GroupObserver:
         L1, L2 = laplacian_blocks(pb)
-        return cls(L1, L2, pb.formation, pb.robots.radius)
+        return cls(L1, L2, pb.formation, pb.robots.radius, pb.feedforward_period)
 
     def __call__(self, t: float, sensed: Sensed, targets: Array) -> Observation:
-        h, hdot = self.formation.h(t), self.formation.hdot(t)
+        h, gam = team_reference(self.formation, t, self.period)
         xi = local_errors(self.L1, self.L2, formation_state(sensed.heads, h), targets)
         return Observation(
             t=t,
@@ -124,15 +149,16 @@ class GroupObserver:
             radii=self.radii,
             pose=sensed.pose,
             h=h,
-            gamma=feed_forward(h, hdot),
+            gamma=gam,
             xi=xi,
             extra=sensed.extra,
         )
 
     def kernel(self) -> KernelSpec:
-        """The compiled form: ``formation`` (M, 8) rows and the graph of eq. (11) in CSR
-        form, follower-follower ``nb_*`` and target-follower ``tg_*``."""
-        rows = formation_rows(self.formation, int(self.L1.shape[0]))
+        """The compiled form: ``formation`` (M, 11) rows (with the feed-forward of
+        ``period``) and the graph of eq. (11) in CSR form, follower-follower ``nb_*``
+        and target-follower ``tg_*``."""
+        rows = formation_rows(self.formation, int(self.L1.shape[0]), self.period)
         if isinstance(rows, str):
             return KernelSpec.refused("observer", rows)
         W_F, W_T = _weights(self.L1, self.L2)

@@ -103,9 +103,12 @@ def csr(a: Any) -> tuple[Any, Array, Array]:
 RUNNING, COMPLETE, BAD_INPUT, BAD_STATE, GROWN = 0, 1, 2, 3, 4
 # rows of the plant's ``robot`` (10, M): a parameter a row, then the inverses of the first three
 R_L, R_M, R_J, R_VMAX, R_WMAX, R_FMAX, R_TMAX, R_IL, R_IM, R_IJ = range(10)
-# columns of the observer's ``formation`` (M, 8): a ring's radius, rate, phase and its
-# cosine and sine, or constant offsets
-H_RING, H_R, H_W, H_PHASE, H_DX, H_DY, H_COS, H_SIN = range(8)
+# columns of the observer's ``formation`` (M, 11): a ring's radius, rate, phase and its
+# cosine and sine, or constant offsets; then a ring's velocity amplitude and feed-forward
+# coefficients (corral.formation.ring_coefficients: continuous, or exact for the hold)
+H_RING, H_R, H_W, H_PHASE, H_DX, H_DY, H_COS, H_SIN, H_VS, H_G1, H_G2 = range(11)
+#: The number of columns of the observer's ``formation``.
+H_COLUMNS = 11
 # columns of the observer's ``target`` (T, 7); a waypoint target's legs are ``legs``
 # rows T_LO .. T_HI
 T_WAYPOINTS, T_X, T_Y, T_VX, T_VY, T_LO, T_HI = range(7)
@@ -130,7 +133,7 @@ class PlantRecord(NamedTuple):
 
 
 class ObserverRecord(NamedTuple):
-    """The observer slot (formation, target motions and graph): formation (M, 8),
+    """The observer slot (formation, target motions and graph): formation (M, 11),
     target (T, 7), legs (n, 9) and the follower-follower (``nb_*``) and
     target-follower (``tg_*``) weights in CSR form."""
 
