@@ -514,7 +514,8 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
         raise ScenarioError(sc.source, "", str(e)) from None
     forced = pb.refusal
     if forced is not None and not args.force:
-        raise ScenarioError(sc.source, "controller.c", f"{forced} (corral run --force runs it all the same)")
+        where = "controller.c" if pb.design is not None and pb.design.refusal else ""  # else: the references
+        raise ScenarioError(sc.source, where, f"{forced} (corral run --force runs it all the same)")
     out = Path(args.out) if args.out is not None else Path("runs") / sc.name
     runs.check_folder(out, keep=[resolve(args.scenario)])  # fail before simulating, not after
     signals.check()

@@ -333,6 +333,24 @@ def feedforward_residual(pb: Problem) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- the check
 
 
+def s_amplification(S: Any) -> tuple[float, int]:
+    """``(||S||_inf, row)``: S's largest absolute row sum and its row (0 for an empty S).
+
+    1 for non-negative weights (every row of S is then a convex combination of
+    targets); signed inter-subgroup weights can make it large.
+
+    Examples
+    --------
+    >>> s_amplification(np.array([[0.5, 0.5], [3.0, -2.0]]))
+    (5.0, 1)
+    """
+    sums = np.asarray(abs(scipy.sparse.csr_array(S)).sum(axis=1)).ravel()
+    if sums.size == 0 or S.shape[1] == 0:
+        return 0.0, 0
+    i = int(np.argmax(sums))
+    return float(sums[i]), i
+
+
 def instants(pb: Problem) -> Array:
     """The times references are evaluated at: the control instants of the run, at most :data:`MAX_INSTANTS`."""
     sc = pb.scenario
@@ -369,9 +387,7 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
     sc, net, rob = pb.scenario, pb.network, pb.robots
     M, names = net.M, net.followers
     S = pb.steady.S_csr
-    rowsum = np.asarray(abs(S).sum(axis=1)).ravel() if S.shape[1] else np.zeros(M)
-    ia = int(np.argmax(rowsum)) if M else 0
-    amp = float(rowsum[ia]) if M else 0.0
+    amp, ia = s_amplification(S)
     ts = instants(pb)
     vmax = np.asarray(rob.max_speed, dtype=float)
     amax = np.asarray(rob.max_force, dtype=float) / np.asarray(rob.mass, dtype=float)
@@ -392,8 +408,8 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
         full = np.hypot(acc[..., 0], acc[..., 1])
         along = np.where(sp > 1e-12, np.abs((vel * acc).sum(axis=-1)) / np.where(sp > 1e-12, sp, 1.0), full)
         for val, when, new in ((speed, speed_t, sp), (accel, accel_t, along)):
-            j = np.argmax(new, axis=1)
-            v = new[np.arange(M), j]
+            v = new.max(axis=1)
+            j = np.argmax(new >= v[:, None] * (1 - SLACK), axis=1)  # the first instant at the peak
             better = v > val
             val[better], when[better] = v[better], tc[j[better]]
         dist = np.hypot(pos[..., 0] - start[:, None, 0], pos[..., 1] - start[:, None, 1])

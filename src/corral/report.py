@@ -20,6 +20,7 @@ from .cage import transport_check
 from .design import Design
 from .graph import check_assumption1_paper
 from .problem import Problem
+from .references import check_section
 
 ASSUMPTION_TITLES = {
     "1": "every subgroup has a target, and every follower is reached from one that sees it",
@@ -242,7 +243,9 @@ def check_report(pb: Problem) -> dict[str, Any]:
         ``hears`` and ``misses``), ``followers``, ``targets``, ``subgroups`` (id
         to members), ``law``, ``sigma``, ``mu``, ``kappa``, ``guarantees``
         (:func:`guarantees`), ``guarantee`` (the main one that holds, in words,
-        or None), ``refusal``, ``warnings``, and ``steady_state`` (S as rows,
+        or None), ``refusal`` (the design's, else that a robot cannot follow its
+        reference), ``design_refusal`` (the design's alone), ``warnings``, and
+        ``steady_state`` (S as rows,
         followers by targets; None without a steady state, and also above
         :data:`S_REPORT_MAX` entries, where ``steady_state_entries`` holds its
         shape, non-zero count and ``[follower, target, weight]`` entries).  With a
@@ -253,7 +256,11 @@ def check_report(pb: Problem) -> dict[str, Any]:
         ``signed_weights``, ``beta``, ``theorem2_bound``, ``mu_exceeds_sigma``
         and ``sampled_data`` (control period and rate, spectral radius, whether
         stable, the required rate, the largest stable c); without one, ``P``,
-        ``K``, ``c``, ``phi``, ``beta`` and ``theorem2_bound`` are None.
+        ``K``, ``c``, ``phi``, ``beta`` and ``theorem2_bound`` are None.  With a
+        design and the assumptions holding, ``references``
+        (:func:`corral.references.check_section`: the references' peaks,
+        ``||S||_inf``, the held feed-forward's residual and what cannot be
+        followed; its warnings join ``warnings``).
 
     Examples
     --------
@@ -270,7 +277,7 @@ def check_report(pb: Problem) -> dict[str, Any]:
     out: dict[str, Any] = {
         "scenario": sc.name,
         "source": sc.source,
-        "ok": pb.assumptions_hold and d is not None and d.refusal is None,
+        "ok": pb.assumptions_hold and d is not None and pb.refusal is None,
         "assumptions": {k: not v for k, v in pb.violations.items()} | {"1_paper": not paper1},
         "violations": {k: [str(e) for e in v] for k, v in pb.violations.items()} | {"1_paper": paper1},
         "partially_informed": {f: {"hears": list(h), "misses": list(m)} for f, (h, m) in partial.items()},
@@ -290,9 +297,13 @@ def check_report(pb: Problem) -> dict[str, Any]:
         "steady_state": None,
         "guarantee": None,
         "guarantees": guarantees(pb),
-        "refusal": None if d is None else d.refusal,
+        "refusal": pb.refusal,
+        "design_refusal": None if d is None else d.refusal,
         "warnings": list(pb.warnings),
     }
+    if pb.assumptions_hold and d is not None:  # what the robots can follow (corral.references)
+        out["references"] = check_section(pb)
+        out["warnings"] += out["references"]["warnings"] if out["references"] else []
     if pb.order is not None:
         out["subgroup_order"] = list(pb.order)
     if pb.steady is not None:
@@ -443,7 +454,7 @@ def format_report(r: dict[str, Any]) -> str:
                     f"auto: stepped down from {c['proposed']:.4g} = {c['safety_factor']:g} x the proven bound "
                     f"{c['proven']:.4g} ({proof}) for the control rate"
                 )
-            if r["refusal"]:
+            if r.get("design_refusal", r["refusal"]):
                 how = f"auto, REFUSED: {c['safety_factor']:g} x the proven bound {c['proven']:.4g} ({proof})"
         else:
             how = "given"
@@ -479,9 +490,13 @@ def format_report(r: dict[str, Any]) -> str:
     if missed:
         lines.append("not guaranteed")
         for g in missed:
-            fails = "; ".join(c["text"] for c in g["conditions"] if not c["holds"]) or "the design is refused"
+            refused = "the design is refused" if r.get("design_refusal", r["refusal"]) else "check refuses the run"
+            fails = "; ".join(c["text"] for c in g["conditions"] if not c["holds"]) or refused
             lines.append(f"  [{g['basis']}] {g['statement']}")
             lines.append(f"      does not apply: {fails}")
+    if r.get("references"):
+        lines.append("references h_i + (S x_E)_i (what each robot must follow)")
+        lines += r["references"]["lines"]
     if r.get("transport"):
         lines.append("transport")
         lines += [f"  {n}" for n in r["transport"]]
@@ -494,6 +509,8 @@ def format_report(r: dict[str, Any]) -> str:
     elif all(v for k, v in r["assumptions"].items() if k != "1_paper"):
         lines.append(
             "result: the assumptions hold, but the design is refused"
+            if r.get("design_refusal", r["refusal"])
+            else "result: the assumptions hold, but the robots cannot follow their references"
             if r["refusal"]
             else "result: the assumptions hold, but no controller could be designed"
         )
