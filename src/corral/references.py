@@ -488,6 +488,8 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
             f"S amplifies the targets by ||S||_inf = {amp:.3g} (the row of {names[ia]}; 1 for non-negative "
             "weights): references lie far from the targets, and errors upstream are amplified downstream"
         )
+    accel[accel < 1e-12] = 0.0  # rounding (a turning ring needs no forward force), not an acceleration
+    speed[speed < 1e-12] = 0.0
     isp, iac = (int(np.argmax(speed)), int(np.argmax(accel))) if M else (0, 0)
     return ReferenceCheck(
         instants=len(ts),
