@@ -51,6 +51,11 @@ if TYPE_CHECKING:
 MAX_INSTANTS = 20_000
 #: ``||S||_inf`` above this is warned about.
 AMPLIFICATION_WARN = 10.0
+#: Most follower-instants evaluated in all: a large team is sampled more coarsely
+#: (at least :data:`MIN_INSTANTS`), so that ``check`` stays quick.
+BUDGET = 10_000_000
+#: Fewest instants of the run evaluated, whatever the team's size.
+MIN_INSTANTS = 100
 #: Most follower-instants evaluated at once (bounds the memory of a large team).
 CHUNK = 2_000_000
 #: Relative slack on a limit before a reference counts as needing more.
@@ -166,27 +171,107 @@ def _target_path(m: TargetMotion, ts: Array) -> tuple[Array, Array, Array]:
     return xs[:, [0, 2]], xs[:, [1, 3]], us
 
 
-def _formation_path(pb: Problem, ts: Array) -> tuple[Array, Array, Array]:
-    """(M, N, 2) position, velocity and acceleration of every follower's formation h_i (its true derivatives)."""
-    M, N = pb.network.M, len(ts)
-    pos, vel, acc = np.zeros((M, N, 2)), np.zeros((M, N, 2)), np.zeros((M, N, 2))
-    for idx, f in pb.formation.parts:
-        ix = np.asarray(idx, dtype=np.int64)
-        if type(f) is Ring:
-            j = np.arange(f.size)
-            a = f.rotation + 2.0 * np.pi * j[:, None] / f.size + f.angular_speed * ts[None, :]
+@dataclass(frozen=True)
+class _Paths:
+    """What the references are evaluated from, vectorised across followers and targets.
+
+    Rings as per-follower columns (radius, rate, phase at 0), offsets as constant
+    positions, constant-velocity targets as arrays; other formations and target
+    motions one at a time.
+    """
+
+    M: int
+    ring: Array  # (n,) follower indices
+    r: Array
+    w: Array
+    a0: Array
+    still: Array  # (n,) follower indices of constant offsets
+    offset: Array  # (n, 2)
+    others: tuple[tuple[Array, Any], ...]
+    cv: Array  # (n,) target indices of constant-velocity motions
+    p0: Array
+    v0: Array
+    moving: tuple[tuple[int, TargetMotion], ...]
+    S: Any
+
+    @classmethod
+    def of(cls, pb: Problem) -> _Paths:
+        assert pb.steady is not None
+        ring: list[int] = []
+        r: list[float] = []
+        w: list[float] = []
+        a0: list[float] = []
+        still: list[int] = []
+        offset: list[Array] = []
+        others: list[tuple[Array, Any]] = []
+        for idx, f in pb.formation.parts:
+            if type(f) is Ring:
+                ring += list(idx)
+                r += [f.radius] * f.size
+                w += [f.angular_speed] * f.size
+                a0 += list(f.rotation + 2.0 * np.pi * np.arange(f.size) / f.size)
+            elif type(f) is Offsets:
+                still += list(idx)
+                offset += list(np.asarray(f.h(0.0))[:, [0, 2]])
+            else:
+                others.append((np.asarray(idx, dtype=np.int64), f))
+        cv: list[int] = []
+        p0: list[tuple[float, float]] = []
+        v0: list[tuple[float, float]] = []
+        moving: list[tuple[int, TargetMotion]] = []
+        for k, m in enumerate(pb.targets.motions):
+            if type(m) is ConstantVelocity:
+                cv.append(k)
+                p0.append(m.position)
+                v0.append(m.velocity)
+            else:
+                moving.append((k, m))
+        ints = lambda x: np.asarray(x, dtype=np.int64)  # noqa: E731
+        pairs = lambda x: np.asarray(x, dtype=float).reshape(-1, 2)  # noqa: E731
+        return cls(
+            pb.network.M,
+            ints(ring),
+            np.asarray(r, dtype=float),
+            np.asarray(w, dtype=float),
+            np.asarray(a0, dtype=float),
+            ints(still),
+            pairs(offset),
+            tuple(others),
+            ints(cv),
+            pairs(p0),
+            pairs(v0),
+            tuple(moving),
+            pb.steady.S_csr,
+        )
+
+    def __call__(self, ts: Array) -> tuple[Array, Array, Array]:
+        M, N = self.M, len(ts)
+        pos, vel, acc = np.zeros((M, N, 2)), np.zeros((M, N, 2)), np.zeros((M, N, 2))
+        if self.ring.size:
+            a = self.a0[:, None] + self.w[:, None] * ts[None, :]
             c, s = np.cos(a), np.sin(a)
-            r, w = f.radius, f.angular_speed
-            pos[ix] = np.stack([r * c, r * s], axis=-1)
-            vel[ix] = np.stack([-r * w * s, r * w * c], axis=-1)
-            acc[ix] = np.stack([-r * w * w * c, -r * w * w * s], axis=-1)
-        elif type(f) is Offsets:
-            pos[ix] = np.asarray(f.h(0.0))[:, None, [0, 2]]
-        else:  # a Python formation, one call an instant
+            r, rw, rww = self.r[:, None], (self.r * self.w)[:, None], (self.r * self.w * self.w)[:, None]
+            pos[self.ring] = np.stack([r * c, r * s], axis=-1)
+            vel[self.ring] = np.stack([-rw * s, rw * c], axis=-1)
+            acc[self.ring] = np.stack([-rww * c, -rww * s], axis=-1)
+        if self.still.size:
+            pos[self.still] = self.offset[:, None, :]
+        for ix, f in self.others:  # a Python formation, one call an instant
             hs = np.stack([np.asarray(f.h(float(t))) for t in ts], axis=1)
             ds = np.stack([np.asarray(f.hdot(float(t))) for t in ts], axis=1)
             pos[ix], vel[ix], acc[ix] = hs[..., [0, 2]], hs[..., [1, 3]], ds[..., [1, 3]]
-    return pos, vel, acc
+        T = self.S.shape[1]
+        if T:
+            X = np.zeros((3, T, N, 2))
+            if self.cv.size:
+                X[0, self.cv] = self.p0[:, None, :] + ts[None, :, None] * self.v0[:, None, :]
+                X[1, self.cv] = self.v0[:, None, :]
+            for k, m in self.moving:
+                X[0, k], X[1, k], X[2, k] = _target_path(m, ts)
+            for q, out in enumerate((pos, vel, acc)):
+                if q < 2 or self.moving:
+                    out += np.asarray(self.S @ X[q].reshape(T, -1)).reshape(out.shape)
+        return pos, vel, acc
 
 
 def reference_path(pb: Problem, ts: Array) -> tuple[Array, Array, Array]:
@@ -213,17 +298,7 @@ def reference_path(pb: Problem, ts: Array) -> tuple[Array, Array, Array]:
     >>> pos[0].tolist(), float(abs(vel).max())
     ([[1.2, 0.5], [1.2, 0.5]], 0.0)
     """
-    assert pb.steady is not None
-    ts = np.asarray(ts, dtype=float)
-    pos, vel, acc = _formation_path(pb, ts)
-    motions = pb.targets.motions
-    if motions:
-        paths = [_target_path(m, ts) for m in motions]
-        S = pb.steady.S_csr
-        for q, out in enumerate((pos, vel, acc)):
-            X = np.stack([p[q] for p in paths])  # (T, N, 2)
-            out += np.asarray(S @ X.reshape(len(motions), -1)).reshape(out.shape)
-    return pos, vel, acc
+    return _Paths.of(pb)(np.asarray(ts, dtype=float))
 
 
 # ----------------------------------------------------------------------------- the residual
@@ -238,11 +313,11 @@ def _k_eff(pb: Problem) -> Array:
     return np.asarray(K)
 
 
-def _amplitude(X: Array) -> float:
-    """``max over theta of |Re(X e^{i theta})|`` of a complex vector X."""
-    a, b = X.real.ravel(), X.imag.ravel()
-    aa, bb, ab = float(a @ a), float(b @ b), float(a @ b)
-    return math.sqrt(max(0.5 * (aa + bb) + math.hypot(0.5 * (aa - bb), ab), 0.0))
+def _amplitudes(X: Array) -> Array:
+    """``max over theta of |Re(x e^{i theta})|`` of every row x of a complex array X (n, k)."""
+    a, b = X.real, X.imag
+    aa, bb, ab = (a * a).sum(axis=-1), (b * b).sum(axis=-1), (a * b).sum(axis=-1)
+    return np.asarray(np.sqrt(np.maximum(0.5 * (aa + bb) + np.hypot(0.5 * (aa - bb), ab), 0.0)))
 
 
 def feedforward_residual(pb: Problem) -> dict[str, Any]:
@@ -322,9 +397,9 @@ def feedforward_residual(pb: Problem) -> dict[str, Any]:
         rhs = -(L1 @ D).ravel()
         z = complex(np.exp(1j * w * T))
         X = scipy.sparse.linalg.spsolve((z * scipy.sparse.eye(4 * M) - Acl).tocsc(), rhs).reshape(M, 4)
-        xi_amp += _amplitude(X)
+        xi_amp += float(_amplitudes(X.reshape(1, -1))[0])
         E = lu.solve(np.ascontiguousarray(X.real)) + 1j * lu.solve(np.ascontiguousarray(X.imag))
-        pos_amp += np.array([_amplitude(E[i, [0, 2]]) for i in range(M)])
+        pos_amp += _amplitudes(E[:, [0, 2]])
     i = int(np.argmax(pos_amp))
     out |= {"xi": xi_amp, "position": float(pos_amp[i]), "follower": pb.network.followers[i]}
     return out
@@ -352,10 +427,15 @@ def s_amplification(S: Any) -> tuple[float, int]:
 
 
 def instants(pb: Problem) -> Array:
-    """The times references are evaluated at: the control instants of the run, at most :data:`MAX_INSTANTS`."""
+    """The times references are evaluated at: the control instants of the run.
+
+    At most :data:`MAX_INSTANTS`, and at most :data:`BUDGET` follower-instants
+    (but at least :data:`MIN_INSTANTS`), equally spaced over ``[0, duration]``.
+    """
     sc = pb.scenario
     T = float(sc.dt * sc.hold)
-    n = min(math.floor(sc.duration / T + 1e-9) + 1, MAX_INSTANTS)
+    cap = max(MIN_INSTANTS, BUDGET // max(pb.network.M, 1))
+    n = min(math.floor(sc.duration / T + 1e-9) + 1, MAX_INSTANTS, cap)
     return np.linspace(0.0, sc.duration, max(n, 2))
 
 
@@ -401,9 +481,10 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
     end = np.zeros(M)
     world = sc.world if sc.world is not None and sc.world.walls else None
     step = max(1, CHUNK // max(M, 1))
+    paths = _Paths.of(pb)
     for lo in range(0, len(ts), step):
         tc = ts[lo : lo + step]
-        pos, vel, acc = reference_path(pb, tc)
+        pos, vel, acc = paths(tc)
         sp = np.hypot(vel[..., 0], vel[..., 1])
         full = np.hypot(acc[..., 0], acc[..., 1])
         along = np.where(sp > 1e-12, np.abs((vel * acc).sum(axis=-1)) / np.where(sp > 1e-12, sp, 1.0), full)
