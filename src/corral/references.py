@@ -171,6 +171,14 @@ def _target_path(m: TargetMotion, ts: Array) -> tuple[Array, Array, Array]:
     return xs[:, [0, 2]], xs[:, [1, 3]], us
 
 
+def _ints(x: Any) -> Any:
+    return np.asarray(x, dtype=np.int64)
+
+
+def _pairs(x: Any) -> Array:
+    return np.asarray(x, dtype=float).reshape(-1, 2)
+
+
 @dataclass(frozen=True)
 class _Paths:
     """What the references are evaluated from, vectorised across followers and targets.
@@ -181,14 +189,14 @@ class _Paths:
     """
 
     M: int
-    ring: Array  # (n,) follower indices
+    ring: Any  # (n,) int64 follower indices
     r: Array
     w: Array
     a0: Array
-    still: Array  # (n,) follower indices of constant offsets
+    still: Any  # (n,) int64 follower indices of constant offsets
     offset: Array  # (n, 2)
     others: tuple[tuple[Array, Any], ...]
-    cv: Array  # (n,) target indices of constant-velocity motions
+    cv: Any  # (n,) int64 target indices of constant-velocity motions
     p0: Array
     v0: Array
     moving: tuple[tuple[int, TargetMotion], ...]
@@ -226,20 +234,18 @@ class _Paths:
                 v0.append(m.velocity)
             else:
                 moving.append((k, m))
-        ints = lambda x: np.asarray(x, dtype=np.int64)  # noqa: E731
-        pairs = lambda x: np.asarray(x, dtype=float).reshape(-1, 2)  # noqa: E731
         return cls(
             pb.network.M,
-            ints(ring),
+            _ints(ring),
             np.asarray(r, dtype=float),
             np.asarray(w, dtype=float),
             np.asarray(a0, dtype=float),
-            ints(still),
-            pairs(offset),
+            _ints(still),
+            _pairs(offset),
             tuple(others),
-            ints(cv),
-            pairs(p0),
-            pairs(v0),
+            _ints(cv),
+            _pairs(p0),
+            _pairs(v0),
             tuple(moving),
             pb.steady.S_csr,
         )
