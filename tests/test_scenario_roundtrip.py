@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 import corral
 from corral.scenario import (
     DYNAMICS,
+    FEEDFORWARDS,
     LAW_NAMES,
     LIST_TABLES,
     MOTIONS,
@@ -142,6 +143,7 @@ def controllers(draw: st.DrawFn, full: bool) -> dict[str, Any]:
     maybe(draw, full, c, "kappa", st.one_of(st.just(0.0), KAPPA) if c.get("law") == "discontinuous" else KAPPA)
     maybe(draw, full, c, "Q", spd(4))
     maybe(draw, full, c, "R", spd(2))
+    maybe(draw, full, c, "feedforward", st.sampled_from(FEEDFORWARDS))
     return c
 
 
@@ -422,6 +424,7 @@ def test_every_section_is_written_read_back_and_generated() -> None:
     assert set(MOTIONS) <= values("targets.motion")
     assert set(SHAPES) <= values("subgroups.formation.shape")
     assert set(LAW_NAMES) <= values("controller.law")
+    assert set(FEEDFORWARDS) <= values("controller.feedforward")
     assert set(DYNAMICS) <= values("dynamics")
     assert "auto" in values("controller.c") and len(values("controller.c")) > 1
     for m in ("controller.Q", "controller.R"):

@@ -377,7 +377,10 @@ class RobotView:
         return len(self.targets) > 0
 
     def reference(self, t: float, x_targets: Array) -> Array:
-        """Its reference ``h_i(t) + sum_k S_ik x_k`` (eq. 19).
+        """Its reference ``h_i(t) + sum_k S_ik x_k`` (eq. 19), as the team's logged ``ref``.
+
+        ``h_i`` is :meth:`FormationSlot.h`: with the sampled feed-forward a ring's
+        velocity entries are the sampled ones (``alpha h_i'``), as the law tracks them.
 
         Parameters
         ----------
