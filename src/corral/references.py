@@ -58,6 +58,8 @@ BUDGET = 10_000_000
 MIN_INSTANTS = 100
 #: Most follower-instants evaluated at once (bounds the memory of a large team).
 CHUNK = 2_000_000
+#: A per-period mismatch of the feed-forward below this (relative) is rounding.
+ROUNDING = 1e-14
 #: Relative slack on a limit before a reference counts as needing more.
 SLACK = 1e-9
 
@@ -340,7 +342,8 @@ def feedforward_residual(pb: Problem) -> dict[str, Any]:
     steady state: ``xi_k = Re(X e^{i w k T})`` with ``(e^{iwT} I - A_cl) X = -(L1 (x)
     I) D``, solved here (sparse), and the position error ``(L1^-1 (x) I) xi``.
     Rings turning at different rates add up (the amplitudes are summed: a bound).
-    ``"continuous"`` leaves an O(T) residual; ``"sampled"`` none but rounding.
+    ``"continuous"`` leaves an O(T) residual; ``"sampled"`` none: its mismatch is
+    rounding, and then nothing is solved (the residual is reported as 0).
 
     Parameters
     ----------
@@ -364,8 +367,8 @@ def feedforward_residual(pb: Problem) -> dict[str, Any]:
     >>> r["mode"], 1e-7 < r["xi"] < 1e-4
     ('continuous', True)
     >>> r = feedforward_residual(assemble(load("enclosing")))
-    >>> r["mode"], r["xi"] < 1e-12
-    ('sampled', True)
+    >>> r["mode"], r["xi"], r["note"].startswith("the per-period mismatch is rounding")
+    ('sampled', 0.0, True)
     """
     sc, d = pb.scenario, pb.design
     assert d is not None
@@ -387,12 +390,16 @@ def feedforward_residual(pb: Problem) -> dict[str, Any]:
         return out
     M = pb.network.M
     Ad, Bd = zoh(T)
-    L1 = scipy.sparse.csc_array(pb.network.L1_csr)
-    Acl = scipy.sparse.kron(scipy.sparse.eye(M), Ad) + scipy.sparse.kron(L1, Bd @ _k_eff(pb))
-    lu = scipy.sparse.linalg.splu(L1)
     h0, g0 = team_reference(pb.formation, 0.0, pb.feedforward_period)
     h1, _ = team_reference(pb.formation, T, pb.feedforward_period)
     mismatch = h1 - h0 @ Ad.T - g0 @ Bd.T  # (M, 4), d_0 of every follower
+    worst = float(np.abs(mismatch).max())
+    if worst <= ROUNDING * (1.0 + float(np.abs(h0).max())):  # exact for the hold: nothing to solve
+        out["note"] = f"the per-period mismatch is rounding (max |d_k| = {worst:.2g})"
+        return out
+    L1 = scipy.sparse.csc_array(pb.network.L1_csr)
+    Acl = scipy.sparse.kron(scipy.sparse.eye(M), Ad) + scipy.sparse.kron(L1, Bd @ _k_eff(pb))
+    lu = scipy.sparse.linalg.splu(L1)
     xi_amp, pos_amp = 0.0, np.zeros(M)
     for w in rates:
         rows = [i for idx, f in pb.formation.parts if type(f) is Ring and f.angular_speed == w for i in idx]
