@@ -164,6 +164,17 @@ def test_the_runaway_network_with_the_continuous_feed_forward_has_a_residual_abo
     assert rc is not None and any(f.kind == "residual" for f in rc.findings)
 
 
+def test_a_run_too_short_to_reach_is_a_note_not_a_refusal() -> None:
+    """enclosing cut to 2 s: R1 needs 0.207 m/s to reach its reference by the end, but the
+    reference lies inside the scenario's region, so it is a note (the run will not converge)."""
+    pb = assemble(load("enclosing", ["duration=2"]))
+    assert pb.refusal is None
+    rc = pb.references
+    assert rc is not None and not rc.findings
+    assert len(rc.notes) == 1 and "R1's reference lies 0.413 m from its start" in rc.notes[0]
+    assert "note: the run ends before" in format_report(check_report(pb))
+
+
 @pytest.mark.parametrize("name", builtin_names())
 def test_every_built_in_is_still_accepted(name: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check", name]) == 0

@@ -13,6 +13,7 @@ import and enforces it)::
     cage                       what a transport cage can push and what hold-back does to sigma
     view                       one robot's slice of a problem
     problem                    a scenario assembled into maths
+    references                 what the robots must follow over the run; S's amplification; the held residual
     law, law_kernels           the control law as pure functions; the same as numba row kernels
     design                     gains and bounds
     graph, formation, targets  the network and its assumptions; formations; target motion

@@ -28,6 +28,7 @@ LAYERS: tuple[Layer, ...] = (
     (("graph", "formation", "targets"), "the network and its assumptions; formations; target motion"),
     (("design",), "gains and bounds"),
     (("law", "law_kernels"), "the control law as pure functions; the same as numba row kernels"),
+    (("references",), "what the robots must follow over the run; S's amplification; the held residual"),
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
     (("cage",), "what a transport cage can push and what hold-back does to sigma"),

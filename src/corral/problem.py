@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,11 +27,9 @@ from .graph import (
     subgroup_order,
 )
 from .model import Robots, head_state
+from .references import ReferenceCheck, check_references
 from .scenario import FormationSpec, Scenario, TargetSpec
 from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
-
-if TYPE_CHECKING:
-    from .references import ReferenceCheck
 
 
 @dataclass(frozen=True)
@@ -120,8 +117,6 @@ class Problem:
 
         Computed once, when first asked for; None without a steady state.
         """
-        from .references import check_references  # the layer above: imported when asked for
-
         return check_references(self)
 
     @property

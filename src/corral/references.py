@@ -14,7 +14,12 @@ rate and at most :data:`MAX_INSTANTS` instants, S sparse) and finds, per followe
 - whether it leaves the ``[world]`` (where the scenario has walls);
 - how far it lies from the robot's start: reaching ``r_i(t)`` by time t needs at
   least ``|r_i(t) - x_i(0)| / t``; if that exceeds ``max_speed`` at every t of
-  the run, the robot cannot reach its reference within the run.
+  the run, the robot cannot reach its reference within the run.  That is a
+  refusal where the reference also lies outside the scenario's own region (the
+  box of the starts, the targets' paths and the formations, grown by its own
+  size on every side: a reference no one meant, like the kilometres of a
+  runaway S), else a warning (a run too short to converge, e.g. ``--set
+  duration=2``).
 
 It also reports the amplification of S, its largest absolute row sum
 ``||S||_inf`` (1 for non-negative weights, where every row is a convex
@@ -24,15 +29,16 @@ findings is a refusal (:attr:`ReferenceCheck.refusal`, which
 :attr:`corral.problem.Problem.refusal` returns after the design's own): ``corral
 check`` exits 2 and ``corral run`` refuses unless ``--force``.
 
-Layer: above :mod:`corral.problem` (it reads a :class:`~corral.problem.Problem`
-and the maths below it), below the report.
+Layer: just below :mod:`corral.problem`, which computes it once
+(:attr:`corral.problem.Problem.references`); it reads a problem without
+importing it, and the maths below it.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import scipy.sparse
@@ -44,8 +50,9 @@ from .formation import Offsets, Ring, team_reference
 from .model import B as B_HEAD
 from .targets import ConstantVelocity, TargetMotion, Waypoints
 
-if TYPE_CHECKING:
-    from .problem import Problem
+#: An assembled :class:`corral.problem.Problem` (this module sits below it, so it
+#: reads one without importing it).
+Problem = Any
 
 #: Most instants a reference is evaluated at over the run.
 MAX_INSTANTS = 20_000
@@ -111,6 +118,9 @@ class ReferenceCheck:
         Every follower that cannot follow its reference, the first reason each.
     warnings : tuple of str
         A large amplification.
+    notes : tuple of str
+        A run too short for the robots to reach references inside the
+        scenario's region (``check`` prints it; not a warning).
     """
 
     instants: int
@@ -126,6 +136,7 @@ class ReferenceCheck:
     residual: dict[str, Any] = field(repr=False)
     findings: tuple[Finding, ...] = ()
     warnings: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
 
     @property
     def refusal(self) -> str | None:
@@ -439,6 +450,33 @@ def s_amplification(S: Any) -> tuple[float, int]:
     return float(sums[i]), i
 
 
+def _region(pb: Problem, start: Array) -> tuple[Array, Array]:
+    """The scenario's own region, as a box ``(lo, hi)``.
+
+    The box of the robots' starts, the targets' paths (start and end of a
+    constant velocity over the run, a waypoint path's corners) and the
+    formations' reach, grown by its own size (at least 1 m) on every side.
+    """
+    pts = [start]
+    for m in pb.targets.motions:
+        if type(m) is Waypoints:
+            pts.append(np.asarray([m.position, *m.waypoints], dtype=float))
+        else:
+            pts.append(np.stack([m.state(0.0), m.state(float(pb.scenario.duration))])[:, [0, 2]])
+    p = np.concatenate(pts)
+    reach = 0.0
+    for _, f in pb.formation.parts:
+        if type(f) is Ring:
+            reach = max(reach, abs(f.radius))
+        elif type(f) is Offsets:
+            reach = max(reach, float(np.abs(np.asarray(f.offsets, dtype=float)).max(initial=0.0)))
+        else:
+            reach = max(reach, float(np.abs(np.asarray(f.h(0.0))[:, [0, 2]]).max(initial=0.0)))
+    lo, hi = p.min(axis=0) - reach, p.max(axis=0) + reach
+    grow = max(float((hi - lo).max()), 1.0)
+    return lo - grow, hi + grow
+
+
 def instants(pb: Problem) -> Array:
     """The times references are evaluated at: the control instants of the run.
 
@@ -489,6 +527,8 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
     accel, accel_t = np.zeros(M), np.zeros(M)
     reach = np.full(M, np.inf)  # min over t > 0 of |r(t) - start| / t
     reach_d, reach_t = np.zeros(M), np.zeros(M)
+    lo_box, hi_box = _region(pb, start)
+    far = np.zeros(M, dtype=bool)  # the reference leaves the region at some instant
     out_t = np.full(M, np.nan)
     out_p = np.zeros((M, 2))
     end = np.zeros(M)
@@ -514,6 +554,7 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
         better = v < reach
         reach[better], reach_t[better], reach_d[better] = v[better], tc[j[better]], dist[better, j[better]]
         end = dist[:, -1]
+        far |= ((pos < lo_box) | (pos > hi_box)).any(axis=(1, 2))
         if world is not None:
             w, h = world.size
             bad = (pos[..., 0] < 0) | (pos[..., 0] > w) | (pos[..., 1] < 0) | (pos[..., 1] > h)
@@ -522,6 +563,8 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
                 k = int(np.argmax(bad[i]))
                 out_t[i], out_p[i] = tc[k], pos[i, k]
     findings: list[Finding] = []
+    slow: list[str] = []
+    slow_text = ""
     for i in range(M):
         name = names[i]
         if speed[i] > vmax[i] * (1 + SLACK):
@@ -553,15 +596,16 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
                 )
             )
         elif reach[i] > vmax[i] * (1 + SLACK):
-            findings.append(
-                Finding(
-                    name,
-                    "reach",
-                    f"{name}'s reference lies {reach_d[i]:.3g} m from its start at t = {reach_t[i]:.4g} s: reaching "
-                    f"it within the run ({sc.duration:g} s) needs at least {reach[i]:.3g} m/s, max_speed is "
-                    f"{vmax[i]:g} m/s",
-                )
+            text = (
+                f"{name}'s reference lies {reach_d[i]:.3g} m from its start at t = {reach_t[i]:.4g} s: reaching "
+                f"it within the run ({sc.duration:g} s) needs at least {reach[i]:.3g} m/s, max_speed is "
+                f"{vmax[i]:g} m/s"
             )
+            if far[i]:
+                findings.append(Finding(name, "reach", text + " (and it lies outside the scenario's region)"))
+            else:
+                slow.append(name)
+                slow_text = slow_text or text
     residual: dict[str, Any] = {}
     if pb.design is not None:
         residual = feedforward_residual(pb)
@@ -577,6 +621,10 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
                 )
             )
     warnings: list[str] = []
+    notes: list[str] = []
+    if slow:
+        more = f" (also {', '.join(slow[1:6])}{', ...' if len(slow) > 6 else ''})" if len(slow) > 1 else ""
+        notes.append(f"the run ends before the robots can reach their references: {slow_text}{more}")
     if amp > AMPLIFICATION_WARN:
         warnings.append(
             f"S amplifies the targets by ||S||_inf = {amp:.3g} (the row of {names[ia]}; 1 for non-negative "
@@ -599,6 +647,7 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
         residual=residual,
         findings=tuple(findings),
         warnings=tuple(warnings),
+        notes=tuple(notes),
     )
 
 
@@ -609,7 +658,7 @@ def check_section(pb: Problem) -> dict[str, Any] | None:
     ``amplification_follower``, ``peak_speed`` / ``peak_acceleration`` (each
     ``{"value", "follower", "time"}``), ``farthest`` (m), ``residual``
     (:func:`feedforward_residual`, or None without a design), ``findings``
-    (``[{"follower", "kind", "text"}]``), ``refusal``, ``warnings`` and ``lines``
+    (``[{"follower", "kind", "text"}]``), ``refusal``, ``warnings``, ``notes`` and ``lines``
     (what ``corral check`` prints under ``references``).
     """
     rc = pb.references
@@ -630,6 +679,7 @@ def check_section(pb: Problem) -> dict[str, Any] | None:
             f"  held feed-forward ({res['mode']}, {how}): steady sampled residual |xi_F| {res['xi']:.3g}, position "
             f"{res['position']:.3g} m (tolerance {res['tolerance']:g} m)" + (f"; {res['note']}" if res["note"] else "")
         )
+    lines += [f"  note: {n}" for n in rc.notes]
     lines += [f"  CANNOT FOLLOW: {f.text}" for f in rc.findings[:10]]
     if len(rc.findings) > 10:
         lines.append(f"  ... and {len(rc.findings) - 10} more")
@@ -648,5 +698,6 @@ def check_section(pb: Problem) -> dict[str, Any] | None:
         "findings": [{"follower": f.follower, "kind": f.kind, "text": f.text} for f in rc.findings],
         "refusal": rc.refusal,
         "warnings": list(rc.warnings),
+        "notes": list(rc.notes),
         "lines": lines,
     }
