@@ -60,6 +60,8 @@ from .gcc import ring_rows
 from .layout import (
     BAD_INPUT,
     BAD_STATE,
+    C_PEAK,
+    C_TAIL,
     COMPLETE,
     F_C,
     F_DT,
@@ -68,6 +70,7 @@ from .layout import (
     F_MIN_ERROR,
     F_MU,
     F_SKIN,
+    F_TOL,
     GROWN,
     H_COS,
     H_DX,
@@ -228,6 +231,7 @@ def _records(
     growth: float | None,
     min_error: float | None,
     brute_max: int | None,
+    tolerance: float,
 ) -> ProblemRecord:
     """The problem record of the packed parameters (robot (M, 7) as :func:`pack_arrays`;
     law (K, B'P, c, mu, kappa, continuous))."""
@@ -240,11 +244,12 @@ def _records(
     ints[I_BRUTE] = BRUTE_MAX if brute_max is None else brute_max
     ints[I_LIMITED] = int(bool(np.isfinite(rob[:, 3:7]).any()))
     ints[I_FEW], ints[I_UNIFORM] = FEW, int(bool((rob == rob[:1]).all()))
-    floats = f64([0.0] * 7)
+    floats = f64([0.0] * 8)
     floats[F_DT], floats[F_C], floats[F_MU], floats[F_KAPPA] = dt, c, mu, kappa
     floats[F_GROWTH] = math.inf if growth is None else growth
     floats[F_MIN_ERROR] = math.inf if min_error is None else min_error
     floats[F_SKIN] = SKIN
+    floats[F_TOL] = tolerance
     (nb_ptr, nb_idx, nb_w), (tg_ptr, tg_idx, tg_w) = graph
     return ProblemRecord(
         ints=ints,
@@ -286,6 +291,7 @@ def pack_arrays(
     growth: float | None = None,
     min_error: float | None = None,
     brute_max: int | None = None,
+    tolerance: float = 0.01,
 ) -> Packed:
     """A :class:`Packed` from arrays, without stages (the benchmarks call it directly).
     robot (M, 7) ``[l, m, J, max_speed, max_angular_speed, max_force, max_torque]``
@@ -293,7 +299,8 @@ def pack_arrays(
     in columns ``H_DX``, ``H_DY``); target (T, 7) and legs (n, 9) as
     :func:`corral.sim.gcc.target_rows` makes them; W_F (M, M) and W_T (M, T) the
     follower and target columns of the weight matrix W (dense or sparse); S (M, T);
-    growth / min_error None turn the growth monitor off."""
+    growth / min_error None turn the growth monitor off; tolerance (m) is the convergence
+    tracker's."""
     g = gains(law)
     problem = _records(
         robot=robot,
@@ -311,6 +318,7 @@ def pack_arrays(
         growth=growth,
         min_error=min_error,
         brute_max=brute_max,
+        tolerance=tolerance,
     )
     return Packed(problem, names)
 
@@ -434,6 +442,7 @@ def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
         growth=mp.get("growth"),
         min_error=mp.get("min_error"),
         brute_max=None,
+        tolerance=loop.tolerance,
     )
     return Packed(problem, tuple(loop.names), t.get("offsets"))
 
@@ -462,6 +471,14 @@ def supports(pb: Problem, loop: Loop | None = None) -> str | None:
 # for the unicycle; hx, hx', hy, hy' for the double integrator), so that the loops
 # over robots read contiguous rows and vectorise; what the law reads (heads, z, xi,
 # h, gamma) is (M, 4) as in the reference, a robot's row contiguous.
+
+
+@njit(cache=True, inline=_INLINE)
+def _nanmax(a: float, b: float) -> float:
+    """Max that propagates NaN (``np.maximum``)."""
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    return a if a >= b else b
 
 
 @njit(cache=True)
@@ -1249,7 +1266,8 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     few = ints[I_FEW]
     uniform = ints[I_UNIFORM] != 0
     dt, c, mu, kappa = floats[F_DT], floats[F_C], floats[F_MU], floats[F_KAPPA]
-    growth, min_error, skin = floats[F_GROWTH], floats[F_MIN_ERROR], floats[F_SKIN]
+    growth, min_error, skin, tol = floats[F_GROWTH], floats[F_MIN_ERROR], floats[F_SKIN], floats[F_TOL]
+    tail = steps - steps // 10  # the run's last tenth, for the limit cycle's amplitude
     formation, target, legs = observer.formation, observer.target, observer.legs
     nb_ptr, nb_idx, nb_w = observer.nb_ptr, observer.nb_idx, observer.nb_w
     tg_ptr, tg_idx, tg_w = observer.tg_ptr, observer.tg_idx, observer.tg_w
@@ -1259,6 +1277,7 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     status, who, worst, sums, sat, thr, mind = run.status, run.who, run.worst, run.sums, run.sat, run.thr, run.mind
     rpref, nl_ref, nl_ptr, nl_idx = run.rpref, run.nl_ref, run.nl_ptr, run.nl_idx
     nl_skin, nl_valid, nl_age = run.nl_skin, run.nl_valid, run.nl_age
+    settle, conv = run.settle, run.conv
     log_t, log_x, log_u, log_xi, log_ref, log_pose, count = logs
     heads, h, gam, xE, z, xi, un, rk, cx, cy, bk, order, start = scratch
     S, M = state.shape[1], state.shape[2]
@@ -1283,6 +1302,20 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
                     t, st, cs, unicycle, robot, formation, target, legs, sh, nb_ptr, nb_idx, nb_w,
                     tg_ptr, tg_idx, tg_w, heads, h, gam, xE, z, xi,
                 )  # fmt: skip
+                if pending == RUNNING:  # the convergence tracker: max_i |xi_i| and |xi_F|
+                    m, n2 = -math.inf, 0.0
+                    for i in range(M):
+                        a2 = xi[i, 0] * xi[i, 0] + xi[i, 1] * xi[i, 1] + xi[i, 2] * xi[i, 2] + xi[i, 3] * xi[i, 3]
+                        n2 += a2
+                        m = _nanmax(m, math.sqrt(a2))
+                    if m < tol:
+                        if settle[b] < 0:
+                            settle[b] = k
+                        conv[b, C_PEAK] = max(conv[b, C_PEAK], m)
+                    else:  # at or above the tolerance, or NaN
+                        settle[b], conv[b, C_PEAK] = -1, -math.inf
+                    if k >= tail:
+                        conv[b, C_TAIL] = _nanmax(conv[b, C_TAIL], math.sqrt(n2))
             bad_u = -1
             # (the filters' slot, problem.filters, acts here, between the law and the held
             # input: no filter has a kernel yet, so a loop with filters never runs here)
@@ -1509,6 +1542,8 @@ def run_packed(
         np.zeros((B, M)),
         mind,
         *lists,
+        np.full(B, -1, dtype=np.int64),
+        np.full((B, 2), -math.inf),
     )
     run = _Run(pk.problem, sv, logs, scratch)
     _advance(0, run.problem, run.state, run.logs, run.scratch)  # compiles, or loads the cache, outside the clock
@@ -1521,6 +1556,8 @@ def run_packed(
         variation=sv.sums[:, 1],
         saturated=sv.sat,
         min_distance=mind,
+        settle=sv.settle,
+        conv=sv.conv,
         alive=np.ones(B, dtype=bool),
     )
     out.engine = "compiled"

@@ -37,7 +37,7 @@ from .control import LogBlock, ProgressFn, RunControl, as_control
 from .loop import Copies, Loop, Probe, build_loop
 from .metrics import min_pairwise_distance
 from .record import Recorder
-from .result import SERIES_CHANNELS, Result, series_metrics
+from .result import SERIES_CHANNELS, Result, series_metrics, settling_of
 from .stages import Actuator, Controller, Filter, Observation, Plant, Sensed, TargetSource
 from .starts import draw as draw_starts
 
@@ -99,9 +99,12 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
         variation=np.zeros(B),
         saturated=np.zeros(B, dtype=int),
         min_distance=np.full(B, np.inf),
+        settle=np.full(B, -1, dtype=np.int64),
+        conv=np.full((B, 2), -np.inf),
         alive=np.ones(B, dtype=bool),
     )
     alive = out.alive
+    settle, conv, tail = out.settle, out.conv, steps - steps // 10
     u = np.zeros((B, M, 2))
     obs: Observation | None = None
     monitor_state: list[Any] = []
@@ -129,6 +132,16 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
             out.status[b], out.error[b], out.steps[b] = "diverged", reasons[int(b)], k_end
             alive[b] = False
 
+    def track(k: int, xi: Array) -> None:
+        """The convergence tracker at an observation of step k (:class:`Copies`' settle, conv)."""
+        sq = (xi * xi).sum(axis=-1)  # (B, M) |xi_i|^2
+        m = np.sqrt(sq).max(axis=-1) if sq.shape[-1] else np.full(B, -np.inf)
+        below = m < loop.tolerance
+        settle[:] = np.where(alive, np.where(below, np.where(settle < 0, k, settle), -1), settle)
+        conv[:, 0] = np.where(alive, np.where(below, np.maximum(conv[:, 0], m), -np.inf), conv[:, 0])
+        if k >= tail:
+            conv[:, 1] = np.where(alive, np.maximum(conv[:, 1], np.sqrt(sq.sum(axis=-1))), conv[:, 1])
+
     def non_finite(bad: Mask, when: float, what: str) -> tuple[Mask, list[str]]:
         """(B,) copies with a non-finite row in ``bad`` (B, M) and the reason naming the first robot."""
         hit = bad.any(axis=-1) & alive
@@ -154,6 +167,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                 log = rec.wants(k)
                 if update or log:
                     obs = loop.observer(t, sensed, loop.targets.states(ts, t, sensed))
+                    track(k, obs.xi)
                 channels: dict[str, Array] = {}
                 if update:
                     assert obs is not None
@@ -254,7 +268,7 @@ def _run(pb: Problem, loop: Loop, pose0: Array, control: RunControl | None, engi
     return run_loop(loop, pose0, control=control)
 
 
-def _series(sc: Scenario, rec: Recorder) -> list[Any]:
+def _series(sc: Scenario, rec: Recorder, settling: Sequence[Any]) -> list[Any]:
     """:func:`~corral.sim.result.series_metrics` of every copy, computed for the copies
     with the same number of samples at once (all of them, unless some stopped early)."""
     out: list[Any] = [None] * rec.batch
@@ -262,8 +276,8 @@ def _series(sc: Scenario, rec: Recorder) -> list[Any]:
     for n in map(int, np.unique(counts)):
         pick: Any = slice(None) if (counts == n).all() else np.flatnonzero(counts == n)
         arrays = {k: rec.channels[k][pick, :n] for k in SERIES_CHANNELS if k in rec.channels}
-        copies = range(rec.batch) if isinstance(pick, slice) else map(int, pick)
-        for b, m in zip(copies, series_metrics(sc, arrays), strict=True):
+        copies = list(range(rec.batch) if isinstance(pick, slice) else map(int, pick))
+        for b, m in zip(copies, series_metrics(sc, arrays, [settling[b] for b in copies]), strict=True):
             out[b] = m
     return out
 
@@ -271,7 +285,13 @@ def _series(sc: Scenario, rec: Recorder) -> list[Any]:
 def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
     d = pb.require()
     sc = replace(pb.scenario, controller=replace(pb.scenario.controller, c=d.c))
-    series = _series(sc, out.recorder)
+    conv = np.full((len(out.status), 2), -np.inf) if out.conv is None else out.conv
+    settle = np.full(len(out.status), -1) if out.settle is None else out.settle
+    settling = [
+        settling_of(loop.tolerance, loop.dt, int(settle[b]), float(conv[b, 0]), float(conv[b, 1]))
+        for b in range(len(out.status))
+    ]
+    series = _series(sc, out.recorder, settling)
     return [
         Result(
             scenario=sc,
@@ -290,6 +310,7 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
             theorem2_bound=d.theorem2,
             engine=out.engine,
             series=series[b],
+            settling=settling[b],
         )
         for b in range(len(out.status))
     ]

@@ -114,9 +114,12 @@ L_T0, L_X, L_Y, L_DX, L_DY, L_TACC, L_TCRUISE, L_VPEAK, L_ACCEL = range(9)
 # the problem's scalars: ``ints`` (steps, hold, log_every, unicycle?, continuous law?,
 # growth monitor on?, brute-force pairs up to, a limit is finite?, teams stepped a
 # robot at a time below, identical robots?) and ``floats`` (dt, c, mu, kappa, growth,
-# min_error, the neighbour list's skin)
+# min_error, the neighbour list's skin, the convergence tolerance)
 I_STEPS, I_HOLD, I_EVERY, I_UNICYCLE, I_CONTINUOUS, I_MONITOR, I_BRUTE, I_LIMITED, I_FEW, I_UNIFORM = range(10)
-F_DT, F_C, F_MU, F_KAPPA, F_GROWTH, F_MIN_ERROR, F_SKIN = range(7)
+F_DT, F_C, F_MU, F_KAPPA, F_GROWTH, F_MIN_ERROR, F_SKIN, F_TOL = range(8)
+# columns of the convergence tracker's ``conv`` (B, 2): the largest max_i |xi_i| since
+# it settled, the largest |xi_F| over the run's last tenth (-inf: none yet)
+C_PEAK, C_TAIL = range(2)
 
 
 # ----------------------------------------------------------------------------- the problem records
@@ -196,7 +199,9 @@ class StateRecord(NamedTuple):
     and input variation; sat: saturated steps; thr (B, M): the growth monitor's
     thresholds; mind: the closest distance so far; then the neighbour list of the
     closest-pair search (radius, positions at the rebuild, CSR pairs, skin, valid,
-    age)."""
+    age); then the convergence tracker: settle (B,), the first observed step
+    from which max_i |xi_i| has stayed below the tolerance (-1 while it is at or
+    above it at the last observation), and conv (B, 2) by the ``C_*`` columns."""
 
     state: Array
     prev: Array
@@ -218,6 +223,8 @@ class StateRecord(NamedTuple):
     nl_skin: Array
     nl_valid: Any
     nl_age: Any
+    settle: Any
+    conv: Array
 
 
 class LogRecord(NamedTuple):

@@ -33,7 +33,9 @@ class Loop:
 
     steps : plant steps; dt : plant step (s); hold : plant steps per control
     update; log_every : keep every n-th step; names : follower ids (for messages);
-    probes : extra channels computed from the observation at logged steps.
+    probes : extra channels computed from the observation at logged steps;
+    tolerance : the convergence tolerance (m) both engines judge max_i |xi_i| on at
+    every observation (:class:`Copies`' ``settle``).
     """
 
     plant: Plant
@@ -50,11 +52,20 @@ class Loop:
     filters: tuple[Filter, ...] = ()
     probes: tuple[Probe, ...] = ()
     monitors: tuple[Monitor, ...] = ()
+    tolerance: float = 0.01
 
 
 @dataclass
 class Copies:
-    """Per-copy outcome of :func:`run_loop`: every field is indexed by copy."""
+    """Per-copy outcome of :func:`run_loop`: every field is indexed by copy.
+
+    settle and conv are the convergence tracker, updated at every observation (every
+    control step and every logged step) of a running copy: settle (B,) the first
+    step from which max_i |xi_i| has stayed below the loop's tolerance (-1 if it is
+    not below at the last observation), conv (B, 2) the largest max_i |xi_i| since
+    that step and the largest |xi_F| over the run's last tenth (steps >= steps -
+    steps // 10), ``-inf`` where there is none.
+    """
 
     recorder: Recorder
     status: list[str]
@@ -64,6 +75,8 @@ class Copies:
     variation: Array
     saturated: Any
     min_distance: Array
+    settle: Any = None
+    conv: Array | None = None
     wall_time_s: float = 0.0
     engine: str = "reference"
     alive: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
@@ -109,4 +122,5 @@ def build_loop(
         filters=tuple(filters),
         probes=(ReferenceProbe.for_problem(pb), *world.get("probes", ())),
         monitors=(GrowthMonitor.for_problem(pb),),
+        tolerance=sc.tolerance,
     )

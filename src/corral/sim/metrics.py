@@ -11,6 +11,11 @@ import numpy as np
 
 from .._arrays import Array
 
+#: A subgroup's robots span an area when their convex hull's area is at least this
+#: fraction of their largest squared distance (and a robot's footprint,
+#: :func:`spans_area`): a hull thinner than about 2 % of its extent is a line.
+SPAN_FRACTION = 0.01
+
 
 def formation_error(x_F: Array, ref: Array) -> Array:
     """Distance of each follower's head point from its reference position.
@@ -34,6 +39,52 @@ def formation_error(x_F: Array, ref: Array) -> Array:
     dx = x_F[..., 0] - ref[..., 0]
     dy = x_F[..., 2] - ref[..., 2]
     return np.asarray(np.sqrt(dx * dx + dy * dy))
+
+
+def velocity_error(x_F: Array, ref: Array) -> Array:
+    """Speed of each follower's head point relative to its reference's velocity.
+
+    Parameters
+    ----------
+    x_F, ref : (..., T, M, 4) ndarray
+        Logged head-point states and references.
+
+    Returns
+    -------
+    (..., T, M) ndarray
+        ``|e'_i|`` (m/s), the velocity part of ``head - ref``.
+
+    Examples
+    --------
+    >>> x = np.array([[[0.0, 3.0, 0.0, 4.0]]])
+    >>> velocity_error(x, np.zeros((1, 1, 4)))
+    array([[5.]])
+    """
+    dx = x_F[..., 1] - ref[..., 1]
+    dy = x_F[..., 3] - ref[..., 3]
+    return np.asarray(np.sqrt(dx * dx + dy * dy))
+
+
+def local_error_max(xi: Array) -> Array:
+    """The largest whole local error ``max_i |xi_i|`` (positions and velocities) at each sample.
+
+    Parameters
+    ----------
+    xi : (..., T, M, 4) ndarray
+        Local errors.
+
+    Returns
+    -------
+    (..., T) ndarray
+        What convergence is judged on (:func:`convergence_index` of it against the
+        tolerance); the engines track it at every control step as well.
+
+    Examples
+    --------
+    >>> local_error_max(np.array([[[0.0, 3.0, 0.0, 4.0], [1.0, 0.0, 0.0, 0.0]]]))
+    array([5.])
+    """
+    return np.asarray(np.sqrt((xi * xi).sum(axis=-1)).max(axis=-1))
 
 
 def convergence_index(max_err: Array, tolerance: float) -> Array:
@@ -97,6 +148,53 @@ def min_pairwise_distance(p: Array) -> float:
     return float(dist.min())
 
 
+def hull_area(points: Array) -> Array:
+    """Area of the convex hull of ``points`` (..., n, 2) per sample (scipy's Qhull); 0 for
+    fewer than three points or points on a line, NaN where a point is not finite.
+
+    Examples
+    --------
+    >>> hull_area(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 0.5], [0.0, 1.0]]))
+    array(2.)
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    lead, n = points.shape[:-2], points.shape[-2]
+    flat = np.asarray(points, dtype=float).reshape(-1, n, 2)
+    out = np.zeros(len(flat))
+    for k, p in enumerate(flat):
+        if not np.isfinite(p).all():
+            out[k] = np.nan
+        elif n >= 3:
+            try:
+                out[k] = ConvexHull(p).volume  # in the plane, "volume" is the area
+            except QhullError:  # on a line or a point
+                out[k] = 0.0
+    return out.reshape(lead)
+
+
+def spans_area(points: Array, radius: float) -> Array:
+    """Whether ``points`` (..., n, 2), robots of radius ``radius``, span an area, per sample.
+
+    They do when their convex hull's area is at least a robot's footprint (pi
+    radius^2) and at least :data:`SPAN_FRACTION` times their largest squared
+    distance; robots collapsed onto one point (a rendezvous) or on a line do not,
+    and no target is "inside" them (:func:`enclosed_fraction`).
+
+    Examples
+    --------
+    >>> ring = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    >>> spans_area(np.stack([ring, 0.01 * ring, ring * [1.0, 0.0]]), 0.04).tolist()
+    [True, False, False]
+    """
+    p = np.asarray(points, dtype=float)
+    area = hull_area(p)
+    d = p[..., :, None, :] - p[..., None, :, :]
+    d2 = (d * d).sum(axis=-1).max(axis=(-2, -1)) if p.shape[-2] else np.zeros(p.shape[:-2])
+    with np.errstate(invalid="ignore"):
+        return np.asarray((area >= np.pi * radius * radius) & (area >= SPAN_FRACTION * d2))
+
+
 def inside_hull(points: Array, q: Array) -> Array:
     """Whether q lies in the convex hull of ``points`` (closed), per sample.
 
@@ -154,8 +252,11 @@ def inside_hull(points: Array, q: Array) -> Array:
     return np.asarray((inside & (np.abs(area) > 0)).any(axis=-1))
 
 
-def enclosed_fraction(t: Array, robots: Array, target: Array, since: float | None) -> float | None:
-    """Share of the logged samples from ``since`` on at which the target is inside the robots' hull.
+def enclosed_fraction(
+    t: Array, robots: Array, target: Array, since: float | None, radius: float = 0.0
+) -> float | None:
+    """Share of the logged samples from ``since`` on at which the target is inside the
+    robots' hull, among those at which the robots span an area (:func:`spans_area`).
 
     Parameters
     ----------
@@ -167,16 +268,21 @@ def enclosed_fraction(t: Array, robots: Array, target: Array, since: float | Non
         The target's position.
     since : float or None
         The convergence time (s).
+    radius : float
+        The robots' radius (m), for :func:`spans_area`.
 
     Returns
     -------
     float or None
-        None if ``since`` is None (never converged), if no sample is left, or
-        with fewer than three robots.
+        None if ``since`` is None (never converged), if no sample is left, with
+        fewer than three robots, or if at no sample left the robots span an area
+        (collapsed onto a point or on a line: a degenerate hull encloses nothing,
+        and nothing can be said to be outside it either).
     """
     if since is None or robots.shape[1] < 3:
         return None
     keep = t >= since
-    if not keep.any():
+    spans = spans_area(robots[keep], radius)
+    if not spans.any():
         return None
-    return float(inside_hull(robots[keep], target[keep]).mean())
+    return float(inside_hull(robots[keep][spans], target[keep][spans]).mean())

@@ -12,7 +12,8 @@ and the pictures are :func:`corral.viz.plotting.plot_trajectories` and
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -144,6 +145,10 @@ class Result:
         The metrics of the logged series (:func:`series_metrics`) if the engine
         computed them for its whole batch at once; :meth:`metrics` computes them
         otherwise (not compared).
+    settling : mapping or None
+        The engine's convergence tracker (:func:`settling_of`: max_i |xi_i|
+        against the tolerance at every control step, not only the logged ones);
+        None judges convergence at the logged samples.
 
     Examples
     --------
@@ -178,6 +183,9 @@ class Result:
     #: The metrics of the logged series (:func:`series_metrics`) if the engine computed
     #: them for its whole batch at once; :meth:`metrics` computes them otherwise.
     series: Mapping[str, Any] | None = field(default=None, repr=False, compare=False)
+    #: What the engine's convergence tracker saw at every control step (:func:`settling_of`);
+    #: None: convergence is judged at the logged samples only.
+    settling: Mapping[str, Any] | None = field(default=None, repr=False)
 
     # the standard channels -----------------------------------------------------------
     @property
@@ -276,10 +284,12 @@ class Result:
         -------
         dict
             ``status``, ``partial``, ``error``, ``law``, ``dynamics``, ``steps``,
-            the metrics of the logged series (:func:`series_metrics`:
-            ``simulated_time``, ``final_error``, ``tolerance``,
-            ``convergence_time``, ``max_error_after_convergence``,
-            ``xi_norm_final``, ``enclosed_fraction``), ``min_distance``,
+            the metrics of the logged series and of the engine's convergence
+            tracker (:func:`series_metrics`: ``simulated_time``,
+            ``final_error``, ``final_velocity_error``, ``tolerance``,
+            ``convergence_time``, ``converged``, ``max_error_after_convergence``,
+            ``max_xi_after_convergence``, ``xi_norm_final``, ``xi_norm_tail``,
+            ``limit_cycle_amplitude``, ``enclosed_fraction``), ``min_distance``,
             ``control_effort`` (:attr:`effort`), ``chattering`` (:attr:`variation`
             per simulated second), ``saturated_steps``, ``wall_time_s`` and
             ``engine``.
@@ -287,7 +297,7 @@ class Result:
         tol = self.scenario.tolerance
         ser = self.series
         if ser is None or ser["tolerance"] != tol:
-            ser = series_metrics(self.scenario, {k: v[None] for k, v in self.arrays.items()})[0]
+            ser = series_metrics(self.scenario, {k: v[None] for k, v in self.arrays.items()}, [self.settling])[0]
         return {
             "status": self.status,
             "partial": self.partial,
@@ -297,10 +307,15 @@ class Result:
             "steps": self.steps,
             "simulated_time": ser["simulated_time"],
             "final_error": ser["final_error"],
+            "final_velocity_error": ser["final_velocity_error"],
             "tolerance": tol,
             "convergence_time": ser["convergence_time"],
+            "converged": ser["converged"],
             "max_error_after_convergence": ser["max_error_after_convergence"],
+            "max_xi_after_convergence": ser["max_xi_after_convergence"],
             "xi_norm_final": ser["xi_norm_final"],
+            "xi_norm_tail": ser["xi_norm_tail"],
+            "limit_cycle_amplitude": ser["limit_cycle_amplitude"],
             "min_distance": self.min_distance,
             "control_effort": self.effort,
             "chattering": self.variation / ser["simulated_time"] if ser["simulated_time"] > 0 else 0.0,
@@ -340,7 +355,23 @@ class Result:
 SERIES_CHANNELS = ("t", "x", "ref", "xi", "pose")
 
 
-def series_metrics(scenario: Scenario, arrays: Mapping[str, Array]) -> list[dict[str, Any]]:
+def settling_of(tolerance: float, dt: float, settle: int, peak: float, tail: float) -> dict[str, Any]:
+    """The convergence tracker of one copy (:class:`~corral.sim.loop.Copies`' ``settle``
+    and ``conv``) as :attr:`Result.settling`: the ``tolerance`` it judged on,
+    ``convergence_time`` (s, None if max_i |xi_i| was not below the tolerance at
+    the last observation), ``max_xi_after_convergence`` and ``xi_norm_tail`` (the
+    largest |xi_F| over the run's last tenth, None if the run stopped before)."""
+    return {
+        "tolerance": tolerance,
+        "convergence_time": settle * dt if settle >= 0 else None,
+        "max_xi_after_convergence": float(peak) if settle >= 0 else None,
+        "xi_norm_tail": float(tail) if tail != -np.inf else None,
+    }
+
+
+def series_metrics(
+    scenario: Scenario, arrays: Mapping[str, Array], settling: Sequence[Mapping[str, Any] | None] | None = None
+) -> list[dict[str, Any]]:
     """The metrics of the logged series of B copies of ``scenario``, T samples each.
 
     One implementation for a run and a batch: copy b of a batch gets exactly what
@@ -353,23 +384,47 @@ def series_metrics(scenario: Scenario, arrays: Mapping[str, Array]) -> list[dict
     arrays : mapping of str to ndarray
         ``t`` (B, T), ``x`` (B, T, N, 4), ``ref`` and ``xi`` (B, T, M, 4) and,
         for the unicycle, ``pose`` (B, T, M, 3) (others are ignored).
+    settling : sequence of mapping or None, optional
+        Per copy, what the engine's convergence tracker saw at every control
+        step (:func:`settling_of`); a copy without it (None, or a tracker of
+        another tolerance) is judged at its logged samples only.
 
     Returns
     -------
     list of dict
         Per copy, what :meth:`Result.metrics` reports of them:
-        ``simulated_time``, ``final_error`` (max over followers of |e_i| at the
-        last sample), ``convergence_time`` (the first logged time from which
-        that max stays below the tolerance; None if never),
-        ``max_error_after_convergence``, ``xi_norm_final`` and
-        ``enclosed_fraction`` (per target, the share of samples from the
-        convergence time on at which it is inside the convex hull of its
-        subgroup's robot centres, head points for the double integrator; None if
-        never converged or the subgroup has fewer than three robots), and the
-        ``tolerance`` used.  With no samples (T = 0) every metric but the time
-        (0.0) and the tolerance is None.
+
+        - ``convergence_time``: the first time from which the whole local error
+          max_i |xi_i| (positions and velocities) stays below the tolerance at
+          every control step (and logged step) to the end; None if it is not
+          below at the end.  ``converged`` is whether there is one;
+        - ``max_xi_after_convergence``: the largest max_i |xi_i| from then on;
+        - ``max_error_after_convergence``: the largest position error max_i
+          |e_i| at the logged samples from then on;
+        - ``final_error`` and ``final_velocity_error``: max over followers of
+          |e_i| and of the velocity error |e'_i| at the last sample;
+          ``xi_norm_final``: |xi_F| at the last sample; ``xi_norm_tail``: the
+          largest |xi_F| over the run's last tenth (steps from ``steps - steps //
+          10`` on; every control step where the engine tracked it), None if the
+          run stopped before;
+        - ``limit_cycle_amplitude``: for a run that did not converge although
+          its logged position error stayed below the tolerance over the run's
+          last tenth (the controller chatters: a sampled switching law's
+          period-2 cycle that position samples do not see), the largest |xi_F|
+          over that tenth (``xi_norm_tail``); None otherwise;
+        - ``enclosed_fraction``: per target, the share of the logged samples from
+          the convergence time on at which it is inside the convex hull of its
+          subgroup's robot centres (head points for the double integrator),
+          among those at which the robots span an area
+          (:func:`~corral.sim.metrics.spans_area`); None if never converged, the
+          subgroup has fewer than three robots, or its hull is degenerate
+          (collapsed or on a line) at every such sample;
+        - ``simulated_time`` and the ``tolerance`` used.
+
+        With no samples (T = 0) every metric but the time (0.0), ``converged``
+        (False) and the tolerance is None.
     """
-    from .metrics import inside_hull
+    from .metrics import convergence_index, inside_hull, local_error_max, spans_area
     from .series import HULL_TRIPLES, series_pass
 
     t = np.asarray(arrays["t"])
@@ -377,13 +432,20 @@ def series_metrics(scenario: Scenario, arrays: Mapping[str, Array]) -> list[dict
     tol = scenario.tolerance
     targets = [g.id for g in scenario.targets]
     if T == 0:
-        nothing = dict.fromkeys(("final_error", "convergence_time", "max_error_after_convergence", "xi_norm_final"))
+        nothing = dict.fromkeys(
+            (
+                "final_error", "final_velocity_error", "convergence_time", "max_error_after_convergence",
+                "max_xi_after_convergence", "xi_norm_final", "xi_norm_tail", "limit_cycle_amplitude",
+            )
+        )  # fmt: skip
         return [
-            {"simulated_time": 0.0, **nothing, "enclosed_fraction": dict.fromkeys(targets), "tolerance": tol}
+            {"simulated_time": 0.0, **nothing, "converged": False, "enclosed_fraction": dict.fromkeys(targets),
+             "tolerance": tol}
             for _ in range(B)
-        ]
+        ]  # fmt: skip
     M = len(scenario.followers)
     x = np.ascontiguousarray(arrays["x"], dtype=float)
+    xi = np.ascontiguousarray(arrays["xi"], dtype=float)
     pose = arrays.get("pose")
     pos, px, py = (x, 0, 2) if pose is None else (np.ascontiguousarray(pose, dtype=float), 0, 1)
     owner = {tid: g.id for g in scenario.subgroups for tid in g.targets}
@@ -391,36 +453,82 @@ def series_metrics(scenario: Scenario, arrays: Mapping[str, Array]) -> list[dict
     for i, f in enumerate(scenario.followers):
         of_group[f.subgroup].append(i)
     members = {tid: of_group[owner[tid]] for tid in targets}
+    radius = {tid: max((scenario.followers[i].robot.radius for i in members[tid]), default=0.0) for tid in targets}
+    floor = {tid: math.pi * radius[tid] ** 2 for tid in targets}
+    # the convergence time: the engine's tracker where it has one, else the logged samples
+    tracked = [
+        s if s is not None and s.get("tolerance") == tol else None for s in (settling or [None] * B)
+    ]
+    if len(tracked) != B:
+        raise ValueError(f"settling has {len(tracked)} entries for {B} copies")
+    if any(s is None for s in tracked):
+        with np.errstate(over="ignore", invalid="ignore"):
+            logged = convergence_index(local_error_max(xi), tol) if M else np.zeros(B, dtype=np.int64)
+    tc: list[float | None] = []
+    since = np.empty(B, dtype=np.int64)
+    for b, s in enumerate(tracked):
+        if s is None:
+            k = int(logged[b])
+            tc.append(float(t[b, k]) if k < T else None)
+            since[b] = k
+        else:
+            tc.append(s["convergence_time"])
+            since[b] = T if tc[b] is None else int(np.searchsorted(t[b], tc[b], side="left"))
+    converged = np.array([c is not None for c in tc]) & (since < T)
+    since[~converged] = T
     compiled = [j for j, tid in enumerate(targets) if 3 <= len(members[tid]) <= HULL_TRIPLES]
     ptr = np.cumsum([0] + [len(members[targets[j]]) for j in compiled], dtype=np.int64)
     idx = np.array([i for j in compiled for i in members[targets[j]]], dtype=np.int64)
-    final, after, xi_final = np.empty(B), np.empty(B), np.empty(B)
+    final, vfinal, after, xi_final = np.empty(B), np.empty(B), np.empty(B), np.empty(B)
     start = np.empty(B, dtype=np.int64)
     hits = np.zeros((B, len(compiled)), dtype=np.int64)
+    spans = np.zeros((B, len(compiled)), dtype=np.int64)
     series_pass(
-        x, np.ascontiguousarray(arrays["ref"], dtype=float), np.ascontiguousarray(arrays["xi"], dtype=float),
-        pos, px, py, float(tol), ptr, idx, np.array(compiled, dtype=np.int64), final, start, after, xi_final, hits,
+        x, np.ascontiguousarray(arrays["ref"], dtype=float), xi, pos, px, py, float(tol), ptr, idx,
+        np.array(compiled, dtype=np.int64), np.array([floor[targets[j]] for j in compiled], dtype=float), since,
+        final, vfinal, start, after, xi_final, hits, spans,
     )  # fmt: skip
-    converged = start < T
-    kept = T - start
     fractions: dict[str, list[float | None]] = {tid: [None] * B for tid in targets}
     for h, j in enumerate(compiled):
-        fractions[targets[j]] = [float(hits[b, h] / kept[b]) if converged[b] else None for b in range(B)]
-    for j, tid in enumerate(targets):  # larger subgroups: scipy's Delaunay, over the kept samples only
+        fractions[targets[j]] = [float(hits[b, h] / spans[b, h]) if spans[b, h] else None for b in range(B)]
+    for j, tid in enumerate(targets):  # larger subgroups: scipy, over the kept samples only
         if len(members[tid]) > HULL_TRIPLES and converged.any():
-            keep = np.arange(T) >= np.where(converged, start, T)[:, None]
-            inside = inside_hull(pos[:, :, members[tid]][keep][..., [px, py]], x[:, :, M + j, 0:3:2][keep])
-            hit = np.bincount(np.repeat(np.arange(B), keep.sum(axis=1)), weights=inside, minlength=B)
-            fractions[tid] = [float(hit[b] / kept[b]) if converged[b] else None for b in range(B)]
-    return [
-        {
-            "simulated_time": float(t[b, -1]),
-            "final_error": float(final[b]),
-            "convergence_time": float(t[b, start[b]]) if converged[b] else None,
-            "max_error_after_convergence": float(after[b]) if converged[b] else None,
-            "xi_norm_final": float(xi_final[b]),
-            "enclosed_fraction": {tid: fractions[tid][b] for tid in targets},
-            "tolerance": tol,
-        }
-        for b in range(B)
-    ]
+            keep = np.arange(T) >= since[:, None]
+            group = pos[:, :, members[tid]][keep][..., [px, py]]
+            area = spans_area(group, radius[tid])
+            inside = area & inside_hull(group, x[:, :, M + j, 0:3:2][keep])
+            rows = np.repeat(np.arange(B), keep.sum(axis=1))
+            hit = np.bincount(rows, weights=inside, minlength=B)
+            span = np.bincount(rows, weights=area, minlength=B)
+            fractions[tid] = [float(hit[b] / span[b]) if span[b] else None for b in range(B)]
+    # the limit cycle: not converged, the position error below the tolerance over the last tenth
+    tail_t = (scenario.steps - scenario.steps // 10) * scenario.dt
+    out = []
+    for b in range(B):
+        s = tracked[b]
+        tail_k = int(np.searchsorted(t[b], tail_t - 0.5 * scenario.dt, side="left"))
+        if s is None:
+            amp = float(np.sqrt((xi[b, tail_k:] ** 2).sum(axis=(-2, -1))).max()) if tail_k < T else None
+        else:
+            amp = s["xi_norm_tail"]
+        cycle = not converged[b] and amp is not None and start[b] <= tail_k < T
+        out.append(
+            {
+                "simulated_time": float(t[b, -1]),
+                "final_error": float(final[b]),
+                "final_velocity_error": float(vfinal[b]),
+                "convergence_time": tc[b] if converged[b] else None,
+                "converged": bool(converged[b]),
+                "max_error_after_convergence": float(after[b]) if converged[b] else None,
+                "max_xi_after_convergence": (
+                    (s["max_xi_after_convergence"] if s is not None else float(local_error_max(xi[b, since[b]:]).max()))
+                    if converged[b] else None
+                ),
+                "xi_norm_final": float(xi_final[b]),
+                "xi_norm_tail": amp,
+                "limit_cycle_amplitude": amp if cycle else None,
+                "enclosed_fraction": {tid: fractions[tid][b] for tid in targets},
+                "tolerance": tol,
+            }
+        )
+    return out

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .._kernel_cache import kernel_jit
+from .metrics import SPAN_FRACTION
 
 #: Subgroups of up to this many robots get the hull test in the compiled pass
 #: (every triple of robots, as :func:`corral.sim.metrics.inside_hull` tests them).
@@ -68,6 +69,47 @@ def _inside(pos: Any, b: int, s: int, members: Any, px: int, py: int, qx: float,
 
 
 @kernel_jit(cache=True, nogil=True)
+def _spans(pos: Any, b: int, s: int, members: Any, px: int, py: int, floor: float, xs: Any, ys: Any, hx: Any, hy: Any) -> bool:
+    """Whether the members' positions span an area: their convex hull's area (Andrew's
+    monotone chain, then the shoelace formula) is at least ``floor`` and
+    :data:`~corral.sim.metrics.SPAN_FRACTION` times their largest squared distance
+    (:func:`corral.sim.metrics.spans_area`).  xs, ys, hx, hy are work arrays of at
+    least 2 n entries."""
+    n = members.shape[0]
+    d2 = 0.0
+    for i in range(n):
+        xs[i] = pos[b, s, members[i], px]
+        ys[i] = pos[b, s, members[i], py]
+        for j in range(i):
+            dx, dy = xs[i] - xs[j], ys[i] - ys[j]
+            d2 = _nanmax(d2, dx * dx + dy * dy)
+    for i in range(1, n):  # insertion sort by (x, y)
+        qx, qy = xs[i], ys[i]
+        j = i - 1
+        while j >= 0 and (xs[j] > qx or (xs[j] == qx and ys[j] > qy)):
+            xs[j + 1], ys[j + 1] = xs[j], ys[j]
+            j -= 1
+        xs[j + 1], ys[j + 1] = qx, qy
+    k = 0
+    for i in range(n):  # the lower hull
+        while k >= 2 and _cross(hx[k - 2], hy[k - 2], hx[k - 1], hy[k - 1], xs[i], ys[i]) <= 0:
+            k -= 1
+        hx[k], hy[k] = xs[i], ys[i]
+        k += 1
+    low = k + 1
+    for i in range(n - 2, -1, -1):  # the upper hull
+        while k >= low and _cross(hx[k - 2], hy[k - 2], hx[k - 1], hy[k - 1], xs[i], ys[i]) <= 0:
+            k -= 1
+        hx[k], hy[k] = xs[i], ys[i]
+        k += 1
+    area2 = 0.0
+    for j in range(k - 1):
+        area2 += hx[j] * hy[j + 1] - hx[j + 1] * hy[j]
+    area = 0.5 * abs(area2)
+    return area >= floor and area >= SPAN_FRACTION * d2
+
+
+@kernel_jit(cache=True, nogil=True)
 def series_pass(
     x: Any,
     ref: Any,
@@ -79,11 +121,15 @@ def series_pass(
     hull_ptr: Any,
     hull_idx: Any,
     hull_target: Any,
+    hull_floor: Any,
+    since: Any,
     final: Any,
+    vfinal: Any,
     start: Any,
     after: Any,
     xi_final: Any,
     hits: Any,
+    spans: Any,
 ) -> None:
     """One pass over B copies' logs (T samples each, T >= 1).
 
@@ -103,19 +149,32 @@ def series_pass(
         The hull tests in CSR form: test h checks whether target
         ``hull_target[h]`` is in the hull of the followers
         ``hull_idx[hull_ptr[h]:hull_ptr[h+1]]``.
+    hull_floor : (H,) ndarray
+        The smallest hull area (m^2) test h counts as spanning one.
+    since : (B,) int ndarray
+        The first sample of the converged part of each copy (T: never converged).
     final : (B,) ndarray
         Written: the max over followers of |e_i| at the last sample.
+    vfinal : (B,) ndarray
+        Written: the max over followers of the velocity error |e'_i| at the last sample.
     start : (B,) int ndarray
-        Written: the convergence index (T if never).
+        Written: the first sample from which the position error max_i |e_i|
+        stays below ``tol`` (T if it is not below at the last sample).
     after : (B,) ndarray
-        Written: the max of that error from ``start[b]`` on (-inf if none).
+        Written: the max of that error from ``since[b]`` on (-inf if none).
     xi_final : (B,) ndarray
         Written: |xi_F| at the last sample.
     hits : (B, H) int ndarray
-        Written: how many samples from ``start[b]`` on pass test h.
+        Written: how many samples from ``since[b]`` on pass test h: the members
+        span an area (:func:`_spans`) and the target is inside their hull.
+    spans : (B, H) int ndarray
+        Written: at how many samples from ``since[b]`` on the members of test h
+        span an area.
     """
     B, T, M = ref.shape[0], ref.shape[1], ref.shape[2]
     me = np.empty(T)
+    n = 2 * max(1, hull_idx.shape[0])
+    xs, ys, hx, hy = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     for b in range(B):
         for s in range(T):
             m = -math.inf
@@ -131,6 +190,13 @@ def series_pass(
                 break
         start[b] = k
         final[b] = me[T - 1]
+        m = -math.inf
+        for i in range(M):
+            dx = x[b, T - 1, i, 1] - ref[b, T - 1, i, 1]
+            dy = x[b, T - 1, i, 3] - ref[b, T - 1, i, 3]
+            m = _nanmax(m, math.sqrt(dx * dx + dy * dy))
+        vfinal[b] = m
+        k = since[b]
         a = -math.inf
         for s in range(k, T):
             a = _nanmax(a, me[s])
@@ -144,8 +210,10 @@ def series_pass(
         for h in range(hull_target.shape[0]):
             members = hull_idx[hull_ptr[h] : hull_ptr[h + 1]]
             j = M + hull_target[h]
-            count = 0
+            count, area = 0, 0
             for s in range(k, T):
-                if _inside(pos, b, s, members, px, py, x[b, s, j, 0], x[b, s, j, 2]):
-                    count += 1
-            hits[b, h] = count
+                if _spans(pos, b, s, members, px, py, hull_floor[h], xs, ys, hx, hy):
+                    area += 1
+                    if _inside(pos, b, s, members, px, py, x[b, s, j, 0], x[b, s, j, 2]):
+                        count += 1
+            hits[b, h], spans[b, h] = count, area
