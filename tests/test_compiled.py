@@ -63,6 +63,8 @@ def assert_same(got: Copies, ref: Copies) -> None:
             close(g[name], r[name], f"copy {b}, channel {name}")
     for name in ("effort", "variation", "min_distance"):
         close(getattr(got, name), getattr(ref, name), name)
+    np.testing.assert_array_equal(got.settle, ref.settle)  # the convergence tracker
+    close(got.conv, ref.conv, "conv")
 
 
 # ----------------------------------------------------------------------------- built-in scenarios

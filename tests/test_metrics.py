@@ -149,7 +149,7 @@ def _random_logs(sc: corral.Scenario, B: int, T: int, seed: int, unicycle: bool)
     x = rng.normal(scale=0.3, size=(B, T, N, 4))
     rate = rng.uniform(0.0, 2.0, size=(B, 1, 1, 1))
     ref = x[:, :, :M] + rng.normal(scale=0.5, size=(B, T, M, 4)) * np.exp(-rate * t[:, :, None, None])
-    xi = rng.normal(size=(B, T, M, 4))
+    xi = rng.normal(scale=0.5, size=(B, T, M, 4)) * np.exp(-rate * t[:, :, None, None])
     out = {"t": t, "x": x, "ref": ref, "xi": xi}
     if unicycle:
         pose = np.concatenate([x[:, :, :M, 0:3:2], rng.uniform(-3, 3, size=(B, T, M, 1))], axis=-1)
@@ -157,24 +157,37 @@ def _random_logs(sc: corral.Scenario, B: int, T: int, seed: int, unicycle: bool)
     return out
 
 
-def _numpy_series(sc: corral.Scenario, a: dict[str, np.ndarray]) -> dict[str, object]:
-    """The series metrics of one copy from the NumPy definitions in corral.sim.metrics."""
-    from corral.sim.metrics import enclosed_fraction
+def _numpy_series(sc: corral.Scenario, a: dict[str, np.ndarray], tc: object = "logged") -> dict[str, object]:
+    """The series metrics of one copy from the NumPy definitions in corral.sim.metrics,
+    convergence judged at the logged samples (or at the convergence time ``tc`` given)."""
+    from corral.sim.metrics import convergence_index, enclosed_fraction, local_error_max, velocity_error
 
     M = len(sc.followers)
     me = formation_error(a["x"][:, :M], a["ref"]).max(axis=1)
-    tc = convergence_time(a["t"], me, sc.tolerance)
+    xm = local_error_max(a["xi"])
+    if tc == "logged":
+        tc = convergence_time(a["t"], xm, sc.tolerance)
+    assert tc is None or isinstance(tc, float)
     where = a["pose"][..., :2] if "pose" in a else a["x"][:, :M][..., [0, 2]]
     owner = {tid: g.id for g in sc.subgroups for tid in g.targets}
     fractions = {}
     for j, tg in enumerate(sc.targets):
         members = [i for i, f in enumerate(sc.followers) if f.subgroup == owner[tg.id]]
-        fractions[tg.id] = enclosed_fraction(a["t"], where[:, members], a["x"][:, M + j][:, [0, 2]], tc)
+        r = max(sc.followers[i].robot.radius for i in members)
+        fractions[tg.id] = enclosed_fraction(a["t"], where[:, members], a["x"][:, M + j][:, [0, 2]], tc, r)
+    tail = a["t"] >= (sc.steps - sc.steps // 10) * sc.dt - 0.5 * sc.dt
+    amp = float(np.sqrt((a["xi"][tail] ** 2).sum(axis=(1, 2))).max()) if tail.any() else None
+    settled = int(convergence_index(me, sc.tolerance)) <= int(np.argmax(tail)) if tail.any() else False
     return {
         "final_error": float(me[-1]),
+        "final_velocity_error": float(velocity_error(a["x"][-1, :M], a["ref"][-1]).max()),
         "convergence_time": tc,
+        "converged": tc is not None,
         "max_error_after_convergence": None if tc is None else float(me[a["t"] >= tc].max()),
+        "max_xi_after_convergence": None if tc is None else float(xm[a["t"] >= tc].max()),
         "xi_norm_final": float(np.sqrt((a["xi"][-1] ** 2).sum())),
+        "xi_norm_tail": amp,
+        "limit_cycle_amplitude": amp if tc is None and settled else None,
         "enclosed_fraction": fractions,
     }
 
@@ -213,18 +226,27 @@ def test_series_pass_equals_the_numpy_definitions(name: str, sets: list[str], un
 
 
 def test_series_pass_of_a_run_equals_the_numpy_definitions() -> None:
-    """The same on a real run, and its summary is what the definitions give."""
+    """The same on a real run, and its summary is what the definitions give with the
+    convergence time the engine tracked at every control step (or, without it, at the
+    logged samples)."""
+    from corral.sim.result import series_metrics
+
     res = corral.simulate(corral.assemble(corral.load("enclosing", ["duration=20"])))
     a = {k: v for k, v in res.arrays.items() if k in ("t", "x", "ref", "xi", "pose")}
-    want = _numpy_series(res.scenario, a)
     m = res.metrics()
-    assert m["xi_norm_final"] == pytest.approx(want.pop("xi_norm_final"), rel=1e-14)
-    assert {k: m[k] for k in want} == want
     assert m["convergence_time"] is not None
+    want = _numpy_series(res.scenario, a, m["convergence_time"])
+    assert m["xi_norm_final"] == pytest.approx(want.pop("xi_norm_final"), rel=1e-14)
+    assert m["max_xi_after_convergence"] >= want.pop("max_xi_after_convergence")  # it saw more instants
+    assert {k: m[k] for k in want} == want
+    logged = series_metrics(res.scenario, {k: v[None] for k, v in a.items()})[0]
+    want = _numpy_series(res.scenario, a)
+    assert logged["xi_norm_final"] == pytest.approx(want.pop("xi_norm_final"), rel=1e-14)
+    assert {k: logged[k] for k in want} == want
 
 
 def test_series_pass_counts_an_error_equal_to_the_tolerance_as_not_converged() -> None:
-    """|e| == tolerance is not below it (``>=``, as convergence_time): the pass converges
+    """|xi_i| == tolerance is not below it (``>=``, as convergence_time): the pass converges
     one sample later than an error just under it."""
     from corral.sim.result import series_metrics
 
@@ -232,7 +254,7 @@ def test_series_pass_counts_an_error_equal_to_the_tolerance_as_not_converged() -
     T, M, N = 6, len(sc.followers), len(sc.followers) + len(sc.targets)
     logs = {"t": np.arange(T)[None] * 1.0, "x": np.zeros((1, T, N, 4)), "ref": np.zeros((1, T, M, 4))}
     logs["xi"] = np.zeros((1, T, M, 4))
-    logs["x"][0, 3, 2, 0] = sc.tolerance  # robot 2 exactly at the tolerance at t = 3
+    logs["xi"][0, 3, 2, 1] = sc.tolerance  # robot 2's velocity error exactly at the tolerance at t = 3
     assert series_metrics(sc, logs)[0]["convergence_time"] == 4.0
-    logs["x"][0, 3, 2, 0] = np.nextafter(sc.tolerance, 0.0)
+    logs["xi"][0, 3, 2, 1] = np.nextafter(sc.tolerance, 0.0)
     assert series_metrics(sc, logs)[0]["convergence_time"] == 0.0

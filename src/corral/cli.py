@@ -589,10 +589,12 @@ def _finish(res: Result, warned: tuple[str, ...], signals: _Signals) -> Result:
 def _paragraph(s: dict[str, Any], out: Path) -> str:
     tc = s["convergence_time"]
     conv = (
-        f"converged (max error below {s['tolerance']:g} m) at t = {tc:.2f} s"
+        f"converged (every |xi_i| below {s['tolerance']:g} at every control step) at t = {tc:.2f} s"
         if tc is not None
-        else f"did not converge to within {s['tolerance']:g} m"
+        else f"did not converge to within {s['tolerance']:g}"
     )
+    if s.get("limit_cycle_amplitude") is not None:  # positions settle at the samples, the local errors do not
+        conv += f" (a limit cycle: |xi_F| keeps reaching {s['limit_cycle_amplitude']:.3g})"
     state = "" if s["status"] == "complete" else f" [{s['status'].upper()}: partial]"
     md = s["min_distance"] if s["min_distance"] is not None and math.isfinite(s["min_distance"]) else None
 
@@ -602,7 +604,8 @@ def _paragraph(s: dict[str, Any], out: Path) -> str:
     return (
         f"{s['scenario']}{state}: {s['dynamics']} robots, {s['law']} law, c = {s['c']:.4g}; "
         f"{s['steps']} steps ({s['simulated_time']:.2f} s simulated) in {s['wall_time_s']:.3g} s. "
-        f"The formation {conv}; final error {g3(s['final_error'])} m, final |xi_F| {g3(s['xi_norm_final'])}; "
+        f"The formation {conv}; final error {g3(s['final_error'])} m, {g3(s.get('final_velocity_error'))} m/s, "
+        f"final |xi_F| {g3(s['xi_norm_final'])}; "
         f"closest robots {'n/a' if md is None else f'{md:.3f} m'} apart; {s['saturated_steps']} saturated steps. "
         + _deliveries(s)
         + f"Results in {out}/."

@@ -580,4 +580,9 @@ def load(folder: str | Path) -> Result:
         theorem2_bound=s.get("theorem2_bound"),
         engine=s.get("engine") or "reference",
         warnings=tuple(s.get("warnings") or ()),
+        settling=(  # the engine's convergence tracker, as the summary reports it (absent before issue 15)
+            {k: s.get(k) for k in ("tolerance", "convergence_time", "max_xi_after_convergence", "xi_norm_tail")}
+            if "xi_norm_tail" in s
+            else None
+        ),
     )
