@@ -57,6 +57,16 @@ def test_a_period_2_limit_cycle_is_not_converged(chatter: corral.Result) -> None
     assert np.ptp(res.xi_norm[tail]) < 0.01 * res.xi_norm[tail].max()
 
 
+def test_a_run_still_on_its_way_is_no_limit_cycle() -> None:
+    """Cut short at 8 s, enclosing's positions are within the tolerance at the samples
+    but its velocities are not yet: not converged, and not a cycle (|xi_F| still
+    decays over the last tenth), on both engines."""
+    for engine in ("compiled", "reference"):
+        s = _run("enclosing", ["duration=8"], engine=engine).summary()
+        assert s["converged"] is False and s["limit_cycle_amplitude"] is None, engine
+        assert s["xi_norm_last_twentieth"] < 0.9 * s["xi_norm_last_tenth"], engine
+
+
 def test_the_reference_engine_sees_the_same_limit_cycle(chatter: corral.Result) -> None:
     ref = _run("rendezvous", CHATTER, engine="reference").summary()
     got = chatter.summary()
@@ -84,11 +94,11 @@ def test_converging_runs_still_converge_at_the_same_order_of_time(name: str, set
     assert k == pytest.approx(round(k)) and round(k) % sc.hold == 0  # a control step
     assert s["max_xi_after_convergence"] < sc.tolerance
     assert s["max_error_after_convergence"] == pytest.approx(res.max_error[res.t >= s["convergence_time"]].max())
-    assert s["limit_cycle_amplitude"] is None and s["xi_norm_tail"] < sc.tolerance
+    assert s["limit_cycle_amplitude"] is None and s["xi_norm_last_tenth"] < sc.tolerance
     ref = _run(name, sets, engine="reference").summary()
     for key in ("convergence_time", "converged"):
         assert ref[key] == s[key], key
-    for key in ("max_xi_after_convergence", "xi_norm_tail", "final_velocity_error"):
+    for key in ("max_xi_after_convergence", "xi_norm_last_tenth", "xi_norm_last_twentieth", "final_velocity_error"):
         assert ref[key] == pytest.approx(s[key], rel=1e-6, abs=1e-12), key
 
 
@@ -104,7 +114,9 @@ def test_logged_every_step_the_tracker_is_the_numpy_definition(engine: str) -> N
     assert tc is not None and s["convergence_time"] == tc
     assert s["max_xi_after_convergence"] == pytest.approx(float(xm[res.t >= tc].max()), rel=1e-12)
     tail = res.t >= (res.scenario.steps - res.scenario.steps // 10) * res.scenario.dt - 1e-9
-    assert s["xi_norm_tail"] == pytest.approx(float(res.xi_norm[tail].max()), rel=1e-12)
+    assert s["xi_norm_last_tenth"] == pytest.approx(float(res.xi_norm[tail].max()), rel=1e-12)
+    last = res.t >= (res.scenario.steps - res.scenario.steps // 20) * res.scenario.dt - 1e-9
+    assert s["xi_norm_last_twentieth"] == pytest.approx(float(res.xi_norm[last].max()), rel=1e-12)
 
 
 def test_the_tracker_watches_the_control_steps_between_logged_samples() -> None:
@@ -127,7 +139,10 @@ def test_a_saved_run_reports_the_same_convergence(chatter: corral.Result, tmp_pa
     from corral import runs
 
     back = runs.load(runs.save(chatter, tmp_path / "run", pictures=False))
-    keys = ("convergence_time", "converged", "limit_cycle_amplitude", "xi_norm_tail", "final_velocity_error")
+    keys = (
+        "convergence_time", "converged", "limit_cycle_amplitude", "xi_norm_last_tenth", "xi_norm_last_twentieth",
+        "final_velocity_error",
+    )  # fmt: skip
     assert {k: back.summary()[k] for k in keys} == {k: chatter.summary()[k] for k in keys}
 
 

@@ -175,9 +175,13 @@ def _numpy_series(sc: corral.Scenario, a: dict[str, np.ndarray], tc: object = "l
         members = [i for i, f in enumerate(sc.followers) if f.subgroup == owner[tg.id]]
         r = max(sc.followers[i].robot.radius for i in members)
         fractions[tg.id] = enclosed_fraction(a["t"], where[:, members], a["x"][:, M + j][:, [0, 2]], tc, r)
+    norm = np.sqrt((a["xi"] ** 2).sum(axis=(1, 2)))
     tail = a["t"] >= (sc.steps - sc.steps // 10) * sc.dt - 0.5 * sc.dt
-    amp = float(np.sqrt((a["xi"][tail] ** 2).sum(axis=(1, 2))).max()) if tail.any() else None
+    last = a["t"] >= (sc.steps - sc.steps // 20) * sc.dt - 0.5 * sc.dt
+    amp = float(norm[tail].max()) if tail.any() else None
+    end = float(norm[last].max()) if last.any() else None
     settled = int(convergence_index(me, sc.tolerance)) <= int(np.argmax(tail)) if tail.any() else False
+    cycle = tc is None and settled and amp is not None and end is not None and end >= 0.9 * amp
     return {
         "final_error": float(me[-1]),
         "final_velocity_error": float(velocity_error(a["x"][-1, :M], a["ref"][-1]).max()),
@@ -186,8 +190,9 @@ def _numpy_series(sc: corral.Scenario, a: dict[str, np.ndarray], tc: object = "l
         "max_error_after_convergence": None if tc is None else float(me[a["t"] >= tc].max()),
         "max_xi_after_convergence": None if tc is None else float(xm[a["t"] >= tc].max()),
         "xi_norm_final": float(np.sqrt((a["xi"][-1] ** 2).sum())),
-        "xi_norm_tail": amp,
-        "limit_cycle_amplitude": amp if tc is None and settled else None,
+        "xi_norm_last_tenth": amp,
+        "xi_norm_last_twentieth": end,
+        "limit_cycle_amplitude": amp if cycle else None,
         "enclosed_fraction": fractions,
     }
 
@@ -241,7 +246,8 @@ def test_series_pass_of_a_run_equals_the_numpy_definitions() -> None:
     assert {k: m[k] for k in want} == want
     logged = series_metrics(res.scenario, {k: v[None] for k, v in a.items()})[0]
     want = _numpy_series(res.scenario, a)
-    assert logged["xi_norm_final"] == pytest.approx(want.pop("xi_norm_final"), rel=1e-14)
+    for key in ("xi_norm_final", "xi_norm_last_tenth", "xi_norm_last_twentieth"):  # sums in another order
+        assert logged[key] == pytest.approx(want.pop(key), rel=1e-14)
     assert {k: logged[k] for k in want} == want
 
 

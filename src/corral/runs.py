@@ -56,6 +56,8 @@ MARKER = "summary.json"
 PICTURES = ("trajectories.png", "error.png")
 #: The files :func:`load` reads.
 LOADED = ("scenario.toml", "run.npz", MARKER)
+#: The summary keys of the engines' convergence tracker a loaded run keeps (issue 15 on).
+_TAILS = ("xi_norm_last_tenth", "xi_norm_last_twentieth")
 
 
 @dataclass(frozen=True)
@@ -581,8 +583,8 @@ def load(folder: str | Path) -> Result:
         engine=s.get("engine") or "reference",
         warnings=tuple(s.get("warnings") or ()),
         settling=(  # the engine's convergence tracker, as the summary reports it (absent before issue 15)
-            {k: s.get(k) for k in ("tolerance", "convergence_time", "max_xi_after_convergence", "xi_norm_tail")}
-            if "xi_norm_tail" in s
+            {k: s.get(k) for k in ("tolerance", "convergence_time", "max_xi_after_convergence", *_TAILS)}
+            if all(k in s for k in _TAILS)
             else None
         ),
     )

@@ -60,6 +60,7 @@ from .gcc import ring_rows
 from .layout import (
     BAD_INPUT,
     BAD_STATE,
+    C_LAST,
     C_PEAK,
     C_TAIL,
     COMPLETE,
@@ -1267,7 +1268,7 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     uniform = ints[I_UNIFORM] != 0
     dt, c, mu, kappa = floats[F_DT], floats[F_C], floats[F_MU], floats[F_KAPPA]
     growth, min_error, skin, tol = floats[F_GROWTH], floats[F_MIN_ERROR], floats[F_SKIN], floats[F_TOL]
-    tail = steps - steps // 10  # the run's last tenth, for the limit cycle's amplitude
+    tail, last = steps - steps // 10, steps - steps // 20  # the run's last tenth and twentieth (a limit cycle's)
     formation, target, legs = observer.formation, observer.target, observer.legs
     nb_ptr, nb_idx, nb_w = observer.nb_ptr, observer.nb_idx, observer.nb_w
     tg_ptr, tg_idx, tg_w = observer.tg_ptr, observer.tg_idx, observer.tg_w
@@ -1316,6 +1317,8 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
                         settle[b], conv[b, C_PEAK] = -1, -math.inf
                     if k >= tail:
                         conv[b, C_TAIL] = _nanmax(conv[b, C_TAIL], math.sqrt(n2))
+                        if k >= last:
+                            conv[b, C_LAST] = _nanmax(conv[b, C_LAST], math.sqrt(n2))
             bad_u = -1
             # (the filters' slot, problem.filters, acts here, between the law and the held
             # input: no filter has a kernel yet, so a loop with filters never runs here)
@@ -1543,7 +1546,7 @@ def run_packed(
         mind,
         *lists,
         np.full(B, -1, dtype=np.int64),
-        np.full((B, 2), -math.inf),
+        np.full((B, 3), -math.inf),
     )
     run = _Run(pk.problem, sv, logs, scratch)
     _advance(0, run.problem, run.state, run.logs, run.scratch)  # compiles, or loads the cache, outside the clock

@@ -100,11 +100,12 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
         saturated=np.zeros(B, dtype=int),
         min_distance=np.full(B, np.inf),
         settle=np.full(B, -1, dtype=np.int64),
-        conv=np.full((B, 2), -np.inf),
+        conv=np.full((B, 3), -np.inf),
         alive=np.ones(B, dtype=bool),
     )
     alive = out.alive
-    settle, conv, tail = out.settle, out.conv, steps - steps // 10
+    settle, conv = out.settle, out.conv
+    tail, last = steps - steps // 10, steps - steps // 20
     u = np.zeros((B, M, 2))
     obs: Observation | None = None
     monitor_state: list[Any] = []
@@ -140,7 +141,10 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
         settle[:] = np.where(alive, np.where(below, np.where(settle < 0, k, settle), -1), settle)
         conv[:, 0] = np.where(alive, np.where(below, np.maximum(conv[:, 0], m), -np.inf), conv[:, 0])
         if k >= tail:
-            conv[:, 1] = np.where(alive, np.maximum(conv[:, 1], np.sqrt(sq.sum(axis=-1))), conv[:, 1])
+            n = np.sqrt(sq.sum(axis=-1))
+            conv[:, 1] = np.where(alive, np.maximum(conv[:, 1], n), conv[:, 1])
+            if k >= last:
+                conv[:, 2] = np.where(alive, np.maximum(conv[:, 2], n), conv[:, 2])
 
     def non_finite(bad: Mask, when: float, what: str) -> tuple[Mask, list[str]]:
         """(B,) copies with a non-finite row in ``bad`` (B, M) and the reason naming the first robot."""
@@ -285,10 +289,10 @@ def _series(sc: Scenario, rec: Recorder, settling: Sequence[Any]) -> list[Any]:
 def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
     d = pb.require()
     sc = replace(pb.scenario, controller=replace(pb.scenario.controller, c=d.c))
-    conv = np.full((len(out.status), 2), -np.inf) if out.conv is None else out.conv
+    conv = np.full((len(out.status), 3), -np.inf) if out.conv is None else out.conv
     settle = np.full(len(out.status), -1) if out.settle is None else out.settle
     settling = [
-        settling_of(loop.tolerance, loop.dt, int(settle[b]), float(conv[b, 0]), float(conv[b, 1]))
+        settling_of(loop.tolerance, loop.dt, int(settle[b]), *map(float, conv[b]))
         for b in range(len(out.status))
     ]
     series = _series(sc, out.recorder, settling)

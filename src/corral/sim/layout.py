@@ -117,9 +117,10 @@ L_T0, L_X, L_Y, L_DX, L_DY, L_TACC, L_TCRUISE, L_VPEAK, L_ACCEL = range(9)
 # min_error, the neighbour list's skin, the convergence tolerance)
 I_STEPS, I_HOLD, I_EVERY, I_UNICYCLE, I_CONTINUOUS, I_MONITOR, I_BRUTE, I_LIMITED, I_FEW, I_UNIFORM = range(10)
 F_DT, F_C, F_MU, F_KAPPA, F_GROWTH, F_MIN_ERROR, F_SKIN, F_TOL = range(8)
-# columns of the convergence tracker's ``conv`` (B, 2): the largest max_i |xi_i| since
-# it settled, the largest |xi_F| over the run's last tenth (-inf: none yet)
-C_PEAK, C_TAIL = range(2)
+# columns of the convergence tracker's ``conv`` (B, 3): the largest max_i |xi_i| since
+# it settled, the largest |xi_F| over the run's last tenth and over its last twentieth
+# (-inf: none yet)
+C_PEAK, C_TAIL, C_LAST = range(3)
 
 
 # ----------------------------------------------------------------------------- the problem records
@@ -201,7 +202,7 @@ class StateRecord(NamedTuple):
     closest-pair search (radius, positions at the rebuild, CSR pairs, skin, valid,
     age); then the convergence tracker: settle (B,), the first observed step
     from which max_i |xi_i| has stayed below the tolerance (-1 while it is at or
-    above it at the last observation), and conv (B, 2) by the ``C_*`` columns."""
+    above it at the last observation), and conv (B, 3) by the ``C_*`` columns."""
 
     state: Array
     prev: Array

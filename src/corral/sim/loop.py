@@ -62,9 +62,10 @@ class Copies:
     settle and conv are the convergence tracker, updated at every observation (every
     control step and every logged step) of a running copy: settle (B,) the first
     step from which max_i |xi_i| has stayed below the loop's tolerance (-1 if it is
-    not below at the last observation), conv (B, 2) the largest max_i |xi_i| since
+    not below at the last observation), conv (B, 3) the largest max_i |xi_i| since
     that step and the largest |xi_F| over the run's last tenth (steps >= steps -
-    steps // 10), ``-inf`` where there is none.
+    steps // 10) and over its last twentieth (steps >= steps - steps // 20),
+    ``-inf`` where there is none.
     """
 
     recorder: Recorder

@@ -288,8 +288,8 @@ class Result:
             tracker (:func:`series_metrics`: ``simulated_time``,
             ``final_error``, ``final_velocity_error``, ``tolerance``,
             ``convergence_time``, ``converged``, ``max_error_after_convergence``,
-            ``max_xi_after_convergence``, ``xi_norm_final``, ``xi_norm_tail``,
-            ``limit_cycle_amplitude``, ``enclosed_fraction``), ``min_distance``,
+            ``max_xi_after_convergence``, ``xi_norm_final``, ``xi_norm_last_tenth``,
+            ``xi_norm_last_twentieth``, ``limit_cycle_amplitude``, ``enclosed_fraction``), ``min_distance``,
             ``control_effort`` (:attr:`effort`), ``chattering`` (:attr:`variation`
             per simulated second), ``saturated_steps``, ``wall_time_s`` and
             ``engine``.
@@ -314,7 +314,8 @@ class Result:
             "max_error_after_convergence": ser["max_error_after_convergence"],
             "max_xi_after_convergence": ser["max_xi_after_convergence"],
             "xi_norm_final": ser["xi_norm_final"],
-            "xi_norm_tail": ser["xi_norm_tail"],
+            "xi_norm_last_tenth": ser["xi_norm_last_tenth"],
+            "xi_norm_last_twentieth": ser["xi_norm_last_twentieth"],
             "limit_cycle_amplitude": ser["limit_cycle_amplitude"],
             "min_distance": self.min_distance,
             "control_effort": self.effort,
@@ -355,17 +356,26 @@ class Result:
 SERIES_CHANNELS = ("t", "x", "ref", "xi", "pose")
 
 
-def settling_of(tolerance: float, dt: float, settle: int, peak: float, tail: float) -> dict[str, Any]:
+#: A run that has not converged is in a limit cycle only if its |xi_F| does not decay
+#: over the run's last tenth: the largest over the last twentieth is at least this
+#: share of the largest over the whole tenth (a decay rate below about 2 ln(1/0.9) /
+#: duration).
+CYCLE_DECAY = 0.9
+
+
+def settling_of(tolerance: float, dt: float, settle: int, peak: float, tail: float, last: float) -> dict[str, Any]:
     """The convergence tracker of one copy (:class:`~corral.sim.loop.Copies`' ``settle``
     and ``conv``) as :attr:`Result.settling`: the ``tolerance`` it judged on,
     ``convergence_time`` (s, None if max_i |xi_i| was not below the tolerance at
-    the last observation), ``max_xi_after_convergence`` and ``xi_norm_tail`` (the
-    largest |xi_F| over the run's last tenth, None if the run stopped before)."""
+    the last observation), ``max_xi_after_convergence``, and
+    ``xi_norm_last_tenth`` / ``xi_norm_last_twentieth`` (the largest |xi_F| over
+    the run's last tenth / twentieth, None if the run stopped before)."""
     return {
         "tolerance": tolerance,
         "convergence_time": settle * dt if settle >= 0 else None,
         "max_xi_after_convergence": float(peak) if settle >= 0 else None,
-        "xi_norm_tail": float(tail) if tail != -np.inf else None,
+        "xi_norm_last_tenth": float(tail) if tail != -np.inf else None,
+        "xi_norm_last_twentieth": float(last) if last != -np.inf else None,
     }
 
 
@@ -403,15 +413,19 @@ def series_metrics(
           |e_i| at the logged samples from then on;
         - ``final_error`` and ``final_velocity_error``: max over followers of
           |e_i| and of the velocity error |e'_i| at the last sample;
-          ``xi_norm_final``: |xi_F| at the last sample; ``xi_norm_tail``: the
+          ``xi_norm_final``: |xi_F| at the last sample; ``xi_norm_last_tenth``: the
           largest |xi_F| over the run's last tenth (steps from ``steps - steps //
           10`` on; every control step where the engine tracked it), None if the
-          run stopped before;
+          run stopped before; ``xi_norm_last_twentieth`` the same over the last
+          twentieth;
         - ``limit_cycle_amplitude``: for a run that did not converge although
           its logged position error stayed below the tolerance over the run's
-          last tenth (the controller chatters: a sampled switching law's
-          period-2 cycle that position samples do not see), the largest |xi_F|
-          over that tenth (``xi_norm_tail``); None otherwise;
+          last tenth, and whose |xi_F| does not decay over that tenth (the
+          largest over the last twentieth is at least :data:`CYCLE_DECAY` of the
+          largest over the tenth): a sampled switching law's period-2 cycle that
+          position samples do not see.  The largest |xi_F| over that tenth
+          (``xi_norm_last_tenth``); None otherwise (converged, or still on its
+          way);
         - ``enclosed_fraction``: per target, the share of the logged samples from
           the convergence time on at which it is inside the convex hull of its
           subgroup's robot centres (head points for the double integrator),
@@ -435,7 +449,8 @@ def series_metrics(
         nothing = dict.fromkeys(
             (
                 "final_error", "final_velocity_error", "convergence_time", "max_error_after_convergence",
-                "max_xi_after_convergence", "xi_norm_final", "xi_norm_tail", "limit_cycle_amplitude",
+                "max_xi_after_convergence", "xi_norm_final", "xi_norm_last_tenth",
+                "xi_norm_last_twentieth", "limit_cycle_amplitude",
             )
         )  # fmt: skip
         return [
@@ -501,17 +516,25 @@ def series_metrics(
             hit = np.bincount(rows, weights=inside, minlength=B)
             span = np.bincount(rows, weights=area, minlength=B)
             fractions[tid] = [float(hit[b] / span[b]) if span[b] else None for b in range(B)]
-    # the limit cycle: not converged, the position error below the tolerance over the last tenth
-    tail_t = (scenario.steps - scenario.steps // 10) * scenario.dt
+    # the limit cycle: not converged, the position error below the tolerance over the last
+    # tenth, |xi_F| not decaying over it
+    tail_t = (scenario.steps - scenario.steps // 10) * scenario.dt - 0.5 * scenario.dt
+    last_t = (scenario.steps - scenario.steps // 20) * scenario.dt - 0.5 * scenario.dt
     out = []
     for b in range(B):
         s = tracked[b]
-        tail_k = int(np.searchsorted(t[b], tail_t - 0.5 * scenario.dt, side="left"))
+        tail_k, last_k = (int(np.searchsorted(t[b], v, side="left")) for v in (tail_t, last_t))
         if s is None:
-            amp = float(np.sqrt((xi[b, tail_k:] ** 2).sum(axis=(-2, -1))).max()) if tail_k < T else None
+            with np.errstate(over="ignore", invalid="ignore"):
+                norm = np.sqrt((xi[b] ** 2).sum(axis=(-2, -1)))
+            amp = float(norm[tail_k:].max()) if tail_k < T else None
+            end = float(norm[last_k:].max()) if last_k < T else None
         else:
-            amp = s["xi_norm_tail"]
-        cycle = not converged[b] and amp is not None and start[b] <= tail_k < T
+            amp, end = s["xi_norm_last_tenth"], s["xi_norm_last_twentieth"]
+        cycle = (
+            not converged[b] and amp is not None and end is not None and start[b] <= tail_k < T
+            and end >= CYCLE_DECAY * amp
+        )  # fmt: skip
         out.append(
             {
                 "simulated_time": float(t[b, -1]),
@@ -525,7 +548,8 @@ def series_metrics(
                     if converged[b] else None
                 ),
                 "xi_norm_final": float(xi_final[b]),
-                "xi_norm_tail": amp,
+                "xi_norm_last_tenth": amp,
+                "xi_norm_last_twentieth": end,
                 "limit_cycle_amplitude": amp if cycle else None,
                 "enclosed_fraction": {tid: fractions[tid][b] for tid in targets},
                 "tolerance": tol,

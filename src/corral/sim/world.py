@@ -7,10 +7,18 @@ What is in it:
 * **boxes**: dynamic rigid polygons with their mass and size, attached to
   nothing.  Coulomb ground friction acts through two force-limited constraints
   to the static body (``max_bias = 0``, so they only ever oppose motion): a
-  ``PivotJoint`` at the box centre with ``max_force = friction * mass * 9.81``
-  and a ``GearJoint`` with ``max_torque`` that force times the box's mean radius
-  (the mean distance of its footprint from its centre, the torsional friction of
-  a uniformly loaded base);
+  ``PivotJoint`` at the box centre (the force, at most ``F_max = friction * mass
+  * 9.81``) and a ``GearJoint`` (the torque, at most ``tau_max = F_max r``, r
+  the box's mean radius: the mean distance of its footprint from its centre, the
+  torsional friction of a uniformly loaded base).  The two are coupled by an
+  ellipsoidal limit surface, ``(F / F_max)^2 + (tau / tau_max)^2 <= 1``: before
+  every sub-step the caps are set from the box's velocity ``(v, omega r)`` to
+  the point of the ellipse of maximal dissipation, ``F_max |v| / n`` and
+  ``tau_max |omega| r / n`` with ``n = |(v, omega r)|``, so a box that slides
+  while it turns is resisted by a friction wrench on the ellipse, not by both
+  full caps at once (independent caps over-resist that motion by up to
+  sqrt 2).  A box at rest (n below :data:`STICK`) gets both full caps: sticking
+  is decided by the independent caps, one sub-step long;
 * **robots**: dynamic discs of their radius, mass and inertia, driven by the
   force along the heading and the torque of the unicycle model, eq. (4).  The
   wheels' lateral no-slip condition is a ``GrooveJoint`` from a kinematic "rail"
@@ -59,6 +67,9 @@ from ..model import Robots
 from .plants import HeadPointActuator
 from .stages import Actuator, Sensed
 
+#: Below this speed (m/s) of a box, ``|(v, omega r)|``, it is at rest and its friction
+#: caps are the full force and torque (the limit surface needs a direction of motion).
+STICK = 1e-6
 #: Standard gravity (m/s^2), for the ground friction of the boxes.
 GRAVITY = 9.81
 #: Largest overlap pymunk leaves between touching shapes (m).
@@ -165,6 +176,9 @@ class WorldState:
     ----------
     boxes : list of pymunk.Body
         The box bodies, in the order of :attr:`World.boxes`.
+    friction : list of tuple
+        Each box's ground friction: its ``PivotJoint`` and ``GearJoint``, the
+        full force and torque caps (N, N m) and its mean radius (m).
     reading : (M, 6) ndarray
         ``[x, y, heading, vx, vy, w]`` of the robot bodies as of the last sub-step.
     impulse : (M, 2) ndarray
@@ -183,6 +197,7 @@ class WorldState:
         self.robots = robots
         self.rails = rails
         self.boxes: list[pymunk.Body] = []
+        self.friction: list[tuple[pymunk.PivotJoint, pymunk.GearJoint, float, float, float]] = []
         self.index = {shape: i for i, body in enumerate(robots) for shape in body.shapes}
         self.impulse = np.zeros((len(robots), 2))
         self.contact_force = np.zeros(len(robots))
@@ -304,7 +319,9 @@ class World:
             rails.append(rail)
         state = WorldState(space, robots, rails)
         for b in self.boxes:
-            state.boxes.append(self._add_box(space, b, grip))
+            body, slide, turn = self._add_box(space, b, grip)
+            state.boxes.append(body)
+            state.friction.append((slide, turn, b.friction_force, b.friction_force * b.mean_radius, b.mean_radius))
         return state
 
     def _add_walls(self, space: pymunk.Space, grip: float) -> None:
@@ -322,7 +339,7 @@ class World:
             seg.friction, seg.elasticity, seg.collision_type = grip, 0.0, _WALL
             space.add(seg)
 
-    def _add_box(self, space: pymunk.Space, b: Box, grip: float) -> pymunk.Body:
+    def _add_box(self, space: pymunk.Space, b: Box, grip: float) -> tuple[pymunk.Body, pymunk.PivotJoint, pymunk.GearJoint]:
         body = pymunk.Body(b.mass, pymunk.moment_for_box(b.mass, b.size))
         body.position = b.position
         body.angle = b.heading
@@ -333,7 +350,20 @@ class World:
         turn = pymunk.GearJoint(space.static_body, body, 0.0, 1.0)
         turn.max_bias, turn.max_force = 0.0, b.friction_force * b.mean_radius  # max_force is the torque here
         space.add(body, poly, slide, turn)
-        return body
+        return body, slide, turn
+
+    @staticmethod
+    def _limit_surface(state: WorldState) -> None:
+        """Each box's friction caps, from its velocity, at the point of maximal dissipation
+        of the ellipse ``(F / F_max)^2 + (tau / tau_max)^2 = 1`` (full caps at rest)."""
+        for body, (slide, turn, f_max, t_max, r) in zip(state.boxes, state.friction, strict=True):
+            vx, vy = body.velocity
+            a, b = math.hypot(vx, vy), abs(body.angular_velocity) * r
+            n = math.hypot(a, b)
+            if n < STICK:
+                slide.max_force, turn.max_force = f_max, t_max
+            else:
+                slide.max_force, turn.max_force = f_max * a / n, t_max * b / n  # max_force is the torque here
 
     # ----------------------------------------------------------------------------- the Plant protocol
     @staticmethod
@@ -417,6 +447,8 @@ class World:
                 _set_torque(body, tq)
                 _set_position(rail, (px, py))  # the groove along the heading, through the centre
                 _set_angle(rail, a)
+            if state.boxes:
+                self._limit_surface(state)
             state.space.step(h)
             r = state.read()
             v = r[:, 3] * np.cos(r[:, 2]) + r[:, 4] * np.sin(r[:, 2])
