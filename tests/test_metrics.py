@@ -242,7 +242,8 @@ def test_series_pass_of_a_run_equals_the_numpy_definitions() -> None:
     assert m["convergence_time"] is not None
     want = _numpy_series(res.scenario, a, m["convergence_time"])
     assert m["xi_norm_final"] == pytest.approx(want.pop("xi_norm_final"), rel=1e-14)
-    assert m["max_xi_after_convergence"] >= want.pop("max_xi_after_convergence")  # it saw more instants
+    for key in ("max_xi_after_convergence", "xi_norm_last_tenth", "xi_norm_last_twentieth"):  # it saw more instants
+        assert m[key] >= want.pop(key) * (1 - 1e-14), key
     assert {k: m[k] for k in want} == want
     logged = series_metrics(res.scenario, {k: v[None] for k, v in a.items()})[0]
     want = _numpy_series(res.scenario, a)
