@@ -213,6 +213,41 @@ def test_ground_friction_is_coulomb() -> None:
     assert box.angle == pytest.approx(5.0**2 * inertia / (2 * 0.3 * 0.05 * G * mean_radius((0.08, 0.08))), rel=0.02)
 
 
+def _limit_surface_slide(v0: float, w0: float, r: float, mass: float, inertia: float, mu: float) -> tuple[float, float]:
+    """Distance and angle a box sliding at v0 and spinning at w0 covers before it stops
+    under the ellipsoidal limit surface with maximal dissipation: the friction wrench
+    (F, tau) = (F_max v, tau_max w r) / |(v, w r)|, integrated by explicit Euler."""
+    f_max, t_max = mu * mass * G, mu * mass * G * r
+    x = th = 0.0
+    v, w, h = v0, w0, 1e-6
+    while v > 0 or w > 0:
+        n = math.hypot(v, w * r)
+        x, th = x + v * h, th + w * h
+        v, w = max(0.0, v - f_max * v / n / mass * h), max(0.0, w - t_max * w * r / n / inertia * h)
+    return x, th
+
+
+def test_sliding_while_turning_meets_the_ellipsoidal_limit_surface() -> None:
+    """A box that slides and spins at once (v0 = w0 r) is resisted by a friction wrench
+    on the ellipse (F / F_max)^2 + (tau / tau_max)^2 = 1, not by both full caps: it
+    goes as far and turns as much as the limit surface says (to 2 %), about 1.4 times
+    what independent caps would allow."""
+    world, st = free_box()
+    box = st.boxes[0]  # type: ignore[attr-defined]
+    r = mean_radius((0.08, 0.08))
+    box.velocity, box.angular_velocity = (0.3, 0.0), 0.3 / r
+    act = HeadPointActuator(world.robots)
+    for _ in range(100):
+        world.step(st, np.zeros((1, 1, 2)), 0.01, act)  # type: ignore[arg-type]
+    assert abs(box.velocity.x) < 1e-9 and abs(box.angular_velocity) < 1e-9
+    inertia = 0.05 * (0.08**2 + 0.08**2) / 12
+    x, th = _limit_surface_slide(0.3, 0.3 / r, r, 0.05, inertia, 0.3)
+    assert box.position.x - 1.0 == pytest.approx(x, rel=0.02)
+    assert box.angle == pytest.approx(th, rel=0.02)
+    independent = 0.3**2 / (2 * 0.3 * G)  # the slide under a full force cap, whatever the spin
+    assert box.position.x - 1.0 > 1.3 * independent
+
+
 def test_mean_radius_closed_form() -> None:
     xs = (np.arange(400) + 0.5) / 400 - 0.5
     X, Y = np.meshgrid(0.3 * xs, 0.1 * xs)
