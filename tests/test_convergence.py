@@ -240,6 +240,7 @@ def test_spans_area_against_the_hull_by_hand() -> None:
     """The area rule on shapes whose areas are known: a unit square spans, a square of
     side 0.05 (area 0.0025 < pi 0.04^2) does not, a 1 x 0.005 sliver (0.5 % of its
     extent) does not, a 1 x 0.2 rectangle does."""
+
     def rect(w: float, h: float) -> np.ndarray:
         return np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]])
 

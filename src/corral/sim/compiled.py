@@ -1530,23 +1530,25 @@ def run_packed(
     mind = np.empty(B)
     for b in range(B):
         mind[b] = _initial_min(state[b, 0], state[b, 1 if pk.unicycle else 2], *grid, *_NO_LIST)
-    sv = StateRecord(
-        state,
-        state.copy(),
-        trig,
-        np.zeros((B, 2, M)),
-        shift,
-        np.zeros(B, dtype=np.int64),
-        np.zeros(B, dtype=np.int64),
-        np.full(B, -1, dtype=np.int64),
-        np.zeros(B),
-        np.zeros((B, 2)),
-        np.zeros(B, dtype=np.int64),
-        np.zeros((B, M)),
-        mind,
-        *lists,
-        np.full(B, -1, dtype=np.int64),
-        np.full((B, 3), -math.inf),
+    sv = StateRecord._make(  # (a list: the neighbour lists' length is not known to mypy)
+        [
+            state,
+            state.copy(),
+            trig,
+            np.zeros((B, 2, M)),
+            shift,
+            np.zeros(B, dtype=np.int64),
+            np.zeros(B, dtype=np.int64),
+            np.full(B, -1, dtype=np.int64),
+            np.zeros(B),
+            np.zeros((B, 2)),
+            np.zeros(B, dtype=np.int64),
+            np.zeros((B, M)),
+            mind,
+            *lists,
+            np.full(B, -1, dtype=np.int64),  # settle
+            np.full((B, 3), -math.inf),  # conv
+        ]
     )
     run = _Run(pk.problem, sv, logs, scratch)
     _advance(0, run.problem, run.state, run.logs, run.scratch)  # compiles, or loads the cache, outside the clock

@@ -104,7 +104,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
         alive=np.ones(B, dtype=bool),
     )
     alive = out.alive
-    settle, conv = out.settle, out.conv
+    settle, conv = out.settle, np.asarray(out.conv)
     tail, last = steps - steps // 10, steps - steps // 20
     u = np.zeros((B, M, 2))
     obs: Observation | None = None
@@ -292,8 +292,7 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
     conv = np.full((len(out.status), 3), -np.inf) if out.conv is None else out.conv
     settle = np.full(len(out.status), -1) if out.settle is None else out.settle
     settling = [
-        settling_of(loop.tolerance, loop.dt, int(settle[b]), *map(float, conv[b]))
-        for b in range(len(out.status))
+        settling_of(loop.tolerance, loop.dt, int(settle[b]), *map(float, conv[b])) for b in range(len(out.status))
     ]
     series = _series(sc, out.recorder, settling)
     return [

@@ -149,8 +149,9 @@ def min_pairwise_distance(p: Array) -> float:
 
 
 def hull_area(points: Array) -> Array:
-    """Area of the convex hull of ``points`` (..., n, 2) per sample (scipy's Qhull); 0 for
-    fewer than three points or points on a line, NaN where a point is not finite.
+    """Area of the convex hull of ``points`` (..., n, 2) per sample (scipy's Qhull).
+
+    0 for fewer than three points or points on a line, NaN where a point is not finite.
 
     Examples
     --------
@@ -252,11 +253,10 @@ def inside_hull(points: Array, q: Array) -> Array:
     return np.asarray((inside & (np.abs(area) > 0)).any(axis=-1))
 
 
-def enclosed_fraction(
-    t: Array, robots: Array, target: Array, since: float | None, radius: float = 0.0
-) -> float | None:
-    """Share of the logged samples from ``since`` on at which the target is inside the
-    robots' hull, among those at which the robots span an area (:func:`spans_area`).
+def enclosed_fraction(t: Array, robots: Array, target: Array, since: float | None, radius: float = 0.0) -> float | None:
+    """Share of the logged samples from ``since`` on at which the target is inside the robots' hull.
+
+    Counted among the samples at which the robots span an area (:func:`spans_area`).
 
     Parameters
     ----------

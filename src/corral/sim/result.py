@@ -364,12 +364,15 @@ CYCLE_DECAY = 0.9
 
 
 def settling_of(tolerance: float, dt: float, settle: int, peak: float, tail: float, last: float) -> dict[str, Any]:
-    """The convergence tracker of one copy (:class:`~corral.sim.loop.Copies`' ``settle``
-    and ``conv``) as :attr:`Result.settling`: the ``tolerance`` it judged on,
-    ``convergence_time`` (s, None if max_i |xi_i| was not below the tolerance at
-    the last observation), ``max_xi_after_convergence``, and
-    ``xi_norm_last_tenth`` / ``xi_norm_last_twentieth`` (the largest |xi_F| over
-    the run's last tenth / twentieth, None if the run stopped before)."""
+    """The convergence tracker of one copy as :attr:`Result.settling`.
+
+    From :class:`~corral.sim.loop.Copies`' ``settle`` and ``conv``: the
+    ``tolerance`` it judged on, ``convergence_time`` (s, None if max_i |xi_i| was
+    not below the tolerance at the last observation),
+    ``max_xi_after_convergence``, and ``xi_norm_last_tenth`` /
+    ``xi_norm_last_twentieth`` (the largest |xi_F| over the run's last tenth /
+    twentieth, None if the run stopped before).
+    """
     return {
         "tolerance": tolerance,
         "convergence_time": settle * dt if settle >= 0 else None,
@@ -471,9 +474,7 @@ def series_metrics(
     radius = {tid: max((scenario.followers[i].robot.radius for i in members[tid]), default=0.0) for tid in targets}
     floor = {tid: math.pi * radius[tid] ** 2 for tid in targets}
     # the convergence time: the engine's tracker where it has one, else the logged samples
-    tracked = [
-        s if s is not None and s.get("tolerance") == tol else None for s in (settling or [None] * B)
-    ]
+    tracked = [s if s is not None and s.get("tolerance") == tol else None for s in (settling or [None] * B)]
     if len(tracked) != B:
         raise ValueError(f"settling has {len(tracked)} entries for {B} copies")
     if any(s is None for s in tracked):
@@ -487,8 +488,9 @@ def series_metrics(
             tc.append(float(t[b, k]) if k < T else None)
             since[b] = k
         else:
-            tc.append(s["convergence_time"])
-            since[b] = T if tc[b] is None else int(np.searchsorted(t[b], tc[b], side="left"))
+            c = s["convergence_time"]
+            tc.append(None if c is None else float(c))
+            since[b] = T if c is None else int(np.searchsorted(t[b], float(c), side="left"))
     converged = np.array([c is not None for c in tc]) & (since < T)
     since[~converged] = T
     compiled = [j for j, tid in enumerate(targets) if 3 <= len(members[tid]) <= HULL_TRIPLES]
@@ -511,7 +513,7 @@ def series_metrics(
             keep = np.arange(T) >= since[:, None]
             group = pos[:, :, members[tid]][keep][..., [px, py]]
             area = spans_area(group, radius[tid])
-            inside = area & inside_hull(group, x[:, :, M + j, 0:3:2][keep])
+            inside = np.logical_and(area, inside_hull(group, x[:, :, M + j, 0:3:2][keep]))
             rows = np.repeat(np.arange(B), keep.sum(axis=1))
             hit = np.bincount(rows, weights=inside, minlength=B)
             span = np.bincount(rows, weights=area, minlength=B)
@@ -544,8 +546,13 @@ def series_metrics(
                 "converged": bool(converged[b]),
                 "max_error_after_convergence": float(after[b]) if converged[b] else None,
                 "max_xi_after_convergence": (
-                    (s["max_xi_after_convergence"] if s is not None else float(local_error_max(xi[b, since[b]:]).max()))
-                    if converged[b] else None
+                    (
+                        s["max_xi_after_convergence"]
+                        if s is not None
+                        else float(local_error_max(xi[b, since[b] :]).max())
+                    )
+                    if converged[b]
+                    else None
                 ),
                 "xi_norm_final": float(xi_final[b]),
                 "xi_norm_last_tenth": amp,

@@ -69,12 +69,16 @@ def _inside(pos: Any, b: int, s: int, members: Any, px: int, py: int, qx: float,
 
 
 @kernel_jit(cache=True, nogil=True)
-def _spans(pos: Any, b: int, s: int, members: Any, px: int, py: int, floor: float, xs: Any, ys: Any, hx: Any, hy: Any) -> bool:
-    """Whether the members' positions span an area: their convex hull's area (Andrew's
-    monotone chain, then the shoelace formula) is at least ``floor`` and
-    :data:`~corral.sim.metrics.SPAN_FRACTION` times their largest squared distance
-    (:func:`corral.sim.metrics.spans_area`).  xs, ys, hx, hy are work arrays of at
-    least 2 n entries."""
+def _spans(
+    pos: Any, b: int, s: int, members: Any, px: int, py: int, floor: float, xs: Any, ys: Any, hx: Any, hy: Any
+) -> bool:
+    """Whether the members' positions span an area (:func:`corral.sim.metrics.spans_area`).
+
+    Their convex hull's area (Andrew's monotone chain, then the shoelace formula)
+    is at least ``floor`` and :data:`~corral.sim.metrics.SPAN_FRACTION` times
+    their largest squared distance.  xs, ys, hx, hy are work arrays of at least
+    2 n entries.
+    """
     n = members.shape[0]
     d2 = 0.0
     for i in range(n):

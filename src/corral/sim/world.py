@@ -339,7 +339,9 @@ class World:
             seg.friction, seg.elasticity, seg.collision_type = grip, 0.0, _WALL
             space.add(seg)
 
-    def _add_box(self, space: pymunk.Space, b: Box, grip: float) -> tuple[pymunk.Body, pymunk.PivotJoint, pymunk.GearJoint]:
+    def _add_box(
+        self, space: pymunk.Space, b: Box, grip: float
+    ) -> tuple[pymunk.Body, pymunk.PivotJoint, pymunk.GearJoint]:
         body = pymunk.Body(b.mass, pymunk.moment_for_box(b.mass, b.size))
         body.position = b.position
         body.angle = b.heading
@@ -354,8 +356,11 @@ class World:
 
     @staticmethod
     def _limit_surface(state: WorldState) -> None:
-        """Each box's friction caps, from its velocity, at the point of maximal dissipation
-        of the ellipse ``(F / F_max)^2 + (tau / tau_max)^2 = 1`` (full caps at rest)."""
+        """Set each box's friction caps from its velocity (full caps at rest).
+
+        At the point of maximal dissipation of the ellipse ``(F / F_max)^2 +
+        (tau / tau_max)^2 = 1``.
+        """
         for body, (slide, turn, f_max, t_max, r) in zip(state.boxes, state.friction, strict=True):
             vx, vy = body.velocity
             a, b = math.hypot(vx, vy), abs(body.angular_velocity) * r
