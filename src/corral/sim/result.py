@@ -441,7 +441,7 @@ def series_metrics(
         With no samples (T = 0) every metric but the time (0.0), ``converged``
         (False) and the tolerance is None.
     """
-    from .metrics import convergence_index, inside_hull, local_error_max, spans_area
+    from .metrics import SPAN_FRACTION, convergence_index, inside_hull, local_error_max, spans_area
     from .series import HULL_TRIPLES, series_pass
 
     t = np.asarray(arrays["t"])
@@ -502,8 +502,8 @@ def series_metrics(
     spans = np.zeros((B, len(compiled)), dtype=np.int64)
     series_pass(
         x, np.ascontiguousarray(arrays["ref"], dtype=float), xi, pos, px, py, float(tol), ptr, idx,
-        np.array(compiled, dtype=np.int64), np.array([floor[targets[j]] for j in compiled], dtype=float), since,
-        final, vfinal, start, after, xi_final, hits, spans,
+        np.array(compiled, dtype=np.int64), np.array([floor[targets[j]] for j in compiled], dtype=float),
+        SPAN_FRACTION, since, final, vfinal, start, after, xi_final, hits, spans,
     )  # fmt: skip
     fractions: dict[str, list[float | None]] = {tid: [None] * B for tid in targets}
     for h, j in enumerate(compiled):

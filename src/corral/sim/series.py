@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from .._kernel_cache import kernel_jit
-from .metrics import SPAN_FRACTION
 
 #: Subgroups of up to this many robots get the hull test in the compiled pass
 #: (every triple of robots, as :func:`corral.sim.metrics.inside_hull` tests them).
@@ -70,13 +69,24 @@ def _inside(pos: Any, b: int, s: int, members: Any, px: int, py: int, qx: float,
 
 @kernel_jit(cache=True, nogil=True)
 def _spans(
-    pos: Any, b: int, s: int, members: Any, px: int, py: int, floor: float, xs: Any, ys: Any, hx: Any, hy: Any
+    pos: Any,
+    b: int,
+    s: int,
+    members: Any,
+    px: int,
+    py: int,
+    floor: float,
+    span: float,
+    xs: Any,
+    ys: Any,
+    hx: Any,
+    hy: Any,
 ) -> bool:
     """Whether the members' positions span an area (:func:`corral.sim.metrics.spans_area`).
 
     Their convex hull's area (Andrew's monotone chain, then the shoelace formula)
-    is at least ``floor`` and :data:`~corral.sim.metrics.SPAN_FRACTION` times
-    their largest squared distance.  xs, ys, hx, hy are work arrays of at least
+    is at least ``floor`` and ``span`` (:data:`~corral.sim.metrics.SPAN_FRACTION`)
+    times their largest squared distance.  xs, ys, hx, hy are work arrays of at least
     2 n entries.
     """
     n = members.shape[0]
@@ -110,7 +120,7 @@ def _spans(
     for j in range(k - 1):
         area2 += hx[j] * hy[j + 1] - hx[j + 1] * hy[j]
     area = 0.5 * abs(area2)
-    return area >= floor and area >= SPAN_FRACTION * d2
+    return area >= floor and area >= span * d2
 
 
 @kernel_jit(cache=True, nogil=True)
@@ -126,6 +136,7 @@ def series_pass(
     hull_idx: Any,
     hull_target: Any,
     hull_floor: Any,
+    span: float,
     since: Any,
     final: Any,
     vfinal: Any,
@@ -155,6 +166,8 @@ def series_pass(
         ``hull_idx[hull_ptr[h]:hull_ptr[h+1]]``.
     hull_floor : (H,) ndarray
         The smallest hull area (m^2) test h counts as spanning one.
+    span : float
+        ... and the smallest share of the members' largest squared distance.
     since : (B,) int ndarray
         The first sample of the converged part of each copy (T: never converged).
     final : (B,) ndarray
@@ -216,7 +229,7 @@ def series_pass(
             j = M + hull_target[h]
             count, area = 0, 0
             for s in range(k, T):
-                if _spans(pos, b, s, members, px, py, hull_floor[h], xs, ys, hx, hy):
+                if _spans(pos, b, s, members, px, py, hull_floor[h], span, xs, ys, hx, hy):
                     area += 1
                     if _inside(pos, b, s, members, px, py, x[b, s, j, 0], x[b, s, j, 2]):
                         count += 1
