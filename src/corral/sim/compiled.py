@@ -23,8 +23,10 @@ operation: observe at control and log steps, the law at ``k % hold == 0``,
 logging every ``log_every``-th step and the last, RK4 with the actuator (the
 inverse input map, force/torque limits) and the speed limits inside every
 stage for the unicycle, the post-step speed clip, effort, input variation,
-saturated steps, the closest robots, non-finite inputs and states, and the
-growth monitor of the scenario's ``[divergence]`` table.  Floating-point
+saturated steps, the closest robots, non-finite inputs and states, the
+growth monitor of the scenario's ``[divergence]`` table, and the convergence
+tracker (max_i |xi_i| against the tolerance at every observation, and |xi_F|
+over the run's last tenth and twentieth).  Floating-point
 results differ from NumPy's by rounding only.  The law is the row kernels of
 :mod:`corral.law_kernels`, which a single robot's controller calls too.
 

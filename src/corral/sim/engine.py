@@ -9,7 +9,9 @@ here) wires the GCC stages of an assembled problem, and :func:`simulate` /
 Bookkeeping lives here once: the zero-order hold of the controller over
 ``hold`` plant steps, logging every ``log_every``-th step (and the last), the
 accumulated measures (control effort, input variation, saturation, closest
-robots), and per-copy status.  A copy whose sensed state or input turns
+robots, and the convergence tracker: max_i |xi_i| against the tolerance at
+every control and logged step, :class:`~corral.sim.loop.Copies`), and per-copy
+status.  A copy whose sensed state or input turns
 non-finite stops as ``"diverged"`` while the other copies of a batch go on; a
 stop asked through the run's :class:`~corral.sim.control.RunControl` (polled
 every step), or a KeyboardInterrupt raised by Python itself (a Ctrl-C with no

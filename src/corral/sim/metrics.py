@@ -93,9 +93,10 @@ def convergence_index(max_err: Array, tolerance: float) -> Array:
     Parameters
     ----------
     max_err : (..., T) ndarray
-        The largest formation error at each sample.
+        The largest error at each sample (:func:`local_error_max`, what
+        convergence is judged on, or the largest formation error).
     tolerance : float
-        The convergence tolerance (m).
+        The convergence tolerance.
 
     Returns
     -------
@@ -121,9 +122,9 @@ def convergence_time(t: Array, max_err: Array, tolerance: float) -> float | None
     t : (T,) ndarray
         Logged times (s).
     max_err : (T,) ndarray
-        The largest formation error at each sample.
+        The largest error at each sample (as :func:`convergence_index`).
     tolerance : float
-        The convergence tolerance (m).
+        The convergence tolerance.
 
     Returns
     -------
