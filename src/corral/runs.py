@@ -56,6 +56,8 @@ MARKER = "summary.json"
 PICTURES = ("trajectories.png", "error.png")
 #: The files :func:`load` reads.
 LOADED = ("scenario.toml", "run.npz", MARKER)
+#: The summary keys of the engines' convergence tracker a loaded run keeps (issue 15 on).
+_TAILS = ("xi_norm_last_tenth", "xi_norm_last_twentieth")
 
 
 @dataclass(frozen=True)
@@ -580,4 +582,9 @@ def load(folder: str | Path) -> Result:
         theorem2_bound=s.get("theorem2_bound"),
         engine=s.get("engine") or "reference",
         warnings=tuple(s.get("warnings") or ()),
+        settling=(  # the engine's convergence tracker, as the summary reports it (absent before issue 15)
+            {k: s.get(k) for k in ("tolerance", "convergence_time", "max_xi_after_convergence", *_TAILS)}
+            if all(k in s for k in _TAILS)
+            else None
+        ),
     )

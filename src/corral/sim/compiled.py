@@ -23,8 +23,10 @@ operation: observe at control and log steps, the law at ``k % hold == 0``,
 logging every ``log_every``-th step and the last, RK4 with the actuator (the
 inverse input map, force/torque limits) and the speed limits inside every
 stage for the unicycle, the post-step speed clip, effort, input variation,
-saturated steps, the closest robots, non-finite inputs and states, and the
-growth monitor of the scenario's ``[divergence]`` table.  Floating-point
+saturated steps, the closest robots, non-finite inputs and states, the
+growth monitor of the scenario's ``[divergence]`` table, and the convergence
+tracker (max_i |xi_i| against the tolerance at every observation, and |xi_F|
+over the run's last tenth and twentieth).  Floating-point
 results differ from NumPy's by rounding only.  The law is the row kernels of
 :mod:`corral.law_kernels`, which a single robot's controller calls too.
 
@@ -60,6 +62,9 @@ from .gcc import ring_rows
 from .layout import (
     BAD_INPUT,
     BAD_STATE,
+    C_LAST,
+    C_PEAK,
+    C_TAIL,
     COMPLETE,
     F_C,
     F_DT,
@@ -68,6 +73,7 @@ from .layout import (
     F_MIN_ERROR,
     F_MU,
     F_SKIN,
+    F_TOL,
     GROWN,
     H_COS,
     H_DX,
@@ -254,6 +260,7 @@ def _records(
     growth: float | None,
     min_error: float | None,
     brute_max: int | None,
+    tolerance: float,
 ) -> ProblemRecord:
     """The problem record of the packed parameters.
 
@@ -268,11 +275,12 @@ def _records(
     ints[I_BRUTE] = BRUTE_MAX if brute_max is None else brute_max
     ints[I_LIMITED] = int(bool(np.isfinite(rob[:, 3:7]).any()))
     ints[I_FEW], ints[I_UNIFORM] = FEW, int(bool((rob == rob[:1]).all()))
-    floats = f64([0.0] * 7)
+    floats = f64([0.0] * 8)
     floats[F_DT], floats[F_C], floats[F_MU], floats[F_KAPPA] = dt, c, mu, kappa
     floats[F_GROWTH] = math.inf if growth is None else growth
     floats[F_MIN_ERROR] = math.inf if min_error is None else min_error
     floats[F_SKIN] = SKIN
+    floats[F_TOL] = tolerance
     (nb_ptr, nb_idx, nb_w), (tg_ptr, tg_idx, tg_w) = graph
     return ProblemRecord(
         ints=ints,
@@ -314,6 +322,7 @@ def pack_arrays(
     growth: float | None = None,
     min_error: float | None = None,
     brute_max: int | None = None,
+    tolerance: float = 0.01,
 ) -> Packed:
     """A :class:`Packed` from arrays, without stages (the benchmarks call it directly).
 
@@ -344,6 +353,8 @@ def pack_arrays(
     brute_max : int or None
         Check every pair for the closest robots up to this many robots (None: the
         default ``BRUTE_MAX``).
+    tolerance : float
+        The convergence tracker's tolerance (m) on max_i |xi_i|.
 
     Returns
     -------
@@ -367,6 +378,7 @@ def pack_arrays(
         growth=growth,
         min_error=min_error,
         brute_max=brute_max,
+        tolerance=tolerance,
     )
     return Packed(problem, names)
 
@@ -503,6 +515,7 @@ def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
         growth=mp.get("growth"),
         min_error=mp.get("min_error"),
         brute_max=None,
+        tolerance=loop.tolerance,
     )
     return Packed(problem, tuple(loop.names), t.get("offsets"))
 
@@ -573,6 +586,14 @@ def supports(pb: Problem, loop: Loop | None = None) -> str | None:
 # for the unicycle; hx, hx', hy, hy' for the double integrator), so that the loops
 # over robots read contiguous rows and vectorise; what the law reads (heads, z, xi,
 # h, gamma) is (M, 4) as in the reference, a robot's row contiguous.
+
+
+@njit(cache=True, inline=_INLINE)
+def _nanmax(a: float, b: float) -> float:
+    """Max that propagates NaN (``np.maximum``)."""
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    return a if a >= b else b
 
 
 @njit(cache=True)
@@ -1389,7 +1410,8 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     few = ints[I_FEW]
     uniform = ints[I_UNIFORM] != 0
     dt, c, mu, kappa = floats[F_DT], floats[F_C], floats[F_MU], floats[F_KAPPA]
-    growth, min_error, skin = floats[F_GROWTH], floats[F_MIN_ERROR], floats[F_SKIN]
+    growth, min_error, skin, tol = floats[F_GROWTH], floats[F_MIN_ERROR], floats[F_SKIN], floats[F_TOL]
+    tail, last = steps - steps // 10, steps - steps // 20  # the run's last tenth and twentieth (a limit cycle's)
     formation, target, legs = observer.formation, observer.target, observer.legs
     nb_ptr, nb_idx, nb_w = observer.nb_ptr, observer.nb_idx, observer.nb_w
     tg_ptr, tg_idx, tg_w = observer.tg_ptr, observer.tg_idx, observer.tg_w
@@ -1399,6 +1421,7 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     status, who, worst, sums, sat, thr, mind = run.status, run.who, run.worst, run.sums, run.sat, run.thr, run.mind
     rpref, nl_ref, nl_ptr, nl_idx = run.rpref, run.nl_ref, run.nl_ptr, run.nl_idx
     nl_skin, nl_valid, nl_age = run.nl_skin, run.nl_valid, run.nl_age
+    settle, conv = run.settle, run.conv
     log_t, log_x, log_u, log_xi, log_ref, log_pose, count = logs
     heads, h, gam, xE, z, xi, un, rk, cx, cy, bk, order, start = scratch
     S, M = state.shape[1], state.shape[2]
@@ -1423,6 +1446,22 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
                     t, st, cs, unicycle, robot, formation, target, legs, sh, nb_ptr, nb_idx, nb_w,
                     tg_ptr, tg_idx, tg_w, heads, h, gam, xE, z, xi,
                 )  # fmt: skip
+                if pending == RUNNING:  # the convergence tracker: max_i |xi_i| and |xi_F|
+                    m, n2 = -math.inf, 0.0
+                    for i in range(M):
+                        a2 = xi[i, 0] * xi[i, 0] + xi[i, 1] * xi[i, 1] + xi[i, 2] * xi[i, 2] + xi[i, 3] * xi[i, 3]
+                        n2 += a2
+                        m = _nanmax(m, math.sqrt(a2))
+                    if m < tol:
+                        if settle[b] < 0:
+                            settle[b] = k
+                        conv[b, C_PEAK] = max(conv[b, C_PEAK], m)
+                    else:  # at or above the tolerance, or NaN
+                        settle[b], conv[b, C_PEAK] = -1, -math.inf
+                    if k >= tail:
+                        conv[b, C_TAIL] = _nanmax(conv[b, C_TAIL], math.sqrt(n2))
+                        if k >= last:
+                            conv[b, C_LAST] = _nanmax(conv[b, C_LAST], math.sqrt(n2))
             bad_u = -1
             # (the filters' slot, problem.filters, acts here, between the law and the held
             # input: no filter has a kernel yet, so a loop with filters never runs here)
@@ -1675,21 +1714,25 @@ def run_packed(
     mind = np.empty(B)
     for b in range(B):
         mind[b] = _initial_min(state[b, 0], state[b, 1 if pk.unicycle else 2], *grid, *_NO_LIST)
-    sv = StateRecord(
-        state,
-        state.copy(),
-        trig,
-        np.zeros((B, 2, M)),
-        shift,
-        np.zeros(B, dtype=np.int64),
-        np.zeros(B, dtype=np.int64),
-        np.full(B, -1, dtype=np.int64),
-        np.zeros(B),
-        np.zeros((B, 2)),
-        np.zeros(B, dtype=np.int64),
-        np.zeros((B, M)),
-        mind,
-        *lists,
+    sv = StateRecord._make(  # (a list: the neighbour lists' length is not known to mypy)
+        [
+            state,
+            state.copy(),
+            trig,
+            np.zeros((B, 2, M)),
+            shift,
+            np.zeros(B, dtype=np.int64),
+            np.zeros(B, dtype=np.int64),
+            np.full(B, -1, dtype=np.int64),
+            np.zeros(B),
+            np.zeros((B, 2)),
+            np.zeros(B, dtype=np.int64),
+            np.zeros((B, M)),
+            mind,
+            *lists,
+            np.full(B, -1, dtype=np.int64),  # settle
+            np.full((B, 3), -math.inf),  # conv
+        ]
     )
     run = _Run(pk.problem, sv, logs, scratch)
     _advance(0, run.problem, run.state, run.logs, run.scratch)  # compiles, or loads the cache, outside the clock
@@ -1702,6 +1745,8 @@ def run_packed(
         variation=sv.sums[:, 1],
         saturated=sv.sat,
         min_distance=mind,
+        settle=sv.settle,
+        conv=sv.conv,
         alive=np.ones(B, dtype=bool),
     )
     out.engine = "compiled"

@@ -55,6 +55,9 @@ class Loop:
         Extra channels computed from the observation at logged steps.
     monitors : tuple of Monitor
         Checks of the logged values that stop a copy (growth of the error).
+    tolerance : float
+        The convergence tolerance (m) both engines judge max_i |xi_i| on at every
+        observation (:class:`Copies`' ``settle``).
     """
 
     plant: Plant
@@ -71,6 +74,7 @@ class Loop:
     filters: tuple[Filter, ...] = ()
     probes: tuple[Probe, ...] = ()
     monitors: tuple[Monitor, ...] = ()
+    tolerance: float = 0.01
 
 
 @dataclass
@@ -101,6 +105,15 @@ class Copies:
         ``"reference"`` or ``"compiled"``: the engine that ran.
     alive : (B,) ndarray of bool
         The copies still running at the end.
+    settle : (B,) ndarray of int
+        The convergence tracker, updated at every observation (every control step
+        and every logged step) of a running copy: the first step from which
+        max_i |xi_i| has stayed below the loop's tolerance (-1 if it is not below
+        at the last observation).
+    conv : (B, 3) ndarray
+        The largest max_i |xi_i| since ``settle``, and the largest |xi_F| over the
+        run's last tenth (steps >= steps - steps // 10) and over its last twentieth
+        (steps >= steps - steps // 20); ``-inf`` where there is none.
     """
 
     recorder: Recorder
@@ -111,6 +124,8 @@ class Copies:
     variation: Array
     saturated: Any
     min_distance: Array
+    settle: Any = None
+    conv: Array | None = None
     wall_time_s: float = 0.0
     engine: str = "reference"
     alive: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
@@ -191,4 +206,5 @@ def build_loop(
         filters=tuple(filters),
         probes=(ReferenceProbe.for_problem(pb), *world.get("probes", ())),
         monitors=(GrowthMonitor.for_problem(pb),),
+        tolerance=sc.tolerance,
     )
