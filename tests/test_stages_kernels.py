@@ -203,7 +203,7 @@ class Unknown(SayNo):
 
 
 def test_supports_names_the_stage_without_a_kernel() -> None:
-    pb = problem("enclosing")
+    pb = problem("enclosing", "duration=0.5")  # each case runs once on the reference engine
     plant = Unicycle(pb.robots)
     mine = MyController(GroupController.for_problem(pb))
     cases = {
