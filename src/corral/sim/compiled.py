@@ -1447,11 +1447,15 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
                     tg_ptr, tg_idx, tg_w, heads, h, gam, xE, z, xi,
                 )  # fmt: skip
                 if pending == RUNNING:  # the convergence tracker: max_i |xi_i| and |xi_F|
-                    m, n2 = -math.inf, 0.0
+                    m2, n2, nan = -1.0, 0.0, False  # the largest |xi_i|^2: one root (it is monotonic)
                     for i in range(M):
                         a2 = xi[i, 0] * xi[i, 0] + xi[i, 1] * xi[i, 1] + xi[i, 2] * xi[i, 2] + xi[i, 3] * xi[i, 3]
                         n2 += a2
-                        m = _nanmax(m, math.sqrt(a2))
+                        if a2 > m2:
+                            m2 = a2
+                        elif a2 != a2:
+                            nan = True
+                    m = math.nan if nan else (math.sqrt(m2) if m2 >= 0.0 else -math.inf)
                     if m < tol:
                         if settle[b] < 0:
                             settle[b] = k
