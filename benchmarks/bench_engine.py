@@ -56,7 +56,9 @@ from corral.sim import compiled
 from corral.sim.engine import build_loop, run_loop
 
 HERE = Path(__file__).resolve().parent
-EXPERIMENT_1 = ["dt=0.001", "control_rate=1000"]
+#: the plain loop is the textbook law, gamma(t_k) held: the compiled and reference engines run
+#: the same feed-forward (the default, exact for the zero-order hold, differs by ~1e-6)
+EXPERIMENT_1 = ["dt=0.001", "control_rate=1000", "controller.feedforward=continuous"]
 
 
 # ----------------------------------------------------------------------------- the baseline
