@@ -5,21 +5,22 @@ is :data:`corral._layers.LAYERS`, which the README's architecture section shows
 with the order inside the subpackages; tests/test_architecture.py reads every
 import and enforces it)::
 
-    cli                        the command line
-    sweep                      sweeps: a grid of parameters times seeds, runs.csv
-    runs                       run folders: the registry of their files, save and load
-    viz                        pictures (matplotlib)
-    report, sim                the check report; the closed-loop simulator
-    cage                       what a transport cage can push and what hold-back does to sigma
-    view                       one robot's slice of a problem
-    problem                    a scenario assembled into maths
-    references                 what the robots must follow over the run; S's amplification; the held residual
-    law, law_kernels           the control law as pure functions; the same as numba row kernels
-    design, sampled            gains and bounds; envelopes of the sampled, held loop
-    graph, formation, targets  the network and its assumptions; formations; target motion
-    io, scenario, model        atomic files; typed scenario data (imports no maths); robot model
-    _arrays, errors            array conventions, typed errors
-    _layers, _kernel_cache     this list; numba's cache for corral's kernels (import no corral module)
+    cli                             the command line
+    sweep                           sweeps: a grid of parameters times seeds, runs.csv
+    runs                            run folders: the registry of their files, save and load
+    viz                             pictures (matplotlib)
+    report, sim                     the check report; the closed-loop simulator
+    cage                            what a transport cage can push and what hold-back does to sigma
+    view                            one robot's slice of a problem
+    problem                         a scenario assembled into maths
+    references                      what the robots must follow over the run; S's amplification; the held residual
+    safety                          one robot's safety constraints (CBF, APF) and its exact 2-D QP
+    law, law_kernels                the control law as pure functions; the same as numba row kernels
+    design, sampled                 gains and bounds; envelopes of the sampled, held loop
+    graph, formation, targets       the network and its assumptions; formations; target motion
+    io, scenario, model, obstacles  atomic files; typed scenario data (imports no maths); robot model; obstacle geometry
+    _arrays, errors                 array conventions, typed errors
+    _layers, _kernel_cache          this list; numba's cache for corral's kernels (import no corral module)
 
 The names of ``corral.__all__`` are the public API, each imported from its
 module on first use (so that ``corral --help`` and ``import corral.errors``

@@ -24,10 +24,14 @@ Layer = tuple[tuple[str, ...], str]
 LAYERS: tuple[Layer, ...] = (
     (("_layers", "_kernel_cache"), "this list; numba's cache for corral's kernels (import no corral module)"),
     (("_arrays", "errors"), "array conventions, typed errors"),
-    (("io", "scenario", "model"), "atomic files; typed scenario data (imports no maths); robot model"),
+    (
+        ("io", "scenario", "model", "obstacles"),
+        "atomic files; typed scenario data (imports no maths); robot model; obstacle geometry",
+    ),
     (("graph", "formation", "targets"), "the network and its assumptions; formations; target motion"),
     (("design", "sampled"), "gains and bounds; envelopes of the sampled, held loop"),
     (("law", "law_kernels"), "the control law as pure functions; the same as numba row kernels"),
+    (("safety",), "one robot's safety constraints (CBF, APF) and its exact 2-D QP"),
     (("references",), "what the robots must follow over the run; S's amplification; the held residual"),
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
@@ -62,7 +66,7 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
 }
 
 #: The mathematics is pure: matrices in, results out ...
-MATHS = frozenset({"model", "graph", "formation", "targets", "design", "law", "law_kernels"})
+MATHS = frozenset({"model", "obstacles", "safety", "graph", "formation", "targets", "design", "law", "law_kernels"})
 #: ... and imports none of these.
 FORBIDDEN_FOR_MATHS = frozenset({"scenario", "io", "problem", "view", "sim", "viz", "runs", "sweep", "cli"})
 
