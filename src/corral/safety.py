@@ -1,0 +1,461 @@
+"""One robot's safety filter: barrier constraints, potential fields and its exact 2-D QP.
+
+A maths module (imports numpy, :mod:`corral.obstacles`).  Everything here is
+about ONE robot and what it senses; the simulator's stage
+(:mod:`corral.sim.safety_filter`) calls :func:`safe_input` row by row, and a
+per-robot agent can call it alone.
+
+The plant seen by the filter is the head point's double integrator
+``p'' = u`` (gcc-math.md section 2: exact under the inverse input map).
+
+**The barrier (``cbf``).**  The robot's body is a disc of radius ``r`` about its
+centre, which sits ``l`` (``head_offset``) behind the head point (``l = 0`` for
+the double-integrator plant, whose centre is the head point).  Since
+``|c - p| = l`` and distances are 1-Lipschitz, keeping the HEAD point at least
+``r + l + margin`` from an obstacle keeps the whole body disc at least
+``margin`` from it: ``h = d(p) - (r + l + margin) >= 0``.  The centre itself is
+not used because its acceleration depends on ``u`` only along the heading
+``e``: ``c'' = (e.u + l w^2) e + v w e_perp``, so a barrier on the centre loses
+its control authority whenever the robot faces sideways (relative degree not
+well defined); the head point has full authority always.  For another robot
+``j``: ``h = |p - p_j| - (r + l + r_j + l_j + margin)``.
+
+``h`` has relative degree 2; the exponential (high-order) CBF asks
+``h'' + k1 h' + k0 h >= 0`` with ``h' = n.v`` and ``h'' = n.u + v' H v`` (``n``
+the distance's gradient, ``H`` its Hessian: ``(I - n n') / rho`` about a point
+or circle at distance ``rho`` from its centre, 0 off a flat edge), which is
+linear in ``u``: ``-n.u <= v'Hv + k1 h' + k0 h``.  With ``s^2 + k1 s + k0``
+Hurwitz, ``h(0) >= 0`` and ``h'(0) + (k1/2) h(0) >= 0`` (defaults: a double
+pole at -2/s), ``h`` stays non-negative in continuous time.  A robot-robot
+constraint involves both accelerations; it is shared half-half (reciprocal, as
+in ORCA and Wang, Ames and Egerstedt's barrier certificates): each robot
+takes ``-n.u_i <= (v_rel'H v_rel + k1 h' + k0 h) / 2``, and if both do, the
+pair's constraint holds.  The held input (zero-order hold over the control
+period) and the conservative head-point distance are why ``margin`` is there.
+
+**The QP.**  ``min |u - u_nom|^2`` s.t. ``a_j.u <= b_j`` and ``|u_x|, |u_y| <=
+a_max`` (``max_force / mass``), solved exactly by :func:`solve_qp`: the
+incremental algorithm of ORCA's linear program (Seidel's argument: if the
+optimum over the first ``j`` constraints violates constraint ``j + 1``, the new
+optimum is on its line, a 1-D problem over the previous ones).  When the
+constraints are infeasible the robot brakes: ``u = -brake v`` clipped to its
+limits (the hardest stop it can make; every robot of a boxed-in group doing
+so shrinks all relative speeds, which is what the barrier needs to become
+feasible again), and the step is flagged ``infeasible``.
+
+**Potential fields (``apf``)**, as the paper suggests: each obstacle or robot
+within range pushes along ``n`` with ``apf_gain * clip((1/g - 1/range) /
+(1/apf_distance - 1/range), 0, 1)`` (m/s^2) where ``g`` is the gap beyond
+``margin``: Khatib's ``1/g`` profile, zero at ``range``, saturating at
+``apf_gain`` once ``g <= apf_distance`` (bounded near contact and inside); the
+sum is added to ``u_nom`` and clipped to the limits.  No guarantee.
+
+**Deadlock resolution** (both methods): in a symmetric situation (robots
+swapping places head on, a robot pinned behind an obstacle on the line to its
+slot) the filtered input can vanish with the robot at rest short of its goal.
+When the filter is active (it changed ``u_nom``), the robot is slower than
+``deadlock_speed`` and it still wants to move (``|u_nom| > deadlock_speed``
+in m/s^2 units, i.e. it is not at its slot), a tangential bias of
+``deadlock_bias`` (m/s^2) is added to ``u_nom`` along ``R(-90 deg) (-n)`` of
+its nearest constraint, i.e. to the robot's RIGHT as it faces the obstacle or
+neighbour (right-hand rule, as road traffic): two robots meeting head on both
+veer right and pass each other; a robot behind an obstacle slides round it
+clockwise.  The QP is then solved again, so the bias never breaks a constraint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._arrays import Array
+from .obstacles import Circle, Obstacle, Polygon, Wall, closest_point
+
+#: The methods.
+METHODS = ("none", "apf", "cbf")
+#: Feasibility tolerance of the 2-D QP (relative to the constraint's size).
+QP_TOL = 1e-10
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The ``[safety]`` section: which filter and its gains.
+
+    Attributes
+    ----------
+    method : str
+        ``"none"`` (no filter), ``"apf"`` (potential fields) or ``"cbf"`` (barrier).
+    margin : float
+        Extra clearance kept between bodies (m); default 0.01 m, which absorbs the
+        sampled (held) input's overshoot of a continuous-time barrier at the usual
+        10-100 Hz control rates.
+    range : float
+        Sensing range (m): what lies within ``range`` of the robot's centre
+        (an obstacle's surface, another robot's body) is sensed; default 0.5 m,
+        several stopping distances of a lab robot at 0.2 m/s.
+    k1 : float
+        CBF gain on ``h'`` (1/s); default 4.
+    k0 : float
+        CBF gain on ``h`` (1/s^2); default 4: with ``k1 = 4`` a double pole at
+        -2/s, critically damped, so ``h`` approaches the boundary without
+        oscillating, within about 2 s (slow enough for a 10 Hz loop).
+    brake : float
+        Gain of the safe brake ``u = -brake v`` of an infeasible QP (1/s); default 5.
+    apf_gain : float
+        Largest repulsion of one obstacle or robot (m/s^2); default 2.
+    apf_distance : float
+        Gap at and below which the repulsion saturates (m); default 0.02.
+    deadlock_speed : float
+        Speed under which a robot held by the filter counts as stuck (m/s); default
+        0.05, a quarter of a lab robot's top speed.
+    deadlock_bias : float
+        The tangential (right-hand) bias added then (m/s^2); default 0.5; 0 turns
+        deadlock resolution off.
+    """
+
+    method: str = "none"
+    margin: float = 0.01
+    range: float = 0.5
+    k1: float = 4.0
+    k0: float = 4.0
+    brake: float = 5.0
+    apf_gain: float = 2.0
+    apf_distance: float = 0.02
+    deadlock_speed: float = 0.05
+    deadlock_bias: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"safety.method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        for name in ("margin", "k1", "k0", "brake", "apf_gain", "deadlock_speed", "deadlock_bias"):
+            x = float(getattr(self, name))
+            if not (np.isfinite(x) and x >= 0.0):
+                raise ValueError(f"safety.{name} must be finite and >= 0, got {getattr(self, name)}")
+        for name in ("range", "apf_distance"):
+            x = float(getattr(self, name))
+            if not (np.isfinite(x) and x > 0.0):
+                raise ValueError(f"safety.{name} must be finite and > 0, got {getattr(self, name)}")
+        if self.apf_distance >= self.range:
+            raise ValueError(f"safety.apf_distance ({self.apf_distance}) must be less than safety.range ({self.range})")
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Half-planes ``a_j . u <= b_j`` on one robot's head acceleration, and where they come from.
+
+    Attributes
+    ----------
+    a : (m, 2) ndarray
+        Normals: ``-n_j``.
+    b : (m,) ndarray
+        Bounds (m/s^2).
+    h : (m,) ndarray
+        Barrier values (m): the gap beyond the safe distance.
+    n : (m, 2) ndarray
+        Unit gradients of the distances (pointing away from what is sensed).
+    """
+
+    a: Array
+    b: Array
+    h: Array
+    n: Array
+
+
+def _obstacle_geometry(ob: Obstacle, p: Array) -> tuple[float, Array, float]:
+    """Distance, unit gradient and curvature radius of the distance to ``ob`` at head point p."""
+    if isinstance(ob, Circle):
+        r = p - ob.center
+        rho = float(np.hypot(r[0], r[1]))
+        n = r / rho if rho > 0.0 else np.array([1.0, 0.0])
+        return rho - ob.radius, n, rho
+    q = closest_point(ob, p)
+    r = p - q
+    dist = float(np.hypot(r[0], r[1]))
+    verts = ob.vertices if isinstance(ob, Polygon) else ob.points
+    at_vertex = bool(np.min(np.hypot(*(verts - q).T)) <= 1e-12 * (1.0 + float(np.max(np.abs(verts)))))
+    inside = isinstance(ob, Polygon) and _inside(ob, p)
+    if dist > 0.0 and not inside:
+        return dist, r / dist, (dist if at_vertex else np.inf)
+    # on the surface or inside a polygon: the outward normal of the nearest edge
+    e = _nearest_edge(ob, q)
+    n = np.array([e[1], -e[0]]) / float(np.hypot(e[0], e[1]))
+    if isinstance(ob, Wall) and float(np.dot(n, p - ob.points[0])) < 0.0:
+        n = -n
+    return (-dist if inside else 0.0), n, np.inf
+
+
+def _inside(ob: Polygon, p: Array) -> bool:
+    v = ob.vertices
+    e = np.roll(v, -1, axis=0) - v
+    w = p - v
+    return bool(np.all(e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0] > 0.0))
+
+
+def _nearest_edge(ob: Polygon | Wall, q: Array) -> Array:
+    if isinstance(ob, Wall):
+        return np.asarray(ob.points[1] - ob.points[0])
+    v = ob.vertices
+    e = np.roll(v, -1, axis=0) - v
+    w = q - v
+    t = np.clip(np.sum(w * e, axis=1) / np.sum(e * e, axis=1), 0.0, 1.0)
+    k = int(np.argmin(np.hypot(*(w - t[:, None] * e).T)))
+    return np.asarray(e[k])
+
+
+def _row(n: Array, rho: float, v: Array, hval: float, k1: float, k0: float, share: float) -> tuple[Array, float]:
+    """The half-plane ``-n.u <= share (v'Hv + k1 n.v + k0 h)`` with ``H = (I - n n') / rho``."""
+    nv = float(n @ v)
+    curv = (float(v @ v) - nv * nv) / rho if np.isfinite(rho) and rho > 0.0 else 0.0
+    return -n, share * (curv + k1 * nv + k0 * hval)
+
+
+def constraints(
+    head: Array,
+    radius: float,
+    offset: float,
+    others: Array,
+    others_radius: Array,
+    others_offset: Array,
+    obstacles: Sequence[Obstacle],
+    settings: SafetySettings,
+) -> Constraints:
+    """The exponential-CBF half-planes of one robot (module docstring).
+
+    Parameters
+    ----------
+    head : (4,) array_like
+        Its head-point state ``[x, vx, y, vy]``.
+    radius, offset : float
+        Its body radius and the head point's distance ahead of the centre (m;
+        0 for a plant whose centre is its head point).
+    others : (n, 4) array_like
+        The head states of the robots it senses.
+    others_radius, others_offset : (n,) array_like
+        Their radii and head offsets (m).
+    obstacles : sequence of Obstacle
+        The obstacles it senses.
+    settings : SafetySettings
+        Gains and margin.
+
+    Returns
+    -------
+    Constraints
+        One row per obstacle, then one per robot, in the order given.
+    """
+    x = np.asarray(head, dtype=float)
+    p, v = x[[0, 2]], x[[1, 3]]
+    k1, k0, reach = settings.k1, settings.k0, radius + offset + settings.margin
+    rows_a, rows_b, hs, ns = [], [], [], []
+    for ob in obstacles:
+        d, n, rho = _obstacle_geometry(ob, p)
+        hv = d - reach
+        a, b = _row(n, rho, v, hv, k1, k0, 1.0)
+        rows_a.append(a)
+        rows_b.append(b)
+        hs.append(hv)
+        ns.append(n)
+    X = np.asarray(others, dtype=float).reshape(-1, 4)
+    rr, ll = np.asarray(others_radius, dtype=float), np.asarray(others_offset, dtype=float)
+    for j in range(len(X)):
+        r = p - X[j, [0, 2]]
+        rho = float(np.hypot(r[0], r[1]))
+        n = r / rho if rho > 0.0 else np.array([1.0, 0.0])
+        hv = rho - reach - float(rr[j] + ll[j])
+        a, b = _row(n, rho, v - X[j, [1, 3]], hv, k1, k0, 0.5)
+        rows_a.append(a)
+        rows_b.append(b)
+        hs.append(hv)
+        ns.append(n)
+    m = len(rows_a)
+    return Constraints(
+        np.array(rows_a, dtype=float).reshape(m, 2),
+        np.array(rows_b, dtype=float),
+        np.array(hs, dtype=float),
+        np.array(ns, dtype=float).reshape(m, 2),
+    )
+
+
+def _line_solve(u0: Array, a: Array, b: Array, k: int, lo: Array, hi: Array) -> Array | None:
+    """Minimise ``|u - u0|`` on the line ``a_k . u = b_k`` subject to half-planes ``0..k-1`` and the box."""
+    ak, bk = a[k], b[k]
+    nn = float(ak @ ak)
+    p0 = ak * (bk / nn)  # the line's point nearest the origin
+    d = np.array([-ak[1], ak[0]]) / np.sqrt(nn)
+    t_lo, t_hi = -np.inf, np.inf
+    rows = [(a[j], b[j]) for j in range(k)]
+    for i in range(2):  # the box as four half-planes
+        e = np.zeros(2)
+        e[i] = 1.0
+        if np.isfinite(hi[i]):
+            rows.append((e, float(hi[i])))
+        if np.isfinite(lo[i]):
+            rows.append((-e, float(-lo[i])))
+    for aj, bj in rows:
+        den = float(aj @ d)
+        num = float(bj - aj @ p0)
+        scale = float(np.hypot(aj[0], aj[1]))
+        if abs(den) <= 1e-14 * scale:  # parallel: all or nothing
+            if num < -QP_TOL * (scale + abs(bj)):
+                return None
+            continue
+        t = num / den
+        if den > 0.0:
+            t_hi = min(t_hi, t)
+        else:
+            t_lo = max(t_lo, t)
+    if t_lo > t_hi:
+        if t_lo - t_hi > QP_TOL * (1.0 + abs(t_lo) + abs(t_hi)):
+            return None
+        t_hi = t_lo = 0.5 * (t_lo + t_hi)
+    t = min(max(float(d @ (u0 - p0)), t_lo), t_hi)
+    return np.asarray(p0 + t * d)
+
+
+def solve_qp(u_nom: Array, a: Array, b: Array, a_max: float = np.inf) -> tuple[Array, bool]:
+    """Exactly ``argmin |u - u_nom|^2`` s.t. ``a_j . u <= b_j`` and ``|u_x|, |u_y| <= a_max``.
+
+    The incremental 2-D algorithm of ORCA's linear program: start from
+    ``u_nom`` clipped to the box (the box's own optimum); take the constraints
+    in turn, and when the current optimum violates one, the new optimum lies on
+    its line: a 1-D problem over the constraints before it and the box (closed
+    form for a single constraint).  ``O(m^2)`` worst case, ``O(m)`` when few
+    bind.
+
+    Parameters
+    ----------
+    u_nom : (2,) array_like
+        The nominal input (m/s^2).
+    a : (m, 2) array_like
+        Half-plane normals (zero rows are skipped if their ``b >= 0``).
+    b : (m,) array_like
+        Bounds.
+    a_max : float
+        Box limit on each component (m/s^2); inf for none.
+
+    Returns
+    -------
+    u : (2,) ndarray
+        The optimum; when infeasible, ``u_nom`` clipped to the box (the caller brakes).
+    feasible : bool
+        Whether the constraints and the box have a common point.
+    """
+    u0 = np.asarray(u_nom, dtype=float)
+    A = np.asarray(a, dtype=float).reshape(-1, 2)
+    bb = np.asarray(b, dtype=float).reshape(-1)
+    lo, hi = np.full(2, -float(a_max)), np.full(2, float(a_max))
+    u = np.clip(u0, lo, hi)
+    for k in range(len(A)):
+        scale = float(np.hypot(A[k, 0], A[k, 1]))
+        if scale == 0.0:
+            if bb[k] < 0.0:
+                return np.clip(u0, lo, hi), False
+            continue
+        if float(A[k] @ u) - bb[k] <= QP_TOL * (scale * (1.0 + float(np.abs(u).max())) + abs(bb[k])):
+            continue
+        w = _line_solve(u0, A, bb, k, lo, hi)
+        if w is None:
+            return np.clip(u0, lo, hi), False
+        u = w
+    return u, True
+
+
+def safe_brake(velocity: Array, brake: float, a_max: float) -> Array:
+    """The input of an infeasible QP: ``-brake v`` clipped to the box (m/s^2)."""
+    return np.asarray(np.clip(-brake * np.asarray(velocity, dtype=float), -a_max, a_max))
+
+
+def apf_push(cons: Constraints, settings: SafetySettings) -> Array:
+    """The potential-field repulsion (m/s^2) of everything sensed, from the barrier rows' gaps and normals.
+
+    Each row pushes along its ``n`` by ``apf_gain * clip((1/g - 1/range) /
+    (1/apf_distance - 1/range), 0, 1)`` with ``g`` its gap ``h`` (module docstring).
+
+    Parameters
+    ----------
+    cons : Constraints
+        The rows (:func:`constraints`): their ``h`` and ``n``.
+    settings : SafetySettings
+        ``apf_gain``, ``apf_distance``, ``range``.
+
+    Returns
+    -------
+    (2,) ndarray
+    """
+    g = np.maximum(cons.h, 1e-12)
+    inv_r = 1.0 / settings.range
+    mag = settings.apf_gain * np.clip((1.0 / g - inv_r) / (1.0 / settings.apf_distance - inv_r), 0.0, 1.0)
+    return np.asarray(mag @ cons.n) if len(g) else np.zeros(2)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One robot's filtered input and its flags.
+
+    Attributes
+    ----------
+    u : (2,) ndarray
+        The input to apply (m/s^2).
+    active : bool
+        Whether the filter changed ``u_nom``.
+    infeasible : bool
+        Whether the QP was infeasible (the robot brakes).
+    """
+
+    u: Array
+    active: bool
+    infeasible: bool
+
+
+def safe_input(cons: Constraints, velocity: Array, u_nom: Array, a_max: float, settings: SafetySettings) -> Outcome:
+    """The filtered input of one robot from its constraint rows (module docstring).
+
+    Parameters
+    ----------
+    cons : Constraints
+        Its rows (:func:`constraints`).
+    velocity : (2,) array_like
+        Its head-point velocity (m/s).
+    u_nom : (2,) array_like
+        Its nominal (GCC) input (m/s^2).
+    a_max : float
+        Its box limit (m/s^2; inf for none).
+    settings : SafetySettings
+        The method and gains.
+
+    Returns
+    -------
+    Outcome
+    """
+    u0 = np.asarray(u_nom, dtype=float)
+    v = np.asarray(velocity, dtype=float)
+    if settings.method == "none" or len(cons.b) == 0:
+        return Outcome(np.clip(u0, -a_max, a_max) if settings.method != "none" else u0, False, False)
+    if settings.method == "apf":
+        push = apf_push(cons, settings)
+        u = np.clip(u0 + push, -a_max, a_max)
+        active = bool(np.any(push != 0.0))
+        if active and settings.deadlock_bias > 0.0 and _stuck(v, u0, settings):
+            u = np.clip(u + settings.deadlock_bias * _right(cons.n[int(np.argmin(cons.h))]), -a_max, a_max)
+        return Outcome(u, active, False)
+    u, ok = solve_qp(u0, cons.a, cons.b, a_max)
+    if not ok:
+        return Outcome(safe_brake(v, settings.brake, a_max), True, True)
+    active = bool(np.any(np.abs(u - u0) > 1e-12 * (1.0 + np.abs(u0).max())))
+    if active and settings.deadlock_bias > 0.0 and _stuck(v, u0, settings):
+        k = int(np.argmin(cons.h))
+        u2, ok2 = solve_qp(u0 + settings.deadlock_bias * _right(cons.n[k]), cons.a, cons.b, a_max)
+        if ok2:
+            u = u2
+    return Outcome(u, active, False)
+
+
+def _stuck(v: Array, u0: Array, settings: SafetySettings) -> bool:
+    return bool(np.hypot(v[0], v[1]) < settings.deadlock_speed and np.hypot(u0[0], u0[1]) > settings.deadlock_speed)
+
+
+def _right(n: Array) -> Array:
+    """The robot's right as it faces along ``-n`` (towards what it senses)."""
+    f = -n
+    return np.array([f[1], -f[0]])
