@@ -128,7 +128,7 @@ def test_robot_rows_shared_half_half_against_finite_differences():
         assert total == pytest.approx(hdd + st.k1 * hd + st.k0 * h0, abs=1e-4)
 
 
-def _run(method, *, dt=1e-3, T=10.0, goal=(1.5, 0.0), start=(-1.5, 0.02), bias=0.5):
+def _single(method, *, dt=2e-3, T=10.0, goal=(1.5, 0.0), start=(-1.5, 0.02), bias=0.5):
     """A double integrator driven at a goal behind a circle; the body gap at every step."""
     st = SafetySettings(method=method, deadlock_bias=bias)
     ob = Circle("c", [0.0, 0.0], 0.3)
@@ -147,12 +147,12 @@ def _run(method, *, dt=1e-3, T=10.0, goal=(1.5, 0.0), start=(-1.5, 0.02), bias=0
 
 
 def test_cbf_keeps_a_robot_off_a_circle_and_none_collides():
-    gaps, x = _run("cbf")
+    gaps, x = _single("cbf")
     assert gaps.min() >= 0.0
     assert np.hypot(x[0] - 1.5, x[2]) < 0.05  # and it got round (deadlock resolution)
-    gaps, _ = _run("none")
+    gaps, _ = _single("none")
     assert gaps.min() < -0.1
-    gaps, _ = _run("cbf", start=(-1.5, 0.0), bias=0.0)  # dead on, no bias: stops short
+    gaps, _ = _single("cbf", start=(-1.5, 0.0), bias=0.0)  # dead on, no bias: stops short
     assert gaps.min() >= 0.0 and gaps[-1] < 0.05
 
 
@@ -174,3 +174,209 @@ def test_settings_validation_is_one_line():
         SafetySettings(range=0.0)
     with pytest.raises(ValueError, match=r"safety\.k0"):
         SafetySettings(k0=-1.0)
+
+
+# --- the filter stage of the reference engine ----------------------------------------------------------------------
+
+from corral.model import head_state  # noqa: E402
+from corral.obstacles import Obstacle  # noqa: E402
+from corral.problem import assemble  # noqa: E402
+from corral.scenario import loads  # noqa: E402
+from corral.sim.engine import simulate  # noqa: E402
+from corral.sim.safety_filter import Others, SafetyFilter, filter_one  # noqa: E402
+from corral.sim.stages import Observation  # noqa: E402
+
+RADIUS = 0.04
+
+
+def _header(name, dynamics, duration, extra=()):
+    return [
+        f'name = "{name}"',
+        f"duration = {duration}",
+        "dt = 0.01",
+        "control_rate = 50.0",
+        f'dynamics = "{dynamics}"',
+        "log_every = 1",  # every plant step: the gaps are checked at each one
+        "tolerance = 0.02",
+        "",
+        "[controller]",
+        'law = "continuous"',
+        'c = "auto"',
+        "mu = 0.05",
+        "kappa = 0.01",
+        "",
+        "[robot]",
+        f"radius = {RADIUS}",
+        "head_offset = 0.03",
+        "mass = 0.2",
+        "inertia = 1.6e-4",
+        "max_speed = 0.3",
+        "",
+        *extra,
+    ]
+
+
+def _followers_and_ring(poses, offsets, target="T"):
+    lines = [
+        "[[subgroups]]",
+        'id = "G"',
+        f'targets = ["{target}"]',
+        'formation = { shape = "offsets", offsets = [' + ", ".join(f"[{x:.6f}, {y:.6f}]" for x, y in offsets) + "] }",
+        "",
+    ]
+    n = len(poses)
+    for i, (x, y, th) in enumerate(poses):
+        lines += ["[[followers]]", f'id = "R{i + 1}"', 'subgroup = "G"', f"pose = [{x:.6f}, {y:.6f}, {th:.6f}]", ""]
+    edges = [(target, "R1")] + [(f"R{i}", f"R{i + 1}") for i in range(1, n)] + [(f"R{n}", "R1")]  # a directed ring
+    for f, t in edges:
+        lines += ["[[edges]]", f'from = "{f}"', f'to = "{t}"', "weight = 1.0", ""]
+    return lines
+
+
+def swap_problem(n=12, dynamics="unicycle", duration=30.0, R=0.5):
+    """n robots on a circle around a target, each sent to its antipode (offsets formation, directed ring)."""
+    a = 2 * np.pi * np.arange(n) / n
+    poses = [(R * np.cos(x), R * np.sin(x), x + np.pi) for x in a]
+    offsets = [(-R * np.cos(x), -R * np.sin(x)) for x in a]
+    extra = ["[[targets]]", 'id = "T"', "position = [0.0, 0.0]", ""]
+    return assemble(
+        loads("\n".join(_header("swap-test", dynamics, duration, extra) + _followers_and_ring(poses, offsets)))
+    )
+
+
+ESCORT_OBSTACLES: tuple[Obstacle, ...] = (
+    Circle("rock", [0.6, 0.2], 0.07),
+    Polygon("crate", [[1.1, -0.28], [1.25, -0.28], [1.25, -0.14], [1.1, -0.14]]),
+    Wall("fence", [[1.6, 0.12], [1.6, 0.3]]),
+)
+
+
+def escort_problem(dynamics="unicycle", duration=30.0):
+    """Four robots hold a square around a target moving 2 m along x; obstacles lie on three robots' paths."""
+    off = [(0.2, 0.0), (0.0, 0.2), (-0.2, 0.0), (0.0, -0.2)]
+    extra = [
+        "[[targets]]",
+        'id = "T"',
+        "position = [0.0, 0.0]",
+        'motion = "waypoints"',
+        "waypoints = [[2.0, 0.0]]",
+        "speed = 0.1",
+        "max_accel = 0.05",
+        "",
+    ]
+    text = _header("escort-test", dynamics, duration, extra) + _followers_and_ring([(x, y, 0.0) for x, y in off], off)
+    return assemble(loads("\n".join(text)))
+
+
+def _centres(res):
+    return res.pose[..., :2] if res.pose is not None else res.x_F[..., [0, 2]]
+
+
+def _robot_gaps(res):
+    """(T,) the smallest surface-to-surface gap between two robots at each logged (= plant) step."""
+    c = _centres(res)
+    d = np.linalg.norm(c[:, :, None] - c[:, None], axis=-1) + 1e9 * np.eye(c.shape[1])
+    return d.min(axis=(1, 2)) - 2 * RADIUS
+
+
+def _obstacle_gaps(res, obstacles):
+    c = _centres(res)
+    return np.min([distance(o, c).min(axis=-1) for o in obstacles], axis=0) - RADIUS
+
+
+def _run(pb, method, obstacles=()):
+    filters = [] if method == "none" else [SafetyFilter.for_problem(pb, SafetySettings(method=method), obstacles)]
+    res = simulate(pb, filters=filters, engine="reference")
+    assert res.status == "complete" and res.engine == "reference"
+    assert len(res.t) == pb.scenario.duration / pb.scenario.dt + 1  # every plant step logged
+    return res
+
+
+def test_for_problem_and_kernel():
+    pb = swap_problem(n=4, duration=0.1)
+    assert SafetyFilter.for_problem(pb) is None  # the problem's default: no safety
+    assert SafetyFilter.for_problem(pb, SafetySettings(method="none")) is None
+    flt = SafetyFilter.for_problem(pb, SafetySettings(method="cbf"))
+    assert flt is not None and len(flt.bodies) == 4
+    spec = flt.kernel()
+    assert spec.slot == "filter" and "no compiled form" in (spec.why_not or "")
+
+
+@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
+@pytest.mark.parametrize("method", ["cbf", "apf"])
+def test_one_robot_alone_equals_its_row_in_the_stage(dynamics, method):
+    pb = swap_problem(n=8, dynamics=dynamics, duration=0.1, R=0.3)
+    flt = SafetyFilter.for_problem(pb, SafetySettings(method=method, range=0.3), ESCORT_OBSTACLES)
+    rng = np.random.default_rng(5)
+    B, M = 2, 8
+    pose = np.concatenate([rng.uniform(0.3, 1.5, (B, M, 2)), rng.uniform(-np.pi, np.pi, (B, M, 1))], axis=-1)
+    vel = rng.normal(scale=0.2, size=(B, M, 2))
+    if dynamics == "unicycle":
+        heads = head_state(np.concatenate([pose, vel], axis=-1), 0.03)
+        centres, p = pose[..., :2], pose
+    else:
+        heads = np.stack([pose[..., 0], vel[..., 0], pose[..., 1], vel[..., 1]], axis=-1)
+        centres, p = pose[..., :2], None
+    obs = Observation(
+        0.0,
+        heads,
+        np.zeros((B, 1, 4)),
+        centres,
+        np.full(M, RADIUS),
+        p,
+        np.zeros((M, 4)),
+        np.zeros((M, 2)),
+        np.zeros((B, M, 4)),
+    )
+    u_nom = rng.normal(size=(B, M, 2))
+    u, ch = flt(obs, u_nom)
+    assert set(ch) == {"u_nominal", "filter_active", "infeasible"}
+    assert ch["u_nominal"].shape == (B, M, 2) and ch["filter_active"].shape == (B, M)
+    assert np.array_equal(ch["u_nominal"], u_nom)
+    assert ch["filter_active"].any()  # the case exercises the filter
+    body = flt.bodies[0]
+    for b in range(B):
+        for i in range(M):
+            j = [k for k in range(M) if k != i]  # everything, in index order: the filter keeps what it senses
+            others = Others(heads[b, j], centres[b, j], np.full(M - 1, RADIUS), np.full(M - 1, 0.03))
+            alone = filter_one(
+                body,
+                heads[b, i],
+                centres[b, i],
+                others,
+                ESCORT_OBSTACLES,
+                u_nom[b, i],
+                flt.settings,
+                headings=dynamics == "unicycle",
+            )
+            assert np.array_equal(alone.u, u[b, i]), (b, i)
+            assert float(alone.active) == ch["filter_active"][b, i]
+            assert float(alone.infeasible) == ch["infeasible"][b, i]
+
+
+@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
+def test_swap_collides_without_filter_and_not_with_cbf_quick(dynamics):
+    pb = swap_problem(dynamics=dynamics, duration=3.0)
+    assert _robot_gaps(_run(pb, "none")).min() < 0.0
+    assert _robot_gaps(_run(pb, "cbf")).min() >= 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
+def test_swap_completes_collision_free_with_cbf(dynamics):
+    pb = swap_problem(dynamics=dynamics)
+    res = _run(pb, "cbf")
+    assert _robot_gaps(res).min() >= 0.0
+    assert res.error_norms[-1].max() < pb.scenario.tolerance  # the deadlock at the centre was resolved
+    assert res.arrays["filter_active"].any()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
+def test_escort_through_obstacles_stays_clear_with_cbf(dynamics):
+    pb = escort_problem(dynamics)
+    assert _obstacle_gaps(_run(pb, "none"), ESCORT_OBSTACLES).min() < -0.05
+    res = _run(pb, "cbf", ESCORT_OBSTACLES)
+    assert _obstacle_gaps(res, ESCORT_OBSTACLES).min() >= 0.0
+    assert _robot_gaps(res).min() >= 0.0
+    assert res.error_norms[-1].max() < pb.scenario.tolerance  # it recovers its formation after the obstacles

@@ -48,7 +48,10 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
     "sim": (
         (("layout", "control"), "what a stage's compiled form is, the kernels' records and indices; run control"),
         (("stages",), "the stages' protocols and the values between them"),
-        (("plants", "gcc", "record", "metrics", "series", "starts"), "the built-in stages; logs; metrics"),
+        (
+            ("plants", "gcc", "record", "metrics", "series", "starts", "safety_filter"),
+            "the built-in stages; logs; metrics",
+        ),
         (("world", "result"), "the rigid-body world (pymunk); a run's Result and its summary"),
         (("caging",), "boxes in a world: its stages and delivery metrics"),
         (("loop",), "the wired stages of a problem (build_loop) and a run's per-copy outcome"),
