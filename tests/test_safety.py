@@ -159,12 +159,15 @@ def test_cbf_keeps_a_robot_off_a_circle_and_none_collides():
 def test_apf_pushes_away_and_is_bounded():
     st = SafetySettings(method="apf")
     ob = Circle("c", [0.0, 0.0], 0.3)
-    for d in (0.0001, 0.01, 0.1, 0.4, 0.6):
+    for d in (0.0001, 0.01, 0.05, 0.2, 0.4):
         c = constraints([0.3 + 0.04 + st.margin + d, 0.0, 0.0, 0.0], 0.04, 0.0, np.zeros((0, 4)), [], [], [ob], st)
         push = apf_push(c, st)
         assert 0.0 <= push[0] <= st.apf_gain and push[1] == 0.0
-        assert (push[0] == 0.0) == (d >= st.range)
+        assert (push[0] == 0.0) == (d >= st.apf_range)
         assert (push[0] == st.apf_gain) == (d <= st.apf_distance)
+        x = [0.3 + 0.04 + st.margin + d, -0.2, 0.0, 0.0]  # closing in at 0.2 m/s: damped within apf_range
+        more = apf_push(constraints(x, 0.04, 0.0, np.zeros((0, 4)), [], [], [ob], st), st)[0] - push[0]
+        assert more == pytest.approx(st.apf_damping * 0.2 if d < st.apf_range else 0.0)
 
 
 def test_settings_validation_is_one_line():
@@ -358,25 +361,35 @@ def test_one_robot_alone_equals_its_row_in_the_stage(dynamics, method):
 def test_swap_collides_without_filter_and_not_with_cbf_quick(dynamics):
     pb = swap_problem(dynamics=dynamics, duration=3.0)
     assert _robot_gaps(_run(pb, "none")).min() < 0.0
-    assert _robot_gaps(_run(pb, "cbf")).min() >= 0.0
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
-def test_swap_completes_collision_free_with_cbf(dynamics):
-    pb = swap_problem(dynamics=dynamics)
     res = _run(pb, "cbf")
     assert _robot_gaps(res).min() >= 0.0
-    assert res.error_norms[-1].max() < pb.scenario.tolerance  # the deadlock at the centre was resolved
-    assert res.arrays["filter_active"].any()
+    fa = res.arrays["filter_active"]  # held with u between control updates (hold = 2 plant steps)
+    assert np.isfinite(fa).all() and fa.any() and np.array_equal(fa[1::2], fa[0:-1:2])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
-def test_escort_through_obstacles_stays_clear_with_cbf(dynamics):
+@pytest.mark.parametrize("method", ["cbf", "apf"])
+def test_swap_completes_collision_free_with_the_filter(dynamics, method):
+    pb = swap_problem(dynamics=dynamics)
+    res = _run(pb, method)
+    assert _robot_gaps(res).min() >= 0.0
+    assert res.error_norms[-1].max() < pb.scenario.tolerance  # the deadlock at the centre was resolved
+    assert np.nansum(res.arrays["filter_active"]) > 0  # logged at control steps
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
+def test_escort_collides_without_filter(dynamics):
+    assert _obstacle_gaps(_run(escort_problem(dynamics), "none"), ESCORT_OBSTACLES).min() < -0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
+@pytest.mark.parametrize("method", ["cbf", "apf"])
+def test_escort_through_obstacles_stays_clear_with_the_filter(dynamics, method):
     pb = escort_problem(dynamics)
-    assert _obstacle_gaps(_run(pb, "none"), ESCORT_OBSTACLES).min() < -0.05
-    res = _run(pb, "cbf", ESCORT_OBSTACLES)
+    res = _run(pb, method, ESCORT_OBSTACLES)
     assert _obstacle_gaps(res, ESCORT_OBSTACLES).min() >= 0.0
     assert _robot_gaps(res).min() >= 0.0
     assert res.error_norms[-1].max() < pb.scenario.tolerance  # it recovers its formation after the obstacles

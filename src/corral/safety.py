@@ -44,10 +44,12 @@ so shrinks all relative speeds, which is what the barrier needs to become
 feasible again), and the step is flagged ``infeasible``.
 
 **Potential fields (``apf``)**, as the paper suggests: each obstacle or robot
-within range pushes along ``n`` with ``apf_gain * clip((1/g - 1/range) /
-(1/apf_distance - 1/range), 0, 1)`` (m/s^2) where ``g`` is the gap beyond
-``margin``: Khatib's ``1/g`` profile, zero at ``range``, saturating at
-``apf_gain`` once ``g <= apf_distance`` (bounded near contact and inside); the
+within range pushes along ``n`` with ``apf_gain * clip((1/g - 1/apf_range) /
+(1/apf_distance - 1/apf_range), 0, 1)`` (m/s^2) where ``g`` is the gap beyond
+``margin``: Khatib's ``1/g`` profile, zero from ``apf_range`` on, saturating at
+``apf_gain`` once ``g <= apf_distance`` (bounded near contact and inside),
+plus a damping ``apf_damping * max(0, -h')`` along ``n`` while closing in within
+``apf_range`` (proportional to the approach speed, so bounded by it); the
 sum is added to ``u_nom`` and clipped to the limits.  No guarantee.
 
 **Deadlock resolution** (both methods): in a symmetric situation (robots
@@ -104,9 +106,20 @@ class SafetySettings:
     brake : float
         Gain of the safe brake ``u = -brake v`` of an infeasible QP (1/s); default 5.
     apf_gain : float
-        Largest repulsion of one obstacle or robot (m/s^2); default 2.
+        Largest repulsion of one obstacle or robot (m/s^2); default 10: of the
+        order of the GCC input of the built-ins at the start (``c`` about 20 times
+        errors of tenths of a metre), so that the repulsion can stop a robot
+        the law drives at something.
+    apf_range : float
+        Gap from which on the repulsion is zero (m, Khatib's ``rho_0``); default
+        0.1, less than a formation's usual spacing, so that a formation at rest
+        away from obstacles is not distorted; at most ``range``.
     apf_distance : float
         Gap at and below which the repulsion saturates (m); default 0.02.
+    apf_damping : float
+        Damping of the approach speed within ``apf_range`` (1/s); default 10,
+        which takes out a 0.2 m/s approach within 2 cm (the 12-robot swap of
+        the tests stays collision-free with it, not with 5).
     deadlock_speed : float
         Speed under which a robot held by the filter counts as stuck (m/s); default
         0.05, a quarter of a lab robot's top speed.
@@ -121,7 +134,9 @@ class SafetySettings:
     k1: float = 4.0
     k0: float = 4.0
     brake: float = 5.0
-    apf_gain: float = 2.0
+    apf_gain: float = 10.0
+    apf_range: float = 0.1
+    apf_damping: float = 10.0
     apf_distance: float = 0.02
     deadlock_speed: float = 0.05
     deadlock_bias: float = 0.5
@@ -129,16 +144,20 @@ class SafetySettings:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"safety.method must be one of {', '.join(METHODS)}, got {self.method!r}")
-        for name in ("margin", "k1", "k0", "brake", "apf_gain", "deadlock_speed", "deadlock_bias"):
+        for name in ("margin", "k1", "k0", "brake", "apf_gain", "apf_damping", "deadlock_speed", "deadlock_bias"):
             x = float(getattr(self, name))
             if not (np.isfinite(x) and x >= 0.0):
                 raise ValueError(f"safety.{name} must be finite and >= 0, got {getattr(self, name)}")
-        for name in ("range", "apf_distance"):
+        for name in ("range", "apf_range", "apf_distance"):
             x = float(getattr(self, name))
             if not (np.isfinite(x) and x > 0.0):
                 raise ValueError(f"safety.{name} must be finite and > 0, got {getattr(self, name)}")
-        if self.apf_distance >= self.range:
-            raise ValueError(f"safety.apf_distance ({self.apf_distance}) must be less than safety.range ({self.range})")
+        if self.apf_range > self.range:
+            raise ValueError(f"safety.apf_range ({self.apf_range}) must be at most safety.range ({self.range})")
+        if self.apf_distance >= self.apf_range:
+            raise ValueError(
+                f"safety.apf_distance ({self.apf_distance}) must be less than safety.apf_range ({self.apf_range})"
+            )
 
 
 @dataclass(frozen=True)
@@ -155,12 +174,15 @@ class Constraints:
         Barrier values (m): the gap beyond the safe distance.
     n : (m, 2) ndarray
         Unit gradients of the distances (pointing away from what is sensed).
+    hdot : (m,) ndarray
+        The gaps' rates ``h' = n . v`` (m/s; ``v`` relative to a sensed robot).
     """
 
     a: Array
     b: Array
     h: Array
     n: Array
+    hdot: Array
 
 
 def _obstacle_geometry(ob: Obstacle, p: Array) -> tuple[float, Array, float]:
@@ -247,11 +269,12 @@ def constraints(
     x = np.asarray(head, dtype=float)
     p, v = x[[0, 2]], x[[1, 3]]
     k1, k0, reach = settings.k1, settings.k0, radius + offset + settings.margin
-    rows_a, rows_b, hs, ns = [], [], [], []
+    rows_a, rows_b, hs, ns, hd = [], [], [], [], []
     for ob in obstacles:
         d, n, rho = _obstacle_geometry(ob, p)
         hv = d - reach
         a, b = _row(n, rho, v, hv, k1, k0, 1.0)
+        hd.append(float(n @ v))
         rows_a.append(a)
         rows_b.append(b)
         hs.append(hv)
@@ -264,6 +287,7 @@ def constraints(
         n = r / rho if rho > 0.0 else np.array([1.0, 0.0])
         hv = rho - reach - float(rr[j] + ll[j])
         a, b = _row(n, rho, v - X[j, [1, 3]], hv, k1, k0, 0.5)
+        hd.append(float(n @ (v - X[j, [1, 3]])))
         rows_a.append(a)
         rows_b.append(b)
         hs.append(hv)
@@ -274,6 +298,7 @@ def constraints(
         np.array(rows_b, dtype=float),
         np.array(hs, dtype=float),
         np.array(ns, dtype=float).reshape(m, 2),
+        np.array(hd, dtype=float),
     )
 
 
@@ -369,23 +394,25 @@ def safe_brake(velocity: Array, brake: float, a_max: float) -> Array:
 def apf_push(cons: Constraints, settings: SafetySettings) -> Array:
     """The potential-field repulsion (m/s^2) of everything sensed, from the barrier rows' gaps and normals.
 
-    Each row pushes along its ``n`` by ``apf_gain * clip((1/g - 1/range) /
-    (1/apf_distance - 1/range), 0, 1)`` with ``g`` its gap ``h`` (module docstring).
+    Each row pushes along its ``n`` by ``apf_gain * clip((1/g - 1/apf_range) /
+    (1/apf_distance - 1/apf_range), 0, 1)`` with ``g`` its gap ``h``, plus
+    ``apf_damping * max(0, -h')`` within ``apf_range`` (module docstring).
 
     Parameters
     ----------
     cons : Constraints
         The rows (:func:`constraints`): their ``h`` and ``n``.
     settings : SafetySettings
-        ``apf_gain``, ``apf_distance``, ``range``.
+        ``apf_gain``, ``apf_distance``, ``apf_range``.
 
     Returns
     -------
     (2,) ndarray
     """
     g = np.maximum(cons.h, 1e-12)
-    inv_r = 1.0 / settings.range
+    inv_r = 1.0 / settings.apf_range
     mag = settings.apf_gain * np.clip((1.0 / g - inv_r) / (1.0 / settings.apf_distance - inv_r), 0.0, 1.0)
+    mag = mag + settings.apf_damping * np.where(g < settings.apf_range, np.maximum(0.0, -cons.hdot), 0.0)
     return np.asarray(mag @ cons.n) if len(g) else np.zeros(2)
 
 

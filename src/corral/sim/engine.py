@@ -176,6 +176,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
             ctl.report(0, steps)
+            channels: dict[str, Array] = {}
             for k in range(steps + 1):
                 t = k * dt
                 if ctl.should_stop():
@@ -185,9 +186,9 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                 log = rec.wants(k)
                 if update or log:
                     obs = loop.observer(t, sensed, loop.targets.states(ts, t, sensed))
-                channels: dict[str, Array] = {}
                 if update:
                     assert obs is not None
+                    channels = {}  # the filters' channels, held with u until the next update
                     u_new = loop.controller(obs)
                     for flt in loop.filters:
                         u_new, logged = flt(obs, u_new)
