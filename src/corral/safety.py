@@ -280,25 +280,27 @@ def constraints(
         hs.append(hv)
         ns.append(n)
     X = np.asarray(others, dtype=float).reshape(-1, 4)
-    rr, ll = np.asarray(others_radius, dtype=float), np.asarray(others_offset, dtype=float)
-    for j in range(len(X)):
-        r = p - X[j, [0, 2]]
-        rho = float(np.hypot(r[0], r[1]))
-        n = r / rho if rho > 0.0 else np.array([1.0, 0.0])
-        hv = rho - reach - float(rr[j] + ll[j])
-        a, b = _row(n, rho, v - X[j, [1, 3]], hv, k1, k0, 0.5)
-        hd.append(float(n @ (v - X[j, [1, 3]])))
-        rows_a.append(a)
-        rows_b.append(b)
-        hs.append(hv)
-        ns.append(n)
     m = len(rows_a)
+    a_obs, b_obs = np.array(rows_a, dtype=float).reshape(m, 2), np.array(rows_b, dtype=float)
+    h_obs, n_obs, hd_obs = np.array(hs, dtype=float), np.array(ns, dtype=float).reshape(m, 2), np.array(hd, dtype=float)
+    if len(X) == 0:
+        return Constraints(a_obs, b_obs, h_obs, n_obs, hd_obs)
+    # the robots, all at once: -n.u <= (v_rel'Hv_rel + k1 h' + k0 h) / 2, H = (I - n n') / rho
+    r = p - X[:, [0, 2]]
+    rho = np.hypot(r[:, 0], r[:, 1])
+    pos = rho > 0.0
+    n = np.where(pos[:, None], r / np.where(pos, rho, 1.0)[:, None], np.array([1.0, 0.0]))
+    vrel = v - X[:, [1, 3]]
+    nv = np.sum(n * vrel, axis=1)
+    curv = np.where(pos, (np.sum(vrel * vrel, axis=1) - nv * nv) / np.where(pos, rho, 1.0), 0.0)
+    hv = rho - reach - (np.asarray(others_radius, dtype=float) + np.asarray(others_offset, dtype=float))
+    b = 0.5 * (curv + k1 * nv + k0 * hv)
     return Constraints(
-        np.array(rows_a, dtype=float).reshape(m, 2),
-        np.array(rows_b, dtype=float),
-        np.array(hs, dtype=float),
-        np.array(ns, dtype=float).reshape(m, 2),
-        np.array(hd, dtype=float),
+        np.concatenate([a_obs, -n]),
+        np.concatenate([b_obs, b]),
+        np.concatenate([h_obs, hv]),
+        np.concatenate([n_obs, n]),
+        np.concatenate([hd_obs, nv]),
     )
 
 
