@@ -152,6 +152,8 @@ def test_cbf_keeps_a_robot_off_a_circle_and_none_collides():
     assert np.hypot(x[0] - 1.5, x[2]) < 0.05  # and it got round (deadlock resolution)
     gaps, _ = _single("none")
     assert gaps.min() < -0.1
+    gaps, x = _single("cbf", start=(-1.5, 0.0))  # dead on: pinned without the bias
+    assert gaps.min() >= 0.0 and np.hypot(x[0] - 1.5, x[2]) < 0.05
     gaps, _ = _single("cbf", start=(-1.5, 0.0), bias=0.0)  # dead on, no bias: stops short
     assert gaps.min() >= 0.0 and gaps[-1] < 0.05
 
@@ -303,6 +305,18 @@ def test_for_problem_and_kernel():
     assert flt is not None and len(flt.bodies) == 4
     spec = flt.kernel()
     assert spec.slot == "filter" and "no compiled form" in (spec.why_not or "")
+    same = SafetyFilter.from_robots(flt.settings, (), pb.robots)
+    assert same.bodies == flt.bodies  # the views' bodies are the problem's robots, row by row
+
+
+def test_infeasible_brakes_and_is_flagged():
+    st = SafetySettings(method="cbf")
+    x = np.array([0.0, 0.3, 0.0, -0.1])
+    others = np.array([[0.1, 0.0, 0.0, 0.0], [-0.1, 0.0, 0.0, 0.0]])  # squeezed between two robots: overlapping
+    c = constraints(x, 0.04, 0.0, others, [0.04, 0.04], [0.0, 0.0], [], st)
+    out = safe_input(c, x[[1, 3]], [1.0, 1.0], 0.5, st)
+    assert out.infeasible and out.active
+    assert np.allclose(out.u, np.clip(-st.brake * x[[1, 3]], -0.5, 0.5))
 
 
 @pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])

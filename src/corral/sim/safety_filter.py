@@ -25,10 +25,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .._arrays import Array
+from ..model import Robots
 from ..obstacles import Obstacle, distance
 from ..problem import Problem
 from ..safety import Outcome, SafetySettings, constraints, safe_input
-from ..view import robot_views
+from ..view import Body, robot_views
 from .layout import KernelSpec
 from .stages import Observation
 
@@ -180,6 +181,27 @@ class SafetyFilter:
             return None
         obs = tuple(obstacles) if obstacles is not None else tuple(getattr(pb, "obstacles", ()))
         return cls(st, obs, tuple(v.body for v in robot_views(pb)))
+
+    @classmethod
+    def from_robots(cls, settings: SafetySettings, obstacles: Sequence[Obstacle], robots: Robots) -> SafetyFilter:
+        """The filter of robots given as :class:`~corral.model.Robots` columns (no problem needed).
+
+        Parameters
+        ----------
+        settings : SafetySettings
+            The method and gains.
+        obstacles : sequence of Obstacle
+            The obstacles.
+        robots : Robots
+            Per-follower parameters; follower i's body is row i.
+
+        Returns
+        -------
+        SafetyFilter
+        """
+        names = list(Robots.__dataclass_fields__)
+        cols = [np.broadcast_to(np.asarray(getattr(robots, k), dtype=float), np.shape(robots.radius)) for k in names]
+        return cls(settings, tuple(obstacles), tuple(Body(*map(float, row)) for row in zip(*cols, strict=True)))
 
     def neighbours(self, centres: Array) -> list[list[int]]:
         """Each robot's candidate neighbours (ascending), from a KD-tree over the centres.
