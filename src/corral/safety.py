@@ -56,8 +56,8 @@ sum is added to ``u_nom`` and clipped to the limits.  No guarantee.
 swapping places head on, a robot pinned behind an obstacle on the line to its
 slot) the filtered input can vanish with the robot at rest short of its goal.
 When the filter is active (it changed ``u_nom``), the robot is slower than
-``deadlock_speed`` and it still wants to move (``|u_nom| > deadlock_speed``
-in m/s^2 units, i.e. it is not at its slot), a tangential bias of
+``deadlock_speed`` and its nominal input is stronger than the bias
+(``|u_nom| > deadlock_bias``: it is pushed, not resting at its slot), a tangential bias of
 ``deadlock_bias`` (m/s^2) is added to ``u_nom`` along ``R(-90 deg) (-n)`` of
 its nearest constraint, i.e. to the robot's RIGHT as it faces the obstacle or
 neighbour (right-hand rule, as road traffic): two robots meeting head on both
@@ -481,7 +481,8 @@ def safe_input(cons: Constraints, velocity: Array, u_nom: Array, a_max: float, s
 
 
 def _stuck(v: Array, u0: Array, settings: SafetySettings) -> bool:
-    return bool(np.hypot(v[0], v[1]) < settings.deadlock_speed and np.hypot(u0[0], u0[1]) > settings.deadlock_speed)
+    slow = np.hypot(v[0], v[1]) < settings.deadlock_speed
+    return bool(slow and np.hypot(u0[0], u0[1]) > settings.deadlock_bias)
 
 
 def _right(n: Array) -> Array:
