@@ -183,6 +183,7 @@ def test_settings_validation_is_one_line():
 
 # --- the filter stage of the reference engine ----------------------------------------------------------------------
 
+from corral.errors import CorralError  # noqa: E402
 from corral.model import head_state  # noqa: E402
 from corral.obstacles import Obstacle  # noqa: E402
 from corral.problem import assemble  # noqa: E402
@@ -305,6 +306,9 @@ def test_for_problem_and_kernel():
     assert flt is not None and len(flt.bodies) == 4
     spec = flt.kernel()
     assert spec.slot == "filter" and "no compiled form" in (spec.why_not or "")
+    assert simulate(pb, filters=[flt]).engine == "reference"  # auto: the compiled engine refuses it
+    with pytest.raises(CorralError, match="safety filter has no compiled form"):
+        simulate(pb, filters=[flt], engine="compiled")
     same = SafetyFilter.from_robots(flt.settings, (), pb.robots)
     assert same.bodies == flt.bodies  # the views' bodies are the problem's robots, row by row
 
