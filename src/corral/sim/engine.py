@@ -195,6 +195,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
             ctl.report(0, steps)
+            channels: dict[str, Array] = {}
             for k in range(steps + 1):
                 t = k * dt
                 if ctl.should_stop():
@@ -205,9 +206,9 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                 if update or log:
                     obs = loop.observer(t, sensed, loop.targets.states(ts, t, sensed))
                     track(k, obs.xi)
-                channels: dict[str, Array] = {}
                 if update:
                     assert obs is not None
+                    channels = {}  # the filters' channels, held with u until the next update
                     u_new = loop.controller(obs)
                     for flt in loop.filters:
                         u_new, logged = flt(obs, u_new)
