@@ -115,3 +115,88 @@ def outside_arena(points: Sequence[Point], size: Sequence[float], margin: float 
 def inside_arena(p: Sequence[float], size: Sequence[float]) -> bool:
     """Whether ``p`` lies in the arena ``[0, w] x [0, h]`` (edges included)."""
     return 0.0 <= p[0] <= size[0] and 0.0 <= p[1] <= size[1]
+
+
+# ----------------------------------------------------------------------------- obstacles
+
+
+def point_segment_distance(p: Sequence[float], a: Sequence[float], b: Sequence[float]) -> float:
+    """Distance from ``p`` to the segment from ``a`` to ``b``."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    den = dx * dx + dy * dy
+    s = 0.0 if den == 0.0 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / den))
+    return math.hypot(p[0] - a[0] - s * dx, p[1] - a[1] - s * dy)
+
+
+def point_polygon_distance(p: Sequence[float], vertices: Sequence[Point]) -> float:
+    """Signed distance from ``p`` to a convex polygon's boundary (negative inside)."""
+    n = len(vertices)
+    d = min(point_segment_distance(p, vertices[i], vertices[(i + 1) % n]) for i in range(n))
+    return -d if _inside_convex(p, vertices) else d
+
+
+def _inside_convex(p: Sequence[float], vertices: Sequence[Point]) -> bool:
+    n = len(vertices)
+    signs = set()
+    for i in range(n):
+        (x0, y0), (x1, y1) = vertices[i], vertices[(i + 1) % n]
+        c = (x1 - x0) * (p[1] - y0) - (y1 - y0) * (p[0] - x0)
+        if c != 0.0:
+            signs.add(c > 0)
+    return len(signs) <= 1
+
+
+def convexity_problem(vertices: Sequence[Point]) -> str | None:
+    """What makes ``vertices`` not a convex polygon (either orientation), or None.
+
+    Refused: fewer than 3 vertices, a repeated vertex, a vertex on the line
+    through its neighbours (degenerate), a turn the other way (non-convex), or a
+    boundary that winds more than once around (a star).
+
+    Examples
+    --------
+    >>> convexity_problem([(0, 0), (1, 0), (1, 1), (0, 1)]) is None
+    True
+    >>> convexity_problem([(0, 0), (2, 0), (1, 0.5), (2, 2), (0, 2)])
+    'is not convex: it turns the other way at vertex 3 [1, 0.5]'
+    """
+    n = len(vertices)
+    if n < 3:
+        return f"must hold at least 3 [x, y] vertices, got {n}"
+    scale = max(max(abs(x), abs(y)) for x, y in vertices) or 1.0
+    turns = []
+    for i in range(n):
+        (xa, ya), (xb, yb), (xc, yc) = vertices[i - 1], vertices[i], vertices[(i + 1) % n]
+        ux, uy, vx, vy = xb - xa, yb - ya, xc - xb, yc - yb
+        if math.hypot(vx, vy) <= 1e-12 * scale:
+            return f"repeats vertex {i + 1} [{xb:g}, {yb:g}] (degenerate)"
+        cross = ux * vy - uy * vx
+        if abs(cross) <= 1e-12 * max(scale * scale, 1e-300):
+            return f"is degenerate: vertex {i + 1} [{xb:g}, {yb:g}] lies on the line through its neighbours"
+        turns.append((cross, math.atan2(cross, ux * vx + uy * vy)))
+    sign = turns[0][0] > 0
+    for i, (cross, _) in enumerate(turns):
+        if (cross > 0) != sign:
+            x, y = vertices[i]
+            return f"is not convex: it turns the other way at vertex {i + 1} [{x:g}, {y:g}]"
+    total = abs(sum(a for _, a in turns))
+    if abs(total - 2 * math.pi) > 1e-6:
+        return f"is not convex: its boundary winds {total / (2 * math.pi):.0f} times around (a star)"
+    return None
+
+
+def close_pairs(centres: Sequence[Sequence[float]], reach: float) -> list[tuple[int, int]]:
+    """Index pairs ``(i, j)``, ``j < i``, of centres at most ``reach`` apart (a uniform grid: O(n + pairs))."""
+    cell = max(reach, 1e-12)
+    grid: dict[tuple[int, int], list[int]] = {}
+    out = []
+    for i, p in enumerate(centres):
+        cx, cy = math.floor(p[0] / cell), math.floor(p[1] / cell)
+        for gx in (cx - 1, cx, cx + 1):
+            for gy in (cy - 1, cy, cy + 1):
+                for j in grid.get((gx, gy), ()):
+                    q = centres[j]
+                    if math.hypot(p[0] - q[0], p[1] - q[1]) <= reach:
+                        out.append((i, j))
+        grid.setdefault((cx, cy), []).append(i)
+    return out

@@ -59,7 +59,10 @@ from .spec import (
     MAX_LOG_BYTES,
     MAX_STEPS,
     MOTIONS,
+    OBSTACLE_SHAPES,
     ROBOT_KEYS,
+    SAFETY_GAINS,
+    SAFETY_METHODS,
     SHAPES,
     BoxSpec,
     ControllerSpec,
@@ -67,8 +70,10 @@ from .spec import (
     EdgeSpec,
     FollowerSpec,
     FormationSpec,
+    ObstacleSpec,
     RandomizeSpec,
     RobotSpec,
+    SafetySpec,
     Scenario,
     SubgroupSpec,
     TargetSpec,
@@ -145,15 +150,19 @@ def table_section(
     produces: tuple[str, ...],
     read: Callable[[Table, Context], Fields],
     write: Callable[[Scenario], dict[str, Any]],
+    optional: bool = False,
 ) -> Section[Table]:
-    """A ``[key]`` table (optional: absent is empty); its unknown keys are errors."""
+    """A ``[key]`` table (absent is empty); its unknown keys are errors.
+
+    ``optional``: its writer writes nothing when every value is the default.
+    """
 
     def read_all(t: Table, ctx: Context) -> Fields:
         out = read(t, ctx)
         t.done()
         return out
 
-    return Section(key, "table", produces, lambda top: top.table(key), read_all, write)
+    return Section(key, "table", produces, lambda top: top.table(key), read_all, write, optional)
 
 
 def optional_table_section(
@@ -820,6 +829,131 @@ def write_randomize(sc: Scenario) -> dict[str, Any]:
     return {"randomize": {"pose": list(r.pose), "target_position": list(r.target_position)}} if r.active else {}
 
 
+# ----------------------------------------------------------------------------- [[obstacles]]
+
+
+def read_obstacles(ts: list[Table], ctx: Context) -> Fields:
+    """The ``[[obstacles]]``: circles, convex polygons and wall segments, clear of every robot's start.
+
+    A robot's start is its body, the disc of its ``radius`` around its start
+    pose's centre; touching is allowed (:data:`.geometry.TOUCH`).
+    """
+    unique_ids(ts, "obstacle")
+    taken = set(ctx.ids["followers"]) | set(ctx.ids["targets"])
+    out = []
+    for t in ts:
+        oid = t.data["id"]
+        if oid in taken:
+            t.fail("id", f"id {oid!r} is also a follower or target id")
+        shape = t.get("shape", choice(OBSTACLE_SHAPES), required=True)
+        keys = {"circle": ("center", "radius"), "polygon": ("vertices",), "wall": ("points",)}
+        for other, ks in keys.items():
+            for k in ks:
+                if other != shape and k not in keys[shape] and t.has(k):
+                    t.fail(k, f'is only for shape = "{other}", not {shape!r}')
+        if shape == "circle":
+            spec = ObstacleSpec(
+                oid,
+                shape,
+                center=t.get("center", vector(2, bounded), required=True),  # type: ignore[arg-type]
+                radius=t.get("radius", bounded_positive, required=True),
+            )
+        elif shape == "polygon":
+            vs = t.get("vertices", points, required=True)
+            problem = geometry.convexity_problem(vs)
+            if problem is not None:
+                t.fail("vertices", f"polygon {oid} {problem}")
+            spec = ObstacleSpec(oid, shape, vertices=vs)
+        else:
+            ps = t.get("points", points, required=True)
+            if len(ps) != 2:
+                t.fail("points", f"must hold the 2 ends [[x0, y0], [x1, y1]] of the wall, got {len(ps)} points")
+            if ps[0] == ps[1]:
+                t.fail("points", f"wall {oid} has both ends at [{ps[0][0]:g}, {ps[0][1]:g}] (degenerate)")
+            spec = ObstacleSpec(oid, shape, points=ps)
+        t.done()
+        key = {"circle": "center", "polygon": "vertices", "wall": "points"}[shape]
+        for f in ctx.values["followers"]:
+            gap = obstacle_distance(spec, f.pose[:2]) - f.robot.radius
+            if gap < -geometry.TOUCH:
+                t.fail(
+                    key,
+                    f"obstacle {oid} overlaps robot {f.id} (its start body, radius {f.robot.radius:g} at "
+                    f"[{f.pose[0]:g}, {f.pose[1]:g}], reaches {-gap:.3g} m into it)",
+                )
+        out.append(spec)
+    return {"obstacles": tuple(out)}
+
+
+def obstacle_distance(ob: ObstacleSpec, p: Any) -> float:
+    """Signed distance from point ``p`` to the surface of ``ob`` (negative inside; a wall has no inside)."""
+    if ob.shape == "circle":
+        return float(((p[0] - ob.center[0]) ** 2 + (p[1] - ob.center[1]) ** 2) ** 0.5 - ob.radius)
+    if ob.shape == "polygon":
+        return geometry.point_polygon_distance(p, ob.vertices)
+    return geometry.point_segment_distance(p, ob.points[0], ob.points[1])
+
+
+def write_obstacles(sc: Scenario) -> dict[str, Any]:
+    """The ``[[obstacles]]`` of ``sc`` (nothing without obstacles)."""
+    out = []
+    for o in sc.obstacles:
+        d: dict[str, Any] = {"id": o.id, "shape": o.shape}
+        if o.shape == "circle":
+            d |= {"center": list(o.center), "radius": o.radius}
+        elif o.shape == "polygon":
+            d["vertices"] = [list(v) for v in o.vertices]
+        else:
+            d["points"] = [list(v) for v in o.points]
+        out.append(d)
+    return {"obstacles": out} if out else {}
+
+
+# ----------------------------------------------------------------------------- [safety]
+
+#: Largest ``margin`` and ``range`` (m).
+SAFETY_MAX = 1e3
+
+
+def _distance(v: Any, k: str = "") -> float:
+    x = nonnegative(v) if k == "margin" else positive(v)
+    if x > SAFETY_MAX:
+        raise Bad(f"must be at most {SAFETY_MAX:g} m, got {x:g}")
+    return x
+
+
+def read_safety(t: Table, ctx: Context) -> Fields:
+    """The ``[safety]`` table: the avoidance method, its clearance, range and gains.
+
+    With avoidance asked for (a method, or obstacles), robots whose start bodies
+    overlap are refused: no filter can separate them.
+    """
+    method = t.get("method", choice(SAFETY_METHODS), "none")
+    margin = t.get("margin", _distance, SafetySpec.margin)
+    rng = t.get("range", _distance, SafetySpec.range)
+    if rng <= margin:
+        t.fail("range", f"must exceed margin ({margin:g} m), got {rng:g}")
+    gains = tuple((k, t.get(k, bounded_positive, d)) for k, d in SAFETY_GAINS.items())
+    if method != "none" or ctx.values["obstacles"]:
+        followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
+        reach = 2 * max((f.robot.radius for f in followers), default=0.0)
+        for i, j in geometry.close_pairs([f.pose[:2] for f in followers], reach):
+            f, g = followers[i], followers[j]
+            if geometry.discs_overlap(f.pose[:2], f.robot.radius, g.pose[:2], g.robot.radius):
+                ctx.tables["followers"][i].fail(
+                    "pose", f"robot {f.id} starts overlapping robot {g.id} (their bodies must start apart)"
+                )
+    return {"safety": SafetySpec(method, margin, rng, gains)}
+
+
+def write_safety(sc: Scenario) -> dict[str, Any]:
+    """The ``[safety]`` table of ``sc`` (nothing without avoidance: method ``"none"``, defaults)."""
+    s = sc.safety
+    if s == SafetySpec():
+        return {}
+    return {"safety": {"method": s.method, "margin": s.margin, "range": s.range} | dict(s.gains)}
+
+
 # ----------------------------------------------------------------------------- the registry
 
 #: Every section, in the order they are read (a reader sees what the earlier ones
@@ -838,6 +972,8 @@ SECTIONS: tuple[Section[Any], ...] = (
     array_section("boxes", ("boxes",), read_boxes, write_boxes, required=False, optional=True),
     optional_table_section("transport", ("transport",), read_transport, write_transport),
     optional_table_section("randomize", ("randomize",), read_randomize, write_randomize),
+    array_section("obstacles", ("obstacles",), read_obstacles, write_obstacles, required=False, optional=True),
+    table_section("safety", ("safety",), read_safety, write_safety, optional=True),
 )
 #: The arrays of tables, whose entries ``--set`` addresses by id or index.
 LIST_TABLES = tuple(s.key for s in SECTIONS if s.kind == "array")

@@ -32,6 +32,15 @@ ROBOT_KEYS = (
     "max_force",
     "max_torque",
 )
+#: The ``[[obstacles]]`` shapes.
+OBSTACLE_SHAPES = ("circle", "polygon", "wall")
+#: The ``[safety]`` methods: no avoidance, artificial potential fields, a control-barrier-function filter.
+SAFETY_METHODS = ("none", "apf", "cbf")
+#: The ``[safety]`` gains of each method and their defaults (the fields of
+#: :class:`corral.safety.SafetySettings` beyond ``method``, ``margin`` and ``range``,
+#: kept here so that reading a scenario needs none of the mathematics; a test keeps
+#: the two equal).
+SAFETY_GAINS: dict[str, float] = {}
 #: Largest number of plant steps a scenario may ask for.
 MAX_STEPS = 10**8
 #: Largest size of the logged arrays (bytes); ``log_every`` bounds it.
@@ -375,6 +384,56 @@ class RandomizeSpec:
 
 
 @dataclass(frozen=True)
+class ObstacleSpec:
+    """One ``[[obstacles]]`` entry: a static obstacle the robots must keep clear of.
+
+    Attributes
+    ----------
+    id : str
+        Its id.
+    shape : str
+        One of :data:`OBSTACLE_SHAPES`.
+    center : (float, float)
+        For ``circle``: its centre (m).
+    radius : float
+        For ``circle``: its radius (m).
+    vertices : tuple of (float, float)
+        For ``polygon``: its corners in file order (convex, either orientation).
+    points : tuple of (float, float)
+        For ``wall``: the two ends of the segment (m).
+    """
+
+    id: str
+    shape: str
+    center: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.0
+    vertices: tuple[tuple[float, float], ...] = ()
+    points: tuple[tuple[float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """``[safety]``: how the robots avoid the obstacles and each other.
+
+    Attributes
+    ----------
+    method : str
+        One of :data:`SAFETY_METHODS`.
+    margin : float
+        Extra clearance kept between robot bodies and obstacles (m).
+    range : float
+        Sensing range: obstacles and robots farther than this are ignored (m).
+    gains : tuple of (str, float)
+        Every gain of :data:`SAFETY_GAINS`, in its order.
+    """
+
+    method: str = "none"
+    margin: float = 0.01
+    range: float = 0.5
+    gains: tuple[tuple[str, float], ...] = tuple(SAFETY_GAINS.items())
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario; built by :func:`~corral.scenario.load` or :func:`~corral.scenario.loads`.
 
@@ -416,6 +475,10 @@ class Scenario:
         The ``[swarm]`` that generated the lists, if any.
     randomize : RandomizeSpec
         Perturbations of the start.
+    obstacles : tuple of ObstacleSpec
+        The static obstacles.
+    safety : SafetySpec
+        How the robots avoid them and each other.
     source : str
         Where it came from (for messages).
     """
@@ -441,6 +504,8 @@ class Scenario:
     transport: TransportSpec = TransportSpec()
     swarm: SwarmSpec | None = None
     randomize: RandomizeSpec = RandomizeSpec()
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    safety: SafetySpec = SafetySpec()
     source: str = "<scenario>"
 
     @property
