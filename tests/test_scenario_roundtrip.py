@@ -23,7 +23,10 @@ from corral.scenario import (
     LAW_NAMES,
     LIST_TABLES,
     MOTIONS,
+    OBSTACLE_SHAPES,
     ROBOT_KEYS,
+    SAFETY_GAINS,
+    SAFETY_METHODS,
     SECTIONS,
     SHAPES,
     Scenario,
@@ -248,6 +251,49 @@ def worlds(draw: st.DrawFn, raw: dict[str, Any], full: bool) -> None:
 
 
 @st.composite
+def avoidance(draw: st.DrawFn, raw: dict[str, Any], full: bool) -> None:
+    """Add ``[[obstacles]]`` and a ``[safety]`` to ``raw``, laid out so that the load-time
+    checks pass: the followers in a row at y = 1 (radius at most 0.5 m, 2 m apart, as in a
+    world), the obstacles beyond y = 3, clear of them."""
+    for i, f in enumerate(raw["followers"]):
+        f["pose"] = [1.0 + 2.0 * i, 1.0, draw(SMALL)]
+        f["radius"] = draw(st.floats(0.01, 0.5))
+    n = draw(st.integers(1 if full else 0, 3))
+    ids = draw(st.lists(ID, min_size=n, max_size=n, unique=True).filter(lambda xs: not set(xs) & all_ids(raw)))
+    obstacles = []
+    for j, oid in enumerate(ids):
+        x0 = 2.0 * j
+        shape = draw(st.sampled_from(OBSTACLE_SHAPES))
+        o: dict[str, Any] = {"id": oid, "shape": shape}
+        if shape == "circle":
+            o |= {"center": [x0, 4.0], "radius": draw(st.floats(1e-3, 0.9))}
+        elif shape == "polygon":  # a regular polygon, either orientation
+            k, r, a0 = draw(st.integers(3, 7)), draw(st.floats(0.01, 0.9)), draw(SMALL)
+            turn = draw(st.sampled_from([1.0, -1.0]))
+            o["vertices"] = [
+                [x0 + r * np.cos(a0 + turn * 2 * np.pi * i / k), 4.0 + r * np.sin(a0 + turn * 2 * np.pi * i / k)]
+                for i in range(k)
+            ]
+        else:
+            o["points"] = [[x0, 3.5], [x0 + draw(st.floats(-0.9, 0.9)), 3.5 + draw(st.floats(0.01, 1.0))]]
+        obstacles.append(o)
+    if obstacles:
+        raw["obstacles"] = obstacles
+    sf: dict[str, Any] = {}
+    maybe(draw, full, sf, "method", st.sampled_from(SAFETY_METHODS))
+    maybe(draw, full, sf, "margin", st.floats(0.0, 0.1))
+    maybe(draw, full, sf, "range", st.floats(0.2, 1e3))
+    for k in SAFETY_GAINS:
+        maybe(draw, full, sf, k, st.floats(1e-3, 1e3))
+    if sf or draw(st.booleans()):
+        raw["safety"] = sf
+
+
+def all_ids(raw: dict[str, Any]) -> set[str]:
+    return {x["id"] for key in ("targets", "followers") for x in raw[key]}
+
+
+@st.composite
 def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
     """Plain data of a valid scenario (as parsed from TOML), optional keys drawn or
     left out (``full``: every optional key drawn)."""
@@ -303,6 +349,8 @@ def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
             raw["edges"].append(e)
     if draw(st.integers(0, 3)) == 0:  # a world needs the unicycle: not always, or no double integrator is drawn
         draw(worlds(raw, full))
+    if full or draw(st.integers(0, 3)) == 0:
+        draw(avoidance(raw, full))
     maybe(draw, full, raw, "randomize", randomizes(full, targets="world" not in raw))
     return raw
 
@@ -369,7 +417,7 @@ def test_sections_produce_every_scenario_field_once() -> None:
     assert sorted(produced) == sorted(scenario_fields())
     keys = [s.key for s in SECTIONS if s.kind != "root"]
     assert len(set(keys)) == len(keys)
-    assert LIST_TABLES == ("targets", "subgroups", "followers", "edges", "boxes")
+    assert LIST_TABLES == ("targets", "subgroups", "followers", "edges", "boxes", "obstacles")
 
 
 def test_every_section_is_written_read_back_and_generated() -> None:
@@ -426,6 +474,8 @@ def test_every_section_is_written_read_back_and_generated() -> None:
     assert set(LAW_NAMES) <= values("controller.law")
     assert set(FEEDFORWARDS) <= values("controller.feedforward")
     assert set(DYNAMICS) <= values("dynamics")
+    assert set(OBSTACLE_SHAPES) <= values("obstacles.shape")
+    assert set(SAFETY_METHODS) <= values("safety.method")
     assert "auto" in values("controller.c") and len(values("controller.c")) > 1
     for m in ("controller.Q", "controller.R"):
         forms = {v.startswith("[[") for v in values(m)}

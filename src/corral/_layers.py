@@ -50,7 +50,7 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
         (("stages",), "the stages' protocols and the values between them"),
         (("plants", "gcc", "record", "metrics", "series", "starts"), "the built-in stages; logs; metrics"),
         (("world", "result"), "the rigid-body world (pymunk); a run's Result and its summary"),
-        (("caging",), "boxes in a world: its stages and delivery metrics"),
+        (("caging", "avoidance"), "boxes in a world: its stages and delivery metrics; avoidance metrics"),
         (("loop",), "the wired stages of a problem (build_loop) and a run's per-copy outcome"),
         (("compiled",), "the numba loop"),
         (("engine",), "the reference loop; simulate and its batches"),

@@ -27,8 +27,21 @@ from .graph import (
     subgroup_order,
 )
 from .model import Robots, head_state
+from .obstacles import Circle, Obstacle, Polygon, Wall
 from .references import ReferenceCheck, check_references
-from .scenario import FormationSpec, Scenario, TargetSpec
+try:  # TEMPORARY until i16-safety's corral.safety is merged
+    from .safety import SafetySettings
+except ImportError:  # pragma: no cover
+    from dataclasses import dataclass as _dc
+
+    @_dc(frozen=True)
+    class SafetySettings:  # type: ignore[no-redef]
+        """Placeholder."""
+
+        method: str = "none"
+        margin: float = 0.01
+        range: float = 0.5
+from .scenario import FormationSpec, ObstacleSpec, SafetySpec, Scenario, TargetSpec
 from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
 
 
@@ -63,6 +76,11 @@ class Problem:
         Initial head-point states (at rest).
     pose0 : (M, 3) ndarray
         Initial centre poses ``[px, py, th]``.
+    obstacles : tuple of Circle, Polygon or Wall
+        The static obstacles (``[[obstacles]]``), file order.
+    safety : SafetySettings
+        How the robots avoid them and each other (``[safety]``; method
+        ``"none"`` by default: nothing avoids anything).
     """
 
     scenario: Scenario
@@ -76,6 +94,8 @@ class Problem:
     robots: Robots
     x0: Array = field(repr=False)
     pose0: Array = field(repr=False)
+    obstacles: tuple[Obstacle, ...] = ()
+    safety: SafetySettings = field(default_factory=lambda: SafetySettings(method="none"))
 
     @property
     def assumptions_hold(self) -> bool:
@@ -206,6 +226,20 @@ def target_motion(t: TargetSpec) -> TargetMotion:
         assert t.speed is not None and t.max_accel is not None  # validated by scenario
         return Waypoints(t.position, t.waypoints, t.speed, t.max_accel)
     return ConstantVelocity(t.position, t.velocity)
+
+
+def obstacle(spec: ObstacleSpec) -> Obstacle:
+    """The geometry of one ``[[obstacles]]`` entry (:mod:`corral.obstacles`)."""
+    if spec.shape == "circle":
+        return Circle(spec.id, np.array(spec.center), spec.radius)
+    if spec.shape == "polygon":
+        return Polygon(spec.id, np.array(spec.vertices))
+    return Wall(spec.id, np.array(spec.points))
+
+
+def safety_settings(spec: SafetySpec) -> SafetySettings:
+    """The :class:`~corral.safety.SafetySettings` of a ``[safety]`` table."""
+    return SafetySettings(method=spec.method, margin=spec.margin, range=spec.range, **dict(spec.gains))
 
 
 def shape(spec: FormationSpec, n: int) -> Formation:
@@ -372,4 +406,6 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
         robots=robots,
         x0=frozen(x0),
         pose0=frozen(pose0),
+        obstacles=tuple(obstacle(o) for o in sc.obstacles),
+        safety=safety_settings(sc.safety),
     )

@@ -546,7 +546,7 @@ def load(folder: str | Path) -> Result:
     import numpy as np
 
     from .scenario import load as load_scenario
-    from .sim import caging  # noqa: F401  (registers the delivery metrics of a run with boxes)
+    from .sim import avoidance, caging  # noqa: F401  (register the delivery and avoidance metrics)
     from .sim.result import Result
 
     d = Path(folder)

@@ -77,6 +77,7 @@ def world_plant(pb: Problem) -> World:
         walls=w.walls,
         substep=w.substep,
         contact_friction=w.contact_friction,
+        obstacles=pb.obstacles,
     )
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from .._arrays import Array, Mask
 from ..errors import CorralError
 from ..problem import Problem
+from . import avoidance  # noqa: F401  (registers the avoidance metrics of the summary)
 from .caging import loop_overrides
 from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
 from .plants import plant_for
@@ -116,6 +117,16 @@ class Copies:
     alive: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
+def _safety_filters(pb: Problem) -> tuple[Filter, ...]:
+    """The ``[safety]`` filter of ``pb`` (none for method ``"none"``: the loop is as before)."""
+    if pb.safety.method == "none":
+        return ()
+    from .safety_filter import SafetyFilter  # the filter's module only when a scenario asks for it
+
+    f = SafetyFilter.for_problem(pb)
+    return () if f is None else (f,)
+
+
 def build_loop(
     pb: Problem,
     *,
@@ -141,7 +152,9 @@ def build_loop(
         the plant's own actuator, the :class:`~corral.sim.gcc.GroupController` of
         ``law``, the closed-form targets (or the world's).
     filters : sequence of Filter
-        Input filters applied after the controller, in order.
+        Input filters applied after the controller, in order; the scenario's
+        ``[safety]`` filter (:class:`~corral.sim.safety_filter.SafetyFilter`),
+        if any, comes after them.
     law : str, optional
         The control law; default the scenario's ``controller.law``.
     target_offsets : (B, T, 2) ndarray, optional
@@ -188,7 +201,7 @@ def build_loop(
         log_every=sc.log_every,
         names=pb.network.followers,
         law=getattr(ctrl, "law", law or sc.controller.law),
-        filters=tuple(filters),
+        filters=(*filters, *_safety_filters(pb)),
         probes=(ReferenceProbe.for_problem(pb), *world.get("probes", ())),
         monitors=(GrowthMonitor.for_problem(pb),),
     )

@@ -56,6 +56,7 @@ import pymunk
 
 from .._arrays import Array, Mask
 from ..model import Robots
+from ..obstacles import Obstacle
 from .plants import HeadPointActuator
 from .stages import Actuator, Sensed
 
@@ -238,6 +239,9 @@ class World:
         Solver iterations per sub-step.
     name : str
         The plant's name (a Result's ``dynamics``).
+    obstacles : tuple of Circle, Polygon or Wall
+        Static obstacles (:mod:`corral.obstacles`), static bodies of the space
+        (:func:`add_obstacles`).
     speed_limit : (M, 2) ndarray
         Each robot's ``[max_speed, max_angular_speed]`` (derived from ``robots``).
     """
@@ -250,6 +254,7 @@ class World:
     contact_friction: float = 0.3
     iterations: int = 20
     name: str = "rigid-body unicycle"
+    obstacles: tuple[Obstacle, ...] = ()
     speed_limit: Array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -288,6 +293,7 @@ class World:
         grip = math.sqrt(self.contact_friction)  # pymunk multiplies the two shapes' coefficients
         if self.walls and self.size is not None:
             self._add_walls(space, grip)
+        add_obstacles(space, self.obstacles, grip)
         robots, rails = [], []
         for i, (x, y, th) in enumerate(pose0[0]):
             body = pymunk.Body(float(r.mass[i]), float(r.inertia[i]))
@@ -452,3 +458,25 @@ class World:
             For :attr:`robots`, with their ``max_force`` / ``max_torque`` clipping.
         """
         return HeadPointActuator(self.robots)
+
+
+def add_obstacles(space: pymunk.Space, obstacles: tuple[Obstacle, ...], grip: float) -> None:
+    """Add the ``[[obstacles]]`` to ``space`` as static shapes, with the walls' friction and collision type.
+
+    A circle is a static circle, a polygon a static convex polygon, a wall a
+    static segment of no thickness (the geometry the metrics and the filter
+    measure against).
+    """
+    from ..obstacles import Circle, Polygon
+
+    for ob in obstacles:
+        shape: pymunk.Shape
+        if isinstance(ob, Circle):
+            shape = pymunk.Circle(space.static_body, float(ob.radius), tuple(map(float, ob.center)))
+        elif isinstance(ob, Polygon):
+            shape = pymunk.Poly(space.static_body, [tuple(map(float, v)) for v in ob.vertices])
+        else:
+            a, b = (tuple(map(float, p)) for p in ob.points)
+            shape = pymunk.Segment(space.static_body, a, b, 0.0)
+        shape.friction, shape.elasticity, shape.collision_type = grip, 0.0, _WALL
+        space.add(shape)

@@ -139,7 +139,8 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
     """X-Y paths of the robots and the targets (as the paper's Fig. 3a).
 
     Head points (centres for the unicycle), start o, end diamond, targets as red
-    stars; a run in a world adds the arena, the robots' bodies and the boxes.
+    stars; a run in a world adds the arena, the robots' bodies and the boxes;
+    ``[[obstacles]]`` are drawn grey (walls as thick segments).
     Each kind of mark is one artist for the whole team (a swarm of 10^4 draws in
     seconds); long runs are thinned (:func:`thinned`, :func:`per_line`).
 
@@ -188,6 +189,8 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
             ax.annotate(tid, xe[-1, k], textcoords="offset points", xytext=(5, -10), fontsize=8, color="red")
     if res.scenario.world is not None:
         _draw_world(res, ax, cols)
+    if res.scenario.obstacles:
+        _draw_obstacles(res, ax)
     for g in groups if len(groups) <= len(COLOURS) else ():  # beyond, colours repeat: no legend entry
         ax.plot([], [], color=colour_of[g], label=f"subgroup {g}")
     ax.plot([], [], "o", mfc="none", color="k", label="start")
@@ -201,6 +204,27 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, alpha=0.3)
     return fig
+
+
+def _draw_obstacles(res: Result, ax: Any) -> None:
+    """The ``[[obstacles]]``: circles and polygons filled grey, walls as thick segments, each named."""
+    from matplotlib.patches import Circle, Polygon
+
+    style = {"fc": "0.75", "ec": "0.3", "lw": 1.0, "zorder": 2}
+    for o in res.scenario.obstacles:
+        if o.shape == "circle":
+            ax.add_patch(Circle(o.center, o.radius, **style))
+            where = o.center
+        elif o.shape == "polygon":
+            ax.add_patch(Polygon(np.array(o.vertices), closed=True, **style))
+            where = tuple(np.mean(o.vertices, axis=0))
+        else:
+            (x0, y0), (x1, y1) = o.points
+            ax.plot([x0, x1], [y0, y1], "-", color="0.3", lw=3.0, solid_capstyle="round", zorder=2)
+            where = ((x0 + x1) / 2, (y0 + y1) / 2)
+        if len(res.scenario.obstacles) <= MAX_LABELLED:
+            ax.annotate(o.id, where, ha="center", va="center", fontsize=7, color="0.15", zorder=4)
+    ax.fill([], [], fc="0.75", ec="0.3", label="obstacle")
 
 
 def _box_outline(pose: Any, size: Any) -> Any:
