@@ -29,6 +29,7 @@ from .graph import (
 from .model import Robots, head_state
 from .obstacles import Circle, Obstacle, Polygon, Wall
 from .references import ReferenceCheck, check_references
+
 try:  # TEMPORARY until i16-safety's corral.safety is merged
     from .safety import SafetySettings
 except ImportError:  # pragma: no cover
@@ -41,6 +42,8 @@ except ImportError:  # pragma: no cover
         method: str = "none"
         margin: float = 0.01
         range: float = 0.5
+
+
 from .scenario import FormationSpec, ObstacleSpec, SafetySpec, Scenario, TargetSpec
 from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
 

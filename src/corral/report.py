@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .avoidance_check import avoidance_check
 from .cage import transport_check
 from .design import Design
 from .formation import Offsets, Ring
@@ -515,7 +516,9 @@ def check_report(pb: Problem) -> dict[str, Any]:
         shape, non-zero count and ``[follower, target, weight]`` entries).  With a
         subgroup order, ``subgroup_order``; with a ``[world]``, ``transport``
         (the lines of :func:`corral.cage.transport_check`, whose cautions join
-        the warnings).  With a design, ``P`` and ``K`` (matrices as rows),
+        the warnings); with ``[[obstacles]]`` or a ``[safety]`` method,
+        ``avoidance`` (:func:`corral.avoidance_check.avoidance_check`: the
+        references that pass through obstacles and what the filter promises).  With a design, ``P`` and ``K`` (matrices as rows),
         ``are_residual``, ``c`` (its bounds and how it was chosen), ``phi``,
         ``signed_weights``, ``beta``, ``theorem2_bound``, ``mu_exceeds_sigma``
         and ``sampled_data`` (control period and rate, spectral radius, whether
@@ -586,6 +589,9 @@ def check_report(pb: Problem) -> dict[str, Any]:
                     for i, k, v in zip(C.row[o], C.col[o], C.data[o], strict=True)
                 ],
             }
+    if sc.obstacles or sc.safety.method != "none":  # references through obstacles; the filter's promise
+        out["avoidance"], cautions = avoidance_check(pb)
+        out["warnings"] += cautions
     if sc.world is not None:  # the world, the force budget, hold-back and sigma (corral.cage)
         out["transport"], cautions = transport_check(pb)
         out["warnings"] += cautions
@@ -776,6 +782,9 @@ def format_report(r: dict[str, Any]) -> str:
     if r.get("references"):
         lines.append("references h_i + (S x_E)_i (what each robot must follow)")
         lines += r["references"]["lines"]
+    if r.get("avoidance"):
+        lines.append("avoidance")
+        lines += [f"  {n}" for n in r["avoidance"]["lines"]]
     if r.get("transport"):
         lines.append("transport")
         lines += [f"  {n}" for n in r["transport"]]

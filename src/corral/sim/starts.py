@@ -15,7 +15,9 @@ seed is taken modulo 2^64), and two draws are made, always, in this order:
    shifted by that offset.
 
 A scenario without ``[randomize]`` (every half-width zero) starts where its file
-says for every seed.
+says for every seed.  With avoidance asked for (``[[obstacles]]`` or a
+``[safety]`` method), a drawn start whose robot body overlaps an obstacle or
+another robot's is refused (:func:`check_apart`), naming the seed and both.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._arrays import Array
+from ..errors import ScenarioError
 from ..problem import Problem
 
 
@@ -84,11 +87,64 @@ def draw(pb: Problem, seeds: Sequence[int]) -> Starts:
         return Starts(np.repeat(base[None], len(seeds), axis=0), None)
     pose_hw, target_hw = np.asarray(spec.pose, dtype=float), np.asarray(spec.target_position, dtype=float)
     poses, offsets = [], []
+    avoid = bool(pb.obstacles) or pb.safety.method != "none"
     for s in seeds:
         g = rng(s)
         poses.append(base + (2.0 * g.random((M, 3)) - 1.0) * pose_hw)
         offsets.append((2.0 * g.random((T, 2)) - 1.0) * target_hw)
+        if avoid and any(spec.pose[:2]):
+            check_apart(pb, poses[-1], s)
     return Starts(
         np.stack(poses) if poses else np.zeros((0, M, 3)),
         (np.stack(offsets) if offsets else np.zeros((0, T, 2))) if any(spec.target_position) else None,
     )
+
+
+def check_apart(pb: Problem, pose: Array, seed: int) -> None:
+    """Refuse a drawn start whose robot body overlaps an obstacle or another robot's body.
+
+    Parameters
+    ----------
+    pb : Problem
+        The problem (its robots' radii, its obstacles).
+    pose : (M, 3) ndarray
+        The drawn centre poses.
+    seed : int
+        The seed that drew them (named in the message).
+
+    Raises
+    ------
+    ScenarioError
+        On ``randomize.pose``, naming the seed, the robot and the obstacle or the
+        other robot (touching is allowed).
+    """
+    from ..obstacles import distance
+    from ..scenario.geometry import TOUCH
+
+    names, r, c = pb.network.followers, np.asarray(pb.robots.radius), pose[:, :2]
+    src = pb.scenario.source
+    for ob in pb.obstacles:
+        gap = distance(ob, c) - r
+        if (gap < -TOUCH).any():
+            i = int(np.argmin(gap))
+            raise ScenarioError(
+                src,
+                "randomize.pose",
+                f"seed {seed}: robot {names[i]}'s start overlaps obstacle {ob.id}; shrink the pose"
+                " half-widths or move the obstacle",
+            )
+    if len(c) < 2:
+        return
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(c).query_pairs(2 * float(r.max()), output_type="ndarray")
+    if len(pairs):
+        gap = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=-1) - r[pairs].sum(-1)
+        if (gap < -TOUCH).any():
+            i, j = sorted(int(k) for k in pairs[int(np.argmin(gap))])
+            raise ScenarioError(
+                src,
+                "randomize.pose",
+                f"seed {seed}: robot {names[j]}'s start overlaps robot {names[i]}'s; shrink"
+                " the pose half-widths or space the robots out",
+            )
