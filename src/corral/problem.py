@@ -30,18 +30,7 @@ from .model import Robots, head_state
 from .obstacles import Circle, Obstacle, Polygon, Wall
 from .references import ReferenceCheck, check_references
 
-try:  # TEMPORARY until i16-safety's corral.safety is merged
-    from .safety import SafetySettings
-except ImportError:  # pragma: no cover
-    from dataclasses import dataclass as _dc
-
-    @_dc(frozen=True)
-    class SafetySettings:  # type: ignore[no-redef]
-        """Placeholder."""
-
-        method: str = "none"
-        margin: float = 0.01
-        range: float = 0.5
+from .safety import SafetySettings
 
 
 from .scenario import FormationSpec, ObstacleSpec, SafetySpec, Scenario, TargetSpec

@@ -922,6 +922,13 @@ def _distance(v: Any, k: str = "") -> float:
     return x
 
 
+def _gain(v: Any, k: str = "") -> float:
+    x = nonnegative(v)
+    if x > LIMIT_MAX:
+        raise Bad(f"must be between 0 and 1e6, got {x:g}")
+    return x
+
+
 def read_safety(t: Table, ctx: Context) -> Fields:
     """The ``[safety]`` table: the avoidance method, its clearance, range and gains.
 
@@ -933,7 +940,10 @@ def read_safety(t: Table, ctx: Context) -> Fields:
     rng = t.get("range", _distance, SafetySpec.range)
     if rng <= margin:
         t.fail("range", f"must exceed margin ({margin:g} m), got {rng:g}")
-    gains = tuple((k, t.get(k, bounded_positive, d)) for k, d in SAFETY_GAINS.items())
+    gains = tuple((k, t.get(k, _gain if k != "apf_distance" else _distance, d)) for k, d in SAFETY_GAINS.items())
+    apf_distance = dict(gains)["apf_distance"]
+    if apf_distance >= rng:
+        t.fail("apf_distance", f"must be less than range ({rng:g} m), got {apf_distance:g}")
     if method != "none" or ctx.values["obstacles"]:
         followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
         reach = 2 * max((f.robot.radius for f in followers), default=0.0)

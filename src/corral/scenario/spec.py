@@ -40,7 +40,15 @@ SAFETY_METHODS = ("none", "apf", "cbf")
 #: :class:`corral.safety.SafetySettings` beyond ``method``, ``margin`` and ``range``,
 #: kept here so that reading a scenario needs none of the mathematics; a test keeps
 #: the two equal).
-SAFETY_GAINS: dict[str, float] = {}
+SAFETY_GAINS: dict[str, float] = {
+    "k1": 4.0,
+    "k0": 4.0,
+    "brake": 5.0,
+    "apf_gain": 2.0,
+    "apf_distance": 0.02,
+    "deadlock_speed": 0.05,
+    "deadlock_bias": 0.5,
+}
 #: Largest number of plant steps a scenario may ask for.
 MAX_STEPS = 10**8
 #: Largest size of the logged arrays (bytes); ``log_every`` bounds it.
