@@ -143,7 +143,7 @@ def test_a_star_is_not_convex() -> None:
 def test_set_safety_method() -> None:
     sc = load("rendezvous", ["safety.method=cbf", "safety.margin=0.03"])
     assert sc.safety.method == "cbf" and sc.safety.margin == 0.03
-    with pytest.raises(ScenarioError, match="safety.method: must be one of"):
+    with pytest.raises(ScenarioError, match=r"safety\.method: must be one of"):
         load("rendezvous", ["safety.method=orca"])
 
 
@@ -189,7 +189,8 @@ def test_overlapping_robots_are_refused_when_avoidance_is_on() -> None:
 
 def test_randomized_starts_are_refused_per_seed() -> None:
     sc = scenario(
-        '[[obstacles]]\nid = "C"\nshape = "circle"\ncenter = [0.3, 0.2]\nradius = 0.05\n[randomize]\npose = [0.2, 0.2, 0.0]\n'
+        '[[obstacles]]\nid = "C"\nshape = "circle"\ncenter = [0.3, 0.2]\nradius = 0.05\n'
+        "[randomize]\npose = [0.2, 0.2, 0.0]\n"
     )
     pb = assemble(sc)
     bad = [s for s in range(40) if _refused(pb, s)]
@@ -225,8 +226,8 @@ def test_check_names_the_references_through_obstacles() -> None:
     assert av["crossings"][0]["depth"] == pytest.approx(0.1 + 0.04 + 0.01)
     text = format_report(r)
     assert (
-        "  the reference of R1 passes through obstacle O1 from t = 0 s to 30 s (up to 0.15 m deep): it must leave its slot there"
-        in text
+        "  the reference of R1 passes through obstacle O1 from t = 0 s to 30 s (up to 0.15 m deep): "
+        "it must leave its slot there" in text
     )
     assert "cbf keeps every robot's body at least margin 0.01 m" in text
     assert "a robot boxed in by others or pinned behind an obstacle may have to stop" in text

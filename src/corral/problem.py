@@ -29,10 +29,7 @@ from .graph import (
 from .model import Robots, head_state
 from .obstacles import Circle, Obstacle, Polygon, Wall
 from .references import ReferenceCheck, check_references
-
 from .safety import SafetySettings
-
-
 from .scenario import FormationSpec, ObstacleSpec, SafetySpec, Scenario, TargetSpec
 from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
 

@@ -518,7 +518,8 @@ def check_report(pb: Problem) -> dict[str, Any]:
         (the lines of :func:`corral.cage.transport_check`, whose cautions join
         the warnings); with ``[[obstacles]]`` or a ``[safety]`` method,
         ``avoidance`` (:func:`corral.avoidance_check.avoidance_check`: the
-        references that pass through obstacles and what the filter promises).  With a design, ``P`` and ``K`` (matrices as rows),
+        references that pass through obstacles and what the filter promises).
+        With a design, ``P`` and ``K`` (matrices as rows),
         ``are_residual``, ``c`` (its bounds and how it was chosen), ``phi``,
         ``signed_weights``, ``beta``, ``theorem2_bound``, ``mu_exceeds_sigma``
         and ``sampled_data`` (control period and rate, spectral radius, whether

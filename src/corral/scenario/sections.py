@@ -855,7 +855,7 @@ def read_obstacles(ts: list[Table], ctx: Context) -> Fields:
             spec = ObstacleSpec(
                 oid,
                 shape,
-                center=t.get("center", vector(2, bounded), required=True),  # type: ignore[arg-type]
+                center=t.get("center", vector(2, bounded), required=True),
                 radius=t.get("radius", bounded_positive, required=True),
             )
         elif shape == "polygon":

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._arrays import Array
+from .._arrays import Array, Mask
 from .metrics import convergence_index
 from .result import register_summary
 
@@ -60,7 +60,7 @@ def robot_gaps(c: Array, radii: Array) -> Array:
     """
     d = np.linalg.norm(c[:, :, None, :] - c[:, None, :, :], axis=-1) - radii[:, None] - radii[None, :]
     d[:, np.arange(len(radii)), np.arange(len(radii))] = np.inf
-    return d
+    return np.asarray(d)
 
 
 def obstacle_gaps(c: Array, radii: Array, obstacles: tuple[Obstacle, ...]) -> Array:
@@ -69,10 +69,10 @@ def obstacle_gaps(c: Array, radii: Array, obstacles: tuple[Obstacle, ...]) -> Ar
 
     if not obstacles:
         return np.zeros((*c.shape[:2], 0))
-    return np.stack([distance(ob, c) - radii for ob in obstacles], axis=-1)
+    return np.asarray(np.stack([distance(ob, c) - radii for ob in obstacles], axis=-1))
 
 
-def contact_events(contact: Array) -> int:
+def contact_events(contact: Mask) -> int:
     """Number of times a pair enters contact: contact at a sample but not at the one before.
 
     Parameters
@@ -92,7 +92,7 @@ def contact_events(contact: Array) -> int:
     return int(contact[0].sum() + entered.sum())
 
 
-def recovery_time(t: Array, max_err: Array, near: Array, tolerance: float) -> float | None:
+def recovery_time(t: Array, max_err: Array, near: Mask, tolerance: float) -> float | None:
     """From leaving the last obstacle's range until the formation error is back below ``tolerance``.
 
     Parameters
@@ -176,7 +176,7 @@ def avoidance_summary(res: Result) -> dict[str, Any]:
         else:  # pairs within reach of each other, from a k-d tree per sample
             from scipy.spatial import cKDTree
 
-            best, before = np.inf, set()
+            best, before = np.inf, set[tuple[int, int]]()
             for k in range(T):
                 tree = cKDTree(c[k])
                 d, j = tree.query(c[k], k=2)
@@ -191,7 +191,7 @@ def avoidance_summary(res: Result) -> dict[str, Any]:
     og = obstacle_gaps(c, radii, obs)
     min_obstacle_gap = float(og.min()) if og.size else None
     collisions += contact_events(og < 0) if og.size else 0
-    near = (og < sc.safety.range).any(axis=(1, 2)) if og.size else np.zeros(T, bool)
+    near: Mask = np.asarray((og < sc.safety.range).any(axis=(1, 2)) if og.size else np.zeros(T, bool))
     return {
         "min_gap": min_gap,
         "min_obstacle_gap": min_obstacle_gap,

@@ -472,11 +472,12 @@ def add_obstacles(space: pymunk.Space, obstacles: tuple[Obstacle, ...], grip: fl
     for ob in obstacles:
         shape: pymunk.Shape
         if isinstance(ob, Circle):
-            shape = pymunk.Circle(space.static_body, float(ob.radius), tuple(map(float, ob.center)))
+            shape = pymunk.Circle(space.static_body, float(ob.radius), (float(ob.center[0]), float(ob.center[1])))
         elif isinstance(ob, Polygon):
-            shape = pymunk.Poly(space.static_body, [tuple(map(float, v)) for v in ob.vertices])
+            shape = pymunk.Poly(space.static_body, [(float(x), float(y)) for x, y in ob.vertices])
         else:
-            a, b = (tuple(map(float, p)) for p in ob.points)
+            (ax, ay), (bx, by) = ob.points
+            a, b = (float(ax), float(ay)), (float(bx), float(by))
             shape = pymunk.Segment(space.static_body, a, b, 0.0)
         shape.friction, shape.elasticity, shape.collision_type = grip, 0.0, _WALL
         space.add(shape)
