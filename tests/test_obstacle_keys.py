@@ -307,3 +307,34 @@ def test_summary_has_the_metrics_and_the_sweep_columns() -> None:
         assert k in s and k in flat(s)
     assert s["filter_active_steps"] == 0  # method none: no filter
     assert "min_gap" not in simulate(assemble(load("rendezvous", ["duration=0.5"])), engine="reference").summary()
+
+
+# ----------------------------------------------------------------------------- the built-ins
+
+
+def test_builtins_load_with_cbf_and_their_check_lists_the_crossings() -> None:
+    for name in ("obstacles", "swap"):
+        pb = assemble(load(name))
+        assert pb.safety.method == "cbf" and pb.refusal is None
+        assert pb.scenario.log_every == 1  # contacts counted at every plant step
+    sc = load("obstacles")
+    assert {o.shape for o in sc.obstacles} == {"circle", "polygon", "wall"}
+    assert len(load("swap").followers) >= 12
+    crossed = {c["obstacle"] for c in check_report(assemble(sc))["avoidance"]["crossings"]}
+    assert crossed == {o.id for o in sc.obstacles}  # every obstacle is crossed by some slot's reference
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["obstacles", "swap"])
+def test_builtins_run_collision_free_with_cbf_and_recover(name: str) -> None:
+    from corral import simulate
+
+    res = simulate(assemble(load(name)), engine="auto")
+    s = res.summary()
+    assert s["engine"] == "reference"  # the filter has no compiled form yet
+    assert s["collisions"] == 0 and s["min_gap"] >= 0
+    assert s["min_obstacle_gap"] is None or s["min_obstacle_gap"] >= 0
+    assert s["final_error"] < res.scenario.tolerance
+    # without the filter the same scenario collides: the filter is what prevents it
+    none = simulate(assemble(load(name, ["safety.method=none"])), engine="reference")
+    assert avoidance.avoidance_summary(none)["collisions"] > 0
