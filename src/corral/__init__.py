@@ -10,7 +10,7 @@ import and enforces it)::
     runs                            run folders: the registry of their files, save and load
     viz                             pictures (matplotlib)
     report, sim                     the check report; the closed-loop simulator
-    cage                            what a transport cage can push and what hold-back does to sigma
+    cage, avoidance_check           what a cage can push, hold-back and sigma; references through obstacles
     view                            one robot's slice of a problem
     problem                         a scenario assembled into maths
     references                      what the robots must follow over the run; S's amplification; the held residual

@@ -35,10 +35,7 @@ LAYERS: tuple[Layer, ...] = (
     (("references",), "what the robots must follow over the run; S's amplification; the held residual"),
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
-    (
-        ("cage", "avoidance_check"),
-        "what a transport cage can push and what hold-back does to sigma; references through obstacles",
-    ),
+    (("cage", "avoidance_check"), "what a cage can push, hold-back and sigma; references through obstacles"),
     (("report", "sim"), "the check report; the closed-loop simulator"),
     (("viz",), "pictures (matplotlib)"),
     (("runs",), "run folders: the registry of their files, save and load"),
