@@ -338,3 +338,44 @@ def test_builtins_run_collision_free_with_cbf_and_recover(name: str) -> None:
     # without the filter the same scenario collides: the filter is what prevents it
     none = simulate(assemble(load(name, ["safety.method=none"])), engine="reference")
     assert avoidance.avoidance_summary(none)["collisions"] > 0
+
+
+# ----------------------------------------------------------------------------- world bodies and the picture
+
+
+def test_a_world_makes_the_obstacles_static_bodies() -> None:
+    import pymunk
+
+    from corral.sim.caging import world_plant
+
+    sc = load("transport")
+    raw_obstacles = (
+        Circle("C", np.array([0.2, 0.2]), 0.05),
+        Polygon("P", np.array([[1.9, 0.1], [1.95, 0.1], [1.95, 0.15]])),
+        Wall("W", np.array([[0.1, 1.9], [0.3, 1.9]])),
+    )
+    pb = dataclasses.replace(assemble(sc), obstacles=raw_obstacles)
+    world = world_plant(pb)
+    assert world.obstacles == raw_obstacles
+    state = world.initial_state(pb.pose0[None])
+    statics = [s for s in state.space.shapes if s.body.body_type == pymunk.Body.STATIC]
+    kinds = [type(s).__name__ for s in statics]
+    walls = 4 if sc.world is not None and sc.world.walls else 0
+    assert kinds.count("Circle") == 1 and kinds.count("Poly") == 1 and kinds.count("Segment") == walls + 1
+    (circle,) = [s for s in statics if isinstance(s, pymunk.Circle)]
+    assert circle.radius == 0.05 and tuple(circle.offset) == (0.2, 0.2)
+
+
+def test_trajectories_draw_the_obstacles() -> None:
+    from matplotlib.patches import Circle as CirclePatch
+    from matplotlib.patches import Polygon as PolygonPatch
+
+    from corral import simulate
+    from corral.viz.plotting import plot_trajectories
+
+    res = simulate(assemble(load("obstacles", ["duration=0.2", "safety.method=none"])), engine="reference")
+    ax = plot_trajectories(res).axes[0]
+    assert sum(isinstance(p, CirclePatch) for p in ax.patches) == 2
+    assert sum(isinstance(p, PolygonPatch) and len(p.get_xy()) >= 3 for p in ax.patches) == 1  # not the legend's
+    assert {t.get_text() for t in ax.texts} >= {"C1", "C2", "P1", "W1"}
+    assert "obstacle" in [t.get_text() for t in ax.get_legend().get_texts()]
