@@ -134,7 +134,7 @@ def flagged_steps(res: Result, channel: str) -> int:
         return 0
     sc = res.scenario
     any_set = np.asarray(flags).reshape(len(flags), -1).max(axis=1) > 0.5
-    control_step = np.round(np.asarray(res.t) / (sc.dt * sc.hold)).astype(np.int64)
+    control_step = np.floor(np.asarray(res.t) / (sc.dt * sc.hold) + 1e-6).astype(np.int64)  # the update held
     return int(np.unique(control_step[any_set]).size)
 
 

@@ -132,6 +132,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     alive = out.alive
     u = np.zeros((B, M, 2))
     obs: Observation | None = None
+    channels: dict[str, Array] = {}  # what the filters logged at the last update
     monitor_state: list[Any] = []
     k = 0
     t = 0.0
@@ -185,10 +186,10 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                 log = rec.wants(k)
                 if update or log:
                     obs = loop.observer(t, sensed, loop.targets.states(ts, t, sensed))
-                channels: dict[str, Array] = {}
                 if update:
                     assert obs is not None
                     u_new = loop.controller(obs)
+                    channels = {}  # the filters' channels, held with u until the next update
                     for flt in loop.filters:
                         u_new, logged = flt(obs, u_new)
                         channels |= logged
