@@ -379,3 +379,18 @@ def test_trajectories_draw_the_obstacles() -> None:
     assert sum(isinstance(p, PolygonPatch) and len(p.get_xy()) >= 3 for p in ax.patches) == 1  # not the legend's
     assert {t.get_text() for t in ax.texts} >= {"C1", "C2", "P1", "W1"}
     assert "obstacle" in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_filter_steps_count_control_updates_not_samples() -> None:
+    """With a control period of 2 plant steps every update is logged twice (held): counted once."""
+    sc = scenario('[safety]\nmethod = "cbf"\n', ["dynamics=double-integrator", "duration=0.06", "control_rate=50"])
+    assert sc.hold == 2 and sc.steps == 6
+    c = np.array([f.pose[:2] for f in sc.followers])[None].repeat(7, axis=0)
+    flags = np.zeros((7, 4))
+    flags[[2, 3], 1] = 1.0  # samples k = 2, 3: the update at k = 2, held
+    flags[6, 0] = 1.0  # the last sample (k = 6) holds the update at k = 4
+    flags[[4, 5], 0] = 1.0
+    res = crafted(sc, c, filter_active=flags, infeasible=flags)
+    m = avoidance.avoidance_summary(res)
+    assert m["filter_active_steps"] == m["infeasible_steps"] == 2
+    assert m["collisions"] == 0 and m["min_obstacle_gap"] is None and m["recovery_time"] is None

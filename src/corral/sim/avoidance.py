@@ -135,6 +135,7 @@ def flagged_steps(res: Result, channel: str) -> int:
     sc = res.scenario
     any_set = np.asarray(flags).reshape(len(flags), -1).max(axis=1) > 0.5
     control_step = np.floor(np.asarray(res.t) / (sc.dt * sc.hold) + 1e-6).astype(np.int64)  # the update held
+    control_step = np.minimum(control_step, (sc.steps - 1) // sc.hold)  # the last sample holds the last update
     return int(np.unique(control_step[any_set]).size)
 
 
