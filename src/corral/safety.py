@@ -44,18 +44,20 @@ so shrinks all relative speeds, which is what the barrier needs to become
 feasible again), and the step is flagged ``infeasible``.
 
 **Potential fields (``apf``)**, as the paper suggests: each obstacle or robot
-within range pushes along ``n`` with ``apf_gain * clip((1/g - 1/range) /
-(1/apf_distance - 1/range), 0, 1)`` (m/s^2) where ``g`` is the gap beyond
-``margin``: Khatib's ``1/g`` profile, zero at ``range``, saturating at
-``apf_gain`` once ``g <= apf_distance`` (bounded near contact and inside); the
+within range pushes along ``n`` with ``apf_gain * clip((1/g - 1/apf_range) /
+(1/apf_distance - 1/apf_range), 0, 1)`` (m/s^2) where ``g`` is the gap beyond
+``margin``: Khatib's ``1/g`` profile, zero from ``apf_range`` on, saturating at
+``apf_gain`` once ``g <= apf_distance`` (bounded near contact and inside),
+plus a damping ``apf_damping * max(0, -h')`` along ``n`` while closing in within
+``apf_range`` (proportional to the approach speed, so bounded by it); the
 sum is added to ``u_nom`` and clipped to the limits.  No guarantee.
 
 **Deadlock resolution** (both methods): in a symmetric situation (robots
 swapping places head on, a robot pinned behind an obstacle on the line to its
 slot) the filtered input can vanish with the robot at rest short of its goal.
 When the filter is active (it changed ``u_nom``), the robot is slower than
-``deadlock_speed`` and it still wants to move (``|u_nom| > deadlock_speed``
-in m/s^2 units, i.e. it is not at its slot), a tangential bias of
+``deadlock_speed`` and its nominal input is stronger than the bias
+(``|u_nom| > deadlock_bias``: it is pushed, not resting at its slot), a tangential bias of
 ``deadlock_bias`` (m/s^2) is added to ``u_nom`` along ``R(-90 deg) (-n)`` of
 its nearest constraint, i.e. to the robot's RIGHT as it faces the obstacle or
 neighbour (right-hand rule, as road traffic): two robots meeting head on both
@@ -104,9 +106,20 @@ class SafetySettings:
     brake : float
         Gain of the safe brake ``u = -brake v`` of an infeasible QP (1/s); default 5.
     apf_gain : float
-        Largest repulsion of one obstacle or robot (m/s^2); default 2.
+        Largest repulsion of one obstacle or robot (m/s^2); default 10: of the
+        order of the GCC input of the built-ins at the start (``c`` about 20 times
+        errors of tenths of a metre), so that the repulsion can stop a robot
+        the law drives at something.
+    apf_range : float
+        Gap from which on the repulsion is zero (m, Khatib's ``rho_0``); default
+        0.1, less than a formation's usual spacing, so that a formation at rest
+        away from obstacles is not distorted; at most ``range``.
     apf_distance : float
         Gap at and below which the repulsion saturates (m); default 0.02.
+    apf_damping : float
+        Damping of the approach speed within ``apf_range`` (1/s); default 10,
+        which takes out a 0.2 m/s approach within 2 cm (the 12-robot swap of
+        the tests stays collision-free with it, not with 5).
     deadlock_speed : float
         Speed under which a robot held by the filter counts as stuck (m/s); default
         0.05, a quarter of a lab robot's top speed.
@@ -121,7 +134,9 @@ class SafetySettings:
     k1: float = 4.0
     k0: float = 4.0
     brake: float = 5.0
-    apf_gain: float = 2.0
+    apf_gain: float = 10.0
+    apf_range: float = 0.1
+    apf_damping: float = 10.0
     apf_distance: float = 0.02
     deadlock_speed: float = 0.05
     deadlock_bias: float = 0.5
@@ -129,16 +144,20 @@ class SafetySettings:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"safety.method must be one of {', '.join(METHODS)}, got {self.method!r}")
-        for name in ("margin", "k1", "k0", "brake", "apf_gain", "deadlock_speed", "deadlock_bias"):
+        for name in ("margin", "k1", "k0", "brake", "apf_gain", "apf_damping", "deadlock_speed", "deadlock_bias"):
             x = float(getattr(self, name))
             if not (np.isfinite(x) and x >= 0.0):
                 raise ValueError(f"safety.{name} must be finite and >= 0, got {getattr(self, name)}")
-        for name in ("range", "apf_distance"):
+        for name in ("range", "apf_range", "apf_distance"):
             x = float(getattr(self, name))
             if not (np.isfinite(x) and x > 0.0):
                 raise ValueError(f"safety.{name} must be finite and > 0, got {getattr(self, name)}")
-        if self.apf_distance >= self.range:
-            raise ValueError(f"safety.apf_distance ({self.apf_distance}) must be less than safety.range ({self.range})")
+        if self.apf_range > self.range:
+            raise ValueError(f"safety.apf_range ({self.apf_range}) must be at most safety.range ({self.range})")
+        if self.apf_distance >= self.apf_range:
+            raise ValueError(
+                f"safety.apf_distance ({self.apf_distance}) must be less than safety.apf_range ({self.apf_range})"
+            )
 
 
 @dataclass(frozen=True)
@@ -155,12 +174,15 @@ class Constraints:
         Barrier values (m): the gap beyond the safe distance.
     n : (m, 2) ndarray
         Unit gradients of the distances (pointing away from what is sensed).
+    hdot : (m,) ndarray
+        The gaps' rates ``h' = n . v`` (m/s; ``v`` relative to a sensed robot).
     """
 
     a: Array
     b: Array
     h: Array
     n: Array
+    hdot: Array
 
 
 def _obstacle_geometry(ob: Obstacle, p: Array) -> tuple[float, Array, float]:
@@ -247,33 +269,38 @@ def constraints(
     x = np.asarray(head, dtype=float)
     p, v = x[[0, 2]], x[[1, 3]]
     k1, k0, reach = settings.k1, settings.k0, radius + offset + settings.margin
-    rows_a, rows_b, hs, ns = [], [], [], []
+    rows_a, rows_b, hs, ns, hd = [], [], [], [], []
     for ob in obstacles:
         d, n, rho = _obstacle_geometry(ob, p)
         hv = d - reach
         a, b = _row(n, rho, v, hv, k1, k0, 1.0)
+        hd.append(float(n @ v))
         rows_a.append(a)
         rows_b.append(b)
         hs.append(hv)
         ns.append(n)
     X = np.asarray(others, dtype=float).reshape(-1, 4)
-    rr, ll = np.asarray(others_radius, dtype=float), np.asarray(others_offset, dtype=float)
-    for j in range(len(X)):
-        r = p - X[j, [0, 2]]
-        rho = float(np.hypot(r[0], r[1]))
-        n = r / rho if rho > 0.0 else np.array([1.0, 0.0])
-        hv = rho - reach - float(rr[j] + ll[j])
-        a, b = _row(n, rho, v - X[j, [1, 3]], hv, k1, k0, 0.5)
-        rows_a.append(a)
-        rows_b.append(b)
-        hs.append(hv)
-        ns.append(n)
     m = len(rows_a)
+    a_obs, b_obs = np.array(rows_a, dtype=float).reshape(m, 2), np.array(rows_b, dtype=float)
+    h_obs, n_obs, hd_obs = np.array(hs, dtype=float), np.array(ns, dtype=float).reshape(m, 2), np.array(hd, dtype=float)
+    if len(X) == 0:
+        return Constraints(a_obs, b_obs, h_obs, n_obs, hd_obs)
+    # the robots, all at once: -n.u <= (v_rel'Hv_rel + k1 h' + k0 h) / 2, H = (I - n n') / rho
+    r = p - X[:, [0, 2]]
+    rho = np.hypot(r[:, 0], r[:, 1])
+    pos = rho > 0.0
+    n = np.where(pos[:, None], r / np.where(pos, rho, 1.0)[:, None], np.array([1.0, 0.0]))
+    vrel = v - X[:, [1, 3]]
+    nv = np.sum(n * vrel, axis=1)
+    curv = np.where(pos, (np.sum(vrel * vrel, axis=1) - nv * nv) / np.where(pos, rho, 1.0), 0.0)
+    hv = rho - reach - (np.asarray(others_radius, dtype=float) + np.asarray(others_offset, dtype=float))
+    b = 0.5 * (curv + k1 * nv + k0 * hv)
     return Constraints(
-        np.array(rows_a, dtype=float).reshape(m, 2),
-        np.array(rows_b, dtype=float),
-        np.array(hs, dtype=float),
-        np.array(ns, dtype=float).reshape(m, 2),
+        np.concatenate([a_obs, -n]),
+        np.concatenate([b_obs, b]),
+        np.concatenate([h_obs, hv]),
+        np.concatenate([n_obs, n]),
+        np.concatenate([hd_obs, nv]),
     )
 
 
@@ -369,23 +396,25 @@ def safe_brake(velocity: Array, brake: float, a_max: float) -> Array:
 def apf_push(cons: Constraints, settings: SafetySettings) -> Array:
     """The potential-field repulsion (m/s^2) of everything sensed, from the barrier rows' gaps and normals.
 
-    Each row pushes along its ``n`` by ``apf_gain * clip((1/g - 1/range) /
-    (1/apf_distance - 1/range), 0, 1)`` with ``g`` its gap ``h`` (module docstring).
+    Each row pushes along its ``n`` by ``apf_gain * clip((1/g - 1/apf_range) /
+    (1/apf_distance - 1/apf_range), 0, 1)`` with ``g`` its gap ``h``, plus
+    ``apf_damping * max(0, -h')`` within ``apf_range`` (module docstring).
 
     Parameters
     ----------
     cons : Constraints
         The rows (:func:`constraints`): their ``h`` and ``n``.
     settings : SafetySettings
-        ``apf_gain``, ``apf_distance``, ``range``.
+        ``apf_gain``, ``apf_distance``, ``apf_range``.
 
     Returns
     -------
     (2,) ndarray
     """
     g = np.maximum(cons.h, 1e-12)
-    inv_r = 1.0 / settings.range
+    inv_r = 1.0 / settings.apf_range
     mag = settings.apf_gain * np.clip((1.0 / g - inv_r) / (1.0 / settings.apf_distance - inv_r), 0.0, 1.0)
+    mag = mag + settings.apf_damping * np.where(g < settings.apf_range, np.maximum(0.0, -cons.hdot), 0.0)
     return np.asarray(mag @ cons.n) if len(g) else np.zeros(2)
 
 
@@ -452,7 +481,8 @@ def safe_input(cons: Constraints, velocity: Array, u_nom: Array, a_max: float, s
 
 
 def _stuck(v: Array, u0: Array, settings: SafetySettings) -> bool:
-    return bool(np.hypot(v[0], v[1]) < settings.deadlock_speed and np.hypot(u0[0], u0[1]) > settings.deadlock_speed)
+    slow = np.hypot(v[0], v[1]) < settings.deadlock_speed
+    return bool(slow and np.hypot(u0[0], u0[1]) > settings.deadlock_bias)
 
 
 def _right(n: Array) -> Array:
