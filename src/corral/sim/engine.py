@@ -132,7 +132,6 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     alive = out.alive
     u = np.zeros((B, M, 2))
     obs: Observation | None = None
-    channels: dict[str, Array] = {}  # what the filters logged at the last update
     monitor_state: list[Any] = []
     k = 0
     t = 0.0
@@ -191,7 +190,6 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                     assert obs is not None
                     channels = {}  # the filters' channels, held with u until the next update
                     u_new = loop.controller(obs)
-                    channels = {}  # the filters' channels, held with u until the next update
                     for flt in loop.filters:
                         u_new, logged = flt(obs, u_new)
                         channels |= logged
