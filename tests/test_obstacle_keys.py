@@ -123,7 +123,8 @@ def test_a_clockwise_polygon_is_accepted() -> None:
         ("[safety]\nmargin = -0.01\n", "s.toml: safety.margin: must be non-negative, got -0.01"),
         ("[safety]\nrange = 0.005\n", "s.toml: safety.range: must exceed margin (0.01 m), got 0.005"),
         ("[safety]\nk0 = -1\n", "s.toml: safety.k0: must be non-negative, got -1"),
-        ("[safety]\napf_distance = 0.6\n", "s.toml: safety.apf_distance: must be less than range (0.5 m), got 0.6"),
+        ("[safety]\napf_range = 0.6\n", "s.toml: safety.apf_range: must be at most range (0.5 m), got 0.6"),
+        ("[safety]\napf_distance = 0.1\n", "s.toml: safety.apf_distance: must be less than apf_range (0.1 m), got 0.1"),
         ("[safety]\ngamma = 1\n", "s.toml: safety.gamma: unknown key"),
     ],
 )

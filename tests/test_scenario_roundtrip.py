@@ -283,8 +283,9 @@ def avoidance(draw: st.DrawFn, raw: dict[str, Any], full: bool) -> None:
     maybe(draw, full, sf, "method", st.sampled_from(SAFETY_METHODS))
     maybe(draw, full, sf, "margin", st.floats(0.0, 0.1))
     maybe(draw, full, sf, "range", st.floats(0.2, 1e3))
-    for k in SAFETY_GAINS:  # apf_distance is below range (at least 0.2)
-        maybe(draw, full, sf, k, st.floats(1e-3, 0.19) if k == "apf_distance" else st.floats(0.0, 1e3))
+    lengths = {"apf_range": st.floats(0.05, 0.2), "apf_distance": st.floats(1e-3, 0.049)}  # below range, apf_range
+    for k in SAFETY_GAINS:
+        maybe(draw, full, sf, k, lengths.get(k, st.floats(0.0, 1e3)))
     if sf or draw(st.booleans()):
         raw["safety"] = sf
 

@@ -940,10 +940,13 @@ def read_safety(t: Table, ctx: Context) -> Fields:
     rng = t.get("range", _distance, SafetySpec.range)
     if rng <= margin:
         t.fail("range", f"must exceed margin ({margin:g} m), got {rng:g}")
-    gains = tuple((k, t.get(k, _gain if k != "apf_distance" else _distance, d)) for k, d in SAFETY_GAINS.items())
-    apf_distance = dict(gains)["apf_distance"]
-    if apf_distance >= rng:
-        t.fail("apf_distance", f"must be less than range ({rng:g} m), got {apf_distance:g}")
+    lengths = ("apf_range", "apf_distance")
+    gains = tuple((k, t.get(k, _distance if k in lengths else _gain, d)) for k, d in SAFETY_GAINS.items())
+    g = dict(gains)
+    if g["apf_range"] > rng:
+        t.fail("apf_range", f"must be at most range ({rng:g} m), got {g['apf_range']:g}")
+    if g["apf_distance"] >= g["apf_range"]:
+        t.fail("apf_distance", f"must be less than apf_range ({g['apf_range']:g} m), got {g['apf_distance']:g}")
     if method != "none" or ctx.values["obstacles"]:
         followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
         reach = 2 * max((f.robot.radius for f in followers), default=0.0)
