@@ -942,11 +942,11 @@ def read_safety(t: Table, ctx: Context) -> Fields:
         t.fail("range", f"must exceed margin ({margin:g} m), got {rng:g}")
     lengths = ("apf_range", "apf_distance")
     gains = tuple((k, t.get(k, _distance if k in lengths else _gain, d)) for k, d in SAFETY_GAINS.items())
-    g = dict(gains)
-    if g["apf_range"] > rng:
-        t.fail("apf_range", f"must be at most range ({rng:g} m), got {g['apf_range']:g}")
-    if g["apf_distance"] >= g["apf_range"]:
-        t.fail("apf_distance", f"must be less than apf_range ({g['apf_range']:g} m), got {g['apf_distance']:g}")
+    apf = dict(gains)
+    if apf["apf_range"] > rng:
+        t.fail("apf_range", f"must be at most range ({rng:g} m), got {apf['apf_range']:g}")
+    if apf["apf_distance"] >= apf["apf_range"]:
+        t.fail("apf_distance", f"must be less than apf_range ({apf['apf_range']:g} m), got {apf['apf_distance']:g}")
     if method != "none" or ctx.values["obstacles"]:
         followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
         reach = 2 * max((f.robot.radius for f in followers), default=0.0)
