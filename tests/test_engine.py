@@ -297,6 +297,9 @@ def test_builtin_scenario_converges(name: str) -> None:
     assert res.t[-1] == pytest.approx(sc.duration)
     assert np.isfinite(res.x).all() and np.isfinite(res.u).all()
     assert m["convergence_time"] is not None
+    if pb.obstacles or pb.safety.method != "none":  # avoidance: the formation recovers once past them
+        assert m["converged"] and m["final_error"] < sc.tolerance
+        return  # (the filter, not the law, shapes the run while it acts: no Theorem 2 claim)
     assert m["convergence_time"] < sc.duration / 2
     sigma = pb.targets.sigma
     if sigma == 0.0:
