@@ -57,7 +57,7 @@ from ..law import ControlLaw
 from ..law_kernels import control, gains, local_error
 from ..model import head_state
 from ..problem import Problem
-from .control import LogBlock, ProgressFn, RunControl, as_control
+from .control import ProgressFn, RunControl, as_control
 from .gcc import ring_rows
 from .layout import (
     BAD_INPUT,
@@ -129,7 +129,7 @@ from .layout import (
     i64,
 )
 from .loop import Copies, Loop, build_loop
-from .record import Recorder
+from .record import BlockFeed, Recorder
 
 __all__ = ["Packed", "pack", "pack_arrays", "ring_rows", "run_compiled", "run_packed", "supports"]
 
@@ -1756,16 +1756,7 @@ def run_packed(
     out.engine = "compiled"
     chunk = max(1, min(CHUNK_WORK // max(1, B * M), rec.block_steps()))
     k_next = 0
-    sent = np.zeros(B, dtype=int)  # the first slot of each copy not yet handed to a block
-
-    def flush() -> None:
-        """Hand the samples logged since the last block to the control's sink."""
-        nonlocal sent
-        if ctl.watched:
-            hi = rec.count.copy()
-            ctl.block(LogBlock(sent, hi, rec.channels))
-            sent = hi
-        rec.release()  # a log in files: its written pages leave memory
+    flush = BlockFeed(ctl, rec)  # after every chunk, and once at the end
 
     stopped = False
     start = time.perf_counter()

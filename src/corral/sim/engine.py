@@ -35,10 +35,10 @@ from ..errors import CorralError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
 from ..scenario import Scenario
-from .control import LogBlock, ProgressFn, RunControl, as_control
+from .control import ProgressFn, RunControl, as_control
 from .loop import Copies, Loop, Probe, build_loop
 from .metrics import min_pairwise_distance
-from .record import Recorder
+from .record import BlockFeed, Recorder
 from .result import SERIES_CHANNELS, Result, series_metrics, settling_of
 from .stages import Actuator, Controller, Filter, Observation, Plant, Sensed, TargetSource
 from .starts import draw as draw_starts
@@ -143,16 +143,7 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     t = 0.0
     stopped = False
     every = max(1, steps // 200)
-    sent = np.zeros(B, dtype=int)  # the first slot of each copy not yet handed to a block
-
-    def flush() -> None:
-        """Hand the samples logged since the last block to the control's sink."""
-        nonlocal sent
-        if ctl.watched:
-            hi = rec.count.copy()
-            ctl.block(LogBlock(sent, hi, rec.channels))
-            sent = hi
-        rec.release()  # a log in files: its written pages leave memory
+    flush = BlockFeed(ctl, rec)  # after every chunk, and once at the end
 
     def stop(stopped: Mask, k_end: int, reasons: Sequence[str], last: Observation, u_last: Array) -> None:
         """End the ``stopped`` copies at step k_end.

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.lib.format import open_memmap
 
 from .._arrays import Array, Mask
+from .control import LogBlock, RunControl
 
 #: float64 entries in a 4 KiB page.
 _PAGE = 4096 // 8
@@ -205,3 +206,33 @@ class Recorder:
             raw = getattr(mm, "_mmap", None)  # numpy keeps the mmap.mmap it maps
             if raw is not None and hasattr(mmap, "MADV_DONTNEED"):
                 raw.madvise(mmap.MADV_DONTNEED)
+
+
+class BlockFeed:
+    """Hands a recorder's new samples to a run control's sink, a block at a time.
+
+    Both engines call it after every chunk of steps and once at the end: it builds
+    a :class:`~corral.sim.control.LogBlock` of the slots each copy logged since the
+    last call (only when the control is watched) and then releases the written
+    pages of a log kept in files (:meth:`Recorder.release`).
+
+    Parameters
+    ----------
+    control : RunControl
+        The run's control.
+    recorder : Recorder
+        The run's recorder.
+    """
+
+    def __init__(self, control: RunControl, recorder: Recorder) -> None:
+        self.control, self.recorder = control, recorder
+        self.sent = np.zeros(recorder.batch, dtype=int)  # each copy's first slot not yet handed out
+
+    def __call__(self) -> None:
+        """Hand the samples logged since the last call to the sink; release the pages."""
+        rec = self.recorder
+        if self.control.watched:
+            hi = rec.count.copy()
+            self.control.block(LogBlock(self.sent, hi, rec.channels))
+            self.sent = hi
+        rec.release()  # a log in files: its written pages leave memory
