@@ -148,7 +148,7 @@ def escort_text(seed: int, method: str = "cbf") -> str:
 
 SWAPS = list(range(0, 26))
 ESCORTS = list(range(100, 126))
-QUICK = {1, 101}  # a double-integrator swap and escort: the quick suite's cases
+QUICK = {1}  # a double-integrator swap: the quick suite's case (an escort takes about 6 s: slow)
 #: cases where the cbf filter lets robots touch (found by this campaign; each has infeasible steps)
 CBF_CONTACT = {("swap", 3), ("swap", 5), ("swap", 17), ("escort", 106), ("escort", 119)}
 #: a swap whose robots just miss each other without the filter
