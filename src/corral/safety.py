@@ -38,10 +38,15 @@ a_max`` (``max_force / mass``), solved exactly by :func:`solve_qp`: the
 incremental algorithm of ORCA's linear program (Seidel's argument: if the
 optimum over the first ``j`` constraints violates constraint ``j + 1``, the new
 optimum is on its line, a 1-D problem over the previous ones).  When the
-constraints are infeasible the robot brakes: ``u = -brake v`` clipped to its
-limits (the hardest stop it can make; every robot of a boxed-in group doing
-so shrinks all relative speeds, which is what the barrier needs to become
-feasible again), and the step is flagged ``infeasible``.
+constraints are infeasible (a robot squeezed between others closing in from
+opposite sides), the robot keeps as much of them as it can: every row ``j`` is
+loosened to ``a_j.u <= b_j + t w_j`` with weights ``w_j = max(h_j, 0) +
+max(margin, 1 mm)`` and the least ``t`` that makes them feasible
+(:func:`relaxed_qp`), so the rows of the nearest bodies give way least; the
+step is flagged ``infeasible``.  (Braking, ``u = -brake v``, was measured
+worse: on issue 16's campaign of 52 random swaps and escorts it let robots
+touch on 5, the relaxation on none; the brake is kept only as the answer to
+a relaxation that fails, which the box's feasibility rules out.)
 
 **Potential fields (``apf``)**, as the paper suggests: each obstacle or robot
 within range pushes along ``n`` with ``apf_gain * clip((1/g - 1/apf_range) /
@@ -79,6 +84,10 @@ from .obstacles import Circle, Obstacle, Polygon, Wall, closest_point
 METHODS = ("none", "apf", "cbf")
 #: Feasibility tolerance of the 2-D QP (relative to the constraint's size).
 QP_TOL = 1e-10
+#: Bisection steps of :func:`relaxed_qp` (the least relaxation to 2^-60 of its first bracket).
+RELAX_ITERATIONS = 60
+#: Smallest relaxation weight (m): a row of a body already at the safe distance still gives way a little.
+RELAX_FLOOR = 1e-3
 
 
 @dataclass(frozen=True)
@@ -104,7 +113,8 @@ class SafetySettings:
         -2/s, critically damped, so ``h`` approaches the boundary without
         oscillating, within about 2 s (slow enough for a 10 Hz loop).
     brake : float
-        Gain of the safe brake ``u = -brake v`` of an infeasible QP (1/s); default 5.
+        Gain of the safe brake ``u = -brake v``, the last resort of an infeasible QP
+        whose relaxation fails too (1/s); default 5.
     apf_gain : float
         Largest repulsion of one obstacle or robot (m/s^2); default 10: of the
         order of the GCC input of the built-ins at the start (``c`` about 20 times
@@ -388,6 +398,70 @@ def solve_qp(u_nom: Array, a: Array, b: Array, a_max: float = np.inf) -> tuple[A
     return u, True
 
 
+def relax_weights(cons: Constraints, settings: SafetySettings) -> Array:
+    """The relaxation weights of the rows: ``max(h_j, 0) + max(margin, RELAX_FLOOR)`` (m).
+
+    A row with more gap to spare gives way more, so an infeasible robot keeps the
+    constraints of its nearest neighbours and obstacles nearly intact.
+    """
+    return np.asarray(np.maximum(cons.h, 0.0) + max(settings.margin, RELAX_FLOOR))
+
+
+def relaxed_qp(u_nom: Array, a: Array, b: Array, w: Array, a_max: float = np.inf) -> tuple[Array, float, bool]:
+    """The QP of :func:`solve_qp` on rows loosened to ``a_j.u <= b_j + t w_j``, with the least such ``t >= 0``.
+
+    For an infeasible set of rows: ``t`` is found by bisection
+    (:data:`RELAX_ITERATIONS` halvings of ``[0, t_0]``, where ``t_0`` makes
+    ``u_nom`` clipped to the box feasible, so the bracket always holds a feasible
+    end), then the input nearest ``u_nom`` on the loosened rows.
+
+    Parameters
+    ----------
+    u_nom : (2,) array_like
+        The nominal input (m/s^2).
+    a : (m, 2) array_like
+        Half-plane normals.
+    b : (m,) array_like
+        Bounds.
+    w : (m,) array_like
+        Positive weights: how much each row gives way per unit of ``t``.
+    a_max : float
+        Box limit on each component (m/s^2).
+
+    Returns
+    -------
+    u : (2,) ndarray
+        The input.
+    t : float
+        The relaxation (0 for rows that were feasible).
+    feasible : bool
+        Whether the loosened rows are feasible (always, up to the QP's tolerance).
+
+    Examples
+    --------
+    >>> u, t, ok = relaxed_qp([0.0, 0.0], [[1.0, 0.0], [-1.0, 0.0]], [-1.0, -1.0], [1.0, 1.0])
+    >>> np.round(u, 9).tolist(), round(t, 9), ok
+    ([0.0, 0.0], 1.0, True)
+    """
+    u0 = np.asarray(u_nom, dtype=float)
+    A = np.asarray(a, dtype=float).reshape(-1, 2)
+    bb = np.asarray(b, dtype=float).reshape(-1)
+    ww = np.asarray(w, dtype=float).reshape(-1)
+    uc = np.clip(u0, -a_max, a_max)
+    hi = 0.0
+    for j in range(len(bb)):  # row by row, as the compiled kernel
+        hi = max(hi, (A[j, 0] * uc[0] + A[j, 1] * uc[1] - bb[j]) / ww[j])
+    lo = 0.0
+    for _ in range(RELAX_ITERATIONS):
+        mid = 0.5 * (lo + hi)
+        if solve_qp(u0, A, bb + mid * ww, a_max)[1]:
+            hi = mid
+        else:
+            lo = mid
+    u, ok = solve_qp(u0, A, bb + hi * ww, a_max)
+    return u, hi, ok
+
+
 def safe_brake(velocity: Array, brake: float, a_max: float) -> Array:
     """The input of an infeasible QP: ``-brake v`` clipped to the box (m/s^2)."""
     return np.asarray(np.clip(-brake * np.asarray(velocity, dtype=float), -a_max, a_max))
@@ -469,8 +543,11 @@ def safe_input(cons: Constraints, velocity: Array, u_nom: Array, a_max: float, s
             u = np.clip(u + settings.deadlock_bias * _right(cons.n[int(np.argmin(cons.h))]), -a_max, a_max)
         return Outcome(u, active, False)
     u, ok = solve_qp(u0, cons.a, cons.b, a_max)
-    if not ok:
-        return Outcome(safe_brake(v, settings.brake, a_max), True, True)
+    if not ok:  # relaxed: the rows of the farthest bodies give way most
+        u, _, ok = relaxed_qp(u0, cons.a, cons.b, relax_weights(cons, settings), a_max)
+        if not ok:  # not even relaxed (never seen: the box alone is feasible): the safe brake
+            return Outcome(safe_brake(v, settings.brake, a_max), True, True)
+        return Outcome(u, True, True)
     active = bool(np.any(np.abs(u - u0) > 1e-12 * (1.0 + np.abs(u0).max())))
     if active and settings.deadlock_bias > 0.0 and _stuck(v, u0, settings):
         k = int(np.argmin(cons.h))
