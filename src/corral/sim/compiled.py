@@ -57,6 +57,7 @@ from ..law import ControlLaw
 from ..law_kernels import control, gains, local_error
 from ..model import head_state
 from ..problem import Problem
+from ..safety_kernels import P_RANGE, filter_row, work_rows
 from .control import ProgressFn, RunControl, as_control
 from .gcc import ring_rows
 from .layout import (
@@ -74,6 +75,7 @@ from .layout import (
     F_MU,
     F_SKIN,
     F_TOL,
+    FILTER_SAFETY,
     GROWN,
     H_COS,
     H_DX,
@@ -228,6 +230,16 @@ class Packed:
         return bool(self.problem.ints[I_UNICYCLE])
 
     @property
+    def filtered(self) -> bool:
+        """Whether the loop has the safety filter."""
+        return len(self.problem.filters.codes) > 0
+
+    @property
+    def K(self) -> int:
+        """Obstacles the safety filter senses (0 without one)."""
+        return len(self.problem.filters.ob_kind) if self.filtered else 0
+
+    @property
     def brute_max(self) -> int:
         """Up to this many robots the closest pair is found by checking every pair."""
         return int(self.problem.ints[I_BRUTE])
@@ -261,10 +273,12 @@ def _records(
     min_error: float | None,
     brute_max: int | None,
     tolerance: float,
+    safety: KernelSpec | None = None,
 ) -> ProblemRecord:
     """The problem record of the packed parameters.
 
-    robot (M, 7) as :func:`pack_arrays`; law (K, B'P, c, mu, kappa, continuous).
+    robot (M, 7) as :func:`pack_arrays`; law (K, B'P, c, mu, kappa, continuous);
+    safety: the safety filter's spec, if any.
     """
     rob = f64(robot)[:, :7]
     K, btp, c, mu, kappa, continuous = law
@@ -298,8 +312,28 @@ def _records(
             tg_w,
         ),
         law=LawRecord(f64(K), f64(btp)),
-        filters=FilterRecord(np.zeros(0, dtype=np.int64)),
+        filters=_filter_record(safety, len(rob), unicycle),
         probe=ProbeRecord(*S),
+    )
+
+
+def _filter_record(spec: KernelSpec | None, M: int, unicycle: bool) -> FilterRecord:
+    """The filter slot's record: the safety filter's arrays, or placeholders without one."""
+    if spec is None:
+        z = np.zeros(1)
+        return FilterRecord(i64([]), np.zeros(1), z, z, z, i64([0]), i64([0]), np.zeros((1, 2)), z)
+    a = spec.arrays
+    offset = f64(a["offset"]) if unicycle else np.zeros(M)  # the double integrator's centre is its head point
+    return FilterRecord(
+        i64([FILTER_SAFETY]),
+        f64(a["params"]),
+        f64(a["radius"]),
+        offset,
+        f64(a["a_max"]),
+        i64(a["ob_kind"]),
+        i64(a["ob_ptr"]),
+        f64(a["ob_xy"]).reshape(-1, 2),
+        f64(a["ob_r"]),
     )
 
 
@@ -392,7 +426,7 @@ KERNELS: Final[dict[str, frozenset[str]]] = {
     "targets": frozenset({"closed-form"}),
     "observer": frozenset({"gcc"}),
     "controller": frozenset({"continuous", "discontinuous"}),
-    "filter": frozenset(),  # the safety filter's kernel goes here (and its arrays into FilterRecord)
+    "filter": frozenset({"safety"}),
     "monitor": frozenset({"growth"}),
     "probe": frozenset({"reference"}),
 }
@@ -465,6 +499,8 @@ def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
         return f"{len(specs['monitor'])} monitors (the compiled loop has one monitor slot)"
     if len(specs["probe"]) != 1:
         return f"{len(specs['probe'])} probes (the compiled loop logs one reference probe)"
+    if len(specs["filter"]) > 1:
+        return f"{len(specs['filter'])} filters (the compiled loop has one filter slot)"
     (plant,), (act,), (targets,), (observer,), (ctrl,), (probe,) = (
         specs[k] for k in ("plant", "actuator", "targets", "observer", "controller", "probe")
     )
@@ -516,7 +552,10 @@ def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
         min_error=mp.get("min_error"),
         brute_max=None,
         tolerance=loop.tolerance,
+        safety=specs["filter"][0] if specs["filter"] else None,
     )
+    if specs["filter"] and len(specs["filter"][0].arrays["radius"]) != M:
+        return "stages of different teams (the safety filter and the plant disagree on M)"
     return Packed(problem, tuple(loop.names), t.get("offsets"))
 
 
@@ -1391,6 +1430,92 @@ def _closest(
 
 
 @_counted
+def _filter_pass(
+    f: Any,
+    heads: Any,
+    px: Any,
+    py: Any,
+    un: Any,
+    fh: Any,
+    cx: Any,
+    cy: Any,
+    bk: Any,
+    order: Any,
+    start: Any,
+    rows: Any,
+    ob_sensed: Any,
+) -> None:
+    """Every follower's safety filter (:func:`corral.safety_kernels.filter_row`) on the inputs un (M, 2).
+
+    ``f`` is the filter record; heads (M, 4) the head states, (px, py) the
+    centres.  The nominal inputs go into ``fh[0:2]`` and the flags (active,
+    infeasible) into ``fh[2:4]``; ``un`` becomes the filtered inputs.  A robot's
+    candidates are the robots in the 3 x 3 cells (of side ``range + 2`` max
+    radius, a hashed grid rebuilt here) around its own, in ascending order (the
+    reference's order); :func:`~corral.safety_kernels.filter_row` keeps those
+    within range.  O(M + candidate pairs).
+    """
+    M = un.shape[0]
+    rmax = 0.0
+    for i in range(M):
+        rmax = max(rmax, f.radius[i])
+    h = f.params[P_RANGE] + 2.0 * rmax
+    xmin, xmax, ymin, ymax = px[0], px[0], py[0], py[0]
+    for i in range(1, M):
+        xmin, xmax = min(xmin, px[i]), max(xmax, px[i])
+        ymin, ymax = min(ymin, py[i]), max(ymax, py[i])
+    span = max(xmax - xmin, ymax - ymin)
+    if span > h * 2.0**30:  # coarser cells keep every close pair in neighbouring cells
+        h = span / 2.0**30
+    T = start.shape[0] - 1
+    mask = T - 1
+    for i in range(M):
+        qx = math.floor((px[i] - xmin) / h) + 1
+        qy = math.floor((py[i] - ymin) / h) + 1
+        cx[i], cy[i] = qx, qy
+        bk[i] = _cell_hash(qx, qy, mask)
+    for q in range(T + 1):
+        start[q] = 0
+    for i in range(M):
+        start[bk[i] + 1] += 1
+    for q in range(1, T + 1):
+        start[q] += start[q - 1]
+    for i in range(M):
+        order[start[bk[i]]] = i
+        start[bk[i]] += 1
+    for q in range(T, 0, -1):
+        start[q] = start[q - 1]
+    start[0] = 0
+    cand = rows.cand
+    for i in range(M):
+        n = 0
+        for ddx in range(-1, 2):
+            qx = cx[i] + ddx
+            for ddy in range(-1, 2):
+                qy = cy[i] + ddy
+                q = _cell_hash(qx, qy, mask)
+                for p in range(start[q], start[q + 1]):
+                    j = order[p]
+                    if j == i or cx[j] != qx or cy[j] != qy:
+                        continue
+                    k = n  # insertion: the candidates stay sorted
+                    while k > 0 and cand[k - 1] > j:
+                        cand[k] = cand[k - 1]
+                        k -= 1
+                    cand[k] = j
+                    n += 1
+        u0x, u0y = un[i, 0], un[i, 1]
+        ux, uy, active, infeasible = filter_row(
+            heads[i], px[i], py[i], f.radius[i], f.offset[i], f.a_max[i], u0x, u0y, f.params, heads, px, py,
+            f.radius, f.offset, cand, n, f.ob_kind, f.ob_ptr, f.ob_xy, f.ob_r, ob_sensed, rows,
+        )  # fmt: skip
+        fh[0, i], fh[1, i] = u0x, u0y
+        fh[2, i] = 1.0 if active else 0.0
+        fh[3, i] = 1.0 if infeasible else 0.0
+        un[i, 0], un[i, 1] = ux, uy
+
+
+@_counted
 def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> None:
     """Run every running copy from its step ``kk[b]`` up to (not including) ``k_stop``.
 
@@ -1422,13 +1547,18 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     rpref, nl_ref, nl_ptr, nl_idx = run.rpref, run.nl_ref, run.nl_ptr, run.nl_idx
     nl_skin, nl_valid, nl_age = run.nl_skin, run.nl_valid, run.nl_age
     settle, conv = run.settle, run.conv
-    log_t, log_x, log_u, log_xi, log_ref, log_pose, count = logs
-    heads, h, gam, xE, z, xi, un, rk, cx, cy, bk, order, start = scratch
+    log_t, log_x, log_u, log_xi, log_ref, log_pose, count = logs.t, logs.x, logs.u, logs.xi, logs.ref, logs.pose, logs.count
+    log_un, log_fa, log_inf = logs.un, logs.fa, logs.inf
+    heads, h, gam, xE, z, xi, un, rk = scratch.heads, scratch.h, scratch.gam, scratch.xE, scratch.z, scratch.xi, scratch.un, scratch.rk
+    cx, cy, bk, order, start = scratch.cx, scratch.cy, scratch.bk, scratch.order, scratch.start
+    filters, rows, ob_sensed = problem.filters, scratch.rows, scratch.ob_sensed
+    filtered = filters.codes.shape[0] > 0
+    fhold = run.fhold
     S, M = state.shape[1], state.shape[2]
     for b in range(state.shape[0]):
         if status[b] != RUNNING:
             continue
-        st, pv, cs, ub, sh = state[b], prev[b], trig[b], u[b], shift[b]
+        st, pv, cs, ub, sh, fh = state[b], prev[b], trig[b], u[b], shift[b], fhold[b]
         cx_row, cy_row = st[0], st[1] if unicycle else st[2]  # the robots' centres
         k = kk[b]
         kh, ke = k % hold, k % every  # k modulo hold and every, kept as k advances
@@ -1467,12 +1597,13 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
                         if k >= last:
                             conv[b, C_LAST] = _nanmax(conv[b, C_LAST], math.sqrt(n2))
             bad_u = -1
-            # (the filters' slot, problem.filters, acts here, between the law and the held
-            # input: no filter has a kernel yet, so a loop with filters never runs here)
-            if update:  # the law, the input's variation, the held input, its first non-finite row
-                var = 0.0
+            if update:  # the law, its filter, the input's variation, the held input, its first non-finite row
                 for i in range(M):
                     control(i, xi, gam, K, btp, c, mu, kappa, continuous, un)
+                if filtered:  # the filters' slot: between the law and the held input
+                    _filter_pass(filters, heads, cx_row, cy_row, un, fh, cx, cy, bk, order, start, rows, ob_sensed)
+                var = 0.0
+                for i in range(M):
                     u0, u1 = un[i, 0], un[i, 1]
                     d0, d1 = u0 - ub[0, i], u1 - ub[1, i]
                     var += math.sqrt(d0 * d0 + d1 * d1)
@@ -1486,6 +1617,10 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
                     b, slot, t, st, unicycle, heads, xE, ub, xi, h, s_ptr, s_idx, s_w,
                     log_t, log_x, log_u, log_xi, log_ref, log_pose, count,
                 )  # fmt: skip
+                if filtered:  # the filter's channels, held with the input
+                    for i in range(M):
+                        log_un[b, slot, i, 0], log_un[b, slot, i, 1] = fh[0, i], fh[1, i]
+                        log_fa[b, slot, i], log_inf[b, slot, i] = fh[2, i], fh[3, i]
                 if pending != RUNNING:
                     status[b] = pending
                     break
@@ -1692,11 +1827,23 @@ def run_packed(
     }
     if pk.unicycle:
         channels["pose"] = np.zeros((B, M, 3))
+    if pk.filtered:
+        channels |= {"u_nominal": np.zeros((B, M, 2)), "filter_active": np.zeros((B, M)), "infeasible": np.zeros((B, M))}
     rec.declare(channels)
     ch = rec.channels  # (their pages are touched by the recorder, outside the clock)
     rec.count = np.zeros(B, dtype=np.int64)
+    none2, none1 = np.zeros((1, 1, 1, 2)), np.zeros((1, 1, 1))
     logs = LogRecord(
-        ch["t"], ch["x"], ch["u"], ch["xi"], ch["ref"], ch["pose"] if pk.unicycle else np.zeros((1, 1, 1, 3)), rec.count
+        ch["t"],
+        ch["x"],
+        ch["u"],
+        ch["xi"],
+        ch["ref"],
+        ch["pose"] if pk.unicycle else np.zeros((1, 1, 1, 3)),
+        rec.count,
+        ch["u_nominal"] if pk.filtered else none2,
+        ch["filter_active"] if pk.filtered else none1,
+        ch["infeasible"] if pk.filtered else none1,
     )
     grid = grid_scratch(M)
     scratch = ScratchRecord(
@@ -1713,6 +1860,8 @@ def run_packed(
         bk=grid[2],
         order=grid[3],
         start=grid[4],
+        rows=work_rows(M + pk.K if pk.filtered else 1),
+        ob_sensed=np.zeros(max(pk.K, 1), dtype=np.int64),
     )
     lists = neighbour_lists(B, M, pk.brute_max < M)
     mind = np.empty(B)
@@ -1724,6 +1873,7 @@ def run_packed(
             state.copy(),
             trig,
             np.zeros((B, 2, M)),
+            np.zeros((B, 4, M if pk.filtered else 1)),  # fhold
             shift,
             np.zeros(B, dtype=np.int64),
             np.zeros(B, dtype=np.int64),

@@ -205,17 +205,36 @@ class LawRecord(NamedTuple):
 
 
 class FilterRecord(NamedTuple):
-    """The filters' slot, between the law and the plant.
+    """The filters' slot, between the law and the plant: the safety filter's arrays.
 
-    None has a kernel yet; the safety filter's arrays will be fields of this record.
+    Without a filter, ``codes`` is empty and the other arrays are placeholders.
 
     Attributes
     ----------
     codes : (n,) ndarray of int64
-        One kernel code a filter.
+        One kernel code a filter (``FILTER_SAFETY``); at most one.
+    params : (N_PARAMS,) ndarray
+        :func:`corral.safety_kernels.pack_settings` of its settings.
+    radius, offset, a_max : (M,) ndarray
+        Each follower's body radius, head offset (0 for the double integrator,
+        whose centre is its head point) and acceleration box (inf for none).
+    ob_kind, ob_ptr, ob_xy, ob_r : ndarray
+        The obstacles (:class:`corral.safety_kernels.ObstacleArrays`).
     """
 
     codes: Any
+    params: Array
+    radius: Array
+    offset: Array
+    a_max: Array
+    ob_kind: Any
+    ob_ptr: Any
+    ob_xy: Array
+    ob_r: Array
+
+
+#: The safety filter's code in ``FilterRecord.codes``.
+FILTER_SAFETY = 1
 
 
 class ProbeRecord(NamedTuple):
@@ -264,7 +283,8 @@ class StateRecord(NamedTuple):
 
     state / prev (B, S, M): the plant state by rows and the one before the last
     step; trig (B, 2, M): cosine and sine of the headings; u (B, 2, M): the held
-    input; shift (B, T, 2): target offsets; kk: the next step; status: ``RUNNING``
+    input; fhold (B, 4, M): the filter's nominal input and flags (active,
+    infeasible) held with it (B, 4, 1 without a filter); shift (B, T, 2): target offsets; kk: the next step; status: ``RUNNING``
     etc.; who / worst: the robot a stop names and its error; sums (B, 2): effort
     and input variation; sat: saturated steps; thr (B, M): the growth monitor's
     thresholds; mind: the closest distance so far; then the neighbour list of the
@@ -278,6 +298,7 @@ class StateRecord(NamedTuple):
     prev: Array
     trig: Array
     u: Array
+    fhold: Array
     shift: Array
     kk: Any
     status: Any
@@ -299,7 +320,11 @@ class StateRecord(NamedTuple):
 
 
 class LogRecord(NamedTuple):
-    """The recorder's buffers the loop writes (copy-major, (B, n, ...)) and each copy's count."""
+    """The recorder's buffers the loop writes (copy-major, (B, n, ...)) and each copy's count.
+
+    ``un``, ``fa`` and ``inf`` are the filter's channels ``u_nominal``,
+    ``filter_active`` and ``infeasible`` (placeholders without a filter).
+    """
 
     t: Array
     x: Array
@@ -308,13 +333,18 @@ class LogRecord(NamedTuple):
     ref: Array
     pose: Array
     count: Any
+    un: Array
+    fa: Array
+    inf: Array
 
 
 class ScratchRecord(NamedTuple):
     """Work arrays of one step.
 
-    heads, h, gamma, x_E, z, xi, the new inputs, the unicycle's RK4 rows, and the
-    hashed grid of the closest-pair search.
+    heads, h, gamma, x_E, z, xi, the new inputs, the unicycle's RK4 rows, the
+    hashed grid of the closest-pair search (the safety filter's neighbour search
+    uses it too, at control steps), and the safety filter's rows of one robot
+    (:class:`corral.safety_kernels.WorkRows`, M + K rows) and sensed obstacles.
     """
 
     heads: Array
@@ -330,3 +360,5 @@ class ScratchRecord(NamedTuple):
     bk: Any
     order: Any
     start: Any
+    rows: Any
+    ob_sensed: Any

@@ -8,8 +8,10 @@ calls alone; the maths is :mod:`corral.safety`.  Neighbours come from a
 KD-tree over the centres rebuilt each control step (``O(M log M + close
 pairs)``), never from all pairs.
 
-The filter has no compiled form yet (:meth:`SafetyFilter.kernel` refuses), so
-a loop with it runs on the reference engine; the result's ``engine`` says so.
+Its compiled form (:meth:`SafetyFilter.kernel`) is the kernel ``"safety"`` of
+the compiled engine: the same maths transcribed in :mod:`corral.safety_kernels`,
+with the neighbours from a hashed grid rebuilt at every control step; the two
+agree to rounding (tests/test_safety_compiled.py).
 
 Logged channels: ``"u_nominal"`` (B, M, 2) the controller's input,
 ``"filter_active"`` (B, M) and ``"infeasible"`` (B, M), flags as 0.0 / 1.0.
@@ -29,6 +31,7 @@ from ..model import Robots
 from ..obstacles import Obstacle, distance
 from ..problem import Problem
 from ..safety import Outcome, SafetySettings, constraints, safe_input
+from ..safety_kernels import pack_obstacles, pack_settings
 from ..view import Body, robot_views
 from .layout import KernelSpec
 from .stages import Observation
@@ -256,5 +259,25 @@ class SafetyFilter:
         return out, {"u_nominal": np.array(u, dtype=float), "filter_active": active, "infeasible": infeasible}
 
     def kernel(self) -> KernelSpec:
-        """No compiled form yet: the loop runs on the reference engine."""
-        return KernelSpec.refused("filter", "the safety filter has no compiled form yet")
+        """The compiled form: the kernel ``"safety"`` (:mod:`corral.safety_kernels`, row by row).
+
+        Arrays: the packed settings, each follower's radius, head offset and
+        acceleration box, and the packed obstacles (the compiled engine zeroes the
+        head offsets for the double integrator, as :meth:`__call__` does).
+        """
+        ob = pack_obstacles(self.obstacles)
+        radius, offset = self._cols
+        return KernelSpec(
+            "filter",
+            "safety",
+            arrays={
+                "params": pack_settings(self.settings),
+                "radius": radius.copy(),
+                "offset": offset.copy(),
+                "a_max": np.array([_a_max(b) for b in self.bodies], dtype=float),
+                "ob_kind": ob.kind,
+                "ob_ptr": ob.ptr,
+                "ob_xy": ob.xy,
+                "ob_r": ob.radius,
+            },
+        )
