@@ -9,7 +9,15 @@ import pytest
 import scipy.sparse
 
 from corral.obstacles import Circle, Polygon, Wall, distance
-from corral.safety import SafetySettings, apf_push, constraints, safe_input, solve_qp
+from corral.safety import (
+    SafetySettings,
+    apf_push,
+    constraints,
+    relax_weights,
+    relaxed_qp,
+    safe_input,
+    solve_qp,
+)
 
 
 def _clarabel(u0, A, b, a_max):
@@ -305,22 +313,50 @@ def test_for_problem_and_kernel():
     flt = SafetyFilter.for_problem(pb, SafetySettings(method="cbf"))
     assert flt is not None and len(flt.bodies) == 4
     spec = flt.kernel()
-    assert spec.slot == "filter" and "no compiled form" in (spec.why_not or "")
-    assert simulate(pb, filters=[flt]).engine == "reference"  # auto: the compiled engine refuses it
-    with pytest.raises(CorralError, match="safety filter has no compiled form"):
-        simulate(pb, filters=[flt], engine="compiled")
+    assert spec.slot == "filter" and spec.code == "safety" and spec.why_not is None
+    assert len(spec.arrays["radius"]) == 4 and spec.arrays["params"][0] == 2  # the method's code: cbf
+    assert simulate(pb, filters=[flt]).engine == "compiled"  # auto: the compiled engine runs it
+    with pytest.raises(CorralError, match="2 filters"):
+        simulate(pb, filters=[flt, flt], engine="compiled")
     same = SafetyFilter.from_robots(flt.settings, (), pb.robots)
     assert same.bodies == flt.bodies  # the views' bodies are the problem's robots, row by row
 
 
-def test_infeasible_brakes_and_is_flagged():
+def _least_relaxation(u0, A, b, w, a_max):
+    """min t s.t. A u - t w <= b, |u| <= a_max, t >= 0: an LP, by scipy's HiGHS; (t, its u)."""
+    from scipy.optimize import linprog
+
+    G = np.hstack([A, -w[:, None]])
+    bounds = [(-a_max, a_max)] * 2 + [(0.0, None)] if np.isfinite(a_max) else [(None, None)] * 2 + [(0.0, None)]
+    r = linprog([0.0, 0.0, 1.0], A_ub=G, b_ub=b, bounds=bounds, method="highs")
+    assert r.status == 0
+    return float(r.x[2]), np.asarray(r.x[:2])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_infeasible_rows_are_relaxed_least_and_flagged(seed):
+    """The relaxation's t is the LP's least one; u is then the QP's (clarabel) on the loosened rows."""
+    rng = np.random.default_rng(40 + seed)
+    for case in range(60):
+        u0, A, b, a_max = _case(rng, "infeasible")
+        w = rng.uniform(0.01, 0.5, len(b))
+        u, t, ok = relaxed_qp(u0, A, b, w, a_max)
+        assert ok and t > 0, case
+        t_lp, v = _least_relaxation(u0, A, b, w, a_max)
+        assert t == pytest.approx(t_lp, rel=1e-6, abs=1e-9), case
+        # u is the loosened rows' point nearest u0: no farther than the LP's own point (also feasible there)
+        assert np.linalg.norm(u - u0) <= np.linalg.norm(v - u0) + 1e-7, case
+        assert np.all(A @ u <= b + t * w + 1e-8 * (1.0 + np.abs(b) + np.abs(u).max())), case  # QP_TOL scale
     st = SafetySettings(method="cbf")
     x = np.array([0.0, 0.3, 0.0, -0.1])
-    others = np.array([[0.1, 0.0, 0.0, 0.0], [-0.1, 0.0, 0.0, 0.0]])  # squeezed between two robots: overlapping
+    others = np.array([[0.1, 0.0, 0.0, 0.0], [-0.1, 0.0, 0.0, 0.0]])  # squeezed between two robots, 1 cm off
     c = constraints(x, 0.04, 0.0, others, [0.04, 0.04], [0.0, 0.0], [], st)
+    assert not solve_qp([1.0, 1.0], c.a, c.b, 0.5)[1]
     out = safe_input(c, x[[1, 3]], [1.0, 1.0], 0.5, st)
     assert out.infeasible and out.active
-    assert np.allclose(out.u, np.clip(-st.brake * x[[1, 3]], -0.5, 0.5))
+    u, t, ok = relaxed_qp([1.0, 1.0], c.a, c.b, relax_weights(c, st), 0.5)
+    assert ok and np.array_equal(out.u, u)
+    assert np.allclose(c.h, 0.01) and np.allclose(relax_weights(c, st), 0.02)  # max(h, 0) + margin
 
 
 @pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
