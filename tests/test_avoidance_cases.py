@@ -38,6 +38,7 @@ from corral.scenario import loads
 from corral.sim import avoidance
 
 RADIUS = 0.04
+HEAD_OFFSET = 0.03
 DYNAMICS = ("unicycle", "double-integrator")
 
 
@@ -60,10 +61,11 @@ R = [1.0, 1.0]
 
 [robot]
 radius = {RADIUS}
-head_offset = 0.03
+head_offset = {HEAD_OFFSET}
 mass = 0.2
 inertia = 1.6e-4
 max_speed = 0.3
+max_force = 0.6
 
 [safety]
 method = "{method}"
@@ -89,7 +91,7 @@ def swap_text(seed: int, method: str = "cbf") -> str:
     ang = phase + 2 * math.pi * np.arange(n) / n
     # the ring spacing keeps the starts apart: 2 R sin(pi / n) > 2 radius + margin
     offsets = ", ".join(f"[{-R * math.cos(a):.6f}, {-R * math.sin(a):.6f}]" for a in ang)
-    text = _header(f"swap-{seed}", dynamics, 12.0, method)
+    text = _header(f"swap-{seed}", dynamics, 40.0, method)
     text += f'\n[[targets]]\nid = "T"\nposition = [{centre[0]:.6f}, {centre[1]:.6f}]\n'
     text += f'\n[[subgroups]]\nid = "G"\ntargets = ["T"]\nformation = {{ shape = "offsets", offsets = [{offsets}] }}\n'
     for i, a in enumerate(ang):
@@ -104,10 +106,12 @@ def escort_text(seed: int, method: str = "cbf") -> str:
     n = int(rng.integers(6, 17))
     dynamics = DYNAMICS[seed % 2]
     # a ring large enough for n bodies with room between them
-    R = max(0.25, 1.6 * n * (2 * RADIUS + 0.03) / (2 * math.pi))
+    # (the filter keeps head points 2 (radius + head_offset) + margin apart: room for that, and more)
+    R = max(0.25, 1.6 * n * (2 * (RADIUS + HEAD_OFFSET) + 0.03) / (2 * math.pi))
     speed = float(rng.uniform(0.08, 0.15))
-    length = 1.2
-    duration = round(length / speed + 5.0, 1)
+    field = 1.2  # the obstacles lie across the path up to about here
+    length = field + 1.5 * R + 0.5  # the target stops with its ring clear of them
+    duration = round(length / speed + 10.0, 1)
     text = _header(f"escort-{seed}", dynamics, duration, method)
     text += (
         f'\n[[targets]]\nid = "T"\nposition = [0.0, 0.0]\nmotion = "waypoints"\n'
@@ -124,7 +128,7 @@ def escort_text(seed: int, method: str = "cbf") -> str:
             f"pose = [{R * math.cos(a):.6f}, {R * math.sin(a):.6f}, {a + math.pi / 2:.6f}]\n"
         )
     k = int(rng.integers(2, 5))
-    xs = np.linspace(0.5 + R, length + R * 0.5, k) if length + 0.5 * R > 0.5 + R else np.full(k, 0.5 + R)
+    xs = np.linspace(0.5 + R, field + R * 0.5, k) if field + 0.5 * R > 0.5 + R else np.full(k, 0.5 + R)
     for j in range(k):
         x0 = float(xs[j] + rng.uniform(-0.05, 0.05))
         y0 = float(rng.uniform(-R, R))
@@ -171,7 +175,7 @@ CASES = _params(SWAPS, "swap", CBF_CONTACT) + _params(ESCORTS, "escort", CBF_CON
 def _run(kind: str, seed: int, method: str):  # type: ignore[no-untyped-def]
     text = (swap_text if kind == "swap" else escort_text)(seed, method)
     pb = assemble(loads(text, f"{kind}-{seed}.toml"))
-    res = simulate(pb, engine="reference")
+    res = simulate(pb, engine="compiled")
     return res, res.summary() | dict(avoidance.avoidance_summary(res)), pb.obstacles
 
 

@@ -136,6 +136,9 @@ class SafetySettings:
     deadlock_bias : float
         The tangential (right-hand) bias added then (m/s^2); default 0.5; 0 turns
         deadlock resolution off.
+    speed_gain : float
+        Gain of the ``cbf`` speed barrier ``max_speed^2 - |v|^2 >= 0`` on the head
+        point (1/s); default 4.  It acts for a robot with a finite ``max_speed``.
     """
 
     method: str = "none"
@@ -150,6 +153,7 @@ class SafetySettings:
     apf_distance: float = 0.02
     deadlock_speed: float = 0.05
     deadlock_bias: float = 0.5
+    speed_gain: float = 4.0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -158,7 +162,7 @@ class SafetySettings:
             x = float(getattr(self, name))
             if not (np.isfinite(x) and x >= 0.0):
                 raise ValueError(f"safety.{name} must be finite and >= 0, got {getattr(self, name)}")
-        for name in ("range", "apf_range", "apf_distance"):
+        for name in ("range", "apf_range", "apf_distance", "speed_gain"):
             x = float(getattr(self, name))
             if not (np.isfinite(x) and x > 0.0):
                 raise ValueError(f"safety.{name} must be finite and > 0, got {getattr(self, name)}")
@@ -511,7 +515,41 @@ class Outcome:
     infeasible: bool
 
 
-def safe_input(cons: Constraints, velocity: Array, u_nom: Array, a_max: float, settings: SafetySettings) -> Outcome:
+def speed_row(velocity: Array, v_max: float, settings: SafetySettings) -> tuple[Array, float] | None:
+    """The speed barrier's half-plane ``(v/|v|).u <= speed_gain (v_max^2 - |v|^2) / (2 |v|)``, or None.
+
+    The first-order barrier ``h_s = v_max^2 - |v|^2`` with ``h_s' = -2 v.u >=
+    -speed_gain h_s`` keeps the head point's speed at most ``v_max``; None when
+    ``v_max`` is inf or the robot is at rest (the row then holds for every ``u``).
+
+    Parameters
+    ----------
+    velocity : (2,) array_like
+        The head point's velocity (m/s).
+    v_max : float
+        The robot's ``max_speed`` (m/s).
+    settings : SafetySettings
+        ``speed_gain``.
+
+    Returns
+    -------
+    (a, b) or None
+    """
+    v = np.asarray(velocity, dtype=float)
+    speed = float(np.hypot(v[0], v[1]))
+    if not (np.isfinite(v_max) and speed > 0.0):
+        return None
+    return v / speed, settings.speed_gain * (v_max * v_max - speed * speed) / (2.0 * speed)
+
+
+def safe_input(
+    cons: Constraints,
+    velocity: Array,
+    u_nom: Array,
+    a_max: float,
+    settings: SafetySettings,
+    v_max: float = np.inf,
+) -> Outcome:
     """The filtered input of one robot from its constraint rows (module docstring).
 
     Parameters
@@ -526,6 +564,9 @@ def safe_input(cons: Constraints, velocity: Array, u_nom: Array, a_max: float, s
         Its box limit (m/s^2; inf for none).
     settings : SafetySettings
         The method and gains.
+    v_max : float
+        Its speed limit (m/s; inf for none): ``cbf`` adds the speed barrier
+        (:func:`speed_row`) as a last row.
 
     Returns
     -------
@@ -542,16 +583,20 @@ def safe_input(cons: Constraints, velocity: Array, u_nom: Array, a_max: float, s
         if active and settings.deadlock_bias > 0.0 and _stuck(v, u0, settings):
             u = np.clip(u + settings.deadlock_bias * _right(cons.n[int(np.argmin(cons.h))]), -a_max, a_max)
         return Outcome(u, active, False)
-    u, ok = solve_qp(u0, cons.a, cons.b, a_max)
+    A, B, W = cons.a, cons.b, relax_weights(cons, settings)
+    row = speed_row(v, v_max, settings)
+    if row is not None:
+        A, B, W = np.vstack([A, row[0]]), np.append(B, row[1]), np.append(W, max(settings.margin, RELAX_FLOOR))
+    u, ok = solve_qp(u0, A, B, a_max)
     if not ok:  # relaxed: the rows of the farthest bodies give way most
-        u, _, ok = relaxed_qp(u0, cons.a, cons.b, relax_weights(cons, settings), a_max)
+        u, _, ok = relaxed_qp(u0, A, B, W, a_max)
         if not ok:  # not even relaxed (never seen: the box alone is feasible): the safe brake
             return Outcome(safe_brake(v, settings.brake, a_max), True, True)
         return Outcome(u, True, True)
     active = bool(np.any(np.abs(u - u0) > 1e-12 * (1.0 + np.abs(u0).max())))
     if active and settings.deadlock_bias > 0.0 and _stuck(v, u0, settings):
         k = int(np.argmin(cons.h))
-        u2, ok2 = solve_qp(u0 + settings.deadlock_bias * _right(cons.n[k]), cons.a, cons.b, a_max)
+        u2, ok2 = solve_qp(u0 + settings.deadlock_bias * _right(cons.n[k]), A, B, a_max)
         if ok2:
             u = u2
     return Outcome(u, active, False)

@@ -47,8 +47,9 @@ M_NONE, M_APF, M_CBF = 0, 1, 2
     P_APF_DISTANCE,
     P_DEADLOCK_SPEED,
     P_DEADLOCK_BIAS,
-) = range(12)
-N_PARAMS = 12
+    P_SPEED_GAIN,
+) = range(13)
+N_PARAMS = 13
 
 _jit = kernel_jit(cache=True, nogil=True, _nrt=False)
 
@@ -134,6 +135,7 @@ def pack_settings(settings: SafetySettings) -> Array:
     out[P_BRAKE], out[P_APF_GAIN], out[P_APF_RANGE] = settings.brake, settings.apf_gain, settings.apf_range
     out[P_APF_DAMPING], out[P_APF_DISTANCE] = settings.apf_damping, settings.apf_distance
     out[P_DEADLOCK_SPEED], out[P_DEADLOCK_BIAS] = settings.deadlock_speed, settings.deadlock_bias
+    out[P_SPEED_GAIN] = settings.speed_gain
     return out
 
 
@@ -162,8 +164,8 @@ class WorkRows(NamedTuple):
 
 
 def work_rows(n: int) -> WorkRows:
-    """Work arrays for up to ``n`` rows (robots and obstacles a robot may sense)."""
-    n = max(int(n), 1)
+    """Work arrays for the rows of up to ``n`` robots and obstacles a robot may sense (and its speed row)."""
+    n = int(n) + 1
     return WorkRows(
         np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((n, 2)), np.zeros(n, np.int64)
     )
@@ -427,11 +429,12 @@ def _argmin_h(h: Any, m: int) -> int:
 
 @_jit
 def safe_row(
-    vx: float, vy: float, u0x: float, u0y: float, amax: float, params: Any, rows: Any, m: int
+    vx: float, vy: float, u0x: float, u0y: float, amax: float, vmax: float, params: Any, rows: Any, m: int
 ) -> tuple[float, float, bool, bool]:
     """One robot's filtered input and flags from its m rows (:func:`corral.safety.safe_input`).
 
-    Returns ``(ux, uy, active, infeasible)``.
+    With ``cbf`` and a finite ``vmax`` the speed row (:func:`corral.safety.speed_row`)
+    is written after them, at row m.  Returns ``(ux, uy, active, infeasible)``.
     """
     method = int(params[P_METHOD])
     if method == M_NONE:
@@ -444,7 +447,6 @@ def safe_row(
         gain, ar, ad, damp = params[P_APF_GAIN], params[P_APF_RANGE], params[P_APF_DISTANCE], params[P_APF_DAMPING]
         inv_r = 1.0 / ar
         px, py = 0.0, 0.0
-        active = False
         for j in range(m):
             g = max(rows.h[j], 1e-12)
             mag = gain * min(max((1.0 / g - inv_r) / (1.0 / ad - inv_r), 0.0), 1.0)
@@ -458,9 +460,16 @@ def safe_row(
             rx, ry = -rows.nrm[k, 1], rows.nrm[k, 0]  # right of -n: (f_y, -f_x) with f = -n
             ux, uy = min(max(ux + bias * rx, -amax), amax), min(max(uy + bias * ry, -amax), amax)
         return ux, uy, active, False
-    ux, uy, ok = solve_qp(u0x, u0y, rows.a, rows.b, m, amax, rows.w, 0.0)
+    n = m  # the rows with the speed row
+    speed = math.hypot(vx, vy)
+    if math.isfinite(vmax) and speed > 0.0:
+        rows.a[m, 0], rows.a[m, 1] = vx / speed, vy / speed
+        rows.b[m] = params[P_SPEED_GAIN] * (vmax * vmax - speed * speed) / (2.0 * speed)
+        rows.w[m] = max(params[P_MARGIN], RELAX_FLOOR)
+        n = m + 1
+    ux, uy, ok = solve_qp(u0x, u0y, rows.a, rows.b, n, amax, rows.w, 0.0)
     if not ok:
-        ux, uy, _, ok = relaxed_qp(u0x, u0y, rows.a, rows.b, rows.w, m, amax)
+        ux, uy, _, ok = relaxed_qp(u0x, u0y, rows.a, rows.b, rows.w, n, amax)
         if not ok:  # not even relaxed (never seen): the safe brake
             brake = params[P_BRAKE]
             return min(max(-brake * vx, -amax), amax), min(max(-brake * vy, -amax), amax), True, True
@@ -469,7 +478,7 @@ def safe_row(
     if active and bias > 0.0 and stuck:
         k = _argmin_h(rows.h, m)
         rx, ry = -rows.nrm[k, 1], rows.nrm[k, 0]
-        x2, y2, ok2 = solve_qp(u0x + bias * rx, u0y + bias * ry, rows.a, rows.b, m, amax, rows.w, 0.0)
+        x2, y2, ok2 = solve_qp(u0x + bias * rx, u0y + bias * ry, rows.a, rows.b, n, amax, rows.w, 0.0)
         if ok2:
             ux, uy = x2, y2
     return ux, uy, active, False
@@ -483,6 +492,7 @@ def filter_row(
     radius: float,
     offset: float,
     amax: float,
+    vmax: float,
     u0x: float,
     u0y: float,
     params: Any,
@@ -506,7 +516,8 @@ def filter_row(
     ``centres_x/y``, ``radii`` and ``offsets``; those whose body lies farther
     than the range from its centre ``(cx, cy)`` are dropped (``cand`` is
     compacted in place), as are the obstacles farther than the range
-    (``ob_sensed``, an int64 work array of at least K entries).  Returns
+    (``ob_sensed``, an int64 work array of at least K entries); ``amax`` and
+    ``vmax`` are its acceleration box and speed limit (inf for none).  Returns
     ``(ux, uy, active, infeasible)``.
     """
     rng = params[P_RANGE]
@@ -522,4 +533,4 @@ def filter_row(
             ob_sensed[n_ob] = k
             n_ob += 1
     m = build_rows(head, radius, offset, params, heads, radii, offsets, cand, n, ob_kind, ob_ptr, ob_xy, ob_r, ob_sensed, n_ob, rows)
-    return safe_row(head[1], head[3], u0x, u0y, amax, params, rows, m)
+    return safe_row(head[1], head[3], u0x, u0y, amax, vmax, params, rows, m)

@@ -50,6 +50,7 @@ SAFETY_GAINS: dict[str, float] = {
     "apf_distance": 0.02,
     "deadlock_speed": 0.05,
     "deadlock_bias": 0.5,
+    "speed_gain": 4.0,
 }
 #: Largest number of plant steps a scenario may ask for.
 MAX_STEPS = 10**8

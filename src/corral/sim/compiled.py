@@ -321,7 +321,7 @@ def _filter_record(spec: KernelSpec | None, M: int, unicycle: bool) -> FilterRec
     """The filter slot's record: the safety filter's arrays, or placeholders without one."""
     if spec is None:
         z = np.zeros(1)
-        return FilterRecord(i64([]), np.zeros(1), z, z, z, i64([0]), i64([0]), np.zeros((1, 2)), z)
+        return FilterRecord(i64([]), np.zeros(1), z, z, z, z, i64([0]), i64([0]), np.zeros((1, 2)), z)
     a = spec.arrays
     offset = f64(a["offset"]) if unicycle else np.zeros(M)  # the double integrator's centre is its head point
     return FilterRecord(
@@ -330,6 +330,7 @@ def _filter_record(spec: KernelSpec | None, M: int, unicycle: bool) -> FilterRec
         f64(a["radius"]),
         offset,
         f64(a["a_max"]),
+        f64(a["v_max"]),
         i64(a["ob_kind"]),
         i64(a["ob_ptr"]),
         f64(a["ob_xy"]).reshape(-1, 2),
@@ -1506,7 +1507,7 @@ def _filter_pass(
                     n += 1
         u0x, u0y = un[i, 0], un[i, 1]
         ux, uy, active, infeasible = filter_row(
-            heads[i], px[i], py[i], f.radius[i], f.offset[i], f.a_max[i], u0x, u0y, f.params, heads, px, py,
+            heads[i], px[i], py[i], f.radius[i], f.offset[i], f.a_max[i], f.v_max[i], u0x, u0y, f.params, heads, px, py,
             f.radius, f.offset, cand, n, f.ob_kind, f.ob_ptr, f.ob_xy, f.ob_r, ob_sensed, rows,
         )  # fmt: skip
         fh[0, i], fh[1, i] = u0x, u0y

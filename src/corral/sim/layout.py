@@ -215,9 +215,10 @@ class FilterRecord(NamedTuple):
         One kernel code a filter (``FILTER_SAFETY``); at most one.
     params : (N_PARAMS,) ndarray
         :func:`corral.safety_kernels.pack_settings` of its settings.
-    radius, offset, a_max : (M,) ndarray
+    radius, offset, a_max, v_max : (M,) ndarray
         Each follower's body radius, head offset (0 for the double integrator,
-        whose centre is its head point) and acceleration box (inf for none).
+        whose centre is its head point), acceleration box and speed limit (inf
+        for none).
     ob_kind, ob_ptr, ob_xy, ob_r : ndarray
         The obstacles (:class:`corral.safety_kernels.ObstacleArrays`).
     """
@@ -227,6 +228,7 @@ class FilterRecord(NamedTuple):
     radius: Array
     offset: Array
     a_max: Array
+    v_max: Array
     ob_kind: Any
     ob_ptr: Any
     ob_xy: Array

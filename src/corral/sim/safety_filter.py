@@ -126,7 +126,7 @@ def filter_one(
         settings,
     )
     x = np.asarray(head, dtype=float)
-    return safe_input(cons, x[[1, 3]], u_nom, _a_max(b), settings)
+    return safe_input(cons, x[[1, 3]], u_nom, _a_max(b), settings, float(b.max_speed))
 
 
 @dataclass(frozen=True)
@@ -261,8 +261,8 @@ class SafetyFilter:
     def kernel(self) -> KernelSpec:
         """The compiled form: the kernel ``"safety"`` (:mod:`corral.safety_kernels`, row by row).
 
-        Arrays: the packed settings, each follower's radius, head offset and
-        acceleration box, and the packed obstacles (the compiled engine zeroes the
+        Arrays: the packed settings, each follower's radius, head offset,
+        acceleration box and speed limit, and the packed obstacles (the compiled engine zeroes the
         head offsets for the double integrator, as :meth:`__call__` does).
         """
         ob = pack_obstacles(self.obstacles)
@@ -275,6 +275,7 @@ class SafetyFilter:
                 "radius": radius.copy(),
                 "offset": offset.copy(),
                 "a_max": np.array([_a_max(b) for b in self.bodies], dtype=float),
+                "v_max": np.array([float(b.max_speed) for b in self.bodies], dtype=float),
                 "ob_kind": ob.kind,
                 "ob_ptr": ob.ptr,
                 "ob_xy": ob.xy,
