@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from test_avoidance_cases import escort_text, swap_text
 
 from corral import assemble, simulate
 from corral import safety_kernels as sk
@@ -16,6 +15,7 @@ from corral.safety import SafetySettings, _obstacle_geometry
 from corral.scenario import load, loads
 from corral.sim.safety_filter import Others, filter_one
 from corral.view import Body
+from test_avoidance_cases import escort_text, swap_text
 
 OBSTACLES = (
     Circle("c", [0.3, 0.1], 0.2),

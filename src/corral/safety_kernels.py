@@ -532,5 +532,22 @@ def filter_row(
         if obstacle_distance(ob_kind, ob_ptr, ob_xy, ob_r, k, cx, cy) <= rng:
             ob_sensed[n_ob] = k
             n_ob += 1
-    m = build_rows(head, radius, offset, params, heads, radii, offsets, cand, n, ob_kind, ob_ptr, ob_xy, ob_r, ob_sensed, n_ob, rows)
+    m = build_rows(
+        head,
+        radius,
+        offset,
+        params,
+        heads,
+        radii,
+        offsets,
+        cand,
+        n,
+        ob_kind,
+        ob_ptr,
+        ob_xy,
+        ob_r,
+        ob_sensed,
+        n_ob,
+        rows,
+    )
     return safe_row(head[1], head[3], u0x, u0y, amax, vmax, params, rows, m)

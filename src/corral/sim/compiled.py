@@ -1548,9 +1548,10 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     rpref, nl_ref, nl_ptr, nl_idx = run.rpref, run.nl_ref, run.nl_ptr, run.nl_idx
     nl_skin, nl_valid, nl_age = run.nl_skin, run.nl_valid, run.nl_age
     settle, conv = run.settle, run.conv
-    log_t, log_x, log_u, log_xi, log_ref, log_pose, count = logs.t, logs.x, logs.u, logs.xi, logs.ref, logs.pose, logs.count
-    log_un, log_fa, log_inf = logs.un, logs.fa, logs.inf
-    heads, h, gam, xE, z, xi, un, rk = scratch.heads, scratch.h, scratch.gam, scratch.xE, scratch.z, scratch.xi, scratch.un, scratch.rk
+    log_t, log_x, log_u, log_xi, log_ref = logs.t, logs.x, logs.u, logs.xi, logs.ref
+    log_pose, count, log_un, log_fa, log_inf = logs.pose, logs.count, logs.un, logs.fa, logs.inf
+    heads, h, gam, xE, z, xi = scratch.heads, scratch.h, scratch.gam, scratch.xE, scratch.z, scratch.xi
+    un, rk = scratch.un, scratch.rk
     cx, cy, bk, order, start = scratch.cx, scratch.cy, scratch.bk, scratch.order, scratch.start
     filters, rows, ob_sensed = problem.filters, scratch.rows, scratch.ob_sensed
     filtered = filters.codes.shape[0] > 0
@@ -1829,7 +1830,8 @@ def run_packed(
     if pk.unicycle:
         channels["pose"] = np.zeros((B, M, 3))
     if pk.filtered:
-        channels |= {"u_nominal": np.zeros((B, M, 2)), "filter_active": np.zeros((B, M)), "infeasible": np.zeros((B, M))}
+        channels["u_nominal"] = np.zeros((B, M, 2))
+        channels["filter_active"], channels["infeasible"] = np.zeros((B, M)), np.zeros((B, M))
     rec.declare(channels)
     ch = rec.channels  # (their pages are touched by the recorder, outside the clock)
     rec.count = np.zeros(B, dtype=np.int64)

@@ -286,14 +286,15 @@ class StateRecord(NamedTuple):
     state / prev (B, S, M): the plant state by rows and the one before the last
     step; trig (B, 2, M): cosine and sine of the headings; u (B, 2, M): the held
     input; fhold (B, 4, M): the filter's nominal input and flags (active,
-    infeasible) held with it (B, 4, 1 without a filter); shift (B, T, 2): target offsets; kk: the next step; status: ``RUNNING``
-    etc.; who / worst: the robot a stop names and its error; sums (B, 2): effort
-    and input variation; sat: saturated steps; thr (B, M): the growth monitor's
-    thresholds; mind: the closest distance so far; then the neighbour list of the
-    closest-pair search (radius, positions at the rebuild, CSR pairs, skin, valid,
-    age); then the convergence tracker: settle (B,), the first observed step
-    from which max_i |xi_i| has stayed below the tolerance (-1 while it is at or
-    above it at the last observation), and conv (B, 3) by the ``C_*`` columns.
+    infeasible) held with it (B, 4, 1 without a filter); shift (B, T, 2): target
+    offsets; kk: the next step; status: ``RUNNING`` etc.; who / worst: the robot
+    a stop names and its error; sums (B, 2): effort and input variation; sat:
+    saturated steps; thr (B, M): the growth monitor's thresholds; mind: the
+    closest distance so far; then the neighbour list of the closest-pair search
+    (radius, positions at the rebuild, CSR pairs, skin, valid, age); then the
+    convergence tracker: settle (B,), the first observed step from which max_i
+    |xi_i| has stayed below the tolerance (-1 while it is at or above it at the
+    last observation), and conv (B, 3) by the ``C_*`` columns.
     """
 
     state: Array
