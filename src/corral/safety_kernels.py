@@ -51,7 +51,18 @@ M_NONE, M_APF, M_CBF = 0, 1, 2
 ) = range(13)
 N_PARAMS = 13
 
-_jit = kernel_jit(cache=True, nogil=True, _nrt=False)
+#: The kernels' options: no reference counting (the engine's loop has none), and NumPy's
+#: error model (a division by zero gives inf or nan, as in the reference, instead of a
+#: check and an exception at every division).
+_jit = kernel_jit(cache=True, nogil=True, _nrt=False, error_model="numpy")
+#: The same, inlined into the caller (the per-robot steps, each called at one place).
+_jit_inline = kernel_jit(cache=True, nogil=True, _nrt=False, error_model="numpy", inline="always")
+
+
+@kernel_jit(cache=True, nogil=True, _nrt=False, error_model="numpy", inline="always")
+def _hypot(x: float, y: float) -> float:
+    """``sqrt(x^2 + y^2)``: libm's hypot to an ulp or two, at a fraction of its cost (no overflow guard)."""
+    return math.sqrt(x * x + y * y)
 
 
 class ObstacleArrays(NamedTuple):
@@ -209,7 +220,7 @@ def obstacle_distance(kind: Any, ptr: Any, xy: Any, radius: Any, k: int, px: flo
     """Signed distance from (px, py) to obstacle k's surface (:func:`corral.obstacles.distance`)."""
     s, e = ptr[k], ptr[k + 1]
     if kind[k] == CIRCLE:
-        return math.hypot(px - xy[s, 0], py - xy[s, 1]) - radius[k]
+        return _hypot(px - xy[s, 0], py - xy[s, 1]) - radius[k]
     if kind[k] == POLYGON:
         _, _, d2, inside = _polygon_closest(xy, s, e, px, py)
         d = math.sqrt(d2)
@@ -230,7 +241,7 @@ def obstacle_geometry(
     s, e = ptr[k], ptr[k + 1]
     if kind[k] == CIRCLE:
         rx, ry = px - xy[s, 0], py - xy[s, 1]
-        rho = math.hypot(rx, ry)
+        rho = _hypot(rx, ry)
         if rho > 0.0:
             return rho - radius[k], rx / rho, ry / rho, rho
         return rho - radius[k], 1.0, 0.0, rho
@@ -240,10 +251,10 @@ def obstacle_geometry(
     else:
         qx, qy, _ = _segment(xy[s, 0], xy[s, 1], xy[s + 1, 0], xy[s + 1, 1], px, py)
     rx, ry = px - qx, py - qy
-    dist = math.hypot(rx, ry)
+    dist = _hypot(rx, ry)
     vmin, vmax = math.inf, 0.0
     for i in range(s, e):
-        vmin = min(vmin, math.hypot(xy[i, 0] - qx, xy[i, 1] - qy))
+        vmin = min(vmin, _hypot(xy[i, 0] - qx, xy[i, 1] - qy))
         vmax = max(vmax, abs(xy[i, 0]), abs(xy[i, 1]))
     at_vertex = vmin <= 1e-12 * (1.0 + vmax)
     if dist > 0.0 and not inside:
@@ -259,10 +270,10 @@ def obstacle_geometry(
             dx, dy = xy[j, 0] - xy[s + i, 0], xy[j, 1] - xy[s + i, 1]
             wx, wy = qx - xy[s + i, 0], qy - xy[s + i, 1]
             t = min(max((wx * dx + wy * dy) / (dx * dx + dy * dy), 0.0), 1.0)
-            d = math.hypot(wx - t * dx, wy - t * dy)
+            d = _hypot(wx - t * dx, wy - t * dy)
             if d < best:
                 best, ex, ey = d, dx, dy
-    le = math.hypot(ex, ey)
+    le = _hypot(ex, ey)
     nx, ny = ey / le, -ex / le
     if kind[k] == WALL and nx * (px - xy[s, 0]) + ny * (py - xy[s, 1]) < 0.0:
         nx, ny = -nx, -ny
@@ -295,7 +306,7 @@ def _line_solve(
             bj = amax
         den = ajx * dx + ajy * dy
         num = bj - (ajx * p0x + ajy * p0y)
-        scale = math.hypot(ajx, ajy)
+        scale = _hypot(ajx, ajy)
         if abs(den) <= 1e-14 * scale:
             if num < -QP_TOL * (scale + abs(bj)):
                 return 0.0, 0.0, False
@@ -320,7 +331,7 @@ def solve_qp(
     """:func:`corral.safety.solve_qp` on the first m rows ``a.u <= b + t_relax w`` and the box ``amax``."""
     ux, uy = min(max(u0x, -amax), amax), min(max(u0y, -amax), amax)
     for k in range(m):
-        scale = math.hypot(a[k, 0], a[k, 1])
+        scale = _hypot(a[k, 0], a[k, 1])
         bk = b[k] + t_relax * w[k]
         if scale == 0.0:
             if bk < 0.0:
@@ -357,7 +368,7 @@ def relaxed_qp(u0x: float, u0y: float, a: Any, b: Any, w: Any, m: int, amax: flo
 # ----------------------------------------------------------------------------- one robot
 
 
-@_jit
+@_jit_inline
 def build_rows(
     head: Any,
     radius: float,
@@ -401,7 +412,7 @@ def build_rows(
     for q in range(n_sensed):
         j = sensed[q]
         rx, ry = px - heads[j, 0], py - heads[j, 2]
-        rho = math.hypot(rx, ry)
+        rho = _hypot(rx, ry)
         if rho > 0.0:
             nx, ny = rx / rho, ry / rho
         else:
@@ -427,7 +438,7 @@ def _argmin_h(h: Any, m: int) -> int:
     return k
 
 
-@_jit
+@_jit_inline
 def safe_row(
     vx: float, vy: float, u0x: float, u0y: float, amax: float, vmax: float, params: Any, rows: Any, m: int
 ) -> tuple[float, float, bool, bool]:
@@ -442,7 +453,7 @@ def safe_row(
     if m == 0:
         return min(max(u0x, -amax), amax), min(max(u0y, -amax), amax), False, False
     bias, slow = params[P_DEADLOCK_BIAS], params[P_DEADLOCK_SPEED]
-    stuck = math.hypot(vx, vy) < slow and math.hypot(u0x, u0y) > bias
+    stuck = _hypot(vx, vy) < slow and _hypot(u0x, u0y) > bias
     if method == M_APF:
         gain, ar, ad, damp = params[P_APF_GAIN], params[P_APF_RANGE], params[P_APF_DISTANCE], params[P_APF_DAMPING]
         inv_r = 1.0 / ar
@@ -461,7 +472,7 @@ def safe_row(
             ux, uy = min(max(ux + bias * rx, -amax), amax), min(max(uy + bias * ry, -amax), amax)
         return ux, uy, active, False
     n = m  # the rows with the speed row
-    speed = math.hypot(vx, vy)
+    speed = _hypot(vx, vy)
     if math.isfinite(vmax) and speed > 0.0:
         rows.a[m, 0], rows.a[m, 1] = vx / speed, vy / speed
         rows.b[m] = params[P_SPEED_GAIN] * (vmax * vmax - speed * speed) / (2.0 * speed)
@@ -475,7 +486,7 @@ def safe_row(
             return min(max(-brake * vx, -amax), amax), min(max(-brake * vy, -amax), amax), True, True
         return ux, uy, True, True
     active = max(abs(ux - u0x), abs(uy - u0y)) > 1e-12 * (1.0 + max(abs(u0x), abs(u0y)))
-    if active and bias > 0.0 and stuck:
+    if active and bias > 0.0 and _hypot(vx, vy) < slow and _hypot(u0x, u0y) > bias:
         k = _argmin_h(rows.h, m)
         rx, ry = -rows.nrm[k, 1], rows.nrm[k, 0]
         x2, y2, ok2 = solve_qp(u0x + bias * rx, u0y + bias * ry, rows.a, rows.b, n, amax, rows.w, 0.0)
@@ -484,7 +495,7 @@ def safe_row(
     return ux, uy, active, False
 
 
-@_jit
+@_jit_inline
 def filter_row(
     head: Any,
     cx: float,
@@ -524,7 +535,7 @@ def filter_row(
     n = 0
     for q in range(n_cand):
         j = cand[q]
-        if math.hypot(centres_x[j] - cx, centres_y[j] - cy) - radii[j] <= rng:
+        if _hypot(centres_x[j] - cx, centres_y[j] - cy) - radii[j] <= rng:
             cand[n] = j
             n += 1
     n_ob = 0
