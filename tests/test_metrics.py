@@ -265,3 +265,24 @@ def test_series_pass_counts_an_error_equal_to_the_tolerance_as_not_converged() -
     assert series_metrics(sc, logs)[0]["convergence_time"] == 4.0
     logs["xi"][0, 3, 2, 1] = np.nextafter(sc.tolerance, 0.0)
     assert series_metrics(sc, logs)[0]["convergence_time"] == 0.0
+
+
+def test_inside_hull_of_many_points_equals_delaunay_and_the_triples():
+    """The angle-gap test (n > 12) against scipy's Delaunay and against the triples test on the same sets."""
+    from scipy.spatial import Delaunay
+
+    from corral.sim.metrics import _inside_by_angles, inside_hull
+
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=(120, 14, 2))
+    q = rng.normal(scale=1.3, size=(120, 2))
+    q[:20] = p[:20, 0]  # at a vertex: inside (closed)
+    q[20:40] = 0.5 * (p[20:40, 0] + p[20:40, 1])  # between two points: inside or not, as Delaunay says
+    got = inside_hull(p, q)
+    ref = np.array([Delaunay(p[k]).find_simplex(q[k], tol=1e-12) >= 0 for k in range(len(p))])
+    assert np.array_equal(got, ref)
+    assert 0.2 < got.mean() < 0.9  # both answers occur
+    few = p[:, :10]
+    assert np.array_equal(_inside_by_angles(few, q), inside_hull(few, q))  # the triples path, same sets
+    line = np.stack([np.linspace(0, 1, 14), np.linspace(0, 2, 14)], axis=-1)[None]
+    assert not inside_hull(line, np.array([[0.5, 1.0]]))[0]  # on a line: no inside
