@@ -9,17 +9,19 @@ Each case is scenario TOML text generated from a seed with
 - an *escort*: a subgroup ring (6-16 robots) caging a target moving at constant
   velocity through 2-4 random circles, polygons and walls placed across its path.
 
-Both dynamics, every plant step logged.  With ``[safety] method = "cbf"``: no
-collision and no negative gap, from the summary and recomputed here from the
-logged centres against the obstacles' own geometry; with ``"none"`` the swaps
-collide.  The seed is the case's id and is in every failure message.
+Both dynamics, every plant step logged, force and speed limits (``max_force``,
+``max_speed``), on the compiled engine (which equals the reference one,
+tests/test_safety_compiled.py).  With ``[safety] method = "cbf"``: no collision
+and no negative gap, from the summary and recomputed here from the logged
+centres against the obstacles' own geometry; with ``"none"`` the same cases
+collide (all but one: a 7-robot unicycle swap whose robots miss each other by
+4 mm); the seed is the case's id and is in every failure message.
 
-Known failures of the filter, kept as strict xfails (they pass when it is fixed):
-contacts with ``cbf`` on 5 of the 52 cases (CBF_CONTACT; each with infeasible
-steps, where the filter brakes but the others still reach it), and one 7-robot
-unicycle swap that just misses a contact without the filter (min gap 0.36 mm).
-The formation's recovery is not asserted: in these short runs the final error is
-under ``tolerance`` on 7 of the 52 cases only (the robots are still untangling).
+The formation's recovery (final error under ``tolerance``) is asserted case by
+case; the cases where it does not recover are kept as strict xfails
+(NOT_RECOVERED, 14 of the 52: three swaps of 14-15 unicycles that keep circling
+each other, and escorts where a robot stays pinned behind an obstacle and holds
+its ring back, both the filter's deadlock rule's limits), so that a fix shows.
 """
 
 from __future__ import annotations
@@ -110,7 +112,7 @@ def escort_text(seed: int, method: str = "cbf") -> str:
     R = max(0.25, 1.6 * n * (2 * (RADIUS + HEAD_OFFSET) + 0.03) / (2 * math.pi))
     speed = float(rng.uniform(0.08, 0.15))
     field = 1.2  # the obstacles lie across the path up to about here
-    length = field + 1.5 * R + 0.5  # the target stops with its ring clear of them
+    length = field + 1.5 * R + 0.8  # the target stops with its ring out of their sensing range
     duration = round(length / speed + 10.0, 1)
     text = _header(f"escort-{seed}", dynamics, duration, method)
     text += (
@@ -152,11 +154,15 @@ def escort_text(seed: int, method: str = "cbf") -> str:
 
 SWAPS = list(range(0, 26))
 ESCORTS = list(range(100, 126))
-QUICK = {1}  # a double-integrator swap: the quick suite's case (an escort takes about 6 s: slow)
-#: cases where the cbf filter lets robots touch (found by this campaign; each has infeasible steps)
-CBF_CONTACT = {("swap", 3), ("swap", 5), ("swap", 17), ("escort", 106), ("escort", 119)}
-#: a swap whose robots just miss each other without the filter
+QUICK = {1, 103}  # the quick suite's cases: a double-integrator swap and escort
+#: cases where the cbf filter lets robots touch (none since the relaxed QP and the speed barrier)
+CBF_CONTACT: set[tuple[str, int]] = set()
+#: a swap whose robots just miss each other without the filter (min gap 4 mm)
 NO_CONTACT_WITHOUT = {("swap", 14)}
+#: cases whose formation does not recover with cbf within the run (final error over tolerance)
+NOT_RECOVERED = {("swap", s) for s in (0, 20, 22)} | {
+    ("escort", s) for s in (100, 104, 106, 107, 110, 111, 112, 117, 118, 119, 124)
+}
 
 
 def _params(seeds: list[int], kind: str, known: set[tuple[str, int]]) -> list[object]:
@@ -211,16 +217,29 @@ def test_cbf_keeps_every_step_collision_free(kind: str, seed: int) -> None:
         assert obs == pytest.approx(s["min_obstacle_gap"], abs=1e-9), case
 
 
-@pytest.mark.parametrize(("kind", "seed"), _params(SWAPS, "swap", NO_CONTACT_WITHOUT))
-def test_without_the_filter_every_swap_collides(kind: str, seed: int) -> None:
+@pytest.mark.parametrize(
+    ("kind", "seed"), _params(SWAPS, "swap", NOT_RECOVERED) + _params(ESCORTS, "escort", NOT_RECOVERED)
+)
+def test_cbf_recovers_the_formation(kind: str, seed: int) -> None:
+    res, s, _ = _run(kind, seed, "cbf")
+    case = f"{kind} seed={seed} ({res.M} robots, {res.dynamics})"
+    assert s["final_error"] < res.scenario.tolerance, f"{case}: final_error {s['final_error']:.3g}"
+    if kind == "escort":  # it left the obstacles' range and settled after that
+        assert s["recovery_time"] is not None, case
+
+
+@pytest.mark.parametrize(
+    ("kind", "seed"), _params(SWAPS, "swap", NO_CONTACT_WITHOUT) + _params(ESCORTS, "escort", NO_CONTACT_WITHOUT)
+)
+def test_without_the_filter_the_same_cases_collide(kind: str, seed: int) -> None:
     res, s, obstacles = _run(kind, seed, "none")
-    robot, _ = _gaps(res, obstacles)
-    assert s["collisions"] > 0 and robot < 0, f"{kind} seed={seed}: no contact without the filter (min gap {robot})"
+    robot, obs = _gaps(res, obstacles)
+    assert s["collisions"] > 0 and min(robot, obs) < 0, f"{kind} seed={seed}: no contact without the filter"
 
 
 def test_a_sweep_over_the_method_writes_the_avoidance_columns(tmp_path: Path) -> None:
     path = tmp_path / "tiny.toml"
-    path.write_text(swap_text(1).replace("duration = 12.0", "duration = 1.5"))
+    path.write_text(swap_text(1).replace("duration = 40.0", "duration = 1.5"))
     out = tmp_path / "s"
     assert main(["sweep", str(path), "--param", "safety.method=none,cbf", "--out", str(out), "--quiet"]) == 0
     with (out / "runs.csv").open() as fh:
