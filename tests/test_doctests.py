@@ -58,6 +58,8 @@ WITH_EXAMPLES = [
     "corral._kernel_cache",
     "corral.cli",
     "corral.sim.control",
+    "corral.safety",
+    "corral.safety_kernels",
 ]
 #: converted modules without examples of their own (numpydoc sections all the same)
 CONVERTED = [

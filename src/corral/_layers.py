@@ -32,6 +32,7 @@ LAYERS: tuple[Layer, ...] = (
     (("design", "sampled"), "gains and bounds; envelopes of the sampled, held loop"),
     (("law", "law_kernels"), "the control law as pure functions; the same as numba row kernels"),
     (("safety",), "one robot's safety constraints (CBF, APF) and its exact 2-D QP"),
+    (("safety_kernels",), "the same as numba row kernels"),
     (("references",), "what the robots must follow over the run; S's amplification; the held residual"),
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
@@ -69,7 +70,9 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
 }
 
 #: The mathematics is pure: matrices in, results out ...
-MATHS = frozenset({"model", "obstacles", "safety", "graph", "formation", "targets", "design", "law", "law_kernels"})
+MATHS = frozenset(
+    {"model", "obstacles", "safety", "safety_kernels", "graph", "formation", "targets", "design", "law", "law_kernels"}
+)
 #: ... and imports none of these.
 FORBIDDEN_FOR_MATHS = frozenset({"scenario", "io", "problem", "view", "sim", "viz", "runs", "sweep", "cli"})
 

@@ -454,7 +454,7 @@ def relaxed_qp(u_nom: Array, a: Array, b: Array, w: Array, a_max: float = np.inf
     uc = np.clip(u0, -a_max, a_max)
     hi = 0.0
     for j in range(len(bb)):  # row by row, as the compiled kernel
-        hi = max(hi, (A[j, 0] * uc[0] + A[j, 1] * uc[1] - bb[j]) / ww[j])
+        hi = max(hi, float((A[j, 0] * uc[0] + A[j, 1] * uc[1] - bb[j]) / ww[j]))
     lo = 0.0
     for _ in range(RELAX_ITERATIONS):
         mid = 0.5 * (lo + hi)
