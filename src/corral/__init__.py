@@ -14,6 +14,7 @@ import and enforces it)::
     view                            one robot's slice of a problem
     problem                         a scenario assembled into maths
     references                      what the robots must follow over the run; S's amplification; the held residual
+    safety_kernels                  the safety filter as numba row kernels
     safety                          one robot's safety constraints (CBF, APF) and its exact 2-D QP
     law, law_kernels                the control law as pure functions; the same as numba row kernels
     design, sampled                 gains and bounds; envelopes of the sampled, held loop

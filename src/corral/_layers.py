@@ -32,6 +32,7 @@ LAYERS: tuple[Layer, ...] = (
     (("design", "sampled"), "gains and bounds; envelopes of the sampled, held loop"),
     (("law", "law_kernels"), "the control law as pure functions; the same as numba row kernels"),
     (("safety",), "one robot's safety constraints (CBF, APF) and its exact 2-D QP"),
+    (("safety_kernels",), "the safety filter as numba row kernels"),
     (("references",), "what the robots must follow over the run; S's amplification; the held residual"),
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
@@ -46,7 +47,10 @@ LAYERS: tuple[Layer, ...] = (
 #: Inside a subpackage: its modules, lowest first (its ``__init__`` is above them all).
 PACKAGES: dict[str, tuple[Layer, ...]] = {
     "sim": (
-        (("layout", "control"), "what a stage's compiled form is, the kernels' records and indices; run control"),
+        (
+            ("layout", "control", "grid"),
+            "what a stage's compiled form is, the kernels' records and indices; run control; the hashed grid",
+        ),
         (("stages",), "the stages' protocols and the values between them"),
         (
             ("plants", "gcc", "record", "metrics", "series", "starts", "safety_filter"),
@@ -54,6 +58,7 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
         ),
         (("world", "result"), "the rigid-body world (pymunk); a run's Result and its summary"),
         (("caging", "avoidance"), "boxes in a world: its stages and delivery metrics; avoidance metrics"),
+        (("contacts",), "gaps and contact events at every plant step: the reference tracker and its kernel"),
         (("loop",), "the wired stages of a problem (build_loop) and a run's per-copy outcome"),
         (("compiled",), "the numba loop"),
         (("engine",), "the reference loop; simulate and its batches"),

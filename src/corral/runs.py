@@ -58,6 +58,8 @@ PICTURES = ("trajectories.png", "error.png")
 LOADED = ("scenario.toml", "run.npz", MARKER)
 #: The summary keys of the engines' convergence tracker a loaded run keeps (issue 15 on).
 _TAILS = ("xi_norm_last_tenth", "xi_norm_last_twentieth")
+#: The avoidance summary's keys a loaded run keeps as its contact tracker's (the summary reports them again).
+_CONTACTS = ("min_gap", "min_obstacle_gap", "collisions")
 
 
 @dataclass(frozen=True)
@@ -587,4 +589,5 @@ def load(folder: str | Path) -> Result:
             if all(k in s for k in _TAILS)
             else None
         ),
+        contacts={k: s[k] for k in _CONTACTS} if all(k in s for k in _CONTACTS) else None,
     )

@@ -3,12 +3,16 @@
 Registered with :func:`~corral.sim.result.register_summary` for scenarios with
 ``[[obstacles]]`` or a ``[safety]`` method other than ``"none"`` when this
 module is imported (``build_loop`` and :func:`corral.runs.load` import it), so
-the summaries of every other scenario are unchanged.  Everything is computed
+the summaries of every other scenario are unchanged.  The gaps and contact
+events come from the engine's contact tracker (:mod:`corral.sim.contacts`,
+:attr:`Result.contacts <corral.sim.result.Result.contacts>`), which both
+engines run on the plant's state at every plant step, whatever ``log_every``:
+a contact shorter than the logging interval is counted.  A Result without it
+(built by hand) gets them from the logged samples instead.  The rest is computed
 from the logged channels: the robot centres (``pose`` for the unicycle, the
 head points ``x`` for the double integrator, whose centre is its head point),
 the formation errors, and the filter's ``filter_active`` and ``infeasible``
-flags.  Contacts are therefore counted at the logged samples: every plant step
-with ``log_every = 1`` (as the built-ins ``obstacles`` and ``swap`` log).
+flags.
 """
 
 from __future__ import annotations
@@ -151,11 +155,13 @@ def avoidance_summary(res: Result) -> dict[str, Any]:
     -------
     dict
         ``min_gap``: the smallest surface-to-surface gap between two robot bodies
-        over the logged samples (m; None with one robot); ``min_obstacle_gap``:
+        over every plant step (m; None with one robot); ``min_obstacle_gap``:
         the smallest gap between a robot body and an obstacle (m; None without
         obstacles); ``collisions``: contact events, a robot pair or a robot and
-        an obstacle entering contact (gap below 0) from one logged sample to the
-        next; ``recovery_time`` (:func:`recovery_time`, s, or None);
+        an obstacle entering contact (gap below 0) from one plant step to the
+        next (these three from ``res.contacts``, the engine's tracker; for a
+        Result without it, over the logged samples: :func:`logged_contacts`);
+        ``recovery_time`` (:func:`recovery_time`, s, or None);
         ``filter_active_steps`` and ``infeasible_steps``: control steps at which
         some robot's filter changed its input, or found its QP infeasible (0
         without a filter).
@@ -165,6 +171,47 @@ def avoidance_summary(res: Result) -> dict[str, Any]:
     sc: Scenario = res.scenario
     c = centres(res)
     radii = np.array([f.robot.radius for f in sc.followers], dtype=float)
+    T = c.shape[0]
+    obs = tuple(obstacle(o) for o in sc.obstacles)
+    og = obstacle_gaps(c, radii, obs)
+    tracked = res.contacts if res.contacts is not None else logged_contacts(c, radii, og)
+    near: Mask = np.asarray((og < sc.safety.range).any(axis=(1, 2)) if og.size else np.zeros(T, bool))
+    return {
+        "min_gap": tracked["min_gap"],
+        "min_obstacle_gap": tracked["min_obstacle_gap"],
+        "collisions": int(tracked["collisions"]),
+        "recovery_time": recovery_time(np.asarray(res.t), np.asarray(res.max_error), near, sc.tolerance),
+        "filter_active_steps": flagged_steps(res, "filter_active"),
+        "infeasible_steps": flagged_steps(res, "infeasible"),
+    }
+
+
+def logged_contacts(c: Array, radii: Array, og: Array) -> dict[str, Any]:
+    """``min_gap``, ``min_obstacle_gap`` and ``collisions`` over the logged samples only.
+
+    Parameters
+    ----------
+    c : (T, M, 2) ndarray
+        The logged centres.
+    radii : (M,) ndarray
+        Body radii.
+    og : (T, M, K) ndarray
+        :func:`obstacle_gaps` of ``c``.
+
+    Returns
+    -------
+    dict
+        As :attr:`corral.sim.result.Result.contacts`, with the contacts counted
+        from one logged sample to the next (a contact between two samples is
+        missed): what :func:`avoidance_summary` reports for a Result without
+        the engine's tracker.
+
+    Examples
+    --------
+    >>> c = np.array([[[0.0, 0.0], [1.0, 0.0]], [[0.0, 0.0], [0.1, 0.0]]])
+    >>> logged_contacts(c, np.array([0.1, 0.1]), np.zeros((2, 2, 0)))
+    {'min_gap': -0.1, 'min_obstacle_gap': None, 'collisions': 1}
+    """
     T, M = c.shape[:2]
     collisions = 0
     min_gap: float | None = None
@@ -188,19 +235,9 @@ def avoidance_summary(res: Result) -> dict[str, Any]:
                 collisions += len(now - before)
                 best, before = min(best, float(gap.min()) if gap.size else best), now
             min_gap = best
-    obs = tuple(obstacle(o) for o in sc.obstacles)
-    og = obstacle_gaps(c, radii, obs)
     min_obstacle_gap = float(og.min()) if og.size else None
     collisions += contact_events(og < 0) if og.size else 0
-    near: Mask = np.asarray((og < sc.safety.range).any(axis=(1, 2)) if og.size else np.zeros(T, bool))
-    return {
-        "min_gap": min_gap,
-        "min_obstacle_gap": min_obstacle_gap,
-        "collisions": collisions,
-        "recovery_time": recovery_time(np.asarray(res.t), np.asarray(res.max_error), near, sc.tolerance),
-        "filter_active_steps": flagged_steps(res, "filter_active"),
-        "infeasible_steps": flagged_steps(res, "infeasible"),
-    }
+    return {"min_gap": min_gap, "min_obstacle_gap": min_obstacle_gap, "collisions": collisions}
 
 
 def applies(sc: Scenario) -> bool:

@@ -57,8 +57,10 @@ from ..law import ControlLaw
 from ..law_kernels import control, gains, local_error
 from ..model import head_state
 from ..problem import Problem
+from .contacts import ContactSpec, compiled_state, record_of, start_compiled, track
 from .control import ProgressFn, RunControl, as_control
 from .gcc import ring_rows
+from .grid import _grid_pass
 from .layout import (
     BAD_INPUT,
     BAD_STATE,
@@ -1181,94 +1183,6 @@ def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
     return -1
 
 
-@njit(cache=True)
-def _cell_hash(qx: int, qy: int, mask: int) -> int:
-    hsh = qx * 73856093 ^ qy * 19349663
-    hsh ^= hsh >> 17
-    return hsh & mask
-
-
-@_counted
-def _grid_pass(
-    x: Any,
-    y: Any,
-    h: float,
-    r: float,
-    store: bool,
-    ptr: Any,
-    idx: Any,
-    cx: Any,
-    cy: Any,
-    bk: Any,
-    order: Any,
-    start: Any,
-) -> tuple[float, int, bool]:
-    """Every pair of the points (x, y) in neighbouring cells of a hashed grid of cell size >= h.
-
-    Returns the smallest distance among the pairs looked at (all pairs closer
-    than h are), and, with ``store``, the pairs closer than r (<= h) as a CSR list
-    (ptr (M + 1), idx): their number, and whether ``idx`` was too short.
-    """
-    M = x.shape[0]
-    xmin, xmax, ymin, ymax = x[0], x[0], y[0], y[0]
-    for i in range(1, M):
-        xmin, xmax = min(xmin, x[i]), max(xmax, x[i])
-        ymin, ymax = min(ymin, y[i]), max(ymax, y[i])
-    span = max(xmax - xmin, ymax - ymin)
-    if span > h * 2.0**30:  # coarser cells keep every close pair in neighbouring cells
-        h = span / 2.0**30
-    T = start.shape[0] - 1
-    mask = T - 1
-    for i in range(M):
-        qx = math.floor((x[i] - xmin) / h) + 1  # an int in numba
-        qy = math.floor((y[i] - ymin) / h) + 1
-        cx[i], cy[i] = qx, qy
-        bk[i] = _cell_hash(qx, qy, mask)
-    for q in range(T + 1):
-        start[q] = 0
-    for i in range(M):
-        start[bk[i] + 1] += 1
-    for q in range(1, T + 1):
-        start[q] += start[q - 1]
-    for i in range(M):
-        order[start[bk[i]]] = i
-        start[bk[i]] += 1
-    for q in range(T, 0, -1):
-        start[q] = start[q - 1]
-    start[0] = 0
-    m2 = math.inf
-    n = 0
-    cap = idx.shape[0]
-    r2 = r * r
-    over = False
-    for i in range(M):
-        if store:
-            ptr[i] = n
-        xi, yi = x[i], y[i]
-        for ddx in range(-1, 2):
-            qx = cx[i] + ddx
-            for ddy in range(-1, 2):
-                qy = cy[i] + ddy
-                q = _cell_hash(qx, qy, mask)
-                for p in range(start[q], start[q + 1]):
-                    j = order[p]
-                    if j <= i or cx[j] != qx or cy[j] != qy:
-                        continue
-                    dx = xi - x[j]
-                    dy = yi - y[j]
-                    d2 = dx * dx + dy * dy
-                    m2 = min(m2, d2)
-                    if store and (d2 < r2 or math.sqrt(d2) < r):
-                        if n < cap:
-                            idx[n] = j
-                            n += 1
-                        else:
-                            over = True
-    if store:
-        ptr[M] = n
-    return math.sqrt(m2), n, over
-
-
 @_counted
 def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any, no_ptr: Any, no_idx: Any) -> float:
     """The smallest distance between any two of the points (x, y), exactly; inf for fewer than 2.
@@ -1550,6 +1464,12 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
                     b, cx_row, cy_row, mind, brute_max, skin, rpref, nl_ref, nl_ptr, nl_idx, nl_skin, nl_valid,
                     nl_age, cx, cy, bk, order, start,
                 )  # fmt: skip
+            if problem.contacts.on:  # gaps and contact events (pv: the state before the step)
+                track(
+                    b, cx_row, cy_row, pv[0], pv[1] if unicycle else pv[2], False, brute_max, problem.contacts,
+                    run.ct_gap, run.ct_events, run.ct_rpref, run.ct_ref, run.ct_ptr, run.ct_idx, run.ct_margin,
+                    run.ct_valid, run.ct_age, run.ct_obd, run.ct_obref, cx, cy, bk, order, start,
+                )  # fmt: skip
             k += 1
             kh = kh + 1 if kh + 1 < hold else 0
             ke = ke + 1 if ke + 1 < every else 0
@@ -1644,6 +1564,7 @@ def run_packed(
     progress: ProgressFn | None = None,
     target_offsets: Array | None = None,
     control: RunControl | None = None,
+    contacts: ContactSpec | None = None,
 ) -> Copies:
     """Run the packed problem from the centre poses ``pose0``, at rest.
 
@@ -1663,6 +1584,9 @@ def run_packed(
         seen within about ``CHUNK_SECONDS``): a stop ends every running copy as
         ``"interrupted"``; after every chunk, and once at the end, it is handed the
         samples logged since the last block.
+    contacts : ContactSpec, optional
+        The bodies and obstacles whose gaps and contact events are tracked at
+        every plant step (:mod:`corral.sim.contacts`); None tracks none.
 
     Returns
     -------
@@ -1718,6 +1642,9 @@ def run_packed(
     mind = np.empty(B)
     for b in range(B):
         mind[b] = _initial_min(state[b, 0], state[b, 1 if pk.unicycle else 2], *grid, *_NO_LIST)
+    problem = pk.problem._replace(contacts=record_of(contacts))
+    ct = compiled_state(B, M, problem.contacts, pk.brute_max < M)
+    tracked = start_compiled(problem.contacts, state[:, 0], state[:, 1 if pk.unicycle else 2], pk.brute_max, ct, grid)
     sv = StateRecord._make(  # (a list: the neighbour lists' length is not known to mypy)
         [
             state,
@@ -1736,9 +1663,10 @@ def run_packed(
             *lists,
             np.full(B, -1, dtype=np.int64),  # settle
             np.full((B, 3), -math.inf),  # conv
+            *ct,
         ]
     )
-    run = _Run(pk.problem, sv, logs, scratch)
+    run = _Run(problem, sv, logs, scratch)
     _advance(0, run.problem, run.state, run.logs, run.scratch)  # compiles, or loads the cache, outside the clock
     out = Copies(
         recorder=rec,
@@ -1752,6 +1680,7 @@ def run_packed(
         settle=sv.settle,
         conv=sv.conv,
         alive=np.ones(B, dtype=bool),
+        contacts=tracked,
     )
     out.engine = "compiled"
     chunk = max(1, min(CHUNK_WORK // max(1, B * M), rec.block_steps()))
@@ -1840,4 +1769,5 @@ def run_compiled(
     ValueError
         For a problem :func:`supports` refuses.
     """
-    return run_packed(pack(pb, loop, law), pose0, progress, None, control)
+    spec = loop.contacts if loop is not None else ContactSpec.for_problem(pb)
+    return run_packed(pack(pb, loop, law), pose0, progress, None, control, spec)

@@ -134,6 +134,12 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
         alive=np.ones(B, dtype=bool),
     )
     alive = out.alive
+    tracker = None
+    if loop.contacts is not None:  # gaps and contact events at every plant step
+        from .contacts import ContactTracker
+
+        tracker = ContactTracker(loop.contacts, B)
+        out.contacts = tracker.results()
     settle, conv = out.settle, np.asarray(out.conv)
     tail, last = steps - steps // 10, steps - steps // 20
     u = np.zeros((B, M, 2))
@@ -182,6 +188,8 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # every standard channel exists, even if empty
         rec.declare(_logged(loop, loop.observer(0.0, sensed, loop.targets.states(ts, 0.0, sensed)), u))
         out.min_distance = _min_distances(sensed.centres)
+        if tracker is not None:
+            tracker.update(sensed.centres, alive)
     start = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
@@ -240,6 +248,8 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                         break
                 closest = _min_distances(sensed.centres)
                 out.min_distance = np.where(alive, np.minimum(out.min_distance, closest), out.min_distance)
+                if tracker is not None:
+                    tracker.update(sensed.centres, alive)
                 if k % every == 0:
                     ctl.report(k, steps)
                     flush()
@@ -344,6 +354,11 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
         settling_of(loop.tolerance, loop.dt, int(settle[b]), *map(float, conv[b])) for b in range(len(out.status))
     ]
     series = _series(sc, out.recorder, settling)
+    contacts: list[Any] = [None] * len(out.status)
+    if out.contacts is not None:  # the tracker's gaps and contact events at every plant step
+        from .contacts import per_copy
+
+        contacts = [per_copy(out.contacts, b) for b in range(len(out.status))]
     return [
         Result(
             scenario=sc,
@@ -363,6 +378,7 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
             engine=out.engine,
             series=series[b],
             settling=settling[b],
+            contacts=contacts[b],
         )
         for b in range(len(out.status))
     ]

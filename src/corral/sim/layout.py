@@ -232,6 +232,33 @@ class ProbeRecord(NamedTuple):
     s_w: Array
 
 
+class ContactRecord(NamedTuple):
+    """The contact tracker's slot (:mod:`corral.sim.contacts`): robot bodies and obstacles.
+
+    Attributes
+    ----------
+    on : int
+        1 if the run tracks gaps and contacts at every plant step, else 0 (the
+        other fields are then placeholders).
+    radius : (M,) ndarray
+        The followers' body radii (m).
+    kind, ptr, xy, orad : ndarray
+        The obstacles as :func:`corral.safety_kernels.pack_obstacles` packs them
+        (kind (K,), ptr (K + 1,), xy (V, 2), radius (K,)).
+    """
+
+    on: int
+    radius: Array
+    kind: Any
+    ptr: Any
+    xy: Array
+    orad: Array
+
+
+#: The contact slot of a run that does not track contacts (the types of a tracked one).
+NO_CONTACTS = ContactRecord(0, np.zeros(1), np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros((0, 2)), np.zeros(0))
+
+
 class ProblemRecord(NamedTuple):
     """Everything the compiled loop reads and never writes, a slot a field.
 
@@ -245,6 +272,8 @@ class ProblemRecord(NamedTuple):
         the neighbour list's skin.
     plant, observer, law, filters, probe : record
         A record for each slot.
+    contacts : ContactRecord
+        The contact tracker's (default :data:`NO_CONTACTS`: off).
     """
 
     ints: Any
@@ -254,6 +283,7 @@ class ProblemRecord(NamedTuple):
     law: LawRecord
     filters: FilterRecord
     probe: ProbeRecord
+    contacts: ContactRecord = NO_CONTACTS
 
 
 # ----------------------------------------------------------------------------- per-run records
@@ -271,7 +301,13 @@ class StateRecord(NamedTuple):
     closest-pair search (radius, positions at the rebuild, CSR pairs, skin, valid,
     age); then the convergence tracker: settle (B,), the first observed step
     from which max_i |xi_i| has stayed below the tolerance (-1 while it is at or
-    above it at the last observation), and conv (B, 3) by the ``C_*`` columns.
+    above it at the last observation), and conv (B, 3) by the ``C_*`` columns;
+    then the contact tracker (:mod:`corral.sim.contacts`, placeholders when it
+    is off): ct_gap (B, 2) the smallest robot-robot and robot-obstacle gaps so
+    far, ct_events (B,) the contact events, its neighbour list (radius
+    preference, positions at the rebuild (B, 2, M), CSR pairs, margin, valid,
+    age) and each robot's obstacle gap at its last evaluation (B, M) and
+    position then (B, 2, M).
     """
 
     state: Array
@@ -296,6 +332,17 @@ class StateRecord(NamedTuple):
     nl_age: Any
     settle: Any
     conv: Array
+    ct_gap: Array
+    ct_events: Any
+    ct_rpref: Array
+    ct_ref: Array
+    ct_ptr: Any
+    ct_idx: Any
+    ct_margin: Array
+    ct_valid: Any
+    ct_age: Any
+    ct_obd: Array
+    ct_obref: Array
 
 
 class LogRecord(NamedTuple):

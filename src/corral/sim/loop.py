@@ -13,19 +13,22 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .._arrays import Array, Mask
 from ..errors import CorralError
 from ..problem import Problem
-from . import avoidance  # noqa: F401  (registers the avoidance metrics of the summary)
+from . import avoidance  # (registers the avoidance metrics of the summary)
 from .caging import loop_overrides
 from .gcc import ClosedFormTargets, GroupController, GroupObserver, GrowthMonitor, ReferenceProbe
 from .plants import plant_for
 from .record import Recorder
 from .stages import Actuator, Controller, Filter, Monitor, Observation, Observer, Plant, TargetSource
+
+if TYPE_CHECKING:
+    from .contacts import ContactSpec
 
 Probe = Callable[[Observation], Mapping[str, Array]]
 
@@ -59,6 +62,9 @@ class Loop:
     tolerance : float
         The convergence tolerance (m) both engines judge max_i |xi_i| on at every
         observation (:class:`Copies`' ``settle``).
+    contacts : ContactSpec or None
+        The robot bodies and obstacles whose gaps and contact events both engines
+        track at every plant step (:mod:`corral.sim.contacts`); None: none tracked.
     """
 
     plant: Plant
@@ -76,6 +82,7 @@ class Loop:
     probes: tuple[Probe, ...] = ()
     monitors: tuple[Monitor, ...] = ()
     tolerance: float = 0.01
+    contacts: ContactSpec | None = None
 
 
 @dataclass
@@ -115,6 +122,11 @@ class Copies:
         The largest max_i |xi_i| since ``settle``, and the largest |xi_F| over the
         run's last tenth (steps >= steps - steps // 10) and over its last twentieth
         (steps >= steps - steps // 20); ``-inf`` where there is none.
+    contacts : dict of str to ndarray, or None
+        With the loop's ``contacts``: per copy ``min_gap`` and
+        ``min_obstacle_gap`` (B,) (m; inf with fewer than two robots, or without
+        obstacles) and ``collisions`` (B,) int, over the initial state and every
+        plant step (:mod:`corral.sim.contacts`).
     """
 
     recorder: Recorder
@@ -130,6 +142,7 @@ class Copies:
     wall_time_s: float = 0.0
     engine: str = "reference"
     alive: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    contacts: dict[str, Array] | None = None
 
 
 def _safety_filters(pb: Problem) -> tuple[Filter, ...]:
@@ -178,7 +191,9 @@ def build_loop(
     Returns
     -------
     Loop
-        The wired stages, with the scenario's timing.
+        The wired stages, with the scenario's timing, and for a scenario with
+        obstacles or a safety method the contacts to track
+        (:meth:`~corral.sim.contacts.ContactSpec.for_problem`).
 
     Raises
     ------
@@ -195,6 +210,11 @@ def build_loop(
     ('Unicycle', 20, 0.01, 1, ('R1', 'R2', 'R3', 'R4'), 'continuous')
     """
     sc = pb.scenario
+    contacts = None
+    if avoidance.applies(sc):  # (numba's kernels only for a run that tracks contacts)
+        from .contacts import ContactSpec
+
+        contacts = ContactSpec.for_problem(pb)
     world = loop_overrides(pb)
     if target_offsets is not None and (targets is not None or "targets" in world):
         raise CorralError("randomised target positions shift the closed-form targets only, not a custom target source")
@@ -220,4 +240,5 @@ def build_loop(
         probes=(ReferenceProbe.for_problem(pb), *world.get("probes", ())),
         monitors=(GrowthMonitor.for_problem(pb),),
         tolerance=sc.tolerance,
+        contacts=contacts,
     )

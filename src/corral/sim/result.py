@@ -149,6 +149,11 @@ class Result:
         The engine's convergence tracker (:func:`settling_of`: max_i |xi_i|
         against the tolerance at every control step, not only the logged ones);
         None judges convergence at the logged samples.
+    contacts : mapping or None
+        For a run with the avoidance metrics, what the engine's contact tracker
+        saw at every plant step (:mod:`corral.sim.contacts`): ``min_gap`` and
+        ``min_obstacle_gap`` (m, or None) and ``collisions``; None: the summary
+        counts them at the logged samples.
 
     Examples
     --------
@@ -186,6 +191,9 @@ class Result:
     #: What the engine's convergence tracker saw at every control step (:func:`settling_of`);
     #: None: convergence is judged at the logged samples only.
     settling: Mapping[str, Any] | None = field(default=None, repr=False)
+    #: What the engine's contact tracker saw at every plant step (corral.sim.contacts);
+    #: None: the avoidance summary counts contacts at the logged samples only.
+    contacts: Mapping[str, Any] | None = field(default=None, repr=False)
 
     # the standard channels -----------------------------------------------------------
     @property
