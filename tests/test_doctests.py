@@ -58,6 +58,8 @@ WITH_EXAMPLES = [
     "corral._kernel_cache",
     "corral.cli",
     "corral.sim.control",
+    "corral.sim.contacts",
+    "corral.sim.avoidance",
 ]
 #: converted modules without examples of their own (numpydoc sections all the same)
 CONVERTED = [
@@ -76,6 +78,7 @@ CONVERTED = [
     "corral._layers",
     "corral.sim.stages",
     "corral.sim.record",
+    "corral.sim.grid",
 ]
 #: converted modules that define no public callable with parameters (packages, specs)
 WITHOUT_PARAMETERS = ("corral", "corral.viz", "corral.scenario", "corral.scenario.spec", "corral.scenario.sections")

@@ -59,7 +59,7 @@ def robot_gaps(c: Array, radii: Array) -> Array:
 
     Examples
     --------
-    >>> robot_gaps(np.array([[[0.0, 0.0], [1.0, 0.0]]]), np.array([0.1, 0.2]))[0].tolist()
+    >>> robot_gaps(np.array([[[0.0, 0.0], [1.0, 0.0]]]), np.array([0.1, 0.2]))[0].round(12).tolist()
     [[inf, 0.7], [0.7, inf]]
     """
     d = np.linalg.norm(c[:, :, None, :] - c[:, None, :, :], axis=-1) - radii[:, None] - radii[None, :]

@@ -80,7 +80,7 @@ class ContactSpec:
     >>> from corral import assemble, load
     >>> spec = ContactSpec.for_problem(assemble(load("obstacles")))
     >>> spec.radii.shape, [type(ob).__name__ for ob in spec.obstacles]
-    ((6,), ['Circle', 'Polygon', 'Wall'])
+    ((5,), ['Circle', 'Circle', 'Polygon', 'Wall'])
     >>> ContactSpec.for_problem(assemble(load("rendezvous"))) is None  # no avoidance metrics
     True
     """
@@ -350,13 +350,21 @@ def _listed_pairs(
     ev = 0
     if ok:  # no unlisted pair can touch or come closer than G
         g = math.inf
+        thr = max(G, 0.0)
         for i in range(M):
             xi, yi, ri = x[i], y[i], radius[i]
             for e in range(pb[i], pb[i + 1]):
                 j = qb[e]
-                gij = _gap(xi, yi, x[j], y[j], ri, radius[j])
+                rj = radius[j]
+                dx = xi - x[j]
+                dy = yi - y[j]
+                d2 = dx * dx + dy * dy
+                s = thr + ri + rj
+                if d2 >= s * s * (1.0 + 1e-9):
+                    continue  # its gap is above max(G, 0): it neither touches nor comes closer
+                gij = math.sqrt(d2) - ri - rj  # (as _gap)
                 g = min(g, gij)
-                if gij < 0.0 and (first or not _gap(px[i], py[i], px[j], py[j], ri, radius[j]) < 0.0):
+                if gij < 0.0 and (first or not _gap(px[i], py[i], px[j], py[j], ri, rj) < 0.0):
                     ev += 1
         gap[b, 0] = min(G, g)
         age[b] += 1
@@ -408,7 +416,9 @@ def _listed_pairs(
         ref[b, 0, i] = x[i]
         ref[b, 1, i] = y[i]
     # the next radius: larger if the list lived briefly and is short, smaller if long
-    if age[b] < 8 and n < 3 * M:
+    if first:
+        rpref[b] = 0.0  # (the first list has not lived: its radius was a guess)
+    elif age[b] < 8 and n < 3 * M:
         rpref[b] = 1.5 * r
     elif n > 6 * M:
         rpref[b] = r / 1.5

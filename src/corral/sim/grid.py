@@ -119,6 +119,23 @@ def bucket(x: Any, y: Any, h: float, cx: Any, cy: Any, bk: Any, order: Any, star
     several cells: compare the cell of each); the pairs closer than h are in the
     same or neighbouring cells.  ``bucket(x, y, h, ...)`` followed by a pass over
     the 3 x 3 cells around each point's finds what :func:`_grid_pass` finds.
+
+    Parameters
+    ----------
+    x, y : (M,) ndarray
+        The points, M >= 1.
+    h : float
+        The least cell side (> 0; coarser where the points spread over more than
+        2^30 cells).
+    cx, cy, bk, order : (M,) ndarray of int64
+        Filled: each point's cell and bucket, and the points bucket by bucket.
+    start : (2^n + 1,) ndarray of int64
+        Filled: where each bucket's points start in ``order``.
+
+    Returns
+    -------
+    int
+        The mask of :func:`_cell_hash` (2^n - 1).
     """
     M = x.shape[0]
     xmin, xmax, ymin, ymax = x[0], x[0], y[0], y[0]
