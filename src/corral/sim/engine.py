@@ -9,9 +9,10 @@ here) wires the GCC stages of an assembled problem, and :func:`simulate` /
 Bookkeeping lives here once: the zero-order hold of the controller over
 ``hold`` plant steps, logging every ``log_every``-th step (and the last), the
 accumulated measures (control effort, input variation, saturation, closest
-robots, and the convergence tracker: max_i |xi_i| against the tolerance at
-every control and logged step, :class:`~corral.sim.loop.Copies`), and per-copy
-status.  A copy whose sensed state or input turns
+robots, the convergence tracker: max_i |xi_i| against the tolerance at
+every control and logged step, and for a run with the avoidance metrics the
+gaps and contact events of every plant step, :mod:`corral.sim.contacts`;
+:class:`~corral.sim.loop.Copies`), and per-copy status.  A copy whose sensed state or input turns
 non-finite stops as ``"diverged"`` while the other copies of a batch go on; a
 stop asked through the run's :class:`~corral.sim.control.RunControl` (polled
 every step), or a KeyboardInterrupt raised by Python itself (a Ctrl-C with no
