@@ -200,6 +200,22 @@ def test_compiled_equals_reference(text: str) -> None:
     assert s_got["collisions"] == s_ref["collisions"]
 
 
+def test_a_batch_tracks_each_copy_alone() -> None:
+    """Copies of a batch (shifted starts) each get what they get alone."""
+    from corral.sim.engine import simulate_batch
+
+    pb = assemble(loads(swap_with_obstacle(12, 3).replace("duration = 12.0", "duration = 4.0")))
+    rng = np.random.default_rng(12)
+    pose0 = np.asarray(pb.pose0)[None] + np.zeros((3, 1, 1))
+    pose0[1:, :, :2] += rng.uniform(-0.05, 0.05, (2, pose0.shape[1], 2))
+    alone = [tracked(simulate_batch(pb, pose0[b : b + 1], engine="reference")[0]) for b in range(3)]
+    assert len(set(alone)) == 3 and all(a[2] > 0 for a in alone)
+    for engine in ("reference", "compiled"):
+        batch = simulate_batch(pb, pose0, engine=engine)
+        for b in range(3):
+            assert_same(tracked(batch[b]), alone[b], f"{engine}, copy {b}")
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
 def test_the_builtin_obstacles_without_the_filter(dynamics: str) -> None:
