@@ -205,17 +205,38 @@ class LawRecord(NamedTuple):
 
 
 class FilterRecord(NamedTuple):
-    """The filters' slot, between the law and the plant.
+    """The filters' slot, between the law and the plant: the safety filter's arrays.
 
-    None has a kernel yet; the safety filter's arrays will be fields of this record.
+    Without a filter, ``codes`` is empty and the other arrays are placeholders.
 
     Attributes
     ----------
     codes : (n,) ndarray of int64
-        One kernel code a filter.
+        One kernel code a filter (``FILTER_SAFETY``); at most one.
+    params : (N_PARAMS,) ndarray
+        :func:`corral.safety_kernels.pack_settings` of its settings.
+    radius, offset, a_max, v_max : (M,) ndarray
+        Each follower's body radius, head offset (0 for the double integrator,
+        whose centre is its head point), acceleration box and speed limit (inf
+        for none).
+    ob_kind, ob_ptr, ob_xy, ob_r : ndarray
+        The obstacles (:class:`corral.safety_kernels.ObstacleArrays`).
     """
 
     codes: Any
+    params: Array
+    radius: Array
+    offset: Array
+    a_max: Array
+    v_max: Array
+    ob_kind: Any
+    ob_ptr: Any
+    ob_xy: Array
+    ob_r: Array
+
+
+#: The safety filter's code in ``FilterRecord.codes``.
+FILTER_SAFETY = 1
 
 
 class ProbeRecord(NamedTuple):
@@ -294,26 +315,28 @@ class StateRecord(NamedTuple):
 
     state / prev (B, S, M): the plant state by rows and the one before the last
     step; trig (B, 2, M): cosine and sine of the headings; u (B, 2, M): the held
-    input; shift (B, T, 2): target offsets; kk: the next step; status: ``RUNNING``
-    etc.; who / worst: the robot a stop names and its error; sums (B, 2): effort
-    and input variation; sat: saturated steps; thr (B, M): the growth monitor's
-    thresholds; mind: the closest distance so far; then the neighbour list of the
-    closest-pair search (radius, positions at the rebuild, CSR pairs, skin, valid,
-    age); then the convergence tracker: settle (B,), the first observed step
-    from which max_i |xi_i| has stayed below the tolerance (-1 while it is at or
-    above it at the last observation), and conv (B, 3) by the ``C_*`` columns;
-    then the contact tracker (:mod:`corral.sim.contacts`, placeholders when it
-    is off): ct_gap (B, 2) the smallest robot-robot and robot-obstacle gaps so
-    far, ct_events (B,) the contact events, its neighbour list (radius
-    preference, positions at the rebuild (B, 2, M), CSR pairs, margin, valid,
-    age) and each robot's obstacle gap at its last evaluation (B, M) and
-    position then (B, 2, M).
+    input; fhold (B, 4, M): the filter's nominal input and flags (active,
+    infeasible) held with it (B, 4, 1 without a filter); shift (B, T, 2): target
+    offsets; kk: the next step; status: ``RUNNING`` etc.; who / worst: the robot
+    a stop names and its error; sums (B, 2): effort and input variation; sat:
+    saturated steps; thr (B, M): the growth monitor's thresholds; mind: the
+    closest distance so far; then the neighbour list of the closest-pair search
+    (radius, positions at the rebuild, CSR pairs, skin, valid, age); then the
+    convergence tracker: settle (B,), the first observed step from which max_i
+    |xi_i| has stayed below the tolerance (-1 while it is at or above it at the
+    last observation), and conv (B, 3) by the ``C_*`` columns; then the contact
+    tracker (:mod:`corral.sim.contacts`, placeholders when it is off): ct_gap
+    (B, 2) the smallest robot-robot and robot-obstacle gaps so far, ct_events
+    (B,) the contact events, its neighbour list (radius preference, positions at
+    the rebuild (B, 2, M), CSR pairs, margin, valid, age) and each robot's
+    obstacle gap at its last evaluation (B, M) and position then (B, 2, M).
     """
 
     state: Array
     prev: Array
     trig: Array
     u: Array
+    fhold: Array
     shift: Array
     kk: Any
     status: Any
@@ -346,7 +369,11 @@ class StateRecord(NamedTuple):
 
 
 class LogRecord(NamedTuple):
-    """The recorder's buffers the loop writes (copy-major, (B, n, ...)) and each copy's count."""
+    """The recorder's buffers the loop writes (copy-major, (B, n, ...)) and each copy's count.
+
+    ``un``, ``fa`` and ``inf`` are the filter's channels ``u_nominal``,
+    ``filter_active`` and ``infeasible`` (placeholders without a filter).
+    """
 
     t: Array
     x: Array
@@ -355,13 +382,18 @@ class LogRecord(NamedTuple):
     ref: Array
     pose: Array
     count: Any
+    un: Array
+    fa: Array
+    inf: Array
 
 
 class ScratchRecord(NamedTuple):
     """Work arrays of one step.
 
-    heads, h, gamma, x_E, z, xi, the new inputs, the unicycle's RK4 rows, and the
-    hashed grid of the closest-pair search.
+    heads, h, gamma, x_E, z, xi, the new inputs, the unicycle's RK4 rows, the
+    hashed grid of the closest-pair search (the safety filter's neighbour search
+    uses it too, at control steps), and the safety filter's rows of one robot
+    (:class:`corral.safety_kernels.WorkRows`, M + K rows) and sensed obstacles.
     """
 
     heads: Array
@@ -377,3 +409,5 @@ class ScratchRecord(NamedTuple):
     bk: Any
     order: Any
     start: Any
+    rows: Any
+    ob_sensed: Any
