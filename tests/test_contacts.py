@@ -227,6 +227,18 @@ def test_the_builtin_obstacles_without_the_filter(dynamics: str) -> None:
     assert tracked(ref)[1] < 0 and tracked(ref)[2] > 0  # it drives through them
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["obstacles", "swap"])
+@pytest.mark.parametrize("method", ["apf", "cbf"])
+def test_the_builtins_with_a_filter(name: str, method: str) -> None:
+    pb = assemble(load(name, [f"safety.method={method}"]))
+    ref, got = simulate(pb, engine="reference"), simulate(pb, engine="compiled")
+    assert got.engine == "compiled"
+    assert_same(tracked(ref), logged(ref), f"{name} {method}, reference")
+    assert_same(tracked(got), logged(got), f"{name} {method}, compiled")
+    assert_same(tracked(got), tracked(ref), f"{name} {method}, compiled against reference")
+
+
 def test_a_loaded_run_reports_what_was_written(tmp_path: Path) -> None:
     res = simulate(assemble(loads(crossing(20))), engine="reference")
     back = load_run(save(res, tmp_path / "run", pictures=False))
