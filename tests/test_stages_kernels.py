@@ -141,7 +141,8 @@ def test_the_probe_packs_s_and_the_monitor_its_thresholds(name: str) -> None:
 def test_the_packed_problem_has_a_fixed_filter_slot() -> None:
     pk = compiled.pack(problem("enclosing"))
     assert isinstance(pk.problem.filters, FilterRecord) and len(pk.problem.filters.codes) == 0
-    assert pk.problem._fields == ("ints", "floats", "plant", "observer", "law", "filters", "probe")
+    assert pk.problem._fields == ("ints", "floats", "plant", "observer", "law", "filters", "probe", "contacts")
+    assert pk.problem.contacts.on == 0  # the contact tracker's slot: set by run_packed for a run with avoidance
 
 
 # ----------------------------------------------------------------------------- naming the stage without one
