@@ -9,9 +9,10 @@ here) wires the GCC stages of an assembled problem, and :func:`simulate` /
 Bookkeeping lives here once: the zero-order hold of the controller over
 ``hold`` plant steps, logging every ``log_every``-th step (and the last), the
 accumulated measures (control effort, input variation, saturation, closest
-robots, and the convergence tracker: max_i |xi_i| against the tolerance at
-every control and logged step, :class:`~corral.sim.loop.Copies`), and per-copy
-status.  A copy whose sensed state or input turns
+robots, the convergence tracker: max_i |xi_i| against the tolerance at
+every control and logged step, and for a run with the avoidance metrics the
+gaps and contact events of every plant step, :mod:`corral.sim.contacts`;
+:class:`~corral.sim.loop.Copies`), and per-copy status.  A copy whose sensed state or input turns
 non-finite stops as ``"diverged"`` while the other copies of a batch go on; a
 stop asked through the run's :class:`~corral.sim.control.RunControl` (polled
 every step), or a KeyboardInterrupt raised by Python itself (a Ctrl-C with no
@@ -134,6 +135,12 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
         alive=np.ones(B, dtype=bool),
     )
     alive = out.alive
+    tracker = None
+    if loop.contacts is not None:  # gaps and contact events at every plant step
+        from .contacts import ContactTracker
+
+        tracker = ContactTracker(loop.contacts, B)
+        out.contacts = tracker.results()
     settle, conv = out.settle, np.asarray(out.conv)
     tail, last = steps - steps // 10, steps - steps // 20
     u = np.zeros((B, M, 2))
@@ -182,6 +189,8 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # every standard channel exists, even if empty
         rec.declare(_logged(loop, loop.observer(0.0, sensed, loop.targets.states(ts, 0.0, sensed)), u))
         out.min_distance = _min_distances(sensed.centres)
+        if tracker is not None:
+            tracker.update(sensed.centres, alive)
     start = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
@@ -240,6 +249,8 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                         break
                 closest = _min_distances(sensed.centres)
                 out.min_distance = np.where(alive, np.minimum(out.min_distance, closest), out.min_distance)
+                if tracker is not None:
+                    tracker.update(sensed.centres, alive)
                 if k % every == 0:
                     ctl.report(k, steps)
                     flush()
@@ -344,6 +355,11 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
         settling_of(loop.tolerance, loop.dt, int(settle[b]), *map(float, conv[b])) for b in range(len(out.status))
     ]
     series = _series(sc, out.recorder, settling)
+    contacts: list[Any] = [None] * len(out.status)
+    if out.contacts is not None:  # the tracker's gaps and contact events at every plant step
+        from .contacts import per_copy
+
+        contacts = [per_copy(out.contacts, b) for b in range(len(out.status))]
     return [
         Result(
             scenario=sc,
@@ -363,6 +379,7 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
             engine=out.engine,
             series=series[b],
             settling=settling[b],
+            contacts=contacts[b],
         )
         for b in range(len(out.status))
     ]
