@@ -71,12 +71,10 @@ def assert_same(got: Copies, ref: Copies) -> None:
 
 #: The built-ins the compiled engine runs: all but those with a rigid-body world or a
 #: safety filter (which has no compiled form yet).
+#: (the avoidance built-ins are compared in tests/test_safety_compiled.py)
 BUILTINS = [name for name in builtin_names() if load(name).world is None and load(name).safety.method == "none"]
 #: Why it cannot run the others.
-NO_KERNEL = {
-    "world": "the plant World has no compiled form",
-    "safety": "the filter SafetyFilter has no compiled form: the safety filter has no compiled form yet",
-}
+NO_KERNEL = {"world": "the plant World has no compiled form"}
 #: Every one with both plants and both laws, limits active (enclosing limits speeds;
 #: force and torque limits added), short runs.
 LIMITS = ("robot.max_force=0.08", "robot.max_torque=3e-4")
@@ -389,7 +387,7 @@ def test_progress_is_reported_to_the_end() -> None:
 def test_supports_names_what_it_cannot_run() -> None:
     for name in builtin_names():
         pb = problem(name)
-        expected = None if name in BUILTINS else NO_KERNEL["world" if load(name).world else "safety"]
+        expected = NO_KERNEL["world"] if load(name).world else None  # the safety filter has its kernel
         assert compiled.supports(pb, build_loop(pb)) == expected
     pb = problem("formation")
     circle = CallableFormation(5, lambda t: np.zeros((5, 4)))

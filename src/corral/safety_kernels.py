@@ -220,7 +220,7 @@ def obstacle_distance(kind: Any, ptr: Any, xy: Any, radius: Any, k: int, px: flo
     """Signed distance from (px, py) to obstacle k's surface (:func:`corral.obstacles.distance`)."""
     s, e = ptr[k], ptr[k + 1]
     if kind[k] == CIRCLE:
-        return _hypot(px - xy[s, 0], py - xy[s, 1]) - radius[k]
+        return _hypot(px - xy[s, 0], py - xy[s, 1]) - float(radius[k])
     if kind[k] == POLYGON:
         _, _, d2, inside = _polygon_closest(xy, s, e, px, py)
         d = math.sqrt(d2)
