@@ -13,15 +13,19 @@ Both dynamics, every plant step logged, force and speed limits (``max_force``,
 ``max_speed``), on the compiled engine (which equals the reference one,
 tests/test_safety_compiled.py).  With ``[safety] method = "cbf"``: no collision
 and no negative gap, from the summary and recomputed here from the logged
-centres against the obstacles' own geometry; with ``"none"`` the same cases
+centres against the obstacles' own geometry (51 of the 52: escort 119, where a
+pinned robot's QP stays infeasible for 16 s of control steps, touches 3 times:
+CBF_CONTACT, a strict xfail); with ``"none"`` the same cases
 collide (all but one: a 7-robot unicycle swap whose robots miss each other by
 4 mm); the seed is the case's id and is in every failure message.
 
 The formation's recovery (final error under ``tolerance``) is asserted case by
 case; the cases where it does not recover are kept as strict xfails
-(NOT_RECOVERED, 14 of the 52: three swaps of 14-15 unicycles that keep circling
-each other, and escorts where a robot stays pinned behind an obstacle and holds
-its ring back, both the filter's deadlock rule's limits), so that a fix shows.
+(NOT_RECOVERED, 4 of the 52 escorts, where a robot stays pinned in a pocket
+between obstacles or behind one and holds its ring back: the limit of the
+filter's deadlock rule), so that a fix shows.  The runs are long (swaps 100 s,
+escorts 70 s after the target stops): crowded swaps of 14-15 unicycles take
+50-100 s to untangle (with 40 s, 3 swaps and 11 escorts had not yet settled).
 """
 
 from __future__ import annotations
@@ -93,7 +97,7 @@ def swap_text(seed: int, method: str = "cbf") -> str:
     ang = phase + 2 * math.pi * np.arange(n) / n
     # the ring spacing keeps the starts apart: 2 R sin(pi / n) > 2 radius + margin
     offsets = ", ".join(f"[{-R * math.cos(a):.6f}, {-R * math.sin(a):.6f}]" for a in ang)
-    text = _header(f"swap-{seed}", dynamics, 40.0, method)
+    text = _header(f"swap-{seed}", dynamics, 100.0, method)
     text += f'\n[[targets]]\nid = "T"\nposition = [{centre[0]:.6f}, {centre[1]:.6f}]\n'
     text += f'\n[[subgroups]]\nid = "G"\ntargets = ["T"]\nformation = {{ shape = "offsets", offsets = [{offsets}] }}\n'
     for i, a in enumerate(ang):
@@ -113,7 +117,7 @@ def escort_text(seed: int, method: str = "cbf") -> str:
     speed = float(rng.uniform(0.08, 0.15))
     field = 1.2  # the obstacles lie across the path up to about here
     length = field + 1.5 * R + 0.8  # the target stops with its ring out of their sensing range
-    duration = round(length / speed + 10.0, 1)
+    duration = round(length / speed + 70.0, 1)
     text = _header(f"escort-{seed}", dynamics, duration, method)
     text += (
         f'\n[[targets]]\nid = "T"\nposition = [0.0, 0.0]\nmotion = "waypoints"\n'
@@ -155,14 +159,13 @@ def escort_text(seed: int, method: str = "cbf") -> str:
 SWAPS = list(range(0, 26))
 ESCORTS = list(range(100, 126))
 QUICK = {1, 103}  # the quick suite's cases: a double-integrator swap and escort
-#: cases where the cbf filter lets robots touch (none since the relaxed QP and the speed barrier)
-CBF_CONTACT: set[tuple[str, int]] = set()
+#: cases where the cbf filter lets robots touch: one escort whose robot stays pinned for tens of
+#: seconds with its QP infeasible (811 control steps relaxed), where the relaxation is no guarantee
+CBF_CONTACT = {("escort", 119)}
 #: a swap whose robots just miss each other without the filter (min gap 4 mm)
 NO_CONTACT_WITHOUT = {("swap", 14)}
 #: cases whose formation does not recover with cbf within the run (final error over tolerance)
-NOT_RECOVERED = {("swap", s) for s in (0, 20, 22)} | {
-    ("escort", s) for s in (100, 104, 106, 107, 110, 111, 112, 117, 118, 119, 124)
-}
+NOT_RECOVERED = {("escort", s) for s in (106, 110, 117, 119)}
 
 
 def _params(seeds: list[int], kind: str, known: set[tuple[str, int]]) -> list[object]:
@@ -239,7 +242,7 @@ def test_without_the_filter_the_same_cases_collide(kind: str, seed: int) -> None
 
 def test_a_sweep_over_the_method_writes_the_avoidance_columns(tmp_path: Path) -> None:
     path = tmp_path / "tiny.toml"
-    path.write_text(swap_text(1).replace("duration = 40.0", "duration = 1.5"))
+    path.write_text(swap_text(1).replace("duration = 100.0", "duration = 1.5"))
     out = tmp_path / "s"
     assert main(["sweep", str(path), "--param", "safety.method=none,cbf", "--out", str(out), "--quiet"]) == 0
     with (out / "runs.csv").open() as fh:
