@@ -71,11 +71,12 @@ def promises(pb: Problem) -> list[str]:
         return [
             f"cbf keeps every robot's body at least margin {s.margin:g} m from the obstacles and from the other "
             f"robots it senses within range {s.range:g} m, at every control step whose QP is feasible (each robot "
-            "minimally changes its own input, within its input limits)",
+            "minimally changes its own input, within its input and speed limits; basis: the exponential barrier "
+            "of the head point's double integrator in continuous time, and the tests' campaign at every plant step)",
             "it cannot promise progress: a robot boxed in by others or pinned behind an obstacle may have to stop, "
-            "and a step whose QP is infeasible brakes and is counted (summary: infeasible_steps); the formation "
-            "guarantees above hold only while no constraint is active (summary: filter_active_steps)",
-            "it runs on the reference engine (the filter has no compiled form yet)",
+            "and a step whose QP is infeasible is relaxed (the farthest bodies' constraints give way most) and "
+            "counted (summary: infeasible_steps), with no clearance promised there; the formation guarantees "
+            "above hold only while no constraint is active (summary: filter_active_steps)",
         ]
     if s.method == "apf":
         return [
@@ -83,7 +84,6 @@ def promises(pb: Problem) -> list[str]:
             "bounded near contact, as the paper suggests: it steers away but promises no clearance (a fast robot "
             "or a crowd can still touch; summary: collisions, min_gap, min_obstacle_gap)",
             "the formation guarantees above hold only while no robot is within range of anything",
-            "it runs on the reference engine (the filter has no compiled form yet)",
         ]
     return []
 

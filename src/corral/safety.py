@@ -67,7 +67,20 @@ When the filter is active (it changed ``u_nom``), the robot is slower than
 its nearest constraint, i.e. to the robot's RIGHT as it faces the obstacle or
 neighbour (right-hand rule, as road traffic): two robots meeting head on both
 veer right and pass each other; a robot behind an obstacle slides round it
-clockwise.  The QP is then solved again, so the bias never breaks a constraint.
+counter-clockwise (the obstacle on its left).  The QP is then solved again, so
+the bias never breaks a constraint.
+
+**The speed barrier** (``cbf``): for a robot with a finite ``max_speed``, one
+more row keeps its head point's speed at most ``max_speed``,
+``h_s = max_speed^2 - |v|^2`` with ``h_s' >= -speed_gain h_s``
+(:func:`speed_row`).  Without it the GCC input drives robots that the filter
+holds back ever faster (1.5 m/s in a 16-robot swap of the tests), and a
+barrier approached at such speeds asks for more braking than the input box
+allows; with it the campaign of 52 random swaps and escorts had no contact at
+40 s runs (2 without).  For the double integrator, which has no speed limit
+of its own, this is where ``max_speed`` acts; for the unicycle it keeps the
+plant's own speed clip from acting, which the double-integrator model of the
+head point does not know.
 """
 
 from __future__ import annotations
