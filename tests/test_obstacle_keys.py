@@ -232,7 +232,8 @@ def test_check_names_the_references_through_obstacles() -> None:
     )
     assert "cbf keeps every robot's body at least margin 0.01 m" in text
     assert "a robot boxed in by others or pinned behind an obstacle may have to stop" in text
-    assert "runs on the reference engine" in text
+    assert "is relaxed (the farthest bodies' constraints give way most)" in text
+    assert "reference engine" not in text  # both engines run it
     assert not [w for w in r["warnings"] if "nothing avoids" in w]
 
 
