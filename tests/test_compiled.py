@@ -69,9 +69,8 @@ def assert_same(got: Copies, ref: Copies) -> None:
 
 # ----------------------------------------------------------------------------- built-in scenarios
 
-#: The built-ins the compiled engine runs: all but those with a rigid-body world or a
-#: safety filter (which has no compiled form yet).
-#: (the avoidance built-ins are compared in tests/test_safety_compiled.py)
+#: The built-ins compared here: all but those with a rigid-body world (no compiled form)
+#: or a safety filter (compared in tests/test_safety_compiled.py).
 BUILTINS = [name for name in builtin_names() if load(name).world is None and load(name).safety.method == "none"]
 #: Why it cannot run the others.
 NO_KERNEL = {"world": "the plant World has no compiled form"}

@@ -333,7 +333,7 @@ def test_builtins_run_collision_free_with_cbf_and_recover(name: str) -> None:
 
     res = simulate(assemble(load(name)), engine="auto")
     s = res.summary()
-    assert s["engine"] == "reference"  # the filter has no compiled form yet
+    assert s["engine"] == "compiled"  # the filter has its kernel
     assert s["collisions"] == 0 and s["min_gap"] >= 0
     assert s["min_obstacle_gap"] is None or s["min_obstacle_gap"] >= 0
     assert s["final_error"] < res.scenario.tolerance
