@@ -14,6 +14,7 @@ overflow) and random obstacles.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -81,9 +82,22 @@ def assert_same(got: tuple[float, float, int], want: tuple[float, float, int], w
     assert got[2] == want[2], f"{what}: collisions {got[2]} != {want[2]}"
 
 
+def _cut(text: str, duration: float) -> str:
+    """The case's text with its duration cut (the campaign's runs are long: its robots must settle)."""
+    return re.sub(r"^duration = .*$", f"duration = {duration:.1f}", text, count=1, flags=re.M)
+
+
+def escort(seed: int) -> str:
+    """A campaign escort without the filter, cut 2 s after its target has passed the obstacles."""
+    text = escort_text(seed, "none")
+    R = float(re.search(r'shape = "circle", radius = ([0-9.]+)', text).group(1))  # type: ignore[union-attr]
+    speed = float(re.search(r"^speed = ([0-9.]+)", text, flags=re.M).group(1))  # type: ignore[union-attr]
+    return _cut(text, (1.2 + 1.5 * R) / speed + 2.0)
+
+
 def swap_with_obstacle(seed: int, log_every: int = 1) -> str:
     """A swap without the filter through a disc at its centre: robot-robot and robot-obstacle contacts."""
-    text = swap_text(seed, "none").replace("log_every = 1", f"log_every = {log_every}")
+    text = _cut(swap_text(seed, "none"), 12.0).replace("log_every = 1", f"log_every = {log_every}")
     centre = next(line for line in text.splitlines() if line.startswith("position = "))
     return text + f'\n[[obstacles]]\nid = "O"\nshape = "circle"\ncenter = {centre.split(" = ")[1]}\nradius = 0.05\n'
 
@@ -172,8 +186,8 @@ def test_a_contact_between_logged_samples_is_counted(engine: str) -> None:
     [
         (swap_with_obstacle(2), "swap 2 (unicycle, obstacle at the centre)"),
         (swap_with_obstacle(3), "swap 3 (double integrator, obstacle at the centre)"),
-        (escort_text(104, "none"), "escort 104 (unicycle)"),
-        (escort_text(105, "none"), "escort 105 (double integrator)"),
+        (escort(104), "escort 104 (unicycle)"),
+        (escort(105), "escort 105 (double integrator)"),
     ],
 )
 @pytest.mark.parametrize("engine", ["reference", "compiled"])
@@ -187,7 +201,7 @@ def test_every_step_logged_equals_the_tracker(text: str, what: str, engine: str)
 
 @pytest.mark.parametrize(
     "text",
-    [swap_with_obstacle(s, 7) for s in (4, 5, 10)] + [escort_text(s, "none") for s in (106, 107)],
+    [swap_with_obstacle(s, 7) for s in (4, 5, 10)] + [escort(s) for s in (106, 107)],
     ids=["swap-4", "swap-5", "swap-10", "escort-106", "escort-107"],
 )
 def test_compiled_equals_reference(text: str) -> None:
