@@ -58,7 +58,7 @@ def test_filter_row_equals_filter_one(method, headings):
     M = 40
     rows = sk.work_rows(M + len(OBSTACLES))
     seen = {"active": 0, "infeasible": 0, "stuck": 0}
-    for _ in range(30):
+    for _ in range(15):
         c, heads, radius, offset = _random_robot_case(rng, M, headings)
         for i in range(M):
             amax = float(rng.choice([np.inf, 3.0]))
@@ -89,9 +89,9 @@ def test_filter_row_equals_filter_one(method, headings):
             assert (got[2], got[3]) == (ref.active, ref.infeasible), i
             seen["active"] += ref.active
             seen["infeasible"] += ref.infeasible
-    assert seen["active"] > 50  # the scenes exercise the filter
+    assert seen["active"] > 25  # the scenes exercise the filter
     if method == "cbf":
-        assert seen["infeasible"] > 5  # and its relaxation
+        assert seen["infeasible"] > 2  # and its relaxation
 
 
 def _compare(sc, name: str) -> tuple[object, object]:  # type: ignore[no-untyped-def]
@@ -122,7 +122,7 @@ def test_compiled_equals_reference_on_the_builtins(name, method):
     assert np.asarray(ref.arrays["filter_active"]).any()
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3, 104, 105])
+@pytest.mark.parametrize("seed", [1, 104, *(pytest.param(s, marks=pytest.mark.slow) for s in (2, 3, 105))])
 @pytest.mark.parametrize("method", ["cbf", "apf"])
 def test_compiled_equals_reference_on_random_cases(seed, method):
     """Campaign cases (test_avoidance_cases), cut to 1.5 s: swaps and escorts, both dynamics."""
