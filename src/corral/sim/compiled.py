@@ -61,7 +61,7 @@ from ..safety_kernels import P_RANGE, filter_row, work_rows
 from .contacts import ContactSpec, compiled_state, record_of, start_compiled, track
 from .control import ProgressFn, RunControl, as_control
 from .gcc import ring_rows
-from .grid import _cell_hash, _grid_pass
+from .grid import _cell_hash, _grid_pass, bucket
 from .layout import (
     BAD_INPUT,
     BAD_STATE,
@@ -1375,32 +1375,7 @@ def _filter_pass(
     for i in range(M):
         rmax = max(rmax, f.radius[i])
     h = f.params[P_RANGE] + 2.0 * rmax
-    xmin, xmax, ymin, ymax = px[0], px[0], py[0], py[0]
-    for i in range(1, M):
-        xmin, xmax = min(xmin, px[i]), max(xmax, px[i])
-        ymin, ymax = min(ymin, py[i]), max(ymax, py[i])
-    span = max(xmax - xmin, ymax - ymin)
-    if span > h * 2.0**30:  # coarser cells keep every close pair in neighbouring cells
-        h = span / 2.0**30
-    T = start.shape[0] - 1
-    mask = T - 1
-    for i in range(M):
-        qx = math.floor((px[i] - xmin) / h) + 1
-        qy = math.floor((py[i] - ymin) / h) + 1
-        cx[i], cy[i] = qx, qy
-        bk[i] = _cell_hash(qx, qy, mask)
-    for q in range(T + 1):
-        start[q] = 0
-    for i in range(M):
-        start[bk[i] + 1] += 1
-    for q in range(1, T + 1):
-        start[q] += start[q - 1]
-    for i in range(M):
-        order[start[bk[i]]] = i
-        start[bk[i]] += 1
-    for q in range(T, 0, -1):
-        start[q] = start[q - 1]
-    start[0] = 0
+    mask = bucket(px, py, h, cx, cy, bk, order, start)
     cand = rows.cand
     for i in range(M):
         n = 0
