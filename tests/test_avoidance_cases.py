@@ -12,20 +12,20 @@ Each case is scenario TOML text generated from a seed with
 Both dynamics, every plant step logged, force and speed limits (``max_force``,
 ``max_speed``), on the compiled engine (which equals the reference one,
 tests/test_safety_compiled.py).  With ``[safety] method = "cbf"``: no collision
-and no negative gap, from the summary and recomputed here from the logged
-centres against the obstacles' own geometry (51 of the 52: escort 119, where a
-pinned robot's QP stays infeasible for 16 s of control steps, touches 3 times:
-CBF_CONTACT, a strict xfail); with ``"none"`` the same cases
-collide (all but one: a 7-robot unicycle swap whose robots miss each other by
-4 mm); the seed is the case's id and is in every failure message.
+and no negative gap in all 52, from the summary and recomputed here from the
+logged centres against the obstacles' own geometry; with ``"none"`` the same
+cases collide (all but one: a 7-robot unicycle swap whose robots miss each
+other by 4 mm); the seed is the case's id and is in every failure message.
 
 The formation's recovery (final error under ``tolerance``) is asserted case by
-case; the cases where it does not recover are kept as strict xfails
-(NOT_RECOVERED, 4 of the 52 escorts, where a robot stays pinned in a pocket
-between obstacles or behind one and holds its ring back: the limit of the
-filter's deadlock rule), so that a fix shows.  The runs are long (swaps 100 s,
-escorts 70 s after the target stops): crowded swaps of 14-15 unicycles take
-50-100 s to untangle (with 40 s, 3 swaps and 11 escorts had not yet settled).
+case: all 52 recover.  Before the escape round obstacles and the relaxed
+neighbour's share (corral.safety), escort 119 touched and escorts 106, 110, 117
+and 119 kept a robot pinned in a pocket.  ``deadlock_distance`` was chosen on
+these cases; benchmarks/bench_avoidance_campaign.py measures the same three
+properties on 100 seeds it was not chosen on (README, "Avoidance").  The runs
+are long (swaps 100 s, escorts 70 s after the target stops): crowded swaps of
+14-15 unicycles take 50-100 s to untangle (with 40 s, 3 swaps and 11 escorts
+had not yet settled).
 """
 
 from __future__ import annotations
@@ -159,13 +159,8 @@ def escort_text(seed: int, method: str = "cbf") -> str:
 SWAPS = list(range(0, 26))
 ESCORTS = list(range(100, 126))
 QUICK = {1, 103}  # the quick suite's cases: a double-integrator swap and escort
-#: cases where the cbf filter lets robots touch: one escort whose robot stays pinned for tens of
-#: seconds with its QP infeasible (811 control steps relaxed), where the relaxation is no guarantee
-CBF_CONTACT = {("escort", 119)}
 #: a swap whose robots just miss each other without the filter (min gap 4 mm)
 NO_CONTACT_WITHOUT = {("swap", 14)}
-#: cases whose formation does not recover with cbf within the run (final error over tolerance)
-NOT_RECOVERED = {("escort", s) for s in (106, 110, 117, 119)}
 
 
 def _params(seeds: list[int], kind: str, known: set[tuple[str, int]]) -> list[object]:
@@ -178,7 +173,7 @@ def _params(seeds: list[int], kind: str, known: set[tuple[str, int]]) -> list[ob
     return out
 
 
-CASES = _params(SWAPS, "swap", CBF_CONTACT) + _params(ESCORTS, "escort", CBF_CONTACT)
+CASES = _params(SWAPS, "swap", set()) + _params(ESCORTS, "escort", set())
 
 
 def _run(kind: str, seed: int, method: str):  # type: ignore[no-untyped-def]
@@ -220,9 +215,7 @@ def test_cbf_keeps_every_step_collision_free(kind: str, seed: int) -> None:
         assert obs == pytest.approx(s["min_obstacle_gap"], abs=1e-9), case
 
 
-@pytest.mark.parametrize(
-    ("kind", "seed"), _params(SWAPS, "swap", NOT_RECOVERED) + _params(ESCORTS, "escort", NOT_RECOVERED)
-)
+@pytest.mark.parametrize(("kind", "seed"), CASES)
 def test_cbf_recovers_the_formation(kind: str, seed: int) -> None:
     res, s, _ = _run(kind, seed, "cbf")
     case = f"{kind} seed={seed} ({res.M} robots, {res.dynamics})"

@@ -231,8 +231,9 @@ def test_check_names_the_references_through_obstacles() -> None:
         "it must leave its slot there" in text
     )
     assert "cbf keeps every robot's body at least margin 0.01 m" in text
-    assert "a robot boxed in by others or pinned behind an obstacle may have to stop" in text
-    assert "is relaxed (the farthest bodies' constraints give way most)" in text
+    assert "turns right round the obstacles within deadlock_distance 0.1 m" in text
+    assert "one boxed in on all sides may have to stop" in text
+    assert "is relaxed (the farthest bodies' constraints give way most" in text
     assert "reference engine" not in text  # both engines run it
     assert not [w for w in r["warnings"] if "nothing avoids" in w]
 

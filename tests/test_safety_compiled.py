@@ -69,11 +69,12 @@ def test_filter_row_equals_filter_one(method, headings):
                 heads[i, [1, 3]] = rng.normal(scale=0.01, size=2)
                 seen["stuck"] += 1
             j = np.array([k for k in range(M) if k != i])
+            relaxed = rng.uniform(size=M) < 0.3  # neighbours whose QP was relaxed at the step before
             ref = filter_one(
                 body,
                 heads[i],
                 c[i],
-                Others(heads[j], c[j], radius[j], offset[j]),
+                Others(heads[j], c[j], radius[j], offset[j], relaxed[j]),
                 OBSTACLES,
                 u0,
                 st,
@@ -83,7 +84,7 @@ def test_filter_row_equals_filter_one(method, headings):
             got = sk.filter_row(
                 heads[i], c[i, 0], c[i, 1], radius[i], offset[i], amax, vmax, u0[0], u0[1], params, heads,
                 c[:, 0].copy(), c[:, 1].copy(), radius, offset, cand, len(cand), pk.kind, pk.ptr, pk.xy,
-                pk.radius, np.zeros(len(OBSTACLES), np.int64), rows,
+                pk.radius, np.zeros(len(OBSTACLES), np.int64), rows, relaxed.astype(float),
             )  # fmt: skip
             assert np.abs(np.array(got[:2]) - ref.u).max() <= 1e-9 * (1.0 + np.abs(ref.u).max()), (i, got, ref)
             assert (got[2], got[3]) == (ref.active, ref.infeasible), i

@@ -73,10 +73,13 @@ def promises(pb: Problem) -> list[str]:
             f"robots it senses within range {s.range:g} m, at every control step whose QP is feasible (each robot "
             "minimally changes its own input, within its input and speed limits; basis: the exponential barrier "
             "of the head point's double integrator in continuous time, and the tests' campaign at every plant step)",
-            "it cannot promise progress: a robot boxed in by others or pinned behind an obstacle may have to stop, "
-            "and a step whose QP is infeasible is relaxed (the farthest bodies' constraints give way most) and "
-            "counted (summary: infeasible_steps), with no clearance promised there; the formation guarantees "
-            "above hold only while no constraint is active (summary: filter_active_steps)",
+            "it cannot promise progress: a stuck robot turns right round the obstacles within deadlock_distance "
+            f"{s.deadlock_distance:g} m and veers right of robots, but one boxed in on all sides may have to stop "
+            "(numerical evidence: 52 of 52 random swaps and escorts recover in the tests, 97 of 100 further seeds "
+            "in benchmarks/bench_avoidance_campaign.py); a step whose QP is infeasible is relaxed (the farthest "
+            "bodies' constraints give way most, the neighbours take the whole of their pair's deficit at the next "
+            "step) and counted (summary: infeasible_steps), with no clearance promised there; the formation "
+            "guarantees above hold only while no constraint is active (summary: filter_active_steps)",
         ]
     if s.method == "apf":
         return [

@@ -57,18 +57,33 @@ plus a damping ``apf_damping * max(0, -h')`` along ``n`` while closing in within
 ``apf_range`` (proportional to the approach speed, so bounded by it); the
 sum is added to ``u_nom`` and clipped to the limits.  No guarantee.
 
-**Deadlock resolution** (both methods): in a symmetric situation (robots
-swapping places head on, a robot pinned behind an obstacle on the line to its
+**A relaxed neighbour** (``cbf``): a robot whose QP was relaxed cannot keep
+its half of a pair constraint; it publishes that with its state (the
+``infeasible`` flag of the previous control step), and a neighbour then takes
+the whole of that pair's deficit: its bound is ``min(b, b / 2)`` with ``b``
+the pair's whole bound (never less conservative than half).
+
+**Deadlock resolution**: in a symmetric situation (robots swapping places
+head on, a robot pinned behind an obstacle or in a pocket on the line to its
 slot) the filtered input can vanish with the robot at rest short of its goal.
-When the filter is active (it changed ``u_nom``), the robot is slower than
-``deadlock_speed`` and its nominal input is stronger than the bias
-(``|u_nom| > deadlock_bias``: it is pushed, not resting at its slot), a tangential bias of
-``deadlock_bias`` (m/s^2) is added to ``u_nom`` along ``R(-90 deg) (-n)`` of
-its nearest constraint, i.e. to the robot's RIGHT as it faces the obstacle or
-neighbour (right-hand rule, as road traffic): two robots meeting head on both
-veer right and pass each other; a robot behind an obstacle slides round it
-counter-clockwise (the obstacle on its left).  The QP is then solved again, so
-the bias never breaks a constraint.
+A robot is *stuck* when it is slower than ``deadlock_speed`` and its nominal
+input is stronger than the bias (``|u_nom| > deadlock_bias``: it is pushed,
+not resting at its slot).  Then, with ``cbf``:
+
+- *the escape round obstacles* (:func:`escape_direction`): when ``u_nom``
+  points into an obstacle sensed within ``deadlock_distance`` beyond the
+  safe distance, its direction is turned clockwise (to the robot's right)
+  until it points into none of them, its magnitude kept: a robot slides round
+  an obstacle counter-clockwise (the obstacle on its left), and backs out of a
+  pocket along one side and round it;
+- *the bias*: when the QP changed the (turned) nominal, a tangential bias of
+  ``deadlock_bias`` (m/s^2) is added along ``R(-90 deg) (-n)`` of its nearest
+  constraint, i.e. to the robot's RIGHT as it faces the obstacle or neighbour
+  (right-hand rule, as road traffic): two robots meeting head on both veer
+  right and pass each other; the QP is solved again.
+
+Both only change the nominal the QP filters, so neither breaks a constraint.
+With ``apf`` the bias is added to the pushed input (no escape).
 
 **The speed barrier** (``cbf``): for a robot with a finite ``max_speed``, one
 more row keeps its head point's speed at most ``max_speed``,
@@ -152,6 +167,10 @@ class SafetySettings:
     speed_gain : float
         Gain of the ``cbf`` speed barrier ``max_speed^2 - |v|^2 >= 0`` on the head
         point (1/s); default 4.  It acts for a robot with a finite ``max_speed``.
+    deadlock_distance : float
+        How near (m, beyond the safe distance) an obstacle blocks a stuck robot's
+        way for the ``cbf`` escape round obstacles (:func:`escape_direction`);
+        default 0.1.
     """
 
     method: str = "none"
@@ -167,11 +186,22 @@ class SafetySettings:
     deadlock_speed: float = 0.05
     deadlock_bias: float = 0.5
     speed_gain: float = 4.0
+    deadlock_distance: float = 0.1
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"safety.method must be one of {', '.join(METHODS)}, got {self.method!r}")
-        for name in ("margin", "k1", "k0", "brake", "apf_gain", "apf_damping", "deadlock_speed", "deadlock_bias"):
+        for name in (
+            "margin",
+            "k1",
+            "k0",
+            "brake",
+            "apf_gain",
+            "apf_damping",
+            "deadlock_speed",
+            "deadlock_bias",
+            "deadlock_distance",
+        ):
             x = float(getattr(self, name))
             if not (np.isfinite(x) and x >= 0.0):
                 raise ValueError(f"safety.{name} must be finite and >= 0, got {getattr(self, name)}")
@@ -203,6 +233,8 @@ class Constraints:
         Unit gradients of the distances (pointing away from what is sensed).
     hdot : (m,) ndarray
         The gaps' rates ``h' = n . v`` (m/s; ``v`` relative to a sensed robot).
+    obstacles : int
+        How many of the rows, first, are obstacles' (the rest are robots').
     """
 
     a: Array
@@ -210,6 +242,7 @@ class Constraints:
     h: Array
     n: Array
     hdot: Array
+    obstacles: int = 0
 
 
 def _obstacle_geometry(ob: Obstacle, p: Array) -> tuple[float, Array, float]:
@@ -269,6 +302,7 @@ def constraints(
     others_offset: Array,
     obstacles: Sequence[Obstacle],
     settings: SafetySettings,
+    others_relaxed: Array | None = None,
 ) -> Constraints:
     """The exponential-CBF half-planes of one robot (module docstring).
 
@@ -287,6 +321,10 @@ def constraints(
         The obstacles it senses.
     settings : SafetySettings
         Gains and margin.
+    others_relaxed : (n,) array_like of bool, optional
+        Which of them had their QP relaxed at the previous control step (what
+        each publishes with its state; default none): this robot then takes the
+        whole of that pair's deficit, not half (module docstring).
 
     Returns
     -------
@@ -311,7 +349,7 @@ def constraints(
     a_obs, b_obs = np.array(rows_a, dtype=float).reshape(m, 2), np.array(rows_b, dtype=float)
     h_obs, n_obs, hd_obs = np.array(hs, dtype=float), np.array(ns, dtype=float).reshape(m, 2), np.array(hd, dtype=float)
     if len(X) == 0:
-        return Constraints(a_obs, b_obs, h_obs, n_obs, hd_obs)
+        return Constraints(a_obs, b_obs, h_obs, n_obs, hd_obs, m)
     # the robots, all at once: -n.u <= (v_rel'Hv_rel + k1 h' + k0 h) / 2, H = (I - n n') / rho
     r = p - X[:, [0, 2]]
     rho = np.hypot(r[:, 0], r[:, 1])
@@ -321,13 +359,16 @@ def constraints(
     nv = np.sum(n * vrel, axis=1)
     curv = np.where(pos, (np.sum(vrel * vrel, axis=1) - nv * nv) / np.where(pos, rho, 1.0), 0.0)
     hv = rho - reach - (np.asarray(others_radius, dtype=float) + np.asarray(others_offset, dtype=float))
-    b = 0.5 * (curv + k1 * nv + k0 * hv)
+    full = curv + k1 * nv + k0 * hv
+    relaxed = np.zeros(len(X), dtype=bool) if others_relaxed is None else np.asarray(others_relaxed, dtype=bool)
+    b = np.where(relaxed & (full < 0.0), full, 0.5 * full)
     return Constraints(
         np.concatenate([a_obs, -n]),
         np.concatenate([b_obs, b]),
         np.concatenate([h_obs, hv]),
         np.concatenate([n_obs, n]),
         np.concatenate([hd_obs, nv]),
+        m,
     )
 
 
@@ -600,19 +641,70 @@ def safe_input(
     row = speed_row(v, v_max, settings)
     if row is not None:
         A, B, W = np.vstack([A, row[0]]), np.append(B, row[1]), np.append(W, max(settings.margin, RELAX_FLOOR))
+    given = u0  # the filter's change is measured from the nominal as given
+    if settings.deadlock_bias > 0.0 and _stuck(v, u0, settings):  # pinned by obstacles: turn right until free
+        d = escape_direction(u0, cons, settings.deadlock_distance)
+        if d is not None:
+            u0 = np.hypot(u0[0], u0[1]) * d
     u, ok = solve_qp(u0, A, B, a_max)
     if not ok:  # relaxed: the rows of the farthest bodies give way most
         u, _, ok = relaxed_qp(u0, A, B, W, a_max)
         if not ok:  # not even relaxed (never seen: the box alone is feasible): the safe brake
             return Outcome(safe_brake(v, settings.brake, a_max), True, True)
         return Outcome(u, True, True)
-    active = bool(np.any(np.abs(u - u0) > 1e-12 * (1.0 + np.abs(u0).max())))
-    if active and settings.deadlock_bias > 0.0 and _stuck(v, u0, settings):
+    active = bool(np.any(np.abs(u - given) > 1e-12 * (1.0 + np.abs(given).max())))
+    held = bool(np.any(np.abs(u - u0) > 1e-12 * (1.0 + np.abs(u0).max())))  # the QP changed it
+    if held and settings.deadlock_bias > 0.0 and _stuck(v, u0, settings):
         k = int(np.argmin(cons.h))
         u2, ok2 = solve_qp(u0 + settings.deadlock_bias * _right(cons.n[k]), A, B, a_max)
         if ok2:
             u = u2
     return Outcome(u, active, False)
+
+
+def escape_direction(u_nom: Array, cons: Constraints, distance: float) -> Array | None:
+    """The right-hand rule round obstacles: the nominal's direction turned right until free.
+
+    The blocking rows are the obstacle rows with ``h <= distance``; a direction
+    ``d`` is free when ``n_j . d >= 0`` for each.  When the nominal's direction is
+    not free, the free direction least far clockwise from it is returned (it is
+    the tangent ``+-n_j^perp`` of one blocking row); None when the nominal is free
+    (or zero) or no direction is (a robot enclosed).
+
+    Parameters
+    ----------
+    u_nom : (2,) array_like
+        The nominal input.
+    cons : Constraints
+        The robot's rows; the first ``cons.obstacles`` are obstacles'.
+    distance : float
+        How near an obstacle blocks (m, beyond the safe distance).
+
+    Returns
+    -------
+    (2,) ndarray or None
+        A unit direction.
+    """
+    u = np.asarray(u_nom, dtype=float)
+    g = float(np.hypot(u[0], u[1]))
+    k = int(cons.obstacles)
+    near = np.flatnonzero(cons.h[:k] <= distance)
+    if g == 0.0 or len(near) == 0:
+        return None
+    e, n = u / g, cons.n[near]
+    if not np.any(n @ e < 0.0):
+        return None
+    best, out = np.inf, None
+    for j in range(len(near)):
+        for sgn in (-1.0, 1.0):
+            d = np.array([-sgn * n[j, 1], sgn * n[j, 0]])
+            if np.any(n @ d < -1e-12):
+                continue
+            ang = float(np.arctan2(-(e[0] * d[1] - e[1] * d[0]), e[0] * d[0] + e[1] * d[1]))  # clockwise from e
+            ang = ang + 2.0 * np.pi if ang < 0.0 else ang
+            if ang < best:
+                best, out = ang, d
+    return out
 
 
 def _stuck(v: Array, u0: Array, settings: SafetySettings) -> bool:

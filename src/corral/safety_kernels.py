@@ -48,8 +48,9 @@ M_NONE, M_APF, M_CBF = 0, 1, 2
     P_DEADLOCK_SPEED,
     P_DEADLOCK_BIAS,
     P_SPEED_GAIN,
-) = range(13)
-N_PARAMS = 13
+    P_DEADLOCK_DISTANCE,
+) = range(14)
+N_PARAMS = 14
 
 #: The kernels' options: no reference counting (the engine's loop has none), and NumPy's
 #: error model (a division by zero gives inf or nan, as in the reference, instead of a
@@ -147,6 +148,7 @@ def pack_settings(settings: SafetySettings) -> Array:
     out[P_APF_DAMPING], out[P_APF_DISTANCE] = settings.apf_damping, settings.apf_distance
     out[P_DEADLOCK_SPEED], out[P_DEADLOCK_BIAS] = settings.deadlock_speed, settings.deadlock_bias
     out[P_SPEED_GAIN] = settings.speed_gain
+    out[P_DEADLOCK_DISTANCE] = settings.deadlock_distance
     return out
 
 
@@ -386,12 +388,15 @@ def build_rows(
     ob_sensed: Any,
     n_ob: int,
     rows: Any,
+    relaxed: Any,
 ) -> int:
     """One robot's barrier rows (:func:`corral.safety.constraints`), obstacles first; their number.
 
     ``sensed[:n_sensed]`` index the robots it senses in ``heads`` (their head
     states), ``radii`` and ``offsets``; ``ob_sensed[:n_ob]`` the obstacles it
-    senses.  The rows go into ``rows`` (:class:`WorkRows`).
+    senses; ``relaxed[j] > 0`` where robot j's QP was relaxed at the previous
+    control step (this robot then takes the whole of the pair's deficit).  The
+    rows go into ``rows`` (:class:`WorkRows`).
     """
     px, vx, py, vy = head[0], head[1], head[2], head[3]
     k1, k0, margin = params[P_K1], params[P_K0], params[P_MARGIN]
@@ -422,7 +427,8 @@ def build_rows(
         curv = (wx * wx + wy * wy - nv * nv) / rho if rho > 0.0 else 0.0
         hv = rho - reach - (radii[j] + offsets[j])
         A[m, 0], A[m, 1] = -nx, -ny
-        Bv[m] = 0.5 * (curv + k1 * nv + k0 * hv)
+        bb = curv + k1 * nv + k0 * hv  # the pair's bound: half each, the whole deficit if j's QP was relaxed
+        Bv[m] = bb if relaxed[j] > 0.0 and bb < 0.0 else 0.5 * bb
         H[m], Hd[m], N[m, 0], N[m, 1] = hv, nv, nx, ny
         W[m] = max(hv, 0.0) + floor
         m += 1
@@ -438,11 +444,63 @@ def _argmin_h(h: Any, m: int) -> int:
     return k
 
 
+@_jit
+def escape_direction(u0x: float, u0y: float, rows: Any, n_ob: int, dist: float) -> tuple[float, float, bool]:
+    """The right-hand rule round obstacles: from the nominal's direction, turn right until free.
+
+    The blocking rows are the obstacle rows (``0..n_ob-1``) with ``h <= dist``; a
+    direction ``d`` is free when ``n_j . d >= 0`` for every one.  When the nominal
+    itself is not free, the free direction least far clockwise from it (the
+    nominal, or one of the blocking rows' tangents) is returned with ``True``;
+    otherwise (free, or no direction free) ``(0, 0, False)``.
+    """
+    g = _hypot(u0x, u0y)
+    if g == 0.0:
+        return 0.0, 0.0, False
+    ex, ey = u0x / g, u0y / g
+    blocked = False
+    for j in range(n_ob):
+        if rows.h[j] <= dist and rows.nrm[j, 0] * ex + rows.nrm[j, 1] * ey < 0.0:
+            blocked = True
+    if not blocked:
+        return 0.0, 0.0, False
+    best, bx, by, found = math.inf, 0.0, 0.0, False
+    for j in range(n_ob):
+        if rows.h[j] > dist:
+            continue
+        for sgn in (-1.0, 1.0):
+            dx, dy = -sgn * rows.nrm[j, 1], sgn * rows.nrm[j, 0]
+            ok = True
+            for k in range(n_ob):
+                if rows.h[k] <= dist and rows.nrm[k, 0] * dx + rows.nrm[k, 1] * dy < -1e-12:
+                    ok = False
+            if not ok:
+                continue
+            # clockwise angle from e to d in [0, 2 pi)
+            ang = math.atan2(-(ex * dy - ey * dx), ex * dx + ey * dy)
+            if ang < 0.0:
+                ang += 2.0 * math.pi
+            if ang < best:
+                best, bx, by, found = ang, dx, dy, True
+    return bx, by, found
+
+
 @_jit_inline
 def safe_row(
-    vx: float, vy: float, u0x: float, u0y: float, amax: float, vmax: float, params: Any, rows: Any, m: int
+    vx: float,
+    vy: float,
+    u0x: float,
+    u0y: float,
+    amax: float,
+    vmax: float,
+    params: Any,
+    rows: Any,
+    m: int,
+    n_ob: int,
 ) -> tuple[float, float, bool, bool]:
     """One robot's filtered input and flags from its m rows (:func:`corral.safety.safe_input`).
+
+    The first ``n_ob`` rows are obstacles' (the escape round them looks at those only).
 
     With ``cbf`` and a finite ``vmax`` the speed row (:func:`corral.safety.speed_row`)
     is written after them, at row m.  Returns ``(ux, uy, active, infeasible)``.
@@ -478,6 +536,12 @@ def safe_row(
         rows.b[m] = params[P_SPEED_GAIN] * (vmax * vmax - speed * speed) / (2.0 * speed)
         rows.w[m] = max(params[P_MARGIN], RELAX_FLOOR)
         n = m + 1
+    ox, oy = u0x, u0y  # the nominal as given (the filter's change is measured from it)
+    if bias > 0.0 and stuck:  # pinned against obstacles: the nominal turned right until free
+        dx, dy, turn = escape_direction(u0x, u0y, rows, n_ob, params[P_DEADLOCK_DISTANCE])
+        if turn:
+            g = _hypot(u0x, u0y)
+            u0x, u0y = g * dx, g * dy
     ux, uy, ok = solve_qp(u0x, u0y, rows.a, rows.b, n, amax, rows.w, 0.0)
     if not ok:
         ux, uy, _, ok = relaxed_qp(u0x, u0y, rows.a, rows.b, rows.w, n, amax)
@@ -485,8 +549,9 @@ def safe_row(
             brake = params[P_BRAKE]
             return min(max(-brake * vx, -amax), amax), min(max(-brake * vy, -amax), amax), True, True
         return ux, uy, True, True
-    active = max(abs(ux - u0x), abs(uy - u0y)) > 1e-12 * (1.0 + max(abs(u0x), abs(u0y)))
-    if active and bias > 0.0 and _hypot(vx, vy) < slow and _hypot(u0x, u0y) > bias:
+    active = max(abs(ux - ox), abs(uy - oy)) > 1e-12 * (1.0 + max(abs(ox), abs(oy)))
+    held = max(abs(ux - u0x), abs(uy - u0y)) > 1e-12 * (1.0 + max(abs(u0x), abs(u0y)))  # the QP changed it
+    if held and bias > 0.0 and stuck:
         k = _argmin_h(rows.h, m)
         rx, ry = -rows.nrm[k, 1], rows.nrm[k, 0]
         x2, y2, ok2 = solve_qp(u0x + bias * rx, u0y + bias * ry, rows.a, rows.b, n, amax, rows.w, 0.0)
@@ -520,6 +585,7 @@ def filter_row(
     ob_r: Any,
     ob_sensed: Any,
     rows: Any,
+    relaxed: Any,
 ) -> tuple[float, float, bool, bool]:
     """One robot's filter (:func:`corral.sim.safety_filter.filter_one`), from its candidates.
 
@@ -528,8 +594,9 @@ def filter_row(
     than the range from its centre ``(cx, cy)`` are dropped (``cand`` is
     compacted in place), as are the obstacles farther than the range
     (``ob_sensed``, an int64 work array of at least K entries); ``amax`` and
-    ``vmax`` are its acceleration box and speed limit (inf for none).  Returns
-    ``(ux, uy, active, infeasible)``.
+    ``vmax`` are its acceleration box and speed limit (inf for none);
+    ``relaxed`` (M,) flags the robots whose QP was relaxed at the previous
+    control step.  Returns ``(ux, uy, active, infeasible)``.
     """
     rng = params[P_RANGE]
     n = 0
@@ -560,5 +627,6 @@ def filter_row(
         ob_sensed,
         n_ob,
         rows,
+        relaxed,
     )
-    return safe_row(head[1], head[3], u0x, u0y, amax, vmax, params, rows, m)
+    return safe_row(head[1], head[3], u0x, u0y, amax, vmax, params, rows, m, n_ob)

@@ -51,6 +51,7 @@ SAFETY_GAINS: dict[str, float] = {
     "deadlock_speed": 0.05,
     "deadlock_bias": 0.5,
     "speed_gain": 4.0,
+    "deadlock_distance": 0.1,
 }
 #: Largest number of plant steps a scenario may ask for.
 MAX_STEPS = 10**8

@@ -1364,7 +1364,9 @@ def _filter_pass(
 
     ``f`` is the filter record; heads (M, 4) the head states, (px, py) the
     centres.  The nominal inputs go into ``fh[0:2]`` and the flags (active,
-    infeasible) into ``fh[2:4]``; ``un`` becomes the filtered inputs.  A robot's
+    infeasible) into ``fh[2:4]``; the previous control step's infeasible flags
+    are copied to ``fh[4]`` first (what the robots published with their
+    states); ``un`` becomes the filtered inputs.  A robot's
     candidates are the robots in the 3 x 3 cells (of side ``range + 2`` max
     radius, a hashed grid rebuilt here) around its own, in ascending order (the
     reference's order); :func:`~corral.safety_kernels.filter_row` keeps those
@@ -1377,6 +1379,9 @@ def _filter_pass(
     h = f.params[P_RANGE] + 2.0 * rmax
     mask = bucket(px, py, h, cx, cy, bk, order, start)
     cand = rows.cand
+    relaxed = fh[4]  # who was relaxed at the previous control step
+    for i in range(M):
+        relaxed[i] = fh[3, i]
     for i in range(M):
         n = 0
         for ddx in range(-1, 2):
@@ -1397,7 +1402,7 @@ def _filter_pass(
         u0x, u0y = un[i, 0], un[i, 1]
         ux, uy, active, infeasible = filter_row(
             heads[i], px[i], py[i], f.radius[i], f.offset[i], f.a_max[i], f.v_max[i], u0x, u0y, f.params, heads, px, py,
-            f.radius, f.offset, cand, n, f.ob_kind, f.ob_ptr, f.ob_xy, f.ob_r, ob_sensed, rows,
+            f.radius, f.offset, cand, n, f.ob_kind, f.ob_ptr, f.ob_xy, f.ob_r, ob_sensed, rows, relaxed,
         )  # fmt: skip
         fh[0, i], fh[1, i] = u0x, u0y
         fh[2, i] = 1.0 if active else 0.0
@@ -1778,7 +1783,7 @@ def run_packed(
             state.copy(),
             trig,
             np.zeros((B, 2, M)),
-            np.zeros((B, 4, M if pk.filtered else 1)),  # fhold
+            np.zeros((B, 5, M if pk.filtered else 1)),  # fhold
             shift,
             np.zeros(B, dtype=np.int64),
             np.zeros(B, dtype=np.int64),

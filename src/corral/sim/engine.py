@@ -208,11 +208,13 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                     track(k, obs.xi)
                 if update:
                     assert obs is not None
-                    channels = {}  # the filters' channels, held with u until the next update
                     u_new = loop.controller(obs)
-                    for flt in loop.filters:
-                        u_new, logged = flt(obs, u_new)
-                        channels |= logged
+                    if loop.filters:  # they see the channels held since the previous update
+                        seen = replace(obs, held=channels)
+                        channels = {}  # the filters' channels, held with u until the next update
+                        for flt in loop.filters:
+                            u_new, logged = flt(seen, u_new)
+                            channels |= logged
                     if k > 0:
                         out.variation += np.where(alive, np.sqrt(((u_new - u) ** 2).sum(axis=-1)).sum(axis=-1), 0.0)
                     u = u_new

@@ -315,8 +315,9 @@ class StateRecord(NamedTuple):
 
     state / prev (B, S, M): the plant state by rows and the one before the last
     step; trig (B, 2, M): cosine and sine of the headings; u (B, 2, M): the held
-    input; fhold (B, 4, M): the filter's nominal input and flags (active,
-    infeasible) held with it (B, 4, 1 without a filter); shift (B, T, 2): target
+    input; fhold (B, 5, M): the filter's nominal input and flags (active,
+    infeasible) held with it, and the infeasible flags of the control step
+    before (B, 5, 1 without a filter); shift (B, T, 2): target
     offsets; kk: the next step; status: ``RUNNING`` etc.; who / worst: the robot
     a stop names and its error; sums (B, 2): effort and input variation; sat:
     saturated steps; thr (B, M): the growth monitor's thresholds; mind: the

@@ -51,12 +51,16 @@ class Others:
         Their body radii (m).
     offset : (n,) ndarray
         Their head offsets (m; 0 for a plant whose centre is its head point).
+    relaxed : (n,) ndarray, optional
+        Flags (true or 1) of those whose QP was relaxed at the previous control
+        step (each robot publishes it with its state); default none.
     """
 
     heads: Array
     centres: Array
     radius: Array
     offset: Array
+    relaxed: Array | None = None
 
     @classmethod
     def none(cls) -> Others:
@@ -124,6 +128,7 @@ def filter_one(
         others.offset[near] if headings else np.zeros(int(np.sum(near))),
         sensed,
         settings,
+        others.relaxed[near] if others.relaxed is not None and len(others.radius) else None,
     )
     x = np.asarray(head, dtype=float)
     return safe_input(cons, x[[1, 3]], u_nom, _a_max(b), settings, float(b.max_speed))
@@ -232,18 +237,24 @@ class SafetyFilter:
         return [sorted(n) for n in out]
 
     def __call__(self, obs: Observation, u: Array) -> tuple[Array, Mapping[str, Array]]:
-        """The filtered inputs (B, M, 2) and the channels ``u_nominal``, ``filter_active``, ``infeasible``."""
+        """The filtered inputs (B, M, 2) and the channels ``u_nominal``, ``filter_active``, ``infeasible``.
+
+        The robots whose QP was relaxed at the previous control step come from
+        ``obs.held["infeasible"]`` (none at the first).
+        """
         heads, centres = np.asarray(obs.heads), np.asarray(obs.centres)
         B, M = heads.shape[0], heads.shape[1]
         headings = obs.pose is not None
         radius, offset = self._cols
         out = np.array(u, dtype=float, copy=True)
         active, infeasible = np.zeros((B, M)), np.zeros((B, M))
+        held = obs.held.get("infeasible")  # who was relaxed at the previous control step
+        relaxed = np.zeros((B, M)) if held is None else (np.asarray(held) > 0.0).astype(float)
         for b in range(B):
             seen = [distance(ob, centres[b]) <= self.settings.range for ob in self.obstacles]  # over the robots
             sees = [[ob for ob, m in zip(self.obstacles, seen, strict=True) if m[i]] for i in range(M)]
             for i, nb in enumerate(self.neighbours(centres[b])):
-                others = Others(heads[b, nb], centres[b, nb], radius[nb], offset[nb])
+                others = Others(heads[b, nb], centres[b, nb], radius[nb], offset[nb], relaxed[b, nb])
                 res = filter_one(
                     self.bodies[i],
                     heads[b, i],

@@ -88,6 +88,11 @@ class Observation:
         Local errors (eq. 11).
     extra : mapping of str to ndarray
         World-specific arrays (boxes, obstacles).
+    held : mapping of str to ndarray
+        The filters' channels from the previous control step, held with the
+        input since (e.g. ``"infeasible"`` (B, M): which robots' safety QPs were
+        relaxed, which each robot publishes with its state); empty at the first
+        step and for the controller.
     """
 
     t: float
@@ -100,6 +105,7 @@ class Observation:
     gamma: Array
     xi: Array
     extra: Mapping[str, Array] = field(default_factory=dict)
+    held: Mapping[str, Array] = field(default_factory=dict)
 
 
 class Plant(Protocol):
