@@ -170,3 +170,75 @@ def is_pd(a: np.ndarray, margin: float = 1e-10) -> bool:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240607)
+
+
+#: Tests run only in the slow pass (``-m slow``, which ``.ci/run`` runs after the quick
+#: suite) to keep the quick suite near a minute on 2 cores: each is a longer end-to-end
+#: run or one more parametrisation of a property a quick test already checks.  A name
+#: without brackets takes every parametrisation.
+SLOW_IN_QUICK: frozenset[str] = frozenset(
+    {
+        "test_kernel_cache.py::test_an_edit_of_what_a_kernel_compiles_in_is_never_served_from_the_cache",
+        "test_contacts.py::test_every_step_logged_equals_the_tracker[reference-text2-escort 104 (unicycle)]",
+        "test_contacts.py::test_every_step_logged_equals_the_tracker[reference-text3-escort 105 (double integrator)]",
+        "test_contacts.py::test_every_step_logged_equals_the_tracker[compiled-text2-escort 104 (unicycle)]",
+        "test_contacts.py::test_compiled_equals_reference[escort-106]",
+        "test_contacts.py::test_compiled_equals_reference[escort-107]",
+        "test_contacts.py::test_compiled_equals_reference[swap-10]",
+        "test_hardening.py::test_a_second_ctrl_c_a_few_ms_later_loses_nothing",
+        "test_hardening.py::test_fuzzed_builtins_exit_cleanly",
+        "test_scenario_roundtrip.py::test_every_section_is_written_read_back_and_generated",
+        "test_scenario_roundtrip.py::test_generated_round_trip",
+        "test_swarm.py::test_a_randomised_run_folder_reruns_the_same",
+        "test_log_files.py::test_a_long_run_on_files_holds_far_less_than_its_log",
+        "test_escape.py::test_a_robot_in_a_pocket_escapes_round_it[reference]",
+        "test_check_cli.py::test_c_below_the_bounds_is_warned",
+        "test_progress.py::test_progress_bar_on_a_terminal_only_without_quiet[False]",
+        # the full Experiment 2 run the module's fixtures make (test_transport's own quick tests stay)
+        "test_transport.py::test_transport_delivers_both_boxes_within_5_cm",
+        "test_transport.py::test_bodies_do_not_pass_through_each_other",
+        "test_transport.py::test_robots_stay_nonholonomic_and_within_their_limits",
+        "test_transport.py::test_hold_back_holds_the_targets_until_the_cage_forms",
+        "test_transport.py::test_hold_back_on_and_off_both_measured",
+        "test_transport.py::test_a_box_that_leaves_the_cage_is_reported",
+        "test_transport.py::test_trajectories_draw_the_boxes",
+        "test_transport.py::test_boxes_too_heavy_to_push_are_not_delivered[False]",
+        "test_transport.py::test_max_contact_force_is_over_every_plant_step_not_only_the_logged_ones",
+        "test_safety.py::test_swap_collides_without_filter_and_not_with_cbf_quick[double-integrator]",
+        "test_guarantees_hold.py::test_envelope_bounds_the_held_transition_everywhere[0.01]",
+        "test_run_cli.py::test_rerun_of_resolved_scenario_gives_identical_arrays[moving-targets]",
+        "test_run_cli.py::test_rerun_of_resolved_scenario_gives_identical_arrays[swap]",
+        "test_run_cli.py::test_rerun_of_resolved_scenario_gives_identical_arrays[rendezvous]",
+        "test_run_cli.py::test_rerun_of_resolved_scenario_gives_identical_arrays[cluster]",
+        "test_run_cli.py::test_rerun_of_resolved_scenario_gives_identical_arrays[formation]",
+        "test_run_cli.py::test_rerun_with_other_law_reproduces_via_file",
+        "test_view.py::test_each_robots_controller_equals_its_row_of_the_team_step[discontinuous]",
+        "test_view.py::test_views_of_ten_thousand_followers_are_built_in_one_pass",
+        "test_safety_compiled.py::test_filter_row_equals_filter_one[False-cbf]",
+        "test_safety_compiled.py::test_filter_row_equals_filter_one[True-apf]",
+        "test_safety_compiled.py::test_compiled_equals_reference_on_the_builtins[apf-obstacles]",
+        "test_compiled.py::test_experiment_1_at_1_ms_equals_reference",
+        "test_convergence.py::test_converging_runs_still_converge_at_the_same_order_of_time[enclosing-sets1]",
+        "test_convergence.py::test_converging_runs_still_converge_at_the_same_order_of_time[rendezvous-sets0]",
+    }
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark :data:`SLOW_IN_QUICK` slow; fail on a name that no longer matches a test."""
+    found: set[str] = set()
+    for item in items:
+        name = f"{Path(str(item.fspath)).name}::{item.name}"
+        base = name.split("[", 1)[0]
+        for key in (name, base):
+            if key in SLOW_IN_QUICK:
+                item.add_marker(pytest.mark.slow)
+                found.add(key)
+    collected_all = (
+        not config.getoption("keyword")
+        and not config.args[1:]
+        and all(Path(a).is_dir() or a == "tests" for a in config.args)
+    )
+    missing = SLOW_IN_QUICK - found
+    if collected_all and missing:
+        raise pytest.UsageError(f"tests/conftest.py SLOW_IN_QUICK names no test: {sorted(missing)}")
