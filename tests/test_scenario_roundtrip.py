@@ -25,6 +25,7 @@ from corral.scenario import (
     MOTIONS,
     OBSTACLE_SHAPES,
     ROBOT_KEYS,
+    RUNTIME_COMMANDS,
     SAFETY_GAINS,
     SAFETY_METHODS,
     SECTIONS,
@@ -288,6 +289,18 @@ def avoidance(draw: st.DrawFn, raw: dict[str, Any], full: bool) -> None:
         maybe(draw, full, sf, k, lengths.get(k, st.floats(0.0, 1e3)))
     if sf or draw(st.booleans()):
         raw["safety"] = sf
+    rt: dict[str, Any] = {}
+    maybe(draw, full, rt, "predict", st.booleans())
+    maybe(draw, full, rt, "max_delay", st.floats(0.0, 1.0))
+    maybe(draw, full, rt, "stale_timeout", st.floats(1e-3, 5.0))
+    maybe(draw, full, rt, "stop_after", st.floats(0.0, 5.0))
+    maybe(draw, full, rt, "tracker_rate", st.floats(1.0, 1e3))
+    for k in ("tracker_noise", "tracker_heading_noise", "tracker_latency"):
+        maybe(draw, full, rt, k, st.floats(0.0, 0.1))
+    maybe(draw, full, rt, "command", st.sampled_from(RUNTIME_COMMANDS))
+    maybe(draw, full, rt, "key_prefix", st.sampled_from(["corral", "lab/a", "x_1-b"]))
+    if rt or draw(st.booleans()):
+        raw["runtime"] = rt
 
 
 def all_ids(raw: dict[str, Any]) -> set[str]:
@@ -477,6 +490,7 @@ def test_every_section_is_written_read_back_and_generated() -> None:
     assert set(DYNAMICS) <= values("dynamics")
     assert set(OBSTACLE_SHAPES) <= values("obstacles.shape")
     assert set(SAFETY_METHODS) <= values("safety.method")
+    assert set(RUNTIME_COMMANDS) <= values("runtime.command")
     assert "auto" in values("controller.c") and len(values("controller.c")) > 1
     for m in ("controller.Q", "controller.R"):
         forms = {v.startswith("[[") for v in values(m)}

@@ -6,6 +6,7 @@ with the order inside the subpackages; tests/test_architecture.py reads every
 import and enforces it)::
 
     cli                             the command line
+    runtime                         the distributed runtime: agents, the world and launches over transports
     sweep                           sweeps: a grid of parameters times seeds, runs.csv
     runs                            run folders: the registry of their files, save and load
     viz                             pictures (matplotlib)

@@ -41,6 +41,7 @@ LAYERS: tuple[Layer, ...] = (
     (("viz",), "pictures (matplotlib)"),
     (("runs",), "run folders: the registry of their files, save and load"),
     (("sweep",), "sweeps: a grid of parameters times seeds, runs.csv"),
+    (("runtime",), "the distributed runtime: agents, the world and launches over transports"),
     (("cli",), "the command line"),
 )
 
@@ -71,6 +72,10 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
         (("files",), "built-ins, paths and text"),
     ),
     "viz": ((("plotting", "sweep"), "a run's pictures; a sweep's picture"),),
+    "runtime": (
+        (("messages",), "what the processes send each other, and the check every receiver applies"),
+        (("transport",), "the transport interface; the in-process bus; faults"),
+    ),
 }
 
 #: The mathematics is pure: matrices in, results out ...

@@ -29,6 +29,7 @@ from typing import Any, Generic, Literal, TypeVar
 
 from . import generate, geometry
 from .fields import (
+    ID,
     Bad,
     Table,
     boolean,
@@ -47,7 +48,9 @@ from .fields import (
     positive,
     positive_integer,
     run_name,
+    shown,
     spd_matrix,
+    string,
     unique_ids,
     vector,
 )
@@ -61,6 +64,7 @@ from .spec import (
     MOTIONS,
     OBSTACLE_SHAPES,
     ROBOT_KEYS,
+    RUNTIME_COMMANDS,
     SAFETY_GAINS,
     SAFETY_METHODS,
     SHAPES,
@@ -73,6 +77,7 @@ from .spec import (
     ObstacleSpec,
     RandomizeSpec,
     RobotSpec,
+    RuntimeSpec,
     SafetySpec,
     Scenario,
     SubgroupSpec,
@@ -967,6 +972,60 @@ def write_safety(sc: Scenario) -> dict[str, Any]:
     return {"safety": {"method": s.method, "margin": s.margin, "range": s.range} | dict(s.gains)}
 
 
+# ----------------------------------------------------------------------------- [runtime]
+
+#: Largest time (s) a ``[runtime]`` delay, timeout or latency may be.
+RUNTIME_MAX_S = 3600.0
+#: Largest tracker rate (Hz).
+RUNTIME_MAX_RATE = 1e4
+
+
+def _seconds(v: Any, k: str = "") -> float:
+    x = nonnegative(v)
+    if x > RUNTIME_MAX_S:
+        raise Bad(f"must be at most {RUNTIME_MAX_S:g} s, got {x:g}")
+    return x
+
+
+def _prefix(v: Any, k: str = "") -> str:
+    s = string(v)
+    if not s or not all(part and ID.fullmatch(part) for part in s.split("/")):
+        raise Bad(f"must be '/'-separated names of letters, digits, '_' or '-', got {shown(s)}")
+    return s
+
+
+def read_runtime(t: Table, ctx: Context) -> Fields:
+    """The ``[runtime]`` table: prediction, the delay to tolerate, timeouts, the tracker, commands."""
+    d = RuntimeSpec()
+    predict = t.get("predict", boolean, d.predict)
+    max_delay = t.get("max_delay", _seconds, None)
+    stale = t.get("stale_timeout", _seconds, d.stale_timeout)
+    if stale <= 0:
+        t.fail("stale_timeout", f"must be positive, got {stale:g}")
+    stop_after = t.get("stop_after", _seconds, d.stop_after)
+    rate = t.get("tracker_rate", positive, d.tracker_rate)
+    if rate > RUNTIME_MAX_RATE:
+        t.fail("tracker_rate", f"must be at most {RUNTIME_MAX_RATE:g} Hz, got {rate:g}")
+    noise = t.get("tracker_noise", _seconds, d.tracker_noise)  # m: bounded as the seconds are
+    heading = t.get("tracker_heading_noise", _seconds, d.tracker_heading_noise)
+    latency = t.get("tracker_latency", _seconds, d.tracker_latency)
+    command = t.get("command", choice(RUNTIME_COMMANDS), d.command)
+    prefix = t.get("key_prefix", _prefix, d.key_prefix)
+    spec = RuntimeSpec(predict, max_delay, stale, stop_after, rate, noise, heading, latency, command, prefix)
+    return {"runtime": spec}
+
+
+def write_runtime(sc: Scenario) -> dict[str, Any]:
+    """The ``[runtime]`` table of ``sc`` (nothing when every value is the default)."""
+    r = sc.runtime
+    if r == RuntimeSpec():
+        return {}
+    out = {k: getattr(r, k) for k in RuntimeSpec.__dataclass_fields__}
+    if out["max_delay"] is None:
+        del out["max_delay"]
+    return {"runtime": out}
+
+
 # ----------------------------------------------------------------------------- the registry
 
 #: Every section, in the order they are read (a reader sees what the earlier ones
@@ -987,6 +1046,7 @@ SECTIONS: tuple[Section[Any], ...] = (
     optional_table_section("randomize", ("randomize",), read_randomize, write_randomize),
     array_section("obstacles", ("obstacles",), read_obstacles, write_obstacles, required=False, optional=True),
     table_section("safety", ("safety",), read_safety, write_safety, optional=True),
+    table_section("runtime", ("runtime",), read_runtime, write_runtime, optional=True),
 )
 #: The arrays of tables, whose entries ``--set`` addresses by id or index.
 LIST_TABLES = tuple(s.key for s in SECTIONS if s.kind == "array")

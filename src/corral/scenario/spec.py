@@ -445,6 +445,54 @@ class SafetySpec:
     gains: tuple[tuple[str, float], ...] = tuple(SAFETY_GAINS.items())
 
 
+#: How the world of a distributed run takes each robot's command.
+RUNTIME_COMMANDS = ("acceleration", "twist")
+
+
+@dataclass(frozen=True)
+class RuntimeSpec:
+    """``[runtime]``: how a distributed run (``corral launch``, ``agent``, ``world``) behaves.
+
+    Attributes
+    ----------
+    predict : bool
+        Extrapolate each neighbour's state from the time it was measured to the
+        agent's control instant (``False``: use it as it is).
+    max_delay : float or None
+        The delay (s) the design must tolerate: with ``c = "auto"`` the gain is
+        chosen so that the sampled loop's delay margin covers it (None: no demand).
+    stale_timeout : float
+        Neighbour data older than this (s) is stale: the agent holds its last command.
+    stop_after : float
+        Holding a command longer than this (s) past the timeout, the agent commands a stop.
+    tracker_rate : float
+        How often the world publishes the poses it tracks (Hz), like a camera system.
+    tracker_noise : float
+        Standard deviation of the tracked positions' noise (m).
+    tracker_heading_noise : float
+        Standard deviation of the tracked headings' noise (rad).
+    tracker_latency : float
+        Delay between a pose's measurement and its publication (s).
+    command : str
+        One of :data:`RUNTIME_COMMANDS`: the world applies the agents' head-point
+        accelerations through the robots' actuators (as ``corral run``), or their
+        velocity commands (Twist) as a velocity-controlled robot would.
+    key_prefix : str
+        The Zenoh key prefix and the corral DDS topics' prefix.
+    """
+
+    predict: bool = True
+    max_delay: float | None = None
+    stale_timeout: float = 0.2
+    stop_after: float = 0.5
+    tracker_rate: float = 100.0
+    tracker_noise: float = 0.0
+    tracker_heading_noise: float = 0.0
+    tracker_latency: float = 0.0
+    command: str = "acceleration"
+    key_prefix: str = "corral"
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A validated scenario; built by :func:`~corral.scenario.load` or :func:`~corral.scenario.loads`.
@@ -491,6 +539,8 @@ class Scenario:
         The static obstacles.
     safety : SafetySpec
         How the robots avoid them and each other.
+    runtime : RuntimeSpec
+        How a distributed run behaves (``[runtime]``).
     source : str
         Where it came from (for messages).
     """
@@ -518,6 +568,7 @@ class Scenario:
     randomize: RandomizeSpec = RandomizeSpec()
     obstacles: tuple[ObstacleSpec, ...] = ()
     safety: SafetySpec = SafetySpec()
+    runtime: RuntimeSpec = RuntimeSpec()
     source: str = "<scenario>"
 
     @property
