@@ -62,6 +62,7 @@ WITH_EXAMPLES = [
     "corral.safety_kernels",
     "corral.sim.contacts",
     "corral.sim.avoidance",
+    "corral.runtime.launch",
 ]
 #: converted modules without examples of their own (numpydoc sections all the same)
 CONVERTED = [
@@ -81,9 +82,20 @@ CONVERTED = [
     "corral.sim.stages",
     "corral.sim.record",
     "corral.sim.grid",
+    "corral.runtime",
+    "corral.runtime.messages",
+    "corral.runtime.transport",
+    "corral.runtime.agent",
 ]
 #: converted modules that define no public callable with parameters (packages, specs)
-WITHOUT_PARAMETERS = ("corral", "corral.viz", "corral.scenario", "corral.scenario.spec", "corral.scenario.sections")
+WITHOUT_PARAMETERS = (
+    "corral",
+    "corral.viz",
+    "corral.scenario",
+    "corral.scenario.spec",
+    "corral.scenario.sections",
+    "corral.runtime",
+)
 #: the main entry points: each keeps an Examples section that runs
 ENTRY_POINTS = [
     "corral.problem.assemble",

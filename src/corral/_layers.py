@@ -75,6 +75,8 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
     "runtime": (
         (("messages",), "what the processes send each other, and the check every receiver applies"),
         (("transport",), "the transport interface; the in-process bus; faults"),
+        (("agent",), "one follower's controller as an agent: what it hears, computes and sends"),
+        (("launch",), "the world and the agents wired over a transport, recorded as a run"),
     ),
 }
 

@@ -141,7 +141,7 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     p.add_argument("--version", action="version", version=f"corral {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep,launch}")
     sub.add_parser("list", help="list the built-in scenarios", description="List the built-in scenarios.")
     c = sub.add_parser(
         "check",
@@ -196,6 +196,32 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME-sweep)")
     w.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default one per core)")
     w.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress or summary)")
+    a = sub.add_parser(
+        "launch",
+        help="run the world and every robot's agent over a transport, and write the run",
+        description="Run the world (the plants of corral run) and one agent per follower, each computing its "
+        "own input from the messages it hears, over a transport with the faults asked for; write the run "
+        "folder of corral run, with the network's counts in summary.json.",
+        epilog="example:\n  corral launch enclosing --transport inproc --loss 0.3 --delay 0.02\n\n"
+        + SET_HELP
+        + "\n"
+        + EXIT_HELP,
+        formatter_class=fmt,
+    )
+    a.add_argument("scenario", help="a scenario file or a built-in name (corral list)")
+    a.add_argument(
+        "--transport",
+        choices=("inproc", "zenoh", "dds"),
+        default="inproc",
+        help="inproc: one process, simulated lockstep (deterministic)",
+    )
+    a.add_argument("--loss", default="0", metavar="P", help="drop each message with probability P (default 0)")
+    a.add_argument("--delay", default="0", metavar="SECONDS", help="delay each message by SECONDS (default 0)")
+    a.add_argument("--jitter", default="0", metavar="SECONDS", help="add an exponential delay of this mean")
+    a.add_argument("--seed", type=int, default=0, metavar="N", help="seeds the faults and the tracker's noise")
+    a.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+    a.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME)")
+    a.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress, notes or summary)")
     return p
 
 
@@ -509,11 +535,12 @@ def _estimate(pb: Problem, simulate: Any, control: Any = None) -> float | None:
     return None if rate is None else float(rate * sc.steps)
 
 
-def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simulate: Any = None) -> int:
     """``corral run``: simulate a scenario and write its run folder; returns the exit code.
 
     The exit codes are the module docstring's: 0 complete, 1 diverged (what was
     computed is written, marked partial), 130 or 143 stopped by a signal.
+    ``simulate`` replaces :func:`corral.sim.engine.simulate` (``corral launch``).
     """
     import logging
     from pathlib import Path
@@ -525,10 +552,12 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
     from .sim import engine
     from .sim.control import RunControl
 
+    simulate = engine.simulate if simulate is None else simulate
+
     signals.control = control = RunControl()  # the signal handler stops the probe and the loop through it
     if args.out == "":
         raise _UsageError("--out must not be empty (use --out . for the current folder)")
-    overrides = list(args.set) + ([f"controller.law={args.law}"] if args.law else [])
+    overrides = list(args.set) + ([f"controller.law={args.law}"] if getattr(args, "law", None) else [])
     sc = load(args.scenario, overrides)
     signals.check()
     pb = _assemble(sc)
@@ -538,7 +567,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
     except CorralError as e:
         raise ScenarioError(sc.source, "", str(e)) from None
     forced = pb.refusal
-    if forced is not None and not args.force:
+    if forced is not None and not getattr(args, "force", False):
         where = "controller.c" if pb.design is not None and pb.design.refusal else ""  # else: the references
         raise ScenarioError(sc.source, where, f"{forced} (corral run --force runs it all the same)")
     out = Path(args.out) if args.out is not None else Path("runs") / sc.name
@@ -552,7 +581,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
         _warn(w)
 
     if not args.quiet:
-        est = _estimate(pb, engine.simulate, control)
+        est = _estimate(pb, simulate, control)
         signals.check()  # a signal during the probe stopped it
         if est is not None and est > LONG_RUN_S:
             _note(f"about {_duration(est)} for {_count(sc.steps)} steps; Ctrl-C keeps what was computed")
@@ -560,7 +589,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int
         args.quiet, f"simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots", signals
     )
     try:
-        res = engine.simulate(pb, progress=progress, control=control)
+        res = simulate(pb, progress=progress, control=control)
     finally:
         progress.close()
     signals.finish()  # from here on a signal is only recorded: the results will be written
@@ -707,6 +736,51 @@ def cmd_sweep(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
     return signals.code if code == EXIT_INTERRUPTED and signals.received else code
 
 
+def _probability(text: str) -> float:
+    x = float(text)
+    if not (0.0 <= x < 1.0):
+        raise ValueError
+    return x
+
+
+def _seconds(text: str) -> float:
+    x = float(text)
+    if not (math.isfinite(x) and 0.0 <= x <= 3600.0):
+        raise ValueError
+    return x
+
+
+def cmd_launch(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral launch``: the world and every agent over a transport, written as a run folder.
+
+    As ``corral run`` (the same folder, outputs, metrics and exit codes), plus the
+    network's counts in summary.json (:mod:`corral.runtime.launch`).
+    """
+    from .runtime.transport import Faults
+
+    checks = (("--loss", args.loss, _probability, "a probability in [0, 1)"),
+              ("--delay", args.delay, _seconds, "seconds in [0, 3600]"),
+              ("--jitter", args.jitter, _seconds, "seconds in [0, 3600]"))  # fmt: skip
+    values = {}
+    for flag, text, conv, what in checks:
+        try:
+            values[flag] = conv(text)
+        except ValueError:
+            raise _UsageError(f"{flag} must be {what}, got {text!r}") from None
+    faults = Faults(values["--loss"], values["--delay"], values["--jitter"], args.seed)
+    if args.transport != "inproc":
+        raise _UsageError(
+            f"--transport {args.transport}: the process launcher is not built yet (issue 17); use --transport inproc"
+        )
+
+    def simulate(pb: Any, **kw: Any) -> Any:
+        from .runtime.launch import launch_inproc
+
+        return launch_inproc(pb, faults, **kw)
+
+    return cmd_run(args, signals, stdout, simulate)
+
+
 def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
     args = _parser().parse_args(argv)
     signals.command = args.command
@@ -717,6 +791,8 @@ def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
         return cmd_check(args, signals, stdout)
     if args.command == "sweep":
         return cmd_sweep(args, signals, stdout)
+    if args.command == "launch":
+        return cmd_launch(args, signals, stdout)
     return cmd_run(args, signals, stdout)
 
 

@@ -60,6 +60,8 @@ LOADED = ("scenario.toml", "run.npz", MARKER)
 _TAILS = ("xi_norm_last_tenth", "xi_norm_last_twentieth")
 #: The avoidance summary's keys a loaded run keeps as its contact tracker's (the summary reports them again).
 _CONTACTS = ("min_gap", "min_obstacle_gap", "collisions")
+#: A distributed run's counts (:attr:`corral.sim.result.Result.network`), kept as written.
+_NETWORK = ("transport", "messages_sent", "messages_dropped", "stale_events", "latency_ms", "faults")
 
 
 @dataclass(frozen=True)
@@ -590,4 +592,5 @@ def load(folder: str | Path) -> Result:
             else None
         ),
         contacts={k: s[k] for k in _CONTACTS} if all(k in s for k in _CONTACTS) else None,
+        network={k: s[k] for k in _NETWORK if k in s} if "transport" in s else None,
     )

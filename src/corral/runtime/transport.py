@@ -34,7 +34,20 @@ Callback = Callable[[Message], None]
 
 
 def state_topic(robot: str, prefix: str = "corral") -> str:
-    """Where an agent publishes its state for its out-neighbours."""
+    """Where an agent publishes its state for its out-neighbours.
+
+    Parameters
+    ----------
+    robot : str
+        The follower's id.
+    prefix : str
+        ``[runtime] key_prefix``.
+
+    Returns
+    -------
+    str
+        ``"<prefix>/<robot>/state"``.
+    """
     return f"{prefix}/{robot}/state"
 
 

@@ -399,6 +399,7 @@ def simulate(
     progress: ProgressFn | None = None,
     engine: str = "auto",
     control: RunControl | None = None,
+    safety_filter: bool = True,
 ) -> Result:
     """Run the closed loop of ``pb`` for its duration; every stage can be replaced.
 
@@ -423,6 +424,8 @@ def simulate(
         (:data:`ENGINES`).
     control : RunControl, optional
         Stops and watches the run (:class:`~corral.sim.control.RunControl`).
+    safety_filter : bool
+        False leaves the scenario's ``[safety]`` filter out (:func:`build_loop`).
 
     Returns
     -------
@@ -456,6 +459,7 @@ def simulate(
         targets=targets,
         law=law,
         target_offsets=starts.target_offsets,
+        safety_filter=safety_filter,
     )
     return _results(pb, loop, _run(pb, loop, starts.pose0, as_control(control, progress), engine))[0]
 

@@ -165,6 +165,7 @@ def build_loop(
     targets: TargetSource | None = None,
     law: str | None = None,
     target_offsets: Array | None = None,
+    safety_filter: bool = True,
 ) -> Loop:
     """The GCC loop of an assembled problem; every stage can be replaced.
 
@@ -187,6 +188,9 @@ def build_loop(
         The control law; default the scenario's ``controller.law``.
     target_offsets : (B, T, 2) ndarray, optional
         Per-copy shifts of the closed-form targets' positions (m, ``[randomize]``).
+    safety_filter : bool
+        False leaves the scenario's ``[safety]`` filter out (for a controller that
+        filters its own inputs: the agents of :mod:`corral.runtime`).
 
     Returns
     -------
@@ -236,7 +240,7 @@ def build_loop(
         log_every=sc.log_every,
         names=pb.network.followers,
         law=getattr(ctrl, "law", law or sc.controller.law),
-        filters=(*filters, *_safety_filters(pb)),
+        filters=(*filters, *(_safety_filters(pb) if safety_filter else ())),
         probes=(ReferenceProbe.for_problem(pb), *world.get("probes", ())),
         monitors=(GrowthMonitor.for_problem(pb),),
         tolerance=sc.tolerance,

@@ -154,6 +154,10 @@ class Result:
         saw at every plant step (:mod:`corral.sim.contacts`): ``min_gap`` and
         ``min_obstacle_gap`` (m, or None) and ``collisions``; None: the summary
         counts them at the logged samples.
+    network : mapping or None
+        For a distributed run (:mod:`corral.runtime`), what its transports and
+        agents counted (``transport``, ``messages_sent``, ``messages_dropped``,
+        ``stale_events``, ``latency_ms``, ``faults``); None: one process.
 
     Examples
     --------
@@ -194,6 +198,10 @@ class Result:
     #: What the engine's contact tracker saw at every plant step (corral.sim.contacts);
     #: None: the avoidance summary counts contacts at the logged samples only.
     contacts: Mapping[str, Any] | None = field(default=None, repr=False)
+    #: What a distributed run's transports and agents counted (:mod:`corral.runtime`:
+    #: ``transport``, ``messages_sent``, ``messages_dropped``, ``stale_events``,
+    #: ``latency_ms``); None: a run of one process.  In the summary as they are.
+    network: Mapping[str, Any] | None = field(default=None, repr=False)
 
     # the standard channels -----------------------------------------------------------
     @property
@@ -357,6 +365,8 @@ class Result:
         for ext in SUMMARY_EXTENSIONS.values():
             if ext.applies(self.scenario):
                 out |= ext.metrics(self)
+        if self.network is not None:
+            out |= dict(self.network)
         return out
 
 
