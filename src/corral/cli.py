@@ -29,6 +29,7 @@ from __future__ import annotations
 
 # Only what is already loaded at interpreter start is imported here: the rest is
 # imported where it is used, after the signal handlers below are in place.
+import json
 import math
 import os
 import signal
@@ -141,7 +142,7 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     p.add_argument("--version", action="version", version=f"corral {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep,launch}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep,launch,world,agent}")
     sub.add_parser("list", help="list the built-in scenarios", description="List the built-in scenarios.")
     c = sub.add_parser(
         "check",
@@ -222,6 +223,31 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
     a.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME)")
     a.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress, notes or summary)")
+    for name, what in (
+        ("world", "the world alone on the wall clock (the plants of corral run, publishing the tracked poses)"),
+        ("agent", "one follower's controller on the wall clock"),
+    ):
+        g = sub.add_parser(name, help=what, description=what[0].upper() + what[1:] + ".", formatter_class=fmt)
+        g.add_argument("scenario", help="a scenario file or a built-in name (corral list)")
+        if name == "agent":
+            g.add_argument("--robot", required=True, metavar="ID", help="the follower it controls")
+        g.add_argument("--transport", choices=("zenoh", "dds"), default="zenoh", help="the middleware")
+        g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="zenoh: listen here")
+        g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="zenoh: connect there")
+        g.add_argument("--domain", type=int, default=0, metavar="N", help="dds: the domain id")
+        g.add_argument("--start", type=float, default=None, metavar="EPOCH", help="the run's start (time.time())")
+        g.add_argument("--loss", default="0", metavar="P", help="drop each message it sends with probability P")
+        g.add_argument("--delay", default="0", metavar="SECONDS", help="delay each message it sends")
+        g.add_argument("--jitter", default="0", metavar="SECONDS", help="add an exponential delay of this mean")
+        g.add_argument("--seed", type=int, default=0, metavar="N", help="seeds its faults")
+        g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")
+        g.add_argument("--quiet", action="store_true", help="only warnings and errors")
+        if name == "agent":
+            g.add_argument("--start-file", default=None, metavar="PATH", help="wait for the start epoch in PATH")
+            g.add_argument("--ready-file", default=None, metavar="PATH", help="write PATH once subscribed")
+            g.add_argument("--stats", default=None, metavar="PATH", help="write its counts (JSON) to PATH")
+        else:
+            g.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME)")
     return p
 
 
@@ -750,12 +776,8 @@ def _seconds(text: str) -> float:
     return x
 
 
-def cmd_launch(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
-    """``corral launch``: the world and every agent over a transport, written as a run folder.
-
-    As ``corral run`` (the same folder, outputs, metrics and exit codes), plus the
-    network's counts in summary.json (:mod:`corral.runtime.launch`).
-    """
+def _faults(args: argparse.Namespace) -> Any:
+    """The faults of ``--loss``, ``--delay``, ``--jitter`` and ``--seed``, each checked (one-line errors)."""
     from .runtime.transport import Faults
 
     checks = (("--loss", args.loss, _probability, "a probability in [0, 1)"),
@@ -767,18 +789,83 @@ def cmd_launch(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> 
             values[flag] = conv(text)
         except ValueError:
             raise _UsageError(f"{flag} must be {what}, got {text!r}") from None
-    faults = Faults(values["--loss"], values["--delay"], values["--jitter"], args.seed)
+    return Faults(values["--loss"], values["--delay"], values["--jitter"], args.seed)
+
+
+def _need(kind: str) -> None:
+    from .runtime.processes import transport_available
+
+    why = transport_available(kind)
+    if why is not None:
+        raise _UsageError(f"--transport {kind}: {why}")
+
+
+def cmd_launch(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral launch``: the world and every agent over a transport, written as a run folder.
+
+    As ``corral run`` (the same folder, outputs, metrics and exit codes), plus the
+    network's counts in summary.json (:mod:`corral.runtime.launch`,
+    :mod:`corral.runtime.processes`).
+    """
+    faults = _faults(args)
     if args.transport != "inproc":
-        raise _UsageError(
-            f"--transport {args.transport}: the process launcher is not built yet (issue 17); use --transport inproc"
-        )
+        _need(args.transport)
 
     def simulate(pb: Any, **kw: Any) -> Any:
-        from .runtime.launch import launch_inproc
+        if args.transport == "inproc":
+            from .runtime.launch import launch_inproc
 
-        return launch_inproc(pb, faults, **kw)
+            return launch_inproc(pb, faults, **kw)
+        from .runtime.processes import launch_processes
+
+        return launch_processes(pb, args.transport, faults, **kw)
 
     return cmd_run(args, signals, stdout, simulate)
+
+
+def cmd_world(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral world``: the world alone on the wall clock, written as a run folder."""
+    faults = _faults(args)
+    _need(args.transport)
+
+    def simulate(pb: Any, **kw: Any) -> Any:
+        from .runtime.processes import run_world
+
+        return run_world(
+            pb, args.transport, listen=args.listen, connect=args.connect, domain=args.domain,
+            faults=faults, start=args.start, **kw,
+        )  # fmt: skip
+
+    return cmd_run(args, signals, stdout, simulate)
+
+
+def cmd_agent(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral agent``: one follower's controller on the wall clock; prints its counts (JSON) at the end."""
+    from pathlib import Path
+
+    from .runtime.processes import run_agent_process
+    from .scenario import load
+
+    faults = _faults(args)
+    _need(args.transport)
+    sc = load(args.scenario, list(args.set))
+    pb = _assemble(sc)
+    try:
+        pb.require()
+    except CorralError as e:
+        raise ScenarioError(sc.source, "", str(e)) from None
+    if args.robot not in pb.network.followers:
+        shown = ", ".join(pb.network.followers[:12]) + (", ..." if pb.network.M > 12 else "")
+        raise _UsageError(f"--robot {args.robot!r}: not a follower of {sc.name} (followers: {shown})")
+    out = run_agent_process(
+        pb, args.robot, args.transport, listen=args.listen, connect=args.connect, domain=args.domain,
+        faults=faults, start=args.start, start_file=Path(args.start_file) if args.start_file else None,
+        ready_file=Path(args.ready_file) if args.ready_file else None,
+        stats=Path(args.stats) if args.stats else None,
+    )  # fmt: skip
+    if not args.quiet:
+        stdout.say(json.dumps({k: v for k, v in out.items() if k != "ages_ms"}))
+    return 0
 
 
 def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
@@ -793,6 +880,10 @@ def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
         return cmd_sweep(args, signals, stdout)
     if args.command == "launch":
         return cmd_launch(args, signals, stdout)
+    if args.command == "world":
+        return cmd_world(args, signals, stdout)
+    if args.command == "agent":
+        return cmd_agent(args, signals, stdout)
     return cmd_run(args, signals, stdout)
 
 

@@ -60,7 +60,8 @@ class AgentCounters:
     dropped : int
         Messages it dropped: malformed, non-finite, or from a sender it does not listen to.
     stale_events : int
-        Times it entered the stale state (holding, then stopping).
+        Times it entered the stale state (holding, then stopping) after its inputs
+        had once been fresh (the start, before every neighbour has spoken, is not one).
     held_steps, stopped_steps : int
         Control steps it held its last command, or commanded a stop.
     """
@@ -113,6 +114,7 @@ class Agent:
         self._stale_since: float | None = None
         self._relaxed = False
         self._seq = 0
+        self._fresh = 0  # 1 once its inputs have been fresh
 
     # ------------------------------------------------------------------ hearing
 
@@ -259,7 +261,7 @@ class Agent:
         if isinstance(got, float):  # stale
             if self._stale_since is None:
                 self._stale_since = t
-                self.counters.stale_events += 1
+                self.counters.stale_events += self._fresh  # (not before its inputs were ever fresh: start-up)
             if self._last is not None and t - self._stale_since <= self.runtime.stop_after:
                 self.counters.held_steps += 1
                 self._last = CommandMsg(self.id, self._seq, t, self._last.accel, self._last.twist, self._last.stop)
@@ -272,6 +274,7 @@ class Agent:
             self._last = CommandMsg(self.id, self._seq, t, accel, np.zeros(2), True)
             return self._last
         self._stale_since = None
+        self._fresh = 1
         head, zs, xs = got
         u = self._controller.control(t, head, zs, xs)
         if self._filtered:

@@ -400,6 +400,7 @@ def simulate(
     engine: str = "auto",
     control: RunControl | None = None,
     safety_filter: bool = True,
+    hold: int | None = None,
 ) -> Result:
     """Run the closed loop of ``pb`` for its duration; every stage can be replaced.
 
@@ -426,6 +427,10 @@ def simulate(
         Stops and watches the run (:class:`~corral.sim.control.RunControl`).
     safety_filter : bool
         False leaves the scenario's ``[safety]`` filter out (:func:`build_loop`).
+    hold : int, optional
+        Plant steps per controller call (default the scenario's control period):
+        1 lets a controller stage see every plant step (the world of a wall-clock
+        launch, which applies each command from the step it arrives at).
 
     Returns
     -------
@@ -461,6 +466,10 @@ def simulate(
         target_offsets=starts.target_offsets,
         safety_filter=safety_filter,
     )
+    if hold is not None:
+        if int(hold) < 1:
+            raise ValueError(f"hold must be a positive number of plant steps, got {hold}")
+        loop = replace(loop, hold=int(hold))
     return _results(pb, loop, _run(pb, loop, starts.pose0, as_control(control, progress), engine))[0]
 
 

@@ -1,0 +1,114 @@
+"""The wall-clock runtime: one OS process per agent over Zenoh (loopback) and DDS (a private network namespace).
+
+Every launch here runs on the wall clock (a few seconds each, so in the slow
+pass but for the argument checks); each checks that no agent process is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from corral import assemble, load, simulate
+from corral.cli import main
+
+pytest.importorskip("zenoh", reason="the zenoh extra (pip install 'corral[zenoh]') is not installed")
+
+
+def _agents_alive() -> list[int]:
+    """Pids of corral agent processes (started by a launch) still running."""
+    out = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"from corral.cli import main" in b" ".join(cmd) and b"agent" in cmd:
+            out.append(int(pid))
+    return out
+
+
+@pytest.mark.slow
+def test_a_zenoh_launch_of_enclosing_converges_and_tracks_the_centralised_run():
+    from corral.runtime.processes import launch_processes
+
+    pb = assemble(load("enclosing", ["duration=12"]))
+    res = launch_processes(pb, "zenoh")
+    ref = simulate(pb)
+    s, n = res.summary(), res.network
+    assert n is not None and n["transport"] == "zenoh" and n["agents_reporting"] == 6
+    assert n["messages_dropped"] == 0 and n["stale_events"] == 0
+    assert s["converged"] and s["final_error"] < pb.scenario.tolerance
+    e = np.linalg.norm(res.x_F[..., [0, 2]] - res.ref[..., [0, 2]], axis=-1).max(-1)
+    e0 = np.linalg.norm(ref.x_F[..., [0, 2]] - ref.ref[..., [0, 2]], axis=-1).max(-1)
+    k = np.flatnonzero(e0 > 1e-3)  # while the centralised error is above the wall clock's floor
+    assert np.all(e[k] <= 2.0 * e0[k]), float((e[k] / e0[k]).max())
+    assert not _agents_alive()
+
+
+@pytest.mark.slow
+def test_a_killed_agent_restarts_from_the_live_messages_and_its_neighbours_report_it_gone():
+    from corral.runtime.processes import launch_processes
+
+    pb = assemble(load("enclosing", ["duration=20"]))
+    res = launch_processes(pb, "zenoh", outages={"R1": (4.0, 6.0)})  # R2, R3 and R4 listen to R1
+    n = res.network
+    assert n is not None and n["restarts"] == 1 and n["agents_reporting"] == 6
+    assert n["stale_events"] >= 3  # each of R1's out-neighbours saw it go
+    assert n["watchdog_stops"] > 0  # its robot was stopped while it was gone
+    e = np.linalg.norm(res.x_F[..., [0, 2]] - res.ref[..., [0, 2]], axis=-1).max(-1)
+    dt = float(res.t[1] - res.t[0])
+    assert e[int(8 / dt)] > e[int(4 / dt)]  # the outage shows
+    assert res.summary()["final_error"] < pb.scenario.tolerance  # and the formation recovers
+    assert not _agents_alive()
+
+
+@pytest.mark.slow
+def test_a_dds_launch_in_a_private_network_namespace(tmp_path: Path):
+    pytest.importorskip("cyclonedds", reason="the ros2 extra (pip install 'corral[ros2]') is not installed")
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        pytest.skip("needs unshare and ip (util-linux, iproute2) for a private network namespace")
+    probe = subprocess.run(["unshare", "--net", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"unshare --net is not allowed here: {probe.stderr.decode().strip()}")
+    out = tmp_path / "run"
+    script = (
+        "ip link set lo up && ip link set lo multicast on && "
+        f"{sys.executable} -c 'import sys; from corral.cli import main; sys.exit(main(sys.argv[1:]))' "
+        f"launch enclosing --transport dds --set duration=6 --out {out} --quiet"
+    )
+    done = subprocess.run(["unshare", "--net", "sh", "-c", script], capture_output=True, timeout=120)
+    assert done.returncode == 0, done.stderr.decode()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["transport"] == "dds" and s["agents_reporting"] == 6 and s["messages_sent"] > 5000
+    assert s["final_error"] < 0.05  # 6 s of enclosing: the centralised run is at 0.017 m
+    assert not _agents_alive()
+
+
+def test_an_agent_for_an_unknown_robot_is_one_line_and_exit_2(capsys):
+    assert main(["agent", "enclosing", "--robot", "R99"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--robot 'R99': not a follower of enclosing (followers: R1, R2" in err[0], err
+
+
+def test_an_agent_needs_a_robot(capsys):
+    assert main(["agent", "enclosing"]) == 2
+    assert "the following arguments are required: --robot" in capsys.readouterr().err
+
+
+def test_a_missing_extra_is_one_line(monkeypatch, capsys):
+    import corral.runtime.processes as proc
+
+    monkeypatch.setattr(proc, "transport_available", lambda kind: "the zenoh transport needs its package: x")
+    assert main(["launch", "enclosing", "--transport", "zenoh"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["corral: error: --transport zenoh: the zenoh transport needs its package: x"], err
