@@ -74,7 +74,8 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
     "viz": ((("plotting", "sweep"), "a run's pictures; a sweep's picture"),),
     "runtime": (
         (("messages",), "what the processes send each other, and the check every receiver applies"),
-        (("transport",), "the transport interface; the in-process bus; faults"),
+        (("transport", "wire"), "the transport interface; the in-process bus; faults; the bytes on the wire (CDR)"),
+        (("zenoh_transport", "dds_transport"), "the network transports: Zenoh; DDS with ROS 2's topics and types"),
     ),
 }
 
