@@ -36,15 +36,19 @@ sender must be the robot whose topic it came on), count.
 
 from __future__ import annotations
 
+import logging
 import math
 import struct
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
 import numpy as np
 
 from .messages import CommandMsg, Message, PoseMsg, StateMsg, valid
+
+_log = logging.getLogger(__name__)
 
 #: The CDR encapsulation header of every payload: XCDR1 (plain CDR), little-endian, no options.
 HEADER = b"\x00\x01\x00\x00"
@@ -459,3 +463,32 @@ def check(msg: Message | None, owner: str, counters: WireCounters) -> Message | 
 def receive(kind: str, owner: str, data: bytes, counters: WireCounters) -> Message | None:
     """What a transport does with the bytes of one sample of corral's types: :func:`decode` then :func:`check`."""
     return check(decode(kind, data), owner, counters)
+
+
+def check_sent(topic: str, msg: Message) -> None:
+    """Refuse a message that every receiver of ``topic`` would drop as not its robot's.
+
+    Raises
+    ------
+    ValueError
+        For a topic that is not a corral topic, a message of another kind or of another sender.
+    """
+    kind = topic_kind(topic)
+    want = {"state": StateMsg, "pose": PoseMsg, "cmd_vel": CommandMsg}[kind]
+    if type(msg) is not want:
+        raise ValueError(f"{topic!r} carries {want.__name__}, not {type(msg).__name__}")
+    if msg.sender != topic_robot(topic):
+        raise ValueError(f"{topic!r} is {topic_robot(topic)}'s topic, not {msg.sender}'s")
+
+
+def call_back(callback: Callable[[Message], None], msg: Message, counters: WireCounters) -> None:
+    """Call back; an exception is logged and counted, never passed to the middleware's thread."""
+    try:
+        callback(msg)
+    except Exception:
+        with counters.lock:
+            counters.callback_errors += 1
+        _log.exception("a subscriber's callback raised on %s's %s", msg.sender, type(msg).__name__)
+        return
+    with counters.lock:
+        counters.delivered += 1
