@@ -300,8 +300,8 @@ class DdsTransport:
         for name, key in dds_topics(topic, self.prefix):
             handler = self._handler(key, robot, callback)
             listener = self._dds["core"].Listener(on_data_available=handler)
-            reader = self._dds["sub"].DataReader(self._dp, self._topic(name, key), self._rqos, listener)
             with self._lock:
+                reader = self._dds["sub"].DataReader(self._dp, self._topic(name, key), self._rqos, listener)
                 self._readers.append(reader)
 
     def _handler(self, key: str, robot: str, callback: Callback) -> Callable[[Any], None]:

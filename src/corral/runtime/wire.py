@@ -72,6 +72,8 @@ _STATE = struct.Struct("<qd4d4d?")
 _POSE = struct.Struct("<qd3d3d")
 _COMMAND = struct.Struct("<qd2d2d?")
 _BODY = {"state": _STATE, "pose": _POSE, "cmd_vel": _COMMAND}
+_SEQ_STAMP = struct.Struct("<qd")
+_FLAG = (b"\x00", b"\x01")
 _TIME = struct.Struct("<iI")
 _SEVEN = struct.Struct("<7d")
 _TWIST = struct.Struct("<6d")
@@ -125,11 +127,12 @@ def _string(s: str, at: int) -> bytes:
     return _U32.pack(len(raw)) + raw + _PADS[-end % 8]
 
 
-def _numbers(a: object, n: int, name: str) -> list[float]:
-    x = np.asarray(a, dtype=float)
+def _f8(a: object, n: int, name: str) -> bytes:
+    """``n`` numbers as little-endian float64 bytes."""
+    x = np.asarray(a, dtype="<f8")
     if x.shape != (n,):
         raise ValueError(f"{name} must have {n} numbers, got shape {x.shape}")
-    return [float(v) for v in x]
+    return x.tobytes()
 
 
 def encode(msg: Message) -> bytes:
@@ -152,16 +155,12 @@ def encode(msg: Message) -> bytes:
         For arrays of the wrong size (non-finite numbers are encoded as they are).
     """
     _kind_of(msg)
-    head = HEADER + _string(msg.sender, 0)
+    head = HEADER + _string(msg.sender, 0) + _SEQ_STAMP.pack(msg.seq, msg.stamp)
     if isinstance(msg, StateMsg):
-        return head + _STATE.pack(
-            msg.seq, msg.stamp, *_numbers(msg.z, 4, "z"), *_numbers(msg.head, 4, "head"), bool(msg.relaxed)
-        )
+        return head + _f8(msg.z, 4, "z") + _f8(msg.head, 4, "head") + _FLAG[bool(msg.relaxed)]
     if isinstance(msg, PoseMsg):
-        return head + _POSE.pack(msg.seq, msg.stamp, *_numbers(msg.pose, 3, "pose"), *_numbers(msg.velocity, 3, "v"))
-    return head + _COMMAND.pack(
-        msg.seq, msg.stamp, *_numbers(msg.accel, 2, "accel"), *_numbers(msg.twist, 2, "twist"), bool(msg.stop)
-    )
+        return head + _f8(msg.pose, 3, "pose") + _f8(msg.velocity, 3, "velocity")
+    return head + _f8(msg.accel, 2, "accel") + _f8(msg.twist, 2, "twist") + _FLAG[bool(msg.stop)]
 
 
 def _read_string(data: bytes, at: int) -> tuple[str, int] | None:
@@ -203,7 +202,8 @@ def decode(kind: str, data: bytes) -> Message | None:
     body = _BODY.get(kind)
     if body is None:
         return None
-    data = bytes(data)
+    if type(data) is not bytes:
+        data = bytes(data)
     if data[:4] != HEADER:
         return None
     s = _read_string(data, 4)
@@ -214,7 +214,7 @@ def decode(kind: str, data: bytes) -> Message | None:
     end = at + body.size
     if not _tail_ok(data, end):
         return None
-    seq, stamp = struct.unpack_from("<qd", data, at)
+    seq, stamp = _SEQ_STAMP.unpack_from(data, at)
     f = at + 16
     if kind == "state":
         flag = data[end - 1]
@@ -285,7 +285,7 @@ def encode_pose_stamped(msg: PoseMsg, frame_id: str = "world") -> bytes:
         of the wrong size.
     """
     sec, ns = ros_time(float(msg.stamp))
-    x, y, th = _numbers(msg.pose, 3, "pose")
+    x, y, th = struct.unpack("<3d", _f8(msg.pose, 3, "pose"))
     return (
         HEADER
         + _TIME.pack(sec, ns)
@@ -296,7 +296,8 @@ def encode_pose_stamped(msg: PoseMsg, frame_id: str = "world") -> bytes:
 
 def decode_pose_stamped(data: bytes) -> RosPose | None:
     """The content of ``geometry_msgs/msg/PoseStamped`` CDR bytes, or None when they are not one."""
-    data = bytes(data)
+    if type(data) is not bytes:
+        data = bytes(data)
     if len(data) < 16 or data[:4] != HEADER:
         return None
     sec, ns = _TIME.unpack_from(data, 4)
@@ -365,7 +366,7 @@ def encode_twist(msg: CommandMsg, holonomic: bool = False) -> bytes:
     -------
     bytes
     """
-    a, b = (0.0, 0.0) if msg.stop else _numbers(msg.twist, 2, "twist")
+    a, b = (0.0, 0.0) if msg.stop else struct.unpack("<2d", _f8(msg.twist, 2, "twist"))
     if holonomic:
         return HEADER + _TWIST.pack(a, b, 0.0, 0.0, 0.0, 0.0)
     return HEADER + _TWIST.pack(a, 0.0, 0.0, 0.0, 0.0, b)
@@ -373,7 +374,8 @@ def encode_twist(msg: CommandMsg, holonomic: bool = False) -> bytes:
 
 def decode_twist(data: bytes) -> tuple[float, float, float, float, float, float] | None:
     """``(linear.x, .y, .z, angular.x, .y, .z)`` of ``geometry_msgs/msg/Twist`` CDR bytes, or None."""
-    data = bytes(data)
+    if type(data) is not bytes:
+        data = bytes(data)
     if data[:4] != HEADER or not _tail_ok(data, 4 + _TWIST.size):
         return None
     return _TWIST.unpack_from(data, 4)
