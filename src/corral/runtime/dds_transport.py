@@ -6,15 +6,16 @@ made).  ROS 2 names its DDS topics ``rt/<ros topic>`` and its types
 ``<pkg>::msg::dds_::<Name>_``, in plain CDR (:mod:`corral.runtime.wire`); so a
 corral topic is one or two DDS topics (:func:`dds_topics`):
 
-========================  ==============================================  =========================================
-corral topic              DDS topic and type                              who reads it
-========================  ==============================================  =========================================
-``<p>/<robot>/state``     ``rt/<p>/<robot>/state``, ``corral_msgs/State``  corral agents (a ROS node with corral_msgs)
-``<robot>/pose``          ``rt/<robot>/pose``, ``geometry_msgs/PoseStamped``  ROS 2 nodes; corral, from a ROS node
-                          ``rt/<prefix>/<robot>/pose``, ``corral_msgs/Pose``  corral (the full pose, with velocity)
-``<robot>/cmd_vel``       ``rt/<robot>/cmd_vel``, ``geometry_msgs/Twist``  ROS 2 robots; corral, from a ROS node
-                          ``rt/<prefix>/<robot>/cmd_vel``, ``corral_msgs/Command``  corral (acceleration, stop flag)
-========================  ==============================================  =========================================
+- ``<p>/<robot>/state``: ``rt/<p>/<robot>/state`` of type ``corral_msgs/State``,
+  read by corral agents (and by a ROS 2 node that has the corral_msgs package);
+- ``<robot>/pose``: ``rt/<robot>/pose`` of type ``geometry_msgs/PoseStamped``
+  (what ROS 2 nodes read, and what corral reads from a ROS node), and
+  ``rt/<prefix>/<robot>/pose`` of type ``corral_msgs/Pose`` (the full pose,
+  velocity estimate and sequence number included, between corral processes);
+- ``<robot>/cmd_vel``: ``rt/<robot>/cmd_vel`` of type ``geometry_msgs/Twist``
+  (what a ROS 2 robot driver reads, and what corral reads from a ROS
+  controller), and ``rt/<prefix>/<robot>/cmd_vel`` of type
+  ``corral_msgs/Command`` (acceleration and stop flag included).
 
 A corral publisher writes both DDS topics of a pose or a command (the ROS one
 with ``frame_id`` ``"world"``, ``linear.x = v``, ``angular.z = omega``), every
