@@ -19,8 +19,8 @@ import pytest
 from corral import assemble, load, simulate
 from corral.cli import main
 from corral.runs import load as load_run
-from corral.runtime.agent import STOP_TIME, Agent
-from corral.runtime.launch import agents_for, launch_inproc
+from corral.runtime.agent import STOP_TIME, Agent, agents_for
+from corral.runtime.launch import launch_inproc
 from corral.runtime.messages import PoseMsg, StateMsg
 from corral.runtime.transport import Faults
 from corral.scenario.spec import RuntimeSpec

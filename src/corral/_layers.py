@@ -74,9 +74,11 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
     "viz": ((("plotting", "sweep"), "a run's pictures; a sweep's picture"),),
     "runtime": (
         (("messages",), "what the processes send each other, and the check every receiver applies"),
-        (("transport",), "the transport interface; the in-process bus; faults"),
+        (("transport", "wire"), "the transport interface; the in-process bus; faults; the bytes on the wire (CDR)"),
+        (("zenoh_transport", "dds_transport"), "the network transports: Zenoh; DDS with ROS 2's topics and types"),
         (("agent",), "one follower's controller as an agent: what it hears, computes and sends"),
-        (("launch",), "the world and the agents wired over a transport, recorded as a run"),
+        (("launch", "live"), "the world and the agents over a transport, recorded as a run: in lockstep; on the clock"),
+        (("processes",), "one OS process per agent over Zenoh or DDS; corral agent and corral world"),
     ),
 }
 

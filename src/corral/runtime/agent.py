@@ -39,10 +39,11 @@ import numpy as np
 from .._arrays import Array
 from ..model import head_state, inverse_input_map
 from ..obstacles import Obstacle
+from ..problem import Problem
 from ..safety import SafetySettings
 from ..scenario.spec import RuntimeSpec
 from ..sim.safety_filter import Others, filter_one
-from ..view import Body, RobotController, RobotView
+from ..view import Body, RobotController, RobotView, robot_views
 from .messages import CommandMsg, Message, PoseMsg, StateMsg, valid
 
 #: Time constant of a stop command (s): the head point's velocity decays as exp(-t / STOP_TIME).
@@ -306,3 +307,14 @@ class Agent:
         v_cmd = float(np.clip(v + T * f / b.mass, -b.max_speed, b.max_speed))
         w_cmd = float(np.clip(w + T * tau / b.inertia, -b.max_angular_speed, b.max_angular_speed))
         return np.array([v_cmd, w_cmd])
+
+
+def agents_for(pb: Problem) -> list[Agent]:
+    """Every follower's agent, each built from its own view (file order)."""
+    views = robot_views(pb)
+    headings = pb.scenario.dynamics != "double-integrator"
+    safety = getattr(pb, "safety", None)
+    filtered = safety is not None and safety.method != "none"
+    bodies = {v.id: v.body for v in views} if filtered else {}
+    obstacles = tuple(getattr(pb, "obstacles", ())) if filtered else ()
+    return [Agent(v, pb.scenario.runtime, headings, safety if filtered else None, obstacles, bodies) for v in views]

@@ -35,21 +35,9 @@ from ..problem import Problem
 from ..sim.engine import simulate
 from ..sim.result import Result
 from ..sim.stages import Observation
-from ..view import robot_views
-from .agent import Agent
+from .agent import Agent, agents_for
 from .messages import CommandMsg, Message, PoseMsg
 from .transport import Faults, FaultyTransport, InProcBus, command_topic, pose_topic, state_topic
-
-
-def agents_for(pb: Problem) -> list[Agent]:
-    """Every follower's agent, each built from its own view (file order)."""
-    views = robot_views(pb)
-    headings = pb.scenario.dynamics != "double-integrator"
-    safety = getattr(pb, "safety", None)
-    filtered = safety is not None and safety.method != "none"
-    bodies = {v.id: v.body for v in views} if filtered else {}
-    obstacles = tuple(getattr(pb, "obstacles", ())) if filtered else ()
-    return [Agent(v, pb.scenario.runtime, headings, safety if filtered else None, obstacles, bodies) for v in views]
 
 
 @dataclass

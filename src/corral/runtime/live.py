@@ -371,7 +371,7 @@ def launch_threads(pb: Problem, faults: Any = None, start_in: float = 0.3, **sim
     from dataclasses import replace as _replace
 
     from ..sim.engine import simulate
-    from .launch import agents_for
+    from .agent import agents_for
     from .transport import Faults, FaultyTransport
 
     pb.require()

@@ -126,7 +126,7 @@ def run_agent_process(
     (``start``, or the number in ``start_file``), runs on the clock until the
     scenario's duration, and writes its counts to ``stats`` (JSON).
     """
-    from .launch import agents_for
+    from .agent import agents_for
 
     agent = next((a for a in agents_for(pb) if a.id == robot), None)
     if agent is None:
@@ -269,7 +269,9 @@ def launch_processes(
             world = LiveWorld(pb, net, Clock(start))
             chaos = _Outages(outages or {}, ids, procs, start, folder, scenario, kind, world_ep, domain, f, logs)
             try:
-                res = simulate(pb, controller=world, engine="reference", safety_filter=False, hold=1, **simulate_options)
+                res = simulate(
+                    pb, controller=world, engine="reference", safety_filter=False, hold=1, **simulate_options
+                )
             finally:
                 chaos.close()
             stats = []
