@@ -1218,6 +1218,168 @@ def sampled_spectral_radius(
     return _radius(_distinct(lam_all), Ad, np.asarray(Bd @ K_eff))
 
 
+#: Longest delay (control periods) the delay margin is searched to: a loop that
+#: tolerates this many is reported as tolerating "at least" that (50 periods is
+#: 1 s at 50 Hz, far beyond any latency a camera-and-radio loop has).
+DELAY_MAX_PERIODS = 50
+#: Most distinct modes (eigenvalues of L1 up to conjugation) for which the delay
+#: margin is computed; beyond it the margin is reported as not computed.  Each
+#: mode costs one eigendecomposition of a (4 + 2 d) square matrix per delay d
+#: tried (2 + d when the gain acts on the two axes alike).
+DELAY_MODES_MAX = 256
+#: Highest control rate (Hz) tried when proposing a rate for ``[runtime] max_delay``.
+DELAY_RATE_CEILING = 1000.0
+
+
+def _axis_split(Ad: Array, Bd: Array, K_eff: Array) -> tuple[Array, Array, Array] | None:
+    """One axis's ``(Ad, Bd, K_eff)`` when the loop is two identical uncoupled axes, else None.
+
+    The head-point model is ``[hx, hx', hy, hy']`` with one input per axis; with
+    a gain that acts on the axes alike (Q and R per axis the same, as with
+    ``Q = I``, ``R = I``) every block is ``I_2 (x)`` the one-axis block.
+    """
+    a, b, k = Ad[:2, :2], Bd[:2, :1], K_eff[:1, :2]
+    same = (
+        np.array_equal(Ad, np.kron(np.eye(2), a))
+        and np.array_equal(Bd, np.kron(np.eye(2), b))
+        and np.array_equal(K_eff, np.kron(np.eye(2), k))
+    )
+    return (a, b, k) if same else None
+
+
+def _delayed_blocks(lams: NDArray[np.complex128], Ad: Array, Bd: Array, K_eff: Array, d: int) -> NDArray[Any]:
+    """Each mode's transition matrix of the delayed sampled loop, stacked.
+
+    ``x_{k+1} = Ad x_k + Bd lambda K_eff x_{k-d}``.  Its state is ``(x_k, y_{k-1},
+    ..., y_{k-d})`` with ``y_j = lambda K_eff x_j`` (m = 2 inputs instead of the
+    n = 4 states of ``(x_k, ..., x_{k-d})``): the same non-zero eigenvalues, the
+    others are 0.
+
+    Returns
+    -------
+    (len(lams), n + m d, n + m d) complex ndarray
+    """
+    n, m = Bd.shape
+    G = np.asarray(Bd @ K_eff)
+    if d == 0:
+        return np.asarray(Ad[None, :, :] + lams[:, None, None] * G[None, :, :])
+    size = n + m * d
+    mats = np.zeros((len(lams), size, size), dtype=complex)
+    mats[:, :n, :n] = Ad
+    mats[:, :n, size - m :] = Bd  # the oldest input y_{k-d} acts now
+    mats[:, n : n + m, :n] = lams[:, None, None] * K_eff[None, :, :]  # y_k enters the first slot
+    for j in range(1, d):  # every other slot moves one older
+        mats[:, n + m * j : n + m * (j + 1), n + m * (j - 1) : n + m * j] = np.eye(m)
+    return mats
+
+
+def _delayed_radius(lams: NDArray[np.complex128], Ad: Array, Bd: Array, K_eff: Array, d: int) -> float:
+    """Spectral radius of the sampled loop with every state ``d`` periods old (all modes)."""
+    split = _axis_split(Ad, Bd, K_eff)
+    if split is not None:
+        Ad, Bd, K_eff = split
+    if len(lams) == 0:
+        return 0.0
+    return float(np.abs(np.linalg.eigvals(_delayed_blocks(lams, Ad, Bd, K_eff, d))).max())
+
+
+def _margin(
+    lams: NDArray[np.complex128], Ad: Array, Bd: Array, K_eff: Array, d_max: int, longest_first: bool = False
+) -> int:
+    """The largest d in 0..d_max with every delay 0..d stable, or -1 (see :func:`delay_margin`).
+
+    ``longest_first``: try ``d_max`` first (one matrix rejects most gains that
+    cannot reach it; the answer is the same).
+    """
+    if longest_first and d_max > 0 and _delayed_radius(lams, Ad, Bd, K_eff, d_max) >= 1.0:
+        d_max -= 1
+    for d in range(d_max + 1):
+        if _delayed_radius(lams, Ad, Bd, K_eff, d) >= 1.0:
+            return d - 1
+    return d_max
+
+
+def delayed_spectral_radius(
+    eigs: ArrayLike, K_eff: Array, period: float, delay: int, A: Array = A_HEAD, B: Array = B_HEAD
+) -> float:
+    """Spectral radius of the sampled linear loop when every state the law uses is ``delay`` periods old.
+
+    Per eigenvalue lambda of L1: ``x_{k+1} = Ad x_k + Bd lambda K_eff x_{k-delay}``
+    (zero-order hold over ``period``), the robot's own state as old as its
+    neighbours'.  Below 1 that delayed loop is stable.
+
+    Parameters
+    ----------
+    eigs : (M,) array_like
+        The eigenvalues of L1 (complex allowed).
+    K_eff : (m, n) ndarray
+        The linear gain of the law (see :func:`sampled_spectral_radius`).
+    period : float
+        The control period (s).
+    delay : int
+        The age of every state, in control periods (0: the undelayed loop).
+    A, B : ndarray, optional
+        The model; the head-point model by default.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    One follower hearing its target at 50 Hz with ``c K``, c = 1 (no boundary layer):
+
+    >>> K = riccati_gain(np.eye(4), np.eye(2)).K
+    >>> [round(delayed_spectral_radius([1.0], K, 0.02, d), 4) for d in (0, 1)]
+    [0.9824, 0.9826]
+    """
+    Ad, Bd = zoh(period, A, B)
+    lams = _distinct(np.asarray(eigs, dtype=complex))
+    return _delayed_radius(lams, np.asarray(Ad), np.asarray(Bd), np.asarray(K_eff, dtype=float), int(delay))
+
+
+def delay_margin(
+    eigs: ArrayLike,
+    K_eff: Array,
+    period: float,
+    d_max: int = DELAY_MAX_PERIODS,
+    A: Array = A_HEAD,
+    B: Array = B_HEAD,
+) -> int:
+    """The delay margin of the sampled linear loop, in whole control periods.
+
+    The largest d in ``0..d_max`` such that the loop stays stable
+    (:func:`delayed_spectral_radius` below 1) for every delay ``0..d``; ``d_max``
+    means at least that many; -1 when even the undelayed loop is unstable.
+
+    Parameters
+    ----------
+    eigs : (M,) array_like
+        The eigenvalues of L1 (complex allowed).
+    K_eff : (m, n) ndarray
+        The linear gain of the law (see :func:`sampled_spectral_radius`).
+    period : float
+        The control period (s).
+    d_max : int, optional
+        The longest delay tried, :data:`DELAY_MAX_PERIODS` by default.
+    A, B : ndarray, optional
+        The model; the head-point model by default.
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> K = riccati_gain(np.eye(4), np.eye(2)).K
+    >>> delay_margin([1.0], K, 0.02), delay_margin([1.0], K, 0.02, d_max=5)
+    (27, 5)
+    """
+    Ad, Bd = zoh(period, A, B)
+    lams = _distinct(np.asarray(eigs, dtype=complex))
+    return _margin(lams, np.asarray(Ad), np.asarray(Bd), np.asarray(K_eff, dtype=float), int(d_max))
+
+
 @dataclass(frozen=True)
 class _Sampler:
     """The spectral radius of the sampled loop as a function of c and the period."""
@@ -1298,6 +1460,64 @@ class _Sampler:
             prev = float(c)
         return None
 
+    def delay_margin(self, c: float, period: float, d_max: int = DELAY_MAX_PERIODS) -> int:
+        """The largest d in ``0..d_max`` with every delay ``0..d`` stable, -1 if d = 0 is not.
+
+        Every state the law uses, the robot's own and its neighbours', ``d``
+        control periods old (:func:`delay_margin`).
+        """
+        Ad, Bd = zoh(period)
+        return _margin(self.lams, np.asarray(Ad), np.asarray(Bd), self.K_eff(c), d_max)
+
+    def covers(self, c: float, period: float, periods: int) -> bool:
+        """Whether the loop with this c is stable for every delay ``0..periods``."""
+        Ad, Bd = zoh(period)
+        return _margin(self.lams, np.asarray(Ad), np.asarray(Bd), self.K_eff(c), periods, True) >= periods
+
+    def delay_rate(self, tries: Sequence[float], delay: float, rate: float) -> tuple[float, float] | None:
+        """The smallest control rate at which some c of ``tries`` tolerates ``delay`` seconds, and that c.
+
+        At rate r the delay is ``ceil(delay r)`` periods.  Searched upward from
+        ``rate`` by doubling, then by bisection (3 significant figures, rounded
+        up and checked); None when no rate up to :data:`DELAY_RATE_CEILING` (and
+        at most :data:`DELAY_MAX_PERIODS` periods of delay) works.
+        """
+        top = min(DELAY_RATE_CEILING, DELAY_MAX_PERIODS / delay) if delay > 0 else DELAY_RATE_CEILING
+
+        def good(r: float) -> float | None:
+            need = max(0, math.ceil(delay * r - 1e-9))
+            if need > DELAY_MAX_PERIODS:
+                return None
+            return next((x for x in tries if self.stable(x, 1.0 / r) and self.covers(x, 1.0 / r, need)), None)
+
+        lo, hi = rate, rate
+        while good(hi) is None:
+            lo, hi = hi, hi * 2.0
+            if hi > top:
+                if lo >= top or good(top) is None:
+                    return None
+                hi = top
+                break
+        if hi == rate:
+            found = good(rate)
+            return None if found is None else (rate, found)
+        for _ in range(40):
+            mid = math.sqrt(lo * hi)
+            if good(mid) is not None:
+                hi = mid
+            else:
+                lo = mid
+            if hi / lo < 1 + 1e-4:
+                break
+        r = ceil_sig(hi, 3)
+        for _ in range(100):  # neither the radius nor the margin need be monotone in the rate
+            found = good(r)
+            if found is not None:
+                return r, found
+            r = ceil_sig(r * 1.001, 3)
+        found = good(hi)
+        return None if found is None else (hi, found)
+
 
 # --------------------------------------------------------------------------- the design
 
@@ -1355,7 +1575,30 @@ class Design:
         rate (not covered by any proof; set with a refusal).
     warnings : tuple of str
         One line each: a given c outside what the theory or the sampled loop
-        allows, mu not above sigma.
+        allows, mu not above sigma, a delay margin below ``max_delay_periods``.
+    delay_margin : int or None
+        The delay margin at c in control periods (:func:`delay_margin`): the
+        largest d such that the sampled linear loop stays stable when every state
+        the law uses is up to d periods old.  None when ``delay_status`` is
+        ``"unstable"`` or ``"not computed"``.
+    delay_status : str
+        ``"computed"``; ``"at least"`` (the margin reached
+        :data:`DELAY_MAX_PERIODS`, the longest delay tried); ``"unstable"`` (even
+        the undelayed sampled loop is unstable); ``"not computed"`` (no sampling,
+        or more than :data:`DELAY_MODES_MAX` distinct modes: ``delay_note`` says).
+    delay_note : str
+        Why the margin was not computed (else empty).
+    max_delay : float or None
+        ``[runtime] max_delay`` (s), the delay c = "auto" must tolerate (None: no demand).
+    max_delay_periods : int or None
+        The same in control periods, ``ceil(max_delay / period)``.
+    max_tolerated_delay : int or None
+        With a refusal for ``max_delay``: the largest delay (periods) any c that
+        auto tried tolerates (-1: none is sampled-stable even undelayed).
+    delay_required_rate : float or None
+        With a refusal for ``max_delay``: the smallest control rate (Hz) at which
+        some c that auto tries tolerates ``max_delay`` seconds (None: none up to
+        :data:`DELAY_RATE_CEILING`).
     """
 
     riccati: Riccati
@@ -1378,6 +1621,13 @@ class Design:
     required_rate: float | None = None
     max_sampled_c: float | None = None
     warnings: tuple[str, ...] = ()
+    delay_margin: int | None = None
+    delay_status: str = "not computed"
+    delay_note: str = ""
+    max_delay: float | None = None
+    max_delay_periods: int | None = None
+    max_tolerated_delay: int | None = None
+    delay_required_rate: float | None = None
 
     @property
     def K(self) -> Array:
@@ -1410,6 +1660,11 @@ class Design:
         return self.period <= 0 or self.sampled_radius < 1.0
 
     @property
+    def delay_margin_s(self) -> float | None:
+        """The delay margin in seconds (``delay_margin`` x the period), or None."""
+        return None if self.delay_margin is None else self.delay_margin * self.period
+
+    @property
     def c_stepped(self) -> bool:
         """Auto c was stepped down from ``c_proposed`` for the control rate."""
         return self.c_auto and self.refusal is None and self.c < self.c_proposed
@@ -1439,6 +1694,8 @@ def design(
     c_safety: float = DEFAULT_C_SAFETY,
     period: float = 0.0,
     labels: Sequence[str] | None = None,
+    max_delay_periods: int | None = None,
+    max_delay: float | None = None,
 ) -> Design:
     """The full design: gains, Phi, the bounds on c, c itself and what the theory promises.
 
@@ -1478,6 +1735,15 @@ def design(
         ``cK - (mu/kappa) B'P``) and ``c = "auto"`` is chosen so that it is below 1.
     labels : sequence of str, optional
         Follower ids, which make the design independent of the file's order.
+    max_delay_periods : int, optional
+        ``[runtime] max_delay`` in control periods: with ``c = "auto"`` only a c
+        whose delay margin (:func:`delay_margin`) is at least this is taken, and
+        when none is the design is refused, naming the largest delay any tried c
+        tolerates and a control rate that would help; with a given c a smaller
+        margin is a warning.  None: no demand.
+    max_delay : float, optional
+        The same delay in seconds (for the rate search and the messages);
+        ``max_delay_periods x period`` by default.
 
     Returns
     -------
@@ -1537,14 +1803,39 @@ def design(
     refusal = None
     required_rate = max_c = None
     notes: list[str] = []
+    need = None if max_delay_periods is None or period <= 0 else int(max_delay_periods)
+    delay_s = (need * period if max_delay is None else float(max_delay)) if need is not None else None
+    tolerated = delay_rate = None
     if c is None:
         c_used = c_proposed
         if period > 0 and math.isfinite(c_proposed):
             inner = np.geomspace(c_proposed, proven, C_AUTO_STEPS)[1:-1]
             tries = [c_proposed, *(ceil_sig(float(x)) for x in inner), ceil_sig(proven)]
             good = next((x for x in dict.fromkeys(tries) if sampler.stable(x, period)), None)
+            if good is not None and need is not None:
+                unique = list(dict.fromkeys(tries))
+                delay_refusal = _delay_unchecked(need, len(sampler.lams), period)
+                if delay_refusal is None:
+                    good = next(
+                        (x for x in unique if sampler.stable(x, period) and sampler.covers(x, period, need)), None
+                    )
+                if delay_refusal is None and good is None:
+                    tolerated, delay_rate, delay_refusal = _delay_refusal(
+                        sampler,
+                        unique,
+                        period,
+                        need,
+                        need * period if delay_s is None else delay_s,
+                        (proven, c_proposed),
+                        bounds,
+                        c_safety,
+                    )
+                if delay_refusal is not None:
+                    refusal, good = delay_refusal, None
             if good is not None:
                 c_used = good
+            elif refusal is not None:
+                pass
             else:
                 low = ceil_sig(proven)
                 required_rate = sampler.min_rate(low, 1.0 / period)
@@ -1585,6 +1876,21 @@ def design(
             f"{rho:.3g} >= 1 for c = {c_used:.4g}): raise control_rate or lower c"
             + (" or mu/kappa" if law == "continuous" else "")
         )
+    margin, status, why = None, "not computed", "not sampled" if period <= 0 else ""
+    if period > 0 and len(sampler.lams) > DELAY_MODES_MAX:
+        why = f"not computed for more than {DELAY_MODES_MAX} distinct eigenvalues of L1"
+    elif period > 0:
+        m = sampler.delay_margin(c_used, period)
+        status = "unstable" if m < 0 else "at least" if m >= DELAY_MAX_PERIODS else "computed"
+        margin = m if m >= 0 else None
+        if need is not None and delay_s is not None and c is not None and m < need:
+            notes.append(
+                f"the delay margin at c = {c_used:.4g} is {_periods(m, period)} at {1 / period:g} Hz, below "
+                f"[runtime] max_delay = {delay_s:g} s ({_count(need)}): the sampled loop may be unstable "
+                "with that delay; raise control_rate, lower c"
+                + (" or mu/kappa" if law == "continuous" else "")
+                + ", or reduce the delay"
+            )
     mu_ok = mu > sigma or (sigma == 0.0 and mu >= 0.0)
     if not mu_ok:
         notes.append(
@@ -1616,7 +1922,84 @@ def design(
         required_rate=required_rate,
         max_sampled_c=max_c,
         warnings=tuple(notes),
+        delay_margin=margin,
+        delay_status=status,
+        delay_note=why,
+        max_delay=delay_s,
+        max_delay_periods=need,
+        max_tolerated_delay=tolerated,
+        delay_required_rate=delay_rate,
     )
+
+
+def _count(m: int) -> str:
+    """``1 control period``, ``2 control periods``."""
+    return f"{m} control period" + ("" if m == 1 else "s")
+
+
+def _periods(m: int, period: float) -> str:
+    """A delay margin in words: ``2 control periods (0.04 s)``; ``none`` for -1."""
+    if m < 0:
+        return "none (the sampled loop is unstable even without delay)"
+    return f"{_count(m)} ({m * period:.3g} s)"
+
+
+def _delay_unchecked(need: int, modes: int, period: float) -> str | None:
+    """Why ``[runtime] max_delay`` cannot be checked (a refusal for c = "auto"), or None."""
+    if need > DELAY_MAX_PERIODS:
+        return (
+            f"[runtime] max_delay is {need} control periods at {1 / period:g} Hz, more than the "
+            f'{DELAY_MAX_PERIODS} the delay margin is computed to: c = "auto" cannot check it; lower '
+            "control_rate or max_delay, or give c"
+        )
+    if modes > DELAY_MODES_MAX:
+        return (
+            f"the delay margin is not computed for more than {DELAY_MODES_MAX} distinct eigenvalues of L1 "
+            f'({modes} here): c = "auto" cannot check [runtime] max_delay; remove it or give c'
+        )
+    return None
+
+
+def _delay_refusal(
+    sampler: _Sampler,
+    tries: list[float],
+    period: float,
+    need: int,
+    delay_s: float,
+    span: tuple[float, float],
+    bounds: CouplingBounds,
+    c_safety: float,
+) -> tuple[int, float | None, str]:
+    """The refusal of c = "auto" when no tried c tolerates ``need`` periods of delay.
+
+    Returns the largest delay (periods) any tried c tolerates (-1: none is
+    sampled-stable), the smallest control rate at which one tolerates
+    ``delay_s`` seconds (or None) and the message, on one line.
+    """
+    margins = [sampler.delay_margin(x, period) if sampler.stable(x, period) else -1 for x in tries]
+    best = max(margins)
+    at = tries[margins.index(best)]
+    found = sampler.delay_rate(tries, delay_s, 1.0 / period)
+    what = []
+    if found is not None:
+        r, x = found
+        what.append(
+            f"raise control_rate to at least {r:g} Hz (then c = {x:.4g} tolerates {delay_s:g} s, "
+            f"{_count(max(0, math.ceil(delay_s * r - 1e-9)))})"
+        )
+    else:
+        what.append(f"no control_rate up to {DELAY_RATE_CEILING:g} Hz helps")
+    if sampler.law == "continuous" and sampler.kappa > 0:
+        what.append("lower mu/kappa")
+    what.append("reduce the delay")
+    low, high = ceil_sig(span[0]), span[1]
+    tol = f"{_periods(best, period)} at c = {at:.4g}" if best >= 0 else "none"
+    msg = (
+        f'c = "auto" found no c in [{low:.4g}, {high:.4g}] (the proven {_bound_name(bounds)} up to '
+        f"{c_safety:g} x it) whose sampled loop at {1 / period:g} Hz tolerates [runtime] max_delay = "
+        f"{delay_s:g} s ({_count(need)}): the largest delay any of them tolerates is {tol}; " + ", or ".join(what)
+    )
+    return best, None if found is None else found[0], msg
 
 
 def _riccati_or_fail(Q: Array, R: Array) -> Riccati:

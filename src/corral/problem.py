@@ -7,6 +7,7 @@ the check report and the agents all start here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -244,6 +245,16 @@ def shape(spec: FormationSpec, n: int) -> Formation:
     return Offsets.zeros(n)
 
 
+def _delay_periods(max_delay: float | None, period: float) -> int | None:
+    """``[runtime] max_delay`` in whole control periods, ``ceil(max_delay / period)`` (None: no demand).
+
+    The ``1e-9`` keeps a delay of exactly k periods, written in decimal, at k.
+    """
+    if max_delay is None:
+        return None
+    return max(0, math.ceil(max_delay / period - 1e-9))
+
+
 def _known_feasible(f: Formation, feasible: set[Formation]) -> bool:
     """``f`` equals a built-in formation already found feasible.
 
@@ -354,6 +365,8 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
                 c_safety=c.c_safety,
                 period=1.0 / sc.control_rate,
                 labels=net.followers,
+                max_delay_periods=_delay_periods(sc.runtime.max_delay, 1.0 / sc.control_rate),
+                max_delay=sc.runtime.max_delay,
             )
             gains = (des.P, des.K, des.c, des.bounds.margin, des.bounds.proven, des.beta, des.sampled_radius)
             if not all(np.isfinite(g).all() for g in gains):

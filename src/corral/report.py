@@ -524,7 +524,12 @@ def check_report(pb: Problem) -> dict[str, Any]:
         ``signed_weights``, ``beta``, ``theorem2_bound``, ``mu_exceeds_sigma``
         and ``sampled_data`` (control period and rate, spectral radius, whether
         stable, its own decay rate ``-ln(radius) / period``, the required rate,
-        the largest stable c); without one, ``P``,
+        the largest stable c, the delay margin ``delay_margin_s`` and
+        ``delay_margin_periods`` (None where not computed or where even no delay
+        is stable; ``delay_margin_status`` says which, see
+        :class:`corral.design.Design`), ``[runtime] max_delay`` as
+        ``max_delay_s`` and ``max_delay_periods``, and with a refusal for it
+        ``max_tolerated_delay_periods`` and ``delay_required_rate``); without one, ``P``,
         ``K``, ``c``, ``phi``, ``beta`` and ``theorem2_bound`` are None.  With a
         design and the assumptions holding, ``references``
         (:func:`corral.references.check_section`: the references' peaks,
@@ -623,6 +628,14 @@ def check_report(pb: Problem) -> dict[str, Any]:
                 "decay_rate": own_rate(d.sampled_radius, d.period) if d.period > 0 else None,
                 "required_rate": d.required_rate,
                 "max_stable_c": d.max_sampled_c,
+                "delay_margin_s": d.delay_margin_s,
+                "delay_margin_periods": d.delay_margin,
+                "delay_margin_status": d.delay_status,
+                "delay_margin_note": d.delay_note or None,
+                "max_delay_s": d.max_delay,
+                "max_delay_periods": d.max_delay_periods,
+                "max_tolerated_delay_periods": d.max_tolerated_delay,
+                "delay_required_rate": d.delay_required_rate,
             },
         }
         main = [g for g in out["guarantees"] if g.get("scope") == "run" and g["holds"]]
@@ -649,6 +662,30 @@ def _fmt_row(vals: list[float]) -> str:
 
 def _g(x: float | None) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:.4g}"
+
+
+def _delay_line(sd: dict[str, Any]) -> str:
+    """The text report's line for the delay margin (``sampled_data``'s ``delay_margin_*`` keys)."""
+    status, n, T = sd["delay_margin_status"], sd["delay_margin_periods"], sd["control_period"]
+    basis = "[numerical: the delayed sampled loop's spectral radius]"
+    if status == "not computed":
+        return f"  delay margin: {sd.get('delay_margin_note') or 'not computed'}"
+    if status == "unstable":
+        text = "none: the sampled loop is unstable even when every state is fresh " + basis
+    else:
+        unit = "control period" if n == 1 else "control periods"
+        least = "at least " if status == "at least" else ""
+        text = (
+            f"{least}{n} {unit} ({n * T:.3g} s at {1 / T:g} Hz): the loop stays stable when every state the law "
+            "uses is up to that old " + basis
+        )
+    need = sd.get("max_delay_periods")
+    if need is not None:
+        held = n is not None and n >= need
+        text += f"; [runtime] max_delay {sd['max_delay_s']:g} s = {need} period{'' if need == 1 else 's'}: " + (
+            "covered" if held else "NOT covered"
+        )
+    return "  delay margin: " + text
 
 
 def format_report(r: dict[str, Any]) -> str:
@@ -753,6 +790,8 @@ def format_report(r: dict[str, Any]) -> str:
                 + (f"; decays at {rate:.3g}/s beside beta/2 = {r['beta'] / 2:.3g}/s" if sd["stable"] and rate else "")
                 + ")"
             )
+            if "delay_margin_status" in sd:
+                lines.append(_delay_line(sd))
         if r["theorem2_bound"] is not None:
             lines.append(f"  Theorem 2 bound on |xi_F|^2: {r['theorem2_bound']:.4g}")
     if r["steady_state"] is not None:
