@@ -1330,8 +1330,8 @@ def delayed_spectral_radius(
     One follower hearing its target at 50 Hz with ``c K``, c = 1 (no boundary layer):
 
     >>> K = riccati_gain(np.eye(4), np.eye(2)).K
-    >>> [round(delayed_spectral_radius([1.0], K, 0.02, d), 4) for d in (0, 1)]
-    [0.9824, 0.9826]
+    >>> [round(delayed_spectral_radius([1.0], K, 0.02, d), 4) for d in (0, 1, 40)]
+    [0.9826, 0.9822, 1.0031]
     """
     Ad, Bd = zoh(period, A, B)
     lams = _distinct(np.asarray(eigs, dtype=complex))
@@ -1371,9 +1371,16 @@ def delay_margin(
 
     Examples
     --------
-    >>> K = riccati_gain(np.eye(4), np.eye(2)).K
-    >>> delay_margin([1.0], K, 0.02), delay_margin([1.0], K, 0.02, d_max=5)
-    (27, 5)
+    One follower hearing its target at 50 Hz: with ``c K``, c = 1, it tolerates 34
+    periods (a cap of 5 gives 5); inside the boundary layer with
+    ``mu / kappa = 5`` the gain ``K - 5 B'P`` tolerates 6, 14 at 100 Hz:
+
+    >>> ric = riccati_gain(np.eye(4), np.eye(2))
+    >>> delay_margin([1.0], ric.K, 0.02), delay_margin([1.0], ric.K, 0.02, d_max=5)
+    (34, 5)
+    >>> K_eff = ric.K - 5.0 * (B_HEAD.T @ ric.P)
+    >>> delay_margin([1.0], K_eff, 0.02), delay_margin([1.0], K_eff, 0.01)
+    (6, 14)
     """
     Ad, Bd = zoh(period, A, B)
     lams = _distinct(np.asarray(eigs, dtype=complex))
