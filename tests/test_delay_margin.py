@@ -179,6 +179,40 @@ def test_zero_delay_agrees_with_sampled_stability(rate: float, c: float | None) 
         assert d.sampled_stable is (d.sampled_radius < 1)
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_delayed_nonlinear_run_converges_inside_the_margin_only(seed: int) -> None:
+    """The law itself (corral.law, the boundary layer and its saturation), held at
+    50 Hz on double integrators (exact hold), every state d periods old: from
+    starts far outside the boundary layer the team converges to its static target
+    for d = margin, and one period more leaves it cycling at the boundary layer's
+    scale (millimetres), never converging."""
+    from corral.law import ControlLaw, team_step
+
+    L1 = random_L1(seed)
+    M, T = len(L1), 0.02
+    d = auto(L1, 1 / T)
+    assert d.delay_margin is not None and d.delay_margin >= 1
+    law = ControlLaw.from_design(d)
+    L2 = -L1.sum(axis=1, keepdims=True)  # the target's column: every row of [L1 L2] sums to zero
+    Ad, Bd = hold(T)
+    zero_h, zero_g, target = np.zeros((M, 4)), np.zeros((M, 2)), np.zeros((1, 4))
+
+    def final_error(delay: int) -> float:
+        x = np.random.default_rng(seed).uniform(-1.0, 1.0, (M, 4))
+        ring = np.repeat(x[None], delay + 1, axis=0)  # the history before t = 0 is the start itself
+        worst = 0.0
+        for k in range(2000):  # 40 s
+            _, u = team_step(law, L1, L2, ring[(k - delay) % (delay + 1)], zero_h, zero_g, target)
+            x = x @ Ad.T + u @ Bd.T
+            ring[(k + 1) % (delay + 1)] = x
+            if k >= 1750:
+                worst = max(worst, float(np.abs(x).max()))
+        return worst
+
+    assert final_error(d.delay_margin) < 1e-6
+    assert final_error(d.delay_margin + 1) > 1e-4
+
+
 # --------------------------------------------------------------------------- [runtime] max_delay
 
 
