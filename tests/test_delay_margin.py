@@ -248,6 +248,19 @@ def test_auto_c_covers_max_delay_or_refuses_naming_what_helps() -> None:
     assert max(team_radius(L1, at.c_proposed, 1 / rate, k) for k in range(need + 1)) >= 1
 
 
+def test_max_delay_no_rate_helps() -> None:
+    """0.3 s is beyond what any proven c of enclosing tolerates at any rate up to
+    the 50-period cap (166.7 Hz): refused with no rate, the largest tolerated delay
+    still named; the ends of the tried range are checked on the team's companion at 100 Hz."""
+    d = assemble(load("enclosing", ["runtime.max_delay=0.3"])).design
+    assert d.refusal is not None and d.delay_required_rate is None and d.max_delay_periods == 15
+    assert "no control_rate up to 166.7 Hz helps" in d.refusal
+    assert "the largest delay any of them tolerates is 2 control periods" in d.refusal
+    L1 = assemble(load("enclosing")).network.L1_csr.toarray()
+    for c in (d.c_proposed, d.bounds.proven):  # at 100 Hz 0.3 s is 30 periods; both are unstable at 8
+        assert team_radius(L1, c, 1 / 100, 8) >= 1
+
+
 def test_given_c_below_max_delay_is_a_warning() -> None:
     """A given c whose margin is below max_delay: a warning naming both, no refusal."""
     d = assemble(load("enclosing", ["runtime.max_delay=0.1", "controller.c=2.251"])).design

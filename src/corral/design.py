@@ -1257,17 +1257,20 @@ def _delayed_blocks(lams: NDArray[np.complex128], Ad: Array, Bd: Array, K_eff: A
 
     Returns
     -------
-    (len(lams), n + m d, n + m d) complex ndarray
+    (len(lams), n + m d, n + m d) ndarray
+        Real when every lambda is.
     """
     n, m = Bd.shape
     G = np.asarray(Bd @ K_eff)
+    real = not np.any(lams.imag)
+    lam = lams.real if real else lams  # real matrices where every mode is real (a quarter of the work)
     if d == 0:
-        return np.asarray(Ad[None, :, :] + lams[:, None, None] * G[None, :, :])
+        return np.asarray(Ad[None, :, :] + lam[:, None, None] * G[None, :, :])
     size = n + m * d
-    mats = np.zeros((len(lams), size, size), dtype=complex)
+    mats = np.zeros((len(lams), size, size), dtype=float if real else complex)
     mats[:, :n, :n] = Ad
     mats[:, :n, size - m :] = Bd  # the oldest input y_{k-d} acts now
-    mats[:, n : n + m, :n] = lams[:, None, None] * K_eff[None, :, :]  # y_k enters the first slot
+    mats[:, n : n + m, :n] = lam[:, None, None] * K_eff[None, :, :]  # y_k enters the first slot
     for j in range(1, d):  # every other slot moves one older
         mats[:, n + m * j : n + m * (j + 1), n + m * (j - 1) : n + m * j] = np.eye(m)
     return mats
@@ -1283,16 +1286,8 @@ def _delayed_radius(lams: NDArray[np.complex128], Ad: Array, Bd: Array, K_eff: A
     return float(np.abs(np.linalg.eigvals(_delayed_blocks(lams, Ad, Bd, K_eff, d))).max())
 
 
-def _margin(
-    lams: NDArray[np.complex128], Ad: Array, Bd: Array, K_eff: Array, d_max: int, longest_first: bool = False
-) -> int:
-    """The largest d in 0..d_max with every delay 0..d stable, or -1 (see :func:`delay_margin`).
-
-    ``longest_first``: try ``d_max`` first (one matrix rejects most gains that
-    cannot reach it; the answer is the same).
-    """
-    if longest_first and d_max > 0 and _delayed_radius(lams, Ad, Bd, K_eff, d_max) >= 1.0:
-        d_max -= 1
+def _margin(lams: NDArray[np.complex128], Ad: Array, Bd: Array, K_eff: Array, d_max: int) -> int:
+    """The largest d in 0..d_max with every delay 0..d stable, or -1 (see :func:`delay_margin`)."""
     for d in range(d_max + 1):
         if _delayed_radius(lams, Ad, Bd, K_eff, d) >= 1.0:
             return d - 1
@@ -1479,7 +1474,10 @@ class _Sampler:
     def covers(self, c: float, period: float, periods: int) -> bool:
         """Whether the loop with this c is stable for every delay ``0..periods``."""
         Ad, Bd = zoh(period)
-        return _margin(self.lams, np.asarray(Ad), np.asarray(Bd), self.K_eff(c), periods, True) >= periods
+        Ad, Bd, K_eff = np.asarray(Ad), np.asarray(Bd), self.K_eff(c)
+        if periods > 0 and _delayed_radius(self.lams, Ad, Bd, K_eff, periods) >= 1.0:
+            return False  # one matrix rejects most gains that cannot reach it
+        return _margin(self.lams, Ad, Bd, K_eff, periods) >= periods
 
     def delay_rate(self, tries: Sequence[float], delay: float, rate: float) -> tuple[float, float] | None:
         """The smallest control rate at which some c of ``tries`` tolerates ``delay`` seconds, and that c.
@@ -1995,7 +1993,11 @@ def _delay_refusal(
             f"{_count(max(0, math.ceil(delay_s * r - 1e-9)))})"
         )
     else:
-        what.append(f"no control_rate up to {DELAY_RATE_CEILING:g} Hz helps")
+        top = min(DELAY_RATE_CEILING, DELAY_MAX_PERIODS / delay_s) if delay_s > 0 else DELAY_RATE_CEILING
+        what.append(
+            f"no control_rate up to {top:.4g} Hz helps"
+            + (f" (beyond it the delay is more than {DELAY_MAX_PERIODS} periods)" if top < DELAY_RATE_CEILING else "")
+        )
     if sampler.law == "continuous" and sampler.kappa > 0:
         what.append("lower mu/kappa")
     what.append("reduce the delay")
