@@ -173,3 +173,48 @@ def test_bad_launch_arguments_get_one_line_errors(args, words, capsys):
     assert main(["launch", "enclosing", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and words in err[0], err
+
+
+def test_a_twist_drives_the_robot_through_its_own_velocity_loop():
+    """twist_to_accel is the head acceleration whose force and torque make v' = (v_cmd - v)/tau, w' = ...."""
+    from corral.model import inverse_input_map
+    from corral.runtime.agent import twist_to_accel
+
+    pb = assemble(load("enclosing"))
+    body = robot_view(pb, "R1").body
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        th, v, w = rng.uniform(-3, 3), rng.normal(scale=0.2), rng.normal(scale=1.0)
+        pose, vel = np.array([0.1, -0.2, th]), np.array([v * np.cos(th), v * np.sin(th), w])
+        cmd = rng.normal(scale=[0.2, 1.0])
+        u = twist_to_accel(pose, vel, cmd, body, 0.02)
+        f, tau = inverse_input_map(np.array([0.1, -0.2, th, v, w]), u, body.head_offset, body.mass, body.inertia)
+        assert np.isclose(f / body.mass, (cmd[0] - v) / 0.02) and np.isclose(tau / body.inertia, (cmd[1] - w) / 0.02)
+    di = twist_to_accel(np.zeros(3), np.array([0.1, -0.1, 0.0]), np.array([0.3, 0.0]), body, 0.5, headings=False)
+    assert np.allclose(di, [0.4, 0.2])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
+def test_a_world_that_takes_twists_converges(dynamics):
+    pb = assemble(load("enclosing", ["duration=20", "runtime.command=twist", f"dynamics={dynamics}"]))
+    s = launch_inproc(pb).summary()
+    assert s["converged"] and s["final_error"] < 1e-4, s["final_error"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["enclosing", "cluster"])
+def test_a_lockstep_launch_at_the_delay_margin_converges_and_at_four_times_it_does_not(name):
+    """Every state the law uses d periods old (the tracker's latency, no prediction): check's delay margin."""
+    from corral.report import check_report
+
+    pb = assemble(load(name))
+    d = check_report(pb)["sampled_data"]["delay_margin_periods"]
+    T = 1.0 / pb.scenario.control_rate
+    assert d is not None and d >= 1
+    runs = {}
+    for mult in (1, 4):
+        sets = ["duration=40", f"runtime.tracker_latency={mult * d * T}", "runtime.predict=false"]
+        runs[mult] = launch_inproc(assemble(load(name, sets))).summary()
+    assert runs[1]["converged"], runs[1]["final_error"]
+    assert not runs[4]["converged"], runs[4]["final_error"]

@@ -43,6 +43,7 @@ from ..problem import Problem
 from ..safety import SafetySettings
 from ..scenario.spec import RuntimeSpec
 from ..sim.safety_filter import Others, filter_one
+from ..sim.stages import Observation
 from ..view import Body, RobotController, RobotView, robot_views
 from .messages import CommandMsg, Message, PoseMsg, StateMsg, valid
 
@@ -318,3 +319,63 @@ def agents_for(pb: Problem) -> list[Agent]:
     bodies = {v.id: v.body for v in views} if filtered else {}
     obstacles = tuple(getattr(pb, "obstacles", ())) if filtered else ()
     return [Agent(v, pb.scenario.runtime, headings, safety if filtered else None, obstacles, bodies) for v in views]
+
+
+def twist_to_accel(pose: Array, velocity: Array, twist: Array, body: Body, tau: float, headings: bool = True) -> Array:
+    """The head-point acceleration of a velocity-controlled robot given a Twist (the world's ``command = "twist"``).
+
+    The robot's own velocity loop drives its speeds to the command at the rate
+    ``1 / tau``: ``v' = (v_cmd - v) / tau``, ``omega' = (omega_cmd - omega) / tau``
+    (a unicycle; its force and torque are those, times mass and inertia, which
+    the actuator then clips), or ``p'' = (v_cmd - p') / tau`` (a double
+    integrator, ``twist = [vx, vy]``); returned as the head-point acceleration
+    those give (the input map of gcc-math.md section 2, forwards).
+
+    Parameters
+    ----------
+    pose : (3,) array_like
+        ``[x, y, theta]`` of the centre.
+    velocity : (3,) array_like
+        ``[vx, vy, omega]`` of the centre.
+    twist : (2,) array_like
+        ``[v, omega]`` (unicycle) or ``[vx, vy]`` (double integrator).
+    body : Body
+        Its head offset, mass and inertia.
+    tau : float
+        The velocity loop's time constant (s).
+    headings : bool
+        False for a double integrator.
+
+    Returns
+    -------
+    (2,) ndarray
+    """
+    tw = np.asarray(twist, dtype=float)
+    vel = np.asarray(velocity, dtype=float)
+    if not headings:
+        return np.asarray((tw - vel[:2]) / tau, dtype=float)
+    th = float(np.asarray(pose, dtype=float)[2])
+    c, s = math.cos(th), math.sin(th)
+    v, w, l = vel[0] * c + vel[1] * s, float(vel[2]), float(body.head_offset)
+    a, alpha = (tw[0] - v) / tau, (tw[1] - w) / tau  # F / m and tau / J
+    return np.array(
+        [c * a - l * s * alpha - v * w * s - l * w * w * c, s * a + l * c * alpha + v * w * c - l * w * w * s]
+    )
+
+
+def tracked(obs: Observation, i: int, offset: float) -> tuple[Array, Array]:
+    """Robot ``i``'s centre pose ``[x, y, theta]`` and velocity ``[vx, vy, omega]`` in copy 0 of ``obs``.
+
+    For a unicycle from its pose and head-point velocity (``v`` along the heading,
+    ``omega`` from the head point's sideways speed over ``offset``); for a double
+    integrator (no headings) its head point, heading 0.
+    """
+    heads = np.asarray(obs.heads)[0]
+    if obs.pose is None:
+        return np.array([heads[i, 0], heads[i, 2], 0.0]), np.array([heads[i, 1], heads[i, 3], 0.0])
+    x, y, th = (float(v) for v in np.asarray(obs.pose)[0, i])
+    c, s = math.cos(th), math.sin(th)
+    hvx, hvy = float(heads[i, 1]), float(heads[i, 3])
+    v = hvx * c + hvy * s
+    w = (-hvx * s + hvy * c) / offset if offset > 0 else 0.0
+    return np.array([x, y, th]), np.array([v * c, v * s, w])

@@ -23,7 +23,6 @@ message an agent used) and ``faults``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -35,7 +34,7 @@ from ..problem import Problem
 from ..sim.engine import simulate
 from ..sim.result import Result
 from ..sim.stages import Observation
-from .agent import Agent, agents_for
+from .agent import Agent, agents_for, tracked, twist_to_accel
 from .messages import CommandMsg, Message, PoseMsg
 from .transport import Faults, FaultyTransport, InProcBus, command_topic, pose_topic, state_topic
 
@@ -77,6 +76,7 @@ class Lockstep:
     _commands: dict[str, CommandMsg] = field(init=False, default_factory=dict)
     _pending: list[tuple[float, str, PoseMsg]] = field(init=False, default_factory=list)
     _seq: int = field(init=False, default=0)
+    _state: dict[str, tuple[Array, Array]] = field(init=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         self.law = self.pb.scenario.controller.law
@@ -105,19 +105,10 @@ class Lockstep:
         """What the tracker measures at ``obs.t``: every robot's and target's pose and velocity."""
         rt = self.pb.scenario.runtime
         t, out = float(obs.t), []
-        heads = np.asarray(obs.heads)[0]
+        offsets = [a.view.body.head_offset for a in self.agents]
         for i, rid in enumerate(self._ids):
-            if obs.pose is not None:
-                x, y, th = (float(v) for v in np.asarray(obs.pose)[0, i])
-                c, s = math.cos(th), math.sin(th)
-                hvx, hvy = float(heads[i, 1]), float(heads[i, 3])
-                v = hvx * c + hvy * s
-                l = float(self.agents[i].view.body.head_offset)
-                w = (-hvx * s + hvy * c) / l if l > 0 else 0.0
-                pose, vel = np.array([x, y, th]), np.array([v * c, v * s, w])
-            else:
-                pose = np.array([heads[i, 0], heads[i, 2], 0.0])
-                vel = np.array([heads[i, 1], heads[i, 3], 0.0])
+            pose, vel = tracked(obs, i, float(offsets[i]))
+            self._state[rid] = (pose, vel)  # the true state (the twist's robot loop uses it)
             if rt.tracker_noise > 0 or rt.tracker_heading_noise > 0:
                 pose = pose + self._rng.normal(0.0, 1.0, 3) * [
                     rt.tracker_noise,
@@ -158,9 +149,16 @@ class Lockstep:
                 self._net.publish(command_topic(a.id), c)
         self.bus.advance(t)
         u = np.zeros((1, len(self._ids), 2))
+        twist = self.pb.scenario.runtime.command == "twist"
         for i, rid in enumerate(self._ids):
             cmd = self._commands.get(rid)
-            if cmd is not None:
+            if cmd is None:
+                continue
+            if twist:  # a velocity-controlled robot: its own loop tracks the Twist
+                p = self._state[rid]
+                a = self.agents[i]
+                u[0, i] = twist_to_accel(p[0], p[1], cmd.twist, a.view.body, a.view.period, a.headings)
+            else:
                 u[0, i] = cmd.accel
         return u
 

@@ -35,12 +35,20 @@ import numpy as np
 from .._arrays import Array
 from ..problem import Problem
 from ..sim.stages import Observation
-from .agent import STOP_TIME, Agent
+from .agent import STOP_TIME, Agent, tracked, twist_to_accel
 from .messages import CommandMsg, Message, PoseMsg
 from .transport import Callback, Counters, Transport, command_topic, pose_topic, state_topic
 
 #: Longest a process sleeps at once (s), so that a stop request is seen.
 NAP = 0.05
+#: An agent wakes this long after each control instant (s), so that the poses the
+#: tracker published at that instant have arrived (loopback delivers in well under 1 ms).
+AGENT_WAKE = 0.002
+#: At a control instant the world waits at most this share of the control period for
+#: the commands computed for that instant before it integrates on (wall clock; it
+#: catches up after), so that a command acts from its instant, as a robot applying it on
+#: arrival does, and not from the next plant step.
+WORLD_WAIT = 0.5
 
 
 @dataclass
@@ -196,19 +204,21 @@ def run_agent(
     dict
         ``received``, ``dropped``, ``stale_events``, ``held_steps``, ``stopped_steps``,
         ``commands`` (sent), ``late`` (control instants it woke up after the next one),
-        ``sent`` (messages it published) and ``ages_ms`` (the age of every message it
-        used when it arrived, ms).
+        ``sent`` (messages it published), ``ages_ms`` (the age of every message it
+        used when it arrived, ms) and ``cpu_per_step_us`` (its CPU time per control
+        step: reading, the law, the filter and publishing; µs).
     """
     lock = lock if lock is not None else threading.Lock()
     if ages is None:
         ages = []
         subscribe_agent(agent, transport, prefix, lock, clock, ages)
     T = agent.view.period
-    k, sent, late = 0, 0, 0
+    k, sent, late, steps, cpu = 0, 0, 0, 0, 0.0
     while k * T <= duration + 1e-9:
         t = k * T
-        if not clock.sleep_until(t, stop):
+        if not clock.sleep_until(t + AGENT_WAKE, stop):
             break
+        c0 = time.thread_time()
         with lock:
             s = agent.state(t)
             c = agent.command(t)
@@ -217,6 +227,8 @@ def run_agent(
         if c is not None:
             transport.publish(command_topic(agent.id), c)
             sent += 1
+        cpu += time.thread_time() - c0
+        steps += 1
         k += 1
         behind = math.floor(clock.now() / T) - k  # control instants already past
         if behind > 0:
@@ -226,6 +238,7 @@ def run_agent(
     with lock:
         used = [1e3 * a for a in ages]
     return {
+        "cpu_per_step_us": 1e6 * cpu / steps if steps else None,
         "sent": sent + (k - late),
         "ages_ms": used,
         "received": n.received,
@@ -266,6 +279,8 @@ class LiveWorld:
     _seq: int = field(init=False, default=0)
     _step: int = field(init=False, default=0)
     watchdog_stops: int = field(init=False, default=0)
+    #: How late each command arrived after the control instant it was computed for (s).
+    command_ages: list[float] = field(init=False, default_factory=list)
 
     def __post_init__(self) -> None:
         sc = self.pb.scenario
@@ -273,6 +288,11 @@ class LiveWorld:
         self._ids, self._targets = tuple(self.pb.network.followers), tuple(self.pb.network.targets)
         self._every = max(1, round(1.0 / (sc.runtime.tracker_rate * sc.dt)))
         self._offsets = np.asarray(self.pb.robots.head_offset, dtype=float) * np.ones(len(self._ids))
+        from ..view import robot_views
+
+        self._bodies = [v.body for v in robot_views(self.pb)]
+        self._period = 1.0 / sc.control_rate
+        self._hold = sc.hold
         self._rng = np.random.default_rng(sc.seed + 7)
         for i in self._ids:
             self.transport.subscribe(command_topic(i), self._command)
@@ -286,21 +306,25 @@ class LiveWorld:
                 old = self._commands.get(msg.sender)
                 if old is None or msg.stamp >= old.stamp:
                     self._commands[msg.sender] = msg
-                    self._arrived[msg.sender] = self.clock.now()
+                    self._arrived[msg.sender] = now = self.clock.now()
+                    self.command_ages.append(now - float(msg.stamp))
+
+    def _await(self, t: float) -> None:
+        """Wait (up to :data:`WORLD_WAIT` of a period) until every robot's command is for ``t`` or later."""
+        if self.stop is not None and self.stop.is_set():
+            return
+        end = self.clock.start + t + WORLD_WAIT * self._period
+        while time.time() < end:
+            with self._lock:
+                if all((c := self._commands.get(r)) is not None and c.stamp >= t - 1e-9 for r in self._ids):
+                    return
+            time.sleep(2e-4)
 
     def _poses(self, obs: Observation) -> list[tuple[str, PoseMsg]]:
         rt, t = self.pb.scenario.runtime, float(obs.t)
-        heads, out = np.asarray(obs.heads)[0], []
+        out = []
         for i, rid in enumerate(self._ids):
-            if obs.pose is not None:
-                x, y, th = (float(v) for v in np.asarray(obs.pose)[0, i])
-                c, s = math.cos(th), math.sin(th)
-                v = float(heads[i, 1]) * c + float(heads[i, 3]) * s
-                l = float(self._offsets[i])
-                w = (-float(heads[i, 1]) * s + float(heads[i, 3]) * c) / l if l > 0 else 0.0
-                pose, vel = np.array([x, y, th]), np.array([v * c, v * s, w])
-            else:
-                pose, vel = np.array([heads[i, 0], heads[i, 2], 0.0]), np.array([heads[i, 1], heads[i, 3], 0.0])
+            pose, vel = tracked(obs, i, float(self._offsets[i]))
             if rt.tracker_noise > 0 or rt.tracker_heading_noise > 0:
                 sd = [rt.tracker_noise, rt.tracker_noise, rt.tracker_heading_noise]
                 pose = pose + self._rng.normal(0.0, 1.0, 3) * sd
@@ -326,10 +350,13 @@ class LiveWorld:
         while self._pending and self._pending[0][0] <= t + 1e-12:
             _, _, rid, msg = heapq.heappop(self._pending)
             self.transport.publish(pose_topic(rid), msg)
+        if (self._step - 1) % self._hold == 0:  # a control instant: the commands for it, if they come soon
+            self._await(t)
         u = np.zeros((1, len(self._ids), 2))
         heads = np.asarray(obs.heads)[0]
         limit = rt.stale_timeout + rt.stop_after
         now = self.clock.now()
+        twist = rt.command == "twist"
         with self._lock:
             for i, rid in enumerate(self._ids):
                 cmd = self._commands.get(rid)
@@ -338,6 +365,10 @@ class LiveWorld:
                 if now - self._arrived[rid] > limit:  # the robot's own watchdog: its controller is gone
                     u[0, i] = -np.array([heads[i, 1], heads[i, 3]]) / STOP_TIME
                     self.watchdog_stops += 1
+                elif twist:  # a velocity-controlled robot: its own loop tracks the Twist
+                    pose, vel = tracked(obs, i, float(self._offsets[i]))
+                    body = self._bodies[i]
+                    u[0, i] = twist_to_accel(pose, vel, cmd.twist, body, self._period, obs.pose is not None)
                 else:
                     u[0, i] = cmd.accel
         return u

@@ -29,6 +29,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import CorralError
 from ..problem import Problem
 from .live import Clock, DelayLine, LiveWorld, delayed, latency_ms, run_agent, subscribe_agent
@@ -86,6 +88,17 @@ def make_transport(kind: str, prefix: str, listen: list[str], connect: list[str]
     except ImportError as e:
         raise CorralError(str(e)) from None
     raise CorralError(f"unknown transport {kind!r}; expected one of {', '.join(KINDS)}")
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child, before exec
+    """Linux: the agent gets SIGTERM when the launcher dies, however it dies (no orphan agents)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 def _faulty(inner: Any, faults: Faults) -> tuple[Any, DelayLine | None]:
@@ -255,7 +268,11 @@ def launch_processes(
                 cmd = _agent_command(scenario, rid, kind, ep, world_ep, domain, replace(f, seed=f.seed + i), folder)
                 log = (folder / f"{rid}.log").open("wb")
                 logs.append(log)
-                procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL))
+                procs.append(
+                    subprocess.Popen(
+                        cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent
+                    )
+                )
             end = time.time() + READY_TIMEOUT
             for rid, p in zip(ids, procs, strict=True):
                 while not (folder / f"{rid}.ready").exists():
@@ -312,6 +329,12 @@ def launch_processes(
         "late_control_steps": sum(int(s.get("late", 0)) for s in stats),
         "watchdog_stops": world.watchdog_stops,
         "restarts": chaos.restarts,
+        "command_latency_ms": latency_ms([1e3 * a for a in world.command_ages]),
+        "agent_cpu_per_step_us": (
+            float(np.median([s["cpu_per_step_us"] for s in stats if s.get("cpu_per_step_us") is not None]))
+            if stats
+            else None
+        ),
     }
     return replace(res, network=network)
 
@@ -362,8 +385,11 @@ class _Outages:
             cmd += ["--start", repr(start)]
             log = (folder / f"{rid}.restart.log").open("wb")
             logs.append(log)
-            procs[i] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+            procs[i] = subprocess.Popen(
+                cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent
+            )
             self.restarts += 1
+        self._stop.wait()  # alive until the run ends: a child's death signal follows the thread that started it
 
     def close(self) -> None:
         self._stop.set()
