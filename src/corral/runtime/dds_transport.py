@@ -26,7 +26,16 @@ PoseStamped becomes a :class:`~corral.runtime.messages.PoseMsg` whose
 velocity is the finite difference of the robot's successive ROS poses
 (:func:`corral.runtime.wire.pose_from_ros`), a Twist a
 :class:`~corral.runtime.messages.CommandMsg` stamped by the transport's clock
-at arrival (a Twist has no stamp).  So corral processes talk with full
+at arrival (a Twist has no stamp).
+
+Stamps: corral's messages carry the run's time ``t`` (seconds since the run's
+start), ROS 2 headers absolute time (ROS 2's system clock, Unix seconds).  A
+transport made with ``epoch`` (the run's start, what ``corral agent --start``
+takes) writes ``epoch + t`` in the PoseStamped it sends, reads ``stamp - epoch``
+from the ones it receives, and stamps a Twist that arrives with the run's
+clock, ``clock() - epoch``; its full messages carry ``t`` as they are.  With
+the default ``epoch = 0`` the ROS topics carry run time too (corral processes
+alone).  So corral processes talk with full
 information, and a ROS 2 node that publishes PoseStamped on ``rt/<robot>/pose``
 and subscribes Twist on ``rt/<robot>/cmd_vel`` stands in for the tracker and
 the robot.
@@ -46,6 +55,7 @@ a bad one is dropped, never raised.
 from __future__ import annotations
 
 import functools
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -189,12 +199,20 @@ class DdsTransport:
     frame_id : str
         The frame of the PoseStamped it sends.
     clock : callable, optional
-        Stamps a Twist from a ROS node at its arrival (s; default ``time.time``, ROS 2's system clock).
+        Absolute time (s; default ``time.time``, ROS 2's system clock): a Twist from
+        a ROS node is stamped ``clock() - epoch`` at its arrival.
     depth : int
         The history each writer and reader keeps.
+    epoch : float
+        The run's start (Unix seconds): the stamps of the ROS topics are ``epoch``
+        plus the run's time (module docstring).  An attribute, so that a process
+        that learns the start only after subscribing can set it then (before any
+        ROS message that it uses arrives).
 
     Attributes
     ----------
+    epoch : float
+        As above.
     counters : WireCounters
         What was sent, received, delivered, dropped and ignored.
 
@@ -213,12 +231,16 @@ class DdsTransport:
         frame_id: str = "world",
         clock: Callable[[], float] = time.time,
         depth: int = 10,
+        epoch: float = 0.0,
     ) -> None:
         if not prefix or prefix.startswith("/") or prefix.endswith("/"):
             raise ValueError(f"DDS topic prefix {prefix!r} must be non-empty, without an outer '/'")
         self._dds = dds = _cyclonedds()
         self._types = idl_types()
+        if not math.isfinite(epoch):
+            raise ValueError(f"DDS epoch must be finite, got {epoch}")
         self.prefix, self.holonomic, self.frame_id, self.clock = prefix, holonomic, frame_id, clock
+        self.epoch = float(epoch)
         self.counters = WireCounters()
         self._domain = dds["domain"].Domain(domain_id, config) if config is not None else None
         self._dp = dds["domain"].DomainParticipant(domain_id)
@@ -276,7 +298,7 @@ class DdsTransport:
         out = []
         for name, key in dds_topics(topic, self.prefix):
             if key == "pose_stamped" and isinstance(msg, PoseMsg):
-                data = encode_pose_stamped(msg, self.frame_id)
+                data = encode_pose_stamped(msg, self.frame_id, self.epoch)
             elif key == "twist" and isinstance(msg, CommandMsg):
                 data = encode_twist(msg, self.holonomic)
             else:
@@ -333,9 +355,9 @@ class DdsTransport:
                     return (
                         None
                         if tw is None
-                        else command_from_twist(robot, state["seq"], self.clock(), tw, self.holonomic)
+                        else command_from_twist(robot, state["seq"], self.clock() - self.epoch, tw, self.holonomic)
                     )
-                rp = decode_pose_stamped(data)
+                rp = decode_pose_stamped(data, self.epoch)
                 if rp is None:
                     return None
                 msg = pose_from_ros(robot, state["seq"], rp, state["previous"])

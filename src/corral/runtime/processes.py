@@ -51,7 +51,9 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def make_transport(kind: str, prefix: str, listen: list[str], connect: list[str], domain: int = 0) -> Any:
+def make_transport(
+    kind: str, prefix: str, listen: list[str], connect: list[str], domain: int = 0, epoch: float = 0.0
+) -> Any:
     """The transport session of one process.
 
     Parameters
@@ -64,6 +66,9 @@ def make_transport(kind: str, prefix: str, listen: list[str], connect: list[str]
         Zenoh endpoints (``tcp/127.0.0.1:PORT``); unused by DDS.
     domain : int
         The DDS domain.
+    epoch : float
+        The run's start (Unix seconds): DDS stamps its ROS 2 topics in absolute time
+        from it (:class:`~corral.runtime.dds_transport.DdsTransport`); unused by Zenoh.
 
     Returns
     -------
@@ -82,7 +87,7 @@ def make_transport(kind: str, prefix: str, listen: list[str], connect: list[str]
         if kind == "dds":
             from .dds_transport import DdsTransport
 
-            return DdsTransport(domain_id=domain, prefix=prefix)
+            return DdsTransport(domain_id=domain, prefix=prefix, epoch=epoch)
     except ImportError as e:
         raise CorralError(str(e)) from None
     raise CorralError(f"unknown transport {kind!r}; expected one of {', '.join(KINDS)}")
@@ -132,7 +137,7 @@ def run_agent_process(
     if agent is None:
         known = ", ".join(pb.network.followers[:12])
         raise CorralError(f"--robot {robot}: no follower of that id (followers: {known})")
-    inner = make_transport(kind, pb.scenario.runtime.key_prefix, listen, connect, domain)
+    inner = make_transport(kind, pb.scenario.runtime.key_prefix, listen, connect, domain, start or 0.0)
     net, line = _faulty(inner, faults)
     stop = threading.Event()
     try:
@@ -145,6 +150,8 @@ def run_agent_process(
             if start_file is None or not _wait_for(start_file, READY_TIMEOUT * 2):
                 raise CorralError("no start epoch came (--start or --start-file)")
             start = float(start_file.read_text().strip())
+            if hasattr(inner, "epoch"):  # DDS: its ROS 2 stamps from now on
+                inner.epoch = start
         clock.start = start
         out = run_agent(agent, net, clock, pb.scenario.duration, pb.scenario.runtime.key_prefix, stop, lock, ages)
     finally:
@@ -408,10 +415,11 @@ def run_world(
 
     pb.require()
     f = faults if faults is not None else Faults()
-    inner = make_transport(kind, pb.scenario.runtime.key_prefix, listen, connect, domain)
+    start = start if start is not None else time.time() + 1.0
+    inner = make_transport(kind, pb.scenario.runtime.key_prefix, listen, connect, domain, start)
     net, line = _faulty(inner, f)
     try:
-        world = LiveWorld(pb, net, Clock(start if start is not None else time.time() + 1.0))
+        world = LiveWorld(pb, net, Clock(start))
         res = simulate(pb, controller=world, engine="reference", safety_filter=False, hold=1, **simulate_options)
     finally:
         if line is not None:

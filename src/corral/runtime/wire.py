@@ -26,6 +26,15 @@ Two families of types:
   flag); :func:`pose_from_ros` and :func:`command_from_twist` make corral
   messages of them, the velocity estimated from the previous pose.
 
+Stamps: corral's own types carry the run's time (``t = time.time() - start``,
+:class:`~corral.runtime.live.Clock`), as every corral process keeps it; a ROS 2
+header carries absolute time (seconds since the Unix epoch, ROS 2's system
+clock).  The ROS encoders and decoders take that ``epoch`` (the run's
+``start``): :func:`encode_pose_stamped` writes ``epoch + t``,
+:func:`decode_pose_stamped` gives ``stamp - epoch``, each computed from whole
+and fractional seconds apart so that a stamp near ``2**31`` s keeps its
+nanoseconds (a float of ``sec + nanosec`` alone keeps about 0.2 microseconds).
+
 A decoder returns None for bytes that are not a message of its type (a wrong
 length, a bad header, a string without its NUL or not UTF-8, a bool neither 0
 nor 1); it never raises.  It does not judge the numbers: a non-finite one
@@ -236,7 +245,7 @@ def decode(kind: str, data: bytes) -> Message | None:
 
 
 class RosPose(NamedTuple):
-    """The content of a ``geometry_msgs/msg/PoseStamped``."""
+    """The content of a ``geometry_msgs/msg/PoseStamped`` (``stamp`` in seconds after the decoder's epoch)."""
 
     stamp: float
     frame_id: str
@@ -244,35 +253,71 @@ class RosPose(NamedTuple):
     orientation: tuple[float, float, float, float]
 
 
-def ros_time(stamp: float) -> tuple[int, int]:
-    """``builtin_interfaces/Time`` of a time in seconds: ``(sec, nanosec)``, ``0 <= nanosec < 10**9``.
+def ros_time(stamp: float, epoch: float = 0.0) -> tuple[int, int]:
+    """``builtin_interfaces/Time`` of the time ``epoch + stamp`` (s): ``(sec, nanosec)``, ``0 <= nanosec < 10**9``.
+
+    Parameters
+    ----------
+    stamp : float
+        A run time (s), or an absolute time with ``epoch = 0``.
+    epoch : float
+        The run's start (Unix seconds); its whole seconds are added apart, exactly.
+
+    Returns
+    -------
+    (int, int)
 
     Raises
     ------
     ValueError
         For a non-finite time or one outside int32 seconds.
+
+    Examples
+    --------
+    >>> ros_time(0.25, epoch=1_800_000_000.5)
+    (1800000000, 750000000)
     """
-    if not math.isfinite(stamp):
-        raise ValueError(f"a ROS 2 time must be finite, got {stamp}")
-    sec = math.floor(stamp)
-    ns = round((stamp - sec) * 1e9)
+    if not (math.isfinite(stamp) and math.isfinite(epoch)):
+        raise ValueError(f"a ROS 2 time must be finite, got {stamp} after epoch {epoch}")
+    whole = math.floor(epoch)
+    rest = (epoch - whole) + stamp
+    sec = math.floor(rest)
+    ns = round((rest - sec) * 1e9)
     if ns >= 1_000_000_000:
         sec, ns = sec + 1, ns - 1_000_000_000
+    sec += whole
     if not -_INT32 <= sec < _INT32:
-        raise ValueError(f"a ROS 2 time must fit int32 seconds, got {stamp}")
+        raise ValueError(f"a ROS 2 time must fit int32 seconds, got {stamp} after epoch {epoch}")
     return sec, ns
 
 
-def encode_pose_stamped(msg: PoseMsg, frame_id: str = "world") -> bytes:
+def from_ros_time(sec: int, nanosec: int, epoch: float = 0.0) -> float:
+    """The run time (s) of the ROS 2 time ``(sec, nanosec)``: that time less ``epoch``.
+
+    The inverse of :func:`ros_time` (to a nanosecond, for a run time whose
+    float holds one).
+
+    Examples
+    --------
+    >>> from_ros_time(1800000000, 750000000, epoch=1_800_000_000.5)
+    0.25
+    """
+    whole = math.floor(epoch)
+    return (sec - whole) + (nanosec * 1e-9 - (epoch - whole))
+
+
+def encode_pose_stamped(msg: PoseMsg, frame_id: str = "world", epoch: float = 0.0) -> bytes:
     """The CDR bytes of a ``geometry_msgs/msg/PoseStamped`` of a tracked pose.
 
     Parameters
     ----------
     msg : PoseMsg
-        Its stamp goes in the header, ``[x, y, theta]`` in the pose (``z = 0``,
-        the quaternion of a rotation by ``theta`` about z).
+        Its stamp (run time) plus ``epoch`` goes in the header, ``[x, y, theta]``
+        in the pose (``z = 0``, the quaternion of a rotation by ``theta`` about z).
     frame_id : str
         The header's frame.
+    epoch : float
+        The run's start (Unix seconds): the header is absolute time, as ROS 2 stamps are.
 
     Returns
     -------
@@ -284,7 +329,7 @@ def encode_pose_stamped(msg: PoseMsg, frame_id: str = "world") -> bytes:
         For a stamp that a ROS 2 time cannot hold (:func:`ros_time`) or a pose
         of the wrong size.
     """
-    sec, ns = ros_time(float(msg.stamp))
+    sec, ns = ros_time(float(msg.stamp), epoch)
     x, y, th = struct.unpack("<3d", _f8(msg.pose, 3, "pose"))
     return (
         HEADER
@@ -294,8 +339,12 @@ def encode_pose_stamped(msg: PoseMsg, frame_id: str = "world") -> bytes:
     )
 
 
-def decode_pose_stamped(data: bytes) -> RosPose | None:
-    """The content of ``geometry_msgs/msg/PoseStamped`` CDR bytes, or None when they are not one."""
+def decode_pose_stamped(data: bytes, epoch: float = 0.0) -> RosPose | None:
+    """The content of ``geometry_msgs/msg/PoseStamped`` CDR bytes, or None when they are not one.
+
+    Its ``stamp`` is the header's time less ``epoch`` (:func:`from_ros_time`): the
+    run time, with ``epoch`` the run's start.
+    """
     if type(data) is not bytes:
         data = bytes(data)
     if len(data) < 16 or data[:4] != HEADER:
@@ -309,7 +358,7 @@ def decode_pose_stamped(data: bytes) -> RosPose | None:
     if not _tail_ok(data, at + _SEVEN.size):
         return None
     p = _SEVEN.unpack_from(data, at)
-    return RosPose(sec + ns * 1e-9, frame, (p[0], p[1], p[2]), (p[3], p[4], p[5], p[6]))
+    return RosPose(from_ros_time(sec, ns, epoch), frame, (p[0], p[1], p[2]), (p[3], p[4], p[5], p[6]))
 
 
 def yaw(q: tuple[float, float, float, float]) -> float:
