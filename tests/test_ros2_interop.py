@@ -115,7 +115,7 @@ weight = 1.0
 
 #: The ROS 2 side: a plain rclpy node, knowing nothing of corral.
 NODE = r'''
-"""Simulates kinematic unicycles for ROS 2 controllers: Twist in on /<robot>/cmd_vel, PoseStamped out on /<robot>/pose."""
+"""Kinematic unicycles for ROS 2 controllers: Twist in on /<robot>/cmd_vel, PoseStamped out on /<robot>/pose."""
 import argparse, json, math, time
 
 import rclpy
@@ -188,7 +188,8 @@ while True:
     for r, (x, y, th) in robots.items():  # exact motion on the arc of the latest (v, omega)
         v, w = twist[r]
         if abs(w) > 1e-9:
-            x, y = x + v / w * (math.sin(th + w * dt) - math.sin(th)), y - v / w * (math.cos(th + w * dt) - math.cos(th))
+            x += v / w * (math.sin(th + w * dt) - math.sin(th))
+            y -= v / w * (math.cos(th + w * dt) - math.cos(th))
         else:
             x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
         robots[r] = [x, y, math.remainder(th + w * dt, math.tau)]
@@ -203,6 +204,8 @@ while True:
     if now >= end:
         break
     next_tick += step
+    if next_tick < now:  # it fell behind (a busy machine): resume at 100 Hz from now, no burst of catch-up steps
+        next_tick = now + step
 out = {"t": last - a.epoch, "poses": robots, "twists": count, "last_twist": last_twist, "trace": trace, "steps": k}
 with open(a.out, "w") as f:
     json.dump(out, f)
@@ -213,12 +216,13 @@ rclpy.shutdown()
 #: Runs inside the namespaces: the node, one `corral agent` per follower, and a corral DdsTransport
 #: that watches the stamps; every child is killed and waited for in a finally (and dies with this
 #: process: PR_SET_PDEATHSIG).
-LAUNCHER = r'''
+LAUNCHER = r"""
 import ctypes, json, os, signal, subprocess, sys, time
 from pathlib import Path
 
 args = json.loads(sys.argv[1])
 here = Path(args["dir"])
+CLI = "import sys; from corral.cli import main; sys.exit(main(sys.argv[1:]))"
 libc = ctypes.CDLL(None, use_errno=True)
 
 
@@ -245,7 +249,7 @@ try:
                         "--duration", repr(args["duration"]), "--out", str(here / "node.json"),
                         "--echo", args["echo"]], "node", env))
     for r in args["robots"]:
-        procs.append(start([sys.executable, "-c", "import sys; from corral.cli import main; sys.exit(main(sys.argv[1:]))",
+        procs.append(start([sys.executable, "-c", CLI,
                             "agent", str(here / "scenario.toml"), "--robot", r, "--transport", "dds",
                             "--domain", str(args["domain"]), "--start", repr(epoch), "--quiet",
                             "--stats", str(here / f"{r}.json")], r))
@@ -273,7 +277,7 @@ finally:
         p.wait()
     if monitor is not None:
         monitor.close()
-'''
+"""
 
 DOMAIN = 42  # any domain: nothing else is in the namespace; not 0, so that --domain and ROS_DOMAIN_ID are used
 #: The robot whose poses and echoed Twists corral's own observer watches.
@@ -440,10 +444,11 @@ def test_a_real_rclpy_node_s_robots_reach_formation_under_corral_agents_over_dds
     assert start_err.min() > 0.1, start_err
     heads = _heads(node["poses"], ids, offset)
     err = np.linalg.norm(heads - _references(pb, t_end), axis=1)
-    # TOL: the centralised run of this scenario ends 3e-5 m from its references; over the wall clock a
-    # pose is up to a 20 ms publishing period plus delivery old when an agent uses it, and the reference
-    # moves at 0.075 m/s, so a few millimetres; 0.02 m is half a robot's radius, and what a second's
-    # error in the run's clock (0.075 m) or ROS stamps taken as run time would far exceed
+    # TOL: the centralised run of this scenario ends 3e-5 m from its references, and this one ended within
+    # 0.5 mm (worst over its last 3 s: 0.9 mm) in 5 runs on a loaded machine (load average 6 on 2 cores);
+    # 0.02 m leaves a margin of 20 for a busier one, and is still less than what it must catch: a formation
+    # of centres instead of head points is head_offset = 0.03 m off, a run clock off by a second 0.075 m
+    # (the reference turns at 0.3 rad/s on 0.25 m), ROS stamps taken as run time never converge at all
     tol = 0.02
     assert err.max() < tol, (err, heads.tolist())
     # ... and at the end it stays so: over the last 3 s, every 0.1 s
