@@ -288,6 +288,8 @@ def launch_processes(
                         raise CorralError(f"agent {rid} did not start: {words[0] if words else 'no output'}")
                     time.sleep(0.02)
             start = time.time() + START_AFTER
+            if hasattr(inner, "epoch"):
+                inner.epoch = start  # ROS 2 stamps are absolute: epoch + run time
             (folder / "start.tmp").write_text(repr(start))
             os.replace(folder / "start.tmp", folder / "start")
             world = LiveWorld(pb, net, Clock(start))
