@@ -112,3 +112,30 @@ def test_a_missing_extra_is_one_line(monkeypatch, capsys):
     assert main(["launch", "enclosing", "--transport", "zenoh"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["corral: error: --transport zenoh: the zenoh transport needs its package: x"], err
+
+
+def test_a_zenoh_session_starts_from_the_labs_configuration_file(tmp_path: Path):
+    """--zenoh-config: the lab's file (TLS, access control) with corral's endpoints and scouting put in."""
+    from corral.runtime.zenoh_transport import ZenohTransport
+
+    cfg = tmp_path / "lab.json5"
+    cfg.write_text('{ id: "c0ffee00c0ffee01", mode: "client", scouting: { multicast: { enabled: true } } }')
+    t = ZenohTransport("corral", listen=["tcp/127.0.0.1:0"], config_file=str(cfg))
+    try:
+        assert str(t._session.info.zid()) == "c0ffee00c0ffee01"  # the file's own key
+        # the file said client, which opens only with a router to reach: it opened, so corral's peer mode won
+        assert list(t._session.info.routers_zid()) == []
+    finally:
+        t.close()
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ this is not json5")
+    with pytest.raises(ValueError, match=r"zenoh configuration .*bad\.json5"):
+        ZenohTransport("corral", config_file=str(bad))
+
+
+def test_a_bad_zenoh_configuration_is_one_line(tmp_path: Path, capsys):
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ nope")
+    code = main(["agent", "enclosing", "--robot", "R1", "--zenoh-config", str(bad), "--start", "0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "zenoh configuration" in err[0], err

@@ -220,6 +220,9 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--delay", default="0", metavar="SECONDS", help="delay each message by SECONDS (default 0)")
     a.add_argument("--jitter", default="0", metavar="SECONDS", help="add an exponential delay of this mean")
     a.add_argument("--seed", type=int, default=0, metavar="N", help="seeds the faults and the tracker's noise")
+    a.add_argument(
+        "--zenoh-config", default=None, metavar="FILE", help="zenoh: a JSON5 session configuration (TLS, access)"
+    )
     a.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
     a.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME)")
     a.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress, notes or summary)")
@@ -235,6 +238,9 @@ def _parser() -> argparse.ArgumentParser:
         g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="zenoh: listen here")
         g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="zenoh: connect there")
         g.add_argument("--domain", type=int, default=0, metavar="N", help="dds: the domain id")
+        g.add_argument(
+            "--zenoh-config", default=None, metavar="FILE", help="zenoh: a JSON5 session configuration (TLS, access)"
+        )
         g.add_argument("--start", type=float, default=None, metavar="EPOCH", help="the run's start (time.time())")
         g.add_argument("--loss", default="0", metavar="P", help="drop each message it sends with probability P")
         g.add_argument("--delay", default="0", metavar="SECONDS", help="delay each message it sends")
@@ -818,7 +824,7 @@ def cmd_launch(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> 
             return launch_inproc(pb, faults, **kw)
         from .runtime.processes import launch_processes
 
-        return launch_processes(pb, args.transport, faults, **kw)
+        return launch_processes(pb, args.transport, faults, zenoh_config=args.zenoh_config, **kw)
 
     return cmd_run(args, signals, stdout, simulate)
 
@@ -833,7 +839,7 @@ def cmd_world(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
 
         return run_world(
             pb, args.transport, listen=args.listen, connect=args.connect, domain=args.domain,
-            faults=faults, start=args.start, **kw,
+            faults=faults, start=args.start, zenoh_config=args.zenoh_config, **kw,
         )  # fmt: skip
 
     return cmd_run(args, signals, stdout, simulate)
@@ -861,7 +867,7 @@ def cmd_agent(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
         pb, args.robot, args.transport, listen=args.listen, connect=args.connect, domain=args.domain,
         faults=faults, start=args.start, start_file=Path(args.start_file) if args.start_file else None,
         ready_file=Path(args.ready_file) if args.ready_file else None,
-        stats=Path(args.stats) if args.stats else None,
+        stats=Path(args.stats) if args.stats else None, zenoh_config=args.zenoh_config,
     )  # fmt: skip
     if not args.quiet:
         stdout.say(json.dumps({k: v for k, v in out.items() if k != "ages_ms"}))

@@ -54,7 +54,13 @@ def free_port() -> int:
 
 
 def make_transport(
-    kind: str, prefix: str, listen: list[str], connect: list[str], domain: int = 0, epoch: float = 0.0
+    kind: str,
+    prefix: str,
+    listen: list[str],
+    connect: list[str],
+    domain: int = 0,
+    epoch: float = 0.0,
+    zenoh_config: str | None = None,
 ) -> Any:
     """The transport session of one process.
 
@@ -68,6 +74,8 @@ def make_transport(
         Zenoh endpoints (``tcp/127.0.0.1:PORT``); unused by DDS.
     domain : int
         The DDS domain.
+    zenoh_config : str, optional
+        A zenoh JSON5 configuration file (TLS, access control) for a Zenoh session.
     epoch : float
         The run's start (Unix seconds): DDS stamps its ROS 2 topics in absolute time
         from it (:class:`~corral.runtime.dds_transport.DdsTransport`); unused by Zenoh.
@@ -85,7 +93,10 @@ def make_transport(
         if kind == "zenoh":
             from .zenoh_transport import ZenohTransport
 
-            return ZenohTransport(prefix, listen=listen, connect=connect)
+            try:
+                return ZenohTransport(prefix, listen=listen, connect=connect, config_file=zenoh_config)
+            except ValueError as e:
+                raise CorralError(str(e)) from None
         if kind == "dds":
             from .dds_transport import DdsTransport
 
@@ -137,6 +148,7 @@ def run_agent_process(
     start_file: Path | None,
     ready_file: Path | None,
     stats: Path | None,
+    zenoh_config: str | None = None,
 ) -> dict[str, Any]:
     """One agent as its own process (``corral agent``); its counts.
 
@@ -150,7 +162,7 @@ def run_agent_process(
     if agent is None:
         known = ", ".join(pb.network.followers[:12])
         raise CorralError(f"--robot {robot}: no follower of that id (followers: {known})")
-    inner = make_transport(kind, pb.scenario.runtime.key_prefix, listen, connect, domain, start or 0.0)
+    inner = make_transport(kind, pb.scenario.runtime.key_prefix, listen, connect, domain, start or 0.0, zenoh_config)
     net, line = _faulty(inner, faults)
     stop = threading.Event()
     try:
@@ -182,8 +194,17 @@ def run_agent_process(
 
 
 def _agent_command(
-    scenario: Path, robot: str, kind: str, listen: str, connect: str, domain: int, faults: Faults, folder: Path
+    scenario: Path,
+    robot: str,
+    kind: str,
+    listen: str,
+    connect: str,
+    domain: int,
+    faults: Faults,
+    folder: Path,
+    zenoh_config: str | None = None,
 ) -> list[str]:
+    extra = ["--zenoh-config", str(zenoh_config)] if zenoh_config is not None else []
     return [
         sys.executable,
         "-c",
@@ -214,6 +235,7 @@ def _agent_command(
         str(folder / "start"),
         "--stats",
         str(folder / f"{robot}.json"),
+        *extra,
     ]
 
 
@@ -222,6 +244,7 @@ def launch_processes(
     kind: str,
     faults: Faults | None = None,
     outages: dict[str, tuple[float, float]] | None = None,
+    zenoh_config: str | None = None,
     **simulate_options: Any,
 ) -> Any:
     """Launch ``pb`` with one process per agent over ``kind`` (module docstring).
@@ -237,6 +260,8 @@ def launch_processes(
     outages : dict of str to (float, float), optional
         Agents to kill (SIGKILL) at the first run time and start afresh at the
         second (s): the others go on, and the new agent resumes from the live messages.
+    zenoh_config : str, optional
+        A zenoh JSON5 configuration file every session starts from (TLS, access control).
     **simulate_options
         Passed to :func:`corral.sim.engine.simulate` (``control``, ``progress``).
 
@@ -266,13 +291,15 @@ def launch_processes(
         folder = Path(tmp)
         scenario = folder / "scenario.toml"
         scenario.write_text(dump_toml(pb.scenario))
-        inner = make_transport(kind, prefix, [world_ep], [], domain)
+        inner = make_transport(kind, prefix, [world_ep], [], domain, zenoh_config=zenoh_config)
         net, line = _faulty(inner, replace(f, seed=f.seed + len(ids)))
         try:
             logs = []
             for i, rid in enumerate(ids):
                 ep = f"tcp/127.0.0.1:{free_port()}"
-                cmd = _agent_command(scenario, rid, kind, ep, world_ep, domain, replace(f, seed=f.seed + i), folder)
+                cmd = _agent_command(
+                    scenario, rid, kind, ep, world_ep, domain, replace(f, seed=f.seed + i), folder, zenoh_config
+                )
                 log = (folder / f"{rid}.log").open("wb")
                 logs.append(log)
                 procs.append(
@@ -431,6 +458,7 @@ def run_world(
     domain: int = 0,
     faults: Faults | None = None,
     start: float | None = None,
+    zenoh_config: str | None = None,
     **simulate_options: Any,
 ) -> Any:
     """The world alone on the wall clock (``corral world``): agents run elsewhere.
@@ -444,7 +472,7 @@ def run_world(
     pb.require()
     f = faults if faults is not None else Faults()
     start = start if start is not None else time.time() + 1.0
-    inner = make_transport(kind, pb.scenario.runtime.key_prefix, listen, connect, domain, start)
+    inner = make_transport(kind, pb.scenario.runtime.key_prefix, listen, connect, domain, start, zenoh_config)
     net, line = _faulty(inner, f)
     try:
         world = LiveWorld(pb, net, Clock(start))

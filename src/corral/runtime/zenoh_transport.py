@@ -86,6 +86,10 @@ class ZenohTransport:
         Endpoints of other peers to connect to.
     multicast : bool
         Multicast scouting (off: only the endpoints named).
+    config_file : str, optional
+        A zenoh JSON5 configuration file (e.g. with ``transport.link.tls`` and
+        ``access_control`` for a lab network); the mode, scouting and the endpoints
+        given here are put into it.
 
     Attributes
     ----------
@@ -99,14 +103,32 @@ class ZenohTransport:
     """
 
     def __init__(
-        self, prefix: str = "corral", listen: Sequence[str] = (), connect: Sequence[str] = (), multicast: bool = False
+        self,
+        prefix: str = "corral",
+        listen: Sequence[str] = (),
+        connect: Sequence[str] = (),
+        multicast: bool = False,
+        config_file: str | None = None,
     ) -> None:
         if not prefix or any(c in prefix for c in "*$?#") or prefix.startswith("/") or prefix.endswith("/"):
             raise ValueError(f"zenoh key prefix {prefix!r} must be a non-empty key without wildcards or outer '/'")
         zenoh = _zenoh()
         self.prefix = prefix
         self.counters = WireCounters()
-        self._session = zenoh.open(zenoh.Config.from_json5(config_json(listen, connect, multicast)))
+        if config_file is None:
+            config = zenoh.Config.from_json5(config_json(listen, connect, multicast))
+        else:  # the lab's own session configuration (TLS, access control), with corral's endpoints put in
+            try:
+                config = zenoh.Config.from_file(str(config_file))
+            except Exception as e:  # zenoh raises its own error type for a bad file
+                raise ValueError(
+                    f"zenoh configuration {config_file}: {str(e).splitlines()[0] if str(e) else e}"
+                ) from None
+            for key, value in json.loads(config_json(listen, connect, multicast)).items():
+                if key in ("listen", "connect") and not value["endpoints"]:
+                    continue  # the file's own endpoints, when corral was given none
+                config.insert_json5(key, json.dumps(value))
+        self._session = zenoh.open(config)
         self._pubs: dict[str, Any] = {}
         self._subs: list[Any] = []
         self._lock = threading.Lock()
