@@ -22,6 +22,14 @@ from corral.cli import main
 pytest.importorskip("zenoh", reason="the zenoh extra (pip install 'corral[zenoh]') is not installed")
 
 
+def _shm() -> set[str]:
+    """What is in /dev/shm (a transport that left shared memory behind shows here)."""
+    try:
+        return set(os.listdir("/dev/shm"))
+    except OSError:
+        return set()
+
+
 def _agents_alive() -> list[int]:
     """Pids of corral agent processes (started by a launch) still running."""
     out = []
@@ -42,7 +50,9 @@ def test_a_zenoh_launch_of_enclosing_converges_and_tracks_the_centralised_run():
     from corral.runtime.processes import launch_processes
 
     pb = assemble(load("enclosing", ["duration=12"]))
+    before = _shm()
     res = launch_processes(pb, "zenoh")
+    assert _shm() <= before  # no shared memory left behind
     ref = simulate(pb)
     s, n = res.summary(), res.network
     assert n is not None and n["transport"] == "zenoh" and n["agents_reporting"] == 6
