@@ -256,10 +256,22 @@ def kind(v: Any) -> str:
     )
 
 
+#: Largest magnitude of a whole number (int64).
+MAX_INT = 2**63 - 1
+
+
+def _huge(v: int) -> str:
+    """How to name an integer too large for a float or an int64, without printing it."""
+    digits = int(v.bit_length() * math.log10(2)) + 1
+    return f"an integer of about {digits} digits"
+
+
 def number(v: Any, _: str = "") -> float:
     """A finite number (not a boolean), as a float."""
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise Bad(f"must be a number, got {kind(v)}")
+    if isinstance(v, int) and v.bit_length() > 1023:  # beyond any float: float(v) would raise
+        raise Bad(f"must be a finite number (at most about 1.8e308 in size), got {_huge(v)}")
     if not math.isfinite(v):
         raise Bad(f"must be finite, got {v}")
     return float(v)
@@ -312,9 +324,11 @@ def bounded_positive(v: Any, _: str = "") -> float:
 def integer(v: Any, _: str = "") -> int:
     """A whole number (``2.0`` and ``1e3`` are accepted as 2 and 1000)."""
     if isinstance(v, float) and math.isfinite(v) and v.is_integer():
-        return int(v)
+        v = int(v)
     if isinstance(v, bool) or not isinstance(v, int):
         raise Bad(f"must be a whole number, got {f'{v:g}' if isinstance(v, float) else kind(v)}")
+    if abs(v) > MAX_INT:
+        raise Bad(f"must be a whole number of at most {MAX_INT} in size, got {_huge(v)}")
     return int(v)
 
 
