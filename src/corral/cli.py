@@ -893,6 +893,19 @@ def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
     return cmd_run(args, signals, stdout)
 
 
+def _reopen_closed_streams() -> None:
+    """A standard stream the process was started without (``>&-``, ``2>&-``) becomes /dev/null.
+
+    Python leaves it as None: a print to a closed stderr would land on stdout
+    (``print(file=None)``), and a flush of a closed stdout would raise.  Writing
+    nowhere keeps stdout what it claims (JSON stays JSON) and the exit code the
+    command's.
+    """
+    for name in ("stdout", "stderr"):
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))  # noqa: SIM115  (for the process's life)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv``; returns the exit code.
 
@@ -926,6 +939,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import json
     import warnings
 
+    _reopen_closed_streams()
     signals = _Signals(exit_at_once=argv is None)
     signals.install()
     args = list(sys.argv[1:] if argv is None else argv)
