@@ -729,3 +729,15 @@ def test_design_uses_the_derived_subgroup_order_not_the_file_order(
     L1 = laplacian_from_toml(text)
     p = np.array(r["phi"]["diagonal"])
     assert np.linalg.eigvalsh(np.diag(p) @ L1 + L1.T @ np.diag(p)).min() > 0
+
+
+def test_a_huge_spectral_radius_is_printed_short(capsys):
+    """Issue 18, class 8: an unstable loop's radius in four significant digits, never as a 300-digit number."""
+    from corral.report import _radius_text
+
+    assert _radius_text(6.968e298) == "6.968e+298" and _radius_text(0.98765) == "0.9877"
+    sets = ["--set", "control_rate=0.01", "--set", "controller.c=1e6", "--set", "duration=200"]
+    assert main(["check", "enclosing", *sets]) in (0, 2)
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if "sampled loop at 0.01 Hz" in x)
+    assert "e+" in line and "(UNSTABLE)" in line and len(line) < 120, line

@@ -664,6 +664,11 @@ def _g(x: float | None) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:.4g}"
 
 
+def _radius_text(x: float) -> str:
+    """A spectral radius for reading: 4 decimals near 1, 4 significant digits far from it (never 300 digits)."""
+    return f"{x:.4f}" if abs(x) < 1e4 else f"{x:.4g}"
+
+
 def _delay_line(sd: dict[str, Any]) -> str:
     """The text report's line for the delay margin (``sampled_data``'s ``delay_margin_*`` keys)."""
     status, n, T = sd["delay_margin_status"], sd["delay_margin_periods"], sd["control_period"]
@@ -785,7 +790,7 @@ def format_report(r: dict[str, Any]) -> str:
         if sd["control_rate"] is not None:
             rate = sd.get("decay_rate")
             lines.append(
-                f"  sampled loop at {sd['control_rate']:g} Hz: spectral radius {sd['spectral_radius']:.4f} "
+                f"  sampled loop at {sd['control_rate']:g} Hz: spectral radius {_radius_text(sd['spectral_radius'])} "
                 f"({'stable' if sd['stable'] else 'UNSTABLE'}"
                 + (f"; decays at {rate:.3g}/s beside beta/2 = {r['beta'] / 2:.3g}/s" if sd["stable"] and rate else "")
                 + ")"
