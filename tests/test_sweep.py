@@ -276,3 +276,21 @@ def test_a_failing_batch_stops_the_running_ones_and_raises(monkeypatch: pytest.M
     with pytest.raises(RuntimeError, match="boom"):
         sweep.run(p, workers=2, batch=1)
     assert told and all(told)
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--out", ""], "--out must not be empty"),
+        (["--workers", "0"], "--workers must be a positive number of processes, got 0"),
+        (["--workers", "-2"], "--workers must be a positive number of processes, got -2"),
+        (["--seeds", "0"], "--seeds: must be a whole number >= 1, got 0"),
+    ],
+)
+def test_sweep_arguments_run_refuses_are_refused_in_one_line(args, words, capsys):
+    """Issue 18, class 2: what corral run refuses, and worker counts that mean nothing, before any work."""
+    from corral.cli import main
+
+    assert main(["sweep", "rendezvous", "--param", "controller.mu=0.05,0.1", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0], err

@@ -746,6 +746,10 @@ def cmd_sweep(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
     from .sweep import command
 
     signals.control = control = RunControl()  # the signal handler stops the runs through it
+    if args.out == "":
+        raise _UsageError("--out must not be empty (use --out . for the current folder)")
+    if args.workers is not None and args.workers < 1:
+        raise _UsageError(f"--workers must be a positive number of processes, got {args.workers}")
 
     def started() -> None:  # planned: from here on a signal stops the runs, keeping the finished ones
         signals.check()
