@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -31,16 +32,22 @@ def _shm() -> set[str]:
 
 
 def _agents_alive() -> list[int]:
-    """Pids of corral agent processes (started by a launch) still running."""
+    """Pids of corral agent processes this test process started (its children) still running.
+
+    Only its own children: other tests (the rclpy interop test in another xdist
+    worker) may have agents of their own alive at the same time.
+    """
     out = []
+    me = os.getpid()
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
             continue
         try:
             cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-        except OSError:
+            ppid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
             continue
-        if b"from corral.cli import main" in b" ".join(cmd) and b"agent" in cmd:
+        if ppid == me and b"from corral.cli import main" in b" ".join(cmd) and b"agent" in cmd:
             out.append(int(pid))
     return out
 
@@ -82,26 +89,36 @@ def test_a_killed_agent_restarts_from_the_live_messages_and_its_neighbours_repor
     assert not _agents_alive()
 
 
+#: Exits 9 (printing them) if any process shows an agent's command line; it does not match its own.
+LEFT = (
+    "import os, sys; m = b'\\0agent\\0' + b'/tmp/corral-' + b'launch'; "
+    "left = [p for p in os.listdir('/proc') if p.isdigit() and p != str(os.getpid()) "
+    "and m in open('/proc/' + p + '/cmdline', 'rb').read()]; print(left); sys.exit(9 if left else 0)"
+)
+
+
 @pytest.mark.slow
 def test_a_dds_launch_in_a_private_network_namespace(tmp_path: Path):
     pytest.importorskip("cyclonedds", reason="the ros2 extra (pip install 'corral[ros2]') is not installed")
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         pytest.skip("needs unshare and ip (util-linux, iproute2) for a private network namespace")
-    probe = subprocess.run(["unshare", "--net", "true"], capture_output=True)
+    probe = subprocess.run(["unshare", "--net", "--pid", "--fork", "--mount-proc", "true"], capture_output=True)
     if probe.returncode != 0:
         pytest.skip(f"unshare --net is not allowed here: {probe.stderr.decode().strip()}")
     out = tmp_path / "run"
-    script = (
+    script = (  # in its own PID namespace too, whose /proc shows only its processes: none may outlive the launch
         "ip link set lo up && ip link set lo multicast on && "
         f"{sys.executable} -c 'import sys; from corral.cli import main; sys.exit(main(sys.argv[1:]))' "
-        f"launch enclosing --transport dds --set duration=6 --out {out} --quiet"
+        f"launch enclosing --transport dds --set duration=6 --out {out} --quiet && "
+        f"{sys.executable} -c {shlex.quote(LEFT)}"
     )
-    done = subprocess.run(["unshare", "--net", "sh", "-c", script], capture_output=True, timeout=120)
+    cmd = ["unshare", "--net", "--pid", "--fork", "--mount-proc", "sh", "-c", script]
+    done = subprocess.run(cmd, capture_output=True, timeout=120)
+    assert done.returncode != 9, "agent processes outlived the launch: " + done.stdout.decode()
     assert done.returncode == 0, done.stderr.decode()
     s = json.loads((out / "summary.json").read_text())
     assert s["transport"] == "dds" and s["agents_reporting"] == 6 and s["messages_sent"] > 5000
     assert s["final_error"] < 0.05  # 6 s of enclosing: the centralised run is at 0.017 m
-    assert not _agents_alive()
 
 
 def test_an_agent_for_an_unknown_robot_is_one_line_and_exit_2(capsys):
