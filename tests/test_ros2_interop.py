@@ -406,6 +406,7 @@ def _heads(poses: dict, ids: list[str], offset: float) -> np.ndarray:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wall-clock")  # the wall-clock launches run one at a time, on one worker
 def test_a_real_rclpy_node_s_robots_reach_formation_under_corral_agents_over_dds(tmp_path: Path):
     pytest.importorskip("cyclonedds", reason="the ros2 extra (pip install 'corral[ros2]') is not installed")
     _skip_without_rclpy()

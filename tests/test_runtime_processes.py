@@ -53,6 +53,7 @@ def _agents_alive() -> list[int]:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wall-clock")  # the wall-clock launches run one at a time, on one worker
 def test_a_zenoh_launch_of_enclosing_converges_and_tracks_the_centralised_run():
     from corral.runtime.processes import launch_processes
 
@@ -73,6 +74,7 @@ def test_a_zenoh_launch_of_enclosing_converges_and_tracks_the_centralised_run():
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wall-clock")  # the wall-clock launches run one at a time, on one worker
 def test_a_killed_agent_restarts_from_the_live_messages_and_its_neighbours_report_it_gone():
     from corral.runtime.processes import launch_processes
 
@@ -98,6 +100,7 @@ LEFT = (
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wall-clock")  # the wall-clock launches run one at a time, on one worker
 def test_a_dds_launch_in_a_private_network_namespace(tmp_path: Path):
     pytest.importorskip("cyclonedds", reason="the ros2 extra (pip install 'corral[ros2]') is not installed")
     if shutil.which("unshare") is None or shutil.which("ip") is None:
