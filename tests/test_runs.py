@@ -223,3 +223,16 @@ def test_a_registered_summary_extension_adds_its_entries_after_the_standard_ones
     }
     assert "laps" not in other  # the extension applies to the scenarios it says
     assert short.summary() == plain | {"wall_time_s": short.wall_time_s}
+
+
+@pytest.mark.parametrize("command", ["run", "launch"])
+def test_a_dangling_symlink_as_out_is_refused_before_simulating(command, tmp_path, capsys):
+    """Issue 18, class 3: it passed the pre-check, the run simulated, then failed with "File exists"."""
+    from corral.cli import main
+
+    link = tmp_path / "out"
+    link.symlink_to(tmp_path / "missing")
+    assert main([command, "rendezvous", "--set", "duration=0.2", "--out", str(link), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a symbolic link to" in err[0] and "which does not exist" in err[0], err
+    assert not (tmp_path / "missing").exists()  # nothing was written through it

@@ -317,7 +317,8 @@ def check_folder(folder: str | Path, keep: Sequence[str | Path] = ()) -> Path:
     Raises
     ------
     CorralError
-        Naming ``folder`` (or the file in it) when it is empty, not a folder, an
+        Naming ``folder`` (or the file in it) when it is empty, a dangling
+        symbolic link, not a folder, an
         output name in it is taken by a folder (or anything but a regular file
         or a link), it cannot be written (read-only), or one of ``keep`` would
         be overwritten.
@@ -325,6 +326,9 @@ def check_folder(folder: str | Path, keep: Sequence[str | Path] = ()) -> Path:
     if str(folder) == "":
         raise CorralError("the output folder must not be empty (use --out . for the current folder)")
     out = Path(folder)
+    if out.is_symlink() and not out.exists():  # a dangling link: stat says "missing", mkdir then says "exists"
+        target = os.readlink(out)
+        raise CorralError(f"{out}: is a symbolic link to {target}, which does not exist; choose another --out")
     try:
         st: os.stat_result | None = out.stat()
     except FileNotFoundError:
