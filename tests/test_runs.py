@@ -236,3 +236,77 @@ def test_a_dangling_symlink_as_out_is_refused_before_simulating(command, tmp_pat
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is a symbolic link to" in err[0] and "which does not exist" in err[0], err
     assert not (tmp_path / "missing").exists()  # nothing was written through it
+
+
+def _corrupt_cases(good: Path, tmp: Path) -> dict[str, Path]:
+    """Copies of a good run folder, each broken one way."""
+    import json
+    import shutil
+
+    import numpy as np
+
+    out = {}
+
+    def copy(name: str) -> Path:
+        d = tmp / name
+        shutil.copytree(good, d)
+        out[name] = d
+        return d
+
+    d = copy("truncated npz")
+    data = (d / "run.npz").read_bytes()
+    (d / "run.npz").write_bytes(data[: len(data) // 2])
+    d = copy("bad json")
+    (d / "summary.json").write_text('{"law": "continuous",')
+    d = copy("json not an object")
+    (d / "summary.json").write_text("[1, 2]")
+    for key in ("law", "status", "steps"):
+        d = copy(f"summary without {key}")
+        s = json.loads((d / "summary.json").read_text())
+        del s[key]
+        (d / "summary.json").write_text(json.dumps(s))
+    d = copy("status exploded")
+    s = json.loads((d / "summary.json").read_text())
+    s["status"] = "exploded"
+    (d / "summary.json").write_text(json.dumps(s))
+    d = copy("steps a string")
+    s = json.loads((d / "summary.json").read_text())
+    s["steps"] = "many"
+    (d / "summary.json").write_text(json.dumps(s))
+    with np.load(good / "run.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    d = copy("no x")
+    np.savez(d / "run.npz", **{k: v for k, v in arrays.items() if k != "x"})
+    d = copy("x of the wrong shape")
+    np.savez(d / "run.npz", **(arrays | {"x": arrays["x"][:, :-1]}))
+    d = copy("another scenario beside the arrays")
+    (d / "scenario.toml").write_text(load_scenario_text("rendezvous"))
+    d = copy("npz of random bytes")
+    (d / "run.npz").write_bytes(np.random.default_rng(0).bytes(4000))
+    return out
+
+
+def load_scenario_text(name: str) -> str:
+    from corral.scenario import dump_toml
+    from corral.scenario import load as load_sc
+
+    return dump_toml(load_sc(name))
+
+
+def test_a_corrupted_run_folder_is_one_line_naming_the_file(tmp_path):
+    """Issue 18, class 7: runs.load raised raw BadZipFile, JSONDecodeError, KeyError, or accepted mismatches."""
+    from corral import assemble, simulate
+    from corral import load as load_scenario
+    from corral.errors import CorralError
+    from corral.runs import load, save
+
+    res = simulate(assemble(load_scenario("enclosing", ["duration=0.2"])), engine="reference")
+    good = save(res, tmp_path / "good", pictures=False)
+    assert load(good).status == "complete"
+    cases = _corrupt_cases(good, tmp_path)
+    assert len(cases) >= 12
+    for name, d in cases.items():
+        with pytest.raises(CorralError) as err:
+            load(d)
+        msg = str(err.value)
+        assert "\n" not in msg and str(d) in msg, (name, msg)

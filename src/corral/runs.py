@@ -517,6 +517,67 @@ for _writer in (
     register(_writer)
 
 
+#: The statuses a run can end in.
+STATUSES = ("complete", "diverged", "interrupted")
+#: What summary.json must hold for :func:`load`, and the type each must have.
+_SUMMARY_KEYS: dict[str, tuple[type, ...]] = {
+    "law": (str,),
+    "dynamics": (str,),
+    "steps": (int,),
+    "status": (str,),
+    "saturated_steps": (int,),
+    "c": (int, float),
+}
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0]}" if text else type(e).__name__
+
+
+def _read_arrays(path: Path, sc: Any) -> dict[str, Any]:
+    """run.npz's arrays, checked against the scenario beside them (a one-line error naming the file)."""
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with path.open("rb") as fh, np.load(fh, allow_pickle=False) as z:  # (our handle: closed on any error)
+            arrays = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as e:
+        raise CorralError(f"{path}: not a readable run archive ({_first_line(e)})") from None
+    for key in ("t", "x"):
+        if key not in arrays:
+            raise CorralError(f"{path}: has no array {key!r}: not a run's arrays")
+    t, x = arrays["t"], arrays["x"]
+    width = len(sc.followers) + len(sc.targets)
+    if t.ndim != 1 or x.shape != (len(t), width, 4):
+        raise CorralError(
+            f"{path}: x has shape {x.shape} and t {t.shape}, but scenario.toml has {len(sc.followers)} followers "
+            f"and {len(sc.targets)} targets, so x must be ({len(t)}, {width}, 4): the files are not one run's"
+        )
+    return arrays
+
+
+def _read_summary(path: Path) -> dict[str, Any]:
+    """summary.json, with the keys :func:`load` needs of the right types (a one-line error naming the file)."""
+    try:
+        s = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CorralError(f"{path}: not JSON ({_first_line(e)})") from None
+    if not isinstance(s, dict):
+        raise CorralError(f"{path}: must hold a JSON object, got {type(s).__name__}")
+    for key, types in _SUMMARY_KEYS.items():
+        if key not in s:
+            raise CorralError(f"{path}: has no {key!r}: not a run's summary")
+        v = s[key]
+        if isinstance(v, bool) or not isinstance(v, types):
+            raise CorralError(f"{path}: {key} must be {' or '.join(t.__name__ for t in types)}, got {v!r}")
+    if s["status"] not in STATUSES:
+        raise CorralError(f"{path}: status must be one of {', '.join(STATUSES)}, got {s['status']!r}")
+    return s
+
+
 def load(folder: str | Path) -> Result:
     """Read a run folder written by :func:`save` (or ``corral run``).
 
@@ -536,7 +597,10 @@ def load(folder: str | Path) -> Result:
     Raises
     ------
     CorralError
-        When one of the three files is missing: ``folder`` is not a run folder.
+        When one of the three files is missing (``folder`` is not a run folder), or
+        one is corrupt or not the others' run (a truncated archive, an ``x`` whose
+        shape is not the scenario's, a summary that is not JSON, lacks a key or
+        names an unknown status): one line naming the file.
     ScenarioError
         When ``scenario.toml`` is malformed.
 
@@ -553,8 +617,6 @@ def load(folder: str | Path) -> Result:
     >>> back.summary()["final_error"] == res.summary()["final_error"]
     True
     """
-    import numpy as np
-
     from .scenario import load as load_scenario
     from .sim import avoidance, caging  # noqa: F401  (register the delivery and avoidance metrics)
     from .sim.result import Result
@@ -564,9 +626,8 @@ def load(folder: str | Path) -> Result:
         if not (d / name).is_file():
             raise CorralError(f"{d}: not a run folder ({name} is missing)")
     sc = load_scenario(d / "scenario.toml")
-    with np.load(d / "run.npz") as z:
-        arrays = {k: z[k] for k in z.files}
-    s = json.loads((d / "summary.json").read_text())
+    arrays = _read_arrays(d / "run.npz", sc)
+    s = _read_summary(d / "summary.json")
     simulated = float(s.get("simulated_time") or 0.0)
 
     def num(key: str, default: float = math.inf) -> float:
