@@ -218,3 +218,21 @@ def test_a_lockstep_launch_at_the_delay_margin_converges_and_at_four_times_it_do
         runs[mult] = launch_inproc(assemble(load(name, sets))).summary()
     assert runs[1]["converged"], runs[1]["final_error"]
     assert not runs[4]["converged"], runs[4]["final_error"]
+
+
+def test_the_tracker_adds_its_noise_to_the_followers_poses_only():
+    from corral.runtime.agent import Tracker
+    from corral.sim.stages import Observation
+
+    rt = RuntimeSpec(tracker_noise=0.01, tracker_heading_noise=0.05)
+    tr = Tracker(("R1",), ("T",), (0.03,), rt, np.random.default_rng(0))
+    heads = np.array([[[1.0, 0.1, 2.0, 0.0]]])
+    pose = np.array([[[0.97, 2.0, 0.0]]])
+    obs = Observation(0.5, heads, np.array([[[5.0, 0.0, 6.0, 0.0]]]), pose[..., :2], np.ones(1), pose,
+                      np.zeros((1, 4)), np.zeros((1, 2)), np.zeros((1, 1, 4)))  # fmt: skip
+    got = np.array([tr.measure(obs)[0][1].pose for _ in range(4000)])
+    assert np.allclose(got.std(axis=0), [0.01, 0.01, 0.05], rtol=0.06)
+    assert np.allclose(got.mean(axis=0), [0.97, 2.0, 0.0], atol=3e-3)
+    assert np.allclose(tr.truth["R1"][0], [0.97, 2.0, 0.0])  # the truth stays exact
+    target = tr.measure(obs)[1][1]
+    assert target.sender == "T" and np.array_equal(target.pose, [5.0, 6.0, 0.0])

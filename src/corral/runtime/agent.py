@@ -379,3 +379,48 @@ def tracked(obs: Observation, i: int, offset: float) -> tuple[Array, Array]:
     v = hvx * c + hvy * s
     w = (-hvx * s + hvy * c) / offset if offset > 0 else 0.0
     return np.array([x, y, th]), np.array([v * c, v * s, w])
+
+
+@dataclass
+class Tracker:
+    """The camera system of a world: every robot's and target's pose and velocity, with its noise.
+
+    Parameters
+    ----------
+    ids, targets : sequence of str
+        The followers' and targets' ids (file order).
+    offsets : sequence of float
+        The followers' head offsets (m).
+    runtime : RuntimeSpec
+        ``tracker_noise`` and ``tracker_heading_noise``.
+    rng : numpy.random.Generator
+        Draws the noise.
+    """
+
+    ids: Sequence[str]
+    targets: Sequence[str]
+    offsets: Sequence[float]
+    runtime: RuntimeSpec
+    rng: np.random.Generator
+    #: The true ``(pose, velocity)`` of each follower at the last measurement, by id.
+    truth: dict[str, tuple[Array, Array]] = field(init=False, default_factory=dict)
+    _seq: int = field(init=False, default=0)
+
+    def measure(self, obs: Observation) -> list[tuple[str, PoseMsg]]:
+        """The poses at ``obs.t`` (copy 0), stamped then: followers (noisy) first, then targets."""
+        rt, t, out = self.runtime, float(obs.t), []
+        for i, rid in enumerate(self.ids):
+            pose, vel = tracked(obs, i, float(self.offsets[i]))
+            self.truth[rid] = (pose, vel)
+            if rt.tracker_noise > 0 or rt.tracker_heading_noise > 0:
+                sd = [rt.tracker_noise, rt.tracker_noise, rt.tracker_heading_noise]
+                pose = pose + self.rng.normal(0.0, 1.0, 3) * sd
+            out.append((rid, self._msg(rid, t, pose, vel)))
+        for k, tid in enumerate(self.targets):
+            x = np.asarray(obs.targets)[0, k]
+            out.append((tid, self._msg(tid, t, np.array([x[0], x[2], 0.0]), np.array([x[1], x[3], 0.0]))))
+        return out
+
+    def _msg(self, sender: str, t: float, pose: Array, vel: Array) -> PoseMsg:
+        self._seq += 1
+        return PoseMsg(sender, self._seq, t, pose, vel)

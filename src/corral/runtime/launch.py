@@ -34,7 +34,7 @@ from ..problem import Problem
 from ..sim.engine import simulate
 from ..sim.result import Result
 from ..sim.stages import Observation
-from .agent import Agent, agents_for, tracked, twist_to_accel
+from .agent import Agent, Tracker, agents_for, twist_to_accel
 from .messages import CommandMsg, Message, PoseMsg
 from .transport import Faults, FaultyTransport, InProcBus, command_topic, pose_topic, state_topic
 
@@ -75,15 +75,15 @@ class Lockstep:
     _net: Any = field(init=False)
     _commands: dict[str, CommandMsg] = field(init=False, default_factory=dict)
     _pending: list[tuple[float, str, PoseMsg]] = field(init=False, default_factory=list)
-    _seq: int = field(init=False, default=0)
-    _state: dict[str, tuple[Array, Array]] = field(init=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         self.law = self.pb.scenario.controller.law
         self._net = self.bus if self.faults.none else FaultyTransport(self.bus, self.faults)
-        self._rng = np.random.default_rng(self.faults.seed + 1)  # the tracker's noise
         net = self.pb.network
         self._ids, self._targets = tuple(net.followers), tuple(net.targets)
+        offsets = [a.view.body.head_offset for a in self.agents]
+        rng = np.random.default_rng(self.faults.seed + 1)  # the tracker's noise
+        self._tracker = Tracker(self._ids, self._targets, offsets, self.pb.scenario.runtime, rng)
         prefix = self.pb.scenario.runtime.key_prefix
         for a in self.agents:
             tap = _Tap(a, self.bus, self.delays)
@@ -101,37 +101,13 @@ class Lockstep:
             if old is None or msg.stamp >= old.stamp:
                 self._commands[msg.sender] = msg
 
-    def _poses(self, obs: Observation) -> list[tuple[str, PoseMsg]]:
-        """What the tracker measures at ``obs.t``: every robot's and target's pose and velocity."""
-        rt = self.pb.scenario.runtime
-        t, out = float(obs.t), []
-        offsets = [a.view.body.head_offset for a in self.agents]
-        for i, rid in enumerate(self._ids):
-            pose, vel = tracked(obs, i, float(offsets[i]))
-            self._state[rid] = (pose, vel)  # the true state (the twist's robot loop uses it)
-            if rt.tracker_noise > 0 or rt.tracker_heading_noise > 0:
-                pose = pose + self._rng.normal(0.0, 1.0, 3) * [
-                    rt.tracker_noise,
-                    rt.tracker_noise,
-                    rt.tracker_heading_noise,
-                ]
-            out.append((rid, self._pose(rid, t, pose, vel)))
-        for k, tid in enumerate(self._targets):
-            x = np.asarray(obs.targets)[0, k]
-            out.append((tid, self._pose(tid, t, np.array([x[0], x[2], 0.0]), np.array([x[1], x[3], 0.0]))))
-        return out
-
-    def _pose(self, sender: str, t: float, pose: Array, vel: Array) -> PoseMsg:
-        self._seq += 1
-        return PoseMsg(sender, self._seq, t, pose, vel)
-
     def __call__(self, obs: Observation) -> Array:
         """The held commands (1, M, 2) after one lockstep round at ``obs.t``."""
         t = float(obs.t)
         self.bus.advance(t)  # the clock to t: what is published now is stamped and queued from t
         latency = self.pb.scenario.runtime.tracker_latency
         prefix = self.pb.scenario.runtime.key_prefix
-        for rid, msg in self._poses(obs):
+        for rid, msg in self._tracker.measure(obs):
             self._pending.append((t + latency, rid, msg))
         due = [p for p in self._pending if p[0] <= t + 1e-12]
         self._pending = [p for p in self._pending if p[0] > t + 1e-12]
@@ -155,7 +131,7 @@ class Lockstep:
             if cmd is None:
                 continue
             if twist:  # a velocity-controlled robot: its own loop tracks the Twist
-                p = self._state[rid]
+                p = self._tracker.truth[rid]
                 a = self.agents[i]
                 u[0, i] = twist_to_accel(p[0], p[1], cmd.twist, a.view.body, a.view.period, a.headings)
             else:

@@ -35,7 +35,7 @@ import numpy as np
 from .._arrays import Array
 from ..problem import Problem
 from ..sim.stages import Observation
-from .agent import STOP_TIME, Agent, tracked, twist_to_accel
+from .agent import STOP_TIME, Agent, Tracker, tracked, twist_to_accel
 from .messages import CommandMsg, Message, PoseMsg
 from .transport import Callback, Counters, Transport, command_topic, pose_topic, state_topic
 
@@ -276,7 +276,6 @@ class LiveWorld:
     _arrived: dict[str, float] = field(init=False, default_factory=dict)
     _lock: threading.Lock = field(init=False, default_factory=threading.Lock)
     _pending: list[tuple[float, int, str, PoseMsg]] = field(init=False, default_factory=list)
-    _seq: int = field(init=False, default=0)
     _step: int = field(init=False, default=0)
     watchdog_stops: int = field(init=False, default=0)
     #: How late each command arrived after the control instant it was computed for (s).
@@ -293,7 +292,9 @@ class LiveWorld:
         self._bodies = [v.body for v in robot_views(self.pb)]
         self._period = 1.0 / sc.control_rate
         self._hold = sc.hold
-        self._rng = np.random.default_rng(sc.seed + 7)
+        self._tracker = Tracker(
+            self._ids, self._targets, [float(x) for x in self._offsets], sc.runtime, np.random.default_rng(sc.seed + 7)
+        )
         for i in self._ids:
             self.transport.subscribe(command_topic(i), self._command)
 
@@ -320,22 +321,6 @@ class LiveWorld:
                     return
             time.sleep(2e-4)
 
-    def _poses(self, obs: Observation) -> list[tuple[str, PoseMsg]]:
-        rt, t = self.pb.scenario.runtime, float(obs.t)
-        out = []
-        for i, rid in enumerate(self._ids):
-            pose, vel = tracked(obs, i, float(self._offsets[i]))
-            if rt.tracker_noise > 0 or rt.tracker_heading_noise > 0:
-                sd = [rt.tracker_noise, rt.tracker_noise, rt.tracker_heading_noise]
-                pose = pose + self._rng.normal(0.0, 1.0, 3) * sd
-            self._seq += 1
-            out.append((rid, PoseMsg(rid, self._seq, t, pose, vel)))
-        for k, tid in enumerate(self._targets):
-            x = np.asarray(obs.targets)[0, k]
-            self._seq += 1
-            out.append((tid, PoseMsg(tid, self._seq, t, np.array([x[0], x[2], 0.0]), np.array([x[1], x[3], 0.0]))))
-        return out
-
     def __call__(self, obs: Observation) -> Array:
         """The latest commands (1, M, 2) at ``obs.t``, after pacing and publishing the tracked poses."""
         t = float(obs.t)
@@ -343,9 +328,8 @@ class LiveWorld:
             self.clock.sleep_until(t, self.stop)
         rt = self.pb.scenario.runtime
         if self._step % self._every == 0:
-            for rid, msg in self._poses(obs):
-                self._n = getattr(self, "_n", 0) + 1
-                heapq.heappush(self._pending, (t + rt.tracker_latency, self._n, rid, msg))
+            for rid, msg in self._tracker.measure(obs):  # (seq orders equal times: messages are not comparable)
+                heapq.heappush(self._pending, (t + rt.tracker_latency, msg.seq, rid, msg))
         self._step += 1
         while self._pending and self._pending[0][0] <= t + 1e-12:
             _, _, rid, msg = heapq.heappop(self._pending)
