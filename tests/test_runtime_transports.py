@@ -229,57 +229,8 @@ from corral.runtime.messages import CommandMsg, PoseMsg, StateMsg
 from corral.runtime.transport import command_topic, pose_topic, state_topic
 
 
-# what a ROS 2 node has (rosidl's IDL of geometry_msgs), written here independently of corral
-@dataclass
-class Time_(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: int32
-    nanosec: uint32
-
-
-@dataclass
-class Header_(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time_
-    frame_id: str
-
-
-@dataclass
-class Point_(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
-    x: float64
-    y: float64
-    z: float64
-
-
-@dataclass
-class Quaternion_(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
-    x: float64
-    y: float64
-    z: float64
-    w: float64
-
-
-@dataclass
-class Pose_(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
-    position: Point_
-    orientation: Quaternion_
-
-
-@dataclass
-class PoseStamped_(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
-    header: Header_
-    pose: Pose_
-
-
-@dataclass
-class Vector3_(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
-    x: float64
-    y: float64
-    z: float64
-
-
-@dataclass
-class Twist_(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
-    linear: Vector3_
-    angular: Vector3_
+# what a ROS 2 node has (rosidl's IDL of geometry_msgs), written independently of corral (tests/ros_idl.py)
+from ros_idl import Time_, Header_, Point_, Quaternion_, Pose_, PoseStamped_, Vector3_, Twist_
 
 
 ROS_QOS = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10))  # rclpy's default
@@ -407,7 +358,8 @@ def _run_dds(tmp_path: Path) -> dict:
         pytest.skip(f"no private network namespace here (unshare --net: {probe.stderr.strip()})")
     script = tmp_path / "dds_run.py"
     script.write_text(DDS_SCRIPT)
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+    here = Path(__file__).parent
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(here.parent / "src"), str(here)])}
     env.pop("CYCLONEDDS_URI", None)
     # `unshare` execs sh, which execs python: the pid run() waits on (and kills on a timeout) is the script's;
     # the script kills and waits for its peer in a finally, and the peer also ends on its stdin closing

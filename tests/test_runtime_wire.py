@@ -7,67 +7,25 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float64, int32, int64, uint32
+from cyclonedds.idl.types import array, float64, int64
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from corral.runtime import wire
 from corral.runtime.messages import CommandMsg, PoseMsg, StateMsg, valid
+from ros_idl import (  # ROS 2's types, the oracle
+    Header_,
+    Point_,
+    Pose_,
+    PoseStamped_,
+    Quaternion_,
+    Time_,
+    Twist_,
+    Vector3_,
+)
 
 # ---------------------------------------------------------------- the oracle: cyclonedds's IDL types, written here
 # from the ROS 2 .msg definitions (geometry_msgs, std_msgs, builtin_interfaces) and corral_msgs as wire.py documents
-
-
-@dataclass
-class Time_(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: int32
-    nanosec: uint32
-
-
-@dataclass
-class Header_(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time_
-    frame_id: str
-
-
-@dataclass
-class Point_(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
-    x: float64
-    y: float64
-    z: float64
-
-
-@dataclass
-class Quaternion_(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
-    x: float64
-    y: float64
-    z: float64
-    w: float64
-
-
-@dataclass
-class Pose_(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
-    position: Point_
-    orientation: Quaternion_
-
-
-@dataclass
-class PoseStamped_(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
-    header: Header_
-    pose: Pose_
-
-
-@dataclass
-class Vector3_(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
-    x: float64
-    y: float64
-    z: float64
-
-
-@dataclass
-class Twist_(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
-    linear: Vector3_
-    angular: Vector3_
 
 
 @dataclass
