@@ -23,6 +23,7 @@ message an agent used) and ``faults``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -151,7 +152,7 @@ class Lockstep:
             "messages_dropped": int(lost + refused),
             "stale_events": int(sum(a.counters.stale_events for a in self.agents)),
             "latency_ms": {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99))} if len(d) else None,
-            "faults": {"loss": f.loss, "delay": f.delay, "jitter": f.jitter, "seed": f.seed},
+            "faults": dataclasses.asdict(f),
         }
 
 

@@ -21,6 +21,7 @@ share its clock, across machines the clocks must be synchronised, e.g. by PTP).
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import threading
@@ -421,7 +422,7 @@ def launch_threads(pb: Problem, faults: Any = None, start_in: float = 0.3, **sim
     counts["messages_sent"] = int(net.counters.sent)
     ages = [a for r in results for a in r.get("ages_ms", [])]
     network = {"transport": "threads", **counts, "latency_ms": latency_ms(ages),
-               "faults": {"loss": f.loss, "delay": f.delay, "jitter": f.jitter, "seed": f.seed},
+               "faults": dataclasses.asdict(f),
                "late_control_steps": int(sum(r.get("late", 0) for r in results)),
                "watchdog_stops": world.watchdog_stops}  # fmt: skip
     return _replace(res, network=network)

@@ -17,6 +17,7 @@ port and connecting to the world's; DDS: a participant on the domain).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import socket
@@ -360,7 +361,7 @@ def launch_processes(
         "messages_dropped": lost + sum(int(s.get("dropped", 0)) for s in stats),
         "stale_events": sum(int(s.get("stale_events", 0)) for s in stats),
         "latency_ms": latency_ms(ages),
-        "faults": {"loss": f.loss, "delay": f.delay, "jitter": f.jitter, "seed": f.seed},
+        "faults": dataclasses.asdict(f),
         "agents_reporting": len(stats),
         "late_control_steps": sum(int(s.get("late", 0)) for s in stats),
         "watchdog_stops": world.watchdog_stops,
@@ -488,7 +489,7 @@ def run_world(
         "messages_dropped": int(net.counters.dropped) if net is not inner else 0,
         "stale_events": None,  # counted by the agents, elsewhere
         "latency_ms": None,
-        "faults": {"loss": f.loss, "delay": f.delay, "jitter": f.jitter, "seed": f.seed},
+        "faults": dataclasses.asdict(f),
         "watchdog_stops": world.watchdog_stops,
     }
     return replace(res, network=network)
