@@ -34,6 +34,7 @@ import math
 import os
 import signal
 import sys
+import time
 from typing import TYPE_CHECKING, Any
 
 from . import __version__
@@ -65,13 +66,22 @@ if __name__ == "__main__" or os.path.basename((getattr(sys, "argv", None) or [""
         if signal.getsignal(_s) != signal.SIG_IGN:
             signal.signal(_s, _early_exit)
 
-#: Runs of at least this many steps are timed by a short probe first ...
+#: Runs of at least this many steps (plant steps times a world's sub-steps) ...
 PROBE_FROM_STEPS = 50_000
-#: ... of this many steps, and longer ones until one takes PROBE_SECONDS (s) ...
+#: ... or this much work (those times the robots) are timed by a short probe first ...
+PROBE_FROM_WORK = 10**7
+#: ... of this many steps (fewer when a step is more work than this many robots',
+#: down to one), and longer ones until one takes PROBE_SECONDS (s) ...
 PROBE_STEPS = 400
+PROBE_STEPS_ROBOTS = 6
 PROBE_SECONDS = 0.05
 #: ... and announced with their estimated time when it is over this (s).
 LONG_RUN_S = 60.0
+#: Seconds the check of one subgroup of 1000 followers takes (one core, measured:
+#: the design's dense eigenvalues and Phi, which grow as n^3) ...
+CHECK_S_AT_1000 = 2.0
+#: ... and a check estimated over this (s) says so before it starts, with stage lines.
+LONG_CHECK_S = 5.0
 #: Longest line corral writes on stderr (characters).
 MAX_LINE = 2000
 
@@ -478,8 +488,14 @@ def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
 
     sc = load(args.scenario, args.set)
     signals.check()
+    slow = _check_estimate(sc)
+    if slow is not None:
+        _note(slow)
+    start = time.perf_counter()
     pb = _assemble(sc)
     signals.check()
+    if slow is not None:
+        _note(f"check: the network and the design took {_duration(time.perf_counter() - start)}; now the report")
     rep = check_report(pb)
     signals.check()
     if args.json:
@@ -487,6 +503,26 @@ def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
     else:
         stdout.say("\n".join(_line(ln) for ln in format_report(rep).splitlines()))
     return EXIT_OK if rep["ok"] else EXIT_USAGE
+
+
+def _check_estimate(sc: Scenario) -> str | None:
+    """The line announcing a long check (on stderr), None for a quick one.
+
+    The design's cost grows as the cube of the largest subgroup (its dense block's
+    eigenvalues and Phi): about :data:`CHECK_S_AT_1000` s at 1000 followers on one
+    core.  A check estimated over :data:`LONG_CHECK_S` is announced before it starts.
+    """
+    from collections import Counter
+
+    sizes = Counter(f.subgroup for f in sc.followers)
+    n = max(sizes.values(), default=0)
+    est = CHECK_S_AT_1000 * (n / 1000) ** 3
+    if est <= LONG_CHECK_S:
+        return None
+    return (
+        f"checking {n} followers in one subgroup: about {_duration(est)} with a core to itself, several times "
+        "longer when other work shares the cores (the design's dense blocks grow as n^3; at most 4000 a subgroup)"
+    )
 
 
 class _Progress:
@@ -539,26 +575,38 @@ def _count(n: int) -> str:
     return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
 
 
+def _substeps(sc: Scenario) -> int:
+    """Rigid-body sub-steps of one plant step (1 without a ``[world]``)."""
+    return 1 if sc.world is None else max(1, math.ceil(sc.dt / sc.world.substep - 1e-9))
+
+
 def _estimate(pb: Problem, simulate: Any, control: Any = None) -> float | None:
     """Seconds the run of ``pb`` should take, timed by probes.
 
-    The probes are runs of :data:`PROBE_STEPS` steps, four times longer each time, until one takes
-    :data:`PROBE_SECONDS` (an engine's fixed costs then no longer dominate); None
-    for runs too short to need one, or when the probes say nothing.  The probes
-    run under ``control``: a stop request ends them.
+    A run is probed when its work (plant steps times a ``[world]``'s sub-steps, and
+    that times the robots) reaches :data:`PROBE_FROM_STEPS` or :data:`PROBE_FROM_WORK`,
+    whatever its step count.  The first probe is of :data:`PROBE_STEPS` steps, fewer
+    when a step is more work than :data:`PROBE_STEPS_ROBOTS` robots' (down to one
+    step, so that the first probe is bounded by its work, not its steps); each next
+    one is four times longer, until one takes :data:`PROBE_SECONDS` (an engine's
+    fixed costs then no longer dominate).  None for runs too small to need one, or
+    when the probes say nothing.  The probes run under ``control``: a stop request
+    ends them.
     """
     from dataclasses import replace
 
     sc = pb.scenario
-    if sc.steps < PROBE_FROM_STEPS:
+    per_step = _substeps(sc)
+    robots = max(1, len(sc.followers))
+    if sc.steps * per_step < PROBE_FROM_STEPS and sc.steps * per_step * robots < PROBE_FROM_WORK:
         return None
-    n, rate = PROBE_STEPS, None
+    n, rate = max(1, sc.hold, min(PROBE_STEPS, math.ceil(PROBE_STEPS * PROBE_STEPS_ROBOTS / (per_step * robots)))), None
     while n < sc.steps // 4:
         try:
             res = simulate(replace(pb, scenario=replace(sc, duration=n * sc.dt)), control=control)
         except Exception:  # the estimate is a courtesy; the run itself will say what is wrong
             return None
-        if res.steps < 50 or res.wall_time_s <= 0:
+        if res.steps < min(50, n) or res.wall_time_s <= 0:
             break
         rate = res.wall_time_s / res.steps
         if res.wall_time_s >= PROBE_SECONDS or res.status != "complete":
@@ -592,6 +640,8 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     overrides = list(args.set) + ([f"controller.law={args.law}"] if getattr(args, "law", None) else [])
     sc = load(args.scenario, overrides)
     signals.check()
+    if not args.quiet and (slow := _check_estimate(sc)) is not None:
+        _note(slow)
     pb = _assemble(sc)
     signals.check()
     try:
@@ -616,7 +666,9 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
         est = _estimate(pb, simulate, control)
         signals.check()  # a signal during the probe stopped it
         if est is not None and est > LONG_RUN_S:
-            _note(f"about {_duration(est)} for {_count(sc.steps)} steps; Ctrl-C keeps what was computed")
+            sub = _substeps(sc)
+            each = f" of {_count(sub)} rigid-body sub-steps each" if sub > 1 else ""
+            _note(f"about {_duration(est)} for {_count(sc.steps)} steps{each}; Ctrl-C keeps what was computed")
     progress = _Progress(
         args.quiet, f"simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots", signals
     )

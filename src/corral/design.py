@@ -64,8 +64,11 @@ C_AUTO_STEPS = 16
 RATE_CEILING = 1e6
 
 #: Largest subgroup (followers) the design handles: each subgroup's block of L1 is
-#: dense (its eigenvalues and Phi; measured 0.2 s for an eigendecomposition at 1000,
-#: 6 s at 4000).
+#: dense (its eigenvalues and Phi, O(n^3): measured on one core, the general
+#: eigenvalues of a ring of 1000 take 1.3 s, of 2000 8 s, of 4000 about 60 s, and
+#: several times more when BLAS threads compete for the cores).  A scenario file is
+#: refused over this size when it is read (``corral.scenario.SUBGROUP_MAX``, equal to
+#: it: the maths imports no scenario module; a test checks that the two agree).
 BLOCK_MAX = 4000
 #: Largest team with links between subgroups whose global Theorem 1 bound
 #: ``lambda_max(Phi) / lambda_min(Phi L1 + L1' Phi)`` is computed (dense eigvalsh of

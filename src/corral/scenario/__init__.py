@@ -24,7 +24,7 @@ from __future__ import annotations
 from .dump import dump_toml
 from .files import builtin_names, load, loads, read_raw, resolve
 from .overrides import apply_overrides
-from .sections import LIST_TABLES, SECTIONS, Context, Section, from_dict, to_dict
+from .sections import LIST_TABLES, SECTIONS, Context, Section, from_dict, log_bytes, to_dict
 from .spec import (
     DEFAULT_C_SAFETY,
     DYNAMICS,
@@ -32,6 +32,7 @@ from .spec import (
     LAW_NAMES,
     MAX_LOG_BYTES,
     MAX_STEPS,
+    MAX_SUBSTEPS,
     MOTIONS,
     OBSTACLE_SHAPES,
     ROBOT_KEYS,
@@ -39,6 +40,7 @@ from .spec import (
     SAFETY_GAINS,
     SAFETY_METHODS,
     SHAPES,
+    SUBGROUP_MAX,
     BoxSpec,
     ControllerSpec,
     DivergenceSpec,
@@ -66,6 +68,7 @@ __all__ = [
     "LIST_TABLES",
     "MAX_LOG_BYTES",
     "MAX_STEPS",
+    "MAX_SUBSTEPS",
     "MOTIONS",
     "OBSTACLE_SHAPES",
     "ROBOT_KEYS",
@@ -74,6 +77,7 @@ __all__ = [
     "SAFETY_METHODS",
     "SECTIONS",
     "SHAPES",
+    "SUBGROUP_MAX",
     "BoxSpec",
     "Context",
     "ControllerSpec",
@@ -99,6 +103,7 @@ __all__ = [
     "from_dict",
     "load",
     "loads",
+    "log_bytes",
     "read_raw",
     "resolve",
     "to_dict",

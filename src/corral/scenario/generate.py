@@ -35,7 +35,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from .fields import Bad, Table, number, positive, positive_integer
-from .spec import SwarmSpec
+from .spec import SUBGROUP_MAX, SwarmSpec
 
 #: The lists a ``[swarm]`` generates (a file with a swarm must leave them out).
 GENERATED = ("targets", "subgroups", "followers", "edges")
@@ -77,6 +77,12 @@ def read_swarm(t: Table) -> SwarmSpec:
     t.done()
     if subgroups > 1 and size < 2:
         t.fail("size", f"must be at least 2 with {subgroups} subgroups (each link to the next is a zero-sum pair)")
+    if size > SUBGROUP_MAX:  # refused before any list is generated (and long before the design's dense blocks)
+        t.fail(
+            "size",
+            f"{size} followers in a subgroup; at most {SUBGROUP_MAX} per subgroup (the design computes each "
+            "subgroup's block of L1 densely): raise subgroups instead",
+        )
     if subgroups * size > MAX_FOLLOWERS:
         t.fail(
             "subgroups", f"{subgroups} subgroups of {size} make {subgroups * size} followers; at most {MAX_FOLLOWERS}"

@@ -22,6 +22,7 @@ so the checks run, and fail, in file order.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -61,6 +62,7 @@ from .spec import (
     LAW_NAMES,
     MAX_LOG_BYTES,
     MAX_STEPS,
+    MAX_SUBSTEPS,
     MOTIONS,
     OBSTACLE_SHAPES,
     ROBOT_KEYS,
@@ -68,6 +70,7 @@ from .spec import (
     SAFETY_GAINS,
     SAFETY_METHODS,
     SHAPES,
+    SUBGROUP_MAX,
     BoxSpec,
     ControllerSpec,
     DivergenceSpec,
@@ -490,6 +493,12 @@ def read_subgroups(gs: list[Table], ctx: Context) -> Fields:
         subgroups = []
         for (g, tg, ft), gid in zip(raw, group_ids, strict=True):
             n = members[gid]
+            if n > SUBGROUP_MAX:  # before the formation, the graph and the design build anything of size n
+                g.fail(
+                    "id",
+                    f"subgroup {gid!r} has {n} followers; at most {SUBGROUP_MAX} per subgroup (the design "
+                    "computes each subgroup's block of L1 densely): split it into subgroups",
+                )
             if n == 0:
                 g.fail("id", f"subgroup {gid!r} has no follower")
             subgroups.append(SubgroupSpec(gid, tg, read_formation(ft, n)))
@@ -651,10 +660,22 @@ def read_world(t: Table | None, ctx: Context) -> Fields:
     tables = ctx.tables["followers"]
     for f, ft in zip(followers, tables, strict=True):
         _inside(ft, "pose", f"robot {f.id}", f.pose[:2], [f.pose[:2]], spec, margin=f.robot.radius)
-    for i, f in enumerate(followers):
-        for g in followers[:i]:
-            if geometry.discs_overlap(f.pose[:2], f.robot.radius, g.pose[:2], g.robot.radius):
-                tables[i].fail("pose", f"robot {f.id} overlaps robot {g.id}")
+    reach = 2 * max((f.robot.radius for f in followers), default=0.0)
+    discs = [(f.pose[:2], f.robot.radius) for f in followers]
+    close = geometry.close_pairs([p for p, _ in discs], reach)  # a grid: O(n + pairs), not O(n^2)
+    overlaps = [(i, j) for i, j in close if geometry.discs_overlap(*discs[i], *discs[j])]
+    if overlaps:
+        i, j = min(overlaps)
+        tables[i].fail("pose", f"robot {followers[i].id} overlaps robot {followers[j].id}")
+    dt, steps = ctx.values["dt"], round(ctx.values["duration"] / ctx.values["dt"])
+    sub = max(1, math.ceil(dt / spec.substep - 1e-9))  # as the world splits a plant step
+    if sub > MAX_SUBSTEPS or sub * steps > MAX_STEPS:
+        t.fail(
+            "substep",
+            f"{spec.substep:g} s splits each plant step (dt = {dt:g} s) into {sub:.3g} rigid-body sub-steps, "
+            f"{sub * steps:.3g} over the run; at most {MAX_SUBSTEPS:.0e} a step and {MAX_STEPS:.0e} a run: "
+            "raise substep",
+        )
     return {"world": spec}
 
 
@@ -1080,19 +1101,73 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
         section.run(top, ctx)
     ctx.close()
     top.done()
-    _check_log_size(top, ctx.values)
-    return Scenario(**ctx.values, source=source)
+    sc = Scenario(**ctx.values, source=source)
+    _check_log_size(top, sc)
+    return sc
 
 
-def _check_log_size(top: Table, v: Fields) -> None:
-    n_logged = round(v["duration"] / v["dt"]) // v["log_every"] + 2
-    n_followers, n_targets = len(v["followers"]), len(v["targets"])
-    log_bytes = 8 * n_logged * (4 * (n_followers + n_targets) + 13 * n_followers)
-    if log_bytes > MAX_LOG_BYTES:
+def log_samples(sc: Scenario) -> int:
+    """Samples a run of ``sc`` logs: every ``log_every``-th step, step 0 and the last.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+
+    Returns
+    -------
+    int
+        The length of every logged channel (as :class:`corral.sim.record.Recorder` sizes it).
+    """
+    steps, every = sc.steps, sc.log_every
+    return steps // every + 1 + (steps % every != 0)
+
+
+def log_bytes(sc: Scenario) -> int:
+    """Bytes of the logs a run of ``sc`` keeps: every channel either engine logs, float64.
+
+    ``t``; ``x`` (followers and targets, 4 each); ``u`` (2), ``xi`` (4) and ``ref``
+    (4) per follower; ``pose`` (3) per follower of a unicycle; the safety filter's
+    ``u_nominal`` (2), ``filter_active`` and ``infeasible`` (1 each) per follower
+    when ``[safety]`` has a method; a ``[world]``'s ``boxes`` (3 per box) and
+    ``contact_force`` and ``contact_force_peak`` (1 each per follower).  What the
+    4 GiB guard of :func:`from_dict` checks, before anything is allocated.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+
+    Returns
+    -------
+    int
+        The total ``nbytes`` of the logged arrays of one run (one copy).
+
+    Examples
+    --------
+    >>> from corral.scenario import load
+    >>> sc = load("rendezvous")
+    >>> log_bytes(sc) == 8 * log_samples(sc) * (1 + 4 * (4 + 1) + 4 * (2 + 4 + 4 + 3))
+    True
+    """
+    M, T = len(sc.followers), len(sc.targets)
+    per_sample = 1 + 4 * (M + T) + (2 + 4 + 4) * M
+    if sc.dynamics == "unicycle":
+        per_sample += 3 * M
+    if sc.safety.method != "none":
+        per_sample += (2 + 1 + 1) * M
+    if sc.world is not None:
+        per_sample += 3 * len(sc.boxes) + 2 * M
+    return 8 * log_samples(sc) * per_sample
+
+
+def _check_log_size(top: Table, sc: Scenario) -> None:
+    size = log_bytes(sc)
+    if size > MAX_LOG_BYTES:
         top.fail(
             "log_every",
-            f"{v['log_every']} keeps {n_logged} samples, about {log_bytes / 2**30:.1f} GiB of logs "
-            f"(at most {MAX_LOG_BYTES / 2**30:.0f} GiB): raise log_every",
+            f"{sc.log_every} keeps {log_samples(sc)} samples of every channel, about {size / 2**30:.1f} GiB of "
+            f"logs (at most {MAX_LOG_BYTES / 2**30:.0f} GiB): raise log_every",
         )
 
 

@@ -57,6 +57,12 @@ SAFETY_GAINS: dict[str, float] = {
 MAX_STEPS = 10**8
 #: Largest size of the logged arrays (bytes); ``log_every`` bounds it.
 MAX_LOG_BYTES = 4 * 2**30
+#: Largest subgroup (followers): the design computes each subgroup's block of L1
+#: densely (its eigenvalues and Phi, O(n^3)); checked when the file is read, before
+#: anything of that size is built.
+SUBGROUP_MAX = 4000
+#: Most rigid-body sub-steps of a ``[world]`` in one plant step (``dt / substep``).
+MAX_SUBSTEPS = 10**4
 
 _IDENTITY_4 = tuple(tuple(float(i == j) for j in range(4)) for i in range(4))
 
