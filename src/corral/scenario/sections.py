@@ -733,18 +733,33 @@ def read_boxes(ts: list[Table], ctx: Context) -> Fields:
     assert world is not None or not boxes
     followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
     corners = [geometry.box_corners(b.position, b.size, b.heading) for b in boxes]
+    # only bodies closer than the largest reach can touch: the pairs of a grid (O(n + pairs), not O(n^2))
+    half = max((math.hypot(*b.size) / 2 for b in boxes), default=0.0)
+    radius = max((f.robot.radius for f in followers), default=0.0)
+    nb = len(boxes)
+    centres = [b.position for b in boxes] + [f.pose[:2] for f in followers]
+    robot_hit: dict[int, int] = {}
+    box_hit: dict[int, int] = {}
+    for i, j in geometry.close_pairs(centres, 2 * half + 2 * radius):
+        a, k = (i, j) if i < nb else (j, i)  # a box a, and k another body (j < i)
+        if a >= nb:
+            continue  # two robots: read_world's business
+        if k >= nb:
+            f, b = followers[k - nb], boxes[a]
+            if geometry.disc_overlaps_box(f.pose[:2], f.robot.radius, b.position, b.size, b.heading):
+                robot_hit[a] = min(robot_hit.get(a, k - nb), k - nb)
+        elif geometry.boxes_overlap(corners[max(a, k)], corners[min(a, k)]):
+            box_hit[max(a, k)] = min(box_hit.get(max(a, k), min(a, k)), min(a, k))
     for i, (b, t) in enumerate(zip(boxes, ts, strict=True)):
         assert world is not None
         _inside(t, "position", f"box {b.id}", b.position, corners[i], world)
         if not geometry.inside_arena(b.goal, world.size):
             w, h = world.size
             t.fail("goal", f"the goal of box {b.id} lies outside the arena [0, {w:g}] x [0, {h:g}]")
-        for f in followers:
-            if geometry.disc_overlaps_box(f.pose[:2], f.robot.radius, b.position, b.size, b.heading):
-                t.fail("position", f"box {b.id} overlaps robot {f.id}")
-        for j in range(i):
-            if geometry.boxes_overlap(corners[i], corners[j]):
-                t.fail("position", f"box {b.id} overlaps box {boxes[j].id}")
+        if i in robot_hit:
+            t.fail("position", f"box {b.id} overlaps robot {followers[robot_hit[i]].id}")
+        if i in box_hit:
+            t.fail("position", f"box {b.id} overlaps box {boxes[box_hit[i]].id}")
     return {"boxes": tuple(boxes)}
 
 
