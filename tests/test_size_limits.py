@@ -179,12 +179,11 @@ def test_a_large_check_is_announced_on_stderr_with_its_stages(
     json.loads(out)  # stdout stays JSON
     lines = err.splitlines()
     assert code in (0, 2) and len(lines) == 2, err
-    assert re.fullmatch(r"corral: checking 10 followers in one subgroup: about \d+ s with a core to itself.*", lines[0])
+    first = r"corral: checking 300 followers, 10 in the largest subgroup: about \d+ s with a core to itself.*"
+    assert re.fullmatch(first, lines[0]), err
     assert re.fullmatch(r"corral: check: the network and the design took \d+ s; now the report", lines[1])
-    code = main(["check", "rendezvous"])
-    assert "checking" in capsys.readouterr().err
     monkeypatch.setattr(corral.cli, "LONG_CHECK_S", 5.0)
-    main(["check", "swarm"])
+    main(["check", "rendezvous"])
     assert capsys.readouterr().err == ""  # a quick check says nothing
 
 
@@ -194,7 +193,11 @@ def test_the_check_estimate_grows_as_the_cube_of_the_largest_subgroup() -> None:
     for n, words in ((2000, "about 16 s"), (4000, "about 2 min")):
         sc = dataclasses.replace(small, followers=small.followers * (n // 100))  # only the counts matter
         line = corral.cli._check_estimate(sc)
-        assert line is not None and line.startswith(f"checking {n} followers in one subgroup: {words}"), line
+        assert line is not None and line.startswith(f"checking {n} followers, {n} in the largest subgroup: {words}")
+    many = load("swarm", ["swarm.subgroups=1000", "swarm.size=10"])  # 10^4 followers: quick
+    assert corral.cli._check_estimate(many) is None
+    line = corral.cli._check_estimate(dataclasses.replace(many, followers=many.followers * 40))
+    assert line is not None and line.startswith("checking 400000 followers, 400 in the largest subgroup: about 20 s")
 
 
 # ----------------------------------------------------------------------------- world sub-steps

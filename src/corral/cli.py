@@ -80,6 +80,8 @@ LONG_RUN_S = 60.0
 #: Seconds the check of one subgroup of 1000 followers takes (one core, measured:
 #: the design's dense eigenvalues and Phi, which grow as n^3) ...
 CHECK_S_AT_1000 = 2.0
+#: ... and this for each follower (the sparse parts: 10^5 followers check in about 5 s) ...
+CHECK_S_PER_FOLLOWER = 5e-5
 #: ... and a check estimated over this (s) says so before it starts, with stage lines.
 LONG_CHECK_S = 5.0
 #: Longest line corral writes on stderr (characters).
@@ -509,19 +511,22 @@ def _check_estimate(sc: Scenario) -> str | None:
     """The line announcing a long check (on stderr), None for a quick one.
 
     The design's cost grows as the cube of the largest subgroup (its dense block's
-    eigenvalues and Phi): about :data:`CHECK_S_AT_1000` s at 1000 followers on one
-    core.  A check estimated over :data:`LONG_CHECK_S` is announced before it starts.
+    eigenvalues and Phi: about :data:`CHECK_S_AT_1000` s at 1000 followers on one
+    core) plus :data:`CHECK_S_PER_FOLLOWER` a follower (the sparse network, the
+    references, the report).  A check estimated over :data:`LONG_CHECK_S` is
+    announced before it starts.
     """
     from collections import Counter
 
     sizes = Counter(f.subgroup for f in sc.followers)
-    n = max(sizes.values(), default=0)
-    est = CHECK_S_AT_1000 * (n / 1000) ** 3
+    n, total = max(sizes.values(), default=0), len(sc.followers)
+    est = CHECK_S_AT_1000 * (n / 1000) ** 3 + CHECK_S_PER_FOLLOWER * total
     if est <= LONG_CHECK_S:
         return None
     return (
-        f"checking {n} followers in one subgroup: about {_duration(est)} with a core to itself, several times "
-        "longer when other work shares the cores (the design's dense blocks grow as n^3; at most 4000 a subgroup)"
+        f"checking {total} followers, {n} in the largest subgroup: about {_duration(est)} with a core to itself, "
+        "several times longer when other work shares the cores (the design's dense blocks grow as the cube of a "
+        "subgroup's size; at most 4000 a subgroup)"
     )
 
 
