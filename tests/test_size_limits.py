@@ -178,10 +178,11 @@ def test_a_large_check_is_announced_on_stderr_with_its_stages(
     out, err = capsys.readouterr()
     json.loads(out)  # stdout stays JSON
     lines = err.splitlines()
-    assert code in (0, 2) and len(lines) == 2, err
-    first = r"corral: checking 300 followers, 10 in the largest subgroup: about \d+ s with a core to itself.*"
-    assert re.fullmatch(first, lines[0]), err
-    assert re.fullmatch(r"corral: check: the network and the design took \d+ s; now the report", lines[1])
+    assert code in (0, 2) and len(lines) == 3, err
+    assert lines[0].startswith("corral: generating a swarm of 300 followers: about 0 s and 0.0013 GB to read"), err
+    second = r"corral: checking 300 followers, 10 in the largest subgroup: about \d+ s with a core to itself.*"
+    assert re.fullmatch(second, lines[1]), err
+    assert re.fullmatch(r"corral: check: the network and the design took \d+ s; now the report", lines[2])
     monkeypatch.setattr(corral.cli, "LONG_CHECK_S", 5.0)
     main(["check", "rendezvous"])
     assert capsys.readouterr().err == ""  # a quick check says nothing
@@ -198,6 +199,16 @@ def test_the_check_estimate_grows_as_the_cube_of_the_largest_subgroup() -> None:
     assert corral.cli._check_estimate(many) is None
     line = corral.cli._check_estimate(dataclasses.replace(many, followers=many.followers * 40))
     assert line is not None and line.startswith("checking 400000 followers, 400 in the largest subgroup: about 20 s")
+
+
+def test_a_large_swarm_is_announced_before_it_is_generated() -> None:
+    """10^6 generated followers take tens of seconds and gigabytes to read: said before the read starts,
+    from the file and its overrides alone (a bad override is left to the read itself)."""
+    line = corral.cli._swarm_estimate("swarm", ["swarm.subgroups=250", "swarm.size=4000"])
+    assert line == "generating a swarm of 1000000 followers: about 45 s and 4.3 GB to read before it is checked"
+    assert corral.cli._swarm_estimate("swarm", []) is None
+    assert corral.cli._swarm_estimate("swarm", ["swarm.size=x"]) is None
+    assert corral.cli._swarm_estimate("rendezvous", []) is None
 
 
 # ----------------------------------------------------------------------------- world sub-steps

@@ -82,7 +82,9 @@ LONG_RUN_S = 60.0
 CHECK_S_AT_1000 = 2.0
 #: ... and this for each follower (the sparse parts: 10^5 followers check in about 5 s) ...
 CHECK_S_PER_FOLLOWER = 5e-5
-#: ... and a check estimated over this (s) says so before it starts, with stage lines.
+#: Reading a [swarm]: seconds and bytes a generated follower (measured: 10^5 in 4.5 s, 0.43 GB) ...
+READ_S_PER_FOLLOWER, READ_BYTES_PER_FOLLOWER = 4.5e-5, 4300
+#: ... and a read or a check estimated over this (s) says so before it starts, with stage lines.
 LONG_CHECK_S = 5.0
 #: Longest line corral writes on stderr (characters).
 MAX_LINE = 2000
@@ -488,6 +490,8 @@ def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
     from .report import check_report, format_report
     from .scenario import load
 
+    if (reading := _swarm_estimate(args.scenario, args.set)) is not None:
+        _note(reading)
     sc = load(args.scenario, args.set)
     signals.check()
     slow = _check_estimate(sc)
@@ -505,6 +509,37 @@ def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
     else:
         stdout.say("\n".join(_line(ln) for ln in format_report(rep).splitlines()))
     return EXIT_OK if rep["ok"] else EXIT_USAGE
+
+
+def _swarm_estimate(name: str, overrides: Sequence[str]) -> str | None:
+    """The line announcing a long read of a ``[swarm]`` (on stderr), None for a small one.
+
+    A swarm's lists are generated and validated when the file is read, about
+    :data:`READ_S_PER_FOLLOWER` s and :data:`READ_BYTES_PER_FOLLOWER` bytes a
+    follower, before anything can announce the check.  Only a small file (a
+    swarm's is a few lines) is looked at, its overrides applied to a copy; any
+    error is left to the real read.
+    """
+    from .scenario import apply_overrides, read_raw, resolve
+
+    try:
+        path = resolve(name)
+        if path.stat().st_size > 1 << 16:
+            return None
+        raw = read_raw(path)
+        apply_overrides(raw, overrides, str(name))
+        swarm = raw.get("swarm")
+        if not isinstance(swarm, dict):
+            return None
+        n = int(swarm.get("subgroups", 30)) * int(swarm.get("size", 10))
+    except Exception:  # the real read says what is wrong
+        return None
+    if n * READ_S_PER_FOLLOWER <= LONG_CHECK_S:
+        return None
+    return (
+        f"generating a swarm of {n} followers: about {_duration(n * READ_S_PER_FOLLOWER)} and "
+        f"{n * READ_BYTES_PER_FOLLOWER / 1e9:.2g} GB to read before it is checked"
+    )
 
 
 def _check_estimate(sc: Scenario) -> str | None:
@@ -643,6 +678,8 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     if args.out == "":
         raise _UsageError("--out must not be empty (use --out . for the current folder)")
     overrides = list(args.set) + ([f"controller.law={args.law}"] if getattr(args, "law", None) else [])
+    if not args.quiet and (reading := _swarm_estimate(args.scenario, overrides)) is not None:
+        _note(reading)
     sc = load(args.scenario, overrides)
     signals.check()
     if not args.quiet and (slow := _check_estimate(sc)) is not None:
