@@ -302,7 +302,8 @@ def test_a_small_run_keeps_its_probes_of_400_steps() -> None:
 def test_a_long_world_run_is_announced_from_its_probe(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The announcement line names the sub-steps; the run itself is stopped at once."""
+    """The announcement line names the sub-steps; the run itself is stopped at once.  The default
+    transport (1 sub-step a step) has no such warning (the snapshot of the built-ins is unchanged)."""
     real = corral.sim.engine.simulate
     probes: list[int] = []
 
@@ -317,8 +318,12 @@ def test_a_long_world_run_is_announced_from_its_probe(
     code = main(["run", "transport", "--set", "world.substep=1e-5", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert probes == [1], probes
-    first = err.splitlines()[0]
-    assert first == (
+    warned, about = err.splitlines()[:2]  # check's warning (a check says it too), then the estimate
+    assert warned == (
+        "corral: warning: world.substep = 1e-05 s makes 1000 rigid-body sub-steps a control step (6e+06 over the "
+        "run): the run is about 1000 times slower than at substep = dt"
+    )
+    assert about == (
         "corral: about 100 min for 6000 steps of 1000 rigid-body sub-steps each; Ctrl-C keeps what was computed"
     )
     assert code != 0

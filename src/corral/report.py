@@ -58,6 +58,8 @@ SCOPES = ("run", "continuous-time")
 #: Largest S (entries, followers x targets) reported as a matrix; a larger one is
 #: reported by its non-zero entries (``steady_state_entries``) and summarised in text.
 S_REPORT_MAX = 10**5
+#: A ``[world]`` of more rigid-body sub-steps a control step than this is a warning (a slow run).
+SUBSTEPS_WARN = 100
 #: Up to this many subgroups the text names each (order, bounds); beyond it, it
 #: summarises them (the JSON always lists them all).
 SUBGROUPS_LISTED = 32
@@ -601,6 +603,12 @@ def check_report(pb: Problem) -> dict[str, Any]:
     if sc.world is not None:  # the world, the force budget, hold-back and sigma (corral.cage)
         out["transport"], cautions = transport_check(pb)
         out["warnings"] += cautions
+        sub = max(1, math.ceil(sc.dt / sc.world.substep - 1e-9))  # as the world splits a plant step
+        if sub * sc.hold > SUBSTEPS_WARN:
+            out["warnings"].append(
+                f"world.substep = {sc.world.substep:g} s makes {sub * sc.hold} rigid-body sub-steps a control step "
+                f"({sub * sc.steps:.3g} over the run): the run is about {sub} times slower than at substep = dt"
+            )
     if d is not None:
         groups = list(pb.order or net.groups)
         out |= {
