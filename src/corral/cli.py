@@ -520,8 +520,9 @@ def _swarm_estimate(name: str, overrides: Sequence[str]) -> str | None:
     swarm's is a few lines) is looked at, its overrides applied to a copy; any
     error is left to the real read.
     """
-    from .scenario import apply_overrides, read_raw, resolve
+    from .scenario import SwarmSpec, apply_overrides, read_raw, resolve
 
+    d = SwarmSpec()
     try:
         path = resolve(name)
         if path.stat().st_size > 1 << 16:
@@ -531,7 +532,7 @@ def _swarm_estimate(name: str, overrides: Sequence[str]) -> str | None:
         swarm = raw.get("swarm")
         if not isinstance(swarm, dict):
             return None
-        n = int(swarm.get("subgroups", 30)) * int(swarm.get("size", 10))
+        n = int(swarm.get("subgroups", d.subgroups)) * int(swarm.get("size", d.size))
     except Exception:  # the real read says what is wrong
         return None
     if n * READ_S_PER_FOLLOWER <= LONG_CHECK_S:

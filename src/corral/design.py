@@ -65,7 +65,7 @@ RATE_CEILING = 1e6
 
 #: Largest subgroup (followers) the design handles: each subgroup's block of L1 is
 #: dense (its eigenvalues and Phi, O(n^3): measured on one core, the general
-#: eigenvalues of a ring of 1000 take 1.3 s, of 2000 8 s, of 4000 about 60 s, and
+#: eigenvalues of a ring of 1000 take 1.3 s, of 2000 8 s, of 4000 about 60 s (n^3), and
 #: several times more when BLAS threads compete for the cores).  A scenario file is
 #: refused over this size when it is read (``corral.scenario.SUBGROUP_MAX``, equal to
 #: it: the maths imports no scenario module; a test checks that the two agree).
