@@ -208,6 +208,8 @@ def test_a_large_swarm_is_announced_before_it_is_generated() -> None:
     assert line == "generating a swarm of 1000000 followers: about 45 s and 4.3 GB to read before it is checked"
     assert corral.cli._swarm_estimate("swarm", []) is None
     assert corral.cli._swarm_estimate("swarm", ["swarm.size=x"]) is None
+    assert corral.cli._swarm_estimate("swarm", ["swarm.subgroups=2000", "swarm.size=1000"]) is None  # refused
+    assert corral.cli._swarm_estimate("swarm", ["swarm.subgroups=30", "swarm.size=5000"]) is None  # refused
     assert corral.cli._swarm_estimate("rendezvous", []) is None
 
 

@@ -520,7 +520,8 @@ def _swarm_estimate(name: str, overrides: Sequence[str]) -> str | None:
     swarm's is a few lines) is looked at, its overrides applied to a copy; any
     error is left to the real read.
     """
-    from .scenario import SwarmSpec, apply_overrides, read_raw, resolve
+    from .scenario import SUBGROUP_MAX, SwarmSpec, apply_overrides, read_raw, resolve
+    from .scenario.generate import MAX_FOLLOWERS
 
     d = SwarmSpec()
     try:
@@ -532,10 +533,11 @@ def _swarm_estimate(name: str, overrides: Sequence[str]) -> str | None:
         swarm = raw.get("swarm")
         if not isinstance(swarm, dict):
             return None
-        n = int(swarm.get("subgroups", d.subgroups)) * int(swarm.get("size", d.size))
+        size = int(swarm.get("size", d.size))
+        n = int(swarm.get("subgroups", d.subgroups)) * size
     except Exception:  # the real read says what is wrong
         return None
-    if n * READ_S_PER_FOLLOWER <= LONG_CHECK_S:
+    if n * READ_S_PER_FOLLOWER <= LONG_CHECK_S or n > MAX_FOLLOWERS or size > SUBGROUP_MAX:  # else refused at once
         return None
     return (
         f"generating a swarm of {n} followers: about {_duration(n * READ_S_PER_FOLLOWER)} and "
