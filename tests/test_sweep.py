@@ -104,9 +104,12 @@ def test_cli_errors_exit_2_and_write_nothing(tmp_path: Path, capsys: pytest.Capt
 
 
 def _summary(pb: corral.Problem) -> dict[str, Any]:
+    """``corral run``'s summary.json of ``pb``: the run, with check's warnings (as cmd_run gives it)."""
     from corral import io
+    from corral.report import check_report
 
-    return sweep.flat(io.clean(simulate(pb).summary()))
+    res = dataclasses.replace(simulate(pb), warnings=tuple(check_report(pb)["warnings"]))
+    return sweep.flat(io.clean(res.summary()))
 
 
 def test_a_2x2x3_sweep_writes_12_rows_each_equal_to_corral_run(tmp_path: Path) -> None:

@@ -8,6 +8,7 @@ import and enforces it)::
     cli                             the command line
     runtime                         the distributed runtime: agents, the world and launches over transports
     sweep                           sweeps: a grid of parameters times seeds, runs.csv
+    cluster                         a dask.distributed cluster to run a sweep on: connect or start one, its failures
     runs                            run folders: the registry of their files, save and load
     viz                             pictures (matplotlib)
     report, sim                     the check report; the closed-loop simulator

@@ -40,6 +40,7 @@ LAYERS: tuple[Layer, ...] = (
     (("report", "sim"), "the check report; the closed-loop simulator"),
     (("viz",), "pictures (matplotlib)"),
     (("runs",), "run folders: the registry of their files, save and load"),
+    (("cluster",), "a dask.distributed cluster to run a sweep on: connect or start one, its failures"),
     (("sweep",), "sweeps: a grid of parameters times seeds, runs.csv"),
     (("runtime",), "the distributed runtime: agents, the world and launches over transports"),
     (("cli",), "the command line"),

@@ -92,7 +92,8 @@ SET_HELP = """\
 EXIT_HELP = """\
 exit codes:
   0    success
-  1    run: the run diverged; what was computed is written, marked partial
+  1    run: the run diverged; what was computed is written, marked partial;
+       sweep: runs were lost with a dask worker; the finished ones are written
   2    a mistake in the input (a bad scenario or --set, failed assumptions, bad
        arguments) or results that cannot be written: one line on stderr, and
        nothing is written
@@ -100,8 +101,8 @@ exit codes:
        (CORRAL_TRACEBACK=1 shows the traceback)
   130  interrupted by Ctrl-C (SIGINT)
   143  terminated by SIGTERM (timeout, a batch scheduler)
-  On 130 and 143 a run writes what it computed, marked partial; a second
-  signal never loses it.
+  On 130 and 143 a run writes what it computed, marked partial (a sweep: the
+  runs that finished); a second signal never loses it.
 """
 
 #: ``corral run --help``'s text; {files} is the run folder's files, from the
@@ -195,7 +196,21 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--seeds", type=int, default=1, metavar="N", help="run every grid point with seeds 0..N-1")
     w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
     w.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME-sweep)")
-    w.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default one per core)")
+    w.add_argument(
+        "--workers", type=int, default=None, metavar="N", help="workers (default one per core; --cluster local: 2)"
+    )
+    w.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS|local",
+        help="run on a dask.distributed cluster: its scheduler's address (tcp://host:8786), or local "
+        "(a local cluster of --workers processes)",
+    )
+    w.add_argument(
+        "--force",
+        action="store_true",
+        help="run grid points that check refuses (as corral run --force); their rows say forced",
+    )
     w.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress or summary)")
     a = sub.add_parser(
         "launch",
@@ -750,6 +765,10 @@ def cmd_sweep(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
         raise _UsageError("--out must not be empty (use --out . for the current folder)")
     if args.workers is not None and args.workers < 1:
         raise _UsageError(f"--workers must be a positive number of processes, got {args.workers}")
+    if args.cluster is not None and not args.cluster.strip():
+        raise _UsageError("--cluster must be a dask scheduler's address (tcp://host:8786) or local")
+    if args.cluster not in (None, "local") and args.workers is not None:
+        raise _UsageError(f"--workers is for --cluster local; the cluster at {args.cluster} has its own workers")
 
     def started() -> None:  # planned: from here on a signal stops the runs, keeping the finished ones
         signals.check()
@@ -768,6 +787,9 @@ def cmd_sweep(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
         control=control,
         started=started,
         finished=signals.finish,  # from here on a signal is only recorded: the files are written whole
+        force=args.force,
+        cluster=args.cluster.strip() if args.cluster is not None else None,
+        stopped=lambda: signals.what,
     )
     return signals.code if code == EXIT_INTERRUPTED and signals.received else code
 

@@ -40,6 +40,7 @@ import re
 import signal
 import threading
 import tomllib
+import weakref
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -69,6 +70,24 @@ MAX_RUNS = 10**7
 POLL_S = 0.1
 _RANGE = re.compile(r"([^:,\[\]{}\"']+):([^:,\[\]{}\"']+):([^:,\[\]{}\"']+)")
 _SYNTAX = "must look like KEY=START:STOP:COUNT or KEY=v1,v2,... (e.g. --param controller.mu=0:0.2:5)"
+
+
+class SweepLost(CorralError):
+    """Runs lost with a cluster's worker during :func:`run`; ``rows`` are those that finished.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The rows of the runs that finished, in run order.
+    runs : list of int
+        The run numbers lost.
+    reason : str
+        Why, in one line (the cluster's).
+    """
+
+    def __init__(self, rows: list[Row], runs: list[int], reason: str) -> None:
+        self.rows, self.runs, self.reason = rows, runs, reason
+        super().__init__(f"{len(runs)} run{'s' if len(runs) != 1 else ''} lost with a dask worker: {reason}")
 
 
 class SweepInterrupted(CorralError):
@@ -244,12 +263,16 @@ class Point:
         The ``KEY=VALUE`` overrides that make it.
     problem : Problem
         Its assembled problem.
+    max_batch : int
+        The most copies one batch of it holds (:func:`batch_limit`: 1 for the
+        rigid-body world).
     """
 
     index: int
     values: tuple[Any, ...]
     overrides: tuple[str, ...]
     problem: Problem
+    max_batch: int = MAX_BATCH
 
 
 @dataclass(frozen=True)
@@ -293,7 +316,7 @@ class Plan:
 
 
 def _assemble(source: str, overrides: Sequence[str], params: Sequence[Param], items: Sequence[str]) -> Problem:
-    """Load and assemble one grid point.
+    """Load and assemble one grid point, as ``corral run`` does (its refusal aside: :func:`plan`).
 
     ``items`` are its ``KEY=VALUE`` overrides, one per param; errors are as
     ``corral run`` gives them, naming the ``--param`` or the point.
@@ -326,6 +349,53 @@ def _assemble(source: str, overrides: Sequence[str], params: Sequence[Param], it
     return pb
 
 
+def batch_limit(pb: Problem) -> int:
+    """The most copies of ``pb`` one batch may hold: the least ``max_batch`` its stages declare.
+
+    Every stage of its loop (:func:`~corral.sim.loop.build_loop`) is asked, as
+    :func:`corral.sim.compiled.supports` asks each for its compiled form; a
+    stage without ``max_batch`` takes any batch (:data:`MAX_BATCH`).
+
+    Parameters
+    ----------
+    pb : Problem
+        An assembled problem.
+
+    Returns
+    -------
+    int
+        At least 1.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> batch_limit(assemble(load("rendezvous"))), batch_limit(assemble(load("transport")))
+    (64, 1)
+    """
+    from dataclasses import fields
+
+    from .sim.loop import build_loop
+
+    loop = build_loop(pb)
+    limit = MAX_BATCH
+    for f in fields(loop):
+        v = getattr(loop, f.name)
+        for stage in v if isinstance(v, tuple) else (v,):
+            n = getattr(stage, "max_batch", None)
+            if isinstance(n, int) and not isinstance(n, bool):
+                limit = min(limit, max(1, n))
+    return limit
+
+
+def _refused(pb: Problem, items: Sequence[str], refused: int, of: int) -> CorralError:
+    """``corral run``'s refusal of a point (c or the references), naming the point and the flag that runs it."""
+    sc = pb.scenario
+    field = "controller.c" if pb.design is not None and pb.design.refusal else ""  # else: the references
+    at = f"at the sweep point {', '.join(items)}; " if items else ""
+    more = f"; {refused - 1} more of the {of} grid points are refused too" if refused > 1 else ""
+    return ScenarioError(sc.source, field, f"{pb.refusal} ({at}corral sweep --force runs it all the same{more})")
+
+
 def _inside(field: str, key: str) -> bool:
     """Whether a validation error on ``field`` is about the value ``key`` set."""
     return field == key or field.startswith((f"{key}.", f"{key}["))
@@ -336,8 +406,17 @@ def plan(
     params: Iterable[str | Param] = (),
     seeds: int | Sequence[int] = 1,
     overrides: Sequence[str] = (),
+    *,
+    force: bool = False,
 ) -> Plan:
     """Parse, validate and assemble a sweep of ``scenario`` (a file or built-in name).
+
+    Every point is assembled as ``corral run`` assembles it, with the same
+    refusals: a point whose assumptions fail, or that ``corral check`` refuses
+    (no c both proven and sampled-stable, references the robots cannot follow),
+    refuses the whole sweep before anything runs, naming the point, unless
+    ``force`` (``corral run --force``): its rows then say ``forced``.  A plan
+    of more than :data:`MAX_RUNS` runs is refused before anything is made.
 
     Parameters
     ----------
@@ -349,6 +428,8 @@ def plan(
         N (seeds 0..N-1) or the seeds themselves.
     overrides : sequence of str
         ``--set`` strings applied to every point before its swept values.
+    force : bool
+        Run the points that ``corral check`` refuses (``--force``).
 
     Returns
     -------
@@ -358,7 +439,8 @@ def plan(
     Raises
     ------
     ScenarioError
-        A bad argument or value (the ``--set`` message, naming the ``--param``).
+        A bad argument or value (the ``--set`` message, naming the ``--param``);
+        over :data:`MAX_RUNS` runs; a refused point without ``force``.
     CorralError
         A point that cannot run (failed assumptions, no design), naming the point.
 
@@ -375,21 +457,32 @@ def plan(
             raise ScenarioError(p.where, p.key, "is swept twice (by two --param arguments)")
         seen.add(p.key)
     if isinstance(seeds, int):
-        if seeds < 1:
+        if isinstance(seeds, bool) or seeds < 1:
             raise ScenarioError("--seeds", "", f"must be a whole number >= 1, got {seeds}")
-        seed_list = tuple(range(seeds))
+        n_seeds = seeds
     else:
-        seed_list = tuple(int(s) for s in seeds)
-        if not seed_list:
+        seeds = tuple(seeds)
+        n_seeds = len(seeds)
+        if not n_seeds:
             raise ScenarioError("--seeds", "", "needs at least one seed")
-    total = math.prod(len(p.values) for p in ps) * len(seed_list)
-    if total > MAX_RUNS:
-        raise ScenarioError("--param", "", f"the sweep has {total} runs; at most {MAX_RUNS}")
+    grid = math.prod(len(p.values) for p in ps)
+    total = grid * n_seeds
+    if total > MAX_RUNS:  # before anything is made: the seeds are a range until here
+        by = "--seeds" if n_seeds > MAX_RUNS else "--param" if grid > MAX_RUNS else "--param x --seeds"
+        shape = f"{grid} grid point{'s' if grid > 1 else ''} x {n_seeds} seed{'s' if n_seeds > 1 else ''}"
+        raise ScenarioError(by, "", f"the sweep has {total} runs ({shape}); at most {MAX_RUNS}")
+    seed_list = tuple(range(n_seeds)) if isinstance(seeds, int) else tuple(int(s) for s in seeds)
     points = []
+    refused: list[tuple[Problem, tuple[str, ...]]] = []
     for i, at in enumerate(itertools.product(*(range(len(p.values)) for p in ps))):
         items = tuple(f"{p.key}={p.texts[j]}" for p, j in zip(ps, at, strict=True))
         values = tuple(p.values[j] for p, j in zip(ps, at, strict=True))
-        points.append(Point(i, values, items, _assemble(str(scenario), overrides, ps, items)))
+        pb = _assemble(str(scenario), overrides, ps, items)
+        if pb.refusal is not None and not force:
+            refused.append((pb, items))
+        points.append(Point(i, values, items, pb, batch_limit(pb)))
+    if refused:
+        raise _refused(*refused[0], len(refused), len(points))
     name = points[0].problem.scenario.name
     return Plan(str(scenario), name, ps, seed_list, tuple(points))
 
@@ -435,40 +528,94 @@ def run_task(task: Task, stop: threading.Event | None = None, control: RunContro
         :meth:`~corral.sim.control.RunControl.should_stop` reads it.
     control : RunControl, optional
         The batch's run control (over ``stop``).  With neither, in a worker
-        process of :func:`run`'s pool, it is one that a SIGINT or SIGTERM of that
-        process sets.  Once it says stop, the batch is interrupted at the engine's
-        next chunk (a fraction of a second) and its copies still running say
-        ``"interrupted"``.
+        process of :func:`run`'s pool, it is one that the pool's stop event, or a
+        SIGINT or SIGTERM of that process, sets.  Once it says stop, the batch is
+        interrupted at the engine's next chunk (a fraction of a second) and its
+        copies still running say ``"interrupted"``.
 
     Returns
     -------
     list of dict
-        One row per copy.
+        One row per copy: the ``summary.json`` of ``corral run`` of its point
+        and seed, ``warnings`` and ``forced`` included (:func:`run_warnings`).
     """
+    from dataclasses import replace
+
     from .sim.control import RunControl
     from .sim.engine import simulate_seeds
 
     if control is None and stop is not None:
         control = RunControl(should_stop=stop.is_set)
     elif control is None and _signalled is not None:
-        control = RunControl(should_stop=lambda: bool(_signalled))
+        pool_stop = _pool_stop
+        control = RunControl(should_stop=lambda: bool(_signalled) or (pool_stop is not None and pool_stop.is_set()))
     results = simulate_seeds(task.problem, task.seeds, engine=task.engine, control=control)
-    return [_row(r, s, task.keys, task.values, res) for r, s, res in zip(task.runs, task.seeds, results, strict=True)]
+    warned = run_warnings(task.problem)
+    return [
+        _row(r, s, task.keys, task.values, replace(res, warnings=warned))
+        for r, s, res in zip(task.runs, task.seeds, results, strict=True)
+    ]
 
 
-#: In a worker process of :func:`run`'s pool: the signals it received (see :func:`_worker_init`).
+#: Each problem's warnings, by id (the entry goes with the problem), so that the
+#: batches of one point on threads of this process compute them once.
+_warned: dict[int, tuple[weakref.ref[Problem], tuple[str, ...]]] = {}
+
+
+def run_warnings(pb: Problem) -> tuple[str, ...]:
+    """What ``corral run`` of ``pb`` warns about (its ``summary.json``'s ``warnings``).
+
+    ``corral check``'s warnings (:func:`corral.report.check_report`: the
+    problem's, the design's, the references', the obstacles' and the world's),
+    and, for a problem that check refuses (run with ``--force``), the line that
+    says so, which makes ``forced`` true.
+
+    Parameters
+    ----------
+    pb : Problem
+        An assembled problem.
+
+    Returns
+    -------
+    tuple of str
+        One line each.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> run_warnings(assemble(load("rendezvous", ["controller.c=0.5"])))
+    ('c = 0.5 is below the proven Theorem 1 bound 2.215: no theorem covers this c',)
+    """
+    hit = _warned.get(id(pb))
+    if hit is not None and hit[0]() is pb:
+        return hit[1]
+    from .report import check_report
+
+    warned = tuple(str(w) for w in check_report(pb)["warnings"])
+    if pb.refusal is not None:
+        warned += (f"run with --force although check refuses it: {pb.refusal}",)
+    key = id(pb)
+    _warned[key] = (weakref.ref(pb, lambda _: _warned.pop(key, None)), warned)
+    return warned
+
+
+#: In a worker process of :func:`run`'s pool: the signals it received, and the
+#: pool's stop event (see :func:`_worker_init`).
 _signalled: list[int] | None = None
+_pool_stop: Any = None
 
 
-def _worker_init() -> None:
+def _worker_init(stop: Any = None) -> None:
     """Start a worker process of :func:`run`'s pool.
 
-    A SIGINT or SIGTERM (Ctrl-C reaches the whole process group) stops its batch
-    through the batch's run control, as the sweep in the main process stops; it
-    raises nothing.
+    Its batches stop (through their run controls, at the engine's next chunk)
+    once the pool's ``stop`` event (a :class:`multiprocessing.Event`) is set,
+    which the sweep does when it ends early, or on a SIGINT or SIGTERM of this
+    process (Ctrl-C reaches the whole process group); it raises nothing.
     """
-    global _signalled
+    global _signalled, _pool_stop
     _signalled = []
+    _pool_stop = stop
     received = _signalled
 
     def handle(signum: int, frame: object) -> None:
@@ -501,7 +648,9 @@ def flat(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 def batch_size(plan: Plan, workers: int) -> int:
     """Copies per batch, small enough that every worker gets a batch.
 
-    At most :data:`MAX_BATCH` (and :data:`MAX_BATCH_ROBOTS` robot-copies).
+    At most :data:`MAX_BATCH` (and :data:`MAX_BATCH_ROBOTS` robot-copies), and
+    at most what every point's stages hold (:attr:`Point.max_batch`: 1 for the
+    rigid-body world).
 
     Parameters
     ----------
@@ -517,7 +666,7 @@ def batch_size(plan: Plan, workers: int) -> int:
     """
     n, points = len(plan.seeds), len(plan.points)
     robots = max(p.problem.network.M for p in plan.points)
-    cap = max(1, min(MAX_BATCH, MAX_BATCH_ROBOTS // max(1, robots)))
+    cap = max(1, min(MAX_BATCH, MAX_BATCH_ROBOTS // max(1, robots), *(p.max_batch for p in plan.points)))
     chunks = max(math.ceil(n / cap), math.ceil(workers / points))
     return max(1, math.ceil(n / min(n, chunks)))
 
@@ -525,12 +674,15 @@ def batch_size(plan: Plan, workers: int) -> int:
 def tasks(plan: Plan, batch: int, engine: str = "auto") -> list[Task]:
     """The batches of a plan: each grid point's seeds in chunks of ``batch``.
 
+    A point whose stages hold fewer copies (:attr:`Point.max_batch`) is cut in
+    chunks of that many.
+
     Parameters
     ----------
     plan : Plan
         The sweep.
     batch : int
-        Copies per batch (:func:`batch_size`).
+        Copies per batch (:func:`batch_size`), at least 1.
     engine : str
         The engine of every batch.
 
@@ -542,8 +694,9 @@ def tasks(plan: Plan, batch: int, engine: str = "auto") -> list[Task]:
     out = []
     n = len(plan.seeds)
     for p in plan.points:
-        for lo in range(0, n, batch):
-            seeds = plan.seeds[lo : lo + batch]
+        size = max(1, min(batch, p.max_batch))
+        for lo in range(0, n, size):
+            seeds = plan.seeds[lo : lo + size]
             runs = tuple(p.index * n + j for j in range(lo, lo + len(seeds)))
             out.append(Task(p.problem, plan.keys, p.values, seeds, runs, engine))
     return out
@@ -558,6 +711,7 @@ def run(
     progress: ProgressFn | None = None,
     engine: str = "auto",
     control: RunControl | None = None,
+    lost: Callable[[BaseException], str | None] | None = None,
 ) -> list[Row]:
     """Run a plan; returns one row per run, in run order.
 
@@ -581,8 +735,16 @@ def run(
         The engine of every run (:func:`corral.sim.engine.simulate`).
     control : RunControl, optional
         The command line's (set by its signal handler); once it says stop, the
-        batches running in this process are stopped (a pool's processes stop on
-        their own SIGINT or SIGTERM) and the others cancelled.
+        running batches are stopped (threads and a pool's processes at the
+        engine's next chunk; a pool's stragglers are ended after
+        :data:`GRACE_S`) and the others cancelled.
+    lost : callable, optional
+        With ``executor``: ``lost(exception)`` says why a batch that raised was
+        lost with the cluster (a one-line reason), or None for a batch that
+        failed by itself (then the sweep fails with it); ``gone()`` (the
+        callable's attribute, when it has one) is asked every :data:`POLL_S`
+        and gives a reason when the cluster can run nothing more.  Lost runs
+        end the sweep with :class:`SweepLost` once the others are done.
 
     Returns
     -------
@@ -595,6 +757,8 @@ def run(
     SweepInterrupted
         On a stop through ``control`` or a KeyboardInterrupt, with the rows that
         finished.
+    SweepLost
+        Runs lost with a cluster's worker (``lost``), with the rows that finished.
     Exception
         What a failing batch raised (the rest are cancelled).
 
@@ -611,14 +775,65 @@ def run(
     if progress is not None:
         progress(0, total)
     if executor is not None:
-        return _mapped(executor, work, total, progress, control=control)
+        return _mapped(executor, work, total, progress, control=control, lost=lost)
     if n_workers <= 1 or len(work) <= 1:
         return _here(work, total, progress, control)
     if _threaded(plan, engine):
         with ThreadPoolExecutor(min(n_workers, len(work)), thread_name_prefix="corral-sweep") as threads:
-            return _mapped(threads, work, total, progress, threading.Event(), control)
-    with ProcessPoolExecutor(min(n_workers, len(work)), initializer=_worker_init) as pool:
-        return _mapped(pool, work, total, progress, control=control)
+            stop = threading.Event()
+            return _mapped(threads, work, total, progress, control=control, stop=stop, halt=stop.set)
+    return _pooled(min(n_workers, len(work)), work, total, progress, control)
+
+
+#: Seconds a pool's workers have, once told to stop, before they are terminated.
+GRACE_S = 5.0
+
+
+def _pooled(
+    n: int, work: Sequence[Task], total: int, progress: ProgressFn | None, control: RunControl | None
+) -> list[Row]:
+    """Map the tasks over a pool of ``n`` processes, which stop promptly when the sweep ends early.
+
+    On a stop, a failure or a KeyboardInterrupt the pool's stop event is set (the
+    running batches stop at the engine's next chunk), the pending batches are
+    cancelled, and the workers are joined; one still running after
+    :data:`GRACE_S` is terminated (then killed), so that no process is left.
+    """
+    import multiprocessing
+
+    ctx = multiprocessing.get_context()
+    event = ctx.Event()
+    pool = ProcessPoolExecutor(n, mp_context=ctx, initializer=_worker_init, initargs=(event,))
+    whole = False
+    try:
+        rows = _mapped(pool, work, total, progress, control=control, halt=event.set)
+        whole = True
+        return rows
+    finally:
+        if whole:
+            pool.shutdown(wait=True)
+        else:
+            event.set()
+            _end_pool(pool)
+
+
+def _end_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what a pool has not started, and end its processes (the stop event is set)."""
+    import time
+
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    deadline = time.monotonic() + GRACE_S
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(1.0)
+        if p.is_alive():
+            p.kill()
+            p.join()
 
 
 def _here(work: Sequence[Task], total: int, progress: ProgressFn | None, control: RunControl | None) -> list[Row]:
@@ -653,44 +868,74 @@ def _mapped(
     work: Sequence[Task],
     total: int,
     progress: ProgressFn | None,
-    stop: threading.Event | None = None,
+    *,
     control: RunControl | None = None,
+    stop: threading.Event | None = None,
+    halt: Callable[[], None] | None = None,
+    lost: Callable[[BaseException], str | None] | None = None,
 ) -> list[Row]:
     """Map the tasks over ``executor``.
 
-    ``stop`` (threads of this process only) is set when the sweep ends early, so
-    that running batches stop at their next chunk.  ``control`` is looked at every :data:`POLL_S` while the batches run.
+    ``stop`` (threads of this process only) is passed to every batch; ``halt`` is
+    called when the sweep ends early, so that running batches stop at their next
+    chunk.  ``control`` (and ``lost``'s ``gone``) is looked at every
+    :data:`POLL_S` while the batches run.  A batch whose exception ``lost``
+    explains is lost; the others go on.
     """
-    futures: list[Future[list[Row]]] = [executor.submit(run_task, t, stop) for t in work]
+    gone: Callable[[], str | None] | None = getattr(lost, "gone", None)
+    futures: list[Future[list[Row]]] = [
+        executor.submit(run_task, t, stop) if stop is not None else executor.submit(run_task, t) for t in work
+    ]
     order = {f: i for i, f in enumerate(futures)}
     pending = set(futures)
     rows: list[Row] = []
+    missing: list[int] = []
+    why: str | None = None
+
+    def ordered() -> list[Row]:
+        return sorted(rows, key=lambda r: r["run"])
+
+    polled = control is not None or gone is not None
     try:
         while pending:
-            done, pending = wait(pending, timeout=None if control is None else POLL_S, return_when=FIRST_COMPLETED)
+            done, pending = wait(pending, timeout=POLL_S if polled else None, return_when=FIRST_COMPLETED)
             for f in sorted(done, key=order.__getitem__):
-                rows += f.result()
+                try:
+                    rows += f.result()
+                except Exception as e:
+                    reason = lost(e) if lost is not None else None
+                    if reason is None:
+                        raise
+                    missing += work[order[f]].runs
+                    why = why or reason
                 if progress is not None:
                     progress(len(rows), total)
             if control is not None and control.should_stop():
-                _cancel(futures, stop)
-                raise SweepInterrupted(sorted(rows, key=lambda r: r["run"]))
+                _cancel(futures, halt)
+                raise SweepInterrupted(ordered())
+            reason = gone() if gone is not None and pending else None
+            if reason is not None:
+                _cancel(futures, halt)
+                missing += [r for f in pending for r in work[order[f]].runs]
+                why, pending = why or reason, set()
     except KeyboardInterrupt:
-        _cancel(futures, stop)
-        raise SweepInterrupted(sorted(rows, key=lambda r: r["run"])) from None
+        _cancel(futures, halt)
+        raise SweepInterrupted(ordered()) from None
     except SweepInterrupted:
         raise
     except BaseException:
-        _cancel(futures, stop)
+        _cancel(futures, halt)
         raise
-    return sorted(rows, key=lambda r: r["run"])
+    if missing:
+        raise SweepLost(ordered(), sorted(missing), why or "lost")
+    return ordered()
 
 
-def _cancel(futures: Sequence[Future[list[Row]]], stop: threading.Event | None) -> None:
+def _cancel(futures: Sequence[Future[list[Row]]], halt: Callable[[], None] | None) -> None:
     for f in futures:
         f.cancel()
-    if stop is not None:
-        stop.set()
+    if halt is not None:
+        halt()
 
 
 def sweep(
@@ -826,6 +1071,9 @@ def command(
     control: RunControl | None = None,
     started: Callable[[], None] | None = None,
     finished: Callable[[], None] | None = None,
+    force: bool = False,
+    cluster: str | None = None,
+    stopped: Callable[[], str] | None = None,
 ) -> int:
     """``corral sweep``: plan, run, write ``runs.csv`` and ``sweep.png``, say what was done.
 
@@ -838,9 +1086,9 @@ def command(
     out : str or Path, optional
         The output folder; default ``runs/NAME-sweep``.
     workers : int, optional
-        As for :func:`run`.
+        As for :func:`run` (with ``cluster="local"``: its processes).
     quiet : bool
-        Say nothing but errors.
+        Say nothing but warnings and errors.
     note, say : callable
         Print a line on stderr and on stdout.
     control : RunControl, optional
@@ -850,66 +1098,122 @@ def command(
         start.
     finished : callable, optional
         Called once they are over (before anything is written).
+    force : bool
+        Run the points that ``corral check`` refuses (:func:`plan`).
+    cluster : str, optional
+        Run on a dask.distributed cluster: a scheduler's address, or ``"local"``
+        (:func:`corral.cluster.connect`).
+    stopped : callable, optional
+        What stopped the runs, for the line that says so (default
+        ``"interrupted"``; the command line's ``"terminated by SIGTERM"``).
 
     Returns
     -------
     int
         The exit code: 0 when every run was computed (diverged runs are rows that
-        say so), 130 when interrupted (the runs that had finished are written).
+        say so), 1 when runs were lost with a cluster's worker, 130 when
+        interrupted (the runs that had finished are written in both cases).
 
     Raises
     ------
     ScenarioError, CorralError
-        As :func:`plan` raises them, or for an output folder that cannot be made.
+        As :func:`plan` raises them, for an output folder that cannot be made, or a
+        cluster that cannot be reached.
     """
     import sys
     import time
+    from contextlib import nullcontext
 
     start = time.perf_counter()
-    p = plan(scenario, params, seeds, overrides)
+    p = plan(scenario, params, seeds, overrides, force=force)
+    if cluster is not None:
+        from .cluster import connect, reachable
+
+        reachable(cluster)  # a wrong address fails before the folder is made
     folder = Path(out) if out is not None else Path("runs") / f"{p.name}-sweep"
     try:
         folder.mkdir(parents=True, exist_ok=True)  # fail before running, not after
     except OSError as e:
         raise CorralError(f"{folder}: cannot be the output folder: {e.strerror or e}") from None
-    if started is not None:
-        started()
-    n_workers = workers or os.cpu_count() or 1
-    bar: Any = None
-    if not quiet:
-        note(
-            f"sweeping {p.name}: {p.total} runs ({len(p.points)} grid points x {len(p.seeds)} seeds) "
-            f"of {p.points[0].problem.scenario.steps} steps, {n_workers} worker{'s' if n_workers > 1 else ''}"
-        )
-        if sys.stderr.isatty():
-            from tqdm import tqdm
+    if cluster is not None:
+        on: Any = connect(cluster, workers)
+    else:
+        on = nullcontext()
+    with on as where:
+        if started is not None:
+            started()
+        n_workers = where.workers if where is not None else workers or os.cpu_count() or 1
+        bar: Any = None
+        if not quiet:
+            on_what = f" on the dask cluster {cluster}" if cluster is not None else ""
+            note(
+                f"sweeping {p.name}: {p.total} runs ({len(p.points)} grid points x {len(p.seeds)} seeds) "
+                f"of {p.points[0].problem.scenario.steps} steps, {n_workers} worker{'s' if n_workers > 1 else ''}"
+                + on_what
+            )
+            if sys.stderr.isatty():
+                from tqdm import tqdm
 
-            delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))
-            bar = tqdm(total=p.total, unit="run", delay=delay, file=sys.stderr, leave=False)
+                delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))
+                bar = tqdm(total=p.total, unit="run", delay=delay, file=sys.stderr, leave=False)
 
-    def progress(done: int, total: int) -> None:
-        if bar is not None:
-            bar.update(done - bar.n)
+        def progress(done: int, total: int) -> None:
+            if bar is not None:
+                bar.update(done - bar.n)
 
-    code = 0
-    try:
-        rows = run(p, workers=n_workers, progress=progress, control=control)
-    except SweepInterrupted as e:
-        rows, code = e.rows, 130
-    finally:
-        if bar is not None:
-            bar.close()
-        if finished is not None:
-            finished()
+        code, lost = 0, None
+        try:
+            rows = run(
+                p,
+                workers=n_workers,
+                progress=progress,
+                control=control,
+                executor=where.executor() if where is not None else None,
+                lost=where.watch if where is not None else None,
+            )
+        except SweepInterrupted as e:
+            rows, code = e.rows, 130
+        except SweepLost as e:
+            rows, code, lost = e.rows, 1, e
+        finally:
+            if bar is not None:
+                bar.close()
+            if finished is not None:
+                finished()
     write_csv(folder / "runs.csv", rows)
-    if code:
-        note(f"interrupted: {len(rows)} of {p.total} runs finished and are in {folder / 'runs.csv'}")
+    _say_warnings(p, rows, note)
+    if code == 130:
+        what = stopped() if stopped is not None else "interrupted"
+        note(f"error: {what}: {len(rows)} of {p.total} runs finished and are in {folder / 'runs.csv'}")
+        return code
+    if lost is not None:
+        note(f"error: {lost}; the {len(rows)} of {p.total} runs that finished are in {folder / 'runs.csv'}")
         return code
     write_plot(folder / "sweep.png", p, rows)
     wall = time.perf_counter() - start
     if not quiet:
         say(summary_line(p, rows, wall, folder))
     return code
+
+
+#: Most grid points whose warnings ``corral sweep`` prints (the rest are counted).
+SHOWN_WARNINGS = 5
+
+
+def _say_warnings(p: Plan, rows: Sequence[Row], note: Callable[[str], None]) -> None:
+    """Each grid point's warnings on stderr, once (as ``corral run`` prints them), the first few points."""
+    seen: dict[int, list[str]] = {}
+    n = len(p.seeds)
+    for r in rows:
+        w = r.get("warnings")
+        if w and r["run"] // n not in seen:
+            seen[r["run"] // n] = list(w)
+    for i, (point, warned) in enumerate(sorted(seen.items())):
+        if i == SHOWN_WARNINGS:
+            note(f"warning: {len(seen) - i} more grid points have warnings (the warnings column of runs.csv)")
+            break
+        at = f" at the sweep point {', '.join(p.points[point].overrides)}" if p.params else ""
+        note(f"warning{at}: {'; '.join(warned)}")
 
 
 def summary_line(p: Plan, rows: Sequence[Row], wall: float, folder: Path) -> str:

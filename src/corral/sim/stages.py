@@ -26,7 +26,9 @@ are (M,).
 Any stage may also declare how the compiled engine runs it (:class:`Compiled`):
 ``kernel()`` returns a :class:`~corral.sim.layout.KernelSpec` (a kernel of its
 slot and the parameters it packs), or None.  A stage without one runs on the
-reference engine only; :func:`corral.sim.compiled.supports` names it.
+reference engine only; :func:`corral.sim.compiled.supports` names it.  A stage
+that holds fewer copies than any batch may declare ``max_batch`` (an int: the
+rigid-body world's is 1); :func:`corral.sweep.batch_limit` reads it.
 """
 
 from __future__ import annotations

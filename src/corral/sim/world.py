@@ -57,7 +57,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pymunk
@@ -259,7 +259,11 @@ class World:
         (:func:`add_obstacles`).
     speed_limit : (M, 2) ndarray
         Each robot's ``[max_speed, max_angular_speed]`` (derived from ``robots``).
+    max_batch : int
+        The most copies one run of the world holds: 1 (a sweep runs it seed by seed).
     """
+
+    max_batch: ClassVar[int] = 1
 
     robots: Robots
     boxes: tuple[Box, ...] = ()
