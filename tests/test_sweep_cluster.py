@@ -8,6 +8,7 @@ no process is left behind.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import types
@@ -128,7 +129,7 @@ def test_lost_batches_are_kept_apart_and_the_others_finish(monkeypatch: pytest.M
     with ThreadPoolExecutor(2) as ex, pytest.raises(sweep.SweepLost) as e:
         sweep.run(p, executor=ex, batch=1, lost=_Lost())
     assert [r["seed"] for r in e.value.rows] == [0, 2, 3] and e.value.runs == [1]
-    assert str(e.value) == "1 run lost with a dask worker: lost: worker w1 died"
+    assert str(e.value) == "1 run lost on the dask cluster: lost: worker w1 died"
     with ThreadPoolExecutor(2) as ex, pytest.raises(ValueError, match="a bug"):  # a batch's own failure
         monkeypatch.setattr(sweep, "run_task", lambda t, stop=None: (_ for _ in ()).throw(ValueError("a bug")))
         sweep.run(p, executor=ex, batch=1, lost=_Lost())
@@ -219,10 +220,69 @@ def test_a_worker_lost_mid_sweep_keeps_the_finished_rows(tmp_path: Path) -> None
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err  # the line after "sweeping ..."
     assert (
-        lines[0].startswith("corral: error: ") and " lost with a dask worker: the worker tcp://127.0.0.1:" in lines[0]
+        lines[0].startswith("corral: error: ") and " lost on the dask cluster: the worker tcp://127.0.0.1:" in lines[0]
     )
     rows = _read(out / "runs.csv")
     lost = int(lines[0].split("error: ")[1].split(" run")[0])
     assert lost >= 1 and len(rows) == 16 - lost and all(r["status"] == "complete" for r in rows)
     assert f"the {len(rows)} of 16 runs that finished are in" in lines[0]
     assert not [c for c in every if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+
+
+SCHEDULER = """
+import logging, sys, time
+from distributed import LocalCluster
+if __name__ == "__main__":
+    c = LocalCluster(n_workers=2, threads_per_worker=1, scheduler_port=0, host="127.0.0.1",
+                     dashboard_address=None, silence_logs=logging.CRITICAL)
+    print(c.scheduler_address, flush=True)
+    for _ in range(3000):  # says when it holds a finished batch (a hang guard of 5 minutes)
+        if any(ts.state == "memory" for ts in list(c.scheduler.tasks.values())):
+            time.sleep(2.0)  # and the client has fetched its rows (a margin, not a measurement)
+            print("a batch finished", flush=True)
+            break
+        time.sleep(0.1)
+    time.sleep(300)
+"""
+
+
+@pytest.mark.slow
+def test_a_scheduler_lost_mid_sweep_keeps_the_finished_rows(tmp_path: Path) -> None:
+    """``--cluster tcp://...`` whose scheduler (and workers) die mid-sweep: exit 1, one
+    line saying the connection was lost, the finished rows in runs.csv, no traceback."""
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "scheduler.py"
+    script.write_text(SCHEDULER)
+    sched = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, start_new_session=True)
+    out = tmp_path / "s"
+    try:
+        assert sched.stdout is not None
+        address = sched.stdout.readline().strip()
+        assert address.startswith("tcp://127.0.0.1:"), address
+        exe = Path(sys.executable).with_name("corral")
+        cmd = [str(exe), "sweep", "transport", "--seeds", "100", "--set", "duration=1", "--cluster", address]
+        proc = subprocess.Popen([*cmd, "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        try:
+            assert proc.stderr is not None and f"on the dask cluster {address}" in proc.stderr.readline()
+            assert sched.stdout.readline().strip() == "a batch finished"
+            os.killpg(sched.pid, signal.SIGKILL)
+            _, err = proc.communicate(timeout=120)  # a hang guard
+        finally:
+            proc.kill()
+            proc.wait()
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(sched.pid, signal.SIGKILL)
+        sched.wait()
+        if sched.stdout is not None:
+            sched.stdout.close()
+    assert proc.returncode == 1, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert f"runs lost on the dask cluster: the connection to the dask scheduler at {address} was lost" in lines[0]
+    rows = _read(out / "runs.csv")
+    assert 1 <= len(rows) < 100 and all(r["status"] == "complete" for r in rows)
+    assert f"the {len(rows)} of 100 runs that finished are in" in lines[0]

@@ -93,7 +93,7 @@ EXIT_HELP = """\
 exit codes:
   0    success
   1    run: the run diverged; what was computed is written, marked partial;
-       sweep: runs were lost with a dask worker; the finished ones are written
+       sweep: runs were lost on a dask cluster; the finished ones are written
   2    a mistake in the input (a bad scenario or --set, failed assumptions, bad
        arguments) or results that cannot be written: one line on stderr, and
        nothing is written

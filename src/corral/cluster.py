@@ -72,6 +72,8 @@ class Watch:
             worker = getattr(getattr(e, "last_worker", None), "address", None)
             return f"the worker{f' {worker}' if worker else ''} died while running it"
         if isinstance(e, CancelledError):
+            if getattr(self.client, "status", "running") != "running":
+                return f"the connection to the dask scheduler at {self.address} was lost"
             reason = getattr(e, "reason", None)
             return f"cancelled by the cluster ({_one_line(reason)})" if reason else "cancelled by the cluster"
         if isinstance(e, CommClosedError | OSError | TimeoutError):
@@ -131,7 +133,8 @@ class Cluster:
 
 def quiet_dask() -> None:
     """Silence dask's log lines on stderr (corral says in one line what went wrong)."""
-    for name in _LOGGERS:
+    named = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in _LOGGERS]
+    for name in {*_LOGGERS, *named}:  # dask's configuration gives some children levels of their own
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 

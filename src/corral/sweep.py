@@ -87,7 +87,7 @@ class SweepLost(CorralError):
 
     def __init__(self, rows: list[Row], runs: list[int], reason: str) -> None:
         self.rows, self.runs, self.reason = rows, runs, reason
-        super().__init__(f"{len(runs)} run{'s' if len(runs) != 1 else ''} lost with a dask worker: {reason}")
+        super().__init__(f"{len(runs)} run{'s' if len(runs) != 1 else ''} lost on the dask cluster: {reason}")
 
 
 class SweepInterrupted(CorralError):
