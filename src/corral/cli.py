@@ -179,10 +179,8 @@ def _parser() -> argparse.ArgumentParser:
         description="Run a scenario over a grid of --param values times the seeds 0..N-1 (batched, on all "
         "cores); write DIR/runs.csv (one row per run: run, seed, each swept key, every summary.json metric) "
         "and DIR/sweep.png.",
-        epilog="example:\n  corral sweep enclosing --param controller.mu=0:0.2:5 --seeds 20\n\n"
-        + SET_HELP
-        + "\n"
-        + EXIT_HELP,
+        epilog="examples:\n  corral sweep enclosing --param controller.mu=0:0.2:5 --seeds 20\n"
+        "  corral sweep transport --seeds 8 --cluster local --workers 2\n\n" + SET_HELP + "\n" + EXIT_HELP,
         formatter_class=fmt,
     )
     w.add_argument("scenario", help="a scenario file or a built-in name (corral list)")

@@ -7,8 +7,10 @@ key outermost) with the seeds ``0..N-1``.  The pieces:
 - :func:`parse_param` and :func:`plan`, pure but for reading the scenario: the
   ``--param`` specs become a grid; every grid point is validated exactly as
   ``--set`` would (a bad value gets the ``--set`` message, naming the
-  ``--param`` argument) and assembled once, so a sweep that cannot run fails
-  before anything runs;
+  ``--param`` argument) and assembled once, as ``corral run`` assembles it
+  (a point that ``run`` refuses refuses the sweep, unless ``force``), so a
+  sweep that cannot run fails before anything runs; at most :data:`MAX_RUNS`
+  runs, counted before anything is made;
 - :func:`run`: the runs of one grid point differ only in their seed, so they
   share one problem and go along the batch axis of one
   :func:`~corral.sim.engine.simulate_seeds` call per chunk of seeds (copy b is
@@ -18,8 +20,11 @@ key outermost) with the seeds ``0..N-1``.  The pieces:
   releases the GIL and the threads then share the problems, the compiled code
   and the memory of the logs; a process pool otherwise; ``workers=1`` runs in
   this process; a dask.distributed ``client.get_executor()`` or a Ray executor
-  runs them on a cluster), and the workers send back one row per run, never
-  arrays;
+  runs them on a cluster, :mod:`corral.cluster` for ``--cluster``), and the
+  workers send back one row per run, never arrays, each with the warnings of
+  ``corral run`` of its point (:func:`run_warnings`); a point whose stages
+  hold fewer copies (the rigid-body world: one, :func:`batch_limit`) is cut
+  in batches of that many;
 - :func:`write_csv` (``runs.csv``: ``run``, ``seed``, each swept key, then every
   metric of ``summary.json``) and :func:`write_plot` (``sweep.png``, via
   :func:`corral.viz.sweep.plot_sweep`).
@@ -948,12 +953,13 @@ def sweep(
     workers: int | None = None,
     progress: ProgressFn | None = None,
     engine: str = "auto",
+    force: bool = False,
 ) -> list[Row]:
     """:func:`plan` then :func:`run`: the rows of a sweep of ``scenario``.
 
     Parameters
     ----------
-    scenario, params, seeds, overrides
+    scenario, params, seeds, overrides, force
         As for :func:`plan`.
     executor, workers, progress, engine
         As for :func:`run`.
@@ -977,7 +983,11 @@ def sweep(
     [(0.05, 0, 'complete'), (0.05, 1, 'complete'), (0.1, 0, 'complete'), (0.1, 1, 'complete')]
     """
     return run(
-        plan(scenario, params, seeds, overrides), executor=executor, workers=workers, progress=progress, engine=engine
+        plan(scenario, params, seeds, overrides, force=force),
+        executor=executor,
+        workers=workers,
+        progress=progress,
+        engine=engine,
     )
 
 
