@@ -226,7 +226,8 @@ def test_a_worker_lost_mid_sweep_keeps_the_finished_rows(tmp_path: Path) -> None
     lost = int(lines[0].split("error: ")[1].split(" run")[0])
     assert lost >= 1 and len(rows) == 24 - lost and all(r["status"] == "complete" for r in rows)
     assert f"the {len(rows)} of 24 runs that finished are in" in lines[0]
-    assert not [c for c in every if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    _, alive = psutil.wait_procs(every, timeout=15)  # the resource tracker ends soon after corral (a hang guard)
+    assert not [c for c in alive if c.status() != psutil.STATUS_ZOMBIE]
 
 
 SCHEDULER = """
