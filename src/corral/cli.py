@@ -378,6 +378,8 @@ class _Signals:
         self.previous: dict[int, Any] = {}
         #: The command being run, once the arguments are parsed.
         self.command: str | None = None
+        #: The output folder's lock (:func:`corral.runs.claim`), released when the command ends.
+        self.claim: Any = None
 
     def install(self) -> None:
         import threading
@@ -402,10 +404,17 @@ class _Signals:
             self.control.request_stop()  # the loop, or the probe, stops at its next poll
         if self.phase == "before" and self.exit_at_once:
             _say_now(f"error: {self.stopped_line}")
+            self.release()  # the folder it made goes too
             os._exit(self.code)
         if self.writing is not None and not self.said_writing:
             self.said_writing = True
             _note(f"writing the results into {self.writing}; they will be whole (then corral stops)")
+
+    def release(self) -> None:
+        """Release the output folder's lock, if the command holds one."""
+        claim, self.claim = self.claim, None
+        if claim is not None:
+            claim.release()
 
     def check(self) -> None:
         """A safe point: raise :class:`_Interrupted` if a signal came before the loop started."""
@@ -604,6 +613,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
         raise ScenarioError(sc.source, where, f"{forced} (corral run --force runs it all the same)")
     out = Path(args.out) if args.out is not None else Path("runs") / sc.name
     runs.check_folder(out, keep=[resolve(args.scenario)])  # fail before simulating, not after
+    signals.claim = runs.claim(out, wait=False)  # one writer: another corral writing it is refused now, not after
     signals.check()
     warned = tuple(str(w) for w in check_report(pb)["warnings"])
     signals.check()
@@ -640,7 +650,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     level = mpl_log.level
     mpl_log.setLevel(logging.ERROR)
     try:
-        runs.save(res, out)
+        runs.save(res, out, lock=signals.claim)
     except OSError as e:
         raise CorralError(
             f"cannot write {e.filename or out}: {e.strerror or e}; {out} keeps what it had "
@@ -976,6 +986,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _err(f"internal error (a bug in corral): {type(e).__name__}: {e} (CORRAL_TRACEBACK=1 shows where)")
     finally:
         signals.finish()  # from here on a signal is only recorded
+        signals.release()  # the output folder's next writer may start
         if argv is not None:
             signals.restore()
     json_errors = (signals.command or ("check" if "check" in args else None)) == "check" and "--json" in args

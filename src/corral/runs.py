@@ -24,6 +24,14 @@ files move, and a failure before that leaves the folder as it was.  Other files
 in the folder (a user's notes) are left alone.  :func:`check_folder` says before
 a run whether :func:`save` could write there.
 
+A folder has one writer at a time: :func:`claim` locks it (``fcntl.flock`` on
+the hidden :data:`LOCK` file inside it, which the kernel releases when the
+writer ends, even by SIGKILL), either waiting for the writer before (what
+:func:`save` does) or refusing in one line (``corral run`` and ``corral
+sweep``).  Under the lock the leftovers of a killed writer (its staging folder,
+its temporary files) are removed (:meth:`FolderLock.clean`): nobody else can be
+writing them.
+
 Importing this module loads neither numpy nor a result (``corral --help`` lists
 the registry): they are imported where they are used.
 """
@@ -31,12 +39,17 @@ the registry): they are imported where they are used.
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
 import json
 import math
 import os
+import re
 import shutil
 import stat
 import tempfile
+import time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -50,6 +63,8 @@ if TYPE_CHECKING:
 
 #: Prefix of the staging folder :func:`save` writes into (inside the run folder).
 STAGING = ".corral-staging-"
+#: The hidden file inside a folder that its writer locks (:func:`claim`); removed when it is released.
+LOCK = ".corral.lock"
 #: The file that makes a folder a run folder: removed first and moved in last.
 MARKER = "summary.json"
 #: The built-in pictures, written only for runs with at least two samples.
@@ -299,6 +314,13 @@ def _replaceable(out: Path, keep: Sequence[str | Path] = ()) -> None:
                 )
 
 
+def _not_dangling(out: Path) -> None:
+    """Refuse a dangling link: stat says "missing", then mkdir says "exists"."""
+    if out.is_symlink() and not out.exists():
+        target = os.readlink(out)
+        raise CorralError(f"{out}: is a symbolic link to {target}, which does not exist; choose another --out")
+
+
 def check_folder(folder: str | Path, keep: Sequence[str | Path] = ()) -> Path:
     """Check before a run that :func:`save` could write it into ``folder``; creates nothing.
 
@@ -326,9 +348,7 @@ def check_folder(folder: str | Path, keep: Sequence[str | Path] = ()) -> Path:
     if str(folder) == "":
         raise CorralError("the output folder must not be empty (use --out . for the current folder)")
     out = Path(folder)
-    if out.is_symlink() and not out.exists():  # a dangling link: stat says "missing", mkdir then says "exists"
-        target = os.readlink(out)
-        raise CorralError(f"{out}: is a symbolic link to {target}, which does not exist; choose another --out")
+    _not_dangling(out)
     try:
         st: os.stat_result | None = out.stat()
     except FileNotFoundError:
@@ -367,14 +387,271 @@ def _mkdirs(out: Path) -> list[Path]:
     return created
 
 
-def save(result: Result, folder: str | Path, **options: Any) -> Path:
+# ----------------------------------------------------------------------------- one writer at a time
+
+#: The locks this process holds; a forked child closes its copies of them (only the parent holds a lock).
+_HELD: weakref.WeakSet[FolderLock] = weakref.WeakSet()
+#: The temporary file :func:`corral.io.atomic_open` writes for a file NAME: ``.NAME.`` and 8 of mkstemp's letters.
+_TEMP = r"\.{}\.[a-z0-9_]{{8}}\.tmp"
+#: What :func:`check_folder`'s write probe is called (a writer killed between its two calls leaves one).
+_PROBE = ".corral-probe-"
+
+
+class FolderLock:
+    """A writer's hold on a folder: from :func:`claim` until :meth:`release`.
+
+    It is a context manager (leaving the block releases it).  While it is held
+    no other :func:`claim` of the folder succeeds, in this process (another
+    thread) or any other; the kernel releases it when the process ends, however
+    it ends.
+
+    Attributes
+    ----------
+    folder : Path
+        The folder held.
+    """
+
+    def __init__(self, folder: Path, fd: int, created: list[Path]) -> None:
+        self.folder = folder
+        self._fd: int | None = fd
+        self._created = created  # the folders the claim made, deepest first
+
+    @property
+    def held(self) -> bool:
+        """Whether the lock is still held (not yet released)."""
+        return self._fd is not None
+
+    def clean(self, files: Sequence[str] = ()) -> list[str]:
+        """Remove what writers killed while writing the folder left in it.
+
+        Their staging folders (``.corral-staging-*``), the write probes of
+        :func:`check_folder`, and the temporary files of :func:`corral.io.atomic_open`
+        for the names ``files``: while the lock is held nobody else writes them.
+
+        Parameters
+        ----------
+        files : sequence of str
+            The files written straight into the folder (``runs.csv``), whose
+            temporary siblings are removed.
+
+        Returns
+        -------
+        list of str
+            The names removed, sorted.
+
+        Raises
+        ------
+        RuntimeError
+            When the lock has been released.
+        """
+        if self._fd is None:
+            raise RuntimeError(f"{self.folder}: the lock was released; claim the folder again")
+        temp = re.compile("|".join(_TEMP.format(re.escape(n)) for n in files)) if files else None
+        removed = []
+        with contextlib.suppress(OSError), os.scandir(self.folder) as entries:
+            for entry in entries:
+                name = entry.name
+                if not (name.startswith((STAGING, _PROBE)) or (temp is not None and temp.fullmatch(name))):
+                    continue
+                if entry.is_dir(follow_symlinks=False):
+                    shutil.rmtree(entry.path, ignore_errors=True)
+                else:
+                    with contextlib.suppress(OSError):
+                        os.unlink(entry.path)
+                removed.append(name)
+        return sorted(removed)
+
+    def release(self) -> None:
+        """Let the next writer in: the lock file goes, then the lock.
+
+        The folders the claim made go too when nothing was written into them.
+        Releasing twice does nothing.
+        """
+        fd, self._fd = self._fd, None
+        if fd is None:
+            return
+        _HELD.discard(self)
+        try:
+            path = self.folder / LOCK
+            with contextlib.suppress(OSError):
+                if _same_file(fd, path):  # still held: a writer waiting on it sees it gone and starts over
+                    os.unlink(path)
+            for d in self._created:
+                try:
+                    d.rmdir()
+                except OSError:  # something was written there
+                    break
+        finally:
+            os.close(fd)
+
+    def _forget(self) -> None:
+        """In a forked child: close the copy of the descriptor (the lock stays the parent's)."""
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):  # never released (an error in the caller): it goes with the descriptor
+            self._forget()
+
+    def __repr__(self) -> str:
+        return f"FolderLock({str(self.folder)!r}, {'held' if self.held else 'released'})"
+
+
+def _forget_all() -> None:
+    for lock in list(_HELD):
+        lock._forget()
+    _HELD.clear()
+
+
+os.register_at_fork(after_in_child=_forget_all)  # a worker forked by a sweep must not keep its folder locked
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """Whether ``path`` is still the file open as ``fd`` (not removed, nor replaced)."""
+    try:
+        a, b = os.fstat(fd), os.stat(path, follow_symlinks=False)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _open_lock(out: Path) -> int:
+    """Open (or create) the lock file of ``out``: a regular file, never through a link."""
+    from . import io
+
+    path = out / LOCK
+    flags = os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC  # NONBLOCK: a FIFO there must not hang
+    not_file = f"{path}: is not a regular file, and corral locks {out} through it; remove it or choose another --out"
+    try:
+        try:
+            fd = os.open(path, os.O_RDWR | flags, 0o666)
+        except PermissionError:  # another user's lock file: a read-only descriptor locks as well
+            fd = os.open(path, os.O_RDONLY | flags)
+    except IsADirectoryError:
+        raise CorralError(not_file) from None
+    except OSError as e:
+        if e.errno == errno.ELOOP:  # a symbolic link: never written through
+            raise CorralError(not_file) from None
+        raise io.renamed(e, out) from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise CorralError(not_file)
+    return fd
+
+
+def _holder(fd: int) -> str:
+    """Who holds the lock, as its lock file says: ``corral process (pid N, since HH:MM:SS)``."""
+    try:
+        pid_text, since_text, host = os.pread(fd, 512, 0).decode("utf-8").split(None, 2)
+        pid, since, host = int(pid_text), float(since_text), host.strip()
+    except (OSError, ValueError, UnicodeDecodeError):
+        return "process"  # not written yet (it is being claimed), or not readable
+    here = os.uname().nodename
+    if host == here:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:  # a killed writer's stamp: the new holder has not written its own yet
+            return "process"
+        except OSError:
+            pass
+    when = time.localtime(since)
+    fmt = "%H:%M:%S" if when[:3] == time.localtime()[:3] else "%Y-%m-%d %H:%M:%S"
+    on = "" if host == here else f" on {host}"
+    return f"corral process (pid {pid}{on}, since {time.strftime(fmt, when)})"
+
+
+def claim(folder: str | Path, *, wait: bool) -> FolderLock:
+    """Become the one writer of ``folder`` (created if needed) until the lock is released.
+
+    The lock is ``fcntl.flock`` on the hidden file :data:`LOCK` in the folder,
+    which says who holds it (pid, host, since when) and is removed on release.
+    The kernel drops the lock when its process ends, even by SIGKILL, so a
+    killed writer never leaves the folder locked (its lock file is taken over).
+    Every claim opens the file anew, so threads of one process exclude each
+    other too; a process forked while holding it does not hold it.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The folder (a run folder, a sweep's ``--out``).
+    wait : bool
+        Wait for the writer holding it to be done (True), or raise at once (False).
+
+    Returns
+    -------
+    FolderLock
+        The held lock (a context manager).
+
+    Raises
+    ------
+    CorralError
+        With ``wait=False``, when another writer holds it: ``OUT is being
+        written by another corral process (pid N, since HH:MM:SS); wait for it
+        or choose another --out``.  Also when the lock file's name is taken by
+        something other than a regular file.
+    OSError
+        When the folder cannot be made or written (naming it).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     with claim(d, wait=True):
+    ...         try:
+    ...             claim(d, wait=False)
+    ...         except CorralError as e:
+    ...             print(str(e).replace(d, "OUT").split(" (")[0])
+    OUT is being written by another corral process
+    """
+    out = Path(folder)
+    _not_dangling(out)
+    created: list[Path] = []
+    while True:
+        created = _mkdirs(out) + created
+        fd = _open_lock(out)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise CorralError(
+                    f"{out} is being written by another {_holder(fd)}; wait for it or choose another --out"
+                ) from None
+            if _same_file(fd, out / LOCK):
+                break
+        except BaseException:
+            os.close(fd)
+            raise
+        os.close(fd)  # its writer released it (and removed it) while we waited: take the new one
+    with contextlib.suppress(OSError):  # who holds it, for the next one's message (not on a read-only descriptor)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {time.time():.3f} {os.uname().nodename}\n".encode(), 0)
+    lock = FolderLock(out, fd, created)
+    _HELD.add(lock)
+    return lock
+
+
+def save(
+    result: Result, folder: str | Path, *, lock: FolderLock | None = None, wait: bool = True, **options: Any
+) -> Path:
     """Write ``result`` into ``folder`` (created if needed), one run, whole.
 
-    Every file :func:`outputs` names is written into a staging folder first;
-    only when all are written do they replace the folder's files
-    (``summary.json`` last, with Ctrl-C and SIGTERM held while they move), and
-    corral outputs this run does not write are removed (:func:`stale`), so the
-    folder holds one run, whole.  Other files in it are left alone.
+    The folder is first claimed (:func:`claim`): a save waits for another
+    writer of the folder to be done, and then removes what writers killed while
+    writing it left there (:meth:`FolderLock.clean`).  Every file
+    :func:`outputs` names is written into a staging folder first; only when
+    all are written do they replace the folder's files (``summary.json`` last,
+    with Ctrl-C and SIGTERM held while they move), and corral outputs this run
+    does not write are removed (:func:`stale`), so the folder holds one run,
+    whole, whoever else writes it at the same time.  Other files in it are left
+    alone.
 
     Parameters
     ----------
@@ -382,6 +659,12 @@ def save(result: Result, folder: str | Path, **options: Any) -> Path:
         The run.
     folder : str or Path
         The run folder.
+    lock : FolderLock, optional
+        The folder's lock, already held (``corral run`` claims it before
+        simulating); else ``save`` claims it and releases it when done.
+    wait : bool, default True
+        Without ``lock``: wait for another writer of the folder (else raise
+        :func:`claim`'s one-line error).
     **options
         The fields of :class:`Options` (``pictures=False`` writes none).
 
@@ -395,10 +678,13 @@ def save(result: Result, folder: str | Path, **options: Any) -> Path:
     CorralError
         When an output name in ``folder`` is taken by a folder (or anything but
         a regular file or a link) or cannot be inspected; nothing is written.
+        With ``wait=False``, when another writer holds the folder.
     OSError
         When a file cannot be written (a full disk, a read-only folder): it
         names the file in ``folder`` and leaves the folder as it was (folders
         ``save`` created are removed again).
+    ValueError
+        When ``lock`` is released or not ``folder``'s.
 
     Examples
     --------
@@ -415,27 +701,26 @@ def save(result: Result, folder: str | Path, **options: Any) -> Path:
     from . import io
 
     out = Path(folder)
-    created = _mkdirs(out)
     wanted = outputs(result, **options)
+    if lock is None:
+        with claim(out, wait=wait) as held:
+            return save(result, out, lock=held, **options)
+    if not lock.held or not _same(lock.folder, out):
+        raise ValueError(f"save into {out}: the lock given is {lock!r}, not a held lock of {out}")
+    lock.clean()  # a killed writer's staging folder: nobody else can be writing it
+    _replaceable(out)
     try:
-        _replaceable(out)
-        try:
-            staging = Path(tempfile.mkdtemp(prefix=STAGING, dir=out))
-        except OSError as e:
-            raise io.renamed(e, out) from None
-        try:
-            for name in wanted:
-                try:
-                    WRITERS[name].write(result, staging / name)
-                except OSError as e:
-                    raise io.renamed(e, out / name) from None
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
+        staging = Path(tempfile.mkdtemp(prefix=STAGING, dir=out))
+    except OSError as e:
+        raise io.renamed(e, out) from None
+    try:
+        for name in wanted:
+            try:
+                WRITERS[name].write(result, staging / name)
+            except OSError as e:
+                raise io.renamed(e, out / name) from None
     except BaseException:
-        for d in created:  # leave no empty folder behind
-            with contextlib.suppress(OSError):
-                d.rmdir()
+        shutil.rmtree(staging, ignore_errors=True)
         raise
     with io.deferred_interrupt():  # the files move in whole, or not at all
         try:

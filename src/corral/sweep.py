@@ -865,51 +865,57 @@ def command(
     import sys
     import time
 
+    from . import runs
+
     start = time.perf_counter()
     p = plan(scenario, params, seeds, overrides)
     folder = Path(out) if out is not None else Path("runs") / f"{p.name}-sweep"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)  # fail before running, not after
+    try:  # one sweep writes a folder at a time: another one into it is refused now, not after running
+        lock = runs.claim(folder, wait=False)  # (and it makes the folder: fail before running, not after)
     except OSError as e:
         raise CorralError(f"{folder}: cannot be the output folder: {e.strerror or e}") from None
-    if started is not None:
-        started()
-    n_workers = workers or os.cpu_count() or 1
-    bar: Any = None
-    if not quiet:
-        note(
-            f"sweeping {p.name}: {p.total} runs ({len(p.points)} grid points x {len(p.seeds)} seeds) "
-            f"of {p.points[0].problem.scenario.steps} steps, {n_workers} worker{'s' if n_workers > 1 else ''}"
-        )
-        if sys.stderr.isatty():
-            from tqdm import tqdm
-
-            delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))
-            bar = tqdm(total=p.total, unit="run", delay=delay, file=sys.stderr, leave=False)
-
-    def progress(done: int, total: int) -> None:
-        if bar is not None:
-            bar.update(done - bar.n)
-
-    code = 0
     try:
-        rows = run(p, workers=n_workers, progress=progress, control=control)
-    except SweepInterrupted as e:
-        rows, code = e.rows, 130
-    finally:
-        if bar is not None:
-            bar.close()
-        if finished is not None:
-            finished()
-    write_csv(folder / "runs.csv", rows)
-    if code:
-        note(f"interrupted: {len(rows)} of {p.total} runs finished and are in {folder / 'runs.csv'}")
+        lock.clean(("runs.csv", "sweep.png"))  # the temporary files of a sweep killed while writing them
+        if started is not None:
+            started()
+        n_workers = workers or os.cpu_count() or 1
+        bar: Any = None
+        if not quiet:
+            note(
+                f"sweeping {p.name}: {p.total} runs ({len(p.points)} grid points x {len(p.seeds)} seeds) "
+                f"of {p.points[0].problem.scenario.steps} steps, {n_workers} worker{'s' if n_workers > 1 else ''}"
+            )
+            if sys.stderr.isatty():
+                from tqdm import tqdm
+
+                delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))
+                bar = tqdm(total=p.total, unit="run", delay=delay, file=sys.stderr, leave=False)
+
+        def progress(done: int, total: int) -> None:
+            if bar is not None:
+                bar.update(done - bar.n)
+
+        code = 0
+        try:
+            rows = run(p, workers=n_workers, progress=progress, control=control)
+        except SweepInterrupted as e:
+            rows, code = e.rows, 130
+        finally:
+            if bar is not None:
+                bar.close()
+            if finished is not None:
+                finished()
+        write_csv(folder / "runs.csv", rows)
+        if code:
+            note(f"interrupted: {len(rows)} of {p.total} runs finished and are in {folder / 'runs.csv'}")
+            return code
+        write_plot(folder / "sweep.png", p, rows)
+        wall = time.perf_counter() - start
+        if not quiet:
+            say(summary_line(p, rows, wall, folder))
         return code
-    write_plot(folder / "sweep.png", p, rows)
-    wall = time.perf_counter() - start
-    if not quiet:
-        say(summary_line(p, rows, wall, folder))
-    return code
+    finally:
+        lock.release()
 
 
 def summary_line(p: Plan, rows: Sequence[Row], wall: float, folder: Path) -> str:
