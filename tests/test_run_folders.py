@@ -230,6 +230,30 @@ def test_save_with_the_lock_already_held_reuses_it(two: tuple[Result, Result], t
         runs.save(two[0], out, lock=lock, pictures=False)  # released
 
 
+def test_a_thread_holding_the_lock_is_told_rather_than_left_waiting_for_itself(
+    two: tuple[Result, Result], tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    with runs.claim(out, wait=True):
+        with pytest.raises(RuntimeError, match="this thread holds its lock already"):
+            runs.save(two[0], out, pictures=False)
+        with pytest.raises(RuntimeError, match="this thread holds its lock already"):
+            runs.claim(tmp_path / "." / "run", wait=True)
+    assert not out.exists()  # the claim made it, nothing was written: it went on release
+
+
+def test_every_spelling_of_one_folder_is_one_lock(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    (tmp_path / "link").symlink_to(out.name)
+    monkeypatch.chdir(tmp_path)
+    with runs.claim(tmp_path / "link", wait=False):
+        for spelling in (out, Path("run"), Path("link") / ".." / "run", tmp_path / "link" / "." / "." / ""):
+            with pytest.raises(CorralError) as ei:
+                runs.claim(spelling, wait=False)
+            assert BUSY.fullmatch(str(ei.value)) and str(ei.value).startswith(f"{spelling} ")
+
+
 # ----------------------------------------------------------------------------- killed writers
 
 
@@ -482,3 +506,50 @@ def test_a_run_that_fails_after_claiming_a_new_folder_leaves_nothing(
     assert not (tmp_path / "new").exists()
     with runs.claim(out, wait=False):  # and not left locked
         pass
+
+
+#: A ``corral run`` whose extra writer writes 1 MB into its staging folder, says so, and hangs (until SIGKILL).
+STUCK_RUN = """
+import sys, threading
+from pathlib import Path
+from corral import runs
+from corral.cli import main
+
+def stuck(result, path):
+    path.write_bytes(b"\\0" * 1_000_000)
+    Path(sys.argv[2]).write_text("inside")
+    threading.Event().wait()
+
+runs.register(runs.Writer("stuck.bin", "never finishes", stuck, order=25))
+sys.exit(main(["run", "rendezvous", "--set", "duration=0.2", "--quiet", "--out", sys.argv[1]]))
+"""
+
+
+@pytest.mark.slow
+def test_corral_run_killed_while_writing_three_times_leaves_nothing_after_the_next_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The issue's case: SIGKILL while writing, three times; each next ``corral run`` removes the leftovers."""
+    import time
+
+    out = tmp_path / "out"
+    argv = ["run", "rendezvous", "--set", "duration=0.2", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    files = entries(out)
+    assert files == {"scenario.toml", "run.npz", "summary.json", "trajectories.png", "error.png"}
+    sizes = []
+    for kill in range(3):
+        ready = tmp_path / f"ready{kill}"
+        p = subprocess.Popen([sys.executable, "-c", STUCK_RUN, str(out), str(ready)], stderr=subprocess.PIPE)
+        for _ in range(60_000):  # (a bound on the tries, not a timing)
+            if ready.exists() or p.poll() is not None:
+                break
+            time.sleep(0.005)
+        assert ready.exists(), p.communicate()[1]
+        p.kill()
+        p.communicate()
+        assert len([n for n in entries(out) if n.startswith(runs.STAGING)]) == 1  # the killed run's leftovers
+        assert main(argv) == 0, capsys.readouterr().err  # not refused: the kernel dropped the lock
+        assert entries(out) == files  # the leftovers and the lock file are gone
+        sizes.append(_size(out))
+    assert max(sizes) - min(sizes) < 1000  # no growth (each leftover was 1 MB; the summary's wall time varies)

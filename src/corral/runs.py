@@ -48,6 +48,7 @@ import re
 import shutil
 import stat
 import tempfile
+import threading
 import time
 import weakref
 from collections.abc import Callable, Sequence
@@ -415,6 +416,7 @@ class FolderLock:
         self.folder = folder
         self._fd: int | None = fd
         self._created = created  # the folders the claim made, deepest first
+        self._thread = threading.get_ident()  # who claimed it: waiting for it there would never end
 
     @property
     def held(self) -> bool:
@@ -568,6 +570,17 @@ def _holder(fd: int) -> str:
     return f"corral process (pid {pid}{on}, since {time.strftime(fmt, when)})"
 
 
+def _not_mine(out: Path, fd: int) -> None:
+    """Refuse to wait for a lock this thread holds (it would wait for ever)."""
+    me = threading.get_ident()
+    for lock in list(_HELD):
+        if lock._thread == me and lock._fd is not None and _same_file(lock._fd, out / LOCK):
+            raise RuntimeError(
+                f"{out}: this thread holds its lock already and would wait for itself for ever; "
+                "write under the lock held (runs.save(..., lock=...))"
+            )
+
+
 def claim(folder: str | Path, *, wait: bool) -> FolderLock:
     """Become the one writer of ``folder`` (created if needed) until the lock is released.
 
@@ -599,6 +612,8 @@ def claim(folder: str | Path, *, wait: bool) -> FolderLock:
         something other than a regular file.
     OSError
         When the folder cannot be made or written (naming it).
+    RuntimeError
+        With ``wait=True``, when this thread holds the folder's lock already.
 
     Examples
     --------
@@ -618,6 +633,8 @@ def claim(folder: str | Path, *, wait: bool) -> FolderLock:
         created = _mkdirs(out) + created
         fd = _open_lock(out)
         try:
+            if wait:
+                _not_mine(out, fd)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -685,6 +702,9 @@ def save(
         ``save`` created are removed again).
     ValueError
         When ``lock`` is released or not ``folder``'s.
+    RuntimeError
+        Without ``lock``, when this thread holds the folder's lock (it would
+        wait for itself).
 
     Examples
     --------
