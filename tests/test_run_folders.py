@@ -434,7 +434,7 @@ def held(tmp_path: Path) -> Iterator[Path]:
 
 
 def test_corral_run_into_a_folder_being_written_is_refused_before_simulating(held: Path) -> None:
-    cmd = [str(CORRAL)] if CORRAL.exists() else [sys.executable, "-m", "corral"]
+    cmd = [str(CORRAL)] if CORRAL.exists() else [sys.executable, "-m", "corral.cli"]
     p = subprocess.run(
         [*cmd, "run", "rendezvous", "--set", "duration=0.2", "--out", str(held)], capture_output=True, text=True
     )
