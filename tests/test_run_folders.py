@@ -553,3 +553,30 @@ def test_corral_run_killed_while_writing_three_times_leaves_nothing_after_the_ne
         assert entries(out) == files  # the leftovers and the lock file are gone
         sizes.append(_size(out))
     assert max(sizes) - min(sizes) < 1000  # no growth (each leftover was 1 MB; the summary's wall time varies)
+
+
+def test_a_filesystem_without_locks_writes_unlocked_and_says_so(
+    two: tuple[Result, Result], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """flock fails with ENOLCK (NFS without lockd; Lustre without -o flock gives ENOSYS): no lock, one warning."""
+    import errno
+    import fcntl
+
+    def no_locks(fd: int, op: int) -> None:
+        raise OSError(errno.ENOLCK, os.strerror(errno.ENOLCK))
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / ".corral-staging-abcd1234").mkdir()  # perhaps another writer's: not removed without a lock
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    with runs.claim(out, wait=False) as lock:
+        assert lock.unlocked == f"{out}: its filesystem has no locks (No locks available)"
+        assert lock.clean() == []
+    runs.save(two[0], out, pictures=False)
+    assert which(out) == ident(two[0]) and ".corral-staging-abcd1234" in entries(out)
+    assert main(["run", "rendezvous", "--set", "duration=0.2", "--quiet", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert err == (
+        f"corral: warning: {out}: its filesystem has no locks (No locks available): "
+        "another corral writing it at the same time would not be noticed\n"
+    )

@@ -614,6 +614,8 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     out = Path(args.out) if args.out is not None else Path("runs") / sc.name
     runs.check_folder(out, keep=[resolve(args.scenario)])  # fail before simulating, not after
     signals.claim = runs.claim(out, wait=False)  # one writer: another corral writing it is refused now, not after
+    if signals.claim.unlocked is not None:
+        _warn(f"{signals.claim.unlocked}: another corral writing it at the same time would not be noticed")
     signals.check()
     warned = tuple(str(w) for w in check_report(pb)["warnings"])
     signals.check()

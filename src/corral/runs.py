@@ -396,6 +396,8 @@ _HELD: weakref.WeakSet[FolderLock] = weakref.WeakSet()
 _TEMP = r"\.{}\.[a-z0-9_]{{8}}\.tmp"
 #: What :func:`check_folder`'s write probe is called (a writer killed between its two calls leaves one).
 _PROBE = ".corral-probe-"
+#: What ``flock`` fails with on a filesystem without locks (NFS without lockd, Lustre without ``-o flock``).
+_NO_LOCKS = frozenset(getattr(errno, n) for n in ("ENOLCK", "ENOSYS", "EOPNOTSUPP", "ENOTSUP") if hasattr(errno, n))
 
 
 class FolderLock:
@@ -410,10 +412,15 @@ class FolderLock:
     ----------
     folder : Path
         The folder held.
+    unlocked : str or None
+        None when the lock is held; else why the folder's filesystem gave none
+        (a cluster filesystem mounted without locks): the writer goes on
+        alone, and another one would not be noticed.
     """
 
-    def __init__(self, folder: Path, fd: int, created: list[Path]) -> None:
+    def __init__(self, folder: Path, fd: int, created: list[Path], unlocked: str | None = None) -> None:
         self.folder = folder
+        self.unlocked = unlocked
         self._fd: int | None = fd
         self._created = created  # the folders the claim made, deepest first
         self._thread = threading.get_ident()  # who claimed it: waiting for it there would never end
@@ -448,6 +455,8 @@ class FolderLock:
         """
         if self._fd is None:
             raise RuntimeError(f"{self.folder}: the lock was released; claim the folder again")
+        if self.unlocked is not None:  # another writer may be writing them
+            return []
         temp = re.compile("|".join(_TEMP.format(re.escape(n)) for n in files)) if files else None
         removed = []
         with contextlib.suppress(OSError), os.scandir(self.folder) as entries:
@@ -589,7 +598,9 @@ def claim(folder: str | Path, *, wait: bool) -> FolderLock:
     The kernel drops the lock when its process ends, even by SIGKILL, so a
     killed writer never leaves the folder locked (its lock file is taken over).
     Every claim opens the file anew, so threads of one process exclude each
-    other too; a process forked while holding it does not hold it.
+    other too; a process forked while holding it does not hold it.  On a
+    filesystem without locks the claim succeeds unlocked (its ``unlocked``
+    says why; the leftovers are then left alone).
 
     Parameters
     ----------
@@ -629,6 +640,7 @@ def claim(folder: str | Path, *, wait: bool) -> FolderLock:
     out = Path(folder)
     _not_dangling(out)
     created: list[Path] = []
+    unlocked: str | None = None
     while True:
         created = _mkdirs(out) + created
         fd = _open_lock(out)
@@ -641,6 +653,11 @@ def claim(folder: str | Path, *, wait: bool) -> FolderLock:
                 raise CorralError(
                     f"{out} is being written by another {_holder(fd)}; wait for it or choose another --out"
                 ) from None
+            except OSError as e:
+                if e.errno not in _NO_LOCKS:
+                    raise
+                unlocked = f"{out}: its filesystem has no locks ({e.strerror or e})"
+                break
             if _same_file(fd, out / LOCK):
                 break
         except BaseException:
@@ -650,7 +667,7 @@ def claim(folder: str | Path, *, wait: bool) -> FolderLock:
     with contextlib.suppress(OSError):  # who holds it, for the next one's message (not on a read-only descriptor)
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()} {time.time():.3f} {os.uname().nodename}\n".encode(), 0)
-    lock = FolderLock(out, fd, created)
+    lock = FolderLock(out, fd, created, unlocked)
     _HELD.add(lock)
     return lock
 

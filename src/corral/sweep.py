@@ -876,6 +876,8 @@ def command(
         raise CorralError(f"{folder}: cannot be the output folder: {e.strerror or e}") from None
     try:
         lock.clean(("runs.csv", "sweep.png"))  # the temporary files of a sweep killed while writing them
+        if lock.unlocked is not None:
+            note(f"warning: {lock.unlocked}: another corral writing it at the same time would not be noticed")
         if started is not None:
             started()
         n_workers = workers or os.cpu_count() or 1
