@@ -1134,6 +1134,8 @@ def command(
     import time
     from contextlib import nullcontext
 
+    from . import runs
+
     start = time.perf_counter()
     p = plan(scenario, params, seeds, overrides, force=force)
     if cluster is not None:
@@ -1141,69 +1143,75 @@ def command(
 
         reachable(cluster)  # a wrong address fails before the folder is made
     folder = Path(out) if out is not None else Path("runs") / f"{p.name}-sweep"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)  # fail before running, not after
+    try:  # one sweep writes a folder at a time: another one into it is refused now, not after running
+        lock = runs.claim(folder, wait=False)  # (and it makes the folder: fail before running, not after)
     except OSError as e:
         raise CorralError(f"{folder}: cannot be the output folder: {e.strerror or e}") from None
-    if cluster is not None:
-        on: Any = connect(cluster, workers)
-    else:
-        on = nullcontext()
-    with on as where:
-        if started is not None:
-            started()
-        n_workers = where.workers if where is not None else workers or os.cpu_count() or 1
-        bar: Any = None
+    try:
+        lock.clean(("runs.csv", "sweep.png"))  # the temporary files of a sweep killed while writing them
+        if lock.unlocked is not None:
+            note(f"warning: {lock.unlocked}: another corral writing it at the same time would not be noticed")
+        if cluster is not None:
+            on: Any = connect(cluster, workers)
+        else:
+            on = nullcontext()
+        with on as where:
+            if started is not None:
+                started()
+            n_workers = where.workers if where is not None else workers or os.cpu_count() or 1
+            bar: Any = None
+            if not quiet:
+                on_what = f" on the dask cluster {cluster}" if cluster is not None else ""
+                note(
+                    f"sweeping {p.name}: {p.total} runs ({len(p.points)} grid points x {len(p.seeds)} seeds) "
+                    f"of {p.points[0].problem.scenario.steps} steps, {n_workers} worker{'s' if n_workers > 1 else ''}"
+                    + on_what
+                )
+                if sys.stderr.isatty():
+                    from tqdm import tqdm
+
+                    delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))
+                    bar = tqdm(total=p.total, unit="run", delay=delay, file=sys.stderr, leave=False)
+
+            def progress(done: int, total: int) -> None:
+                if bar is not None:
+                    bar.update(done - bar.n)
+
+            code, lost = 0, None
+            try:
+                rows = run(
+                    p,
+                    workers=n_workers,
+                    progress=progress,
+                    control=control,
+                    executor=where.executor() if where is not None else None,
+                    lost=where.watch if where is not None else None,
+                )
+            except SweepInterrupted as e:
+                rows, code = e.rows, 130
+            except SweepLost as e:
+                rows, code, lost = e.rows, 1, e
+            finally:
+                if bar is not None:
+                    bar.close()
+                if finished is not None:
+                    finished()
+        write_csv(folder / "runs.csv", rows)
+        _say_warnings(p, rows, note)
+        if code == 130:
+            what = stopped() if stopped is not None else "interrupted"
+            note(f"error: {what}: {len(rows)} of {p.total} runs finished and are in {folder / 'runs.csv'}")
+            return code
+        if lost is not None:
+            note(f"error: {lost}; the {len(rows)} of {p.total} runs that finished are in {folder / 'runs.csv'}")
+            return code
+        write_plot(folder / "sweep.png", p, rows)
+        wall = time.perf_counter() - start
         if not quiet:
-            on_what = f" on the dask cluster {cluster}" if cluster is not None else ""
-            note(
-                f"sweeping {p.name}: {p.total} runs ({len(p.points)} grid points x {len(p.seeds)} seeds) "
-                f"of {p.points[0].problem.scenario.steps} steps, {n_workers} worker{'s' if n_workers > 1 else ''}"
-                + on_what
-            )
-            if sys.stderr.isatty():
-                from tqdm import tqdm
-
-                delay = float(os.environ.get("CORRAL_PROGRESS_DELAY", "1.0"))
-                bar = tqdm(total=p.total, unit="run", delay=delay, file=sys.stderr, leave=False)
-
-        def progress(done: int, total: int) -> None:
-            if bar is not None:
-                bar.update(done - bar.n)
-
-        code, lost = 0, None
-        try:
-            rows = run(
-                p,
-                workers=n_workers,
-                progress=progress,
-                control=control,
-                executor=where.executor() if where is not None else None,
-                lost=where.watch if where is not None else None,
-            )
-        except SweepInterrupted as e:
-            rows, code = e.rows, 130
-        except SweepLost as e:
-            rows, code, lost = e.rows, 1, e
-        finally:
-            if bar is not None:
-                bar.close()
-            if finished is not None:
-                finished()
-    write_csv(folder / "runs.csv", rows)
-    _say_warnings(p, rows, note)
-    if code == 130:
-        what = stopped() if stopped is not None else "interrupted"
-        note(f"error: {what}: {len(rows)} of {p.total} runs finished and are in {folder / 'runs.csv'}")
+            say(summary_line(p, rows, wall, folder))
         return code
-    if lost is not None:
-        note(f"error: {lost}; the {len(rows)} of {p.total} runs that finished are in {folder / 'runs.csv'}")
-        return code
-    write_plot(folder / "sweep.png", p, rows)
-    wall = time.perf_counter() - start
-    if not quiet:
-        say(summary_line(p, rows, wall, folder))
-    return code
+    finally:
+        lock.release()
 
 
 #: Most grid points whose warnings ``corral sweep`` prints (the rest are counted).
