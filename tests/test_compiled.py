@@ -319,15 +319,16 @@ def test_interrupted_run_keeps_what_was_computed(monkeypatch: pytest.MonkeyPatch
     assert 40 * 3 <= k < pb.scenario.steps
     assert got.error == [f"interrupted at t = {k * pb.scenario.dt:.6g} s"]
     arrays = got.recorder.arrays(0)
-    assert len(arrays["t"]) == k  # steps 0 .. k - 1, every one logged
+    assert len(arrays["t"]) == k + 1  # steps 0 .. k, every one logged (k: the state it stopped at)
     ref = run_loop(loop, pb.pose0[None]).recorder.arrays(0)
     for name, a in arrays.items():
-        close(a, ref[name][:k], name)
+        close(a[:k], ref[name][:k], name)
+    close(arrays["x"][k], ref["x"][k], "x")
 
 
 def test_pythons_own_keyboard_interrupt_is_caught(monkeypatch: pytest.MonkeyPatch) -> None:
     """A Ctrl-C with no handler of corral's (a notebook): Python raises KeyboardInterrupt
-    inside the first chunk; the run still returns, "interrupted" with nothing logged."""
+    inside the first chunk; the run still returns, "interrupted" with its start logged."""
 
     def interrupt(run: Any, k_stop: int) -> None:
         raise KeyboardInterrupt
@@ -336,7 +337,7 @@ def test_pythons_own_keyboard_interrupt_is_caught(monkeypatch: pytest.MonkeyPatc
     pb = problem("formation", "duration=1")
     got = compiled.run_compiled(pb, pb.pose0[None])
     assert got.status == ["interrupted"] and int(got.steps[0]) == 0
-    assert len(got.recorder.arrays(0)["t"]) == 0
+    assert got.recorder.arrays(0)["t"].tolist() == [0.0]
 
 
 def test_batch_copies_equal_single_runs() -> None:

@@ -538,22 +538,25 @@ def test_keyboard_interrupt_returns_what_was_computed() -> None:
     assert res.status == "interrupted"
     assert res.partial
     hold = pb.scenario.hold
-    # 30 control updates done, the 31st interrupted: samples 0 .. 30*hold - 1 logged
-    assert len(res.t) == 30 * hold
+    # 30 control updates done, the 31st interrupted: samples 0 .. 30*hold logged, the last
+    # the state it stopped at, as a run of that duration ends
+    assert len(res.t) == 30 * hold + 1
     ref = simulate(problem("formation", f"duration={30 * hold * pb.scenario.dt!r}", "log_every=1"), engine="reference")
-    np.testing.assert_array_equal(res.x, ref.x[: len(res.t)])
+    np.testing.assert_array_equal(res.x, ref.x)
+    np.testing.assert_array_equal(res.u, ref.u)
 
 
-def test_stop_before_the_first_sample_gives_empty_partial_result() -> None:
+def test_stop_before_the_first_step_gives_the_start_as_a_partial_result() -> None:
     pb = problem("formation", "duration=1")
     control = RunControl()
     control.request_stop()
     res = simulate(pb, control=control, engine="reference")
     assert res.status == "interrupted"
-    assert len(res.t) == 0
+    assert res.t.tolist() == [0.0]
+    np.testing.assert_array_equal(res.x[0], simulate(problem("formation", "duration=0.02"), engine="reference").x[0])
     m = res.metrics()
-    assert m["partial"] is True
-    assert m["final_error"] is None and m["convergence_time"] is None
+    assert m["partial"] is True and m["simulated_time"] == 0.0
+    assert m["convergence_time"] is None
 
 
 def test_progress_callback_reaches_the_end() -> None:

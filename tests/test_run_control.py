@@ -68,27 +68,30 @@ class Concatenate:
 
 
 @pytest.mark.parametrize("engine", ["compiled", "reference"])
-def test_a_stop_before_the_run_gives_empty_interrupted_copies(engine: str) -> None:
+def test_a_stop_before_the_run_gives_interrupted_copies_of_the_start(engine: str) -> None:
+    """A stop before the first step: "interrupted" at t = 0, the start logged (its final state)."""
     pb = problem("formation", "duration=1")
     control = RunControl()
     control.request_stop()
     out = run(engine, pb, pb.pose0[None], control)
     assert out.status == ["interrupted"] and int(out.steps[0]) == 0
     assert out.error == ["interrupted at t = 0 s"]
-    assert len(out.recorder.arrays(0)["t"]) == 0
+    assert out.recorder.arrays(0)["t"].tolist() == [0.0]
 
 
 def test_reference_stops_at_the_step_it_is_asked_to() -> None:
-    """Polled before every step: asked at the 37th poll, steps 0 .. 36 are logged."""
+    """Polled before every step: asked at the 37th poll, steps 0 .. 37 are logged (37: the
+    state it stopped at, with the input held from step 36)."""
     pb = problem("formation", "duration=10", "log_every=1")
     got = run("reference", pb, pb.pose0[None], RunControl(should_stop=stop_at_poll(37)))
     assert got.status == ["interrupted"] and int(got.steps[0]) == 37
     assert got.error == [f"interrupted at t = {37 * pb.scenario.dt:.6g} s"]
     ref = run("reference", pb, pb.pose0[None]).recorder.arrays(0)
     arrays = got.recorder.arrays(0)
-    assert len(arrays["t"]) == 37
+    assert len(arrays["t"]) == 38
     for name, a in arrays.items():
-        np.testing.assert_array_equal(a, ref[name][:37], err_msg=name)
+        np.testing.assert_array_equal(a[:37], ref[name][:37], err_msg=name)
+    np.testing.assert_array_equal(arrays["x"][37], ref["x"][37])
 
 
 def test_compiled_stops_between_chunks_and_keeps_what_was_computed(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -102,10 +105,11 @@ def test_compiled_stops_between_chunks_and_keeps_what_was_computed(monkeypatch: 
     assert 40 * 3 <= k < pb.scenario.steps
     assert got.error == [f"interrupted at t = {k * pb.scenario.dt:.6g} s"]
     arrays = got.recorder.arrays(0)
-    assert len(arrays["t"]) == k  # steps 0 .. k - 1, every one logged
+    assert len(arrays["t"]) == k + 1  # steps 0 .. k, every one logged (k: the state it stopped at)
     ref = run("reference", pb, pb.pose0[None]).recorder.arrays(0)
     for name, a in arrays.items():
-        np.testing.assert_allclose(a, ref[name][:k], rtol=1e-9, atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(a[:k], ref[name][:k], rtol=1e-9, atol=1e-9, err_msg=name)
+    np.testing.assert_allclose(arrays["x"][k], ref["x"][k], rtol=1e-9, atol=1e-9)
 
 
 def test_the_first_compiled_chunk_is_short() -> None:

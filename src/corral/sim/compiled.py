@@ -157,6 +157,10 @@ _INLINE: Final = "always"
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
+#: Status codes of a stop asked between chunks (beside :mod:`.layout`'s): a copy
+#: ``STOPPING`` logs the state of the step it is at, then is ``INTERRUPTED``.
+STOPPING, INTERRUPTED = 5, 6
+
 
 def _counted(fn: _F) -> _F:
     """A cached numba kernel without reference counting of its arrays (``_nrt=False``).
@@ -1225,7 +1229,7 @@ def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
 
 @_counted
 def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any, no_ptr: Any, no_idx: Any) -> float:
-    """The smallest distance between any two of the points (x, y), exactly; inf for fewer than 2.
+    """The smallest distance between any two of the points (x, y), exactly (inf for fewer than 2; NaN: a non-finite one).
 
     no_ptr, no_idx: one-element int64 and int32 arrays, the pair list it does not
     keep.
@@ -1233,6 +1237,9 @@ def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: A
     M = x.shape[0]
     if M < 2:
         return math.inf
+    for i in range(M):
+        if not (math.isfinite(x[i]) and math.isfinite(y[i])):
+            return math.nan  # (a doubling search on a NaN distance would never end)
     x0, x1, y0, y1 = x[0], x[0], y[0], y[0]
     for i in range(1, M):
         x0, x1 = min(x0, x[i]), max(x1, x[i])
@@ -1244,7 +1251,7 @@ def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: A
     h = math.sqrt(wx * wy / M) if wx * wy > 0.0 else span / M
     while True:
         dmin, _, _ = _grid_pass(x, y, h, h, False, no_ptr, no_idx, cx, cy, bk, order, start)
-        if dmin <= h:
+        if dmin <= h or not h < span:  # cells of side >= span: every pair was looked at
             return dmin
         h = 2.0 * h
 
@@ -1452,13 +1459,13 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     fhold = run.fhold
     S, M = state.shape[1], state.shape[2]
     for b in range(state.shape[0]):
-        if status[b] != RUNNING:
+        if status[b] != RUNNING and status[b] != STOPPING:
             continue
         st, pv, cs, ub, sh, fh = state[b], prev[b], trig[b], u[b], shift[b], fhold[b]
         cx_row, cy_row = st[0], st[1] if unicycle else st[2]  # the robots' centres
         k = kk[b]
         kh, ke = k % hold, k % every  # k modulo hold and every, kept as k advances
-        pending = RUNNING  # a stop whose last sample is still to be logged
+        pending = RUNNING if status[b] == RUNNING else INTERRUPTED  # a stop whose last sample is still to be logged
         while k < k_stop:
             t = k * dt
             if pending == RUNNING:
@@ -1841,8 +1848,11 @@ def run_packed(
             ctl.report(steps, steps)  # inside the try: an interrupt here still keeps every result
     except KeyboardInterrupt:  # Python's own Ctrl-C (no handler of corral's installed)
         stopped = True
-    if stopped:
-        for b in map(int, np.flatnonzero(sv.status == RUNNING)):
+    if stopped:  # the running copies log the state of the step they are at (as a run of that duration)
+        running = np.flatnonzero(sv.status == RUNNING)
+        sv.status[running] = STOPPING
+        _advance(steps + 1, run.problem, run.state, run.logs, run.scratch)
+        for b in map(int, running):
             out.status[b], out.error[b] = "interrupted", f"interrupted at t = {int(sv.kk[b]) * pk.dt:.6g} s"
     out.wall_time_s = time.perf_counter() - start
     flush()

@@ -192,12 +192,14 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
         if tracker is not None:
             tracker.update(sensed.centres, alive)
     start = time.perf_counter()
+    channels: dict[str, Array] = {}
+    here = (0, sensed, ts, u, channels)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
             ctl.report(0, steps)
-            channels: dict[str, Array] = {}
             for k in range(steps + 1):
                 t = k * dt
+                here = (k, sensed, ts, u, channels)  # the state of step k, whole (a stop logs it)
                 if ctl.should_stop():
                     stopped = True
                     break
@@ -260,7 +262,13 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                 ctl.report(steps, steps)  # inside the try: an interrupt here still keeps every result
         except KeyboardInterrupt:  # Python's own Ctrl-C (no handler of corral's installed)
             stopped = True
-        if stopped:
+        if stopped:  # the running copies end at the step they stopped at, logged (as a run of that duration)
+            k, sensed, ts, u, channels = here
+            t = k * dt
+            force = alive & np.array([not rec.logged(b, k) for b in range(B)])
+            if force.any():
+                obs = loop.observer(t, sensed, loop.targets.states(ts, t, sensed))
+                rec.record(k, t, _logged(loop, obs, u) | channels, force)
             for b in np.flatnonzero(alive):
                 out.status[b], out.error[b] = "interrupted", f"interrupted at t = {t:.6g} s"
                 out.steps[b] = k
