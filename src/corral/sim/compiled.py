@@ -1229,7 +1229,7 @@ def _first_non_finite(st: Any, cs: Any, robot: Any, unicycle: bool) -> int:
 
 @_counted
 def _initial_min(x: Any, y: Any, cx: Any, cy: Any, bk: Any, order: Any, start: Any, no_ptr: Any, no_idx: Any) -> float:
-    """The smallest distance between any two of the points (x, y), exactly; inf for fewer than 2, NaN for a NaN.
+    """The smallest distance between any two of the points (x, y), exactly; inf for fewer than 2, NaN for inf or NaN.
 
     no_ptr, no_idx: one-element int64 and int32 arrays, the pair list it does not
     keep.
