@@ -480,6 +480,9 @@ def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
     signals.check()
     pb = _assemble(sc)
     signals.check()
+    from .sim.starts import validate
+
+    validate(pb, [sc.seed])  # the start a run would draw
     rep = check_report(pb)
     signals.check()
     if args.json:

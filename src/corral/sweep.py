@@ -390,6 +390,10 @@ def plan(
         items = tuple(f"{p.key}={p.texts[j]}" for p, j in zip(ps, at, strict=True))
         values = tuple(p.values[j] for p, j in zip(ps, at, strict=True))
         points.append(Point(i, values, items, _assemble(str(scenario), overrides, ps, items)))
+    from .sim.starts import validate
+
+    for pt in points:  # every seed's randomised start, before anything runs
+        validate(pt.problem, seed_list)
     name = points[0].problem.scenario.name
     return Plan(str(scenario), name, ps, seed_list, tuple(points))
 
