@@ -23,7 +23,7 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from ._arrays import Array
-from .errors import FeasibilityError
+from .errors import CorralError, FeasibilityError
 from .model import BBAR, BTILDE, A
 
 
@@ -229,17 +229,73 @@ class CallableFormation:
     fn: Callable[[float], Array]
     dfn: Callable[[float], Array] | None = None
     step: float = 1e-5
+    #: What it places, for messages (``assemble`` sets ``"subgroup G"``).
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        """Refuse arguments no formation can have, naming the argument."""
+        if isinstance(self.size, bool) or not isinstance(self.size, int | np.integer) or self.size < 1:
+            raise CorralError(f"CallableFormation: size must be a whole number of followers >= 1, got {self.size!r}")
+        for name, f in (("fn", self.fn), ("dfn", self.dfn)):
+            if not callable(f) and not (name == "dfn" and f is None):
+                raise CorralError(f"CallableFormation: {name} must be a callable of t, got {type(f).__name__}")
+        ok = isinstance(self.step, int | float | np.number) and not isinstance(self.step, bool)
+        if not ok or not (math.isfinite(self.step) and self.step > 0):
+            raise CorralError(f"CallableFormation: step must be a finite time > 0 (s), got {self.step!r}")
+
+    def _call(self, name: str, f: Callable[[float], Array], t: float) -> Array:
+        """``f(t)`` as an (n, 4) float array, or a CorralError saying what it returned."""
+        who = f"the formation of {self.label}" if self.label else "CallableFormation"
+        try:
+            out = f(t)
+        except Exception as e:  # the user's code: its failure, said in one line
+            raise CorralError(f"{who}: {name}(t = {t:g}) raised {type(e).__name__}: {e}") from e
+        try:
+            a = np.asarray(out, dtype=float)
+        except (TypeError, ValueError):
+            raise CorralError(
+                f"{who}: {name}(t = {t:g}) must return numbers of shape ({self.size}, 4), got {type(out).__name__}"
+            ) from None
+        if a.size != 4 * self.size:
+            raise CorralError(
+                f"{who}: {name}(t = {t:g}) must return shape ({self.size}, 4) (a row [hx, hx', hy, hy'] per "
+                f"follower), got shape {a.shape}"
+            )
+        return a.reshape(self.size, 4)
 
     def h(self, t: float) -> Array:
-        """``fn(t)`` as an (n, 4) float array."""
-        return np.asarray(self.fn(t), dtype=float).reshape(self.size, 4)
+        """``fn(t)`` as an (n, 4) float array.
+
+        Raises
+        ------
+        CorralError
+            If ``fn`` raises, or returns something that is not ``n * 4`` numbers.
+        """
+        return self._call("fn", self.fn, t)
 
     def hdot(self, t: float) -> Array:
         """``dfn(t)``, or the central difference of :meth:`h` at ``t``, (n, 4)."""
         if self.dfn is not None:
-            return np.asarray(self.dfn(t), dtype=float).reshape(self.size, 4)
+            return self._call("dfn", self.dfn, t)
         e = self.step
         return (self.h(t + e) - self.h(t - e)) / (2.0 * e)
+
+    def validate(self) -> None:
+        """Call ``fn`` (and ``dfn``) at t = 0: each must give (n, 4) finite numbers.
+
+        Raises
+        ------
+        CorralError
+            Naming :attr:`label`, the function and what it returned.
+        """
+        who = f"the formation of {self.label}" if self.label else "CallableFormation"
+        for name, value in (("fn", self.h(0.0)), ("dfn" if self.dfn is not None else "its derivative", self.hdot(0.0))):
+            bad = ~np.isfinite(value)
+            if bad.any():
+                i, j = (int(v) for v in np.argwhere(bad)[0])
+                raise CorralError(
+                    f"{who}: {name}(t = 0) is not finite at row {i}, column {j}: got {float(value[i, j])!r}"
+                )
 
 
 @dataclass(frozen=True)

@@ -8,15 +8,17 @@ the check report and the agents all start here.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
 from ._arrays import Array, frozen
 from .design import Design, DesignError, design
 from .errors import AssumptionError, CorralError, FeasibilityError, ScenarioError
-from .formation import Formation, Offsets, Ring, TeamFormation, check_feasible
+from .formation import CallableFormation, Formation, Offsets, Ring, TeamFormation, check_feasible
 from .graph import (
     Edge,
     Network,
@@ -266,6 +268,32 @@ def _known_feasible(f: Formation, feasible: set[Formation]) -> bool:
         return False
 
 
+def _given_formations(sc: Any, formations: Any) -> dict[str, Formation]:
+    """The ``formations`` argument of :func:`assemble`, checked: subgroup ids to formations."""
+    if not isinstance(sc, Scenario):
+        raise CorralError(f"assemble: sc must be a Scenario (corral.load), got {type(sc).__name__}")
+    if formations is None:
+        return {}
+    if not isinstance(formations, Mapping):
+        raise CorralError(
+            f"assemble: formations must be a dict of subgroup id to formation, got {type(formations).__name__}"
+        )
+    known = [g.id for g in sc.subgroups]
+    for k, f in formations.items():
+        if k not in known:
+            raise CorralError(
+                f"assemble: formations[{k!r}]: no subgroup {k!r} in {sc.source}; its subgroups are {', '.join(known)}"
+            )
+        if not all(callable(getattr(f, m, None)) for m in ("h", "hdot")) or not isinstance(
+            getattr(f, "size", None), int
+        ):
+            raise CorralError(
+                f"assemble: formations[{k!r}] must be a formation (CallableFormation, Ring, Offsets: size, h(t),"
+                f" hdot(t)), got {type(f).__name__}"
+            )
+    return dict(formations)
+
+
 def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Problem:
     """Build the problem of a scenario.
 
@@ -322,13 +350,19 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     )
     violations = check_assumptions(net)
 
+    given = _given_formations(sc, formations)
     parts = []
     feasible: set[Formation] = set()
     for g in sc.subgroups:
         idx = net.members(g.id)
-        f = (formations or {}).get(g.id) or shape(g.formation, len(idx))
+        f = given.get(g.id) or shape(g.formation, len(idx))
         if f.size != len(idx):
-            raise CorralError(f"formation of subgroup {g.id} has {f.size} slots for {len(idx)} followers")
+            raise CorralError(
+                f"assemble: formations[{g.id!r}] has {f.size} slots for the {len(idx)} followers of subgroup {g.id}"
+            )
+        if isinstance(f, CallableFormation):
+            f = replace(f, label=f"subgroup {g.id}") if not f.label else f
+            f.validate()
         if not _known_feasible(f, feasible):
             try:
                 check_feasible(f, [followers[i] for i in idx], sc.duration)

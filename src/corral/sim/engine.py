@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from .._arrays import Array, Mask
-from ..errors import CorralError, SimulationError
+from ..errors import CorralError, ScenarioError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
 from ..scenario import Scenario
@@ -42,6 +42,7 @@ from .metrics import min_pairwise_distance
 from .record import BlockFeed, Recorder
 from .result import SERIES_CHANNELS, Result, series_metrics, settling_of
 from .stages import Actuator, Controller, Filter, Observation, Plant, Sensed, TargetSource
+from .starts import check_starts
 from .starts import draw as draw_starts
 
 __all__ = [
@@ -395,6 +396,80 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
     ]
 
 
+# ----------------------------------------------------------------------------- the public calls' arguments
+
+
+def _bad(fn: str, arg: str, problem: str) -> ScenarioError:
+    """The error of a bad argument: ``"simulate_batch: pose0[1, 2]: ..."`` (a CorralError and a ValueError)."""
+    return ScenarioError(fn, arg, problem)
+
+
+def _check_call(
+    fn: str,
+    pb: Any,
+    *,
+    engine: Any,
+    law: Any = None,
+    control: Any = None,
+    progress: Any = None,
+    hold: Any = None,
+) -> None:
+    """Refuse the arguments of :func:`simulate` and its kin that no run can take, naming the argument."""
+    from ..law import LAWS
+
+    if not isinstance(pb, Problem):
+        raise _bad(fn, "pb", f"must be a Problem (corral.assemble(scenario)), got {type(pb).__name__}")
+    if not isinstance(engine, str) or engine not in ENGINES:
+        raise _bad(fn, "engine", f"must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
+    if law is not None and (not isinstance(law, str) or law not in LAWS):
+        raise _bad(fn, "law", f"must be None or one of {', '.join(map(repr, LAWS))}, got {law!r}")
+    if control is not None and not isinstance(control, RunControl):
+        raise _bad(fn, "control", f"must be a RunControl (corral.sim.control), got {type(control).__name__}")
+    if progress is not None and not callable(progress):
+        raise _bad(fn, "progress", f"must be a callable progress(k, steps), got {type(progress).__name__}")
+    if hold is not None and (isinstance(hold, bool) or not isinstance(hold, int | np.integer) or hold < 1):
+        raise _bad(fn, "hold", f"must be a positive whole number of plant steps, got {hold!r}")
+
+
+def _numbers(fn: str, arg: str, value: Any, shape: tuple[int | None, ...], what: str, entry: Any = None) -> Array:
+    """``value`` as a float array of ``shape`` (None: any length), finite; else an error naming the entry.
+
+    ``entry(index)`` says what an entry is (``"robot R2's start x"``).
+    """
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise _bad(fn, arg, f"must be an array of numbers {what}, got {type(value).__name__}") from None
+    want = "(" + ", ".join("B" if n is None else str(n) for n in shape) + ")"
+    if a.ndim != len(shape) or any(n is not None and m != n for m, n in zip(a.shape, shape, strict=True)):
+        raise _bad(fn, arg, f"must have shape {want} {what}, got shape {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        at = tuple(int(i) for i in np.argwhere(bad)[0])
+        name = f" ({entry(at)})" if entry is not None else ""
+        raise _bad(fn, f"{arg}[{', '.join(map(str, at))}]", f"is not finite{name}: got {float(a[at])!r}")
+    return a
+
+
+def _check_poses(fn: str, pb: Problem, pose0: Any) -> Array:
+    """The (B, M, 3) start poses of a batch: finite, each copy's a valid start (:func:`check_starts`)."""
+    M = pb.network.M
+    names = pb.network.followers
+    a = _numbers(
+        fn,
+        "pose0",
+        pose0,
+        (None, M, 3),
+        f"(a start [x, y, heading] for each of the {M} robots)",
+        lambda at: f"robot {names[at[1]]}'s start {('x', 'y', 'heading')[at[2]]}",
+    )
+    if len(a) == 0:
+        raise _bad(fn, "pose0", "must hold at least one copy, got shape (0, ...)")
+    for b in range(len(a)):
+        check_starts(pb, a[b], where=f"{fn}: pose0[{b}]")
+    return a
+
+
 def simulate(
     pb: Problem,
     *,
@@ -462,6 +537,7 @@ def simulate(
     >>> res.status, res.engine, res.x.shape  # 5 samples of 4 followers and 1 target
     ('complete', 'reference', (5, 5, 4))
     """
+    _check_call("simulate", pb, engine=engine, law=law, control=control, progress=progress, hold=hold)
     starts = draw_starts(pb, [pb.scenario.seed])
     loop = build_loop(
         pb,
@@ -475,8 +551,6 @@ def simulate(
         safety_filter=safety_filter,
     )
     if hold is not None:
-        if int(hold) < 1:
-            raise ValueError(f"hold must be a positive number of plant steps, got {hold}")
         loop = replace(loop, hold=int(hold))
     return _results(pb, loop, _run(pb, loop, starts.pose0, as_control(control, progress), engine))[0]
 
@@ -532,9 +606,21 @@ def simulate_batch(
     >>> [r.status for r in simulate_batch(pb, pose0, engine="reference")]
     ['complete', 'complete']
     """
+    _check_call("simulate_batch", pb, engine=engine, law=law, control=control, progress=progress)
+    pose = _check_poses("simulate_batch", pb, pose0)
+    if target_offsets is not None:
+        T = len(pb.network.targets)
+        target_offsets = _numbers(
+            "simulate_batch",
+            "target_offsets",
+            target_offsets,
+            (len(pose), T, 2),
+            f"(a shift of each of the {T} targets)",
+            lambda at: f"target {pb.network.targets[at[1]]}'s shift in {'xy'[at[2]]}",
+        )
     loop = build_loop(pb, law=law, target_offsets=target_offsets)
     ctl = as_control(control, progress)
-    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), ctl, engine))
+    return _results(pb, loop, _run(pb, loop, pose, ctl, engine))
 
 
 def simulate_seeds(
@@ -584,6 +670,13 @@ def simulate_seeds(
     >>> [(r.status, r.scenario.seed) for r in simulate_seeds(pb, [1, 2], engine="reference")]
     [('complete', 1), ('complete', 2)]
     """
+    _check_call("simulate_seeds", pb, engine=engine, law=law, control=control, progress=progress)
+    if isinstance(seeds, str | bytes) or not all(
+        isinstance(x, int | np.integer) and not isinstance(x, bool) for x in seeds
+    ):
+        raise _bad("simulate_seeds", "seeds", f"must be a sequence of whole numbers, got {seeds!r:.80}")
+    if len(seeds) == 0:
+        raise _bad("simulate_seeds", "seeds", "must hold at least one seed")
     starts = draw_starts(pb, seeds)
     out = simulate_batch(
         pb,
