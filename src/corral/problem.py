@@ -336,6 +336,7 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     >>> pb.reference(0.0, pb.targets.states(0.0))[0]
     array([1.2, 0. , 0.5, 0. ])
     """
+    given = _given_formations(sc, formations)
     followers = tuple(f.id for f in sc.followers)
     fgroup = tuple(f.subgroup for f in sc.followers)
     owner = {t: g.id for g in sc.subgroups for t in g.targets}
@@ -350,7 +351,6 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     )
     violations = check_assumptions(net)
 
-    given = _given_formations(sc, formations)
     parts = []
     feasible: set[Formation] = set()
     for g in sc.subgroups:

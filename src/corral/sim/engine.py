@@ -451,22 +451,29 @@ def _numbers(fn: str, arg: str, value: Any, shape: tuple[int | None, ...], what:
     return a
 
 
-def _check_poses(fn: str, pb: Problem, pose0: Any) -> Array:
-    """The (B, M, 3) start poses of a batch: finite, each copy's a valid start (:func:`check_starts`)."""
+def _check_poses(fn: str, pb: Problem, pose0: Any, arg: str = "pose0") -> Array:
+    """The (B, M, 3) start poses of a batch: finite, each copy's a valid start (:func:`check_starts`).
+
+    ``arg = "pb.pose0"``: the problem's own (M, 3) start, checked as one copy.
+    """
     M = pb.network.M
     names = pb.network.followers
+    one = arg == "pb.pose0"
     a = _numbers(
         fn,
-        "pose0",
+        arg,
         pose0,
-        (None, M, 3),
+        (M, 3) if one else (None, M, 3),
         f"(a start [x, y, heading] for each of the {M} robots)",
-        lambda at: f"robot {names[at[1]]}'s start {('x', 'y', 'heading')[at[2]]}",
+        lambda at: f"robot {names[at[-2]]}'s start {('x', 'y', 'heading')[at[-1]]}",
     )
+    if one:
+        check_starts(pb, a, where=f"{fn}: {arg}")
+        return a[None]
     if len(a) == 0:
-        raise _bad(fn, "pose0", "must hold at least one copy, got shape (0, ...)")
+        raise _bad(fn, arg, "must hold at least one copy, got shape (0, ...)")
     for b in range(len(a)):
-        check_starts(pb, a[b], where=f"{fn}: pose0[{b}]")
+        check_starts(pb, a[b], where=f"{fn}: {arg}[{b}]")
     return a
 
 
@@ -538,6 +545,7 @@ def simulate(
     ('complete', 'reference', (5, 5, 4))
     """
     _check_call("simulate", pb, engine=engine, law=law, control=control, progress=progress, hold=hold)
+    _check_poses("simulate", pb, pb.pose0, "pb.pose0")
     starts = draw_starts(pb, [pb.scenario.seed])
     loop = build_loop(
         pb,
