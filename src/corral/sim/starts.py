@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .._arrays import Array
+from .._arrays import Array, Mask
 from ..errors import ScenarioError
 from ..problem import Problem
 
@@ -172,7 +172,7 @@ def start_conflict(pb: Problem, pose: Array) -> tuple[int, str] | None:
     world, sc = pb.scenario.world, pb.scenario
     found: list[tuple[int, str]] = []
 
-    def first(bad: Array, what: Any) -> None:
+    def first(bad: Mask, what: Any) -> None:
         """Keep the lowest robot index of ``bad`` (M,), with ``what(i)``."""
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
