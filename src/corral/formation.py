@@ -204,6 +204,15 @@ class CallableFormation:
         ``dfn(t)``, its time derivative; a central difference when None.
     step : float, optional
         The central difference's step (s).
+    label : str, optional
+        What it places, for messages; :func:`corral.problem.assemble` sets
+        ``"subgroup G"``.
+
+    Raises
+    ------
+    CorralError
+        For a ``size`` below 1, an ``fn`` or ``dfn`` that is not callable, or a
+        ``step`` that is not a finite time > 0.
 
     Examples
     --------
@@ -229,7 +238,6 @@ class CallableFormation:
     fn: Callable[[float], Array]
     dfn: Callable[[float], Array] | None = None
     step: float = 1e-5
-    #: What it places, for messages (``assemble`` sets ``"subgroup G"``).
     label: str = ""
 
     def __post_init__(self) -> None:
