@@ -125,6 +125,26 @@ BAD_CALLS: list[tuple[str, Callable[[], Any], list[str]]] = [
     ("size", lambda: corral.CallableFormation(0, zeros), ["CallableFormation: size", "got 0"]),
     ("fn", lambda: corral.CallableFormation(N, np.zeros((N, 4))), ["CallableFormation: fn", "callable", "ndarray"]),
     ("step", lambda: corral.CallableFormation(N, zeros, step=-1e-3), ["CallableFormation: step", "-0.001"]),
+    ("ring size", lambda: corral.Ring(0, 1.0), ["Ring: size", "got 0"]),
+    ("ring radius", lambda: corral.Ring(3, float("nan")), ["Ring: radius", "finite", "nan"]),
+    ("offsets nan", lambda: corral.Offsets(((0.0, 0.0), (np.inf, 1.0))), ["Offsets: offsets[1]", "not finite"]),
+    ("offsets pairs", lambda: corral.Offsets(((0.0, 0.0, 1.0),)), ["Offsets:", "(dx, dy) pairs", "(1, 3)"]),
+    ("riccati Q", lambda: corral.riccati_gain(np.full((4, 4), np.nan), np.eye(2)), ["riccati_gain: Q:", "finite"]),
+    ("riccati R", lambda: corral.riccati_gain(np.eye(4), np.eye(3)), ["riccati_gain: R:", "(2, 2)", "(3, 3)"]),
+    ("robot_view law", lambda: corral.robot_view(PB, "R1", law="x"), ["robot_view: law:", "'x'"]),
+    ("robot_views", lambda: corral.robot_views("enclosing"), ["problem: must be a Problem", "str"]),
+    ("team_csr", lambda: corral.team_csr(None), ["team_csr: problem:", "NoneType"]),
+    ("steady_state", lambda: corral.steady_state(PB), ["steady_state: net:", "Network", "Problem"]),
+    ("check_assumptions", lambda: corral.check_assumptions(3), ["check_assumptions: net:", "int"]),
+    ("controller", lambda: corral.GroupController.for_problem("x"), ["GroupController.for_problem: pb:", "str"]),
+    ("controller law", lambda: corral.GroupController.for_problem(PB, "x"), ["for_problem: law:", "'x'"]),
+    (
+        "load overrides",
+        lambda: corral.load("rendezvous", "duration=1"),
+        ["load: overrides:", "KEY=VALUE", "'duration=1'"],
+    ),
+    ("load name", lambda: corral.load(3), ["load: name_or_path:", "int"]),
+    ("loads", lambda: corral.loads(b"duration = 1"), ["loads: text:", "bytes"]),
 ]
 
 

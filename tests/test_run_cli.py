@@ -494,7 +494,8 @@ def test_ctrl_c_during_the_loop_writes_partial_results(tmp_path: Path, child: li
 def test_interrupt_before_first_sample_still_writes_partial(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Ctrl-C before anything was logged: still exit 130 with a partial summary."""
+    """Ctrl-C in the first control call: still exit 130 with a partial summary, the
+    start logged (the state the run stopped at)."""
     real = corral.sim.engine.simulate
 
     def interrupted(pb: Any, **kw: Any) -> Any:
@@ -509,7 +510,7 @@ def test_interrupt_before_first_sample_still_writes_partial(
     assert code == 130, stderr
     s = summary(out)
     assert s["partial"] is True and s["status"] == "interrupted"
-    assert len(arrays(out)["t"]) == 0
+    assert arrays(out)["t"].tolist() == [0.0] and s["simulated_time"] == 0.0
 
 
 #: A run that overflows: no speed limits (a limited unicycle stays finite) and no growth test first.

@@ -130,6 +130,23 @@ class Riccati:
     residual: float
 
 
+def _weight(name: str, W: Any, n: int) -> Array:
+    """A weight of :func:`riccati_gain` as an (n, n) finite float array, else a ValueError naming it."""
+    from .errors import ScenarioError
+
+    try:
+        a = np.asarray(W, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(
+            "riccati_gain", name, f"must be an ({n}, {n}) array of numbers, got {type(W).__name__}"
+        ) from None
+    if a.shape != (n, n):
+        raise ScenarioError("riccati_gain", name, f"must have shape ({n}, {n}), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ScenarioError("riccati_gain", name, "must be finite")
+    return a
+
+
 def riccati_gain(Q: Array, R: Array, A: Array = A_HEAD, B: Array = B_HEAD) -> Riccati:
     """Solve the continuous ARE (eq. 9) with :func:`scipy.linalg.solve_continuous_are`.
 
@@ -167,8 +184,7 @@ def riccati_gain(Q: Array, R: Array, A: Array = A_HEAD, B: Array = B_HEAD) -> Ri
     >>> ric.residual < 1e-12
     True
     """
-    Q = np.asarray(Q, dtype=float)
-    R = np.asarray(R, dtype=float)
+    Q, R = _weight("Q", Q, np.shape(A)[0]), _weight("R", R, np.shape(B)[1])
     P = scipy.linalg.solve_continuous_are(A, B, Q, R)
     P = 0.5 * (P + P.T)
     K = -np.linalg.solve(R, B.T @ P)

@@ -122,6 +122,15 @@ class Ring:
     #: ``hdot`` is the analytic derivative of ``h``: feasible by construction.
     exact: ClassVar[bool] = True
 
+    def __post_init__(self) -> None:
+        """Refuse a size below 1 or a non-finite radius, speed or rotation, naming it."""
+        if isinstance(self.size, bool) or not isinstance(self.size, int | np.integer) or self.size < 1:
+            raise CorralError(f"Ring: size must be a whole number of followers >= 1, got {self.size!r}")
+        for name in ("radius", "angular_speed", "rotation"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float | np.number) or not math.isfinite(v):
+                raise CorralError(f"Ring: {name} must be a finite number, got {v!r}")
+
     def _phase(self, t: float) -> Array:
         j = np.arange(self.size)
         return np.asarray(self.rotation + 2.0 * np.pi * j / self.size + self.angular_speed * t)
@@ -164,6 +173,19 @@ class Offsets:
     offsets: tuple[tuple[float, float], ...]
     #: Constant: feasible by construction.
     exact: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        """Refuse offsets that are not finite ``(dx, dy)`` pairs, naming the first bad one."""
+        try:
+            o = np.asarray(self.offsets, dtype=float)
+        except (TypeError, ValueError):
+            raise CorralError(f"Offsets: offsets must be (dx, dy) pairs of numbers, got {self.offsets!r:.80}") from None
+        if o.size and (o.ndim != 2 or o.shape[1] != 2):
+            raise CorralError(f"Offsets: offsets must be (dx, dy) pairs, got shape {o.shape}")
+        bad = ~np.isfinite(o)
+        if bad.any():
+            i = int(np.argwhere(bad)[0][0])
+            raise CorralError(f"Offsets: offsets[{i}] is not finite: {tuple(map(float, o[i]))}")
 
     @classmethod
     def zeros(cls, n: int) -> Offsets:

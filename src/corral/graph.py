@@ -637,6 +637,14 @@ def check_assumption3(net: Network) -> list[AssumptionError]:
     return errs
 
 
+def _check_network(fn: str, net: object) -> None:
+    """Refuse a ``net`` argument that is not a :class:`Network` (:func:`build_network`), naming it."""
+    if not isinstance(net, Network):
+        from .errors import CorralError
+
+        raise CorralError(f"{fn}: net: must be a Network (corral.build_network), got {type(net).__name__}")
+
+
 def check_assumptions(net: Network) -> dict[str, list[AssumptionError]]:
     """All violations of Assumptions 1-3, keyed by assumption number.
 
@@ -661,6 +669,7 @@ def check_assumptions(net: Network) -> dict[str, list[AssumptionError]]:
     >>> [e.culprits for e in check_assumptions(lost)["1"]]
     [('R2',)]
     """
+    _check_network("check_assumptions", net)
     return {"1": check_assumption1(net), "2": check_assumption2(net), "3": check_assumption3(net)}
 
 
@@ -930,6 +939,7 @@ def steady_state(net: Network) -> SteadyState:
     (array([[1.],
            [1.]]), ())
     """
+    _check_network("steady_state", net)
     try:
         order = subgroup_order(net)
     except AssumptionError:

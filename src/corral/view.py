@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from ._arrays import Array
 from .errors import CorralError
 from .formation import Formation, sampled_reference
-from .law import ControlLaw, formation_state, robot_step
+from .law import LAWS, ControlLaw, formation_state, robot_step
 from .model import Robots
 from .problem import Problem
 
@@ -146,6 +146,12 @@ class TeamCSR:
         return len(self.neighbours.indptr) - 1
 
 
+def _check_problem(fn: str, problem: object) -> None:
+    """Refuse a ``problem`` argument that is not a :class:`~corral.problem.Problem`, naming it."""
+    if not isinstance(problem, Problem):
+        raise CorralError(f"{fn}: problem: must be a Problem (corral.assemble(scenario)), got {type(problem).__name__}")
+
+
 def team_csr(problem: Problem) -> TeamCSR:
     """The team's CSR arrays, from the sparse blocks of the problem's network and steady state.
 
@@ -177,6 +183,7 @@ def team_csr(problem: Problem) -> TeamCSR:
     >>> rows.M, rows.neighbours.indptr.dtype
     (6, dtype('int64'))
     """
+    _check_problem("team_csr", problem)
     if problem.steady is None:
         raise CorralError("view: no steady state (L1 is singular), so no follower has a row of S")
     net = problem.network
@@ -418,6 +425,9 @@ class _Team:
     """
 
     def __init__(self, problem: Problem, law: str | None) -> None:
+        _check_problem("robot_view", problem)
+        if law is not None and law not in LAWS:
+            raise CorralError(f"robot_view: law: must be None or one of {', '.join(map(repr, LAWS))}, got {law!r}")
         self.law = ControlLaw.from_design(problem.require(), law)
         net = problem.network
         self.problem = problem

@@ -170,6 +170,15 @@ def load(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
     ...
     corral.scenario.overrides.OverrideError: --set controller.mu=-1: controller.mu: must be non-negative, got -1
     """
+    if not isinstance(name_or_path, str | os.PathLike):
+        raise ScenarioError(
+            "load", "name_or_path", f"must be a file path or a built-in name, got {type(name_or_path).__name__}"
+        )
+    given: Any = overrides  # (what a caller passes, whatever its type)
+    if given is None:
+        overrides = ()
+    elif isinstance(given, str | bytes) or not all(isinstance(o, str) for o in given):
+        raise ScenarioError("load", "overrides", f"must be a list of KEY=VALUE strings, got {given!r:.80}")
     path = resolve(name_or_path)
     raw = read_raw(path)
     src = str(path) if path == Path(name_or_path) else str(name_or_path)
@@ -221,4 +230,6 @@ def loads(text: str, source: str = "<string>") -> Scenario:
     ...
     corral.errors.ScenarioError: pair.toml: edges[0].weight: must be a number, got a string
     """
+    if not isinstance(text, str):
+        raise ScenarioError("loads", "text", f"must be TOML text (a str), got {type(text).__name__}")
     return from_dict(_parse(text, source), source)

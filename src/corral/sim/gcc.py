@@ -22,8 +22,9 @@ import numpy as np
 import scipy.sparse
 
 from .._arrays import Array, Mask
+from ..errors import CorralError
 from ..formation import Offsets, Ring, TeamFormation, ring_coefficients, team_reference
-from ..law import ControlLaw, formation_state, local_errors
+from ..law import LAWS, ControlLaw, formation_state, local_errors
 from ..law_kernels import gains
 from ..problem import Problem
 from ..targets import ConstantVelocity, TargetSet, Waypoints
@@ -267,6 +268,10 @@ class GroupController:
         GroupController
             The controller.
         """
+        if not isinstance(pb, Problem):
+            raise CorralError(f"GroupController.for_problem: pb: must be a Problem, got {type(pb).__name__}")
+        if law is not None and law not in LAWS:
+            raise CorralError(f"GroupController.for_problem: law: must be None or one of {LAWS}, got {law!r}")
         return cls(ControlLaw.from_design(pb.require(), law))
 
     @property
