@@ -131,7 +131,7 @@ BAD_CALLS: list[tuple[str, Callable[[], Any], list[str]]] = [
     ("offsets pairs", lambda: corral.Offsets(((0.0, 0.0, 1.0),)), ["Offsets:", "(dx, dy) pairs", "(1, 3)"]),
     ("riccati Q", lambda: corral.riccati_gain(np.full((4, 4), np.nan), np.eye(2)), ["riccati_gain: Q:", "finite"]),
     ("riccati R", lambda: corral.riccati_gain(np.eye(4), np.eye(3)), ["riccati_gain: R:", "(2, 2)", "(3, 3)"]),
-    ("robot_view law", lambda: corral.robot_view(PB, "R1", law="x"), ["robot_view: law:", "'x'"]),
+    ("robot_view law", lambda: corral.robot_view(PB, "R1", law="x"), ["robot_view: law:", "unknown law 'x'"]),
     ("robot_views", lambda: corral.robot_views("enclosing"), ["problem: must be a Problem", "str"]),
     ("team_csr", lambda: corral.team_csr(None), ["team_csr: problem:", "NoneType"]),
     ("steady_state", lambda: corral.steady_state(PB), ["steady_state: net:", "Network", "Problem"]),

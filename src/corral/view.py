@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._arrays import Array
-from .errors import CorralError
+from .errors import CorralError, ScenarioError
 from .formation import Formation, sampled_reference
 from .law import LAWS, ControlLaw, formation_state, robot_step
 from .model import Robots
@@ -427,7 +427,9 @@ class _Team:
     def __init__(self, problem: Problem, law: str | None) -> None:
         _check_problem("robot_view", problem)
         if law is not None and law not in LAWS:
-            raise CorralError(f"robot_view: law: must be None or one of {', '.join(map(repr, LAWS))}, got {law!r}")
+            raise ScenarioError(
+                "robot_view", "law", f"unknown law {law!r}; must be None or one of {', '.join(map(repr, LAWS))}"
+            )
         self.law = ControlLaw.from_design(problem.require(), law)
         net = problem.network
         self.problem = problem

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse
 
 from .._arrays import Array, Mask
-from ..errors import CorralError
+from ..errors import CorralError, ScenarioError
 from ..formation import Offsets, Ring, TeamFormation, ring_coefficients, team_reference
 from ..law import LAWS, ControlLaw, formation_state, local_errors
 from ..law_kernels import gains
@@ -271,7 +271,9 @@ class GroupController:
         if not isinstance(pb, Problem):
             raise CorralError(f"GroupController.for_problem: pb: must be a Problem, got {type(pb).__name__}")
         if law is not None and law not in LAWS:
-            raise CorralError(f"GroupController.for_problem: law: must be None or one of {LAWS}, got {law!r}")
+            raise ScenarioError(
+                "GroupController.for_problem", "law", f"unknown law {law!r}; must be None or one of {LAWS}"
+            )
         return cls(ControlLaw.from_design(pb.require(), law))
 
     @property
