@@ -269,3 +269,17 @@ def test_sigint_stops_a_compiled_run(tmp_path: Path) -> None:
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "interrupted" and s["engine"] == "compiled"
     assert s["steps"] < 10_000_000
+
+
+def test_a_batch_of_a_world_runs_its_copies_one_at_a_time() -> None:
+    """The rigid-body world takes one copy at a time: a batch over seeds of transport
+    (what ``corral sweep transport --seeds N`` runs; it was an internal error) gives
+    each seed's own run."""
+    over = ["duration=0.1", "randomize.pose=[0.02, 0.02, 0.1]"]
+    pb = corral.assemble(corral.load("transport", over))
+    got = simulate_seeds(pb, [0, 1])
+    for s, res in zip([0, 1], got, strict=True):
+        one = corral.simulate(corral.assemble(corral.load("transport", [*over, f"seed={s}"])))
+        assert res.status == one.status == "complete" and res.scenario.seed == s
+        np.testing.assert_array_equal(res.x, one.x)
+    assert not np.array_equal(got[0].x, got[1].x)

@@ -628,6 +628,13 @@ def simulate_batch(
         )
     loop = build_loop(pb, law=law, target_offsets=target_offsets)
     ctl = as_control(control, progress)
+    if len(pose) > 1 and pb.scenario.world is not None:  # the rigid-body world runs one copy at a time
+        out: list[Result] = []
+        for b in range(len(pose)):
+            one = None if target_offsets is None else target_offsets[b : b + 1]
+            loop = build_loop(pb, law=law, target_offsets=one)
+            out += _results(pb, loop, _run(pb, loop, pose[b : b + 1], ctl, engine))
+        return out
     return _results(pb, loop, _run(pb, loop, pose, ctl, engine))
 
 
