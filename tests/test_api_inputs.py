@@ -125,6 +125,23 @@ BAD_CALLS: list[tuple[str, Callable[[], Any], list[str]]] = [
     ("size", lambda: corral.CallableFormation(0, zeros), ["CallableFormation: size", "got 0"]),
     ("fn", lambda: corral.CallableFormation(N, np.zeros((N, 4))), ["CallableFormation: fn", "callable", "ndarray"]),
     ("step", lambda: corral.CallableFormation(N, zeros, step=-1e-3), ["CallableFormation: step", "-0.001"]),
+    (
+        "controller shape",
+        lambda: corral.simulate(PB, controller=lambda obs: np.zeros((1, 3, 2))),
+        ["the controller must return inputs of shape (1, 4, 2)", "got shape (1, 3, 2)"],
+    ),
+    ("controller type", lambda: corral.simulate(PB, controller=5), ["simulate: controller:", "callable", "int"]),
+    (
+        "filter result",
+        lambda: corral.simulate(PB, filters=[lambda obs, u: u]),
+        ["filters[0] must return (inputs, logged channels)", "ndarray"],
+    ),
+    (
+        "filter shape",
+        lambda: corral.simulate(PB, filters=[lambda obs, u: (u[:, :2], {})]),
+        ["filters[0] must return inputs of shape (1, 4, 2)", "(1, 2, 2)"],
+    ),
+    ("filters type", lambda: corral.simulate(PB, filters="cbf"), ["simulate: filters:", "callable"]),
     ("ring size", lambda: corral.Ring(0, 1.0), ["Ring: size", "got 0"]),
     ("ring radius", lambda: corral.Ring(3, float("nan")), ["Ring: radius", "finite", "nan"]),
     ("offsets nan", lambda: corral.Offsets(((0.0, 0.0), (np.inf, 1.0))), ["Offsets: offsets[1]", "not finite"]),

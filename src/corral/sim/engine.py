@@ -211,13 +211,18 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                     track(k, obs.xi)
                 if update:
                     assert obs is not None
-                    u_new = loop.controller(obs)
+                    u_new = _stage_inputs("the controller", loop.controller(obs), u.shape)
                     if loop.filters:  # they see the channels held since the previous update
                         seen = replace(obs, held=channels)
                         channels = {}  # the filters' channels, held with u until the next update
-                        for flt in loop.filters:
-                            u_new, logged = flt(seen, u_new)
-                            channels |= logged
+                        for j, flt in enumerate(loop.filters):
+                            got = flt(seen, u_new)
+                            if not (isinstance(got, tuple) and len(got) == 2):
+                                raise CorralError(
+                                    f"filters[{j}] must return (inputs, logged channels), got {type(got).__name__}"
+                                )
+                            u_new = _stage_inputs(f"filters[{j}]", got[0], u.shape)
+                            channels |= got[1]
                     if k > 0:
                         out.variation += np.where(alive, np.sqrt(((u_new - u) ** 2).sum(axis=-1)).sum(axis=-1), 0.0)
                     u = u_new
@@ -396,6 +401,17 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
     ]
 
 
+def _stage_inputs(who: str, u: Any, shape: tuple[int, ...]) -> Array:
+    """A stage's inputs as a float array of ``shape`` (B, M, 2), else a CorralError saying what it returned."""
+    try:
+        a = np.asarray(u, dtype=float)
+    except (TypeError, ValueError):
+        raise CorralError(f"{who} must return inputs of shape {shape} (B, M, 2), got {type(u).__name__}") from None
+    if a.shape != shape:
+        raise CorralError(f"{who} must return inputs of shape {shape} (B, M, 2), got shape {a.shape}")
+    return a
+
+
 # ----------------------------------------------------------------------------- the public calls' arguments
 
 
@@ -545,6 +561,16 @@ def simulate(
     ('complete', 'reference', (5, 5, 4))
     """
     _check_call("simulate", pb, engine=engine, law=law, control=control, progress=progress, hold=hold)
+    if controller is not None and not callable(controller):
+        raise _bad(
+            "simulate",
+            "controller",
+            f"must be a callable from an Observation to inputs, got {type(controller).__name__}",
+        )
+    if isinstance(filters, str | bytes) or not all(callable(f) for f in filters):
+        raise _bad(
+            "simulate", "filters", "must be a sequence of callable filters (observation, inputs) -> (inputs, channels)"
+        )
     _check_poses("simulate", pb, pb.pose0, "pb.pose0")
     starts = draw_starts(pb, [pb.scenario.seed])
     loop = build_loop(
