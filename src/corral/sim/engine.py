@@ -567,7 +567,8 @@ def simulate(
             "controller",
             f"must be a callable from an Observation to inputs, got {type(controller).__name__}",
         )
-    if isinstance(filters, str | bytes) or not all(callable(f) for f in filters):
+    given: Any = filters  # (what a caller passes, whatever its type)
+    if isinstance(given, str | bytes) or not all(callable(f) for f in given):
         raise _bad(
             "simulate", "filters", "must be a sequence of callable filters (observation, inputs) -> (inputs, channels)"
         )
