@@ -273,9 +273,12 @@ def test_world_without_boxes_is_the_unicycle_model() -> None:
 
 
 def test_world_runs_one_copy() -> None:
+    """The world plant takes one copy; a batch of a world runs its copies one after another."""
     pb = problem("duration=0.1")
     with pytest.raises(ValueError, match="batch size 1"):
-        simulate_batch(pb, np.stack([pb.pose0, pb.pose0]))
+        build_loop(pb).plant.initial_state(np.stack([pb.pose0, pb.pose0]))
+    a, b = simulate_batch(pb, np.stack([pb.pose0, pb.pose0]))
+    assert a.status == b.status == "complete" and np.array_equal(a.x, b.x)
 
 
 def test_outside_hull() -> None:
