@@ -522,6 +522,9 @@ def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
     start = time.perf_counter()
     pb = _assemble(sc)
     signals.check()
+    from .sim.starts import validate
+
+    validate(pb, [sc.seed])  # the start a run would draw
     if slow is not None:
         _note(f"check: the network and the design took {_duration(time.perf_counter() - start)}; now the report")
     rep = check_report(pb)

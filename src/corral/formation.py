@@ -23,7 +23,7 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from ._arrays import Array
-from .errors import FeasibilityError
+from .errors import CorralError, FeasibilityError
 from .model import BBAR, BTILDE, A
 
 
@@ -122,6 +122,15 @@ class Ring:
     #: ``hdot`` is the analytic derivative of ``h``: feasible by construction.
     exact: ClassVar[bool] = True
 
+    def __post_init__(self) -> None:
+        """Refuse a size below 1 or a non-finite radius, speed or rotation, naming it."""
+        if isinstance(self.size, bool) or not isinstance(self.size, int | np.integer) or self.size < 1:
+            raise CorralError(f"Ring: size must be a whole number of followers >= 1, got {self.size!r}")
+        for name in ("radius", "angular_speed", "rotation"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float | np.number) or not math.isfinite(v):
+                raise CorralError(f"Ring: {name} must be a finite number, got {v!r}")
+
     def _phase(self, t: float) -> Array:
         j = np.arange(self.size)
         return np.asarray(self.rotation + 2.0 * np.pi * j / self.size + self.angular_speed * t)
@@ -165,6 +174,19 @@ class Offsets:
     #: Constant: feasible by construction.
     exact: ClassVar[bool] = True
 
+    def __post_init__(self) -> None:
+        """Refuse offsets that are not finite ``(dx, dy)`` pairs, naming the first bad one."""
+        try:
+            o = np.asarray(self.offsets, dtype=float)
+        except (TypeError, ValueError):
+            raise CorralError(f"Offsets: offsets must be (dx, dy) pairs of numbers, got {self.offsets!r:.80}") from None
+        if o.size and (o.ndim != 2 or o.shape[1] != 2):
+            raise CorralError(f"Offsets: offsets must be (dx, dy) pairs, got shape {o.shape}")
+        bad = ~np.isfinite(o)
+        if bad.any():
+            i = int(np.argwhere(bad)[0][0])
+            raise CorralError(f"Offsets: offsets[{i}] is not finite: {tuple(map(float, o[i]))}")
+
     @classmethod
     def zeros(cls, n: int) -> Offsets:
         """No formation for ``n`` followers: every offset zero (rendezvous)."""
@@ -204,6 +226,15 @@ class CallableFormation:
         ``dfn(t)``, its time derivative; a central difference when None.
     step : float, optional
         The central difference's step (s).
+    label : str, optional
+        What it places, for messages; :func:`corral.problem.assemble` sets
+        ``"subgroup G"``.
+
+    Raises
+    ------
+    CorralError
+        For a ``size`` below 1, an ``fn`` or ``dfn`` that is not callable, or a
+        ``step`` that is not a finite time > 0.
 
     Examples
     --------
@@ -229,17 +260,72 @@ class CallableFormation:
     fn: Callable[[float], Array]
     dfn: Callable[[float], Array] | None = None
     step: float = 1e-5
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        """Refuse arguments no formation can have, naming the argument."""
+        if isinstance(self.size, bool) or not isinstance(self.size, int | np.integer) or self.size < 1:
+            raise CorralError(f"CallableFormation: size must be a whole number of followers >= 1, got {self.size!r}")
+        for name, f in (("fn", self.fn), ("dfn", self.dfn)):
+            if not callable(f) and not (name == "dfn" and f is None):
+                raise CorralError(f"CallableFormation: {name} must be a callable of t, got {type(f).__name__}")
+        ok = isinstance(self.step, int | float | np.number) and not isinstance(self.step, bool)
+        if not ok or not (math.isfinite(self.step) and self.step > 0):
+            raise CorralError(f"CallableFormation: step must be a finite time > 0 (s), got {self.step!r}")
+
+    def _call(self, name: str, f: Callable[[float], Array], t: float) -> Array:
+        """``f(t)`` as an (n, 4) float array, or a CorralError saying what it returned."""
+        who = f"the formation of {self.label}" if self.label else "CallableFormation"
+        try:
+            out = f(t)
+        except Exception as e:  # the user's code: its failure, said in one line
+            raise CorralError(f"{who}: {name}(t = {t:g}) raised {type(e).__name__}: {e}") from e
+        try:
+            a = np.asarray(out, dtype=float)
+        except (TypeError, ValueError):
+            raise CorralError(
+                f"{who}: {name}(t = {t:g}) must return numbers of shape ({self.size}, 4), got {type(out).__name__}"
+            ) from None
+        if a.size != 4 * self.size:
+            raise CorralError(
+                f"{who}: {name}(t = {t:g}) must return shape ({self.size}, 4) (a row [hx, hx', hy, hy'] per "
+                f"follower), got shape {a.shape}"
+            )
+        return a.reshape(self.size, 4)
 
     def h(self, t: float) -> Array:
-        """``fn(t)`` as an (n, 4) float array."""
-        return np.asarray(self.fn(t), dtype=float).reshape(self.size, 4)
+        """``fn(t)`` as an (n, 4) float array.
+
+        Raises
+        ------
+        CorralError
+            If ``fn`` raises, or returns something that is not ``n * 4`` numbers.
+        """
+        return self._call("fn", self.fn, t)
 
     def hdot(self, t: float) -> Array:
         """``dfn(t)``, or the central difference of :meth:`h` at ``t``, (n, 4)."""
         if self.dfn is not None:
-            return np.asarray(self.dfn(t), dtype=float).reshape(self.size, 4)
+            return self._call("dfn", self.dfn, t)
         e = self.step
         return (self.h(t + e) - self.h(t - e)) / (2.0 * e)
+
+    def validate(self) -> None:
+        """Call ``fn`` (and ``dfn``) at t = 0: each must give (n, 4) finite numbers.
+
+        Raises
+        ------
+        CorralError
+            Naming :attr:`label`, the function and what it returned.
+        """
+        who = f"the formation of {self.label}" if self.label else "CallableFormation"
+        for name, value in (("fn", self.h(0.0)), ("dfn" if self.dfn is not None else "its derivative", self.hdot(0.0))):
+            bad = ~np.isfinite(value)
+            if bad.any():
+                i, j = (int(v) for v in np.argwhere(bad)[0])
+                raise CorralError(
+                    f"{who}: {name}(t = 0) is not finite at row {i}, column {j}: got {float(value[i, j])!r}"
+                )
 
 
 @dataclass(frozen=True)

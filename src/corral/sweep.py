@@ -488,6 +488,10 @@ def plan(
         points.append(Point(i, values, items, pb, batch_limit(pb)))
     if refused:
         raise _refused(*refused[0], len(refused), len(points))
+    from .sim.starts import validate
+
+    for pt in points:  # every seed's randomised start, before anything runs
+        validate(pt.problem, seed_list)
     name = points[0].problem.scenario.name
     return Plan(str(scenario), name, ps, seed_list, tuple(points))
 

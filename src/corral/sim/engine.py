@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from .._arrays import Array, Mask
-from ..errors import CorralError, SimulationError
+from ..errors import CorralError, ScenarioError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
 from ..scenario import Scenario
@@ -42,6 +42,7 @@ from .metrics import min_pairwise_distance
 from .record import BlockFeed, Recorder
 from .result import SERIES_CHANNELS, Result, series_metrics, settling_of
 from .stages import Actuator, Controller, Filter, Observation, Plant, Sensed, TargetSource
+from .starts import check_starts
 from .starts import draw as draw_starts
 
 __all__ = [
@@ -192,12 +193,14 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
         if tracker is not None:
             tracker.update(sensed.centres, alive)
     start = time.perf_counter()
+    channels: dict[str, Array] = {}
+    here = (0, sensed, ts, u, channels)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
         try:
             ctl.report(0, steps)
-            channels: dict[str, Array] = {}
             for k in range(steps + 1):
                 t = k * dt
+                here = (k, sensed, ts, u, channels)  # the state of step k, whole (a stop logs it)
                 if ctl.should_stop():
                     stopped = True
                     break
@@ -208,13 +211,18 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                     track(k, obs.xi)
                 if update:
                     assert obs is not None
-                    u_new = loop.controller(obs)
+                    u_new = _stage_inputs("the controller", loop.controller(obs), u.shape)
                     if loop.filters:  # they see the channels held since the previous update
                         seen = replace(obs, held=channels)
                         channels = {}  # the filters' channels, held with u until the next update
-                        for flt in loop.filters:
-                            u_new, logged = flt(seen, u_new)
-                            channels |= logged
+                        for j, flt in enumerate(loop.filters):
+                            got = flt(seen, u_new)
+                            if not (isinstance(got, tuple) and len(got) == 2):
+                                raise CorralError(
+                                    f"filters[{j}] must return (inputs, logged channels), got {type(got).__name__}"
+                                )
+                            u_new = _stage_inputs(f"filters[{j}]", got[0], u.shape)
+                            channels |= got[1]
                     if k > 0:
                         out.variation += np.where(alive, np.sqrt(((u_new - u) ** 2).sum(axis=-1)).sum(axis=-1), 0.0)
                     u = u_new
@@ -260,7 +268,13 @@ def run_loop(loop: Loop, pose0: Array, progress: ProgressFn | None = None, contr
                 ctl.report(steps, steps)  # inside the try: an interrupt here still keeps every result
         except KeyboardInterrupt:  # Python's own Ctrl-C (no handler of corral's installed)
             stopped = True
-        if stopped:
+        if stopped:  # the running copies end at the step they stopped at, logged (as a run of that duration)
+            k, sensed, ts, u, channels = here
+            t = k * dt
+            force = alive & np.array([not rec.logged(b, k) for b in range(B)])
+            if force.any():
+                obs = loop.observer(t, sensed, loop.targets.states(ts, t, sensed))
+                rec.record(k, t, _logged(loop, obs, u) | channels, force)
             for b in np.flatnonzero(alive):
                 out.status[b], out.error[b] = "interrupted", f"interrupted at t = {t:.6g} s"
                 out.steps[b] = k
@@ -387,6 +401,98 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
     ]
 
 
+def _stage_inputs(who: str, u: Any, shape: tuple[int, ...]) -> Array:
+    """A stage's inputs as a float array of ``shape`` (B, M, 2), else a CorralError saying what it returned."""
+    try:
+        a = np.asarray(u, dtype=float)
+    except (TypeError, ValueError):
+        raise CorralError(f"{who} must return inputs of shape {shape} (B, M, 2), got {type(u).__name__}") from None
+    if a.shape != shape:
+        raise CorralError(f"{who} must return inputs of shape {shape} (B, M, 2), got shape {a.shape}")
+    return a
+
+
+# ----------------------------------------------------------------------------- the public calls' arguments
+
+
+def _bad(fn: str, arg: str, problem: str) -> ScenarioError:
+    """The error of a bad argument: ``"simulate_batch: pose0[1, 2]: ..."`` (a CorralError and a ValueError)."""
+    return ScenarioError(fn, arg, problem)
+
+
+def _check_call(
+    fn: str,
+    pb: Any,
+    *,
+    engine: Any,
+    law: Any = None,
+    control: Any = None,
+    progress: Any = None,
+    hold: Any = None,
+) -> None:
+    """Refuse the arguments of :func:`simulate` and its kin that no run can take, naming the argument."""
+    from ..law import LAWS
+
+    if not isinstance(pb, Problem):
+        raise _bad(fn, "pb", f"must be a Problem (corral.assemble(scenario)), got {type(pb).__name__}")
+    if not isinstance(engine, str) or engine not in ENGINES:
+        raise _bad(fn, "engine", f"must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
+    if law is not None and (not isinstance(law, str) or law not in LAWS):
+        raise _bad(fn, "law", f"must be None or one of {', '.join(map(repr, LAWS))}, got {law!r}")
+    if control is not None and not isinstance(control, RunControl):
+        raise _bad(fn, "control", f"must be a RunControl (corral.sim.control), got {type(control).__name__}")
+    if progress is not None and not callable(progress):
+        raise _bad(fn, "progress", f"must be a callable progress(k, steps), got {type(progress).__name__}")
+    if hold is not None and (isinstance(hold, bool) or not isinstance(hold, int | np.integer) or hold < 1):
+        raise _bad(fn, "hold", f"must be a positive whole number of plant steps, got {hold!r}")
+
+
+def _numbers(fn: str, arg: str, value: Any, shape: tuple[int | None, ...], what: str, entry: Any = None) -> Array:
+    """``value`` as a float array of ``shape`` (None: any length), finite; else an error naming the entry.
+
+    ``entry(index)`` says what an entry is (``"robot R2's start x"``).
+    """
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise _bad(fn, arg, f"must be an array of numbers {what}, got {type(value).__name__}") from None
+    want = "(" + ", ".join("B" if n is None else str(n) for n in shape) + ")"
+    if a.ndim != len(shape) or any(n is not None and m != n for m, n in zip(a.shape, shape, strict=True)):
+        raise _bad(fn, arg, f"must have shape {want} {what}, got shape {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        at = tuple(int(i) for i in np.argwhere(bad)[0])
+        name = f" ({entry(at)})" if entry is not None else ""
+        raise _bad(fn, f"{arg}[{', '.join(map(str, at))}]", f"is not finite{name}: got {float(a[at])!r}")
+    return a
+
+
+def _check_poses(fn: str, pb: Problem, pose0: Any, arg: str = "pose0") -> Array:
+    """The (B, M, 3) start poses of a batch: finite, each copy's a valid start (:func:`check_starts`).
+
+    ``arg = "pb.pose0"``: the problem's own (M, 3) start, checked as one copy.
+    """
+    M = pb.network.M
+    names = pb.network.followers
+    one = arg == "pb.pose0"
+    a = _numbers(
+        fn,
+        arg,
+        pose0,
+        (M, 3) if one else (None, M, 3),
+        f"(a start [x, y, heading] for each of the {M} robots)",
+        lambda at: f"robot {names[at[-2]]}'s start {('x', 'y', 'heading')[at[-1]]}",
+    )
+    if one:
+        check_starts(pb, a, where=f"{fn}: {arg}")
+        return a[None]
+    if len(a) == 0:
+        raise _bad(fn, arg, "must hold at least one copy, got shape (0, ...)")
+    for b in range(len(a)):
+        check_starts(pb, a[b], where=f"{fn}: {arg}[{b}]")
+    return a
+
+
 def simulate(
     pb: Problem,
     *,
@@ -454,6 +560,19 @@ def simulate(
     >>> res.status, res.engine, res.x.shape  # 5 samples of 4 followers and 1 target
     ('complete', 'reference', (5, 5, 4))
     """
+    _check_call("simulate", pb, engine=engine, law=law, control=control, progress=progress, hold=hold)
+    if controller is not None and not callable(controller):
+        raise _bad(
+            "simulate",
+            "controller",
+            f"must be a callable from an Observation to inputs, got {type(controller).__name__}",
+        )
+    given: Any = filters  # (what a caller passes, whatever its type)
+    if isinstance(given, str | bytes) or not all(callable(f) for f in given):
+        raise _bad(
+            "simulate", "filters", "must be a sequence of callable filters (observation, inputs) -> (inputs, channels)"
+        )
+    _check_poses("simulate", pb, pb.pose0, "pb.pose0")
     starts = draw_starts(pb, [pb.scenario.seed])
     loop = build_loop(
         pb,
@@ -467,8 +586,6 @@ def simulate(
         safety_filter=safety_filter,
     )
     if hold is not None:
-        if int(hold) < 1:
-            raise ValueError(f"hold must be a positive number of plant steps, got {hold}")
         loop = replace(loop, hold=int(hold))
     return _results(pb, loop, _run(pb, loop, starts.pose0, as_control(control, progress), engine))[0]
 
@@ -524,9 +641,28 @@ def simulate_batch(
     >>> [r.status for r in simulate_batch(pb, pose0, engine="reference")]
     ['complete', 'complete']
     """
+    _check_call("simulate_batch", pb, engine=engine, law=law, control=control, progress=progress)
+    pose = _check_poses("simulate_batch", pb, pose0)
+    if target_offsets is not None:
+        T = len(pb.network.targets)
+        target_offsets = _numbers(
+            "simulate_batch",
+            "target_offsets",
+            target_offsets,
+            (len(pose), T, 2),
+            f"(a shift of each of the {T} targets)",
+            lambda at: f"target {pb.network.targets[at[1]]}'s shift in {'xy'[at[2]]}",
+        )
     loop = build_loop(pb, law=law, target_offsets=target_offsets)
     ctl = as_control(control, progress)
-    return _results(pb, loop, _run(pb, loop, np.asarray(pose0, dtype=float), ctl, engine))
+    if len(pose) > 1 and pb.scenario.world is not None:  # the rigid-body world runs one copy at a time
+        out: list[Result] = []
+        for b in range(len(pose)):
+            one = None if target_offsets is None else target_offsets[b : b + 1]
+            loop = build_loop(pb, law=law, target_offsets=one)
+            out += _results(pb, loop, _run(pb, loop, pose[b : b + 1], ctl, engine))
+        return out
+    return _results(pb, loop, _run(pb, loop, pose, ctl, engine))
 
 
 def simulate_seeds(
@@ -576,6 +712,13 @@ def simulate_seeds(
     >>> [(r.status, r.scenario.seed) for r in simulate_seeds(pb, [1, 2], engine="reference")]
     [('complete', 1), ('complete', 2)]
     """
+    _check_call("simulate_seeds", pb, engine=engine, law=law, control=control, progress=progress)
+    if isinstance(seeds, str | bytes) or not all(
+        isinstance(x, int | np.integer) and not isinstance(x, bool) for x in seeds
+    ):
+        raise _bad("simulate_seeds", "seeds", f"must be a sequence of whole numbers, got {seeds!r:.80}")
+    if len(seeds) == 0:
+        raise _bad("simulate_seeds", "seeds", "must hold at least one seed")
     starts = draw_starts(pb, seeds)
     out = simulate_batch(
         pb,
