@@ -197,7 +197,8 @@ def test_randomized_starts_are_refused_per_seed() -> None:
     bad = [s for s in range(40) if _refused(pb, s)]
     assert bad and len(bad) < 40
     with pytest.raises(
-        ScenarioError, match=rf"randomize\.pose: seed {bad[0]}: robot R\d's start overlaps (obstacle C|robot R\d's)"
+        ScenarioError,
+        match=rf"randomize\.pose: seed {bad[0]}: robot R\d's randomised start \[.*\] overlaps (obstacle C|robot R\d)",
     ):
         draw(pb, [bad[0]])
     ok = next(s for s in range(40) if s not in bad)
