@@ -1,7 +1,7 @@
 """Limits are checked before the work they limit; long work is announced first (issue 18, class 5).
 
 The order is shown by peak memory, not by a clock: each refusal runs ``corral``
-in a fresh subprocess that reports its own peak RSS (``ru_maxrss``), which stays
+in a fresh subprocess that reports its own peak RSS (``VmHWM``), which stays
 far below what the refused work would allocate (a dense 12000 x 12000 float
 matrix is 1.15 GB).  The subprocess timeouts are only hang guards.  The log-size
 guard's estimate (:func:`corral.scenario.log_bytes`) is compared with the
@@ -38,11 +38,15 @@ from corral.scenario.sections import log_samples
 #: 12000 x 12000 matrix alone is 1.15 GB; python, numpy, scipy and corral take ~100 MB.
 PEAK_BOUND_MB = 400
 #: What the subprocess runs: ``corral.cli.main(argv)``, then its exit code and peak RSS into a file.
+#: The peak is the process's own ``VmHWM`` (its memory map's high-water mark, new at
+#: exec), not ``ru_maxrss``, which Linux keeps across ``execve``: a child of a large
+#: pytest worker would report the worker's size.
 WRAPPER = """
-import json, resource, sys
+import json, sys
 from corral.cli import main
 code = main(sys.argv[2:])
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+with open("/proc/self/status") as fh:
+    peak = next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
 with open(sys.argv[1], "w") as fh:
     json.dump({"code": code, "peak_kb": peak}, fh)
 """
