@@ -300,3 +300,89 @@ def test_a_batch_of_a_world_runs_its_copies_one_at_a_time() -> None:
         assert res.status == one.status == "complete" and res.scenario.seed == s
         np.testing.assert_array_equal(res.x, one.x)
     assert not np.array_equal(got[0].x, got[1].x)
+
+
+# ----------------------------------------------------------------------------- the law's public functions
+
+
+def _law() -> Any:
+    from corral.law import ControlLaw
+
+    return ControlLaw(
+        K=-np.array([[1.0, 2, 0, 0], [0, 0, 1, 2]]), BtP=np.zeros((2, 4)), c=1.0, mu=0.0, kappa=0.0, law="discontinuous"
+    )
+
+
+@pytest.mark.parametrize(
+    ("call", "words"),
+    [
+        (
+            lambda: corral.local_errors(np.eye(2), -np.ones((2, 1)), np.zeros((2, 3)), np.zeros((1, 4))),
+            "local_errors: z_F: must have shape (..., n, 4), got (2, 3)",
+        ),
+        (
+            lambda: corral.local_errors(np.eye(3), -np.ones((2, 1)), np.zeros((2, 4)), np.zeros((1, 4))),
+            "local_errors: L1: must be a (2, 2) matrix",
+        ),
+        (
+            lambda: corral.local_errors(np.eye(2), -np.ones((2, 2)), np.zeros((2, 4)), np.zeros((1, 4))),
+            "local_errors: L2: must be a (2, 1) matrix",
+        ),
+        (
+            lambda: corral.local_errors(np.eye(2), -np.ones((2, 1)), np.zeros((2, 4)), "x"),
+            "local_errors: x_E: must be an array of numbers",
+        ),
+        (
+            lambda: corral.local_error(np.zeros(4), np.zeros((2, 4)), np.ones(3), np.zeros((0, 4)), np.zeros(0)),
+            "local_error: z_neighbours: must have shape (..., 3, 4), got (2, 4)",
+        ),
+        (
+            lambda: corral.local_error(np.zeros(3), np.zeros((0, 4)), np.zeros(0), np.zeros((0, 4)), np.zeros(0)),
+            "local_error: z_self: must have shape (..., 4), got (3,)",
+        ),
+        (
+            lambda: corral.robot_step(
+                _law(),
+                np.zeros(4),
+                np.zeros(4),
+                np.zeros(2),
+                np.zeros((0, 4)),
+                np.zeros(0),
+                np.zeros((1, 4)),
+                np.ones(2),
+            ),
+            "local_error: x_targets: must have shape (..., 2, 4), got (1, 4)",
+        ),
+        (
+            lambda: corral.team_step(
+                _law(),
+                np.eye(1),
+                -np.ones((1, 1)),
+                np.zeros((1, 4)),
+                np.zeros((1, 4)),
+                np.zeros((1, 3)),
+                np.zeros((1, 4)),
+            ),
+            "ControlLaw: gamma: must have shape (..., 2), got (1, 3)",
+        ),
+    ],
+)
+def test_the_law_functions_name_a_wrong_shape(call: Any, words: str) -> None:
+    """The law's public functions (local_errors, local_error, robot_step, team_step) refuse wrong shapes in one line."""
+    with pytest.raises(corral.CorralError) as e:
+        call()
+    assert words in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_the_law_functions_still_agree_row_by_row() -> None:
+    """The checks change no value: team_step's row i equals robot_step of robot i (a chain behind one target)."""
+    law = _law()
+    L1 = np.array([[1.0, 0.0], [-2.0, 2.0]])
+    L2 = np.array([[-1.0], [0.0]])
+    x = np.array([[1.0, 0.5, 0.0, 0.1], [3.0, 0.0, 1.0, 0.0]])
+    xi, u = corral.team_step(law, L1, L2, x, np.zeros((2, 4)), np.zeros((2, 2)), np.zeros((1, 4)))
+    xi1, u1 = corral.robot_step(
+        law, x[1], np.zeros(4), np.zeros(2), x[:1], np.array([2.0]), np.zeros((0, 4)), np.zeros(0)
+    )
+    np.testing.assert_allclose(xi[1], xi1, atol=0)
+    np.testing.assert_allclose(u[1], u1, atol=0)

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._arrays import Array
+from .errors import ScenarioError
 from .model import B
 
 if TYPE_CHECKING:
@@ -48,6 +49,34 @@ def formation_state(x: Array, h: Array) -> Array:
         ``z``.
     """
     return np.asarray(np.asarray(x, dtype=float) - np.asarray(h, dtype=float))
+
+
+def _shaped(fn: str, name: str, a: Any, tail: tuple[int | None, ...]) -> Array:
+    """``a`` as a float array whose last axes are ``tail`` (None: any length), or a one-line error.
+
+    A few comparisons per call, so the hot paths keep them: a wrong shape is a
+    :class:`~corral.errors.ScenarioError` naming the function and the argument,
+    not numpy's broadcast error.
+    """
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(fn, name, f"must be an array of numbers, got {type(a).__name__}") from None
+    k = len(tail)
+    if arr.ndim < k or any(
+        want is not None and got != want for got, want in zip(arr.shape[arr.ndim - k :], tail, strict=True)
+    ):
+        want = ", ".join("n" if t is None else str(t) for t in tail)
+        raise ScenarioError(fn, name, f"must have shape (..., {want}), got {arr.shape}")
+    return arr
+
+
+def _matrix_shape(fn: str, name: str, L: Any, rows: int | None, cols: int) -> None:
+    """Check a Laplacian block's shape (dense or sparse) against the states it multiplies."""
+    shape = getattr(L, "shape", None)
+    if shape is None or len(shape) != 2 or shape[1] != cols or (rows is not None and shape[0] != rows):
+        want = f"({'M' if rows is None else rows}, {cols})"
+        raise ScenarioError(fn, name, f"must be a {want} matrix for the states given, got shape {shape}")
 
 
 def _nodes_apply(L: Any, z: Array) -> Array:
@@ -93,7 +122,11 @@ def local_errors(L1: Any, L2: Any, z_F: Array, x_E: Array) -> Array:
     array([[1., 0., 0., 0.],
            [4., 0., 2., 0.]])
     """
-    return _nodes_apply(L1, np.asarray(z_F, dtype=float)) + _nodes_apply(L2, np.asarray(x_E, dtype=float))
+    z = _shaped("local_errors", "z_F", z_F, (None, 4))
+    x = _shaped("local_errors", "x_E", x_E, (None, 4))
+    _matrix_shape("local_errors", "L1", L1, z.shape[-2], z.shape[-2])
+    _matrix_shape("local_errors", "L2", L2, z.shape[-2], x.shape[-2])
+    return _nodes_apply(L1, z) + _nodes_apply(L2, x)
 
 
 def local_error(
@@ -133,14 +166,16 @@ def local_error(
     ...             np.array([2.0]), np.zeros((0, 4)), np.zeros(0))
     array([4., 0., 2., 0.])
     """
-    zs = np.asarray(z_self, dtype=float)
+    zs = _shaped("local_error", "z_self", z_self, (4,))
+    w_n = _shaped("local_error", "w_neighbours", w_neighbours, (None,))
+    w_t = _shaped("local_error", "w_targets", w_targets, (None,))
+    z_n = _shaped("local_error", "z_neighbours", z_neighbours, (w_n.shape[-1], 4))
+    x_t = _shaped("local_error", "x_targets", x_targets, (w_t.shape[-1], 4))
     out = np.zeros(zs.shape)
-    w_n = np.asarray(w_neighbours, dtype=float)
-    w_t = np.asarray(w_targets, dtype=float)
     if w_n.size:
-        out = out + np.einsum("n,...nk->...k", w_n, zs[..., None, :] - np.asarray(z_neighbours, dtype=float))
+        out = out + np.einsum("n,...nk->...k", w_n, zs[..., None, :] - z_n)
     if w_t.size:
-        out = out + np.einsum("n,...nk->...k", w_t, zs[..., None, :] - np.asarray(x_targets, dtype=float))
+        out = out + np.einsum("n,...nk->...k", w_t, zs[..., None, :] - x_t)
     return out
 
 
@@ -235,8 +270,9 @@ class ControlLaw:
 
     def __call__(self, xi: Array, gamma: Array) -> Array:
         """The input ``u`` (..., 2) from ``xi`` (..., 4) and the feed-forward ``gamma`` (..., 2)."""
-        xi = np.asarray(xi, dtype=float)
-        u = self.c * (xi @ self.K.T) + gamma
+        xi = _shaped("ControlLaw", "xi", xi, (4,))
+        g = np.asarray(gamma, dtype=float)
+        u = self.c * (xi @ self.K.T) + (g if g.ndim == 0 else _shaped("ControlLaw", "gamma", g, (2,)))
         if self.mu != 0.0:
             u = u - self.mu * self.switching(xi)
         return np.asarray(u)
