@@ -7,12 +7,19 @@ replacement so that each bad-input case differs from a valid file by one field.
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from corral.scenario import resolve
+
+# A suite started as a background job of a non-interactive shell (`.ci/run &`, nohup) inherits SIGINT
+# ignored, and corral deliberately keeps an ignored SIGINT ignored (cli.py, as nohup asks): the tests of
+# Ctrl-C would then see nothing. They test corral as a terminal runs it, so the suite takes SIGINT back.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 #: Text of the built-in ``enclosing`` scenario.
 ENCLOSING_TEXT: str = resolve("enclosing").read_text()
