@@ -157,7 +157,7 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     p.add_argument("--version", action="version", version=f"corral {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep,launch,world,agent}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep,launch,world,agent,report}")
     sub.add_parser("list", help="list the built-in scenarios", description="List the built-in scenarios.")
     c = sub.add_parser(
         "check",
@@ -281,7 +281,25 @@ def _parser() -> argparse.ArgumentParser:
             g.add_argument("--stats", default=None, metavar="PATH", help="write its counts (JSON) to PATH")
         else:
             g.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME)")
+    _report_parser(sub, fmt)
     return p
+
+
+def _report_parser(sub: Any, fmt: Any) -> None:
+    """``corral report``'s subparser."""
+    e = sub.add_parser(
+        "report",
+        help="write a run's or a sweep's one-page HTML report",
+        description="Write DIR/report.html: one self-contained page (no network) of a run folder (its summary, "
+        "the check report of its scenario, the resolved scenario, its pictures and a playback of the run) or of a "
+        "sweep folder (its runs.csv as a sortable table, its picture).  Every text from the run is escaped and "
+        "the page runs no script but its own.",
+        epilog="examples:\n  corral report runs/enclosing\n  corral report runs/enclosing-sweep --out sweep.html\n\n"
+        + EXIT_HELP,
+        formatter_class=fmt,
+    )
+    e.add_argument("folder", metavar="DIR", help="a run folder (corral run) or a sweep folder (corral sweep)")
+    e.add_argument("--out", metavar="FILE", default=None, help="where to write the page (default DIR/report.html)")
 
 
 # ----------------------------------------------------------------------------- output
@@ -1010,6 +1028,79 @@ def cmd_agent(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> i
     return 0
 
 
+def _folder_check(folder: Path) -> tuple[dict[str, Any] | None, str | None, str | None]:
+    """The check report of a run folder's scenario.toml (as ``corral check --json`` builds it), its text, or why not."""
+    from .io import clean
+    from .report import check_report, format_report
+    from .scenario import load
+
+    try:
+        rep = check_report(_assemble(load(folder / "scenario.toml")))
+    except CorralError as e:
+        return None, None, str(e)
+    return clean(rep), format_report(rep), None
+
+
+def cmd_report(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral report DIR``: write the one-page HTML report of a run or a sweep folder; returns the exit code."""
+    import csv
+    import io as _io
+    from pathlib import Path
+
+    from .io import write_text
+    from .runs import PICTURES, claim
+    from .runs import load as load_run
+
+    d = Path(args.folder)
+    is_run = (d / "summary.json").is_file() and (d / "run.npz").is_file()
+    is_sweep = (d / "runs.csv").is_file()
+    if not d.is_dir() or not (is_run or is_sweep):
+        what = "does not exist" if not os.path.lexists(d) else "is not a corral run or sweep folder"
+        raise CorralError(f"{d}: {what} (a run folder has summary.json and run.npz, a sweep folder runs.csv)")
+    out = Path(args.out) if args.out is not None else d / "report.html"
+    inside = out.resolve().parent == d.resolve()
+    lock = claim(d, wait=False) if inside else None  # a writer of the folder: not while a run writes it
+    try:
+        signals.check()
+        pngs = sorted(p.name for p in d.glob("*.png") if p.is_file())
+        order = [n for n in (*PICTURES, "sweep.png") if n in pngs] + [n for n in pngs if n not in PICTURES]
+        pictures = {n: (d / n).read_bytes() for n in dict.fromkeys(order)}
+        if is_run:
+            from .viz.html import run_report
+
+            res = load_run(d)
+            signals.check()
+            rep, text, why = _folder_check(d)
+            signals.check()
+            summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
+            page = run_report(
+                res,
+                check=rep,
+                check_text=text,
+                check_error=why,
+                scenario_text=(d / "scenario.toml").read_text(encoding="utf-8"),
+                pictures=pictures,
+                summary=summary,
+            )
+        else:
+            from .viz.html import sweep_report
+
+            try:
+                reader = csv.DictReader(_io.StringIO((d / "runs.csv").read_text(encoding="utf-8")))
+                rows = list(reader)
+                columns = list(reader.fieldnames or [])
+            except (csv.Error, UnicodeDecodeError) as e:
+                raise CorralError(f"{d / 'runs.csv'}: not a readable CSV file ({e})") from None
+            page = sweep_report(rows, columns=columns, pictures=pictures)
+        signals.check()
+        write_text(out, page)
+    finally:
+        if lock is not None:
+            lock.release()
+    stdout.say(_line(str(out)))
+    return EXIT_OK
+
+
 def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
     args = _parser().parse_args(argv)
     signals.command = args.command
@@ -1026,6 +1117,8 @@ def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
         return cmd_world(args, signals, stdout)
     if args.command == "agent":
         return cmd_agent(args, signals, stdout)
+    if args.command == "report":
+        return cmd_report(args, signals, stdout)
     return cmd_run(args, signals, stdout)
 
 
