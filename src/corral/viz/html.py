@@ -303,7 +303,7 @@ SCRIPT = r"""
       x = px(X0 + val(targets[o])); y = py(Y0 + val(targets[o + 1]));
       ctx.fillStyle = "#d62728"; ctx.beginPath();
       for (var p = 0; p < 10; p++) {
-        var a = Math.PI / 2 + p * Math.PI / 5, rr = p % 2 ? 3 : 7;
+        var a = Math.PI / 2 + p * Math.PI / 5, rr = (p % 2 ? 3 : 7) * (NT > 24 ? 0.5 : 1);
         var sx = x + rr * Math.cos(a), sy = y - rr * Math.sin(a);
         if (p) { ctx.lineTo(sx, sy); } else { ctx.moveTo(sx, sy); }
       }
