@@ -392,9 +392,12 @@ def _fmt(v: Any) -> str:
 
 
 def _scalar(v: Any) -> str:
-    if isinstance(v, bool):
-        return f'<span class="{"yes" if v else "no"}">{_fmt(v)}</span>'
     return esc(_fmt(v))
+
+
+def _verdict(v: bool) -> str:
+    """Whether something holds, coloured."""
+    return f'<span class="{"yes" if v else "no"}">{_fmt(v)}</span>'
 
 
 def _is_scalar(v: Any) -> bool:
@@ -476,7 +479,7 @@ def _assumptions_html(rep: Mapping[str, Any]) -> str:
     for k, holds in (rep.get("assumptions") or {}).items():
         why = (rep.get("violations") or {}).get(k) or []
         rows.append(
-            f"<tr><th>Assumption {esc(k)}</th><td>{esc(titles.get(k, ''))}</td><td>{_scalar(bool(holds))}</td>"
+            f"<tr><th>Assumption {esc(k)}</th><td>{esc(titles.get(k, ''))}</td><td>{_verdict(bool(holds))}</td>"
             f"<td>{value_html(why) if why else ''}</td></tr>"
         )
     table = (
@@ -484,7 +487,7 @@ def _assumptions_html(rep: Mapping[str, Any]) -> str:
         if rows
         else ""
     )
-    verdict = f"<p>All checks hold: {_scalar(rep.get('ok'))}</p>" if "ok" in rep else ""
+    verdict = f"<p>All checks hold: {_verdict(bool(rep.get('ok')))}</p>" if "ok" in rep else ""
     rest = {k: rep[k] for k in ("partially_informed", "refusal", "design_refusal") if k in rep}
     return verdict + table + value_html(rest)
 
@@ -499,7 +502,7 @@ def _guarantees_html(rep: Mapping[str, Any]) -> str:
             continue
         holds = bool(g.get("holds"))
         conds = "".join(
-            f"<li>{_scalar(bool(c.get('holds')))} {esc(c.get('text', ''))}</li>"
+            f"<li>{_verdict(bool(c.get('holds')))} {esc(c.get('text', ''))}</li>"
             if isinstance(c, Mapping)
             else f"<li>{value_html(c)}</li>"
             for c in g.get("conditions") or []
