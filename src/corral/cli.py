@@ -1081,6 +1081,7 @@ def cmd_report(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> 
                 scenario_text=(d / "scenario.toml").read_text(encoding="utf-8"),
                 pictures=pictures,
                 summary=summary,
+                saved=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime((d / "summary.json").stat().st_mtime)),
             )
         else:
             from .viz.html import sweep_report

@@ -779,6 +779,7 @@ def run_report(
     check_text: str | None = None,
     check_error: str | None = None,
     date: str | None = None,
+    saved: str | None = None,
 ) -> str:
     """The one-page report of a run.
 
@@ -801,6 +802,8 @@ def run_report(
         Why there is no check report.
     date : str, optional
         When the report was written (default: now, UTC).
+    saved : str, optional
+        When the run was saved (shown in the header).
 
     Returns
     -------
@@ -840,6 +843,8 @@ def run_report(
     extra = (
         f"{esc(sc.description)}<br>" if sc.description else ""
     ) + f"{esc(result.dynamics)}, {esc(result.law)} law, {result.M} followers, {len(result.targets)} targets; "
+    if saved:
+        extra += f"run saved {esc(saved)}; "
     body = (
         _header(f"{sc.name}", status, extra, date)
         + "<main>"
