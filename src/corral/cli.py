@@ -1035,7 +1035,10 @@ def _folder_check(folder: Path) -> tuple[dict[str, Any] | None, str | None, str 
     from .scenario import load
 
     try:
-        rep = check_report(_assemble(load(folder / "scenario.toml")))
+        sc = load(folder / "scenario.toml")
+        if (slow := _check_estimate(sc)) is not None:
+            _note(slow)
+        rep = check_report(_assemble(sc))
     except CorralError as e:
         return None, None, str(e)
     return clean(rep), format_report(rep), None
