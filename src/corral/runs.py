@@ -72,12 +72,6 @@ MARKER = "summary.json"
 PICTURES = ("trajectories.png", "error.png")
 #: The files :func:`load` reads.
 LOADED = ("scenario.toml", "run.npz", MARKER)
-#: The summary keys of the engines' convergence tracker a loaded run keeps (issue 15 on).
-_TAILS = ("xi_norm_last_tenth", "xi_norm_last_twentieth")
-#: The avoidance summary's keys a loaded run keeps as its contact tracker's (the summary reports them again).
-_CONTACTS = ("min_gap", "min_obstacle_gap", "collisions")
-#: A distributed run's counts (:attr:`corral.sim.result.Result.network`), kept as written.
-_NETWORK = ("transport", "messages_sent", "messages_dropped", "stale_events", "latency_ms", "faults")
 
 
 @dataclass(frozen=True)
@@ -941,7 +935,7 @@ def load(folder: str | Path) -> Result:
     """
     from .scenario import load as load_scenario
     from .sim import avoidance, caging  # noqa: F401  (register the delivery and avoidance metrics)
-    from .sim.result import Result
+    from .sim.result import from_saved
 
     d = Path(folder)
     for name in LOADED:
@@ -950,34 +944,4 @@ def load(folder: str | Path) -> Result:
     sc = load_scenario(d / "scenario.toml")
     arrays = _read_arrays(d / "run.npz", sc)
     s = _read_summary(d / "summary.json")
-    simulated = float(s.get("simulated_time") or 0.0)
-
-    def num(key: str, default: float = math.inf) -> float:
-        v = s.get(key)
-        return default if v is None else float(v)
-
-    return Result(
-        scenario=sc,
-        arrays=arrays,
-        law=s["law"],
-        dynamics=s["dynamics"],
-        steps=int(s["steps"]),
-        status=s["status"],
-        error=s.get("error"),
-        wall_time_s=num("wall_time_s", 0.0),
-        effort=num("control_effort", 0.0),
-        variation=num("chattering", 0.0) * simulated,
-        saturated_steps=int(s["saturated_steps"]),
-        min_distance=num("min_distance"),
-        c=float(s["c"]),
-        theorem2_bound=s.get("theorem2_bound"),
-        engine=s.get("engine") or "reference",
-        warnings=tuple(s.get("warnings") or ()),
-        settling=(  # the engine's convergence tracker, as the summary reports it (absent before issue 15)
-            {k: s.get(k) for k in ("tolerance", "convergence_time", "max_xi_after_convergence", *_TAILS)}
-            if all(k in s for k in _TAILS)
-            else None
-        ),
-        contacts={k: s[k] for k in _CONTACTS} if all(k in s for k in _CONTACTS) else None,
-        network={k: s[k] for k in _NETWORK if k in s} if "transport" in s else None,
-    )
+    return from_saved(sc, arrays, s)

@@ -102,7 +102,8 @@ class RunControl:
         running ends as ``"interrupted"``).  Combined with :meth:`request_stop`.
     on_block : callable, optional
         Called with a :class:`LogBlock` after every chunk (and once at the end)
-        with the samples logged since the last call.
+        with the samples logged since the last call: the first sink
+        (:meth:`watch` adds more).
     progress : callable, optional
         ``progress(k, steps)``, called as steps are done (a progress bar).
     log_dir : str or os.PathLike, optional
@@ -149,7 +150,7 @@ class RunControl:
             raise ValueError(f"log_dir {str(log_dir)!r} is not a folder")
         self._poll = should_stop
         self.log_dir = log_dir
-        self._on_block = on_block
+        self._sinks: list[Callable[[LogBlock], None]] = [] if on_block is None else [on_block]
         self.progress = progress
         # A plain flag, not a threading.Event: setting it takes no lock, so a signal
         # handler interrupted by a second signal (its handler then sets it again) cannot deadlock.
@@ -171,21 +172,54 @@ class RunControl:
             return True
         return False
 
+    def watch(self, sink: Callable[[LogBlock], None]) -> Callable[[LogBlock], None]:
+        """Add a block sink: ``sink(block)`` is called with every block, after those before it.
+
+        ``on_block`` is the first sink; ``corral run`` adds its MCAP log and its
+        live view here before it simulates.  A sink reads the block in the
+        call (its arrays are the engine's buffers) and must not change them.
+
+        Parameters
+        ----------
+        sink : callable
+            ``sink(block: LogBlock) -> None``.
+
+        Returns
+        -------
+        callable
+            ``sink``.
+
+        Examples
+        --------
+        >>> control = RunControl()
+        >>> control.watched
+        False
+        >>> seen = []
+        >>> _ = control.watch(lambda block: seen.append(("a", block.size)))
+        >>> _ = control.watch(lambda block: seen.append(("b", block.size)))
+        >>> control.block(LogBlock(np.array([0]), np.array([2]), {"t": np.zeros((1, 2))}))
+        >>> control.watched, seen
+        (True, [('a', 2), ('b', 2)])
+        """
+        self._sinks.append(sink)
+        return sink
+
     @property
     def watched(self) -> bool:
         """Whether anything consumes log blocks (engines skip building them otherwise)."""
-        return self._on_block is not None
+        return bool(self._sinks)
 
     def block(self, block: LogBlock) -> None:
-        """Hand ``block`` to the ``on_block`` sink, if any and if it is not empty.
+        """Hand ``block`` to every sink in the order they were added, if it is not empty.
 
         Parameters
         ----------
         block : LogBlock
             The samples logged since the previous block.
         """
-        if self._on_block is not None and block.size > 0:
-            self._on_block(block)
+        if self._sinks and block.size > 0:
+            for sink in self._sinks:
+                sink(block)
 
     def report(self, k: int, steps: int) -> None:
         """Report progress to the ``progress`` callback, if any.

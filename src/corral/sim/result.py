@@ -581,3 +581,66 @@ def series_metrics(
             }
         )
     return out
+
+
+#: The summary keys of the engines' convergence tracker a saved run keeps (issue 15 on).
+_TAILS = ("xi_norm_last_tenth", "xi_norm_last_twentieth")
+#: The avoidance summary's keys a saved run keeps as its contact tracker's (the summary reports them again).
+_CONTACTS = ("min_gap", "min_obstacle_gap", "collisions")
+#: A distributed run's counts (:attr:`Result.network`), kept as written.
+_NETWORK = ("transport", "messages_sent", "messages_dropped", "stale_events", "latency_ms", "faults")
+
+
+def from_saved(scenario: Scenario, arrays: Mapping[str, Array], s: Mapping[str, Any]) -> Result:
+    """A run rebuilt from what was saved of it: its scenario, its arrays and its summary.
+
+    What :func:`corral.runs.load` and :func:`corral.records.read_mcap` return:
+    the accumulated measures come back from the summary's entries, so the
+    rebuilt run's :meth:`Result.summary` reports them again.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The resolved scenario.
+    arrays : mapping of str to ndarray
+        Every logged channel.
+    s : mapping
+        The summary (:meth:`Result.summary`, non-finite numbers as None), with
+        at least ``law``, ``dynamics``, ``steps``, ``status``,
+        ``saturated_steps`` and ``c``, checked by the caller.
+
+    Returns
+    -------
+    Result
+    """
+    simulated = float(s.get("simulated_time") or 0.0)
+
+    def num(key: str, default: float = math.inf) -> float:
+        v = s.get(key)
+        return default if v is None else float(v)
+
+    return Result(
+        scenario=scenario,
+        arrays=arrays,
+        law=s["law"],
+        dynamics=s["dynamics"],
+        steps=int(s["steps"]),
+        status=s["status"],
+        error=s.get("error"),
+        wall_time_s=num("wall_time_s", 0.0),
+        effort=num("control_effort", 0.0),
+        variation=num("chattering", 0.0) * simulated,
+        saturated_steps=int(s["saturated_steps"]),
+        min_distance=num("min_distance"),
+        c=float(s["c"]),
+        theorem2_bound=s.get("theorem2_bound"),
+        engine=s.get("engine") or "reference",
+        warnings=tuple(s.get("warnings") or ()),
+        settling=(  # the engine's convergence tracker, as the summary reports it (absent before issue 15)
+            {k: s.get(k) for k in ("tolerance", "convergence_time", "max_xi_after_convergence", *_TAILS)}
+            if all(k in s for k in _TAILS)
+            else None
+        ),
+        contacts={k: s[k] for k in _CONTACTS} if all(k in s for k in _CONTACTS) else None,
+        network={k: s[k] for k in _NETWORK if k in s} if "transport" in s else None,
+    )
