@@ -11,6 +11,7 @@ import and enforces it)::
     cluster                         a dask.distributed cluster to run a sweep on: connect or start one, its failures
     runs                            run folders: the registry of their files, save and load
     viz                             pictures (matplotlib)
+    records                         run records: MCAP logs written from the log blocks as a run goes, and read back
     report, sim                     the check report; the closed-loop simulator
     cage, avoidance_check           what a cage can push, hold-back and sigma; references through obstacles
     view                            one robot's slice of a problem

@@ -38,6 +38,7 @@ LAYERS: tuple[Layer, ...] = (
     (("view",), "one robot's slice of a problem"),
     (("cage", "avoidance_check"), "what a cage can push, hold-back and sigma; references through obstacles"),
     (("report", "sim"), "the check report; the closed-loop simulator"),
+    (("records",), "run records: MCAP logs written from the log blocks as a run goes, and read back"),
     (("viz",), "pictures (matplotlib)"),
     (("runs",), "run folders: the registry of their files, save and load"),
     (("cluster",), "a dask.distributed cluster to run a sweep on: connect or start one, its failures"),
@@ -71,6 +72,10 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
         (("sections",), "a reader and a writer per section"),
         (("overrides", "dump"), "--set; TOML out"),
         (("files",), "built-ins, paths and text"),
+    ),
+    "records": (
+        (("msgdefs",), "the ROS 2 message definitions of the log's topics"),
+        (("mcap",), "the MCAP log: its block sink, its writer from a Result, its reader"),
     ),
     "viz": ((("plotting", "sweep"), "a run's pictures; a sweep's picture"),),
     "runtime": (

@@ -187,6 +187,7 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run a scenario that check refuses (no c both proven and sampled-stable); summary.json records it",
     )
+    r.add_argument("--no-mcap", action="store_true", help="write no run.mcap (the run's MCAP log)")
     w = sub.add_parser(
         "sweep",
         help="run a scenario over a grid of parameters and seeds",
@@ -253,6 +254,7 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
     a.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME)")
     a.add_argument("--quiet", action="store_true", help="only warnings and errors (no progress, notes or summary)")
+    a.add_argument("--no-mcap", action="store_true", help="write no run.mcap (the run's MCAP log)")
     for name, what in (
         ("world", "the world alone on the wall clock (the plants of corral run, publishing the tracked poses)"),
         ("agent", "one follower's controller on the wall clock"),
@@ -745,6 +747,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     progress = _Progress(
         args.quiet, f"simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots", signals
     )
+    stream = _mcap_stream(args, signals.claim, pb, control)  # run.mcap written as the run goes (None: --no-mcap)
     try:
         res = simulate(pb, progress=progress, control=control)
     finally:
@@ -752,6 +755,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     signals.finish()  # from here on a signal is only recorded: the results will be written
     signals.check()  # a signal before the loop started: it stopped at once, nothing is kept
     res = _finish(res, warned, signals)
+    streamed = _mcap_finish(stream, res)
 
     stale = runs.stale(res, out)
     if len(res.t) < 2 and not args.quiet:
@@ -765,7 +769,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     level = mpl_log.level
     mpl_log.setLevel(logging.ERROR)
     try:
-        runs.save(res, out, lock=signals.claim)
+        runs.save(res, out, lock=signals.claim, mcap=stream is not None, mcap_stream=streamed)
     except OSError as e:
         raise CorralError(
             f"cannot write {e.filename or out}: {e.strerror or e}; {out} keeps what it had "
@@ -786,6 +790,40 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
         _err(f"{res.error}; partial results in {out}")
         return signals.code
     return EXIT_OK
+
+
+def _mcap_stream(args: argparse.Namespace, lock: Any, pb: Any, control: Any) -> Any:
+    """The run's MCAP log, streamed into the claimed folder as blocks come; None with ``--no-mcap``.
+
+    Without the MCAP packages it says in one line that the log is off and why,
+    and the run goes on without it.
+    """
+    if getattr(args, "no_mcap", False):
+        return None
+    from . import runs
+    from .records import McapStream
+
+    try:
+        stream = McapStream(runs.stream_file(lock), pb)
+    except CorralError as e:  # mcap or mcap-ros2-support missing
+        _warn(str(e))
+        return None
+    control.watch(stream.on_block)
+    return stream
+
+
+def _mcap_finish(stream: Any, res: Result) -> Any:
+    """The finished stream's file for :func:`corral.runs.save`; None when it has not every sample.
+
+    A world that feeds no blocks (or fewer than it logged) leaves the log to
+    :func:`corral.records.write_mcap`, from the Result, at save.
+    """
+    if stream is None:
+        return None
+    if stream.samples != len(res.t):
+        stream.abort()
+        return None
+    return stream.finish(res)
 
 
 def _finish(res: Result, warned: tuple[str, ...], signals: _Signals) -> Result:

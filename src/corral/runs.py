@@ -9,12 +9,15 @@ The files of a run folder are a registry of writers (:class:`Writer`),
 pictures need at least two samples and ``pictures=True``), writes it
 atomically and describes it in one line for ``corral run --help``.  Staging,
 the swap, the removal of stale files and the checks of :func:`check_folder`
-all read the registry, so a new file (``run.mcap``, ``animation.gif``) is one
+all read the registry, so a new file (``animation.gif``) is one
 :func:`register` call.  The built-in files are ``scenario.toml`` (the
 resolved scenario: rerunning it reproduces the run), ``run.npz`` (every logged
 channel), ``summary.json`` (:meth:`Result.summary`, non-finite numbers as null;
-always moved in last: a folder without it is not a run folder), and
-``trajectories.png`` and ``error.png`` (:mod:`corral.viz.plotting`).
+always moved in last: a folder without it is not a run folder), ``run.mcap``
+(the run as ROS 2 messages, :mod:`corral.records`; ``mcap=False`` writes
+none; ``corral run`` streams it as the run goes and :func:`save` moves the
+stream in, ``mcap_stream=``), and ``trajectories.png`` and ``error.png``
+(:mod:`corral.viz.plotting`).
 
 A folder never mixes two runs: :func:`save` writes every file into a fresh
 staging folder inside the run folder, then moves them in, ``summary.json``
@@ -68,6 +71,8 @@ STAGING = ".corral-staging-"
 LOCK = ".corral.lock"
 #: The file that makes a folder a run folder: removed first and moved in last.
 MARKER = "summary.json"
+#: The run's MCAP log (:mod:`corral.records`).
+MCAP = "run.mcap"
 #: The built-in pictures, written only for runs with at least two samples.
 PICTURES = ("trajectories.png", "error.png")
 #: The files :func:`load` reads.
@@ -85,9 +90,13 @@ class Options:
     ----------
     pictures : bool
         Write the pictures (they need at least two samples all the same).
+    mcap : bool
+        Write ``run.mcap``, the run's MCAP log (:mod:`corral.records`;
+        ``corral run --no-mcap`` turns it off).
     """
 
     pictures: bool = True
+    mcap: bool = True
 
 
 def always(result: Result, options: Options) -> bool:
@@ -106,6 +115,24 @@ def always(result: Result, options: Options) -> bool:
         Always True.
     """
     return True
+
+
+def mcap_log(result: Result, options: Options) -> bool:
+    """The MCAP log: with ``mcap`` on.
+
+    Parameters
+    ----------
+    result : Result
+        The run being saved (not read).
+    options : Options
+        What the caller asked for; ``options.mcap`` must be on.
+
+    Returns
+    -------
+    bool
+        Whether the run writes ``run.mcap``.
+    """
+    return options.mcap
 
 
 def picture(result: Result, options: Options) -> bool:
@@ -151,7 +178,7 @@ class Writer:
     Examples
     --------
     >>> [(w.name, w.order) for w in writers()]  # doctest: +NORMALIZE_WHITESPACE
-    [('scenario.toml', 10), ('run.npz', 20), ('summary.json', 30),
+    [('scenario.toml', 10), ('run.npz', 20), ('summary.json', 30), ('run.mcap', 35),
      ('trajectories.png', 40), ('error.png', 50)]
     """
 
@@ -390,6 +417,8 @@ _HELD: weakref.WeakSet[FolderLock] = weakref.WeakSet()
 _TEMP = r"\.{}\.[a-z0-9_]{{8}}\.tmp"
 #: What :func:`check_folder`'s write probe is called (a writer killed between its two calls leaves one).
 _PROBE = ".corral-probe-"
+#: What a run's MCAP stream is called while it is written into its folder (:func:`stream_file`).
+STREAM = ".corral-stream-"
 #: What ``flock`` fails with on a filesystem without locks (NFS without lockd, Lustre without ``-o flock``).
 _NO_LOCKS = frozenset(getattr(errno, n) for n in ("ENOLCK", "ENOSYS", "EOPNOTSUPP", "ENOTSUP") if hasattr(errno, n))
 
@@ -418,6 +447,7 @@ class FolderLock:
         self._fd: int | None = fd
         self._created = created  # the folders the claim made, deepest first
         self._thread = threading.get_ident()  # who claimed it: waiting for it there would never end
+        self._live: set[str] = set()  # this writer's streams in the folder (stream_file): clean leaves them
 
     @property
     def held(self) -> bool:
@@ -428,8 +458,10 @@ class FolderLock:
         """Remove what writers killed while writing the folder left in it.
 
         Their staging folders (``.corral-staging-*``), the write probes of
-        :func:`check_folder`, and the temporary files of :func:`corral.io.atomic_open`
-        for the names ``files``: while the lock is held nobody else writes them.
+        :func:`check_folder`, their MCAP streams (``.corral-stream-*`` and
+        its temporary file; not this writer's own, :func:`stream_file`), and
+        the temporary files of :func:`corral.io.atomic_open` for the names
+        ``files``: while the lock is held nobody else writes them.
 
         Parameters
         ----------
@@ -456,7 +488,12 @@ class FolderLock:
         with contextlib.suppress(OSError), os.scandir(self.folder) as entries:
             for entry in entries:
                 name = entry.name
-                if not (name.startswith((STAGING, _PROBE)) or (temp is not None and temp.fullmatch(name))):
+                if not (
+                    name.startswith((STAGING, _PROBE, STREAM, "." + STREAM))
+                    or (temp is not None and temp.fullmatch(name))
+                ):
+                    continue
+                if any(name.startswith((live, f".{live}.")) for live in self._live):  # this writer's stream
                     continue
                 if entry.is_dir(follow_symlinks=False):
                     shutil.rmtree(entry.path, ignore_errors=True)
@@ -666,8 +703,50 @@ def claim(folder: str | Path, *, wait: bool) -> FolderLock:
     return lock
 
 
+def stream_file(lock: FolderLock) -> Path:
+    """A name for a run's MCAP stream inside the held folder, that :meth:`FolderLock.clean` leaves alone.
+
+    ``corral run`` streams the run's MCAP log (:class:`corral.records.McapStream`)
+    into this file while it simulates, and :func:`save` (``mcap_stream=``)
+    moves it in as ``run.mcap``.  The name is hidden (``.corral-stream-<pid>-
+    <random>.mcap``) and the lock remembers it: the cleaning of :func:`save`
+    under this lock keeps it (and its temporary file), while the next writer's,
+    after this one was killed, removes it.
+
+    Parameters
+    ----------
+    lock : FolderLock
+        The folder's lock, held.
+
+    Returns
+    -------
+    Path
+        The stream's file (not made).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d, claim(d, wait=True) as lock:
+    ...     path = stream_file(lock)
+    ...     _ = path.write_bytes(b"streaming")
+    ...     print(path.name.startswith(STREAM), lock.clean(), path.exists())
+    True [] True
+    """
+    if not lock.held:
+        raise ValueError(f"{lock!r}: not held")
+    name = f"{STREAM}{os.getpid()}-{os.urandom(4).hex()}.mcap"
+    lock._live.add(name)
+    return lock.folder / name
+
+
 def save(
-    result: Result, folder: str | Path, *, lock: FolderLock | None = None, wait: bool = True, **options: Any
+    result: Result,
+    folder: str | Path,
+    *,
+    lock: FolderLock | None = None,
+    wait: bool = True,
+    mcap_stream: str | Path | None = None,
+    **options: Any,
 ) -> Path:
     """Write ``result`` into ``folder`` (created if needed), one run, whole.
 
@@ -693,8 +772,14 @@ def save(
     wait : bool, default True
         Without ``lock``: wait for another writer of the folder (else raise
         :func:`claim`'s one-line error).
+    mcap_stream : str or Path, optional
+        The run's MCAP log, already written (a finished
+        :class:`corral.records.McapStream`, in the folder under
+        :func:`stream_file`'s name): moved in as ``run.mcap`` instead of
+        writing it again (removed when ``mcap=False``).
     **options
-        The fields of :class:`Options` (``pictures=False`` writes none).
+        The fields of :class:`Options` (``pictures=False`` writes none,
+        ``mcap=False`` no ``run.mcap``).
 
     Returns
     -------
@@ -723,11 +808,11 @@ def save(
     >>> from corral import assemble, load, simulate
     >>> res = simulate(assemble(load("rendezvous", ["duration=0.2"])), engine="reference")
     >>> outputs(res)
-    ('scenario.toml', 'run.npz', 'summary.json', 'trajectories.png', 'error.png')
+    ('scenario.toml', 'run.npz', 'summary.json', 'run.mcap', 'trajectories.png', 'error.png')
     >>> with tempfile.TemporaryDirectory() as d:
     ...     out = save(res, Path(d) / "run", pictures=False)
     ...     sorted(p.name for p in out.iterdir())
-    ['run.npz', 'scenario.toml', 'summary.json']
+    ['run.mcap', 'run.npz', 'scenario.toml', 'summary.json']
     """
     from . import io
 
@@ -735,7 +820,7 @@ def save(
     wanted = outputs(result, **options)
     if lock is None:
         with claim(out, wait=wait) as held:
-            return save(result, out, lock=held, **options)
+            return save(result, out, lock=held, mcap_stream=mcap_stream, **options)
     if not lock.held or not _same(lock.folder, out):
         raise ValueError(f"save into {out}: the lock given is {lock!r}, not a held lock of {out}")
     lock.clean()  # a killed writer's staging folder: nobody else can be writing it
@@ -747,9 +832,14 @@ def save(
     try:
         for name in wanted:
             try:
-                WRITERS[name].write(result, staging / name)
+                if name == MCAP and mcap_stream is not None:
+                    os.replace(mcap_stream, staging / name)
+                else:
+                    WRITERS[name].write(result, staging / name)
             except OSError as e:
                 raise io.renamed(e, out / name) from None
+        if mcap_stream is not None and MCAP not in wanted:
+            Path(mcap_stream).unlink(missing_ok=True)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
@@ -807,6 +897,12 @@ def _write_summary(result: Result, path: Path) -> None:
     io.write_json(path, io.clean(result.summary()))
 
 
+def _write_mcap(result: Result, path: Path) -> None:
+    from .records import write_mcap
+
+    write_mcap(result, path)
+
+
 def _write_trajectories(result: Result, path: Path) -> None:
     from . import io
     from .viz.plotting import plot_trajectories
@@ -825,6 +921,7 @@ for _writer in (
     Writer("scenario.toml", "the resolved scenario (rerunning it reproduces the run)", _write_scenario, order=10),
     Writer("run.npz", "the logged arrays (numpy's npz)", _write_arrays, order=20),
     Writer(MARKER, "metrics, status and warnings (moved in last)", _write_summary, order=30),
+    Writer(MCAP, "the run as ROS 2 messages (MCAP: Foxglove, ros2 bag; --no-mcap: none)", _write_mcap, wants=mcap_log, order=35),
     Writer("trajectories.png", "X-Y paths (at least two samples)", _write_trajectories, wants=picture, order=40),
     Writer(
         "error.png", "|xi_i| of every follower against t (at least two samples)", _write_error, wants=picture, order=50

@@ -35,7 +35,8 @@ block's first sample): what :func:`read_mcap` rebuilds the arrays from, bit for
 bit.  They are not messages because mcap_ros2's encoder writes an array a float
 at a time (about 2 us each): as ``std_msgs/Float64MultiArray`` messages they
 doubled the cost of the log (``benchmarks/README.md``).  The resolved scenario
-is the attachment ``scenario.toml``; the metadata record ``corral`` holds
+is the attachment ``scenario.toml`` (written at the end: the run's, its ``c``
+resolved); the metadata record ``corral`` holds
 corral's version, the scenario's name and the dynamics, ``arrays`` the
 channels' shapes and types and ``summary`` the run's summary (JSON), both
 written at the end.
@@ -284,7 +285,6 @@ class McapStream:
         from mcap_ros2.writer import Writer
 
         from .. import __version__
-        from ..scenario import dump_toml
 
         sc: Scenario = getattr(source, "scenario", source)
         self.path = Path(path)
@@ -298,7 +298,6 @@ class McapStream:
         try:
             self._writer = Writer(self._fh, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
             self._schemas = {name: self._writer.register_msgdef(name, text) for name, text in DEFINITIONS.items()}
-            self._writer.add_attachment(0, 0, "scenario.toml", "application/toml", dump_toml(sc).encode())
             self._writer.add_metadata(
                 "corral", {"version": __version__, "scenario": sc.name, "dynamics": sc.dynamics}
             )
@@ -404,9 +403,13 @@ class McapStream:
         Path
             :attr:`path`.
         """
+        from ..scenario import dump_toml
+
         if self.finished:
             return self.path
+        sc = self.scenario if result is None else result.scenario  # its c resolved
         try:
+            self._writer.add_attachment(0, 0, "scenario.toml", "application/toml", dump_toml(sc).encode())
             if result is not None:
                 shapes = {k: {"shape": list(np.shape(v)[1:]), "dtype": str(np.asarray(v).dtype)} for k, v in result.arrays.items()}
                 self._writer.add_metadata("arrays", {"channels": json.dumps(shapes)})
