@@ -300,12 +300,13 @@ def test_the_stream_writes_as_the_run_goes_and_holds_no_samples(tmp_path: Path) 
     control = RunControl(log_dir=tmp_path)
     control.watch(stream.on_block)
     control.watch(lambda b: sizes.append(os.path.getsize(stream._fh.name)))
-    control.watch(lambda b: control.request_stop() if len(sizes) == 4 else None)
+    control.watch(lambda b: control.request_stop() if len(sizes) == 40 else None)
     res = simulate(pb, engine="reference", control=control)
     assert len(sizes) >= 4 and 0 < sizes[1] < sizes[2] < sizes[3]  # the file grew while the run went (past its buffer)
     assert not path.exists()  # not there before it is finished
-    held = [v for v in vars(stream).values() if isinstance(v, (list, tuple, dict)) and len(v) >= len(res.t)]
-    assert not held
+    assert len(res.t) >= 40
+    held = [v for v in vars(stream).values() if isinstance(v, (list, tuple, dict)) and len(v) >= 30]
+    assert not held  # its topics and schemas, nothing per sample
     stream.finish(res)
     assert path.exists() and not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
