@@ -41,7 +41,7 @@ from corral.scenario import builtin_names, resolve
 
 CORRAL = Path(sys.executable).with_name("corral")
 PNG = b"\x89PNG\r\n\x1a\n"
-OUTPUTS = {"scenario.toml", "run.npz", "summary.json", "trajectories.png", "error.png"}
+OUTPUTS = {"scenario.toml", "run.npz", "summary.json", "run.mcap", "trajectories.png", "error.png"}
 #: A run that overflows at its first step: no speed limits, no growth test, a huge gain.
 OVERFLOW = ("--set", "dynamics=double-integrator", "--set", "divergence.growth=1e300", "--set", "controller.c=1e308")
 
@@ -361,7 +361,7 @@ def test_a_full_disk_names_the_file_and_keeps_the_earlier_run(
 
     def fsync(fd: int) -> None:
         calls[0] += 1
-        if calls[0] == 4:  # the fourth file: trajectories.png
+        if calls[0] == 5:  # the fifth file: trajectories.png (after run.mcap, scenario.toml, run.npz, summary.json)
             raise OSError(errno.ENOSPC, "No space left on device")
         real(fd)
 
@@ -378,7 +378,7 @@ def test_a_full_disk_names_the_file_and_keeps_the_earlier_run(
     code, _, err = cli(capsys, "run", "rendezvous", "--set", "duration=2", "--out", str(tmp_path / "new" / "o"))
     assert code == 2 and not (tmp_path / "new").exists()
     # the atomic writers name the destination, never their temporary file
-    calls[0] = 3
+    calls[0] = 4
     with pytest.raises(OSError) as ei:
         corral.io.write_text(tmp_path / "x.txt", "x")
     assert ei.value.filename == str(tmp_path / "x.txt") and ei.value.errno == errno.ENOSPC
@@ -448,7 +448,7 @@ def test_a_run_without_pictures_says_so(tmp_path: Path, capsys: pytest.CaptureFi
     code, _, err = cli(capsys, "run", "enclosing", *OVERFLOW, "--set", "duration=1", "--out", str(out))
     assert code == 1
     assert "corral: no pictures: the run logged 1 sample (trajectories.png and error.png need two)" in err.splitlines()
-    assert listing(out) == {"scenario.toml", "run.npz", "summary.json"}
+    assert listing(out) == {"scenario.toml", "run.npz", "summary.json", "run.mcap"}
 
 
 def test_run_shows_and_records_checks_warnings(

@@ -91,7 +91,7 @@ def test_the_definitions_have_the_ros2_types_fields(name: str) -> None:
         pytest.skip(f"{pkg} (the ROS 2 wheels) is not installed: nothing independent to compare with")
     ours = {}
     for line in MSG[name].splitlines():
-        kind, field, *rest = line.split()
+        kind, field, *_ = line.split()
         if "=" in field:  # a constant
             continue
         ours[field] = _rclpy_type(kind)
@@ -280,8 +280,8 @@ def test_a_watched_run_is_bit_identical_and_every_sink_sees_every_sample(tmp_pat
     for engine in ("reference", "compiled"):
         plain = simulate(pb, engine=engine)
         seen: list[list[int]] = [[], []]
-        control = RunControl(on_block=lambda b: seen[0].append(b.size))
-        control.watch(lambda b: seen[1].append(b.size))
+        control = RunControl(on_block=lambda b, seen=seen: seen[0].append(b.size))
+        control.watch(lambda b, seen=seen: seen[1].append(b.size))
         stream = McapStream(tmp_path / f"{engine}.mcap", pb)
         control.watch(stream.on_block)
         res = simulate(pb, engine=engine, control=control)
@@ -401,20 +401,28 @@ def test_a_missing_mcap_package_is_one_line_and_the_rest_is_written(
 
 def test_launch_inproc_writes_a_log_with_the_npz_poses(tmp_path: Path) -> None:
     out = tmp_path / "launch"
-    assert cli("launch", "rendezvous", "--transport", "inproc", "--set", "duration=0.3", "--out", str(out), "--quiet") == 0
+    assert (
+        cli("launch", "rendezvous", "--transport", "inproc", "--set", "duration=0.3", "--out", str(out), "--quiet") == 0
+    )
     with np.load(out / "run.npz") as z:
         pose = z["pose"]
-    xy = np.array([[d.pose.position.x, d.pose.position.y] for tp, _s, _m, d in decoded(out / "run.mcap") if tp == "/R1/pose"])
+    xy = np.array(
+        [[d.pose.position.x, d.pose.position.y] for tp, _s, _m, d in decoded(out / "run.mcap") if tp == "/R1/pose"]
+    )
     assert np.array_equal(xy, pose[:, 0, :2])
     back = read_mcap(out / "run.mcap")
     assert back.network is not None and np.array_equal(back.x, runs.load(out).x)
+
+
+#: A long run that logs little: the compiled engine logs far faster than mcap_ros2 encodes (~20 us a message).
+LONG = ["--set", "log_every=5000"]
 
 
 @pytest.mark.slow
 def test_a_run_stopped_by_sigint_leaves_a_readable_log(tmp_path: Path) -> None:
     out = tmp_path / "run"
     p = subprocess.Popen(
-        [sys.executable, "-m", "corral.cli", "run", "enclosing", "--set", "duration=100000", "--out", str(out)],
+        [sys.executable, "-m", "corral.cli", "run", "enclosing", "--set", "duration=100000", *LONG, "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -444,7 +452,7 @@ def test_a_run_stopped_by_sigint_leaves_a_readable_log(tmp_path: Path) -> None:
 def test_a_sigkilled_runs_stream_goes_with_the_next_run(tmp_path: Path) -> None:
     out = tmp_path / "run"
     p = subprocess.Popen(
-        [sys.executable, "-m", "corral.cli", "run", "enclosing", "--set", "duration=100000", "--out", str(out)],
+        [sys.executable, "-m", "corral.cli", "run", "enclosing", "--set", "duration=100000", *LONG, "--out", str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

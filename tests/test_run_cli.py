@@ -41,7 +41,7 @@ SUMMARY_KEYS = {
     "partial",
     "status",
 }
-OUTPUTS = {"scenario.toml", "run.npz", "summary.json", "trajectories.png", "error.png"}
+OUTPUTS = {"scenario.toml", "run.npz", "summary.json", "run.mcap", "trajectories.png", "error.png"}
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -358,7 +358,7 @@ def test_diverging_run_exits_1_names_time_and_robot_and_writes_partial(tmp_path:
     errs = error_lines(p.stderr)
     assert len(errs) == 1, p.stderr
     assert "t = " in errs[0] and "robot R" in errs[0] and str(out) in errs[0]
-    assert {"scenario.toml", "run.npz", "summary.json"} <= listing(out)
+    assert {"scenario.toml", "run.npz", "summary.json", "run.mcap"} <= listing(out)
     assert not any(n.endswith(".tmp") for n in listing(out))
     s = summary(out)
     assert s["partial"] is True and s["status"] == "diverged"

@@ -148,7 +148,7 @@ def _threads_race(two: tuple[Result, Result], folder: Path, n: int) -> None:
             assert errors == [], f"iteration {i}"
             assert len(order) == 2, f"iteration {i}: both saves ran"
             assert which(folder) == order[-1], f"iteration {i}: the folder is not wholly the last save's"
-            assert entries(folder) == {"scenario.toml", "run.npz", "summary.json"}, f"iteration {i}"
+            assert entries(folder) == {"scenario.toml", "run.npz", "summary.json", "run.mcap"}, f"iteration {i}"
     finally:
         runs.register(real, replace=True)
 
@@ -171,14 +171,19 @@ def _processes_race(two: tuple[Result, Result], folder: Path, n: int) -> None:
         with runs.claim(folder, wait=True):
             got = which(folder)
             assert got in (ident(two[0]), ident(two[1])), f"check {checks}: files of two runs: {got}"
-            assert entries(folder) == {"scenario.toml", "run.npz", "summary.json", runs.LOCK}
+            assert entries(folder) == {"scenario.toml", "run.npz", "summary.json", "run.mcap", runs.LOCK}
             seen.add(got)
             checks += 1
     for p in ps:
         p.join()
         assert p.exitcode == 0
     assert which(folder) in (ident(two[0]), ident(two[1]))
-    assert entries(folder) == {"scenario.toml", "run.npz", "summary.json"}  # the lock file went with the last one
+    assert entries(folder) == {
+        "scenario.toml",
+        "run.npz",
+        "summary.json",
+        "run.mcap",
+    }  # the lock file went with the last one
 
 
 def test_two_processes_saving_into_one_folder_leave_one_runs_files(
@@ -213,7 +218,7 @@ def test_a_second_save_waits_for_the_first_and_then_replaces_it_whole(
         assert BUSY.fullmatch(str(ei.value)) and f"(pid {os.getpid()}," in str(ei.value)
     t.join()
     assert done == [str(out)] and which(out) == ident(two[1])
-    assert entries(out) == {"scenario.toml", "run.npz", "summary.json"}
+    assert entries(out) == {"scenario.toml", "run.npz", "summary.json", "run.mcap"}
 
 
 def test_save_with_the_lock_already_held_reuses_it(two: tuple[Result, Result], tmp_path: Path) -> None:
@@ -292,7 +297,12 @@ def test_a_writer_killed_while_writing_leaves_staging_that_the_next_save_removes
         assert set(staging) < entries(out)  # the killed writer's staging folder (and its lock file) are left
         assert runs.LOCK in entries(out) and which(out) == ident(two[kill % 2])  # the folder is the last run's
         runs.save(two[(kill + 1) % 2], out, wait=False, pictures=False)  # not locked: the kernel dropped it
-        assert entries(out) == {"scenario.toml", "run.npz", "summary.json"}  # leftovers removed, lock file too
+        assert entries(out) == {
+            "scenario.toml",
+            "run.npz",
+            "summary.json",
+            "run.mcap",
+        }  # leftovers removed, lock file too
         assert which(out) == ident(two[(kill + 1) % 2])
         sizes.append(_size(out))
     assert sizes[0] == sizes[2] and _size(out) < 1_000_000  # three kills, no growth
@@ -364,7 +374,7 @@ def test_the_lock_file_is_no_output_no_foreign_file_and_not_loaded(two: tuple[Re
         assert runs.check_folder(out) == out and ident(runs.load(out)) == ident(two[0])
         runs.save(two[1], out, lock=lock, pictures=False)
         assert runs.LOCK in entries(out)
-    assert entries(out) == {"scenario.toml", "run.npz", "summary.json"}
+    assert entries(out) == {"scenario.toml", "run.npz", "summary.json", "run.mcap"}
 
 
 def test_clean_removes_only_what_killed_writers_leave(tmp_path: Path) -> None:
@@ -536,7 +546,7 @@ def test_corral_run_killed_while_writing_three_times_leaves_nothing_after_the_ne
     argv = ["run", "rendezvous", "--set", "duration=0.2", "--quiet", "--out", str(out)]
     assert main(argv) == 0
     files = entries(out)
-    assert files == {"scenario.toml", "run.npz", "summary.json", "trajectories.png", "error.png"}
+    assert files == {"scenario.toml", "run.npz", "summary.json", "run.mcap", "trajectories.png", "error.png"}
     sizes = []
     for kill in range(3):
         ready = tmp_path / f"ready{kill}"

@@ -126,7 +126,15 @@ def test_a_registered_writer_is_written_staged_removed_when_stale_and_listed(
     fast_pictures: None,
 ) -> None:
     out = tmp_path / "r"
-    assert runs.outputs(short) == ("scenario.toml", "run.npz", MARKER, "trajectories.png", "error.png", "notes.txt")
+    assert runs.outputs(short) == (
+        "scenario.toml",
+        "run.npz",
+        MARKER,
+        "run.mcap",
+        "trajectories.png",
+        "error.png",
+        "notes.txt",
+    )
     moved: list[str] = []
     real_replace = os.replace
 
@@ -137,7 +145,7 @@ def test_a_registered_writer_is_written_staged_removed_when_stale_and_listed(
 
     monkeypatch.setattr(runs.os, "replace", replace)
     runs.save(short, out)
-    assert moved == ["scenario.toml", "run.npz", "trajectories.png", "error.png", "notes.txt", MARKER]
+    assert moved == ["scenario.toml", "run.npz", "run.mcap", "trajectories.png", "error.png", "notes.txt", MARKER]
     assert (out / "notes.txt").read_text() == f"{len(short.t)} samples\n"
     (asked,) = notes  # written into the staging folder, then moved in
     assert asked.name == "notes.txt" and asked.parent.parent == out and asked.parent.name.startswith(runs.STAGING)
@@ -145,7 +153,7 @@ def test_a_registered_writer_is_written_staged_removed_when_stale_and_listed(
 
     assert runs.stale(short, out, pictures=False) == ["trajectories.png", "error.png", "notes.txt"]
     runs.save(short, out, pictures=False)  # a run that does not want it removes the earlier run's
-    assert sorted(p.name for p in out.iterdir()) == ["run.npz", "scenario.toml", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["run.mcap", "run.npz", "scenario.toml", "summary.json"]
 
     (out / "notes.txt").mkdir()  # a folder where it goes is refused before anything is written
     with pytest.raises(CorralError, match=r"notes.txt is a folder: corral cannot replace it with its notes.txt"):

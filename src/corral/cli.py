@@ -823,7 +823,11 @@ def _mcap_finish(stream: Any, res: Result) -> Any:
     if stream.samples != len(res.t):
         stream.abort()
         return None
-    return stream.finish(res)
+    try:
+        return stream.finish(res)
+    except OSError:  # a full disk: save writes it again, and says which file could not be written
+        stream.abort()
+        return None
 
 
 def _finish(res: Result, warned: tuple[str, ...], signals: _Signals) -> Result:

@@ -44,6 +44,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import glob
 import json
 import math
 import os
@@ -506,14 +507,21 @@ class FolderLock:
     def release(self) -> None:
         """Let the next writer in: the lock file goes, then the lock.
 
-        The folders the claim made go too when nothing was written into them.
-        Releasing twice does nothing.
+        This writer's MCAP streams (:func:`stream_file`) that were not moved in
+        go first (a run that failed), and the folders the claim made go too
+        when nothing was written into them.  Releasing twice does nothing.
         """
         fd, self._fd = self._fd, None
         if fd is None:
             return
         _HELD.discard(self)
         try:
+            for live in self._live:  # this writer's streams not moved in (a run that failed): dead now
+                with contextlib.suppress(OSError):
+                    (self.folder / live).unlink(missing_ok=True)
+                for tmp in self.folder.glob(f".{glob.escape(live)}.*.tmp"):
+                    with contextlib.suppress(OSError):
+                        tmp.unlink()
             path = self.folder / LOCK
             with contextlib.suppress(OSError):
                 if _same_file(fd, path):  # still held: a writer waiting on it sees it gone and starts over
@@ -921,7 +929,13 @@ for _writer in (
     Writer("scenario.toml", "the resolved scenario (rerunning it reproduces the run)", _write_scenario, order=10),
     Writer("run.npz", "the logged arrays (numpy's npz)", _write_arrays, order=20),
     Writer(MARKER, "metrics, status and warnings (moved in last)", _write_summary, order=30),
-    Writer(MCAP, "the run as ROS 2 messages (MCAP: Foxglove, ros2 bag; --no-mcap: none)", _write_mcap, wants=mcap_log, order=35),
+    Writer(
+        MCAP,
+        "the run as ROS 2 messages (MCAP: Foxglove, ros2 bag; --no-mcap: none)",
+        _write_mcap,
+        wants=mcap_log,
+        order=35,
+    ),
     Writer("trajectories.png", "X-Y paths (at least two samples)", _write_trajectories, wants=picture, order=40),
     Writer(
         "error.png", "|xi_i| of every follower against t (at least two samples)", _write_error, wants=picture, order=50

@@ -140,7 +140,14 @@ def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
 
 
 def _marker(
-    ns: int, space: str, mid: int, kind: int, pose: dict[str, Any], scale: tuple[float, float, float], color: Any, points: Any = ()
+    ns: int,
+    space: str,
+    mid: int,
+    kind: int,
+    pose: dict[str, Any],
+    scale: tuple[float, float, float],
+    color: Any,
+    points: Any = (),
 ) -> dict[str, Any]:
     return {
         "header": _header(ns),
@@ -174,18 +181,31 @@ def arena_markers(sc: Scenario, ns: int = 0) -> list[dict[str, Any]]:
     line = (0.01, 0.0, 0.0)
     if sc.world is not None and sc.world.walls:
         w, h = sc.world.size
-        out.append(_marker(ns, "walls", 0, _LINE_STRIP, _pose(0, 0, 0), line, _color(0.3, 0.3, 0.3), [(0, 0), (w, 0), (w, h), (0, h), (0, 0)]))
+        out.append(
+            _marker(
+                ns,
+                "walls",
+                0,
+                _LINE_STRIP,
+                _pose(0, 0, 0),
+                line,
+                _color(0.3, 0.3, 0.3),
+                [(0, 0), (w, 0), (w, h), (0, h), (0, 0)],
+            )
+        )
     grey = _color(0.5, 0.5, 0.5, 0.8)
     for i, ob in enumerate(sc.obstacles):
         if ob.shape == "circle":
             d = 2 * ob.radius
             out.append(_marker(ns, "obstacles", i, _CYLINDER, _pose(*ob.center, 0.0), (d, d, 0.05), grey))
         else:
-            pts = list(ob.vertices) + [ob.vertices[0]] if ob.shape == "polygon" else list(ob.points)
+            pts = [*ob.vertices, ob.vertices[0]] if ob.shape == "polygon" else list(ob.points)
             out.append(_marker(ns, "obstacles", i, _LINE_STRIP, _pose(0, 0, 0), (0.02, 0, 0), grey, pts))
     for i, b in enumerate(sc.boxes):
         gx, gy = b.goal
-        out.append(_marker(ns, "goals", i, _CUBE, _pose(gx, gy, b.heading), (*b.size, 0.002), _color(0.2, 0.7, 0.2, 0.4)))
+        out.append(
+            _marker(ns, "goals", i, _CUBE, _pose(gx, gy, b.heading), (*b.size, 0.002), _color(0.2, 0.7, 0.2, 0.4))
+        )
     return out
 
 
@@ -298,9 +318,7 @@ class McapStream:
         try:
             self._writer = Writer(self._fh, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
             self._schemas = {name: self._writer.register_msgdef(name, text) for name, text in DEFINITIONS.items()}
-            self._writer.add_metadata(
-                "corral", {"version": __version__, "scenario": sc.name, "dynamics": sc.dynamics}
-            )
+            self._writer.add_metadata("corral", {"version": __version__, "scenario": sc.name, "dynamics": sc.dynamics})
         except BaseException:
             self.abort()
             raise
@@ -382,7 +400,8 @@ class McapStream:
                 write("/arena", _MARKERS, {"markers": cubes}, ns)
             write("/error_norm", _FLOAT, {"data": float(err[k])}, ns)
         buf = _io.BytesIO()
-        np.savez(buf, **{name: np.asarray(a) for name, a in ch.items()})
+        block: dict[str, Any] = {name: np.asarray(a) for name, a in ch.items()}
+        np.savez(buf, allow_pickle=False, **block)
         first = stamp(float(t[0]))
         self._writer.add_attachment(0, first, BLOCK.format(self._blocks), "application/x-npz", buf.getvalue())
         self._blocks += 1
@@ -411,10 +430,13 @@ class McapStream:
         try:
             self._writer.add_attachment(0, 0, "scenario.toml", "application/toml", dump_toml(sc).encode())
             if result is not None:
-                shapes = {k: {"shape": list(np.shape(v)[1:]), "dtype": str(np.asarray(v).dtype)} for k, v in result.arrays.items()}
+                shapes = {
+                    k: {"shape": list(np.shape(v)[1:]), "dtype": str(np.asarray(v).dtype)}
+                    for k, v in result.arrays.items()
+                }
                 self._writer.add_metadata("arrays", {"channels": json.dumps(shapes)})
                 self._writer.add_metadata("summary", {"json": json.dumps(io.clean(result.summary()))})
-            self._writer.finish()
+            self._writer.finish()  # type: ignore[no-untyped-call]
         except BaseException:
             self.abort()
             raise
