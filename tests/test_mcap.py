@@ -470,3 +470,26 @@ def test_a_sigkilled_runs_stream_goes_with_the_next_run(tmp_path: Path) -> None:
     assert cli("run", "rendezvous", "--set", "duration=0.1", "--out", str(out), "--quiet") == 0
     assert not [n.name for n in out.iterdir() if "corral-stream" in n.name]
     assert np.array_equal(read_mcap(out / "run.mcap").x, runs.load(out).x)
+
+
+def test_a_stop_during_a_block_ends_the_messages_soon_and_keeps_every_array(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import corral.records.mcap as m
+
+    monkeypatch.setattr(m, "GRACE", 7)
+    res = simulate(assemble(load("rendezvous", ["duration=1"])))
+    asked = [False]
+    stream = McapStream(tmp_path / "g.mcap", res.scenario, stop=lambda: asked[0])
+    half = len(res.t) // 2
+    stream.write_samples({k: v[:half] for k, v in res.arrays.items()})
+    asked[0] = True  # a Ctrl-C while the next block is written
+    stream.write_samples({k: v[half:] for k, v in res.arrays.items()})
+    stream.finish(res)
+    stamps = [msg.log_time for tp, _s, msg in raw(tmp_path / "g.mcap") if tp == "/R1/pose"]
+    assert stamps == [stamp(float(v)) for v in res.t[: half + 7]]
+    back = read_mcap(tmp_path / "g.mcap")
+    assert np.array_equal(back.x, res.x) and np.array_equal(back.t, res.t)
+    with (tmp_path / "g.mcap").open("rb") as fh:
+        meta = {r.name: r.metadata for r in mcap_reader.make_reader(fh).iter_metadata()}
+    assert float(meta["arrays"]["messages_end"]) == res.t[half + 6]

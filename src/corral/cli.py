@@ -804,7 +804,7 @@ def _mcap_stream(args: argparse.Namespace, lock: Any, pb: Any, control: Any) -> 
     from .records import McapStream
 
     try:
-        stream = McapStream(runs.stream_file(lock), pb)
+        stream = McapStream(runs.stream_file(lock), pb, stop=control.should_stop)
     except CorralError as e:  # mcap or mcap-ros2-support missing
         _warn(str(e))
         return None

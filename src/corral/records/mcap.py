@@ -53,7 +53,7 @@ import io as _io
 import json
 import math
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -84,6 +84,10 @@ _MARKERS = "visualization_msgs/msg/MarkerArray"
 _FLOAT = "std_msgs/msg/Float64"
 _ARRAY = "std_msgs/msg/Float64MultiArray"
 _CUBE, _CYLINDER, _LINE_STRIP = 1, 3, 4
+#: How often (in samples) the stream polls its ``stop``.
+POLL = 64
+#: Samples still given messages once ``stop`` says yes (a run's last block after a stop is short: all of it).
+GRACE = 2048
 #: The attachments holding the logged arrays, a block each: ``corral/block-000000.npz``, ...
 BLOCK = "corral/block-{:06d}.npz"
 
@@ -274,6 +278,14 @@ class McapStream:
         The run's problem (its ``scenario``) or its resolved scenario.
     copy : int, default 0
         The copy of a batch whose samples are logged.
+    stop : callable, optional
+        Polled every :data:`POLL` samples (``RunControl.should_stop``): once
+        it says yes, at most :data:`GRACE` more samples get messages and the
+        rest only their arrays, so a Ctrl-C during a large block is not kept
+        waiting for the encoder (about 0.4 ms a sample); :func:`read_mcap`
+        still rebuilds the whole run, and the metadata ``arrays`` says where
+        the messages end (``messages_end``, the time of the last sample with
+        messages).
 
     Raises
     ------
@@ -299,7 +311,9 @@ class McapStream:
     (True, True)
     """
 
-    def __init__(self, path: str | Path, source: Any, *, copy: int = 0) -> None:
+    def __init__(
+        self, path: str | Path, source: Any, *, copy: int = 0, stop: Callable[[], bool] | None = None
+    ) -> None:
         require()
         from mcap.writer import CompressionType
         from mcap_ros2.writer import Writer
@@ -327,6 +341,11 @@ class McapStream:
         self._boxes = tuple(b.id for b in sc.boxes)
         self._arena = False
         self._blocks = 0
+        self._stop = stop
+        #: The time of the last sample with messages (None: none yet).
+        self.messages_end: float | None = None
+        self._cut = False
+        self._grace: int | None = None
 
     # ------------------------------------------------------------------------------- writing
     def _write(self, topic: str, kind: str, msg: Any, ns: int) -> None:
@@ -367,7 +386,15 @@ class McapStream:
         xe = x[:, M:]
         theads = np.arctan2(xe[..., 3], xe[..., 1])
         write = self._write
-        for k in range(n):
+        for k in range(0 if self._cut else n):
+            if self._grace is None and k % POLL == 0 and self._stop is not None and self._stop():
+                self._grace = GRACE  # asked to stop: a last stretch of messages, then arrays only
+            if self._grace is not None:
+                if self._grace == 0:
+                    self._cut = True
+                    break
+                self._grace -= 1
+            self.messages_end = float(t[k])
             ns = stamp(float(t[k]))
             if not self._arena:
                 write("/arena", _MARKERS, {"markers": arena_markers(sc, ns)}, ns)
@@ -434,7 +461,8 @@ class McapStream:
                     k: {"shape": list(np.shape(v)[1:]), "dtype": str(np.asarray(v).dtype)}
                     for k, v in result.arrays.items()
                 }
-                self._writer.add_metadata("arrays", {"channels": json.dumps(shapes)})
+                end = {} if self.messages_end is None else {"messages_end": repr(self.messages_end)}
+                self._writer.add_metadata("arrays", {"channels": json.dumps(shapes), **end})
                 self._writer.add_metadata("summary", {"json": json.dumps(io.clean(result.summary()))})
             self._writer.finish()  # type: ignore[no-untyped-call]
         except BaseException:
