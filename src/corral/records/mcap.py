@@ -311,9 +311,7 @@ class McapStream:
     (True, True)
     """
 
-    def __init__(
-        self, path: str | Path, source: Any, *, copy: int = 0, stop: Callable[[], bool] | None = None
-    ) -> None:
+    def __init__(self, path: str | Path, source: Any, *, copy: int = 0, stop: Callable[[], bool] | None = None) -> None:
         require()
         from mcap.writer import CompressionType
         from mcap_ros2.writer import Writer
