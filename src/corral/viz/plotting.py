@@ -16,6 +16,7 @@ import numpy as np
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+    from ..scenario import Scenario
     from ..sim.result import Result
 
 
@@ -168,8 +169,7 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
 
     fig, ax = _axes(ax, (7.0, 5.0))
     groups = list(res.subgroups)
-    colour_of = {g: COLOURS[i % len(COLOURS)] for i, g in enumerate(groups)}
-    cols = [colour_of[g] for g in res.follower_groups]
+    colour_of, cols = colours(res.scenario)
     keep = thinned(len(res.t), per_line(res.M + len(res.targets)))
     paths = res.pose[keep, :, :2] if res.pose is not None else res.x_F[keep][:, :, [0, 2]]  # (P, M, 2)
     # marks shrink with the team beyond MAX_LABELLED robots (a swarm's would cover its paths)
@@ -190,7 +190,7 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
     if res.scenario.world is not None:
         _draw_world(res, ax, cols)
     if res.scenario.obstacles:
-        _draw_obstacles(res, ax)
+        draw_obstacles(res.scenario, ax)
     for g in groups if len(groups) <= len(COLOURS) else ():  # beyond, colours repeat: no legend entry
         ax.plot([], [], color=colour_of[g], label=f"subgroup {g}")
     ax.plot([], [], "o", mfc="none", color="k", label="start")
@@ -206,12 +206,39 @@ def plot_trajectories(res: Result, ax: Any = None) -> Figure:
     return fig
 
 
-def _draw_obstacles(res: Result, ax: Any) -> None:
-    """The ``[[obstacles]]``: circles and polygons filled grey, walls as thick segments, each named."""
+def colours(scenario: Scenario) -> tuple[dict[str, str], list[str]]:
+    """The subgroups' colours (:data:`COLOURS`, repeating) and each follower's.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario.
+
+    Returns
+    -------
+    colour_of : dict of str to str
+        Each subgroup's colour, by id.
+    per_follower : list of str
+        Each follower's colour (its subgroup's), file order.
+    """
+    colour_of = {g.id: COLOURS[i % len(COLOURS)] for i, g in enumerate(scenario.subgroups)}
+    return colour_of, [colour_of[f.subgroup] for f in scenario.followers]
+
+
+def draw_obstacles(scenario: Scenario, ax: Any) -> None:
+    """Draw the ``[[obstacles]]``: circles and polygons filled grey, walls as thick segments, each named.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario.
+    ax : matplotlib Axes
+        Where to draw.
+    """
     from matplotlib.patches import Circle, Polygon
 
     style = {"fc": "0.75", "ec": "0.3", "lw": 1.0, "zorder": 2}
-    for o in res.scenario.obstacles:
+    for o in scenario.obstacles:
         if o.shape == "circle":
             ax.add_patch(Circle(o.center, o.radius, **style))
             where = o.center
@@ -222,18 +249,49 @@ def _draw_obstacles(res: Result, ax: Any) -> None:
             (x0, y0), (x1, y1) = o.points
             ax.plot([x0, x1], [y0, y1], "-", color="0.3", lw=3.0, solid_capstyle="round", zorder=2)
             where = ((x0 + x1) / 2, (y0 + y1) / 2)
-        if len(res.scenario.obstacles) <= MAX_LABELLED:
+        if len(scenario.obstacles) <= MAX_LABELLED:
             ax.annotate(o.id, where, ha="center", va="center", fontsize=7, color="0.15", zorder=4)
     ax.fill([], [], fc="0.75", ec="0.3", label="obstacle")
 
 
-def _box_outline(pose: Any, size: Any) -> Any:
-    """(5, 2) closed outline of a box of ``size`` at ``pose`` (x, y, heading)."""
+def box_outline(pose: Any, size: Any) -> Any:
+    """(5, 2) closed outline of a box of ``size`` at ``pose`` (x, y, heading).
+
+    Parameters
+    ----------
+    pose : (3,) array_like
+        The box's centre and heading (m, m, rad).
+    size : (2,) array_like
+        Its width and height (m).
+
+    Returns
+    -------
+    (5, 2) ndarray
+        The corners, the first repeated at the end.
+    """
     x, y, th = pose
     hw, hh = 0.5 * size[0], 0.5 * size[1]
     corners = np.array([[hw, hh], [-hw, hh], [-hw, -hh], [hw, -hh], [hw, hh]])
     c, s = np.cos(th), np.sin(th)
     return corners @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+
+
+def draw_arena(scenario: Scenario, ax: Any) -> None:
+    """Draw the world's arena (thick where it has walls); nothing without a world.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario.
+    ax : matplotlib Axes
+        Where to draw.
+    """
+    from matplotlib.patches import Rectangle
+
+    if scenario.world is None:
+        return
+    w, h = scenario.world.size
+    ax.add_patch(Rectangle((0, 0), w, h, fill=False, lw=2.5 if scenario.world.walls else 0.8, ec="0.4"))
 
 
 def _draw_world(res: Result, ax: Any, colours: list[str]) -> None:
@@ -242,12 +300,10 @@ def _draw_world(res: Result, ax: Any, colours: list[str]) -> None:
     Each box: its outline at the start (dashed) and at the end (filled), the
     path of its centre and its goal (x, with the delivery tolerance as a circle).
     """
-    from matplotlib.patches import Circle, Rectangle
+    from matplotlib.patches import Circle
 
     sc = res.scenario
-    assert sc.world is not None
-    w, h = sc.world.size
-    ax.add_patch(Rectangle((0, 0), w, h, fill=False, lw=2.5 if sc.world.walls else 0.8, ec="0.4"))
+    draw_arena(sc, ax)
     if res.pose is not None:
         for i, f in enumerate(sc.followers):
             x, y = res.pose[-1, i, :2]
@@ -257,7 +313,7 @@ def _draw_world(res: Result, ax: Any, colours: list[str]) -> None:
         return
     tol = sc.transport.deliver_tolerance
     for j, b in enumerate(sc.boxes):
-        start, end = _box_outline(boxes[0, j], b.size), _box_outline(boxes[-1, j], b.size)
+        start, end = box_outline(boxes[0, j], b.size), box_outline(boxes[-1, j], b.size)
         ax.plot(start[:, 0], start[:, 1], "--", color="saddlebrown", lw=1.0)
         ax.fill(end[:, 0], end[:, 1], color="peru", alpha=0.5, ec="saddlebrown", lw=1.2)
         path = boxes[thinned(len(boxes)), j]
