@@ -72,7 +72,10 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
         (("overrides", "dump"), "--set; TOML out"),
         (("files",), "built-ins, paths and text"),
     ),
-    "viz": ((("plotting", "sweep"), "a run's pictures; a sweep's picture"),),
+    "viz": (
+        (("plotting", "sweep"), "a run's pictures; a sweep's picture"),
+        (("animate", "live"), "a run's animation (GIF, MP4); the live view of a running run"),
+    ),
     "runtime": (
         (("messages",), "what the processes send each other, and the check every receiver applies"),
         (("transport", "wire"), "the transport interface; the in-process bus; faults; the bytes on the wire (CDR)"),

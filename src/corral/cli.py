@@ -157,7 +157,7 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     p.add_argument("--version", action="version", version=f"corral {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep,launch,world,agent}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep,launch,world,agent,animate,replay}")
     sub.add_parser("list", help="list the built-in scenarios", description="List the built-in scenarios.")
     c = sub.add_parser(
         "check",
@@ -187,6 +187,7 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run a scenario that check refuses (no c both proven and sampled-stable); summary.json records it",
     )
+    r.add_argument("--live", action="store_true", help="draw the arena in a window while it runs (needs a display)")
     w = sub.add_parser(
         "sweep",
         help="run a scenario over a grid of parameters and seeds",
@@ -281,7 +282,34 @@ def _parser() -> argparse.ArgumentParser:
             g.add_argument("--stats", default=None, metavar="PATH", help="write its counts (JSON) to PATH")
         else:
             g.add_argument("--out", metavar="DIR", default=None, help="output folder (default runs/NAME)")
+    _animation_parsers(sub, fmt)
     return p
+
+
+def _animation_parsers(sub: Any, fmt: Any) -> None:
+    """``corral animate`` and ``corral replay``."""
+    for name, what, source, default in (
+        ("animate", "render a run folder's animation", "RUN_DIR", "RUN_DIR/animation.gif (.mp4 with --format mp4)"),
+        ("replay", "render the animation of a run recorded in an MCAP file", "RUN.mcap", "RUN.gif next to it"),
+    ):
+        g = sub.add_parser(
+            name,
+            help=what,
+            description=what[0].upper() + what[1:] + ": the robots as discs of their radius with a heading tick, "
+            "short trails and head points, the targets, the formation references (+), boxes and obstacles, "
+            "and the time.  GIF always; MP4 with the video extra (pip install 'corral[video]').",
+            epilog=f"example:\n  corral {name} {'runs/enclosing' if name == 'animate' else 'run.mcap'} --fps 20 "
+            "--speed 2\n\n" + EXIT_HELP,
+            formatter_class=fmt,
+        )
+        g.add_argument("source", metavar=source, help="a run folder (corral run)" if name == "animate" else
+                       "an MCAP file (corral run or corral launch)")  # fmt: skip
+        g.add_argument("--format", choices=("gif", "mp4"), default=None, help="default: from --out, else gif")
+        g.add_argument("--fps", default="20", metavar="N", help="frames per second (default 20)")
+        g.add_argument("--speed", default="1", metavar="X", help="run seconds per second of animation (default 1)")
+        g.add_argument("--size", default=None, metavar="WxH", help="frame pixels (default 640 wide, the scene's aspect)")
+        g.add_argument("--out", default=None, metavar="FILE", help=f"the file (default {default})")
+        g.add_argument("--quiet", action="store_true", help="only errors")
 
 
 # ----------------------------------------------------------------------------- output
@@ -742,6 +770,7 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
             sub = _substeps(sc)
             each = f" of {_count(sub)} rigid-body sub-steps each" if sub > 1 else ""
             _note(f"about {_duration(est)} for {_count(sc.steps)} steps{each}; Ctrl-C keeps what was computed")
+    _live_view(args, sc, control)
     progress = _Progress(
         args.quiet, f"simulating {sc.name}: {sc.steps} steps of {sc.dt:g} s, {pb.network.M} robots", signals
     )
@@ -785,6 +814,77 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     if res.status == "interrupted":
         _err(f"{res.error}; partial results in {out}")
         return signals.code
+    return EXIT_OK
+
+
+def _live_view(args: argparse.Namespace, sc: Scenario, control: Any) -> None:
+    """``--live``: watch the run in a window, or say in one line why not and run without it."""
+    if not getattr(args, "live", False):
+        return
+    from .viz.live import LiveView, unavailable
+
+    why = unavailable()
+    if why is not None:
+        _note(f"note: --live needs a display ({why}); running without the live view")
+        return
+    control.watch(LiveView(sc).on_block)
+
+
+def _positive(option: str, text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise _UsageError(f"{option} {text}: must be a positive number")
+    return v
+
+
+def _pixels(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    w, sep, h = text.lower().partition("x")
+    if not (sep and w.isdigit() and h.isdigit() and 16 <= int(w) <= 8192 and 16 <= int(h) <= 8192):
+        raise _UsageError(f"--size {text}: must be WIDTHxHEIGHT in pixels, each 16 to 8192 (640x480)")
+    return int(w), int(h)
+
+
+def cmd_animate(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
+    """``corral animate RUN_DIR`` and ``corral replay RUN.mcap``: write the run's animation (:mod:`corral.viz.animate`)."""
+    from pathlib import Path
+
+    from .viz.animate import animate, output_format
+
+    fps, speed = _positive("--fps", args.fps), _positive("--speed", args.speed)
+    size = _pixels(args.size)
+    if args.out == "":
+        raise _UsageError("--out must not be empty")
+    source = Path(args.source)
+    fmt = output_format(args.out, args.format)
+    if args.command == "animate":
+        from . import runs
+
+        out = Path(args.out) if args.out is not None else source / f"animation.{fmt}"
+        if not source.is_dir():
+            raise CorralError(f"{source}: not a run folder (no such folder)")
+        res = runs.load(source)
+    else:
+        out = Path(args.out) if args.out is not None else source.with_suffix(f".{fmt}")
+        if not source.is_file():
+            raise CorralError(f"{source}: no such MCAP file")
+        try:
+            from .records import read_mcap  # type: ignore[import-not-found,unused-ignore]
+        except ImportError:
+            raise CorralError("corral replay needs corral.records (MCAP run records), missing here") from None
+        res = read_mcap(source)
+    signals.check()
+    info = animate(res, out, fmt=fmt, fps=fps, speed=speed, size=size)
+    if not args.quiet:
+        span = float(res.t[-1] - res.t[0]) if len(res.t) else 0.0
+        stdout.say(
+            f"wrote {info.path}: {info.frames} frames of {info.size[0]}x{info.size[1]} at {fps:g} fps "
+            f"({span:.2f} s of run at {speed:g}x) in {info.seconds:.1f} s"
+        )
     return EXIT_OK
 
 
@@ -1026,6 +1126,8 @@ def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
         return cmd_world(args, signals, stdout)
     if args.command == "agent":
         return cmd_agent(args, signals, stdout)
+    if args.command in ("animate", "replay"):
+        return cmd_animate(args, signals, stdout)
     return cmd_run(args, signals, stdout)
 
 

@@ -150,6 +150,7 @@ class RunControl:
         self._poll = should_stop
         self.log_dir = log_dir
         self._on_block = on_block
+        self._sinks: list[Callable[[LogBlock], None]] = [] if on_block is None else [on_block]
         self.progress = progress
         # A plain flag, not a threading.Event: setting it takes no lock, so a signal
         # handler interrupted by a second signal (its handler then sets it again) cannot deadlock.
@@ -174,7 +175,17 @@ class RunControl:
     @property
     def watched(self) -> bool:
         """Whether anything consumes log blocks (engines skip building them otherwise)."""
-        return self._on_block is not None
+        return bool(self._sinks)
+
+    def watch(self, fn: Callable[[LogBlock], None]) -> None:
+        """Add a block sink ``fn(block)``, called after every chunk and at the end, after the earlier ones.
+
+        Parameters
+        ----------
+        fn : callable
+            ``fn(block: LogBlock) -> None``.
+        """
+        self._sinks.append(fn)
 
     def block(self, block: LogBlock) -> None:
         """Hand ``block`` to the ``on_block`` sink, if any and if it is not empty.
@@ -184,8 +195,9 @@ class RunControl:
         block : LogBlock
             The samples logged since the previous block.
         """
-        if self._on_block is not None and block.size > 0:
-            self._on_block(block)
+        if block.size > 0:
+            for fn in self._sinks:
+                fn(block)
 
     def report(self, k: int, steps: int) -> None:
         """Report progress to the ``progress`` callback, if any.
