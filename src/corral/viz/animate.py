@@ -316,7 +316,7 @@ class Arena:
             self.trails = LineCollection([], colors=cols, lw=1.0, alpha=0.6, zorder=3)
             ax.add_collection(self.trails)
             moving.append(self.trails)
-        self.refs = ax.scatter(far[:M, 0], far[:M, 1], s=30, marker="+", c=cols, lw=0.8, alpha=0.8, zorder=3)
+        self.refs = ax.scatter(far[:M, 0], far[:M, 1], s=30, marker="+", c=cols, lw=0.8, zorder=3)
         self.targets = ax.scatter(far[:1, 0], far[:1, 1], s=120, marker="*", c="red", zorder=5)
         # a disc of the robot's radius: a marker of that many points across (area s = diameter^2)
         diameter_pt = 2 * r_px * 72.0 / DPI
@@ -404,7 +404,7 @@ class Arena:
         if boxes is not None:
             for patch, b, spec in zip(self.boxes, boxes, self.scenario.boxes, strict=False):
                 patch.set_xy(box_outline(b, spec.size))
-        for label, c in zip(self.labels, centres, strict=True):
+        for label, c in zip(self.labels, centres, strict=False):  # no labels for a large team
             label.xy = (float(c[0]), float(c[1]))
         self.stamp.set_text(f"t = {t:.2f} s")
 
