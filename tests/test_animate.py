@@ -35,8 +35,10 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # --------------------------------------------------------------------------- frames
 
 
-@pytest.mark.parametrize(("duration", "fps", "speed", "n"), [(60.0, 20, 1.0, 1201), (3.0, 7, 1.0, 22), (3.0, 10, 2.5, 13),
-                                                             (0.99, 10, 1.0, 10), (0.0, 20, 1.0, 1)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("duration", "fps", "speed", "n"),
+    [(60.0, 20, 1.0, 1201), (3.0, 7, 1.0, 22), (3.0, 10, 2.5, 13), (0.99, 10, 1.0, 10), (0.0, 20, 1.0, 1)],
+)
 def test_frame_count_is_floor_of_duration_times_fps_over_speed_plus_one(duration, fps, speed, n) -> None:
     assert anim.frame_count(duration, fps, speed) == n
 
@@ -75,7 +77,8 @@ def test_gif_frames_are_the_rendered_frames(enclosing, tmp_path) -> None:
             assert diff.mean() < 6 and (diff > 40).mean() < 1e-3  # one shared 256-colour palette
 
 
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # imageio-ffmpeg's reader leaves its pipes
+# imageio-ffmpeg's reader leaves its pipes to the garbage collector
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_mp4_has_the_frame_count_size_and_rate(enclosing, tmp_path) -> None:
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
     info = anim.animate(enclosing, tmp_path / "a.mp4", fps=20, speed=2.0, size=(202, 150))
@@ -108,7 +111,7 @@ def test_mp4_without_the_video_extra_says_so_in_one_line(enclosing, tmp_path, mo
 def _pixel(arena: anim.Arena, xy) -> tuple[int, int]:
     """(row, col) of the data point ``xy`` in the frame's buffer (display y goes up, rows go down)."""
     x, y = arena.ax.transData.transform(xy)
-    return int(math.floor(arena.size[1] - y)), int(math.floor(x))
+    return math.floor(arena.size[1] - y), math.floor(x)
 
 
 def test_a_frame_shows_each_robot_where_the_log_says(enclosing) -> None:

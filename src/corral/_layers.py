@@ -74,7 +74,8 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
     ),
     "viz": (
         (("plotting", "sweep"), "a run's pictures; a sweep's picture"),
-        (("animate", "live"), "a run's animation (GIF, MP4); the live view of a running run"),
+        (("animate",), "a run's animation (GIF, MP4)"),
+        (("live",), "the live view of a running run (the animation's arena in a window)"),
     ),
     "runtime": (
         (("messages",), "what the processes send each other, and the check every receiver applies"),

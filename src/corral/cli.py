@@ -157,7 +157,9 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     p.add_argument("--version", action="version", version=f"corral {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{list,check,run,sweep,launch,world,agent,animate,replay}")
+    sub = p.add_subparsers(
+        dest="command", required=True, metavar="{list,check,run,sweep,launch,world,agent,animate,replay}"
+    )
     sub.add_parser("list", help="list the built-in scenarios", description="List the built-in scenarios.")
     c = sub.add_parser(
         "check",
@@ -307,7 +309,9 @@ def _animation_parsers(sub: Any, fmt: Any) -> None:
         g.add_argument("--format", choices=("gif", "mp4"), default=None, help="default: from --out, else gif")
         g.add_argument("--fps", default="20", metavar="N", help="frames per second (default 20)")
         g.add_argument("--speed", default="1", metavar="X", help="run seconds per second of animation (default 1)")
-        g.add_argument("--size", default=None, metavar="WxH", help="frame pixels (default 640 wide, the scene's aspect)")
+        g.add_argument(
+            "--size", default=None, metavar="WxH", help="frame pixels (default 640 wide, the scene's aspect)"
+        )
         g.add_argument("--out", default=None, metavar="FILE", help=f"the file (default {default})")
         g.add_argument("--quiet", action="store_true", help="only errors")
 
@@ -850,7 +854,7 @@ def _pixels(text: str | None) -> tuple[int, int] | None:
 
 
 def cmd_animate(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
-    """``corral animate RUN_DIR`` and ``corral replay RUN.mcap``: write the run's animation (:mod:`corral.viz.animate`)."""
+    """``corral animate RUN_DIR``, ``corral replay RUN.mcap``: write the run's animation (:mod:`corral.viz.animate`)."""
     from pathlib import Path
 
     from .viz.animate import animate, output_format

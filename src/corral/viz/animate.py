@@ -109,7 +109,7 @@ def frame_count(duration: float, fps: float, speed: float) -> int:
     >>> frame_count(60.0, 20, 1.0), frame_count(1.0, 20, 2.0), frame_count(0.99, 10, 1.0)
     (1201, 11, 10)
     """
-    return int(math.floor(max(0.0, duration) * fps / speed + 1e-9)) + 1
+    return math.floor(max(0.0, duration) * fps / speed + 1e-9) + 1
 
 
 def frame_samples(t: Any, fps: float, speed: float) -> Any:
@@ -225,7 +225,7 @@ def frame_size(ext: tuple[float, float, float, float], size: tuple[int, int] | N
         w = SIZE[0]
         aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-9)
         h = w * min(2.0, max(0.5, aspect))
-        size = (w, int(round(h)))
+        size = (w, round(h))
     return (max(16, int(size[0]) // 2 * 2), max(16, int(size[1]) // 2 * 2))
 
 
@@ -368,9 +368,7 @@ class Arena:
         x0, x1 = self.ax.get_xlim()
         return float(bbox.width * self.fig.get_figwidth() * self.fig.dpi / (x1 - x0))
 
-    def show(
-        self, t: float, x: Any, ref: Any, pose: Any = None, boxes: Any = None, trail: Any = None
-    ) -> None:
+    def show(self, t: float, x: Any, ref: Any, pose: Any = None, boxes: Any = None, trail: Any = None) -> None:
         """Move the artists to one sample.
 
         Parameters
@@ -398,7 +396,7 @@ class Arena:
         if self.ticks is not None:
             th = pose[:, 2] if pose is not None else np.arctan2(x[:M, 3], x[:M, 1])
             tip = centres + self.radius_drawn[:, None] * np.stack([np.cos(th), np.sin(th)], axis=-1)
-            self.ticks.set_segments(np.stack([centres, tip], axis=1))
+            self.ticks.set_segments(list(np.stack([centres, tip], axis=1)))
         if self.trails is not None:
             self.trails.set_segments([] if trail is None else list(np.swapaxes(trail, 0, 1)))
         if boxes is not None:
@@ -447,7 +445,7 @@ class RunArena(Arena):
         self.result = result
         t = result.t
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-        span = max(1, int(round(TRAIL_S / max(dt, 1e-12))))
+        span = max(1, round(TRAIL_S / max(dt, 1e-12)))
         self._span = span  # samples behind each robot
         self._stride = max(1, span // TRAIL_POINTS)
         self._boxes = result.arrays.get("boxes")
@@ -644,8 +642,10 @@ def _write_gif(path: Path, arena: RunArena, ks: Any, fps: float, progress: Any) 
     for k in ks[np.linspace(0, len(ks) - 1, min(6, len(ks))).round().astype(int)]:
         arena.update(int(k))
         probe.append(arena.frame())
-    palette = Image.fromarray(np.concatenate(probe)).quantize(256, method=Image.Quantize.MEDIANCUT, dither=0)
-    ms = max(10, int(round(1000 / fps)))  # GIF delays are in hundredths of a second
+    palette = Image.fromarray(np.concatenate(probe)).quantize(
+        256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
+    )
+    ms = max(10, round(1000 / fps))  # GIF delays are in hundredths of a second
     with atomic_open(path, "wb") as fh:
         previous = None
         for f in _rendered(arena, ks, progress):

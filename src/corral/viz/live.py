@@ -45,14 +45,16 @@ def unavailable() -> str | None:
     import matplotlib
 
     backend = matplotlib.get_backend().lower()
+    interactive: set[str]
     try:
-        from matplotlib.backends import BackendFilter, backend_registry
+        from matplotlib.backends import registry
 
-        interactive = {b.lower() for b in backend_registry.list_builtin(BackendFilter.INTERACTIVE)}
+        reg: Any = registry.backend_registry
+        interactive = {b.lower() for b in reg.list_builtin(registry.BackendFilter.INTERACTIVE)}
     except ImportError:  # matplotlib < 3.9
         from matplotlib import rcsetup
 
-        interactive = {b.lower() for b in rcsetup.interactive_bk}
+        interactive = {b.lower() for b in getattr(rcsetup, "interactive_bk", ())}
     if backend not in interactive and not backend.startswith("module://"):
         return f"matplotlib backend {backend} is not interactive"
     return None
