@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -698,9 +698,3 @@ def _write_mp4(path: Path, arena: RunArena, ks: Any, fps: float, progress: Any) 
         if isinstance(e, OSError):
             raise renamed(e, path) from None
         raise
-
-
-def stats(info: AnimationInfo) -> Mapping[str, Any]:
-    """``info`` as a JSON-ready mapping (what ``corral animate`` reports)."""
-    return {"path": str(info.path), "format": info.format, "frames": info.frames, "size": list(info.size),
-            "fps": info.fps, "speed": info.speed, "seconds": round(info.seconds, 3)}  # fmt: skip
