@@ -301,3 +301,28 @@ def test_a_closed_live_window_stops_the_view_not_the_run() -> None:
     block = LogBlock(np.array([0]), np.array([1]), {"t": np.zeros((1, 1))})
     view.on_block(block)
     assert view.arena is None
+
+
+def test_a_signal_while_rendering_stops_it_and_leaves_no_file(run_dir, tmp_path, monkeypatch, capsys) -> None:
+    import signal
+
+    real = anim._rendered
+
+    def rendered(arena, ks, progress):
+        for i, f in enumerate(real(arena, ks, progress)):
+            if i == 3:
+                signal.raise_signal(signal.SIGINT)  # Ctrl-C during the rendering
+            yield f
+
+    monkeypatch.setattr(anim, "_rendered", rendered)
+    assert main(["animate", str(run_dir), "--fps", "10", "--size", "160x120", "--out", str(tmp_path / "a.gif")]) == 130
+    assert capsys.readouterr().err == "corral: error: interrupted\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_frames_faster_than_the_log_are_all_in_the_gif(enclosing, tmp_path) -> None:
+    """At 50 fps a 20 Hz log shows each sample two or three times: every frame is still stored."""
+    info = anim.animate(enclosing, tmp_path / "a.gif", fps=50, size=(120, 90))
+    with Image.open(tmp_path / "a.gif") as im:
+        assert im.n_frames == info.frames == 51
+        assert im.info["duration"] == 20

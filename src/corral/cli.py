@@ -882,7 +882,16 @@ def cmd_animate(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) ->
             raise CorralError("corral replay needs corral.records (MCAP run records), missing here") from None
         res = read_mcap(source)
     signals.check()
-    info = animate(res, out, fmt=fmt, fps=fps, speed=speed, size=size)
+    from .sim.control import RunControl
+
+    signals.control = control = RunControl()
+    signals.start()  # from here a signal stops the rendering at the next frame: the temporary file is removed
+
+    def stop(i: int, n: int) -> None:
+        if control.should_stop():
+            raise _Interrupted
+
+    info = animate(res, out, fmt=fmt, fps=fps, speed=speed, size=size, progress=stop)
     if not args.quiet:
         span = float(res.t[-1] - res.t[0]) if len(res.t) else 0.0
         stdout.say(
