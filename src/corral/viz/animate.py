@@ -17,7 +17,8 @@ sample, so a run of ``duration`` seconds has :func:`frame_count`
 
 Colours and thinning are the still pictures' (:mod:`corral.viz.plotting`):
 a subgroup's colour, names up to :data:`~corral.viz.plotting.MAX_LABELLED`
-robots, and beyond :data:`LARGE_TEAM` robots neither trails nor heading ticks.
+robots, smaller marks for larger teams, and beyond :data:`LARGE_TEAM` robots
+neither trails, heading ticks nor head points.
 """
 
 from __future__ import annotations
@@ -316,8 +317,11 @@ class Arena:
             self.trails = LineCollection([], colors=cols, lw=1.0, alpha=0.6, zorder=3)
             ax.add_collection(self.trails)
             moving.append(self.trails)
-        self.refs = ax.scatter(far[:M, 0], far[:M, 1], s=30, marker="+", c=cols, lw=0.8, zorder=3)
-        self.targets = ax.scatter(far[:1, 0], far[:1, 1], s=120, marker="*", c="red", zorder=5)
+        # marks shrink with the team beyond MAX_LABELLED, as the still pictures' (a swarm's would hide it)
+        shrink = min(1.0, MAX_LABELLED / max(1, M + len(scenario.targets)))
+        self.refs = ax.scatter(far[:M, 0], far[:M, 1], s=max(3.0, 30 * shrink), marker="+", c=cols,
+                               lw=0.8 if M <= MAX_LABELLED else 0.4, zorder=3)  # fmt: skip
+        self.targets = ax.scatter(far[:1, 0], far[:1, 1], s=max(12.0, 120 * shrink), marker="*", c="red", zorder=5)
         # a disc of the robot's radius: a marker of that many points across (area s = diameter^2)
         diameter_pt = 2 * r_px * 72.0 / DPI
         self.discs = ax.scatter(far[:M, 0], far[:M, 1], s=diameter_pt**2, c=cols, alpha=0.85,
@@ -328,7 +332,8 @@ class Arena:
             self.ticks = LineCollection([], colors="k", lw=1.0, zorder=5)
             ax.add_collection(self.ticks)
             moving.append(self.ticks)
-        self.heads = ax.scatter(far[:M, 0], far[:M, 1], s=4 if M <= MAX_LABELLED else 1, c="k", zorder=6)
+        heads_size = 4 if M <= MAX_LABELLED else (1 if not self.large else 0)  # a swarm's would cover its discs
+        self.heads = ax.scatter(far[:M, 0], far[:M, 1], s=heads_size, c="k", zorder=6)
         moving.append(self.heads)
         self.labels = []
         if M <= MAX_LABELLED:
@@ -393,8 +398,8 @@ class Arena:
         self.heads.set_offsets(heads if pose is not None else np.full_like(heads, np.nan))
         self.refs.set_offsets(ref[:, 0:3:2])
         self.targets.set_offsets(x[M:, 0:3:2])
-        if self.ticks is not None:
-            th = pose[:, 2] if pose is not None else np.arctan2(x[:M, 3], x[:M, 1])
+        if self.ticks is not None and pose is not None:  # a double integrator has no heading
+            th = pose[:, 2]
             tip = centres + self.radius_drawn[:, None] * np.stack([np.cos(th), np.sin(th)], axis=-1)
             self.ticks.set_segments(list(np.stack([centres, tip], axis=1)))
         if self.trails is not None:
