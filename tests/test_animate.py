@@ -272,27 +272,74 @@ def test_live_with_a_non_interactive_backend_says_so(monkeypatch) -> None:
     assert live.unavailable() == "matplotlib backend agg is not interactive"  # the tests' backend
 
 
-def test_live_view_follows_the_blocks_and_redraws_at_most_twenty_times_a_second(monkeypatch) -> None:
+def _agg_figure():
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from corral.viz import live
-
-    clock = iter(np.arange(0.0, 100.0, 0.01))  # each redraw check a hundredth of a second later
-    monkeypatch.setattr(live.time, "monotonic", lambda: float(next(clock)))
     fig = Figure()
     FigureCanvasAgg(fig)
-    view = LiveView(assemble(load("transport", ["duration=0.5"])), figure=fig, size=(200, 150))
+    return fig
+
+
+def test_live_view_follows_the_blocks_and_redraws_at_most_twenty_times_a_second(monkeypatch) -> None:
+    from corral.viz import live
+
+    clock = iter(np.arange(0.0, 1000.0, 0.01))  # each redraw check a hundredth of a second later
+    monkeypatch.setattr(live.time, "monotonic", lambda: float(next(clock)))
+    pb = assemble(load("transport", ["duration=0.5"]))
+    view = LiveView(pb, figure=_agg_figure(), size=(200, 150), realtime=False)
     blocks: list[int] = []
     control = RunControl()
     control.watch(lambda b: blocks.append(b.size))
     control.watch(view.on_block)
-    res = simulate(assemble(load("transport", ["duration=0.5"])), control=control, engine="reference")
+    res = simulate(pb, control=control, engine="reference")
     assert sum(blocks) == len(res.t) and len(blocks) >= 4
     assert view.arena is not None and view.arena.stamp.get_text() == f"t = {res.t[-1]:.2f} s"
     np.testing.assert_allclose(view.arena.discs.get_offsets(), res.pose[-1, :, :2])
     np.testing.assert_allclose(view.arena.boxes[0].get_xy()[:4].mean(axis=0), res.arrays["boxes"][-1, 0, :2])
     assert 1 <= view.redraws <= math.ceil(len(blocks) / 5)  # one redraw per 0.05 s of the clock at most
+
+
+class _Clock:
+    """A wall clock that only the view's waits move."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+        self.waits: list[float] = []
+
+    def wait(self, seconds: float) -> None:
+        self.waits.append(seconds)
+        self.now += seconds
+
+
+def test_live_view_in_real_time_plays_a_block_at_twenty_frames_a_run_second(monkeypatch) -> None:
+    from corral.viz import live
+
+    clock = _Clock()
+    monkeypatch.setattr(live.time, "monotonic", lambda: clock.now)
+    monkeypatch.setattr(LiveView, "_wait", lambda view, seconds: clock.wait(seconds))
+    pb = assemble(load("enclosing", ["duration=1"]))  # logged every 0.05 s; compiled: one block
+    view = LiveView(pb, figure=_agg_figure(), size=(200, 150))
+    control = RunControl()
+    control.watch(view.on_block)
+    res = simulate(pb, control=control)
+    assert view.redraws == len(res.t) == 21  # a frame every 0.05 run seconds
+    assert clock.now == pytest.approx(res.t[-1] - res.t[0])  # held back to the wall clock: 1 s for 1 s
+    assert view.arena.stamp.get_text() == "t = 1.00 s"
+
+
+def test_a_stop_request_ends_the_live_views_holding_back(monkeypatch) -> None:
+    from corral.viz import live
+
+    clock = _Clock()
+    monkeypatch.setattr(live.time, "monotonic", lambda: clock.now)
+    monkeypatch.setattr(LiveView, "_wait", lambda view, seconds: clock.wait(seconds))
+    pb = assemble(load("enclosing", ["duration=1"]))
+    view = LiveView(pb, figure=_agg_figure(), size=(200, 150), should_stop=lambda: view.redraws >= 5)
+    control = RunControl()
+    control.watch(view.on_block)
+    res = simulate(pb, control=control)
+    assert res.status == "complete" and view.redraws == 5 and clock.now == pytest.approx(0.2)
 
 
 def test_a_closed_live_window_stops_the_view_not_the_run() -> None:

@@ -831,7 +831,7 @@ def _live_view(args: argparse.Namespace, sc: Scenario, control: Any) -> None:
     if why is not None:
         _note(f"note: --live needs a display ({why}); running without the live view")
         return
-    control.watch(LiveView(sc).on_block)
+    control.watch(LiveView(sc, should_stop=control.should_stop).on_block)  # Ctrl-C ends the holding back
 
 
 def _positive(option: str, text: str) -> float:
