@@ -79,7 +79,8 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
     ),
     "viz": (
         (("plotting", "sweep"), "a run's pictures; a sweep's picture"),
-        (("html",), "the one-page HTML report of a run or a sweep"),
+        (("html", "animate"), "the one-page HTML report of a run or a sweep; a run's animation (GIF, MP4)"),
+        (("live",), "the live view of a running run (the animation's arena in a window)"),
     ),
     "runtime": (
         (("messages",), "what the processes send each other, and the check every receiver applies"),
