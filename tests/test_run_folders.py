@@ -590,3 +590,21 @@ def test_a_filesystem_without_locks_writes_unlocked_and_says_so(
         f"corral: warning: {out}: its filesystem has no locks (No locks available): "
         "another corral writing it at the same time would not be noticed\n"
     )
+
+
+def test_a_new_run_removes_the_earlier_runs_animation_and_report(tmp_path: Path) -> None:
+    """animation.gif/.mp4 and report.html are written later by other commands; a new run into the folder
+    removes the earlier run's (they would show a run the folder no longer holds), and keeps foreign files."""
+    import corral
+    from corral import runs
+    from corral.scenario import load
+
+    res = corral.simulate(corral.assemble(load("rendezvous", ["duration=0.5"])))
+    out = tmp_path / "o"
+    runs.save(res, out, pictures=False, mcap=False)
+    for name in ("animation.gif", "animation.mp4", "report.html"):
+        (out / name).write_bytes(b"of the earlier run")
+    assert set(runs.stale(res, out, pictures=False, mcap=False)) == {"animation.gif", "animation.mp4", "report.html"}
+    runs.save(res, out, pictures=False, mcap=False)
+    assert not any((out / n).exists() for n in ("animation.gif", "animation.mp4", "report.html"))
+    assert "report.html" not in runs.outputs(res)

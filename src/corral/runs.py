@@ -944,6 +944,42 @@ for _writer in (
     register(_writer)
 
 
+def later(result: Result, options: Options) -> bool:
+    """A file another command writes into the folder afterwards: ``save`` never writes it.
+
+    Registered all the same, so that a new run into the folder removes the one
+    an earlier run left (an ``animation.gif`` or a ``report.html`` of the
+    previous run would show a run the folder no longer holds).
+
+    Parameters
+    ----------
+    result : Result
+        The run being saved (not read).
+    options : Options
+        What the caller asked for (not read).
+
+    Returns
+    -------
+    bool
+        Always False.
+    """
+    return False
+
+
+def _written_later(result: Result, path: Path) -> None:  # pragma: no cover - never called (wants=later)
+    raise AssertionError(f"{path.name} is written by another command, not by runs.save")
+
+
+for _writer in (
+    Writer("animation.gif", "corral animate's animation (removed by a new run)", _written_later, wants=later, order=60),
+    Writer(
+        "animation.mp4", "corral animate --format mp4's (removed by a new run)", _written_later, wants=later, order=61
+    ),
+    Writer("report.html", "corral report's page (removed by a new run)", _written_later, wants=later, order=62),
+):
+    register(_writer)
+
+
 #: The statuses a run can end in.
 STATUSES = ("complete", "diverged", "interrupted")
 #: What summary.json must hold for :func:`load`, and the type each must have.
