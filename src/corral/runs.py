@@ -180,7 +180,8 @@ class Writer:
     --------
     >>> [(w.name, w.order) for w in writers()]  # doctest: +NORMALIZE_WHITESPACE
     [('scenario.toml', 10), ('run.npz', 20), ('summary.json', 30), ('run.mcap', 35),
-     ('trajectories.png', 40), ('error.png', 50)]
+     ('trajectories.png', 40), ('error.png', 50), ('animation.gif', 60), ('animation.mp4', 61),
+     ('report.html', 62)]
     """
 
     name: str
