@@ -602,9 +602,12 @@ def test_a_new_run_removes_the_earlier_runs_animation_and_report(tmp_path: Path)
     res = corral.simulate(corral.assemble(load("rendezvous", ["duration=0.5"])))
     out = tmp_path / "o"
     runs.save(res, out, pictures=False, mcap=False)
-    for name in ("animation.gif", "animation.mp4", "report.html"):
+    later = {"animation.gif", "animation.mp4", "report.html", "run.gif"}
+    for name in later:
         (out / name).write_bytes(b"of the earlier run")
-    assert set(runs.stale(res, out, pictures=False, mcap=False)) == {"animation.gif", "animation.mp4", "report.html"}
+    (out / "notes.txt").write_text("mine")
+    assert set(runs.stale(res, out, pictures=False, mcap=False)) == later
     runs.save(res, out, pictures=False, mcap=False)
-    assert not any((out / n).exists() for n in ("animation.gif", "animation.mp4", "report.html"))
+    assert not any((out / n).exists() for n in later)
+    assert (out / "notes.txt").read_text() == "mine"
     assert "report.html" not in runs.outputs(res)

@@ -181,7 +181,7 @@ class Writer:
     >>> [(w.name, w.order) for w in writers()]  # doctest: +NORMALIZE_WHITESPACE
     [('scenario.toml', 10), ('run.npz', 20), ('summary.json', 30), ('run.mcap', 35),
      ('trajectories.png', 40), ('error.png', 50), ('animation.gif', 60), ('animation.mp4', 61),
-     ('report.html', 62)]
+     ('report.html', 62), ('run.gif', 63)]
     """
 
     name: str
@@ -977,6 +977,13 @@ for _writer in (
         "animation.mp4", "corral animate --format mp4's (removed by a new run)", _written_later, wants=later, order=61
     ),
     Writer("report.html", "corral report's page (removed by a new run)", _written_later, wants=later, order=62),
+    Writer(
+        "run.gif",
+        "corral replay DIR/run.mcap's animation (removed by a new run)",
+        _written_later,
+        wants=later,
+        order=63,
+    ),
 ):
     register(_writer)
 
