@@ -81,4 +81,17 @@ def test_a_huge_duration_through_set_and_in_a_file_is_exit_2(tmp_path: Path, cap
 def test_whole_number_fields_refuse_what_an_int64_cannot_hold(value, capsys):
     assert main(["check", "enclosing", "--set", f"seed={value}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "seed: must be a whole number of at most 9223372036854775807" in err[0], err
+    want = "seed: must be a whole number from -9223372036854775808 to 9223372036854775807"
+    assert len(err) == 1 and want in err[0], err
+
+
+@pytest.mark.parametrize(("value", "ok"), [(-(2**63), True), (2**63 - 1, True), (-(2**63) - 1, False), (2**63, False)])
+def test_whole_numbers_are_the_int64_range_exactly(value, ok):
+    """The edges of a 64-bit integer (TOML's own range): -2^63 and 2^63 - 1 are whole numbers, one beyond is not."""
+    from corral.scenario.fields import Bad, integer
+
+    if ok:
+        assert integer(value) == value
+    else:
+        with pytest.raises(Bad, match="from -9223372036854775808 to 9223372036854775807"):
+            integer(value)

@@ -63,6 +63,9 @@ def config_json(listen: Sequence[str] = (), connect: Sequence[str] = (), multica
             "listen": {"endpoints": list(listen)},
             "connect": {"endpoints": list(connect)},
             "scouting": scouting,
+            # corral's messages are far under zenoh's 3 KB shared-memory threshold, so its 16 MB pool in
+            # /dev/shm buys nothing, and an agent killed (SIGKILL) would leave that segment behind
+            "transport": {"shared_memory": {"enabled": False}},
         }
     )
 
@@ -127,6 +130,9 @@ class ZenohTransport:
             for key, value in json.loads(config_json(listen, connect, multicast)).items():
                 if key in ("listen", "connect") and not value["endpoints"]:
                     continue  # the file's own endpoints, when corral was given none
+                if key == "transport":  # only shared memory off: the file's TLS and the rest of it kept
+                    config.insert_json5("transport/shared_memory/enabled", "false")
+                    continue
                 config.insert_json5(key, json.dumps(value))
         self._session = zenoh.open(config)
         self._pubs: dict[str, Any] = {}

@@ -327,8 +327,8 @@ def integer(v: Any, _: str = "") -> int:
         v = int(v)
     if isinstance(v, bool) or not isinstance(v, int):
         raise Bad(f"must be a whole number, got {f'{v:g}' if isinstance(v, float) else kind(v)}")
-    if abs(v) > MAX_INT:
-        raise Bad(f"must be a whole number of at most {MAX_INT} in size, got {_huge(v)}")
+    if not -MAX_INT - 1 <= v <= MAX_INT:  # a 64-bit integer, as TOML's own
+        raise Bad(f"must be a whole number from {-MAX_INT - 1} to {MAX_INT}, got {_huge(v)}")
     return int(v)
 
 
