@@ -247,6 +247,27 @@ if __name__ == "__main__":
 """
 
 
+def _kill_but_the_tracker(pgid: int) -> None:
+    """SIGKILL a process group except multiprocessing's resource tracker, then let the tracker end.
+
+    The tracker unlinks the semaphores its killed processes leave in /dev/shm once
+    the last of them is gone (killing it too left 12 there a run)."""
+    import signal
+
+    import psutil
+
+    tracker = []
+    for p in psutil.process_iter(["pid", "cmdline"]):
+        with contextlib.suppress(psutil.Error):
+            if os.getpgid(p.pid) != pgid:
+                continue
+            if any("resource_tracker" in a for a in p.info["cmdline"] or ()):
+                tracker.append(p)
+            else:
+                p.send_signal(signal.SIGKILL)
+    psutil.wait_procs(tracker, timeout=30)  # a hang guard: the caller's killpg ends what is left
+
+
 @pytest.mark.slow
 def test_a_scheduler_lost_mid_sweep_keeps_the_finished_rows(tmp_path: Path) -> None:
     """``--cluster tcp://...`` whose scheduler (and workers) die mid-sweep: exit 1, one
@@ -269,7 +290,7 @@ def test_a_scheduler_lost_mid_sweep_keeps_the_finished_rows(tmp_path: Path) -> N
         try:
             assert proc.stderr is not None and f"on the dask cluster {address}" in proc.stderr.readline()
             assert sched.stdout.readline().strip() == "a batch finished"
-            os.killpg(sched.pid, signal.SIGKILL)
+            _kill_but_the_tracker(sched.pid)
             _, err = proc.communicate(timeout=120)  # a hang guard
         finally:
             proc.kill()
