@@ -77,19 +77,69 @@ def atomic_open(path: str | Path, mode: str = "wb", encoding: str | None = None)
     ...     sorted(p.name for p in Path(d).iterdir()), (Path(d) / "a.txt").read_text()
     (['a.txt'], 'whole')
     """
+    with _replacing(path, ".tmp") as (fd, _), os.fdopen(fd, mode, encoding=encoding) as fh:
+        yield fh
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[str]:
+    """The name of a temporary sibling of ``path`` for a writer that takes a file name; on success it replaces ``path``.
+
+    What :func:`atomic_open` is for a library that opens the file itself (an
+    encoder given a path, such as ffmpeg's).
+
+    Parameters
+    ----------
+    path : str or Path
+        The destination; its folder is made if missing.
+    suffix : str
+        The temporary file's suffix (a writer that reads its format from it: ``".mp4"``).
+
+    Yields
+    ------
+    str
+        The temporary file's path (it exists, empty).
+
+    Raises
+    ------
+    OSError
+        As :func:`atomic_open`: the error names ``path``; the temporary file is removed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     with atomic_path(Path(d) / "a.txt") as tmp:
+    ...         _ = Path(tmp).write_text("whole")
+    ...     sorted(p.name for p in Path(d).iterdir()), (Path(d) / "a.txt").read_text()
+    (['a.txt'], 'whole')
+    """
+    with _replacing(path, suffix) as (fd, tmp):
+        os.close(fd)
+        yield tmp
+
+
+@contextlib.contextmanager
+def _replacing(path: str | Path, suffix: str) -> Iterator[tuple[int, str]]:
+    """A temporary sibling of ``path`` (its descriptor and name), renamed over ``path`` when the block ends.
+
+    The one place of the project's atomic writes: the folder made, the file
+    shared like any file (mkstemp makes 0600), removed on any failure, and an
+    ``OSError`` that names ``path`` rather than the temporary file.
+    """
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     except OSError as e:
         raise renamed(e, path) from None
     try:
-        with os.fdopen(fd, mode, encoding=encoding) as fh:
-            with contextlib.suppress(OSError):  # mkstemp makes 0600; results are shared like any file
-                os.fchmod(fh.fileno(), 0o666 & ~umask())
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
+        with contextlib.suppress(OSError):
+            os.fchmod(fd, 0o666 & ~umask())
+        yield fd, tmp
         os.replace(tmp, path)
     except BaseException as e:
         with contextlib.suppress(OSError):

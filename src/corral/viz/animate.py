@@ -673,22 +673,10 @@ def _write_gif(path: Path, arena: RunArena, ks: Any, fps: float, progress: Any) 
 
 def _write_mp4(path: Path, arena: RunArena, ks: Any, fps: float, progress: Any) -> None:
     """Stream the frames into an H.264 MP4 through imageio-ffmpeg's bundled ffmpeg (temporary file, renamed)."""
-    import contextlib
-    import os
-    import tempfile
-
-    from ..io import renamed, umask
+    from ..io import atomic_path
 
     video = _video()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".mp4", dir=path.parent)
-    except OSError as e:
-        raise renamed(e, path) from None
-    os.close(fd)
-    try:
-        with contextlib.suppress(OSError):
-            os.chmod(tmp, 0o666 & ~umask())
+    with atomic_path(path, suffix=".mp4") as tmp:
         gen = video.write_frames(tmp, arena.size, fps=fps, macro_block_size=2, quality=7, ffmpeg_log_level="error")
         gen.send(None)
         try:
@@ -696,10 +684,3 @@ def _write_mp4(path: Path, arena: RunArena, ks: Any, fps: float, progress: Any) 
                 gen.send(np.ascontiguousarray(f))
         finally:
             gen.close()
-        os.replace(tmp, path)
-    except BaseException as e:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(e, OSError):
-            raise renamed(e, path) from None
-        raise
