@@ -2,15 +2,14 @@
 
 And the compiled engine itself stays robust: a non-finite start handed to it
 directly (past the API's checks) or a state that overflows mid-run ends as
-"diverged", promptly (a subprocess with a timeout guards against a hang), and a
-SIGINT stops a compiled ``corral run``.
+"diverged", promptly (a subprocess with a timeout guards against a hang).  That a
+SIGINT stops a compiled ``corral run`` is in tests/test_interrupted_time.py.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import signal
 import subprocess
 import sys
 from collections.abc import Callable
@@ -252,40 +251,6 @@ def test_the_engines_end_a_non_finite_or_overflowing_copy_as_diverged(value: str
     assert start == "['diverged', 'complete'] [0, 200]"
     status, steps = wild.split("] [")
     assert status == "['diverged'" and 0 < int(steps.strip("]")) < 200, wild
-
-
-@pytest.mark.slow
-def test_sigint_stops_a_compiled_run(tmp_path: Path) -> None:
-    """A compiled ``corral run`` of 1e7 steps stops on SIGINT: exit 130, status interrupted."""
-    import json
-
-    out = tmp_path / "o"
-    cmd = [sys.executable, "-c", "import sys; from corral.cli import main; sys.argv[0] = 'corral'; sys.exit(main())"]
-    p = subprocess.Popen(
-        [*cmd, "run", "rendezvous", "--set", "duration=100000", "--set", "log_every=1000", "--out", str(out)],
-        stderr=subprocess.PIPE,
-        stdout=subprocess.DEVNULL,
-        text=True,
-        env={**os.environ, "PYTHONPATH": SRC, "PYTHONUNBUFFERED": "1"},
-    )
-    try:
-        assert p.stderr is not None
-        line = ""
-        for _ in range(5):
-            line = p.stderr.readline()
-            if line.startswith("corral: simulating") or not line:
-                break
-        assert line.startswith("corral: simulating"), line
-        p.send_signal(signal.SIGINT)
-        _, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.communicate()
-    assert p.returncode == 130, err
-    s = json.loads((out / "summary.json").read_text())
-    assert s["status"] == "interrupted" and s["engine"] == "compiled"
-    assert s["steps"] < 10_000_000
 
 
 def test_a_batch_of_a_world_runs_its_copies_one_at_a_time() -> None:

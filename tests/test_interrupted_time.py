@@ -106,7 +106,8 @@ def test_a_signalled_corral_run_logs_its_final_time(sig: signal.Signals, tmp_pat
             p.communicate()
     assert p.returncode == (130 if sig == signal.SIGINT else 143), err
     s = json.loads((out / "summary.json").read_text())
-    assert s["status"] == "interrupted"
+    assert s["status"] == "interrupted" and s["engine"] == "compiled"  # the compiled loop sees the signal
+    assert s["steps"] < 10_000_000
     t = corral.runs.load(out).t
     dt = 0.01
     assert float(t[-1]) == s["simulated_time"] == s["steps"] * dt
