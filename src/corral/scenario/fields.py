@@ -13,6 +13,7 @@ asked for, so unknown keys are errors everywhere.
 from __future__ import annotations
 
 import datetime
+import difflib
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -39,6 +40,73 @@ MAX_MAGNITUDE = 1e6
 MIN_MAGNITUDE = 1e-9
 #: Longest value or key shown in a message (characters).
 SHOWN = 40
+
+_ROBOT = ("radius", "head_offset", "mass", "inertia", "max_speed", "max_angular_speed", "max_force", "max_torque")
+#: Every key each table of a scenario file can hold, by its path without entry labels
+#: (``followers[R2]`` is ``followers``, ``subgroups[G1].formation`` is
+#: ``subgroups.formation``): what "did you mean" suggests from, and what it never
+#: calls unknown.  ``tests/test_did_you_mean.py`` keeps it equal to what the readers ask for.
+KNOWN_KEYS: dict[str, frozenset[str]] = {
+    k: frozenset(v)
+    for k, v in {
+        "": (
+            "name", "description", "duration", "dt", "control_rate", "dynamics", "seed", "log_every", "tolerance",
+            "controller", "robot", "divergence", "swarm", "targets", "subgroups", "followers", "edges", "world",
+            "boxes", "transport", "randomize", "obstacles", "safety", "runtime",
+        ),
+        "controller": ("law", "c", "c_safety", "mu", "kappa", "Q", "R", "feedforward"),
+        "robot": _ROBOT,
+        "divergence": ("growth", "min_error"),
+        "swarm": ("size", "subgroups", "radius", "angular_speed", "spacing", "start_radius", "link_weight"),
+        "targets": ("id", "motion", "position", "velocity", "waypoints", "speed", "max_accel"),
+        "subgroups": ("id", "targets", "formation"),
+        "subgroups.formation": ("shape", "radius", "angular_speed", "rotation", "offsets"),
+        "followers": ("id", "subgroup", "pose", *_ROBOT),
+        "edges": ("from", "to", "weight"),
+        "world": ("size", "walls", "substep", "contact_friction"),
+        "boxes": ("id", "size", "position", "heading", "mass", "friction", "goal"),
+        "transport": ("hold_back", "hold_threshold", "deliver_tolerance", "hold_ramp"),
+        "randomize": ("pose", "target_position"),
+        "obstacles": ("id", "shape", "center", "radius", "vertices", "points"),
+        "safety": (
+            "method", "margin", "range", "k1", "k0", "brake", "speed_gain", "apf_gain", "apf_distance",
+            "apf_range", "apf_damping", "deadlock_distance", "deadlock_speed", "deadlock_bias",
+        ),
+        "runtime": (
+            "predict", "max_delay", "stale_timeout", "stop_after", "tracker_rate", "tracker_noise",
+            "tracker_heading_noise", "tracker_latency", "command", "key_prefix",
+        ),
+    }.items()
+}  # fmt: skip
+#: How close (difflib's ratio) an unknown key must be to a known one to be suggested.
+CLOSE = 0.75
+
+
+def known_keys(path: str) -> frozenset[str]:
+    """The keys a table of this path can hold (:data:`KNOWN_KEYS`; empty for a path not listed).
+
+    Examples
+    --------
+    >>> sorted(known_keys("subgroups[G1].formation"))
+    ['angular_speed', 'offsets', 'radius', 'rotation', 'shape']
+    """
+    return KNOWN_KEYS.get(re.sub(r"\[[^\]]*\]", "", path), frozenset())
+
+
+def did_you_mean(key: str, options: Iterable[str]) -> str:
+    """`` (did you mean 'k'?)`` for the option closest to ``key``, or ``""`` when none is close.
+
+    Examples
+    --------
+    >>> did_you_mean("angular_sped", ["radius", "angular_speed"])
+    " (did you mean 'angular_speed'?)"
+    >>> did_you_mean("colour", ["radius", "angular_speed"])
+    ''
+    """
+    if not isinstance(key, str):
+        return ""
+    best = difflib.get_close_matches(key, sorted(o for o in options if o != key), n=1, cutoff=CLOSE)
+    return f" (did you mean {printable(best[0])!r}?)" if best else ""
 
 
 class Bad(Exception):
@@ -132,6 +200,7 @@ class Table:
         self.used.add(key)
         if key not in self.data:
             if required or default is ...:
+                self.misspelt(key)
                 self.fail(key, "missing required key")
             return default
         try:
@@ -144,11 +213,24 @@ class Table:
         self.used.add(key)
         return Table(self.data.get(key, {} if default is None else default), self.source, self.field(key))
 
+    def misspelt(self, key: str) -> None:
+        """Reject an unknown key of this table close to ``key``, which is missing, as its misspelling.
+
+        A typo of a required key is reported as the typo (``angular_sped: unknown
+        key (did you mean 'angular_speed'?)``), not as the key it was meant to be
+        missing.  A key this table can hold (:func:`known_keys`) is never taken
+        for a typo.
+        """
+        known = known_keys(self.path) | self.used
+        for k in self.data:
+            if k not in known and did_you_mean(k, [key]):
+                self.fail(k, "unknown key" + did_you_mean(k, [key]))
+
     def done(self) -> None:
-        """Reject the first key that no getter asked for."""
+        """Reject the first key that no getter asked for, with the closest known key when one is close."""
         extra = [k for k in self.data if k not in self.used]
         if extra:
-            self.fail(extra[0], "unknown key")
+            self.fail(extra[0], "unknown key" + did_you_mean(extra[0], self.used))
 
 
 def entries(top: Table, key: str, required: bool = True) -> list[Table]:
