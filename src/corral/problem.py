@@ -19,6 +19,7 @@ from ._arrays import Array, frozen
 from .design import Design, DesignError, design
 from .errors import AssumptionError, CorralError, FeasibilityError, ScenarioError
 from .formation import CallableFormation, Formation, Offsets, Ring, TeamFormation, check_feasible
+from .geometry_check import GeometryCheck, check_geometry
 from .graph import (
     Edge,
     Network,
@@ -112,7 +113,9 @@ class Problem:
         Set when ``c = "auto"`` found no c that is both proven and sampled-stable
         (and says what would be), else when a follower cannot follow its
         reference (:attr:`references`: too fast, too far, out of the world, or a
-        residual of the held feed-forward above the tolerance).  ``corral check``
+        residual of the held feed-forward above the tolerance), else when the
+        geometry cannot work (:attr:`geometry`: a cage's body slot inside its box,
+        a box goal through a wall).  ``corral check``
         exits 2 with it; ``run`` refuses too unless forced (:meth:`require` does
         not look at it, so a forced run uses ``design.c``).
         """
@@ -121,7 +124,10 @@ class Problem:
         if self.design.refusal is not None:
             return self.design.refusal
         refs = self.references
-        return None if refs is None else refs.refusal
+        if refs is not None and refs.refusal is not None:
+            return refs.refusal
+        geo = self.geometry  # slots inside their cage's boxes, a box goal through a wall
+        return None if geo is None else geo.refusal
 
     @cached_property
     def references(self) -> ReferenceCheck | None:
@@ -130,6 +136,11 @@ class Problem:
         Computed once, when first asked for; None without a steady state.
         """
         return check_references(self)
+
+    @cached_property
+    def geometry(self) -> GeometryCheck | None:
+        """Slots, bodies, boxes, cages and walls (:func:`corral.geometry_check.check_geometry`); None without S."""
+        return check_geometry(self)
 
     @property
     def partially_informed(self) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:

@@ -25,6 +25,7 @@ from .avoidance_check import avoidance_check
 from .cage import transport_check
 from .design import Design
 from .formation import Offsets, Ring
+from .geometry_check import geometry_section
 from .graph import check_assumption1_paper
 from .model import B as B_HEAD
 from .problem import Problem
@@ -536,7 +537,11 @@ def check_report(pb: Problem) -> dict[str, Any]:
         design and the assumptions holding, ``references``
         (:func:`corral.references.check_section`: the references' peaks,
         ``||S||_inf``, the held feed-forward's residual and what cannot be
-        followed; its warnings join ``warnings``).
+        followed; its warnings join ``warnings``).  With a steady state,
+        ``geometry`` (:func:`corral.geometry_check.geometry_section`: slots
+        closer than the bodies, inside boxes or obstacles, cages too loose or too
+        tight, box goals through walls; its warnings join ``warnings``, its
+        refusal is ``refusal``'s when nothing comes before it).
 
     Examples
     --------
@@ -580,6 +585,10 @@ def check_report(pb: Problem) -> dict[str, Any]:
     if pb.assumptions_hold and d is not None:  # what the robots can follow (corral.references)
         out["references"] = check_section(pb)
         out["warnings"] += out["references"]["warnings"] if out["references"] else []
+    geo = geometry_section(pb)  # slots, bodies, boxes, cages, walls (corral.geometry_check)
+    if geo is not None:
+        out["geometry"] = geo
+        out["warnings"] += geo["warnings"]
     if pb.order is not None:
         out["subgroup_order"] = list(pb.order)
     if pb.steady is not None:
@@ -835,6 +844,9 @@ def format_report(r: dict[str, Any]) -> str:
     if r.get("references"):
         lines.append("references h_i + (S x_E)_i (what each robot must follow)")
         lines += r["references"]["lines"]
+    if r.get("geometry"):
+        lines.append("geometry (slots h_i + (S x_E)_i, the robots' bodies, boxes and walls)")
+        lines += r["geometry"]["lines"]
     if r.get("avoidance"):
         lines.append("avoidance")
         lines += [f"  {n}" for n in r["avoidance"]["lines"]]
@@ -851,6 +863,8 @@ def format_report(r: dict[str, Any]) -> str:
         lines.append(
             "result: the assumptions hold, but the design is refused"
             if r.get("design_refusal", r["refusal"])
+            else "result: the assumptions hold, but the geometry cannot work (slots, boxes or walls)"
+            if r["refusal"] and r["refusal"] == (r.get("geometry") or {}).get("refusal")
             else "result: the assumptions hold, but the robots cannot follow their references"
             if r["refusal"]
             else "result: the assumptions hold, but no controller could be designed"

@@ -1,0 +1,524 @@
+"""Geometry ``corral check`` looks at: slots, bodies, boxes, cages and walls.
+
+Every follower's slot is its reference ``r_i(t) = h_i(t) + (S x_E(t))_i``
+(:func:`corral.references.reference_path`, at the instants
+:func:`corral.references.instants` gives), a head point.  What this module finds:
+
+- **slots closer than the bodies**: two followers whose reference points come
+  closer than ``r_i + r_j`` at some instant (every instant: a rotating ring or
+  moving targets change the spacing).  The head points are compared, not the
+  body centres: robots heading the same way (a formation holding its shape) have
+  their bodies at the spacing of their heads, and a body can lie anywhere within
+  ``head_offset`` of its head otherwise, so the head spacing is the one the
+  formation decides.  A warning where bodies meet in the run (a ``[world]``,
+  whose rigid bodies wedge against each other, or a ``[safety]`` method, which
+  keeps them apart and so off their slots); else a note (the simulated bodies
+  pass through each other);
+- **slots inside a box**: a follower's body at its slot overlapping a box, at
+  ``t = 0`` against the box at its start and at the end against the box at its
+  goal.  The body sits ``head_offset`` behind its head point along its heading,
+  and the heading is taken as the direction the reference moves in, else the
+  direction its subgroup's boxes travel (start to goal), else the robot's start
+  heading;
+- **a slot inside an obstacle at the end of the run** (a reference that only
+  passes through an obstacle is the ``avoidance`` section's, which the filter
+  steers round);
+- **cages**: a subgroup whose targets start at boxes' centres cages those boxes.
+  A body slot overlapping its own box is a refusal (the robots cannot reach
+  their slots); the slack (how far the caged boxes can slide, together, before
+  touching a body, in any of :data:`DIRECTIONS` directions) above
+  :data:`CAGE_SLACK` is a warning (the boxes settle at the rear of the cage and
+  are delivered that much short: /work/shared/reference/transport-notes.md
+  measured that about 1 cm of clearance holds two boxes and delivers them within
+  4-6 cm), and a direction with no body within :data:`ESCAPE` box sizes is one
+  the boxes can leave the cage by;
+- **box goals in a walled world**: a box whose footprint at its goal does not lie
+  inside the walls is a refusal naming the nearest wall and the goal that would
+  fit; one with less room behind it (against its travel) than a robot diameter
+  plus :data:`CLEARANCE` is a warning (the robots pushing it cannot get behind it).
+
+Layer: beside :mod:`corral.references`, below :mod:`corral.problem`, which
+computes it once (:attr:`corral.problem.Problem.geometry`); it reads a problem
+without importing it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ._arrays import Array
+from .obstacles import distance
+from .references import instants, reference_path
+
+#: An assembled :class:`corral.problem.Problem` (read, not imported).
+Problem = Any
+
+#: Overlaps and clearances below this (m) are rounding.
+TOUCH = 1e-9
+#: Cage slack (m) above which check warns: twice the 1 cm clearance the transport
+#: notes measured holding the boxes (a regular hexagon's several centimetres do not).
+CAGE_SLACK = 0.02
+#: Directions the caged boxes are slid in to measure the slack.
+DIRECTIONS = 16
+#: A caged box that slides this many of its own sizes without touching a body leaves the cage.
+ESCAPE = 3.0
+#: Room a pushing robot needs behind a box beyond its diameter (m).
+CLEARANCE = 0.01
+#: Most findings of one kind listed one a line.
+LISTED = 10
+
+
+@dataclass(frozen=True)
+class GeometryCheck:
+    """What :func:`check_geometry` found.
+
+    Attributes
+    ----------
+    findings : tuple of dict
+        One per finding: ``kind`` (``"spacing"``, ``"box"``, ``"obstacle"``,
+        ``"cage-tight"``, ``"cage-loose"``, ``"cage-open"``, ``"goal-wall"``,
+        ``"goal-room"``), ``severity`` (``"refusal"``, ``"warning"`` or
+        ``"note"``), ``text`` and the ids, distances and time it names.
+    cages : tuple of dict
+        Per caging subgroup: ``subgroup``, ``boxes``, ``slack`` (m), ``direction``
+        (rad, where the slack is largest), ``rear_slack`` (m, against the travel).
+    """
+
+    findings: tuple[dict[str, Any], ...] = ()
+    cages: tuple[dict[str, Any], ...] = field(default=())
+
+    def _of(self, severity: str) -> list[str]:
+        return [f["text"] for f in self.findings if f["severity"] == severity]
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """The findings that are warnings (each one line)."""
+        return tuple(self._of("warning"))
+
+    @property
+    def refusal(self) -> str | None:
+        """The first refusal (with how many more), or None."""
+        r = self._of("refusal")
+        if not r:
+            return None
+        more = f" (and {len(r) - 1} more geometry refusal{'s' if len(r) > 2 else ''})" if len(r) > 1 else ""
+        return r[0] + more
+
+    @property
+    def lines(self) -> list[str]:
+        """What ``corral check`` prints under ``geometry``."""
+        out = [
+            f"  cage {c['subgroup']} around {', '.join(c['boxes'])}: slack {c['slack']:.3g} m at "
+            f"{math.degrees(c['direction']):.0f} deg, {c['rear_slack']:.3g} m behind the boxes (against the travel)"
+            + ("" if math.isfinite(c["slack"]) else " (open)")
+            for c in self.cages
+        ]
+        for sev in ("refusal", "warning", "note"):
+            mine = self._of(sev)
+            out += [f"  {sev.upper() if sev == 'refusal' else sev}: {t}" for t in mine[:LISTED]]
+            if len(mine) > LISTED:
+                out.append(f"  ... and {len(mine) - LISTED} more {sev}s")
+        if not self.findings:
+            out.append("  slots, bodies, boxes and walls: nothing found")
+        return out
+
+
+def _box_distance(p: Array, centre: Any, size: Any, heading: float) -> Array:
+    """Signed distance from points ``p`` (..., 2) to a box (negative inside); vectorised."""
+    c, s = math.cos(heading), math.sin(heading)
+    dx, dy = p[..., 0] - centre[0], p[..., 1] - centre[1]
+    qx = np.abs(c * dx + s * dy) - 0.5 * size[0]
+    qy = np.abs(-s * dx + c * dy) - 0.5 * size[1]
+    return np.asarray(np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0))
+
+
+def _unit(v: Array) -> Array | None:
+    n = float(np.hypot(v[0], v[1]))
+    return None if n < 1e-12 else np.asarray(v, dtype=float) / n
+
+
+def _cages(pb: Problem) -> dict[str, list[int]]:
+    """Subgroup id to the indices of the boxes its targets start on (a target at a box's centre)."""
+    sc = pb.scenario
+    owner = {t: g.id for g in sc.subgroups for t in g.targets}
+    out: dict[str, list[int]] = {}
+    for t in sc.targets:
+        for k, b in enumerate(sc.boxes):
+            if math.hypot(t.position[0] - b.position[0], t.position[1] - b.position[1]) <= 1e-9 * max(
+                1.0, abs(b.position[0]) + abs(b.position[1])
+            ):
+                out.setdefault(owner[t.id], [])
+                if k not in out[owner[t.id]]:
+                    out[owner[t.id]].append(k)
+    return out
+
+
+def _travel(pb: Problem, cages: dict[str, list[int]]) -> dict[int, Array]:
+    """Follower index to the direction its subgroup's boxes travel (unit), for caging subgroups."""
+    sc, net = pb.scenario, pb.network
+    out: dict[int, Array] = {}
+    for gid, ks in cages.items():
+        d = sum((np.subtract(sc.boxes[k].goal, sc.boxes[k].position) for k in ks), np.zeros(2))
+        u = _unit(np.asarray(d, dtype=float))
+        if u is not None:
+            for i in net.members(gid):
+                out[int(i)] = u
+    return out
+
+
+def _bodies(pb: Problem, pos: Array, vel: Array, travel: dict[int, Array]) -> Array:
+    """The body centres (M, 2) of followers at their slots ``pos`` (M, 2), reference velocity ``vel``."""
+    th0 = np.asarray(pb.pose0)[:, 2]
+    head = np.stack([np.cos(th0), np.sin(th0)], axis=1)
+    for i, u in travel.items():
+        head[i] = u
+    sp = np.hypot(vel[:, 0], vel[:, 1])
+    moving = sp > 1e-9
+    head[moving] = vel[moving] / sp[moving, None]
+    return np.asarray(pos - np.asarray(pb.robots.head_offset, dtype=float)[:, None] * head)
+
+
+def _spacing(pb: Problem, ts: Array, pos: Array, findings: list[dict[str, Any]]) -> None:
+    """Pairs of slots closer than the bodies' radii, at the first instant each pair is closest."""
+    M = pos.shape[0]
+    if M < 2:
+        return
+    names = pb.network.followers
+    r = np.asarray(pb.robots.radius, dtype=float)
+    rel = pos - pos.mean(axis=0, keepdims=True)
+    rigid = bool(np.abs(rel - rel[:, :1]).max(initial=0.0) <= 1e-12 * max(1.0, float(np.abs(pos).max(initial=0.0))))
+    cols = [0] if rigid else range(pos.shape[1])
+    worst: dict[tuple[int, int], tuple[float, float]] = {}  # pair -> (gap, time)
+    reach = 2.0 * float(r.max())
+    from scipy.spatial import cKDTree
+
+    for k in cols:
+        p = pos[:, k]
+        if M <= 64:
+            d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+            ii, jj = np.nonzero(np.triu(d < r[:, None] + r[None, :] - TOUCH, 1))
+            pairs = zip(ii.tolist(), jj.tolist(), strict=True)
+        else:
+            pairs = iter(cKDTree(p).query_pairs(reach))
+        for i, j in pairs:
+            gap = float(math.hypot(*(p[i] - p[j])))
+            if gap >= r[i] + r[j] - TOUCH:
+                continue
+            key = (min(i, j), max(i, j))
+            if key not in worst or gap < worst[key][0] - TOUCH:
+                worst[key] = (gap, float(ts[k]))
+    if not worst:
+        return
+    sc = pb.scenario
+    meet = sc.world is not None or sc.safety.method != "none"
+    why = (
+        "the robots cannot all reach their slots: they wedge against each other"
+        + (" (a [world]'s rigid bodies)" if sc.world is not None else " (the safety filter keeps them apart)")
+        if meet
+        else "ignored in this run: with no [world] and no [safety] method the simulated bodies pass through "
+        "each other"
+    )
+    found = []
+    for (i, j), (gap, t) in sorted(worst.items(), key=lambda kv: (kv[1][1], kv[0])):
+        when = "at every time (the formation keeps its shape)" if rigid else f"at t = {t:.4g} s (closest)"
+        found.append(
+            {
+                "kind": "spacing",
+                "severity": "warning" if meet else "note",
+                "followers": [names[i], names[j]],
+                "distance": gap,
+                "bodies": float(r[i] + r[j]),
+                "time": None if rigid else t,
+                "text": f"the slots of {names[i]} and {names[j]} are {gap:.3g} m apart {when}, closer than their "
+                f"bodies' radii {r[i] + r[j]:.3g} m (r_{names[i]} + r_{names[j]}): {why}",
+            }
+        )
+    if not meet:  # one note for them all
+        first = found[0]["text"].split(": ignored")[0]
+        more = f" ({len(found)} pairs in all)" if len(found) > 1 else ""
+        found = [found[0] | {"text": f"{first}{more}: {why}", "pairs": [f["followers"] for f in found]}]
+    findings += found
+
+
+def _slots_in_boxes(
+    pb: Problem,
+    bodies: Array,
+    t: float,
+    at_goal: bool,
+    cages: dict[str, list[int]],
+    findings: list[dict[str, Any]],
+) -> None:
+    sc, net = pb.scenario, pb.network
+    r = np.asarray(pb.robots.radius, dtype=float)
+    own: dict[int, set[int]] = {}
+    for g, ks in cages.items():
+        for i in net.members(g):
+            own[int(i)] = set(ks)
+    for k, b in enumerate(sc.boxes):
+        centre = b.goal if at_goal else b.position
+        depth = r - _box_distance(bodies, centre, b.size, b.heading)
+        for i in np.flatnonzero(depth > TOUCH):
+            name = net.followers[int(i)]
+            where = f"at its goal ({b.goal[0]:g}, {b.goal[1]:g})" if at_goal else "at its start"
+            caged = k in own.get(int(i), set())
+            if caged and not at_goal:
+                findings.append(
+                    {
+                        "kind": "cage-tight",
+                        "severity": "refusal",
+                        "follower": name,
+                        "box": b.id,
+                        "overlap": float(depth[i]),
+                        "time": t,
+                        "text": f"the cage is too tight: {name}'s body at its slot overlaps box {b.id} by "
+                        f"{depth[i]:.3g} m at t = {t:g} s (the body sits head_offset "
+                        f"{pb.robots.head_offset[i]:g} m behind its slot, heading the way the boxes travel): the "
+                        f"robots cannot reach their slots; move {name}'s formation offset {depth[i]:.3g} m or more "
+                        "away from the box",
+                    }
+                )
+            elif not caged:
+                findings.append(
+                    {
+                        "kind": "box",
+                        "severity": "warning",
+                        "follower": name,
+                        "box": b.id,
+                        "overlap": float(depth[i]),
+                        "time": t,
+                        "text": f"{name}'s slot at t = {t:g} s puts its body {depth[i]:.3g} m into box {b.id} {where}:"
+                        " the robot cannot reach it and pushes the box instead",
+                    }
+                )
+
+
+def _slots_in_obstacles(pb: Problem, ts: Array, pos: Array, findings: list[dict[str, Any]]) -> None:
+    if not pb.obstacles:
+        return
+    r = np.asarray(pb.robots.radius, dtype=float)
+    end = pos[:, -1]
+    for ob in pb.obstacles:
+        depth = r - distance(ob, end)
+        for i in np.flatnonzero(depth > TOUCH):
+            inside = r[i] - distance(ob, pos[i]) > TOUCH
+            k = len(inside) - 1
+            while k > 0 and inside[k - 1]:
+                k -= 1
+            name = pb.network.followers[int(i)]
+            findings.append(
+                {
+                    "kind": "obstacle",
+                    "severity": "warning",
+                    "follower": name,
+                    "obstacle": ob.id,
+                    "overlap": float(depth[i]),
+                    "time": float(ts[k]),
+                    "text": f"{name}'s slot lies inside obstacle {ob.id} from t = {ts[k]:.4g} s to the end of the run "
+                    f"({ts[-1]:g} s; its body {depth[i]:.3g} m into it): the robot can never reach it",
+                }
+            )
+
+
+def _free_slide(bodies: Array, r: Array, boxes: list[Any], d: Array, cap: float) -> float:
+    """How far the boxes slide together along ``d`` before one touches a body (``inf`` beyond ``cap``)."""
+    n = 400
+    s = np.linspace(0.0, cap, n + 1)
+    best = math.inf
+    for b in boxes:
+        pts = bodies[:, None, :] - s[None, :, None] * d[None, None, :]  # bodies moving against the box
+        gap = _box_distance(pts, b.position, b.size, b.heading) - r[:, None]  # (M, n+1)
+        for i in range(len(bodies)):
+            hit = np.flatnonzero(gap[i] < TOUCH)
+            if not hit.size:
+                continue
+            k = int(hit[0])
+            if k == 0:
+                return 0.0
+            lo, hi = float(s[k - 1]), float(s[k])
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                g = float(_box_distance(bodies[i] - mid * d, b.position, b.size, b.heading)) - r[i]
+                lo, hi = (mid, hi) if g >= TOUCH else (lo, mid)
+            best = min(best, lo)
+    return best
+
+
+def _cage_slack(
+    pb: Problem, bodies: Array, cages: dict[str, list[int]], travel: dict[int, Array], findings: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    sc, net = pb.scenario, pb.network
+    out = []
+    for gid, ks in cages.items():
+        idx = np.asarray(net.members(gid), dtype=np.int64)
+        boxes = [sc.boxes[k] for k in ks]
+        size = max(max(b.size) for b in boxes)
+        cap = ESCAPE * size
+        r = np.asarray(pb.robots.radius, dtype=float)[idx]
+        body = bodies[idx]
+        angles = 2.0 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
+        slides = [_free_slide(body, r, boxes, np.array([math.cos(a), math.sin(a)]), cap) for a in angles]
+        j = int(np.argmax(slides))
+        u = travel.get(int(idx[0]))
+        rear = _free_slide(body, r, boxes, -u, cap) if u is not None else math.nan
+        ids = [b.id for b in boxes]
+        out.append(
+            {"subgroup": gid, "boxes": ids, "slack": slides[j], "direction": float(angles[j]), "rear_slack": rear}
+        )
+        if not math.isfinite(slides[j]):
+            findings.append(
+                {
+                    "kind": "cage-open",
+                    "severity": "warning",
+                    "subgroup": gid,
+                    "boxes": ids,
+                    "direction": float(angles[j]),
+                    "text": f"the cage {gid} is open: its box(es) {', '.join(ids)} slide {cap:.3g} m (more than "
+                    f"{ESCAPE:g} box sizes) towards {math.degrees(angles[j]):.0f} deg without touching a robot's "
+                    "body at its slot: they can leave the cage there (close the gap between the neighbouring slots)",
+                }
+            )
+        elif slides[j] > CAGE_SLACK + TOUCH:
+            findings.append(
+                {
+                    "kind": "cage-loose",
+                    "severity": "warning",
+                    "subgroup": gid,
+                    "boxes": ids,
+                    "slack": slides[j],
+                    "direction": float(angles[j]),
+                    "text": f"the cage {gid} is loose: its box(es) {', '.join(ids)} slide {slides[j]:.3g} m towards "
+                    f"{math.degrees(angles[j]):.0f} deg before touching a robot's body at its slot (at most "
+                    f"{CAGE_SLACK:g} m holds them: the transport notes measured about 0.01 m delivering within 4-6 cm;"
+                    " pushed boxes settle at the rear of the cage and arrive that much short)",
+                }
+            )
+    return out
+
+
+def _goals(pb: Problem, cages: dict[str, list[int]], findings: list[dict[str, Any]]) -> None:
+    sc = pb.scenario
+    if sc.world is None or not sc.world.walls:
+        return
+    W, H = sc.world.size
+    rmax = float(np.asarray(pb.robots.radius, dtype=float).max(initial=0.0))
+    for b in sc.boxes:
+        c, s = abs(math.cos(b.heading)), abs(math.sin(b.heading))
+        hx, hy = 0.5 * (c * b.size[0] + s * b.size[1]), 0.5 * (s * b.size[0] + c * b.size[1])
+        gx, gy = b.goal
+        gaps = {"x = 0": gx - hx, f"x = {W:g}": W - gx - hx, "y = 0": gy - hy, f"y = {H:g}": H - gy - hy}
+        wall, gap = min(gaps.items(), key=lambda kv: kv[1])
+        if gap < -TOUCH:
+            if 2 * hx > W or 2 * hy > H:
+                fix = f"the box ({2 * hx:.3g} x {2 * hy:.3g} m across) does not fit in the {W:g} x {H:g} m arena"
+            else:
+                fx, fy = min(max(gx, hx), W - hx), min(max(gy, hy), H - hy)
+                fix = f"a goal at least {hx if wall.startswith('x') else hy:.3g} m from each wall fits, e.g. goal = "
+                fix += f"[{fx:.4g}, {fy:.4g}]"
+            findings.append(
+                {
+                    "kind": "goal-wall",
+                    "severity": "refusal",
+                    "box": b.id,
+                    "wall": wall,
+                    "overlap": -gap,
+                    "text": f"box {b.id} does not fit at its goal ({gx:g}, {gy:g}): its footprint goes {-gap:.3g} m "
+                    f"through the wall {wall}; {fix}",
+                }
+            )
+            continue
+        u = _unit(np.subtract(b.goal, b.position))
+        if u is None:
+            continue
+        back = -u  # the pushing robots are behind the box, against its travel
+        with np.errstate(divide="ignore"):
+            exits = [
+                (0.0 - gx) / back[0] if back[0] < 0 else (W - gx) / back[0] if back[0] > 0 else math.inf,
+                (0.0 - gy) / back[1] if back[1] < 0 else (H - gy) / back[1] if back[1] > 0 else math.inf,
+            ]
+        ca, sa = math.cos(b.heading), math.sin(b.heading)
+        support = 0.5 * (abs(back[0] * ca + back[1] * sa) * b.size[0] + abs(-back[0] * sa + back[1] * ca) * b.size[1])
+        room = min(exits) - support
+        need = 2 * rmax + CLEARANCE
+        if room < need - TOUCH:
+            findings.append(
+                {
+                    "kind": "goal-room",
+                    "severity": "warning",
+                    "box": b.id,
+                    "room": room,
+                    "needed": need,
+                    "text": f"behind box {b.id} at its goal ({gx:g}, {gy:g}) there are {room:.3g} m to the wall, less "
+                    f"than a robot's diameter plus {CLEARANCE:g} m ({need:.3g} m): the robots pushing it cannot get "
+                    "behind it there and it stops short",
+                }
+            )
+
+
+def check_geometry(pb: Problem) -> GeometryCheck | None:
+    """The geometry findings of a problem (see the module's text); None without a steady state.
+
+    Parameters
+    ----------
+    pb : Problem
+        An assembled problem.
+
+    Returns
+    -------
+    GeometryCheck or None
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> g = check_geometry(assemble(load("transport")))
+    >>> g.refusal, g.warnings, round(g.cages[0]["rear_slack"], 4)
+    (None, (), 0.01)
+    >>> g = check_geometry(assemble(load("transport", ["boxes.B1.goal=[1.6, 0.01]"])))
+    >>> print(g.refusal)  # doctest: +ELLIPSIS
+    box B1 does not fit at its goal (1.6, 0.01): its footprint goes 0.03 m through the wall y = 0; ...
+    """
+    if pb.steady is None:
+        return None
+    ts = instants(pb)
+    pos, vel, _ = reference_path(pb, ts)  # (M, N, 2)
+    findings: list[dict[str, Any]] = []
+    _spacing(pb, ts, pos, findings)
+    sc = pb.scenario
+    cages = _cages(pb) if sc.boxes else {}
+    travel = _travel(pb, cages)
+    cage_info: list[dict[str, Any]] = []
+    if sc.boxes:
+        start = _bodies(pb, pos[:, 0], vel[:, 0], travel)
+        _slots_in_boxes(pb, start, float(ts[0]), False, cages, findings)
+        _slots_in_boxes(pb, _bodies(pb, pos[:, -1], vel[:, -1], travel), float(ts[-1]), True, cages, findings)
+        if not any(f["kind"] == "cage-tight" for f in findings):
+            cage_info = _cage_slack(pb, start, cages, travel, findings)
+    _slots_in_obstacles(pb, ts, pos, findings)
+    _goals(pb, cages, findings)
+    return GeometryCheck(tuple(findings), tuple(cage_info))
+
+
+def geometry_section(pb: Problem) -> dict[str, Any] | None:
+    """The ``geometry`` section of ``corral check`` (JSON), with its text in ``lines``; None without S.
+
+    Keys: ``findings`` (:attr:`GeometryCheck.findings`), ``cages``
+    (:attr:`GeometryCheck.cages`, the slack None where it is unbounded),
+    ``warnings``, ``refusal`` and ``lines``.
+    """
+    g = pb.geometry
+    if g is None:
+        return None
+
+    def fin(x: Any) -> Any:
+        return None if isinstance(x, float) and not math.isfinite(x) else x
+
+    return {
+        "findings": [dict(f) for f in g.findings],
+        "cages": [{k: fin(v) for k, v in c.items()} for c in g.cages],
+        "warnings": list(g.warnings),
+        "refusal": g.refusal,
+        "lines": g.lines,
+    }
