@@ -16,6 +16,7 @@ import and enforces it)::
     cage, avoidance_check           what a cage can push, hold-back and sigma; references through obstacles
     view                            one robot's slice of a problem
     problem                         a scenario assembled into maths
+    geometry_check                  slots against bodies, boxes, obstacles and walls; cages too loose or too tight
     references                      what the robots must follow over the run; S's amplification; the held residual
     safety_kernels                  the safety filter as numba row kernels
     safety                          one robot's safety constraints (CBF, APF) and its exact 2-D QP

@@ -33,10 +33,8 @@ LAYERS: tuple[Layer, ...] = (
     (("law", "law_kernels"), "the control law as pure functions; the same as numba row kernels"),
     (("safety",), "one robot's safety constraints (CBF, APF) and its exact 2-D QP"),
     (("safety_kernels",), "the safety filter as numba row kernels"),
-    (
-        ("references", "geometry_check"),
-        "what the robots must follow over the run; S's amplification; the held residual; slots, bodies, boxes, walls",
-    ),
+    (("references",), "what the robots must follow over the run; S's amplification; the held residual"),
+    (("geometry_check",), "slots against bodies, boxes, obstacles and walls; cages too loose or too tight"),
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
     (("cage", "avoidance_check"), "what a cage can push, hold-back and sigma; references through obstacles"),

@@ -34,10 +34,12 @@ Every follower's slot is its reference ``r_i(t) = h_i(t) + (S x_E(t))_i``
   the boxes can leave the cage by;
 - **box goals in a walled world**: a box whose footprint at its goal does not lie
   inside the walls is a refusal naming the nearest wall and the goal that would
-  fit; one with less room behind it (against its travel) than a robot diameter
-  plus :data:`CLEARANCE` is a warning (the robots pushing it cannot get behind it).
+  fit; one with less room behind it (against its travel, at its start or its
+  goal) than a robot diameter plus :data:`CLEARANCE` is a warning (the robots
+  pushing it cannot get behind it), and so is a body at its slot (at ``t = 0``
+  and at the end) going through a wall.
 
-Layer: beside :mod:`corral.references`, below :mod:`corral.problem`, which
+Layer: just above :mod:`corral.references`, below :mod:`corral.problem`, which
 computes it once (:attr:`corral.problem.Problem.geometry`); it reads a problem
 without importing it.
 """
@@ -81,7 +83,7 @@ class GeometryCheck:
     findings : tuple of dict
         One per finding: ``kind`` (``"spacing"``, ``"box"``, ``"obstacle"``,
         ``"cage-tight"``, ``"cage-loose"``, ``"cage-open"``, ``"goal-wall"``,
-        ``"goal-room"``), ``severity`` (``"refusal"``, ``"warning"`` or
+        ``"goal-room"``, ``"wall"``), ``severity`` (``"refusal"``, ``"warning"`` or
         ``"note"``), ``text`` and the ids, distances and time it names.
     cages : tuple of dict
         Per caging subgroup: ``subgroup``, ``boxes``, ``slack`` (m), ``direction``
@@ -219,8 +221,7 @@ def _spacing(pb: Problem, ts: Array, pos: Array, findings: list[dict[str, Any]])
         "the robots cannot all reach their slots: they wedge against each other"
         + (" (a [world]'s rigid bodies)" if sc.world is not None else " (the safety filter keeps them apart)")
         if meet
-        else "ignored in this run: with no [world] and no [safety] method the simulated bodies pass through "
-        "each other"
+        else "ignored in this run: with no [world] and no [safety] method the simulated bodies pass through each other"
     )
     found = []
     for (i, j), (gap, t) in sorted(worst.items(), key=lambda kv: (kv[1][1], kv[0])):
@@ -434,28 +435,55 @@ def _goals(pb: Problem, cages: dict[str, list[int]], findings: list[dict[str, An
         if u is None:
             continue
         back = -u  # the pushing robots are behind the box, against its travel
-        with np.errstate(divide="ignore"):
-            exits = [
-                (0.0 - gx) / back[0] if back[0] < 0 else (W - gx) / back[0] if back[0] > 0 else math.inf,
-                (0.0 - gy) / back[1] if back[1] < 0 else (H - gy) / back[1] if back[1] > 0 else math.inf,
-            ]
         ca, sa = math.cos(b.heading), math.sin(b.heading)
         support = 0.5 * (abs(back[0] * ca + back[1] * sa) * b.size[0] + abs(-back[0] * sa + back[1] * ca) * b.size[1])
-        room = min(exits) - support
         need = 2 * rmax + CLEARANCE
-        if room < need - TOUCH:
-            findings.append(
-                {
-                    "kind": "goal-room",
-                    "severity": "warning",
-                    "box": b.id,
-                    "room": room,
-                    "needed": need,
-                    "text": f"behind box {b.id} at its goal ({gx:g}, {gy:g}) there are {room:.3g} m to the wall, less "
-                    f"than a robot's diameter plus {CLEARANCE:g} m ({need:.3g} m): the robots pushing it cannot get "
-                    "behind it there and it stops short",
-                }
-            )
+        for what, (px, py) in (("at its start", b.position), ("at its goal", b.goal)):
+            exits = [
+                (0.0 - px) / back[0] if back[0] < 0 else (W - px) / back[0] if back[0] > 0 else math.inf,
+                (0.0 - py) / back[1] if back[1] < 0 else (H - py) / back[1] if back[1] > 0 else math.inf,
+            ]
+            room = min(exits) - support
+            if room < need - TOUCH:
+                findings.append(
+                    {
+                        "kind": "goal-room",
+                        "severity": "warning",
+                        "box": b.id,
+                        "room": room,
+                        "needed": need,
+                        "text": f"behind box {b.id} {what} ({px:g}, {py:g}) there are {room:.3g} m to the wall "
+                        f"(against its travel to the goal), less than a robot's diameter plus {CLEARANCE:g} m "
+                        f"({need:.3g} m): the robots pushing it cannot get behind it there",
+                    }
+                )
+
+
+def _bodies_in_walls(pb: Problem, bodies: Array, t: float, findings: list[dict[str, Any]]) -> None:
+    """Bodies at their slots that go through the ``[world]`` walls at time t."""
+    sc = pb.scenario
+    if sc.world is None or not sc.world.walls:
+        return
+    W, H = sc.world.size
+    r = np.asarray(pb.robots.radius, dtype=float)
+    gaps = np.stack([bodies[:, 0] - r, W - bodies[:, 0] - r, bodies[:, 1] - r, H - bodies[:, 1] - r], axis=1)
+    walls = ("x = 0", f"x = {W:g}", "y = 0", f"y = {H:g}")
+    for i in np.flatnonzero(gaps.min(axis=1) < -TOUCH):
+        k = int(np.argmin(gaps[i]))
+        name = pb.network.followers[int(i)]
+        findings.append(
+            {
+                "kind": "wall",
+                "severity": "warning",
+                "follower": name,
+                "wall": walls[k],
+                "overlap": float(-gaps[i, k]),
+                "time": t,
+                "text": f"{name}'s body at its slot at t = {t:g} s goes {-gaps[i, k]:.3g} m through the wall "
+                f"{walls[k]} (the body sits head_offset {pb.robots.head_offset[i]:g} m behind its slot): the robot "
+                "cannot get there",
+            }
+        )
 
 
 def check_geometry(pb: Problem) -> GeometryCheck | None:
@@ -492,8 +520,11 @@ def check_geometry(pb: Problem) -> GeometryCheck | None:
     cage_info: list[dict[str, Any]] = []
     if sc.boxes:
         start = _bodies(pb, pos[:, 0], vel[:, 0], travel)
+        end = _bodies(pb, pos[:, -1], vel[:, -1], travel)
         _slots_in_boxes(pb, start, float(ts[0]), False, cages, findings)
-        _slots_in_boxes(pb, _bodies(pb, pos[:, -1], vel[:, -1], travel), float(ts[-1]), True, cages, findings)
+        _slots_in_boxes(pb, end, float(ts[-1]), True, cages, findings)
+        _bodies_in_walls(pb, start, float(ts[0]), findings)
+        _bodies_in_walls(pb, end, float(ts[-1]), findings)
         if not any(f["kind"] == "cage-tight" for f in findings):
             cage_info = _cage_slack(pb, start, cages, travel, findings)
     _slots_in_obstacles(pb, ts, pos, findings)

@@ -114,6 +114,78 @@ def _guarantee(
     }
 
 
+def theorem2_missing(pb: Problem) -> str | None:
+    """Which condition of the Theorem 2 ball (23) is missing, in words; None when its radius is computed.
+
+    Examples
+    --------
+    >>> from corral import assemble, load
+    >>> print(theorem2_missing(assemble(load("transport", ["controller.c=0.3"]))))
+    needs c >= the Theorem 1 bound 1.866 (c = 0.3)
+    """
+    d = pb.design
+    if d is None:
+        return "needs a design (the assumptions fail)"
+    if d.theorem2 is not None:
+        return None
+    b = d.bounds
+    missing = []
+    if d.law != "continuous":
+        missing.append('the continuous law (law = "continuous")')
+    if b.signed:
+        missing.append("all weights non-negative")
+    elif not d.c_satisfies_theorem1:
+        missing.append(f"c >= the Theorem 1 bound {_num(b.theorem1, '.4g', 'not computed')} (c = {d.c:.4g})")
+    if not d.mu_exceeds_sigma:
+        missing.append(f"mu > sigma (mu = {d.mu:g}, sigma = {d.sigma:g})")
+    if d.kappa <= 0:
+        missing.append("kappa > 0")
+    return "needs " + " and ".join(missing) if missing else "not computed"
+
+
+def _num(x: float | None, fmt: str, why: str) -> str:
+    """``x`` formatted, or ``none (why)`` where it is not a finite number (never ``nan`` or ``inf``).
+
+    Examples
+    --------
+    >>> _num(1.23456, ".3g", "unbounded"), _num(float("nan"), ".3g", "not computed")
+    ('1.23', 'none (not computed)')
+    """
+    return f"{x:{fmt}}" if x is not None and math.isfinite(x) else f"none ({why})"
+
+
+def none_reasons(report: Any, path: str = "") -> dict[str, str]:
+    """Every value of a report that is not a finite number (JSON writes it as null), with why.
+
+    Parameters
+    ----------
+    report : dict
+        A :func:`check_report`.
+    path : str, optional
+        The prefix of the keys (dotted, ``[i]`` for list entries).
+
+    Returns
+    -------
+    dict of str to str
+        The dotted key to ``"unbounded (inf)"`` or ``"not computed (nan)"``.
+
+    Examples
+    --------
+    >>> none_reasons({"c": {"theorem1": float("inf")}, "beta": 1.0})
+    {'c.theorem1': 'unbounded (inf)'}
+    """
+    out: dict[str, str] = {}
+    if isinstance(report, float) and not math.isfinite(report):
+        out[path] = "not computed (nan)" if math.isnan(report) else "unbounded (inf)"
+    elif isinstance(report, dict):
+        for k, v in report.items():
+            out |= none_reasons(v, f"{path}.{k}" if path else str(k))
+    elif isinstance(report, list | tuple):
+        for i, v in enumerate(report):
+            out |= none_reasons(v, f"{path}[{i}]")
+    return out
+
+
 def guarantees(pb: Problem) -> list[dict[str, Any]]:
     """What is guaranteed for this problem, each with its basis and conditions.
 
@@ -153,7 +225,7 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
         else f"mu >= 0 with sigma = 0 (mu = {d.mu:g})",
         d.mu_exceeds_sigma,
     )
-    rate = f"|xi_F(t)| <= {d.decay_constant:.3g} |xi_F(0)| exp(-{d.beta / 2:.3g} t)"
+    rate = f"|xi_F(t)| <= {_num(d.decay_constant, '.3g', 'not computed')} |xi_F(0)| exp(-{d.beta / 2:.3g} t)"
     limit = "every follower converges to h_i(t) + (S x_E(t))_i"
     out: list[dict[str, Any]] = []
     if d.law == "discontinuous":
@@ -167,7 +239,7 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
         ball = (
             f"|xi_F|^2 <= {d.theorem2:.3g} (|xi_F| <= {math.sqrt(d.theorem2):.3g})"
             if d.theorem2 is not None
-            else "|xi_F|^2 <= the ball D of (23) (radius: none, its conditions fail)"
+            else f"|xi_F|^2 <= the ball D of (23) (radius: none, {theorem2_missing(pb)})"
         )
         claim = (
             f"{ball} for all large t, entered at rate "
@@ -196,7 +268,7 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
     else:
         out.append(_guarantee(f"{paper[0]}: {claim}", "theorem", paper[1], [nonneg, assumptions, mu, c_t1]))
         c_casc = _cond(
-            f"c >= the per-subgroup (cascade) bound {b.cascade:.4g} (c = {d.c:.4g})",
+            f"c >= the per-subgroup (cascade) bound {_num(b.cascade, '.4g', 'not computed')} (c = {d.c:.4g})",
             d.c >= b.cascade * (1 - 1e-12),
         )
         flow = f"over the subgroup order {order}" if order else "over the subgroup order"
@@ -386,7 +458,7 @@ def run_guarantees(pb: Problem) -> list[dict[str, Any]]:
         rate_stmt = f"the run at {rate_hz}: an exponential rate for |xi_F(t)|: none ({rate_env.why})"
     rate_conds = [
         assumptions,
-        _cond(f"c >= the proven bound {d.bounds.proven:.4g} (c = {d.c:.4g})", d.c_proven),
+        _cond(f"c >= the proven bound {_num(d.bounds.proven, '.4g', 'not computed')} (c = {d.c:.4g})", d.c_proven),
         _cond(
             f"mu > sigma (mu = {d.mu:g}, sigma = {d.sigma:g})" if d.sigma > 0 else "mu >= 0 with sigma = 0",
             d.mu_exceeds_sigma,
@@ -636,6 +708,7 @@ def check_report(pb: Problem) -> dict[str, Any]:
             "signed_weights": d.bounds.signed,
             "beta": d.beta,
             "theorem2_bound": d.theorem2,
+            "theorem2_bound_reason": theorem2_missing(pb),
             "mu_exceeds_sigma": d.mu_exceeds_sigma,
             "sampled_data": {
                 "control_period": d.period,
@@ -659,6 +732,7 @@ def check_report(pb: Problem) -> dict[str, Any]:
         if out["ok"] and main:
             g = main[0]
             out["guarantee"] = f"[{g['basis']}] {g['statement']}"
+    out["none_reasons"] = none_reasons(out)  # --json writes these values as null
     return out
 
 
@@ -767,7 +841,10 @@ def format_report(r: dict[str, Any]) -> str:
         if phi["method"] == "per-subgroup":
             lines.append("    Theorem 1 not computed" + (f"  (compared: {compared})" if compared else ""))
         else:
-            lines.append(f"    Theorem 1 {c['theorem1']:.4g}  (Phi by {phi['method']}; compared: {compared})")
+            lines.append(
+                f"    Theorem 1 {_num(c['theorem1'], '.4g', 'not computed')}  (Phi by {phi['method']}; "
+                f"compared: {compared})"
+            )
         if phi["note"]:
             lines.append(f"      {phi['note']}")
         if r["signed_weights"]:
@@ -779,10 +856,13 @@ def format_report(r: dict[str, Any]) -> str:
             lines.append(
                 f"    per subgroup {per}: cascade {_g(c['cascade'])}  (what the proof for signed weights needs)"
             )
-        lines.append(f"    gain margin 1/(2 min Re lambda(L1)) {c['margin']:.4g}  (linear part only)")
+        lines.append(
+            f"    gain margin 1/(2 min Re lambda(L1)) {_num(c['margin'], '.4g', 'not computed')}  (linear part only)"
+        )
         windows = "".join(f", and on ({lo:.4g}, {hi:.4g})" for lo, hi in c["c_star_windows"])
         lines.append(
-            f"    c* {c['c_star']:.4g}  (exact threshold of the linear part: every mode is Hurwitz for all "
+            f"    c* {_num(c['c_star'], '.4g', 'no c makes every mode Hurwitz')}  (exact threshold of the linear "
+            "part: every mode is Hurwitz for all "
             f"c >= c*{windows})"
         )
         proof = "cascade" if c["proof"] == "cascade" else "Theorem 1"
@@ -815,7 +895,7 @@ def format_report(r: dict[str, Any]) -> str:
             if "delay_margin_status" in sd:
                 lines.append(_delay_line(sd))
         if r["theorem2_bound"] is not None:
-            lines.append(f"  Theorem 2 bound on |xi_F|^2: {r['theorem2_bound']:.4g}")
+            lines.append(f"  Theorem 2 bound on |xi_F|^2: {_num(r['theorem2_bound'], '.4g', 'not computed')}")
     if r["steady_state"] is not None:
         lines.append("steady state S = -L1^-1 L2 (rows followers, columns targets " + ", ".join(r["targets"]) + ")")
         for fid, row in zip(r["followers"], r["steady_state"], strict=True):
