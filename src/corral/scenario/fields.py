@@ -131,7 +131,9 @@ class Table:
     Raises
     ------
     ScenarioError
-        ``data`` is not a table.
+        ``data`` is not a table, or holds a key that is not one of
+        :func:`known_keys` but close to one it lacks (a typo: reported first,
+        before whatever else it causes).
 
     Examples
     --------
@@ -156,6 +158,10 @@ class Table:
             self.fail("", f"must be a table, got {kind(data)}")
         self.data: Mapping[str, Any] = data
         self.used: set[str] = set()
+        known = known_keys(path)
+        for k in data if known else ():  # a typo is the first thing said about its table, whatever it causes
+            if k not in known and (hint := did_you_mean(k, known.difference(data))):
+                self.fail(k, "unknown key" + hint)
 
     def field(self, key: str) -> str:
         """The dotted name of ``key`` in this table, as messages show it.
@@ -227,10 +233,15 @@ class Table:
                 self.fail(k, "unknown key" + did_you_mean(k, [key]))
 
     def done(self) -> None:
-        """Reject the first key that no getter asked for, with the closest known key when one is close."""
+        """Reject a key that no getter asked for, with the closest known key when one is close.
+
+        A key with a close known one (a typo) is reported before one without.
+        """
         extra = [k for k in self.data if k not in self.used]
         if extra:
-            self.fail(extra[0], "unknown key" + did_you_mean(extra[0], self.used))
+            options = self.used | known_keys(self.path)
+            k = next((k for k in extra if did_you_mean(k, options)), extra[0])  # a typo first
+            self.fail(k, "unknown key" + did_you_mean(k, options))
 
 
 def entries(top: Table, key: str, required: bool = True) -> list[Table]:
@@ -261,6 +272,7 @@ def entries(top: Table, key: str, required: bool = True) -> list[Table]:
     raw = top.data.get(key)
     if raw is None:
         if required:
+            top.misspelt(key)
             top.fail(key, "missing: at least one entry is needed")
         return []
     if not isinstance(raw, list):
