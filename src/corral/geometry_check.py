@@ -6,7 +6,8 @@ Every follower's slot is its reference ``r_i(t) = h_i(t) + (S x_E(t))_i``
 
 - **slots closer than the bodies**: two followers whose reference points come
   closer than ``r_i + r_j`` at some instant (every instant: a rotating ring or
-  moving targets change the spacing).  The head points are compared, not the
+  moving targets change the spacing; a team of more than
+  :data:`SPACING_BUDGET` / 20000 followers at fewer, evenly spaced instants).  The head points are compared, not the
   body centres: robots heading the same way (a formation holding its shape) have
   their bodies at the spacing of their heads, and a body can lie anywhere within
   ``head_offset`` of its head otherwise, so the head spacing is the one the
@@ -72,6 +73,15 @@ ESCAPE = 3.0
 CLEARANCE = 0.01
 #: Most findings of one kind listed one a line.
 LISTED = 10
+#: Most follower-instants the spacing is checked at: a large team is checked at
+#: fewer instants of the run (at least :data:`MIN_SPACING_INSTANTS`), so that check stays quick.
+SPACING_BUDGET = 1_000_000
+#: Fewest instants the spacing is checked at, whatever the team's size.
+MIN_SPACING_INSTANTS = 20
+#: Most pairs of slots closer than the bodies that are kept (the rest are counted).
+PAIRS_KEPT = 1000
+#: Most follower-instants whose references are evaluated at once (bounds the memory).
+CHUNK = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -184,35 +194,62 @@ def _bodies(pb: Problem, pos: Array, vel: Array, travel: dict[int, Array]) -> Ar
     return np.asarray(pos - np.asarray(pb.robots.head_offset, dtype=float)[:, None] * head)
 
 
-def _spacing(pb: Problem, ts: Array, pos: Array, findings: list[dict[str, Any]]) -> None:
+def _spacing_instants(pb: Problem, ts: Array) -> Array:
+    """The instants the spacing is checked at: all of ``ts`` up to :data:`SPACING_BUDGET` follower-instants."""
+    n = min(len(ts), max(MIN_SPACING_INSTANTS, SPACING_BUDGET // max(pb.network.M, 1)))
+    return ts if n >= len(ts) else np.linspace(float(ts[0]), float(ts[-1]), n)
+
+
+def _spacing(pb: Problem, ts: Array, findings: list[dict[str, Any]]) -> None:
     """Pairs of slots closer than the bodies' radii, at the first instant each pair is closest."""
-    M = pos.shape[0]
+    from scipy.spatial import cKDTree
+
+    M = pb.network.M
     if M < 2:
         return
     names = pb.network.followers
     r = np.asarray(pb.robots.radius, dtype=float)
-    rel = pos - pos.mean(axis=0, keepdims=True)
-    rigid = bool(np.abs(rel - rel[:, :1]).max(initial=0.0) <= 1e-12 * max(1.0, float(np.abs(pos).max(initial=0.0))))
-    cols = [0] if rigid else range(pos.shape[1])
-    worst: dict[tuple[int, int], tuple[float, float]] = {}  # pair -> (gap, time)
     reach = 2.0 * float(r.max())
-    from scipy.spatial import cKDTree
-
-    for k in cols:
-        p = pos[:, k]
-        if M <= 64:
-            d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
-            ii, jj = np.nonzero(np.triu(d < r[:, None] + r[None, :] - TOUCH, 1))
-            pairs = zip(ii.tolist(), jj.tolist(), strict=True)
-        else:
-            pairs = iter(cKDTree(p).query_pairs(reach))
-        for i, j in pairs:
-            gap = float(math.hypot(*(p[i] - p[j])))
-            if gap >= r[i] + r[j] - TOUCH:
+    keys = np.zeros(0, dtype=np.int64)  # the pairs kept (i M + j, i < j), sorted; at most PAIRS_KEPT
+    gaps, times = np.zeros(0), np.zeros(0)  # each one's smallest distance and its first instant
+    more = 0  # pair-instants closer than the bodies beyond the pairs kept
+    rigid, first = True, None  # whether the slots only translate together, against the first instant's shape
+    step = max(1, CHUNK // M)
+    for lo in range(0, len(ts), step):
+        tc = ts[lo : lo + step]
+        pos = reference_path(pb, tc)[0]  # (M, n, 2)
+        rel = pos - pos.mean(axis=0, keepdims=True)
+        first = rel[:, 0] if first is None else first
+        scale = max(1.0, float(np.abs(pos).max(initial=0.0)))
+        rigid = rigid and bool(np.abs(rel - first[:, None]).max(initial=0.0) <= 1e-12 * scale)
+        for k in range(len(tc)):
+            p = pos[:, k]
+            if M <= 64:
+                ii, jj = np.nonzero(np.triu(np.ones((M, M), dtype=bool), 1))  # every pair
+            else:
+                pr = cKDTree(p).query_pairs(reach, output_type="ndarray").astype(np.int64).reshape(-1, 2)
+                ii, jj = np.minimum(pr[:, 0], pr[:, 1]), np.maximum(pr[:, 0], pr[:, 1])
+            gap = np.hypot(p[ii, 0] - p[jj, 0], p[ii, 1] - p[jj, 1])
+            bad = gap < r[ii] + r[jj] - TOUCH
+            if not bad.any():
                 continue
-            key = (min(i, j), max(i, j))
-            if key not in worst or gap < worst[key][0] - TOUCH:
-                worst[key] = (gap, float(ts[k]))
+            kk, gg = ii[bad] * M + jj[bad], gap[bad]
+            at = np.searchsorted(keys, kk)
+            known = (at < len(keys)) & (keys[np.minimum(at, len(keys) - 1)] == kk) if len(keys) else at < 0
+            better = np.zeros(len(kk), dtype=bool)
+            better[known] = gg[known] < gaps[at[known]] - TOUCH
+            gaps[at[better]], times[at[better]] = gg[better], tc[k]
+            new = np.flatnonzero(~known)
+            room = PAIRS_KEPT - len(keys)
+            more += max(0, len(new) - room)
+            new = new[: max(room, 0)]
+            if len(new):
+                keys = np.concatenate([keys, kk[new]])
+                gaps = np.concatenate([gaps, gg[new]])
+                times = np.concatenate([times, np.full(len(new), tc[k])])
+                o = np.argsort(keys, kind="stable")
+                keys, gaps, times = keys[o], gaps[o], times[o]
+    worst = {(int(q // M), int(q % M)): (float(g), float(t)) for q, g, t in zip(keys, gaps, times, strict=True)}
     if not worst:
         return
     sc = pb.scenario
@@ -238,10 +275,19 @@ def _spacing(pb: Problem, ts: Array, pos: Array, findings: list[dict[str, Any]])
                 f"bodies' radii {r[i] + r[j]:.3g} m (r_{names[i]} + r_{names[j]}): {why}",
             }
         )
+    count = f"{len(found)} pairs in all" if not more else f"more than {len(found)} pairs"
     if not meet:  # one note for them all
-        first = found[0]["text"].split(": ignored")[0]
-        more = f" ({len(found)} pairs in all)" if len(found) > 1 else ""
-        found = [found[0] | {"text": f"{first}{more}: {why}", "pairs": [f["followers"] for f in found]}]
+        head = found[0]["text"].split(": ignored")[0]
+        extra = f" ({count})" if len(found) > 1 else ""
+        found = [found[0] | {"text": f"{head}{extra}: {why}", "pairs": [f["followers"] for f in found]}]
+    elif len(found) > LISTED:  # the first LISTED pairs, and one line for the rest
+        rest = found[LISTED:]
+        summary = rest[0] | {
+            "text": f"and the slots of {len(rest)}{'+' if more else ''} more pairs ({count}) are closer than their "
+            f"bodies' radii (first: {rest[0]['followers'][0]} and {rest[0]['followers'][1]}): {why}",
+            "pairs": [f["followers"] for f in rest],
+        }
+        found = [*found[:LISTED], summary]
     findings += found
 
 
@@ -297,15 +343,19 @@ def _slots_in_boxes(
                 )
 
 
-def _slots_in_obstacles(pb: Problem, ts: Array, pos: Array, findings: list[dict[str, Any]]) -> None:
+def _slots_in_obstacles(pb: Problem, ts: Array, end: Array, findings: list[dict[str, Any]]) -> None:
+    """Slots inside an obstacle at the end of the run, and since when (``end``: the (M, 2) final slots)."""
     if not pb.obstacles:
         return
     r = np.asarray(pb.robots.radius, dtype=float)
-    end = pos[:, -1]
-    for ob in pb.obstacles:
-        depth = r - distance(ob, end)
+    inside_end = [(ob, r - distance(ob, end)) for ob in pb.obstacles]
+    if not any((d > TOUCH).any() for _, d in inside_end):
+        return
+    pos = reference_path(pb, ts)[0] if pb.network.M * len(ts) <= CHUNK else None
+    for ob, depth in inside_end:
         for i in np.flatnonzero(depth > TOUCH):
-            inside = r[i] - distance(ob, pos[i]) > TOUCH
+            path = pos[i] if pos is not None else reference_path(pb, ts)[0][i]
+            inside = r[i] - distance(ob, path) > TOUCH
             k = len(inside) - 1
             while k > 0 and inside[k - 1]:
                 k -= 1
@@ -511,9 +561,9 @@ def check_geometry(pb: Problem) -> GeometryCheck | None:
     if pb.steady is None:
         return None
     ts = instants(pb)
-    pos, vel, _ = reference_path(pb, ts)  # (M, N, 2)
     findings: list[dict[str, Any]] = []
-    _spacing(pb, ts, pos, findings)
+    _spacing(pb, _spacing_instants(pb, ts), findings)
+    pos, vel, _ = reference_path(pb, ts[[0, -1]])  # (M, 2, 2): at the start and at the end
     sc = pb.scenario
     cages = _cages(pb) if sc.boxes else {}
     travel = _travel(pb, cages)
@@ -527,7 +577,7 @@ def check_geometry(pb: Problem) -> GeometryCheck | None:
         _bodies_in_walls(pb, end, float(ts[-1]), findings)
         if not any(f["kind"] == "cage-tight" for f in findings):
             cage_info = _cage_slack(pb, start, cages, travel, findings)
-    _slots_in_obstacles(pb, ts, pos, findings)
+    _slots_in_obstacles(pb, ts, pos[:, -1], findings)
     _goals(pb, cages, findings)
     return GeometryCheck(tuple(findings), tuple(cage_info))
 
