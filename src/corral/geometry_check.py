@@ -124,7 +124,7 @@ class GeometryCheck:
     def lines(self) -> list[str]:
         """What ``corral check`` prints under ``geometry``."""
         out = [
-            f"  cage {c['subgroup']} around {', '.join(c['boxes'])}: slack {c['slack']:.3g} m at "
+            f"  subgroup {c['subgroup']} cages {', '.join(c['boxes'])}: slack {c['slack']:.3g} m at "
             f"{math.degrees(c['direction']):.0f} deg, {c['rear_slack']:.3g} m behind the boxes (against the travel)"
             + ("" if math.isfinite(c["slack"]) else " (open)")
             for c in self.cages
@@ -427,7 +427,7 @@ def _cage_slack(
                     "subgroup": gid,
                     "boxes": ids,
                     "direction": float(angles[j]),
-                    "text": f"the cage {gid} is open: its box(es) {', '.join(ids)} slide {cap:.3g} m (more than "
+                    "text": f"the cage of subgroup {gid} is open: its box(es) {', '.join(ids)} slide {cap:.3g} m (more than "
                     f"{ESCAPE:g} box sizes) towards {math.degrees(angles[j]):.0f} deg without touching a robot's "
                     "body at its slot: they can leave the cage there (close the gap between the neighbouring slots)",
                 }
@@ -441,7 +441,7 @@ def _cage_slack(
                     "boxes": ids,
                     "slack": slides[j],
                     "direction": float(angles[j]),
-                    "text": f"the cage {gid} is loose: its box(es) {', '.join(ids)} slide {slides[j]:.3g} m towards "
+                    "text": f"the cage of subgroup {gid} is loose: its box(es) {', '.join(ids)} slide {slides[j]:.3g} m towards "
                     f"{math.degrees(angles[j]):.0f} deg before touching a robot's body at its slot (at most "
                     f"{CAGE_SLACK:g} m holds them: the transport notes measured about 0.01 m delivering within 4-6 cm;"
                     " pushed boxes settle at the rear of the cage and arrive that much short)",
