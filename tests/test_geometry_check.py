@@ -141,7 +141,9 @@ def test_cage_too_loose_and_open() -> None:
     (f,) = kinds(loose, "cage-loose")
     assert f["subgroup"] == "cage" and f["slack"] == pytest.approx(0.15, abs=2e-3)
     assert loose.geometry.cages[0]["rear_slack"] == pytest.approx(0.15, abs=2e-3)
-    assert loose.refusal is None and any("the cage of subgroup cage is loose" in w for w in check_report(loose)["warnings"])
+    assert loose.refusal is None and any(
+        "the cage of subgroup cage is loose" in w for w in check_report(loose)["warnings"]
+    )
     # the front robots 0.38 m ahead: bodies at 0.35, 0.35 - 0.04 - 0.04 = 0.27 m clear of the boxes' front,
     # beyond 3 box sizes (0.24 m)
     gap = assemble(load("transport", [cage(f1="0.38")]))

@@ -260,7 +260,7 @@ def _spacing(pb: Problem, ts: Array, findings: list[dict[str, Any]]) -> None:
         if meet
         else "ignored in this run: with no [world] and no [safety] method the simulated bodies pass through each other"
     )
-    found = []
+    found: list[dict[str, Any]] = []
     for (i, j), (gap, t) in sorted(worst.items(), key=lambda kv: (kv[1][1], kv[0])):
         when = "at every time (the formation keeps its shape)" if rigid else f"at t = {t:.4g} s (closest)"
         found.append(
@@ -427,9 +427,10 @@ def _cage_slack(
                     "subgroup": gid,
                     "boxes": ids,
                     "direction": float(angles[j]),
-                    "text": f"the cage of subgroup {gid} is open: its box(es) {', '.join(ids)} slide {cap:.3g} m (more than "
-                    f"{ESCAPE:g} box sizes) towards {math.degrees(angles[j]):.0f} deg without touching a robot's "
-                    "body at its slot: they can leave the cage there (close the gap between the neighbouring slots)",
+                    "text": f"the cage of subgroup {gid} is open: its box(es) {', '.join(ids)} slide {cap:.3g} m "
+                    f"(more than {ESCAPE:g} box sizes) towards {math.degrees(angles[j]):.0f} deg without "
+                    "touching a robot's body at its slot: they can leave the cage there (close the gap between "
+                    "the neighbouring slots)",
                 }
             )
         elif slides[j] > CAGE_SLACK + TOUCH:
@@ -441,10 +442,11 @@ def _cage_slack(
                     "boxes": ids,
                     "slack": slides[j],
                     "direction": float(angles[j]),
-                    "text": f"the cage of subgroup {gid} is loose: its box(es) {', '.join(ids)} slide {slides[j]:.3g} m towards "
-                    f"{math.degrees(angles[j]):.0f} deg before touching a robot's body at its slot (at most "
-                    f"{CAGE_SLACK:g} m holds them: the transport notes measured about 0.01 m delivering within 4-6 cm;"
-                    " pushed boxes settle at the rear of the cage and arrive that much short)",
+                    "text": f"the cage of subgroup {gid} is loose: its box(es) {', '.join(ids)} slide "
+                    f"{slides[j]:.3g} m towards {math.degrees(angles[j]):.0f} deg before touching a robot's body "
+                    f"at its slot (at most {CAGE_SLACK:g} m holds them: the transport notes measured about 0.01 m "
+                    "delivering within 4-6 cm; pushed boxes settle at the rear of the cage and arrive that much "
+                    "short)",
                 }
             )
     return out

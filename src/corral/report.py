@@ -167,16 +167,18 @@ def none_reasons(report: Any, path: str = "") -> dict[str, str]:
     Returns
     -------
     dict of str to str
-        The dotted key to ``"unbounded (inf)"`` or ``"not computed (nan)"``.
+        The dotted key to ``"no finite value (inf)"`` or ``"not a finite number
+        (nan)"`` (:func:`check_report` says more where it knows more, e.g. for
+        ``c.theorem1`` the ``phi`` note).
 
     Examples
     --------
     >>> none_reasons({"c": {"theorem1": float("inf")}, "beta": 1.0})
-    {'c.theorem1': 'unbounded (inf)'}
+    {'c.theorem1': 'no finite value (inf)'}
     """
     out: dict[str, str] = {}
     if isinstance(report, float) and not math.isfinite(report):
-        out[path] = "not computed (nan)" if math.isnan(report) else "unbounded (inf)"
+        out[path] = "not a finite number (nan)" if math.isnan(report) else "no finite value (inf)"
     elif isinstance(report, dict):
         for k, v in report.items():
             out |= none_reasons(v, f"{path}.{k}" if path else str(k))
@@ -733,6 +735,8 @@ def check_report(pb: Problem) -> dict[str, Any]:
             g = main[0]
             out["guarantee"] = f"[{g['basis']}] {g['statement']}"
     out["none_reasons"] = none_reasons(out)  # --json writes these values as null
+    if "c.theorem1" in out["none_reasons"]:
+        out["none_reasons"]["c.theorem1"] = "not computed: " + ((out["phi"] or {}).get("note") or "no global Phi")
     return out
 
 

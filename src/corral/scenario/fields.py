@@ -103,8 +103,6 @@ def did_you_mean(key: str, options: Iterable[str]) -> str:
     >>> did_you_mean("colour", ["radius", "angular_speed"])
     ''
     """
-    if not isinstance(key, str):
-        return ""
     best = difflib.get_close_matches(key, sorted(o for o in options if o != key), n=1, cutoff=CLOSE)
     return f" (did you mean {printable(best[0])!r}?)" if best else ""
 
