@@ -87,6 +87,13 @@ def test_set_of_an_unknown_key_suggests() -> None:
     with pytest.raises(ScenarioError) as e:
         load("transport", ["transport.hold_treshold=0.02"])
     assert str(e.value).endswith("transport.hold_treshold: unknown key (did you mean 'hold_threshold'?)")
+    # a misspelt table on the way: the override wrote it, so the message names the override
+    with pytest.raises(ScenarioError) as e:
+        load("enclosing", ["controler.mu=0.2"])
+    assert str(e.value) == "--set controler.mu=0.2: controler: unknown key (did you mean 'controller'?)"
+    with pytest.raises(ScenarioError) as e:
+        load("enclosing", ["folowers.R1.pose=[0, 0, 0]"])
+    assert str(e.value) == "--set folowers.R1.pose=[0, 0, 0]: folowers: unknown key (did you mean 'followers'?)"
     with pytest.raises(ScenarioError) as e:  # nothing close: no suggestion
         load("enclosing", ["colour=red"])
     assert str(e.value) == "--set colour=red: colour: unknown key"

@@ -192,14 +192,18 @@ def blame(err: ScenarioError, applied: Sequence[Applied], raw: Mapping[str, Any]
     """``err`` as an :class:`OverrideError` when its field is one an override set; else ``err`` itself.
 
     A field inside one counts too (``--set followers=[]`` is blamed for
-    ``followers[0].pose``); the most specific override wins.
+    ``followers[0].pose``), and so does an unknown key an override wrote on its
+    way (``--set folowers.R1.pose=...`` for ``folowers``); the most specific
+    override wins.
     """
     best: tuple[int, Applied] | None = None
     for a in applied:
         f = a.field(raw)
         if f is None:
             continue
-        if (err.field == f or err.field.startswith((f"{f}.", f"{f}["))) and (best is None or len(f) >= best[0]):
+        inside = err.field == f or err.field.startswith((f"{f}.", f"{f}["))
+        made = err.problem.startswith("unknown key") and f.startswith((f"{err.field}.", f"{err.field}["))
+        if (inside or made) and (best is None or len(f) >= best[0]):  # made: the override wrote the unknown key
             best = (len(f), a)
     if best is None:
         return err
