@@ -249,7 +249,7 @@ def guarantees(pb: Problem) -> list[dict[str, Any]]:
             "every follower stays near h_i(t) + (S x_E(t))_i"
         )
     nonneg = _cond("all weights non-negative (the paper's (15)/(26))", not b.signed)
-    t1 = f"{b.theorem1:.4g}" if math.isfinite(b.theorem1) else "(not computed, see phi.note)"
+    t1 = _num(b.theorem1, ".4g", "not computed for this team: see the note on Phi")
     c_t1 = _cond(f"c >= the Theorem 1 bound {t1} (c = {d.c:.4g})", d.c_satisfies_theorem1)
     partial = pb.partially_informed
     paper1 = _cond("the paper's Assumption 1 (no partially informed follower)", not partial)
