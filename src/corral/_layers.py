@@ -67,8 +67,11 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
         (("engine",), "the reference loop; simulate and its batches"),
     ),
     "scenario": (
-        (("fields", "geometry", "spec"), "validation toolkit; plane geometry; the typed scenario"),
-        (("generate",), "[swarm] expanded before validation"),
+        (
+            ("fields", "geometry", "spec", "topology"),
+            "validation toolkit; plane geometry; the typed scenario; a subgroup's topology as edges",
+        ),
+        (("generate", "cages"), "[swarm] and cage formations expanded before validation"),
         (("sections",), "a reader and a writer per section"),
         (("overrides", "dump"), "--set; TOML out"),
         (("files",), "built-ins, paths and text"),

@@ -133,7 +133,11 @@ class Network:
     groups : tuple of str
         Subgroup ids, file order.
     follower_group, target_group : tuple of str
-        The subgroup id of each follower, of each target.
+        The subgroup id of each follower, of each target (a shared target's
+        first subgroup).
+    target_groups : tuple of tuple of str
+        Every subgroup of each target: one, or several for a target shared by
+        subgroups (as if each had its own copy of it, with the same motion).
     edges : tuple of Edge
         The edges as given.
     W_csr, L_csr : (N, N) scipy sparse array
@@ -146,6 +150,7 @@ class Network:
     groups: tuple[str, ...]
     follower_group: tuple[str, ...]
     target_group: tuple[str, ...]
+    target_groups: tuple[tuple[str, ...], ...]
     edges: tuple[Edge, ...]
     W_csr: Sparse = field(repr=False)
     L_csr: Sparse = field(repr=False)
@@ -213,9 +218,27 @@ class Network:
 
     @cached_property
     def target_group_index(self) -> Index:
-        """(N - M,) the index into ``groups`` of each target's subgroup."""
+        """(N - M,) the index into ``groups`` of each target's (first) subgroup."""
         pos = {g: k for k, g in enumerate(self.groups)}
         return np.fromiter((pos[g] for g in self.target_group), dtype=np.intp, count=self.n_targets)
+
+    @cached_property
+    def _owned(self) -> NDArray[np.int64]:
+        """The sorted keys ``k * len(groups) + g`` of every (target k, subgroup g of it)."""
+        pos = {g: k for k, g in enumerate(self.groups)}
+        G = len(self.groups)
+        keys = [k * G + pos[g] for k, gs in enumerate(self.target_groups) for g in gs]
+        return np.unique(np.asarray(keys, dtype=np.int64))
+
+    def owns(self, group: Index, target: Index) -> NDArray[np.bool_]:
+        """Whether subgroup ``group[j]`` (an index into ``groups``) has target ``target[j]``, elementwise."""
+        keys = np.asarray(target, dtype=np.int64) * len(self.groups) + np.asarray(group, dtype=np.int64)
+        return np.isin(keys, self._owned)
+
+    @cached_property
+    def group_target_count(self) -> Index:
+        """(len(groups),) how many targets each subgroup has."""
+        return np.bincount(self._owned % max(1, len(self.groups)), minlength=len(self.groups))
 
     @cached_property
     def _members(self) -> dict[str, tuple[int, ...]]:
@@ -251,7 +274,7 @@ def build_network(
     followers: Sequence[str],
     follower_group: Sequence[str],
     targets: Sequence[str],
-    target_group: Sequence[str],
+    target_group: Sequence[str | tuple[str, ...]],
     groups: Sequence[str],
     edges: Sequence[Edge],
 ) -> Network:
@@ -268,8 +291,8 @@ def build_network(
         The subgroup of each follower.
     targets : sequence of str
         Target ids, file order.
-    target_group : sequence of str
-        The subgroup of each target.
+    target_group : sequence of str or of tuple of str
+        The subgroup of each target, or a tuple of the subgroups that share it.
     groups : sequence of str
         Subgroup ids, file order.
     edges : sequence of Edge
@@ -307,7 +330,11 @@ def build_network(
     nodes = tuple(followers) + tuple(targets)
     idx = {n: i for i, n in enumerate(nodes)}
     M = len(followers)
-    group_of = dict(zip(followers, follower_group, strict=True)) | dict(zip(targets, target_group, strict=True))
+    shared = tuple((g,) if isinstance(g, str) else tuple(g) for g in target_group)
+    if len(shared) != len(targets) or not all(shared):
+        raise ValueError("target_group must give each target one subgroup or a non-empty tuple of them")
+    groups_of = dict(zip(targets, shared, strict=True))
+    group_of = dict(zip(followers, follower_group, strict=True)) | {t: gs[0] for t, gs in groups_of.items()}
     parts: dict[tuple[int, int], list[float]] = {}
     for e in edges:
         for end in (e.source, e.sink):
@@ -322,12 +349,12 @@ def build_network(
                 f"edge {e.source} -> {e.sink} points into target {e.sink}; targets receive nothing",
                 (e.sink,),
             )
-        inter = group_of[e.source] != group_of[e.sink]
+        inter = group_of[e.sink] not in groups_of[e.source] if j >= M else group_of[e.source] != group_of[e.sink]
         if j >= M and inter:
             raise AssumptionError(
                 "structure",
                 f"follower {e.sink} (subgroup {group_of[e.sink]}) listens to target {e.source} "
-                f"of subgroup {group_of[e.source]}",
+                f"of subgroup {', '.join(groups_of[e.source])}",
                 (e.sink, e.source),
             )
         if e.weight < 0 and not inter:
@@ -355,7 +382,8 @@ def build_network(
         targets=tuple(targets),
         groups=tuple(groups),
         follower_group=tuple(follower_group),
-        target_group=tuple(target_group),
+        target_group=tuple(gs[0] for gs in shared),
+        target_groups=shared,
         edges=tuple(edges),
         W_csr=W,
         L_csr=L,
@@ -500,8 +528,7 @@ def check_assumption1(net: Network) -> list[AssumptionError]:
     order = scipy.sparse.csgraph.breadth_first_order(graph, M, directed=True, return_predecessors=False)
     reached = np.zeros(M + 1, dtype=bool)
     reached[order] = True
-    has_target = np.zeros(len(net.groups), dtype=bool)
-    has_target[net.target_group_index] = True
+    has_target = net.group_target_count > 0
     for k, g in enumerate(net.groups):
         if not has_target[k]:
             errs.append(AssumptionError("1", f"subgroup {g} has no target", (g,)))
@@ -531,15 +558,16 @@ def informed_targets(net: Network) -> dict[str, tuple[tuple[str, ...], tuple[str
     (file order throughout).
     """
     WT = net.WT_csr
-    gi, tg = net.group_index, net.target_group_index
-    n_own = np.bincount(tg, minlength=len(net.groups))
+    gi = net.group_index
+    n_own = net.group_target_count
     rows = np.repeat(np.arange(net.M), np.diff(WT.indptr))
-    own = tg[WT.indices] == gi[rows]
+    own = net.owns(gi[rows], WT.indices)
     heard = np.bincount(rows[own], minlength=net.M)
     out: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}
+    every = np.arange(net.n_targets)
     for i in np.flatnonzero((heard > 0) & (heard < n_own[gi])):
         cols = set(WT.indices[WT.indptr[i] : WT.indptr[i + 1]].tolist())
-        mine = [k for k in np.flatnonzero(tg == gi[i])]
+        mine = [k for k in np.flatnonzero(net.owns(np.full(net.n_targets, gi[i]), every))]
         hears = tuple(net.targets[k] for k in mine if k in cols)
         misses = tuple(net.targets[k] for k in mine if k not in cols)
         out[net.followers[i]] = (hears, misses)
@@ -966,7 +994,7 @@ def steady_state(net: Network) -> SteadyState:
                 "combinations of targets (their rows of S differ): the formation is distorted"
             )
     C = S.tocoo()
-    foreign = (net.target_group_index[C.col] != net.group_index[C.row]) & (np.abs(C.data) > ZERO_TOL)
+    foreign = ~net.owns(net.group_index[C.row], C.col) & (np.abs(C.data) > ZERO_TOL)
     fr, fc, fv = C.row[foreign], C.col[foreign], C.data[foreign]
     o = np.lexsort((fc, fr))
     fr, fc, fv = fr[o], fc[o], fv[o]

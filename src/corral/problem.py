@@ -339,13 +339,16 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     given = _given_formations(sc, formations)
     followers = tuple(f.id for f in sc.followers)
     fgroup = tuple(f.subgroup for f in sc.followers)
-    owner = {t: g.id for g in sc.subgroups for t in g.targets}
+    owners: dict[str, tuple[str, ...]] = {}
+    for g in sc.subgroups:  # a target shared by subgroups has several (README, Scenario files)
+        for t in g.targets:
+            owners[t] = (*owners.get(t, ()), g.id)
     targets = tuple(t.id for t in sc.targets)
     net = build_network(
         followers,
         fgroup,
         targets,
-        tuple(owner[t] for t in targets),
+        tuple(owners[t][0] if len(owners[t]) == 1 else owners[t] for t in targets),
         tuple(g.id for g in sc.subgroups),
         tuple(Edge(e.source, e.sink, e.weight) for e in sc.edges),
     )

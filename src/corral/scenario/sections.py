@@ -23,12 +23,11 @@ so the checks run, and fail, in file order.
 from __future__ import annotations
 
 import math
-from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Generic, Literal, TypeVar
 
-from . import generate, geometry
+from . import cages, generate, geometry
 from .fields import (
     ID,
     Bad,
@@ -88,6 +87,7 @@ from .spec import (
     TransportSpec,
     WorldSpec,
 )
+from .topology import TOPOLOGIES, subgroup_edges
 
 #: Scenario fields produced by a reader, by name.
 Fields = dict[str, Any]
@@ -105,6 +105,9 @@ class Context:
     ids: dict[str, list[str]] = field(default_factory=dict)
     #: Entry tables of each array section (to name an entry in a later check).
     tables: dict[str, list[Table]] = field(default_factory=dict)
+    #: Edges the subgroups' ``topology`` and ``informed`` keys generate, each with
+    #: its subgroup's table (:func:`read_edges` merges them with the ``[[edges]]``).
+    generated_edges: list[tuple[EdgeSpec, Table]] = field(default_factory=list)
     _after: dict[str, list[Callable[[], Fields]]] = field(default_factory=dict, init=False, repr=False)
 
     def after(self, section: str, finish: Callable[[], Fields]) -> None:
@@ -466,33 +469,51 @@ def write_targets(sc: Scenario) -> dict[str, Any]:
 
 
 def read_subgroups(gs: list[Table], ctx: Context) -> Fields:
-    """The ``[[subgroups]]``: each owns targets no other does; its formation is read once the followers are known."""
+    """The ``[[subgroups]]``: their targets, the topology helper keys; formations once the followers are known.
+
+    A target may be listed by several subgroups (each of its followers then
+    tracks the same motion; README, Scenario files); every target must be
+    listed by one.
+    """
     group_ids = ctx.ids["subgroups"] = unique_ids(gs, "subgroup")
     target_ids = ctx.ids["targets"]
     known_targets = set(target_ids)
-    owner: dict[str, str] = {}
-    raw: list[tuple[Table, tuple[str, ...], Table]] = []
+    owned: set[str] = set()
+    raw: list[tuple[Table, tuple[str, ...], Table, str | None, tuple[str, ...], float]] = []
     for g in gs:
         tg = g.get("targets", id_list, required=True)
         for n_seen, tid in enumerate(tg):
             if tid not in known_targets:
                 g.fail("targets", f"unknown target id {tid!r}")
-            if tid in owner:
-                g.fail("targets", f"target {tid!r} already belongs to subgroup {owner[tid]!r}")
             if tid in tg[:n_seen]:
                 g.fail("targets", f"target {tid!r} listed twice")
-            owner[tid] = g.data["id"]
-        raw.append((g, tg, g.table("formation", {"shape": "none"})))
+            owned.add(tid)
+        topology = g.get("topology", choice(TOPOLOGIES), None)
+        informed = g.get("informed", id_list, ())
+        for n_seen, fid in enumerate(informed):
+            if fid in informed[:n_seen]:
+                g.fail("informed", f"follower {fid!r} listed twice")
+        if g.has("weight") and topology is None and not informed:
+            g.fail(
+                "weight", "is the weight of the edges topology and informed generate: give one of them, or leave it out"
+            )
+        weight = g.get("weight", _weight, 1.0)
+        if weight <= 0:
+            g.fail("weight", f"must be positive (the generated edges lie inside the subgroup), got {weight:g}")
+        raw.append((g, tg, g.table("formation", {"shape": "none"}), topology, informed, weight))
     for t, tid in zip(ctx.tables["targets"], target_ids, strict=True):
-        if tid not in owner:
+        if tid not in owned:
             t.fail("id", f"target {tid!r} belongs to no subgroup (list it in one subgroup's targets)")
 
-    def finish() -> Fields:  # the formations need the followers of each subgroup
+    def finish() -> Fields:  # the formations and the generated edges need the followers of each subgroup
         followers: tuple[FollowerSpec, ...] = ctx.values["followers"]
-        members = Counter(fo.subgroup for fo in followers)
+        members: dict[str, list[str]] = {gid: [] for gid in group_ids}
+        for fo in followers:
+            members[fo.subgroup].append(fo.id)
+        group_of = {fo.id: fo.subgroup for fo in followers}
         subgroups = []
-        for (g, tg, ft), gid in zip(raw, group_ids, strict=True):
-            n = members[gid]
+        for (g, tg, ft, topology, informed, weight), gid in zip(raw, group_ids, strict=True):
+            n = len(members[gid])
             if n > SUBGROUP_MAX:  # before the formation, the graph and the design build anything of size n
                 g.fail(
                     "id",
@@ -501,6 +522,12 @@ def read_subgroups(gs: list[Table], ctx: Context) -> Fields:
                 )
             if n == 0:
                 g.fail("id", f"subgroup {gid!r} has no follower")
+            for fid in informed:
+                if group_of.get(fid) != gid:
+                    where = f"of subgroup {group_of[fid]!r}" if fid in group_of else "an unknown follower id"
+                    g.fail("informed", f"{fid!r} is {where}; informed lists followers of subgroup {gid!r}")
+            for a, b, w in subgroup_edges(members[gid], tg, topology, informed, weight):
+                ctx.generated_edges.append((EdgeSpec(a, b, w), g))
             subgroups.append(SubgroupSpec(gid, tg, read_formation(ft, n)))
             g.done()
         return {"subgroups": tuple(subgroups)}
@@ -511,7 +538,7 @@ def read_subgroups(gs: list[Table], ctx: Context) -> Fields:
 
 def read_formation(t: Table, n: int) -> FormationSpec:
     """A subgroup's ``formation`` for its ``n`` followers."""
-    shape = t.get("shape", choice(SHAPES), required=True)
+    shape = t.get("shape", choice((*SHAPES, cages.CAGE)), required=True)  # a cage was made offsets already
     if shape == "circle":
         spec = FormationSpec(
             shape,
@@ -594,9 +621,16 @@ def write_followers(sc: Scenario) -> dict[str, Any]:
 
 
 def read_edges(es: list[Table], ctx: Context) -> Fields:
-    """The ``[[edges]]``: known ends, non-zero weights within :data:`WEIGHT_RATIO` of each other, no duplicates."""
+    """The ``[[edges]]``, merged with the subgroups' generated ones.
+
+    Known ends, non-zero weights within :data:`WEIGHT_RATIO` of each other, no
+    duplicates.  The generated edges come first; an ``[[edges]]`` entry with the
+    same ends as a generated edge sets its weight, any other is added after them.
+    """
     nodes = set(ctx.ids["followers"]) | set(ctx.ids["targets"])
-    edges: list[EdgeSpec] = []
+    edges: list[EdgeSpec] = [e for e, _ in ctx.generated_edges]
+    where: list[tuple[Table, str]] = [(g, "weight") for _, g in ctx.generated_edges]
+    at = {(e.source, e.sink): k for k, e in enumerate(edges)}
     seen: set[tuple[str, str]] = set()
     for e in es:
         a = e.get("from", ident, required=True)
@@ -611,14 +645,19 @@ def read_edges(es: list[Table], ctx: Context) -> Fields:
             e.fail("from", f"duplicate edge {a} -> {b}")
         seen.add((a, b))
         e.done()
-        edges.append(EdgeSpec(a, b, w))
+        if (a, b) in at:  # overrides a generated edge's weight
+            edges[at[(a, b)]], where[at[(a, b)]] = EdgeSpec(a, b, w), (e, "weight")
+        else:
+            edges.append(EdgeSpec(a, b, w))
+            where.append((e, "weight"))
     if edges:
         mags = [abs(x.weight) for x in edges]
         lo, hi = min(mags), max(mags)
         if hi > WEIGHT_RATIO * lo:
-            es[mags.index(lo)].fail(
-                "weight",
-                f"|weight| {lo:g} is {hi / lo:.3g} times smaller than {es[mags.index(hi)].field('weight')} = "
+            (t_lo, k_lo), (t_hi, k_hi) = where[mags.index(lo)], where[mags.index(hi)]
+            t_lo.fail(
+                k_lo,
+                f"|weight| {lo:g} is {hi / lo:.3g} times smaller than {t_hi.field(k_hi)} = "
                 f"{hi:g}; the largest |weight| must be at most 1e6 times the smallest (L1 and the design stay "
                 "well conditioned)",
             )
@@ -1091,7 +1130,8 @@ LIST_TABLES = tuple(s.key for s in SECTIONS if s.kind == "array")
 def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     """Validate plain data (as parsed from TOML) into a :class:`~.spec.Scenario`.
 
-    A ``[swarm]`` first generates its lists (:func:`.generate.expand`).
+    A ``[swarm]`` first generates its lists (:func:`.generate.expand`), and a
+    cage formation its target, formation and followers (:func:`.cages.expand`).
 
     Parameters
     ----------
@@ -1109,7 +1149,7 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     ScenarioError
         Naming the field at fault (unknown keys included).
     """
-    data = generate.expand(data, source)
+    data = cages.expand(generate.expand(data, source), source)
     top = Table(data, source, "")
     ctx = Context(source)
     for section in SECTIONS:

@@ -484,11 +484,13 @@ def series_metrics(
     xi = np.ascontiguousarray(arrays["xi"], dtype=float)
     pose = arrays.get("pose")
     pos, px, py = (x, 0, 2) if pose is None else (np.ascontiguousarray(pose, dtype=float), 0, 1)
-    owner = {tid: g.id for g in scenario.subgroups for tid in g.targets}
     of_group: dict[str, list[int]] = {g.id: [] for g in scenario.subgroups}
     for i, f in enumerate(scenario.followers):
         of_group[f.subgroup].append(i)
-    members = {tid: of_group[owner[tid]] for tid in targets}
+    members: dict[str, list[int]] = {tid: [] for tid in targets}  # a shared target: every subgroup of it
+    for g in scenario.subgroups:
+        for tid in g.targets:
+            members[tid] = sorted(members[tid] + of_group[g.id])
     radius = {tid: max((scenario.followers[i].robot.radius for i in members[tid]), default=0.0) for tid in targets}
     floor = {tid: math.pi * radius[tid] ** 2 for tid in targets}
     # the convergence time: the engine's tracker where it has one, else the logged samples
