@@ -42,6 +42,7 @@ from corral.scenario import (
 from corral.scenario.dump import string
 from corral.scenario.generate import GENERATED
 from corral.scenario.sections import scenario_fields
+from corral.scenario.topology import TOPOLOGIES
 
 LONE_NUMBER = re.compile(r"\s*[-+]?[0-9.eE+-]+,?\s*")
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -338,17 +339,26 @@ def raw_scenarios(draw: st.DrawFn, full: bool = False) -> dict[str, Any]:
 
     raw["targets"] = [draw(targets(t, full)) for t in target_ids]
     owner = [draw(st.integers(0, n_groups - 1)) for _ in target_ids]
+    # a target may be shared: listed by a second subgroup too (issue 20)
+    shared = [draw(st.one_of(st.none(), st.integers(0, n_groups - 1))) for _ in target_ids]
+    it = iter(follower_ids)
+    members = [[next(it) for _ in range(n)] for n in sizes]
     raw["subgroups"] = []
     for g, (gid, n) in enumerate(zip(group_ids, sizes, strict=True)):
-        entry: dict[str, Any] = {"id": gid, "targets": [t for t, o in zip(target_ids, owner, strict=True) if o == g]}
+        listed = [t for t, o, o2 in zip(target_ids, owner, shared, strict=True) if g in (o, o2)]
+        entry: dict[str, Any] = {"id": gid, "targets": listed}
         maybe(draw, full, entry, "formation", formations(n, full))
+        if full or draw(st.booleans()):  # the topology helpers (issue 20): edges written in a few keys
+            maybe(draw, full, entry, "topology", st.sampled_from(TOPOLOGIES))
+            maybe(draw, full, entry, "informed", st.lists(st.sampled_from(members[g]), unique=True))
+            if "topology" in entry or entry.get("informed"):
+                maybe(draw, full, entry, "weight", st.floats(1e-3, 1e3))
         raw["subgroups"].append(entry)
 
     followers = []
-    it = iter(follower_ids)
-    for gid, n in zip(group_ids, sizes, strict=True):
-        for _ in range(n):
-            f: dict[str, Any] = {"id": next(it), "subgroup": gid, "pose": draw(point(3))}
+    for gid, ids in zip(group_ids, members, strict=True):
+        for fid in ids:
+            f: dict[str, Any] = {"id": fid, "subgroup": gid, "pose": draw(point(3))}
             if draw(st.booleans()):
                 f |= draw(robots(full))  # per-follower overrides of [robot]
             followers.append(f)

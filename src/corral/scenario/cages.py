@@ -256,8 +256,9 @@ def cage_layout(
     side = min(min(b.size) for b in boxes)
     largest, smallest, k_r, slots = _best(robots, A, B, radius, clearance)
     if largest >= side:
-        fits = next((m for m in range(robots + 1, MAX_ROBOTS + 1) if _best(m, A, B, radius, clearance)[0] < side), None)
-        can = f"; {fits} robots can" if fits else f"; not even {MAX_ROBOTS} robots can (lower the clearance)"
+        most = min(MAX_ROBOTS, 4 * robots)  # the search is O(m^3) a count: a few tenths of a second at most
+        fits = next((m for m in range(robots + 1, most + 1) if _best(m, A, B, radius, clearance)[0] < side), None)
+        can = f"; {fits} robots can" if fits else f"; no number up to {most} can (lower the clearance)"
         names = ", ".join(b.id for b in boxes)
         raise CageError(
             "robots",

@@ -13,6 +13,8 @@ from typing import Any
 
 DYNAMICS = ("unicycle", "double-integrator")
 MOTIONS = ("static", "constant-velocity", "waypoints")
+#: The formation shapes of a :class:`FormationSpec` (a file may also say ``"cage"``,
+#: read as the ``"offsets"`` it stands for: :mod:`.cages`).
 SHAPES = ("circle", "polygon", "offsets", "none")
 #: The control laws (the same names as :data:`corral.law.LAWS`, kept here so that
 #: reading a scenario needs none of the mathematics).
@@ -191,9 +193,15 @@ class SubgroupSpec:
     id : str
         Its id.
     targets : tuple of str
-        The targets it owns (no other subgroup does).
+        Its targets (another subgroup may list one too: a shared target, the
+        same as a copy of it per subgroup).
     formation : FormationSpec
-        Its formation.
+        Its formation (a file's ``shape = "cage"`` is read as the ``offsets``
+        it stands for, :mod:`.cages`).
+
+    The file's ``topology``, ``informed`` and ``weight`` keys are not kept:
+    they are read as the edges they generate (:mod:`.topology`), in
+    ``Scenario.edges``.
     """
 
     id: str
