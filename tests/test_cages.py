@@ -303,3 +303,23 @@ def test_a_cage_of_transports_two_boxes_delivers_both() -> None:
     s = simulate(assemble(from_dict(raw, "<cage>"))).summary()
     assert all(b["delivered"] and b["final_distance"] <= 0.03 for b in s["boxes"]), s["boxes"]
     assert s["box_escaped"] is False
+
+
+@pytest.mark.slow  # a whole corral run (3 s): the resolved file itself is checked quickly above
+def test_corral_run_writes_the_generated_cage_out(tmp_path: Path) -> None:
+    """The run folder's scenario.toml holds the cage as offsets, its target, followers and
+    edges, and loads back to the scenario that ran (but the c that "auto" chose)."""
+    from corral.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", str(EXAMPLE), "--set", "duration=0.05", "--out", str(out), "--quiet", "--no-mcap"]) == 0
+    text = (out / "scenario.toml").read_text()
+    assert (
+        'shape = "cage"' not in text
+        and 'shape = "offsets"' in text
+        and 'id = "cage-target"' in text
+        and 'id = "cage-R6"' in text
+    )
+    ran = load(EXAMPLE, ["duration=0.05"])
+    back = load(out / "scenario.toml")  # the run writes c = "auto" as the c it used
+    assert dataclasses.replace(back, source=ran.source, controller=ran.controller) == ran
