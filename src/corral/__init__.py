@@ -13,6 +13,7 @@ import and enforces it)::
     viz                             pictures (matplotlib)
     records                         run records: MCAP logs written from the log blocks as a run goes, and read back
     report, sim                     the check report; the closed-loop simulator
+    cautions                        every warning about a problem, gathered once for check, run, sweep and a Result
     cage, avoidance_check           what a cage can push, hold-back and sigma; references through obstacles
     view                            one robot's slice of a problem
     problem                         a scenario assembled into maths

@@ -37,6 +37,7 @@ LAYERS: tuple[Layer, ...] = (
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
     (("cage", "avoidance_check"), "what a cage can push, hold-back and sigma; references through obstacles"),
+    (("cautions",), "every warning about a problem, gathered once for check, run, sweep and a Result"),
     (("report", "sim"), "the check report; the closed-loop simulator"),
     (("records",), "run records: MCAP logs written from the log blocks as a run goes, and read back"),
     (("viz",), "pictures (matplotlib)"),

@@ -127,8 +127,8 @@ def avoidance_check(pb: Problem) -> tuple[dict[str, Any], list[str]]:
     warnings = []
     if pb.obstacles and s.method == "none":
         warnings.append(
-            'there are [[obstacles]] but [safety] method = "none": nothing avoids them (the robots drive through '
-            'them; summary: collisions); set safety.method = "cbf" or "apf"'
+            'safety.method: there are [[obstacles]] but [safety] method = "none": nothing avoids them (the robots '
+            'drive through them; summary: collisions); set safety.method = "cbf" or "apf"'
         )
     section = {
         "method": s.method,

@@ -165,8 +165,8 @@ def transport_check(pb: Problem) -> tuple[list[str], list[str]]:
         )
         if f.max() < max(need):
             warnings.append(
-                f"within the hold threshold no robot alone can push the heaviest box ({max(need):.3g} N): "
-                "the cage may stall against it and, with hold-back, wait for ever"
+                f"robot.max_force: within the hold threshold no robot alone can push the heaviest box "
+                f"({max(need):.3g} N): the cage may stall against it and, with hold-back, wait for ever"
             )
     if not tr.hold_back:
         notes.append("hold-back: off (the targets move as written, whatever the cage does)")
@@ -186,7 +186,7 @@ def transport_check(pb: Problem) -> tuple[list[str], list[str]]:
     elif d is not None:
         text += f"; mu = {d.mu:g} does not exceed it"
         warnings.append(
-            f"mu = {d.mu:g} does not exceed the held targets' sigma' = {s1:.4g}: the theorems do not "
+            f"controller.mu = {d.mu:g} does not exceed the held targets' sigma' = {s1:.4g}: the theorems do not "
             "cover them (raise mu or transport.hold_ramp)"
         )
     notes.append(text)

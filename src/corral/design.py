@@ -1883,12 +1883,12 @@ def design(
         c_used = float(c)
         if c_used < bounds.c_star * (1 - 1e-12):
             notes.append(
-                f"c = {c_used:g} is below c* = {bounds.c_star:.4g}: the linear part of the closed loop is "
-                "unstable even in continuous time"
+                f"controller.c = {c_used:g} is below c* = {bounds.c_star:.4g}: the linear part of the closed "
+                "loop is unstable even in continuous time"
             )
         if c_used < bounds.proven * (1 - 1e-12):
             notes.append(
-                f"c = {c_used:g} is below the proven {_bound_name(bounds)} {bounds.proven:.4g}"
+                f"controller.c = {c_used:g} is below the proven {_bound_name(bounds)} {bounds.proven:.4g}"
                 + (f" and the gain-margin bound {bounds.margin:.4g}" if c_used < bounds.margin else "")
                 + ": no theorem covers this c"
             )
@@ -1896,7 +1896,7 @@ def design(
     rho = _radius(sampler.lams, *_zoh_eff(period, K_eff)) if period > 0 else 0.0
     if period > 0 and rho >= 1.0 and refusal is None:
         notes.append(
-            f"the sampled loop is unstable at control_rate {1 / period:g} Hz (spectral radius "
+            f"control_rate: the sampled loop is unstable at control_rate {1 / period:g} Hz (spectral radius "
             f"{rho:.3g} >= 1 for c = {c_used:.4g}): raise control_rate or lower c"
             + (" or mu/kappa" if law == "continuous" else "")
         )
@@ -1909,16 +1909,16 @@ def design(
         margin = m if m >= 0 else None
         if need is not None and delay_s is not None and c is not None and m < need:
             notes.append(
-                f"the delay margin at c = {c_used:.4g} is {_periods(m, period)} at {1 / period:g} Hz, below "
-                f"[runtime] max_delay = {delay_s:g} s ({_count(need)}): the sampled loop may be unstable "
-                "with that delay; raise control_rate, lower c"
+                f"runtime.max_delay: the delay margin at c = {c_used:.4g} is {_periods(m, period)} at "
+                f"{1 / period:g} Hz, below [runtime] max_delay = {delay_s:g} s ({_count(need)}): the sampled loop may "
+                "be unstable with that delay; raise control_rate, lower c"
                 + (" or mu/kappa" if law == "continuous" else "")
                 + ", or reduce the delay"
             )
     mu_ok = mu > sigma or (sigma == 0.0 and mu >= 0.0)
     if not mu_ok:
         notes.append(
-            f"mu = {mu:g} does not exceed sigma = {sigma:g} (the largest target acceleration): "
+            f"controller.mu = {mu:g} does not exceed sigma = {sigma:g} (the largest target acceleration): "
             "the theorems do not apply"
         )
     t2_holds = (

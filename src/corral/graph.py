@@ -962,7 +962,7 @@ def steady_state(net: Network) -> SteadyState:
         if len(rows) > 1 and np.abs(vals - vals[0]).max(initial=0.0) > ZERO_TOL:
             mem = net.members(g)
             warnings_.append(
-                f"followers of subgroup {g} ({', '.join(net.followers[i] for i in mem)}) track different "
+                f"edges: followers of subgroup {g} ({', '.join(net.followers[i] for i in mem)}) track different "
                 "combinations of targets (their rows of S differ): the formation is distorted"
             )
     C = S.tocoo()
@@ -977,7 +977,7 @@ def steady_state(net: Network) -> SteadyState:
         desc = ", ".join(f"{t} ({w:+.3g})" for t, w in pairs)
         neg = " with negative weight" if any(w < 0 for _, w in pairs) else ""
         warnings_.append(
-            f"follower {net.followers[i]} (subgroup {net.follower_group[i]}) tracks targets of another "
+            f"edges: follower {net.followers[i]} (subgroup {net.follower_group[i]}) tracks targets of another "
             f"subgroup{neg}: {desc}; the upstream followers do not agree on one reference"
         )
     return SteadyState(S_csr=S, warnings=tuple(warnings_))

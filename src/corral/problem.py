@@ -154,12 +154,12 @@ class Problem:
         heard = np.bincount(net.WT_csr.indices, minlength=net.n_targets)
         unheard = [net.targets[k] for k in np.flatnonzero(heard == 0)]
         if unheard:
-            out.append(f"target(s) {', '.join(unheard)} are heard by no follower: they have no effect")
+            out.append(f"edges: target(s) {', '.join(unheard)} are heard by no follower: they have no effect")
         partial = self.partially_informed
         if partial:
             who = "; ".join(f"{f} hears {', '.join(h)}, not {', '.join(m)}" for f, (h, m) in partial.items())
             out.append(
-                f"the paper's Assumption 1 fails (partially informed followers: {who}); corral's weaker "
+                f"edges: the paper's Assumption 1 fails (partially informed followers: {who}); corral's weaker "
                 "reading holds, and each follower tracks its row of S instead of the paper's eq. (20)"
             )
         if self.design is not None:

@@ -627,7 +627,7 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
         notes.append(f"the run ends before the robots can reach their references: {slow_text}{more}")
     if amp > AMPLIFICATION_WARN:
         warnings.append(
-            f"S amplifies the targets by ||S||_inf = {amp:.3g} (the row of {names[ia]}; 1 for non-negative "
+            f"edges: S amplifies the targets by ||S||_inf = {amp:.3g} (the row of {names[ia]}; 1 for non-negative "
             "weights): references lie far from the targets, and errors upstream are amplified downstream"
         )
     accel[accel < 1e-12] = 0.0  # rounding (a turning ring needs no forward force), not an acceleration

@@ -21,14 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from .avoidance_check import avoidance_check
-from .cage import transport_check
+from .cautions import cautions
 from .design import Design
 from .formation import Offsets, Ring
 from .graph import check_assumption1_paper
 from .model import B as B_HEAD
 from .problem import Problem
-from .references import check_section
 from .sampled import DENSE_MAX, Envelope, envelope, not_computed, own_rate
 
 ASSUMPTION_TITLES = {
@@ -58,8 +56,6 @@ SCOPES = ("run", "continuous-time")
 #: Largest S (entries, followers x targets) reported as a matrix; a larger one is
 #: reported by its non-zero entries (``steady_state_entries``) and summarised in text.
 S_REPORT_MAX = 10**5
-#: A ``[world]`` of more rigid-body sub-steps a control step than this is a warning (a slow run).
-SUBSTEPS_WARN = 100
 #: Up to this many subgroups the text names each (order, bounds); beyond it, it
 #: summarises them (the JSON always lists them all).
 SUBGROUPS_LISTED = 32
@@ -548,6 +544,7 @@ def check_report(pb: Problem) -> dict[str, Any]:
     (True, True)
     """
     net, d, sc = pb.network, pb.design, pb.scenario
+    found = cautions(pb)  # the warnings check, run, sweep and Result share, and their sections
     partial = pb.partially_informed
     paper1 = check_assumption1_paper(net)
     out: dict[str, Any] = {
@@ -575,11 +572,10 @@ def check_report(pb: Problem) -> dict[str, Any]:
         "guarantees": guarantees(pb),
         "refusal": pb.refusal,
         "design_refusal": None if d is None else d.refusal,
-        "warnings": list(pb.warnings),
+        "warnings": list(found.warnings),
     }
     if pb.assumptions_hold and d is not None:  # what the robots can follow (corral.references)
-        out["references"] = check_section(pb)
-        out["warnings"] += out["references"]["warnings"] if out["references"] else []
+        out["references"] = found.references
     if pb.order is not None:
         out["subgroup_order"] = list(pb.order)
     if pb.steady is not None:
@@ -597,18 +593,10 @@ def check_report(pb: Problem) -> dict[str, Any]:
                     for i, k, v in zip(C.row[o], C.col[o], C.data[o], strict=True)
                 ],
             }
-    if sc.obstacles or sc.safety.method != "none":  # references through obstacles; the filter's promise
-        out["avoidance"], cautions = avoidance_check(pb)
-        out["warnings"] += cautions
-    if sc.world is not None:  # the world, the force budget, hold-back and sigma (corral.cage)
-        out["transport"], cautions = transport_check(pb)
-        out["warnings"] += cautions
-        sub = max(1, math.ceil(sc.dt / sc.world.substep - 1e-9))  # as the world splits a plant step
-        if sub * sc.hold > SUBSTEPS_WARN:
-            out["warnings"].append(
-                f"world.substep = {sc.world.substep:g} s makes {sub * sc.hold} rigid-body sub-steps a control step "
-                f"({sub * sc.steps:.3g} over the run): the run is about {sub} times slower than at substep = dt"
-            )
+    if found.avoidance is not None:  # references through obstacles; the filter's promise
+        out["avoidance"] = found.avoidance
+    if found.transport is not None:  # the world, the force budget, hold-back and sigma (corral.cage)
+        out["transport"] = found.transport
     if d is not None:
         groups = list(pb.order or net.groups)
         out |= {

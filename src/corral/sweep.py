@@ -45,7 +45,6 @@ import re
 import signal
 import threading
 import tomllib
-import weakref
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -315,6 +314,22 @@ class Plan:
         return len(self.points) * len(self.seeds)
 
     @property
+    def warnings(self) -> tuple[str, ...]:
+        """What is wrong with the sweep as a whole (its runs' own warnings are in their rows).
+
+        Several seeds of a scenario that randomises nothing (no ``[randomize]``
+        half-width is non-zero at any grid point) run identical copies.
+        """
+        n = len(self.seeds)
+        if n > 1 and not any(pt.problem.scenario.randomize.active for pt in self.points):
+            return (
+                f"--seeds {n}: {self.name} randomises nothing (every [randomize] half-width is 0), so its {n} "
+                "seeds run identical copies of every grid point; add [randomize] pose or target_position "
+                "(--set randomize.pose=[0.05,0.05,0.1]), or use --seeds 1",
+            )
+        return ()
+
+    @property
     def steps(self) -> int:
         """Scenario-steps of the whole sweep (plant steps summed over the runs)."""
         return sum(p.problem.scenario.steps for p in self.points) * len(self.seeds)
@@ -548,8 +563,6 @@ def run_task(task: Task, stop: threading.Event | None = None, control: RunContro
         One row per copy: the ``summary.json`` of ``corral run`` of its point
         and seed, ``warnings`` and ``forced`` included (:func:`run_warnings`).
     """
-    from dataclasses import replace
-
     from .sim.control import RunControl
     from .sim.engine import simulate_seeds
 
@@ -558,26 +571,17 @@ def run_task(task: Task, stop: threading.Event | None = None, control: RunContro
     elif control is None and _signalled is not None:
         pool_stop = _pool_stop
         control = RunControl(should_stop=lambda: bool(_signalled) or (pool_stop is not None and pool_stop.is_set()))
-    results = simulate_seeds(task.problem, task.seeds, engine=task.engine, control=control)
-    warned = run_warnings(task.problem)
-    return [
-        _row(r, s, task.keys, task.values, replace(res, warnings=warned))
-        for r, s, res in zip(task.runs, task.seeds, results, strict=True)
-    ]
-
-
-#: Each problem's warnings, by id (the entry goes with the problem), so that the
-#: batches of one point on threads of this process compute them once.
-_warned: dict[int, tuple[weakref.ref[Problem], tuple[str, ...]]] = {}
+    results = simulate_seeds(task.problem, task.seeds, engine=task.engine, control=control)  # warnings included
+    return [_row(r, s, task.keys, task.values, res) for r, s, res in zip(task.runs, task.seeds, results, strict=True)]
 
 
 def run_warnings(pb: Problem) -> tuple[str, ...]:
     """What ``corral run`` of ``pb`` warns about (its ``summary.json``'s ``warnings``).
 
-    ``corral check``'s warnings (:func:`corral.report.check_report`: the
+    :func:`corral.cautions.run_warnings`: ``corral check``'s warnings (the
     problem's, the design's, the references', the obstacles' and the world's),
     and, for a problem that check refuses (run with ``--force``), the line that
-    says so, which makes ``forced`` true.
+    says so, which makes ``forced`` true.  Computed once per problem.
 
     Parameters
     ----------
@@ -593,19 +597,11 @@ def run_warnings(pb: Problem) -> tuple[str, ...]:
     --------
     >>> from corral import assemble, load
     >>> run_warnings(assemble(load("rendezvous", ["controller.c=0.5"])))
-    ('c = 0.5 is below the proven Theorem 1 bound 2.215: no theorem covers this c',)
+    ('controller.c = 0.5 is below the proven Theorem 1 bound 2.215: no theorem covers this c',)
     """
-    hit = _warned.get(id(pb))
-    if hit is not None and hit[0]() is pb:
-        return hit[1]
-    from .report import check_report
+    from .cautions import run_warnings as warnings_of
 
-    warned = tuple(str(w) for w in check_report(pb)["warnings"])
-    if pb.refusal is not None:
-        warned += (f"run with --force although check refuses it: {pb.refusal}",)
-    key = id(pb)
-    _warned[key] = (weakref.ref(pb, lambda _: _warned.pop(key, None)), warned)
-    return warned
+    return warnings_of(pb)
 
 
 #: In a worker process of :func:`run`'s pool: the signals it received, and the
@@ -1155,6 +1151,8 @@ def command(
         lock.clean(("runs.csv", "sweep.png"))  # the temporary files of a sweep killed while writing them
         if lock.unlocked is not None:
             note(f"warning: {lock.unlocked}: another corral writing it at the same time would not be noticed")
+        for w in p.warnings:  # before the runs (quiet or not): a warning is never silenced
+            note(f"warning: {w}")
         if cluster is not None:
             on: Any = connect(cluster, workers)
         else:

@@ -835,12 +835,12 @@ def design(
         c_used = float(c)
         if c_used < bounds.c_star * (1 - 1e-12):
             notes.append(
-                f"c = {c_used:g} is below c* = {bounds.c_star:.4g}: the linear part of the closed loop is "
+                f"controller.c = {c_used:g} is below c* = {bounds.c_star:.4g}: the linear part of the closed loop is "
                 "unstable even in continuous time"
             )
         if c_used < bounds.proven * (1 - 1e-12):
             notes.append(
-                f"c = {c_used:g} is below the proven {_bound_name(bounds)} {bounds.proven:.4g}"
+                f"controller.c = {c_used:g} is below the proven {_bound_name(bounds)} {bounds.proven:.4g}"
                 + (f" and the gain-margin bound {bounds.margin:.4g}" if c_used < bounds.margin else "")
                 + ": no theorem covers this c"
             )
@@ -848,14 +848,14 @@ def design(
     rho = _radius(sampler.lams, *_zoh_eff(period, K_eff)) if period > 0 else 0.0
     if period > 0 and rho >= 1.0 and refusal is None:
         notes.append(
-            f"the sampled loop is unstable at control_rate {1 / period:g} Hz (spectral radius "
+            f"control_rate: the sampled loop is unstable at control_rate {1 / period:g} Hz (spectral radius "
             f"{rho:.3g} >= 1 for c = {c_used:.4g}): raise control_rate or lower c"
             + (" or mu/kappa" if law == "continuous" else "")
         )
     mu_ok = mu > sigma or (sigma == 0.0 and mu >= 0.0)
     if not mu_ok:
         notes.append(
-            f"mu = {mu:g} does not exceed sigma = {sigma:g} (the largest target acceleration): "
+            f"controller.mu = {mu:g} does not exceed sigma = {sigma:g} (the largest target acceleration): "
             "the theorems do not apply"
         )
     t2_holds = (

@@ -392,7 +392,7 @@ def steady_state(net: Network) -> SteadyState:
             rows = S[list(mem)]
             if np.abs(rows - rows[0]).max() > ZERO_TOL:
                 warnings.append(
-                    f"followers of subgroup {g} ({', '.join(net.followers[i] for i in mem)}) track different "
+                    f"edges: followers of subgroup {g} ({', '.join(net.followers[i] for i in mem)}) track different "
                     "combinations of targets (their rows of S differ): the formation is distorted"
                 )
     for i in range(net.M):
@@ -405,7 +405,7 @@ def steady_state(net: Network) -> SteadyState:
             desc = ", ".join(f"{t} ({w:+.3g})" for t, w in foreign)
             neg = " with negative weight" if any(w < 0 for _, w in foreign) else ""
             warnings.append(
-                f"follower {net.followers[i]} (subgroup {net.follower_group[i]}) tracks targets of another "
+                f"edges: follower {net.followers[i]} (subgroup {net.follower_group[i]}) tracks targets of another "
                 f"subgroup{neg}: {desc}; the upstream followers do not agree on one reference"
             )
     return SteadyState(S=frozen(S), warnings=tuple(warnings))

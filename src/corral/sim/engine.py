@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from .._arrays import Array, Mask
+from ..cautions import run_warnings
 from ..errors import CorralError, ScenarioError, SimulationError
 from ..model import wrap_angle
 from ..problem import Problem
@@ -364,6 +365,7 @@ def _series(sc: Scenario, rec: Recorder, settling: Sequence[Any]) -> list[Any]:
 
 def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
     d = pb.require()
+    warned = run_warnings(pb)  # what corral run writes into summary.json: check's warnings, and --force's line
     sc = replace(pb.scenario, controller=replace(pb.scenario.controller, c=d.c))
     conv = np.full((len(out.status), 3), -np.inf) if out.conv is None else out.conv
     settle = np.full(len(out.status), -1) if out.settle is None else out.settle
@@ -396,6 +398,7 @@ def _results(pb: Problem, loop: Loop, out: Copies) -> list[Result]:
             series=series[b],
             settling=settling[b],
             contacts=contacts[b],
+            warnings=warned,
         )
         for b in range(len(out.status))
     ]
