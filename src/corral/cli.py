@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -158,9 +159,38 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"corral {__version__}")
     sub = p.add_subparsers(
-        dest="command", required=True, metavar="{list,check,run,sweep,launch,world,agent,animate,replay,report}"
+        dest="command",
+        required=True,
+        metavar="{list,show,new,check,run,sweep,launch,world,agent,animate,replay,report}",
     )
-    sub.add_parser("list", help="list the built-in scenarios", description="List the built-in scenarios.")
+    sub.add_parser(
+        "list",
+        help="list the built-in scenarios",
+        description="List the built-in scenarios.",
+        epilog="corral show NAME prints one's file, with its comments; corral new FILE --from NAME copies it",
+    )
+    s = sub.add_parser(
+        "show",
+        help="print a built-in scenario's file, with its comments",
+        description="Print a built-in scenario's file as it is written, with the comments that explain its values.",
+        epilog="examples:\n  corral show transport\n  corral show transport --path",
+        formatter_class=fmt,
+    )
+    s.add_argument("name", help="a built-in name (corral list)")
+    s.add_argument("--path", action="store_true", help="print the file's path instead")
+    n = sub.add_parser(
+        "new",
+        help="start a scenario file of your own from a built-in",
+        description="Copy a built-in scenario's file, comments and all, to FILE to start from; its name "
+        "becomes FILE's stem (so corral run FILE writes runs/STEM).",
+        epilog="example:\n  corral new my-enclosing.toml --from enclosing && corral check my-enclosing.toml",
+        formatter_class=fmt,
+    )
+    n.add_argument("file", help="the new scenario file (refused if it exists, unless --force)")
+    n.add_argument(
+        "--from", dest="source", default="enclosing", metavar="NAME", help="the built-in (default enclosing)"
+    )
+    n.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     c = sub.add_parser(
         "check",
         help="check a scenario's assumptions and show the design",
@@ -550,6 +580,50 @@ def cmd_list(stdout: _Stdout, signals: _Signals) -> int:
     return EXIT_OK
 
 
+def cmd_show(args: argparse.Namespace, stdout: _Stdout) -> int:
+    """``corral show NAME``: a built-in's file as written (or its path with ``--path``)."""
+    from .scenario import builtin_path
+
+    path = builtin_path(args.name)
+    stdout.say(str(path) if args.path else path.read_text(encoding="utf-8").rstrip("\n"))
+    return EXIT_OK
+
+
+#: The ``name = "..."`` line of a built-in file (its first top-level key).
+_NAME_LINE = re.compile(r'^name = "[^"]*"$', re.MULTILINE)
+
+
+def cmd_new(args: argparse.Namespace, stdout: _Stdout) -> int:
+    """``corral new FILE --from NAME``: the built-in's file copied to FILE, named after FILE's stem."""
+    from pathlib import Path
+
+    from . import io
+    from .scenario import builtin_path, loads
+    from .scenario.fields import NAME
+
+    text = builtin_path(args.source).read_text(encoding="utf-8")
+    out = Path(args.file)
+    if out.suffix != ".toml":
+        raise _UsageError(f"{out}: a scenario file's name ends in .toml")
+    if out.is_dir():
+        raise ScenarioError(str(out), "", "is a folder: give the new file's name")
+    if out.exists() and not args.force:
+        raise ScenarioError(str(out), "", "exists already (corral new --force overwrites it)")
+    if not out.parent.is_dir():
+        raise ScenarioError(str(out), "", f"its folder {out.parent} does not exist")
+    stem, named = out.stem, ""
+    if NAME.fullmatch(stem) and len(stem) <= 64:
+        text, done = _NAME_LINE.subn(f'name = "{stem}"', text, count=1)
+        named = f', name = "{stem}"' if done else ""
+    loads(text, str(out))  # what is written loads (a test runs it for every built-in)
+    try:
+        io.write_text(out, text)
+    except OSError as e:
+        raise ScenarioError(str(out), "", f"cannot write: {e.strerror or e}") from None
+    stdout.say(f"wrote {out} (the built-in {args.source}{named}); next: corral check {out}")
+    return EXIT_OK
+
+
 def cmd_check(args: argparse.Namespace, signals: _Signals, stdout: _Stdout) -> int:
     """``corral check``: the scenario's report (text, or JSON with ``--json``).
 
@@ -746,8 +820,8 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     from pathlib import Path
 
     from . import runs
+    from .cautions import run_warnings
     from .io import clean
-    from .report import check_report
     from .scenario import load, resolve
     from .sim import engine
     from .sim.control import RunControl
@@ -780,10 +854,8 @@ def cmd_run(args: argparse.Namespace, signals: _Signals, stdout: _Stdout, simula
     if signals.claim.unlocked is not None:
         _warn(f"{signals.claim.unlocked}: another corral writing it at the same time would not be noticed")
     signals.check()
-    warned = tuple(str(w) for w in check_report(pb)["warnings"])
+    warned = run_warnings(pb)  # check's warnings, and --force's line: what the Result and summary.json hold
     signals.check()
-    if forced is not None:
-        warned += (f"run with --force although check refuses it: {forced}",)
     for w in warned:
         _warn(w)
 
@@ -1266,6 +1338,10 @@ def _dispatch(argv: Sequence[str], signals: _Signals, stdout: _Stdout) -> int:
     signals.check()
     if args.command == "list":
         return cmd_list(stdout, signals)
+    if args.command == "show":
+        return cmd_show(args, stdout)
+    if args.command == "new":
+        return cmd_new(args, stdout)
     if args.command == "check":
         return cmd_check(args, signals, stdout)
     if args.command == "sweep":

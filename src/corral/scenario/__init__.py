@@ -22,7 +22,7 @@ no scipy or matplotlib).
 from __future__ import annotations
 
 from .dump import dump_toml
-from .files import builtin_names, load, loads, read_raw, resolve
+from .files import builtin_names, builtin_path, load, loads, read_raw, resolve
 from .overrides import apply_overrides
 from .sections import LIST_TABLES, SECTIONS, Context, Section, from_dict, log_bytes, to_dict
 from .spec import (
@@ -99,6 +99,7 @@ __all__ = [
     "WorldSpec",
     "apply_overrides",
     "builtin_names",
+    "builtin_path",
     "dump_toml",
     "from_dict",
     "load",

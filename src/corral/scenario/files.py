@@ -10,6 +10,7 @@ byte-order mark is accepted and dropped); its size is checked before it is read.
 from __future__ import annotations
 
 import codecs
+import difflib
 import os
 import stat
 import tomllib
@@ -35,6 +36,47 @@ def _builtin_dir() -> Traversable:
 def builtin_names() -> list[str]:
     """Names of the scenarios shipped with corral (``corral/scenario/builtin/*.toml``)."""
     return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def builtin_path(name: str) -> Path:
+    """The file of the built-in scenario ``name``, with its comments (``corral show NAME``).
+
+    Parameters
+    ----------
+    name : str
+        A built-in's name (:func:`builtin_names`).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ScenarioError
+        Not a built-in: naming the closest one, if any, and every one.
+
+    Examples
+    --------
+    >>> builtin_path("enclosing").name
+    'enclosing.toml'
+    >>> builtin_path("enclosin")
+    Traceback (most recent call last):
+    ...
+    corral.errors.ScenarioError: enclosin: no built-in scenario of that name (did you mean 'enclosing'?; built-ins: \
+cluster, enclosing, formation, moving-targets, obstacles, rendezvous, swap, swarm, transport)
+    """
+    names = builtin_names()
+    if name not in names:
+        raise ScenarioError(
+            name, "", f"no built-in scenario of that name ({_closest(name, names)}built-ins: {', '.join(names)})"
+        )
+    return Path(str(_builtin_dir().joinpath(f"{name}.toml")))
+
+
+def _closest(name: str, names: Sequence[str]) -> str:
+    """``"did you mean 'x'?; "`` for the name closest to ``name``, or ``""`` when none is close."""
+    near = difflib.get_close_matches(name, names, n=1, cutoff=0.6)
+    return f"did you mean {near[0]!r}?; " if near else ""
 
 
 def _stat(p: Path) -> os.stat_result | None:
@@ -71,12 +113,15 @@ def resolve(name_or_path: str | Path) -> Path:
         return p
     name = str(name_or_path)
     if name in builtin_names():
-        return Path(str(_builtin_dir().joinpath(f"{name}.toml")))
+        return builtin_path(name)
     if st is not None and stat.S_ISDIR(st.st_mode):
         raise ScenarioError(name, "", "is a folder, not a scenario file (give a .toml file or a built-in name)")
     if st is not None:
         raise ScenarioError(name, "", "is not a regular file (a FIFO, socket or device): give a .toml file")
-    raise ScenarioError(name, "", f"no such file or built-in scenario (built-ins: {', '.join(builtin_names())})")
+    names = builtin_names()
+    raise ScenarioError(
+        name, "", f"no such file or built-in scenario ({_closest(name, names)}built-ins: {', '.join(names)})"
+    )
 
 
 def _size(n: int) -> str:
