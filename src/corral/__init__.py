@@ -56,6 +56,7 @@ from typing import TYPE_CHECKING, Any
 _EXPORTS = {
     "AssumptionError": "errors",
     "CallableFormation": "formation",
+    "CallableTarget": "targets",
     "ControlLaw": "law",
     "CorralError": "errors",
     "Design": "design",
@@ -93,6 +94,7 @@ _EXPORTS = {
 __all__ = [
     "AssumptionError",
     "CallableFormation",
+    "CallableTarget",
     "ControlLaw",
     "CorralError",
     "Design",
@@ -140,6 +142,7 @@ if TYPE_CHECKING:
     from .sim.gcc import GroupController
     from .sim.result import Result
     from .sim.stages import Observation
+    from .targets import CallableTarget
     from .view import RobotController, RobotView, robot_view, robot_views, team_csr
 
 

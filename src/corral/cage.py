@@ -19,7 +19,6 @@ sits above :mod:`corral.problem` and below :mod:`corral.report` and
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -27,21 +26,18 @@ import numpy as np
 from ._arrays import Array
 from .design import theorem2_bound
 from .problem import Problem
-from .targets import ConstantVelocity, TargetSet, Waypoints
+from .targets import TargetSet, max_speed
 
 #: Standard gravity (m/s^2); the world (:mod:`corral.sim.world`) uses the same value.
 GRAVITY = 9.81
 
 
-def max_target_speed(targets: TargetSet) -> float:
-    """The largest speed any target reaches (m/s)."""
-    v = 0.0
-    for m in targets.motions:
-        if isinstance(m, Waypoints) and m.waypoints:
-            v = max(v, m.speed)
-        elif isinstance(m, ConstantVelocity):
-            v = max(v, math.hypot(*m.velocity))
-    return v
+def max_target_speed(targets: TargetSet, horizon: float = 0.0) -> float:
+    """The largest speed any target reaches (m/s): each motion's :func:`~corral.targets.max_speed`.
+
+    ``horizon`` (s) is how long a motion that does not know its own is sampled.
+    """
+    return max((max_speed(m, horizon) for m in targets.motions), default=0.0)
 
 
 def held_sigma(pb: Problem) -> float:
@@ -50,7 +46,7 @@ def held_sigma(pb: Problem) -> float:
     The held targets' clock changes its rate by at most ``1 / hold_ramp`` per
     second.
     """
-    return pb.targets.sigma + max_target_speed(pb.targets) / pb.scenario.transport.hold_ramp
+    return pb.targets.sigma + max_target_speed(pb.targets, pb.scenario.duration) / pb.scenario.transport.hold_ramp
 
 
 def _push_gains(pb: Problem) -> tuple[Array, float, Array]:
@@ -176,7 +172,7 @@ def transport_check(pb: Problem) -> tuple[list[str], list[str]]:
         f"hold-back: the targets' clock slows to a stop (over {tr.hold_ramp:g} s) while the largest formation "
         f"error exceeds {tr.hold_threshold:g} m and resumes below it, so sigma is no longer a property of the "
         f"motion alone: the held targets accelerate by up to sigma' = sigma + v_max / hold_ramp = "
-        f"{s0:g} + {max_target_speed(pb.targets):g} / {tr.hold_ramp:g} = {s1:.4g} m/s^2"
+        f"{s0:g} + {max_target_speed(pb.targets, pb.scenario.duration):g} / {tr.hold_ramp:g} = {s1:.4g} m/s^2"
     )
     if d is not None and d.mu > s1:
         text += f"; mu = {d.mu:g} exceeds it"

@@ -34,7 +34,16 @@ from .obstacles import Circle, Obstacle, Polygon, Wall
 from .references import ReferenceCheck, check_references
 from .safety import SafetySettings
 from .scenario import FormationSpec, ObstacleSpec, SafetySpec, Scenario, TargetSpec
-from .targets import ConstantVelocity, TargetMotion, TargetSet, Waypoints
+from .targets import (
+    CallableTarget,
+    CircularMotion,
+    ConstantVelocity,
+    Lissajous,
+    Spline,
+    TargetMotion,
+    TargetSet,
+    Waypoints,
+)
 
 
 @dataclass(frozen=True)
@@ -146,7 +155,8 @@ class Problem:
 
         From the steady state (distorted formations, foreign targets), unheard
         targets, the paper's Assumption 1, and the design (a given c outside what
-        the theory or the sampled loop allows, mu not above sigma).  ``corral
+        the theory or the sampled loop allows, mu not above sigma), a Python
+        target motion faster than its sigma.  ``corral
         check`` prints them; ``run`` can too.
         """
         net = self.network
@@ -164,6 +174,7 @@ class Problem:
             )
         if self.design is not None:
             out += self.design.warnings
+        out += self.targets.warnings
         return tuple(out)
 
     def require(self) -> Design:
@@ -213,11 +224,45 @@ class Problem:
 
 
 def target_motion(t: TargetSpec) -> TargetMotion:
-    """The motion model of a target spec: :class:`Waypoints` or :class:`ConstantVelocity`."""
+    """The motion model of a target spec (:mod:`corral.targets`), one class a ``motion``.
+
+    :class:`ConstantVelocity` (``static``, ``constant-velocity``),
+    :class:`Waypoints`, :class:`CircularMotion`, :class:`Lissajous` or :class:`Spline`.
+    """
     if t.motion == "waypoints":
         assert t.speed is not None and t.max_accel is not None  # validated by scenario
         return Waypoints(t.position, t.waypoints, t.speed, t.max_accel)
+    if t.motion == "circle":
+        assert t.center is not None and t.radius is not None and t.angular_speed is not None
+        return CircularMotion(t.center, t.radius, t.angular_speed, float(t.phase or 0.0))  # type: ignore[arg-type]
+    if t.motion == "lissajous":
+        assert t.amplitude is not None and t.frequency is not None
+        phase = t.phase if isinstance(t.phase, tuple) else (0.0, 0.0)
+        return Lissajous(t.position, t.amplitude, t.frequency, phase)
+    if t.motion == "spline":
+        assert t.speed is not None
+        return Spline(t.waypoints, t.speed, bool(t.closed))
     return ConstantVelocity(t.position, t.velocity)
+
+
+def _given_targets(sc: Scenario, targets: Any) -> dict[str, TargetMotion]:
+    """The ``targets`` argument of :func:`assemble`, checked: target ids to motions."""
+    if targets is None:
+        return {}
+    if not isinstance(targets, Mapping):
+        raise CorralError(f"assemble: targets must be a dict of target id to motion, got {type(targets).__name__}")
+    known = [t.id for t in sc.targets]
+    for k, m in targets.items():
+        if k not in known:
+            raise CorralError(
+                f"assemble: targets[{k!r}]: no target {k!r} in {sc.source}; its targets are {', '.join(known)}"
+            )
+        if not all(callable(getattr(m, f, None)) for f in ("state", "accel")) or not hasattr(m, "sigma"):
+            raise CorralError(
+                f"assemble: targets[{k!r}] must be a target motion (CallableTarget, CircularMotion, Spline, ...: sigma,"
+                f" state(t), accel(t)), got {type(m).__name__}"
+            )
+    return dict(targets)
 
 
 def obstacle(spec: ObstacleSpec) -> Obstacle:
@@ -294,7 +339,9 @@ def _given_formations(sc: Any, formations: Any) -> dict[str, Formation]:
     return dict(formations)
 
 
-def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Problem:
+def assemble(
+    sc: Scenario, formations: dict[str, Formation] | None = None, targets: dict[str, TargetMotion] | None = None
+) -> Problem:
     """Build the problem of a scenario.
 
     The Assumptions 1-3 are reported in ``violations``, not raised.  Built-in
@@ -308,6 +355,12 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     formations : dict of str to Formation, optional
         Replaces a subgroup's file formation by a Python one (e.g.
         :class:`~corral.formation.CallableFormation`), keyed by subgroup id.
+    targets : dict of str to TargetMotion, optional
+        Replaces a target's file motion by a Python one (e.g.
+        :class:`~corral.targets.CallableTarget`, :class:`~corral.targets.Spline`),
+        keyed by target id.  A :class:`~corral.targets.CallableTarget` is
+        checked at t = 0 and sampled over the run (an acceleration above its
+        sigma is a warning); it runs on the reference engine only.
 
     Returns
     -------
@@ -323,7 +376,8 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
         The numerical design fails although the assumptions hold; it names the
         field most likely at fault.
     CorralError
-        A formation in ``formations`` has the wrong number of slots.
+        A formation in ``formations`` has the wrong number of slots; an entry of
+        ``formations`` or ``targets`` names no subgroup or target, or is not one.
 
     Examples
     --------
@@ -337,6 +391,7 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
     array([1.2, 0. , 0.5, 0. ])
     """
     given = _given_formations(sc, formations)
+    moves = _given_targets(sc, targets)
     followers = tuple(f.id for f in sc.followers)
     fgroup = tuple(f.subgroup for f in sc.followers)
     owner = {t: g.id for g in sc.subgroups for t in g.targets}
@@ -372,7 +427,13 @@ def assemble(sc: Scenario, formations: dict[str, Formation] | None = None) -> Pr
                 feasible.add(f)
         parts.append((idx, f))
     team = TeamFormation(len(followers), tuple(parts))
-    tset = TargetSet(tuple(target_motion(t) for t in sc.targets))
+    motions = []
+    for t in sc.targets:
+        m = moves.get(t.id) or target_motion(t)
+        if isinstance(m, CallableTarget):
+            m = m.checked(f"target {t.id}", sc.duration)
+        motions.append(m)
+    tset = TargetSet(tuple(motions))
 
     order = None if violations["2"] else subgroup_order(net)
     steady = des = None

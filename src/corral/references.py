@@ -48,7 +48,7 @@ from ._arrays import Array
 from .design import zoh
 from .formation import Offsets, Ring, team_reference
 from .model import B as B_HEAD
-from .targets import ConstantVelocity, TargetMotion, Waypoints
+from .targets import TargetMotion, extent, motion_paths
 
 #: An assembled :class:`corral.problem.Problem` (this module sits below it, so it
 #: reads one without importing it).
@@ -154,36 +154,6 @@ class ReferenceCheck:
 # ----------------------------------------------------------------------------- paths over time
 
 
-def _target_path(m: TargetMotion, ts: Array) -> tuple[Array, Array, Array]:
-    """(N, 2) position, velocity and acceleration of one target at the times ts."""
-    N = len(ts)
-    if type(m) is ConstantVelocity:
-        p0, v0 = np.asarray(m.position, dtype=float), np.asarray(m.velocity, dtype=float)
-        return p0 + ts[:, None] * v0, np.broadcast_to(v0, (N, 2)), np.zeros((N, 2))
-    if type(m) is Waypoints:
-        pos = np.broadcast_to(np.asarray(m._end, dtype=float), (N, 2)).copy()
-        vel, acc = np.zeros((N, 2)), np.zeros((N, 2))
-        done = np.zeros(N, dtype=bool)
-        for seg in m._segments:
-            inside = ~done & (ts < seg.t0 + seg.duration)
-            tau = np.maximum(ts[inside] - seg.t0, 0.0)
-            a, ta, tc, vp = seg.accel, seg.t_acc, seg.t_cruise, seg.v_peak
-            s1 = 0.5 * a * ta * ta
-            r = np.clip(tau - ta - tc, 0.0, ta)
-            braking = s1 + vp * tc + vp * r - 0.5 * a * r * r
-            s = np.where(tau <= ta, 0.5 * a * tau * tau, np.where(tau <= ta + tc, s1 + vp * (tau - ta), braking))
-            v = np.where(tau <= ta, a * tau, np.where(tau <= ta + tc, vp, vp - a * r))
-            u = np.where(tau <= ta, a, np.where(tau <= ta + tc, 0.0, -a))
-            pos[inside] = seg.start + s[:, None] * seg.direction
-            vel[inside] = v[:, None] * seg.direction
-            acc[inside] = u[:, None] * seg.direction
-            done |= inside
-        return pos, vel, acc
-    xs = np.stack([m.state(float(t)) for t in ts])
-    us = np.stack([m.accel(float(t)) for t in ts])
-    return xs[:, [0, 2]], xs[:, [1, 3]], us
-
-
 def _ints(x: Any) -> Any:
     return np.asarray(x, dtype=np.int64)
 
@@ -197,8 +167,8 @@ class _Paths:
     """What the references are evaluated from, vectorised across followers and targets.
 
     Rings as per-follower columns (radius, rate, phase at 0), offsets as constant
-    positions, constant-velocity targets as arrays; other formations and target
-    motions one at a time.
+    positions; other formations one at a time; every target motion by its own
+    ``paths`` over all the times at once (:func:`corral.targets.motion_paths`).
     """
 
     M: int
@@ -209,10 +179,7 @@ class _Paths:
     still: Any  # (n,) int64 follower indices of constant offsets
     offset: Array  # (n, 2)
     others: tuple[tuple[Array, Any], ...]
-    cv: Any  # (n,) int64 target indices of constant-velocity motions
-    p0: Array
-    v0: Array
-    moving: tuple[tuple[int, TargetMotion], ...]
+    moving: tuple[tuple[int, TargetMotion], ...]  # every target, its index and its motion
     S: Any
 
     @classmethod
@@ -236,17 +203,7 @@ class _Paths:
                 offset += list(np.asarray(f.h(0.0))[:, [0, 2]])
             else:
                 others.append((np.asarray(idx, dtype=np.int64), f))
-        cv: list[int] = []
-        p0: list[tuple[float, float]] = []
-        v0: list[tuple[float, float]] = []
-        moving: list[tuple[int, TargetMotion]] = []
-        for k, m in enumerate(pb.targets.motions):
-            if type(m) is ConstantVelocity:
-                cv.append(k)
-                p0.append(m.position)
-                v0.append(m.velocity)
-            else:
-                moving.append((k, m))
+        moving = tuple(enumerate(pb.targets.motions))
         return cls(
             pb.network.M,
             _ints(ring),
@@ -256,10 +213,7 @@ class _Paths:
             _ints(still),
             _pairs(offset),
             tuple(others),
-            _ints(cv),
-            _pairs(p0),
-            _pairs(v0),
-            tuple(moving),
+            moving,
             pb.steady.S_csr,
         )
 
@@ -282,13 +236,10 @@ class _Paths:
         T = self.S.shape[1]
         if T:
             X = np.zeros((3, T, N, 2))
-            if self.cv.size:
-                X[0, self.cv] = self.p0[:, None, :] + ts[None, :, None] * self.v0[:, None, :]
-                X[1, self.cv] = self.v0[:, None, :]
-            for k, m in self.moving:
-                X[0, k], X[1, k], X[2, k] = _target_path(m, ts)
+            for k, m in self.moving:  # each motion's own paths over all the times at once
+                X[0, k], X[1, k], X[2, k] = motion_paths(m, ts)
             for q, out in enumerate((pos, vel, acc)):
-                if q < 2 or self.moving:
+                if q < 2 or X[2].any():
                     out += np.asarray(self.S @ X[q].reshape(T, -1)).reshape(out.shape)
         return pos, vel, acc
 
@@ -453,16 +404,14 @@ def s_amplification(S: Any) -> tuple[float, int]:
 def _region(pb: Problem, start: Array) -> tuple[Array, Array]:
     """The scenario's own region, as a box ``(lo, hi)``.
 
-    The box of the robots' starts, the targets' paths (start and end of a
-    constant velocity over the run, a waypoint path's corners) and the
+    The box of the robots' starts, the targets' paths (each motion's
+    :func:`~corral.targets.extent` over the run: a constant velocity's start
+    and end, a waypoint path's corners, a sinusoid's box, ...) and the
     formations' reach, grown by its own size (at least 1 m) on every side.
     """
     pts = [start]
     for m in pb.targets.motions:
-        if type(m) is Waypoints:
-            pts.append(np.asarray([m.position, *m.waypoints], dtype=float))
-        else:
-            pts.append(np.stack([m.state(0.0), m.state(float(pb.scenario.duration))])[:, [0, 2]])
+        pts.append(extent(m, float(pb.scenario.duration)))
     p = np.concatenate(pts)
     reach = 0.0
     for _, f in pb.formation.parts:

@@ -422,42 +422,114 @@ def write_divergence(sc: Scenario) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- [[targets]]
 
 
+#: The keys each moving motion takes beyond ``id``, ``position``, ``velocity`` and ``motion``.
+MOTION_KEYS: dict[str, tuple[str, ...]] = {
+    "static": (),
+    "constant-velocity": (),
+    "waypoints": ("waypoints", "speed", "max_accel"),
+    "circle": ("center", "radius", "angular_speed", "phase"),
+    "lissajous": ("amplitude", "frequency", "phase"),
+    "spline": ("waypoints", "speed", "closed"),
+}
+
+
+def _distinct_points(wps: tuple[tuple[float, float], ...], closed: bool) -> int:
+    """How many points a spline through ``wps`` has: repeats in a row count once (closed: a last equal to the first)."""
+    pts = [p for n, p in enumerate(wps) if n == 0 or p != wps[n - 1]]
+    if closed and len(pts) > 1 and pts[-1] == pts[0]:
+        pts.pop()
+    return len(pts)
+
+
+def _derived_position(t: Table, derived: tuple[float, float], why: str) -> tuple[float, float]:
+    """``derived``, after checking a ``position`` the table gives agrees with it (to 1e-9 of its size)."""
+    if t.has("position"):
+        given = t.get("position", vector(2, bounded))
+        scale = 1e-9 * max(1.0, abs(derived[0]), abs(derived[1]))
+        if abs(given[0] - derived[0]) > scale or abs(given[1] - derived[1]) > scale:
+            t.fail(
+                "position",
+                f"is derived for this motion ({why}: [{derived[0]:g}, {derived[1]:g}]), got "
+                f"[{given[0]:g}, {given[1]:g}]: leave it out",
+            )
+    return derived
+
+
 def read_targets(ts: list[Table], ctx: Context) -> Fields:
     """The ``[[targets]]``: unique ids, a position and a motion with the keys that motion takes."""
     ctx.ids["targets"] = unique_ids(ts, "target")
     targets = []
     for t in ts:
         motion = t.get("motion", choice(MOTIONS), "static")
-        pos = t.get("position", vector(2, bounded), required=True)
+        for k in sorted({k for ks in MOTION_KEYS.values() for k in ks} - set(MOTION_KEYS[motion])):
+            if t.has(k):
+                owners = " or ".join(f'"{m}"' for m, ks in MOTION_KEYS.items() if k in ks)
+                t.fail(k, f"is only for motion = {owners}, not {motion!r}")
         vel = t.get("velocity", vector(2, bounded), (0.0, 0.0))
         if motion == "static" and any(vel):
             t.fail("velocity", 'must be [0, 0] for motion = "static" (use "constant-velocity")')
-        wps: tuple[tuple[float, float], ...] = ()
-        speed = max_accel = None
+        if motion not in ("static", "constant-velocity") and any(vel):
+            what = "moves start at rest" if motion == "waypoints" else "its velocity follows from its motion"
+            t.fail("velocity", f"must be [0, 0] for motion = {motion!r} ({what})")
+        extra: dict[str, Any] = {}
+        if motion == "circle":
+            c = t.get("center", vector(2, bounded), required=True)
+            r = t.get("radius", bounded_positive, required=True)
+            w = t.get("angular_speed", bounded, required=True)
+            ph = t.get("phase", bounded, 0.0)
+            start = (c[0] + r * math.cos(ph), c[1] + r * math.sin(ph))
+            pos = _derived_position(t, start, "center + radius [cos phase, sin phase]")
+            extra = {"center": c, "radius": r, "angular_speed": w, "phase": ph}
+        elif motion == "spline":
+            wps = t.get("waypoints", points, required=True)
+            closed = t.get("closed", boolean, False)
+            need = 3 if closed else 2
+            if _distinct_points(wps, closed) < need:
+                t.fail(
+                    "waypoints",
+                    f"must hold at least {need} distinct [x, y] points for a{' closed' if closed else 'n open'} "
+                    f"spline, got {_distinct_points(wps, closed)}",
+                )
+            speed = t.get("speed", bounded_positive, required=True)
+            pos = _derived_position(t, wps[0], "the first waypoint")
+            extra = {"waypoints": wps, "speed": speed, "closed": closed}
+        else:
+            pos = t.get("position", vector(2, bounded), required=True)
         if motion == "waypoints":
             wps = t.get("waypoints", points, required=True)
             if not wps:
                 t.fail("waypoints", "must hold at least one [x, y] point")
-            speed = t.get("speed", bounded_positive, required=True)
-            max_accel = t.get("max_accel", bounded_positive, required=True)
-            if any(vel):
-                t.fail("velocity", 'must be [0, 0] for motion = "waypoints" (moves start at rest)')
-        else:
-            for k in ("waypoints", "speed", "max_accel"):
-                if t.has(k):
-                    t.fail(k, f'is only for motion = "waypoints", not {motion!r}')
+            extra = {
+                "waypoints": wps,
+                "speed": t.get("speed", bounded_positive, required=True),
+                "max_accel": t.get("max_accel", bounded_positive, required=True),
+            }
+        elif motion == "lissajous":
+            extra = {
+                "amplitude": t.get("amplitude", vector(2, bounded_positive), required=True),
+                "frequency": t.get("frequency", vector(2, bounded), required=True),
+                "phase": t.get("phase", vector(2, bounded), (0.0, 0.0)),
+            }
         t.done()
-        targets.append(TargetSpec(t.data["id"], pos, vel, motion, wps, speed, max_accel))
+        targets.append(TargetSpec(t.data["id"], pos, vel, motion, **extra))
     return {"targets": tuple(targets)}
 
 
 def write_targets(sc: Scenario) -> dict[str, Any]:
-    """The ``[[targets]]`` of ``sc``."""
+    """The ``[[targets]]`` of ``sc`` (a circle's and a spline's ``position`` is derived: left out)."""
     out = []
     for t in sc.targets:
-        d: dict[str, Any] = {"id": t.id, "position": list(t.position), "velocity": list(t.velocity), "motion": t.motion}
-        if t.motion == "waypoints":
-            d |= {"waypoints": [list(w) for w in t.waypoints], "speed": t.speed, "max_accel": t.max_accel}
+        d: dict[str, Any] = {"id": t.id}
+        if t.motion not in ("circle", "spline"):
+            d["position"] = list(t.position)
+        d |= {"velocity": list(t.velocity), "motion": t.motion}
+        for k in MOTION_KEYS[t.motion]:
+            v = getattr(t, k)
+            if k == "waypoints":
+                v = [list(w) for w in v]
+            elif isinstance(v, tuple):
+                v = list(v)
+            d[k] = v
         out.append(d)
     return {"targets": out}
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 DYNAMICS = ("unicycle", "double-integrator")
-MOTIONS = ("static", "constant-velocity", "waypoints")
+MOTIONS = ("static", "constant-velocity", "waypoints", "circle", "lissajous", "spline")
 SHAPES = ("circle", "polygon", "offsets", "none")
 #: The control laws (the same names as :data:`corral.law.LAWS`, kept here so that
 #: reading a scenario needs none of the mathematics).
@@ -147,9 +147,22 @@ class TargetSpec:
     motion : str
         One of :data:`MOTIONS`.
     waypoints : tuple of (float, float)
-        For ``waypoints``: the points visited in order.
+        For ``waypoints``: the points visited in order (after ``position``); for
+        ``spline``: the points the spline passes through, the first its start.
     speed, max_accel : float or None
-        For ``waypoints``: cruise speed (m/s) and acceleration (m/s^2).
+        For ``waypoints``: cruise speed (m/s) and acceleration (m/s^2); for
+        ``spline``: the mean speed (m/s).
+    center : (float, float) or None
+        For ``circle``: its centre (m); ``position`` is then derived.
+    radius, angular_speed : float or None
+        For ``circle``: m, rad/s.
+    phase : float or (float, float) or None
+        For ``circle``: the angle at t = 0 (rad); for ``lissajous``: ``[px, py]`` (rad).
+    amplitude, frequency : (float, float) or None
+        For ``lissajous``: ``[ax, ay]`` (m) and ``[wx, wy]`` (rad/s) about ``position``.
+    closed : bool or None
+        For ``spline``: periodic through the first waypoint again (True) or
+        clamped, at rest at both ends (False).
     """
 
     id: str
@@ -159,6 +172,13 @@ class TargetSpec:
     waypoints: tuple[tuple[float, float], ...] = ()
     speed: float | None = None
     max_accel: float | None = None
+    center: tuple[float, float] | None = None
+    radius: float | None = None
+    angular_speed: float | None = None
+    phase: float | tuple[float, float] | None = None
+    amplitude: tuple[float, float] | None = None
+    frequency: tuple[float, float] | None = None
+    closed: bool | None = None
 
 
 @dataclass(frozen=True)

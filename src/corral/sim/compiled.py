@@ -69,6 +69,7 @@ from .layout import (
     C_PEAK,
     C_TAIL,
     COMPLETE,
+    CURVE_COLUMNS,
     F_C,
     F_DT,
     F_GROWTH,
@@ -99,6 +100,21 @@ from .layout import (
     I_STEPS,
     I_UNICYCLE,
     I_UNIFORM,
+    K_LEGS,
+    K_LINE,
+    K_LOOP,
+    K_SINUSOID,
+    K_SPLINE,
+    P_T0,
+    P_T1,
+    P_X0,
+    P_X1,
+    P_X2,
+    P_X3,
+    P_Y0,
+    P_Y1,
+    P_Y2,
+    P_Y3,
     R_FMAX,
     R_IJ,
     R_IL,
@@ -110,12 +126,18 @@ from .layout import (
     R_VMAX,
     R_WMAX,
     RUNNING,
+    S_AX,
+    S_AY,
+    S_PX,
+    S_PY,
+    S_WX,
+    S_WY,
     SLOTS,
     T_HI,
+    T_KIND,
     T_LO,
     T_VX,
     T_VY,
-    T_WAYPOINTS,
     T_X,
     T_Y,
     FilterRecord,
@@ -267,6 +289,7 @@ def _records(
     formation: Any,
     target: Any,
     legs: Any,
+    curves: Any = None,
     graph: tuple[tuple[Any, Any, Any], tuple[Any, Any, Any]],
     S: tuple[Any, Any, Any],
     law: tuple[Any, Any, float, float, float, bool],
@@ -310,6 +333,7 @@ def _records(
             f64(formation),
             f64(target).reshape(-1, 7),
             f64(legs).reshape(-1, 9),
+            f64(np.zeros((0, CURVE_COLUMNS)) if curves is None else curves).reshape(-1, CURVE_COLUMNS),
             nb_ptr,
             nb_idx,
             nb_w,
@@ -350,6 +374,7 @@ def pack_arrays(
     formation: Any,
     target: Any,
     legs: Any,
+    curves: Any = None,
     W_F: Any,
     W_T: Any,
     S: Any,
@@ -377,6 +402,8 @@ def pack_arrays(
         columns ``H_DX``, ``H_DY``).
     target, legs : (T, 7) and (n, 9) array_like
         Target rows and waypoint legs as :func:`corral.sim.gcc.target_rows` makes them.
+    curves : (n, 10) array_like or None
+        The target rows' sinusoids and cubic pieces (None: none).
     W_F, W_T : (M, M) and (M, T) ndarray or sparse array
         The follower and target columns of the weight matrix W.
     S : (M, T) ndarray or sparse array
@@ -408,6 +435,7 @@ def pack_arrays(
         formation=formation,
         target=target,
         legs=legs,
+        curves=curves,
         graph=(csr(W_F), csr(W_T)),
         S=csr(S),
         law=(g.K, g.btp, g.c, g.mu, g.kappa, g.continuous),
@@ -540,6 +568,7 @@ def _compose(pb: Problem, loop: Loop | None, law: str | None) -> Packed | str:
         formation=o["formation"],
         target=t["target"],
         legs=t["legs"],
+        curves=t["curves"],
         graph=((o["nb_ptr"], o["nb_idx"], o["nb_w"]), (o["tg_ptr"], o["tg_idx"], o["tg_w"])),
         S=(s["s_ptr"], s["s_idx"], s["s_w"]),
         law=(
@@ -660,19 +689,24 @@ def _norm(a: float, b: float) -> float:
 
 
 @njit(cache=True, inline=_INLINE)
-def _targets_at(t: float, target: Any, legs: Any, shift: Any, xE: Any) -> None:
-    """Target states at t into xE (T, 4), as :class:`ConstantVelocity` / :class:`Waypoints`.
+def _targets_at(t: float, target: Any, legs: Any, curves: Any, shift: Any, xE: Any) -> None:
+    """Target states at t into xE (T, 4), as each motion's :class:`~corral.targets.CompiledMotion` says.
 
-    Each position is shifted by ``shift`` (T, 2) (a copy's ``[randomize]`` offsets).
+    A line (:class:`ConstantVelocity`), waypoint legs (:class:`Waypoints`), a
+    sinusoid (:class:`CircularMotion`, :class:`Lissajous`) or cubic pieces
+    (:class:`Spline`: open, then at rest; or a loop), with the same formulas as
+    the Python classes.  Each position is shifted by ``shift`` (T, 2) (a copy's
+    ``[randomize]`` offsets).
     """
     for k in range(target.shape[0]):
-        if target[k, T_WAYPOINTS] == 0.0:
+        kind = target[k, T_KIND]
+        if kind == K_LINE:
             x, y, vx, vy = target[k, T_X], target[k, T_Y], target[k, T_VX], target[k, T_VY]
             xE[k, 0] = x + vx * t
             xE[k, 1] = vx
             xE[k, 2] = y + vy * t
             xE[k, 3] = vy
-        else:
+        elif kind == K_LEGS:
             xE[k, 0] = target[k, T_X]
             xE[k, 1] = 0.0
             xE[k, 2] = target[k, T_Y]
@@ -701,6 +735,39 @@ def _targets_at(t: float, target: Any, legs: Any, shift: Any, xE: Any) -> None:
                     xE[k, 2] = legs[g, 2] + sv * legs[g, 4]
                     xE[k, 3] = v * legs[g, 4]
                     break
+        elif kind == K_SINUSOID:
+            g = int(target[k, T_LO])
+            ax, wx, px = curves[g, S_AX], curves[g, S_WX], curves[g, S_PX]
+            ay, wy, py = curves[g, S_AY], curves[g, S_WY], curves[g, S_PY]
+            a, b = wx * t + px, wy * t + py
+            xE[k, 0] = target[k, T_X] + ax * math.sin(a)
+            xE[k, 1] = ax * wx * math.cos(a)
+            xE[k, 2] = target[k, T_Y] + ay * math.sin(b)
+            xE[k, 3] = ay * wy * math.cos(b)
+        else:  # K_SPLINE, K_LOOP: cubic pieces
+            lo, hi = int(target[k, T_LO]), int(target[k, T_HI])
+            period = curves[hi - 1, P_T1]
+            tau = t
+            if kind == K_LOOP:
+                tau = t - period * math.floor(t / period)
+            if kind == K_SPLINE and not t < period:
+                xE[k, 0] = target[k, T_X]
+                xE[k, 1] = 0.0
+                xE[k, 2] = target[k, T_Y]
+                xE[k, 3] = 0.0
+            else:
+                g = hi - 1
+                for j in range(lo, hi):
+                    if tau < curves[j, P_T1]:
+                        g = j
+                        break
+                s = tau - curves[g, P_T0]
+                a3, a2, a1, a0 = curves[g, P_X3], curves[g, P_X2], curves[g, P_X1], curves[g, P_X0]
+                b3, b2, b1, b0 = curves[g, P_Y3], curves[g, P_Y2], curves[g, P_Y1], curves[g, P_Y0]
+                xE[k, 0] = ((a3 * s + a2) * s + a1) * s + a0
+                xE[k, 1] = (3.0 * a3 * s + 2.0 * a2) * s + a1
+                xE[k, 2] = ((b3 * s + b2) * s + b1) * s + b0
+                xE[k, 3] = (3.0 * b3 * s + 2.0 * b2) * s + b1
         xE[k, 0] += shift[k, 0]
         xE[k, 2] += shift[k, 1]
 
@@ -771,6 +838,7 @@ def _observe(
     formation: Any,
     target: Any,
     legs: Any,
+    curves: Any,
     shift: Any,
     nb_ptr: Any,
     nb_idx: Any,
@@ -786,7 +854,7 @@ def _observe(
     xi: Any,
 ) -> None:
     """The observer: targets, formation, heads, ``z = x - h`` and xi (eq. 11) of every follower."""
-    _targets_at(t, target, legs, shift, xE)
+    _targets_at(t, target, legs, curves, shift, xE)
     _formation_heads(t, formation, st, cs, robot, unicycle, h, gam, heads, z)
     for i in range(heads.shape[0]):
         local_error(i, z, nb_ptr, nb_idx, nb_w, xE, tg_ptr, tg_idx, tg_w, xi)
@@ -1439,7 +1507,7 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
     dt, c, mu, kappa = floats[F_DT], floats[F_C], floats[F_MU], floats[F_KAPPA]
     growth, min_error, skin, tol = floats[F_GROWTH], floats[F_MIN_ERROR], floats[F_SKIN], floats[F_TOL]
     tail, last = steps - steps // 10, steps - steps // 20  # the run's last tenth and twentieth (a limit cycle's)
-    formation, target, legs = observer.formation, observer.target, observer.legs
+    formation, target, legs, curves = observer.formation, observer.target, observer.legs, observer.curves
     nb_ptr, nb_idx, nb_w = observer.nb_ptr, observer.nb_idx, observer.nb_w
     tg_ptr, tg_idx, tg_w = observer.tg_ptr, observer.tg_idx, observer.tg_w
     K, btp = problem.law.K, problem.law.btp
@@ -1476,7 +1544,7 @@ def _advance(k_stop: int, problem: Any, run: Any, logs: Any, scratch: Any) -> No
             slot = -(-k // every) if log else 0
             if update or log:
                 _observe(
-                    t, st, cs, unicycle, robot, formation, target, legs, sh, nb_ptr, nb_idx, nb_w,
+                    t, st, cs, unicycle, robot, formation, target, legs, curves, sh, nb_ptr, nb_idx, nb_w,
                     tg_ptr, tg_idx, tg_w, heads, h, gam, xE, z, xi,
                 )  # fmt: skip
                 if pending == RUNNING:  # the convergence tracker: max_i |xi_i| and |xi_F|

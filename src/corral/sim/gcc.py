@@ -27,8 +27,9 @@ from ..formation import Offsets, Ring, TeamFormation, ring_coefficients, team_re
 from ..law import LAWS, ControlLaw, formation_state, local_errors
 from ..law_kernels import gains
 from ..problem import Problem
-from ..targets import ConstantVelocity, TargetSet, Waypoints
+from ..targets import TargetSet, compiled_motion
 from .layout import (
+    CURVE_COLUMNS,
     H_COLUMNS,
     H_COS,
     H_DX,
@@ -41,6 +42,7 @@ from .layout import (
     H_SIN,
     H_VS,
     H_W,
+    TARGET_KINDS,
     KernelSpec,
     csr,
     f64,
@@ -122,36 +124,44 @@ def formation_rows(formation: TeamFormation, M: int, period: float | None = None
     return rows
 
 
-def target_rows(targets: TargetSet) -> tuple[Array, Array] | str:
-    """(T, 7) rows ``T_*`` and (n, 9) waypoint legs ``L_*`` of the target motions.
+def target_rows(targets: TargetSet) -> tuple[Array, Array, Array] | str:
+    """(T, 7) rows ``T_*``, (n, 9) waypoint legs ``L_*`` and (m, 10) curves of the target motions.
 
-    A waypoint target's (x, y) is where it rests after its legs.
+    Each motion's compiled form (:func:`corral.targets.compiled_motion`) is one
+    row: its kind's code (:data:`~corral.sim.layout.TARGET_KINDS`), ``(x, y, vx,
+    vy)`` and the span of its pieces in ``legs`` (waypoints) or ``curves`` (the
+    others); a motion without pieces spans none (0, 0).
 
     Parameters
     ----------
     targets : TargetSet
-        The target motions: constant-velocity and waypoint motions pack.
+        The target motions: every motion with a compiled form packs.
 
     Returns
     -------
     tuple of ndarray or str
-        ``(rows, legs)``, or why they have no compiled form (a motion of another type).
+        ``(rows, legs, curves)``, or why they have no compiled form (a motion without one).
     """
     rows: list[list[float]] = []
-    legs: list[list[float]] = []
+    tables: dict[str, list[list[float]]] = {"legs": [], "curves": []}
     for m in targets.motions:
-        if type(m) is ConstantVelocity:
-            (x, y), (vx, vy) = m.position, m.velocity
-            rows.append([0.0, x, y, vx, vy, 0.0, 0.0])
-        elif type(m) is Waypoints:
-            lo = len(legs)
-            for seg in m._segments:
-                legs.append([seg.t0, *seg.start, *seg.direction, seg.t_acc, seg.t_cruise, seg.v_peak, seg.accel])
-            end = m._end
-            rows.append([1.0, float(end[0]), float(end[1]), 0.0, 0.0, float(lo), float(len(legs))])
-        else:
-            return f"a target motion of type {type(m).__name__}"
-    return np.array(rows, dtype=float).reshape(-1, 7), np.array(legs, dtype=float).reshape(-1, 9)
+        form = compiled_motion(m)
+        if form is None:
+            return f"a Python-callable target motion ({type(m).__name__})"
+        lo = hi = 0
+        if form.pieces.size:
+            width = 9 if form.kind == "legs" else CURVE_COLUMNS
+            table = tables["legs" if form.kind == "legs" else "curves"]
+            lo = len(table)
+            for p in np.asarray(form.pieces, dtype=float):
+                table.append([*p, *[0.0] * (width - len(p))])
+            hi = len(table)
+        rows.append([float(TARGET_KINDS[form.kind]), *form.row, float(lo), float(hi)])
+    return (
+        np.array(rows, dtype=float).reshape(-1, 7),
+        np.array(tables["legs"], dtype=float).reshape(-1, 9),
+        np.array(tables["curves"], dtype=float).reshape(-1, CURVE_COLUMNS),
+    )
 
 
 def _weights(L1: Any, L2: Any) -> tuple[Any, Any]:
@@ -334,7 +344,7 @@ class ClosedFormTargets:
         return None
 
     def kernel(self) -> KernelSpec:
-        """The compiled form: ``target`` (T, 7) and ``legs`` (n, 9) rows of the motions.
+        """The compiled form: ``target`` (T, 7), ``legs`` (n, 9) and ``curves`` (m, 10) rows of the motions.
 
         With the per-copy ``offsets`` (B, T, 2) if any; a refusal if a motion has no
         compiled form.
@@ -342,7 +352,7 @@ class ClosedFormTargets:
         rows = target_rows(self.targets)
         if isinstance(rows, str):
             return KernelSpec.refused("targets", rows)
-        arrays = {"target": rows[0], "legs": rows[1]}
+        arrays = {"target": rows[0], "legs": rows[1], "curves": rows[2]}
         if self.offsets is not None:
             arrays["offsets"] = f64(self.offsets)
         return KernelSpec("targets", "closed-form", arrays)

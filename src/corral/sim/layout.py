@@ -127,11 +127,21 @@ R_L, R_M, R_J, R_VMAX, R_WMAX, R_FMAX, R_TMAX, R_IL, R_IM, R_IJ = range(10)
 H_RING, H_R, H_W, H_PHASE, H_DX, H_DY, H_COS, H_SIN, H_VS, H_G1, H_G2 = range(11)
 #: The number of columns of the observer's ``formation``.
 H_COLUMNS = 11
-# columns of the observer's ``target`` (T, 7); a waypoint target's legs are ``legs``
-# rows T_LO .. T_HI
-T_WAYPOINTS, T_X, T_Y, T_VX, T_VY, T_LO, T_HI = range(7)
+# columns of the observer's ``target`` (T, 7): the kind of motion (a code of
+# TARGET_KINDS, as corral.targets.CompiledMotion names it), (x, y, vx, vy), and its
+# pieces: rows T_LO .. T_HI of ``legs`` (waypoints) or of ``curves`` (the others)
+T_KIND, T_X, T_Y, T_VX, T_VY, T_LO, T_HI = range(7)
+#: The codes of the target kinds (:data:`corral.targets.COMPILED_KINDS`) in column ``T_KIND``.
+TARGET_KINDS = {"line": 0, "legs": 1, "sinusoid": 2, "spline": 3, "loop": 4}
+K_LINE, K_LEGS, K_SINUSOID, K_SPLINE, K_LOOP = range(5)
 # columns of ``legs`` (n, 9), as :class:`corral.targets.Waypoints` computes them
 L_T0, L_X, L_Y, L_DX, L_DY, L_TACC, L_TCRUISE, L_VPEAK, L_ACCEL = range(9)
+# columns of ``curves`` (n, 10): a sinusoid's one row (S_*), or a cubic piece's times
+# and coefficients, highest power first, in s = t - t0 (P_*)
+S_AX, S_WX, S_PX, S_AY, S_WY, S_PY = range(6)
+P_T0, P_T1, P_X3, P_X2, P_X1, P_X0, P_Y3, P_Y2, P_Y1, P_Y0 = range(10)
+#: The number of columns of ``curves``.
+CURVE_COLUMNS = 10
 # the problem's scalars: ``ints`` (steps, hold, log_every, unicycle?, continuous law?,
 # growth monitor on?, brute-force pairs up to, a limit is finite?, teams stepped a
 # robot at a time below, identical robots?) and ``floats`` (dt, c, mu, kappa, growth,
@@ -172,6 +182,8 @@ class ObserverRecord(NamedTuple):
         Target motions, columns ``T_*``.
     legs : (n, 9) ndarray
         Waypoint legs, columns ``L_*``.
+    curves : (n, 10) ndarray
+        Sinusoids (``S_*``) and cubic pieces (``P_*``) of the other motions.
     nb_ptr, nb_idx, nb_w : ndarray
         Follower-follower weights in CSR form.
     tg_ptr, tg_idx, tg_w : ndarray
@@ -181,6 +193,7 @@ class ObserverRecord(NamedTuple):
     formation: Array
     target: Array
     legs: Array
+    curves: Array
     nb_ptr: Any
     nb_idx: Any
     nb_w: Array
