@@ -191,6 +191,25 @@ def targets(draw: st.DrawFn, tid: str, full: bool) -> dict[str, Any]:
         t["waypoints"] = draw(st.lists(point(2), min_size=1, max_size=3))
         t["speed"] = draw(SIZE)
         t["max_accel"] = draw(SIZE)
+    if motion == "circle":  # its position is derived: none, or the derived one
+        del t["position"]
+        t |= {"center": draw(point(2)), "radius": draw(SIZE), "angular_speed": draw(FLOAT)}
+        maybe(draw, full, t, "phase", SMALL)
+        if draw(st.booleans()):
+            ph = t.get("phase", 0.0)
+            t["position"] = [t["center"][0] + t["radius"] * np.cos(ph), t["center"][1] + t["radius"] * np.sin(ph)]
+    if motion == "lissajous":
+        t |= {"amplitude": draw(point(2, SIZE)), "frequency": draw(point(2, FLOAT))}
+        maybe(draw, full, t, "phase", point(2, SMALL))
+    if motion == "spline":  # its position is the first waypoint: none, or that one
+        del t["position"]
+        closed = draw(st.booleans())
+        pts = draw(st.lists(point(2), min_size=3 if closed else 2, max_size=5, unique_by=tuple))
+        t |= {"waypoints": pts, "speed": draw(SIZE)}
+        if closed or draw(st.booleans()):
+            t["closed"] = closed
+        if draw(st.booleans()):
+            t["position"] = list(pts[0])
     return t
 
 

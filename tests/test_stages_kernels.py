@@ -107,7 +107,7 @@ def test_the_targets_rows_reproduce_the_target_motions() -> None:
     xE = np.zeros((T, 4))
     for t in np.linspace(0.0, 60.0, 41):
         for b in range(2):
-            compiled._targets_at(t, spec.arrays["target"], spec.arrays["legs"], offsets[b], xE)
+            compiled._targets_at(t, spec.arrays["target"], spec.arrays["legs"], spec.arrays["curves"], offsets[b], xE)
             want = pb.targets.states(t).copy()
             want[:, 0] += offsets[b, :, 0]
             want[:, 2] += offsets[b, :, 1]

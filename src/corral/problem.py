@@ -395,12 +395,12 @@ def assemble(
     followers = tuple(f.id for f in sc.followers)
     fgroup = tuple(f.subgroup for f in sc.followers)
     owner = {t: g.id for g in sc.subgroups for t in g.targets}
-    targets = tuple(t.id for t in sc.targets)
+    target_ids = tuple(t.id for t in sc.targets)
     net = build_network(
         followers,
         fgroup,
-        targets,
-        tuple(owner[t] for t in targets),
+        target_ids,
+        tuple(owner[t] for t in target_ids),
         tuple(g.id for g in sc.subgroups),
         tuple(Edge(e.source, e.sink, e.weight) for e in sc.edges),
     )

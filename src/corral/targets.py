@@ -469,7 +469,7 @@ def lissajous_sigma(amplitude: Sequence[float], frequency: Sequence[float], phas
         return full
     p, q = abs(f.numerator), f.denominator
     period = 2.0 * math.pi * q / abs(wy)
-    n = 512 * (p + q) + 1
+    n = 4096 * (p + q) + 1
     ts = np.linspace(0.0, period, n)
     # the frequencies as the exact ratio (so that the samples repeat with the period)
     wy0 = wy
@@ -665,9 +665,9 @@ class Spline:
             vx = np.array([3.0 * c[0], 2.0 * c[1], c[2]])
             vy = np.array([3.0 * c[4], 2.0 * c[5], c[6]])
             g = np.polyadd(np.polymul(vx, np.polyder(vx)), np.polymul(vy, np.polyder(vy)))
-            if np.any(g):
-                roots = np.roots(np.trim_zeros(g, "f")) if np.trim_zeros(g, "f").size > 1 else []
-                cands += [float(r.real) for r in roots if abs(r.imag) < 1e-9 and 0.0 < r.real < h]
+            g = np.trim_zeros(g, "f")
+            if g.size > 1:
+                cands += [float(r.real) for r in np.roots(g) if abs(r.imag) < 1e-9 and 0.0 < r.real < h]
             for s in cands:
                 best = max(best, math.hypot(float(np.polyval(vx, s)), float(np.polyval(vy, s))))
         return best
