@@ -17,7 +17,7 @@ import pytest
 
 import corral
 from corral.errors import CorralError, ScenarioError
-from corral.problem import assemble
+from corral.problem import assemble, target_motion
 from corral.scenario import from_dict, load
 from corral.sim import compiled
 from corral.sim.engine import build_loop, run_loop
@@ -352,3 +352,31 @@ def test_callable_target_arguments_are_checked() -> None:
         assemble(sc, targets={"T1": "circle"})  # type: ignore[dict-item]
     pb = assemble(sc, targets={"T1": Spline(SQUARE, 0.1, closed=True)})  # a built-in motion from Python
     assert compiled.supports(pb, build_loop(pb)) is None
+
+
+def test_extreme_values_are_one_line_errors_or_finite_motions() -> None:
+    """Each numeric key of the new motions at numbers beyond a float and at the
+    edges of its range: a one-line ScenarioError naming the target and the key,
+    or a motion whose sigma and states are finite."""
+    from test_big_numbers import HUGE
+
+    base = trial()
+    for k, t in enumerate(base["targets"]):
+        for key, v in t.items():
+            if key in ("id", "motion", "closed"):
+                continue
+            shape = np.shape(v)
+            for value in (*HUGE, 1e6, -1e6, 1e-9, 1e-300, 0.0):
+                raw = trial()
+                raw["targets"][k][key] = np.full(shape, value).tolist() if shape else value
+                try:
+                    m = target_motion(from_dict(raw, "<trial>").targets[k])
+                except ScenarioError as e:
+                    assert "\n" not in str(e) and f"targets[T{k + 1}].{key}" in str(e), str(e)
+                    continue
+                assert math.isfinite(m.sigma), (key, value)
+                assert np.isfinite(m.state(12.3)).all() and np.isfinite(m.accel(12.3)).all(), (key, value)
+    raw = trial()
+    raw["targets"][2]["waypoints"][1] = [1.7, 0.8 + 1e-12]
+    with pytest.raises(ScenarioError, match=r"targets\[T3\]\.waypoints: points 1 and 2 are 1e-12 m apart"):
+        from_dict(raw, "<trial>")

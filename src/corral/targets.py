@@ -623,13 +623,18 @@ class Spline:
         if self.closed:
             pts.append(pts[0])
         P = np.asarray(pts, dtype=float)
+        chords = np.hypot(*np.diff(P, axis=0).T)
+        if not np.isfinite(P).all() or chords.min() < 1e-9:
+            raise CorralError("Spline: waypoints must be finite, distinct points at least 1e-9 m apart")
         bc = "periodic" if self.closed else "clamped"
-        knots = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(P, axis=0).T))]) / self.speed
+        knots = np.concatenate([[0.0], np.cumsum(chords)]) / self.speed
         first = CubicSpline(knots, P, bc_type=bc)
         length = self._arc_length(first)
         duration = length / self.speed
         spline = CubicSpline(knots * (duration / knots[-1]), P, bc_type=bc)
         self.length = self._arc_length(spline)
+        if not (np.isfinite(spline.c).all() and math.isfinite(self.length)):
+            raise CorralError(f"Spline: the spline through {len(P)} waypoints at {self.speed:g} m/s is not finite")
         c = spline.c  # (4, n, 2), highest power first, in s = t - t_i
         x = spline.x
         self._pieces = np.column_stack([x[:-1], x[1:], c[:, :, 0].T, c[:, :, 1].T])

@@ -31,6 +31,7 @@ from typing import Any, Generic, Literal, TypeVar
 from . import generate, geometry
 from .fields import (
     ID,
+    MIN_MAGNITUDE,
     Bad,
     Table,
     boolean,
@@ -490,6 +491,14 @@ def read_targets(ts: list[Table], ctx: Context) -> Fields:
                     f"must hold at least {need} distinct [x, y] points for a{' closed' if closed else 'n open'} "
                     f"spline, got {_distinct_points(wps, closed)}",
                 )
+            for n in range(1, len(wps) + int(closed)):
+                (x0, y0), (x1, y1) = wps[n - 1], wps[n % len(wps)]
+                if 0.0 < math.hypot(x1 - x0, y1 - y0) < MIN_MAGNITUDE:
+                    t.fail(
+                        "waypoints",
+                        f"points {n} and {n % len(wps) + 1} are {math.hypot(x1 - x0, y1 - y0):.3g} m apart: "
+                        f"distinct points of a spline must be at least {MIN_MAGNITUDE:g} m apart",
+                    )
             speed = t.get("speed", bounded_positive, required=True)
             pos = _derived_position(t, wps[0], "the first waypoint")
             extra = {"waypoints": wps, "speed": speed, "closed": closed}

@@ -326,8 +326,9 @@ def _first_stay(t: Array, ok: Mask) -> float | None:
 
 
 def _arrival_time(sc: Scenario, t: Array, x_E: Array) -> float | None:
-    """First logged time after which every waypoint target rests at its last waypoint."""
-    ends = [(k, tg.waypoints[-1]) for k, tg in enumerate(sc.targets) if tg.motion == "waypoints"]
+    """First logged time after which every waypoint target (and open spline) rests at its last waypoint."""
+    rests = [tg.motion == "waypoints" or (tg.motion == "spline" and not tg.closed) for tg in sc.targets]
+    ends = [(k, tg.waypoints[-1]) for k, tg in enumerate(sc.targets) if rests[k]]
     if not ends or not len(t):
         return None
     ok = np.ones(len(t), dtype=bool)
