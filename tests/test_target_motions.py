@@ -380,3 +380,17 @@ def test_extreme_values_are_one_line_errors_or_finite_motions() -> None:
     raw["targets"][2]["waypoints"][1] = [1.7, 0.8 + 1e-12]
     with pytest.raises(ScenarioError, match=r"targets\[T3\]\.waypoints: points 1 and 2 are 1e-12 m apart"):
         from_dict(raw, "<trial>")
+
+
+def test_the_readme_example_reads_as_it_says() -> None:
+    """The README's TOML example of the three motions is valid and means what its comments say."""
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    block = text.split("For example:\n\n```toml\n", 1)[1].split("```", 1)[0]
+    raw = trial()
+    raw["targets"] = tomllib.loads(block)["targets"]
+    sc = from_dict(raw, "README.md")
+    c, e, s = (target_motion(t) for t in sc.targets)
+    assert sc.targets[0].position == (1.5, 0.0)
+    np.testing.assert_allclose(e.state(3.0)[[0, 2]], [0.8 * math.sin(0.6), 2.0 + 0.4 * math.sin(1.2)])
+    assert isinstance(s, Spline) and s.closed and s.position == (3.0, 0.0) and s.length / s.period == pytest.approx(0.1)
+    assert c.sigma == 0.5 * 0.3**2
