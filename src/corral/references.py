@@ -48,7 +48,7 @@ from ._arrays import Array
 from .design import zoh
 from .formation import Offsets, Ring, team_reference
 from .model import B as B_HEAD
-from .targets import TargetMotion, extent, motion_paths
+from .targets import TargetMotion, compiled_motion, extent, motion_paths
 
 #: An assembled :class:`corral.problem.Problem` (this module sits below it, so it
 #: reads one without importing it).
@@ -167,8 +167,10 @@ class _Paths:
     """What the references are evaluated from, vectorised across followers and targets.
 
     Rings as per-follower columns (radius, rate, phase at 0), offsets as constant
-    positions; other formations one at a time; every target motion by its own
-    ``paths`` over all the times at once (:func:`corral.targets.motion_paths`).
+    positions, targets moving on a line (their compiled form says so: a static
+    or constant-velocity target) as arrays; other formations one at a time; other
+    target motions by their own ``paths`` over all the times at once
+    (:func:`corral.targets.motion_paths`).
     """
 
     M: int
@@ -179,7 +181,10 @@ class _Paths:
     still: Any  # (n,) int64 follower indices of constant offsets
     offset: Array  # (n, 2)
     others: tuple[tuple[Array, Any], ...]
-    moving: tuple[tuple[int, TargetMotion], ...]  # every target, its index and its motion
+    line: Any  # (n,) int64 target indices of motions on a line
+    p0: Array
+    v0: Array
+    moving: tuple[tuple[int, TargetMotion], ...]
     S: Any
 
     @classmethod
@@ -203,7 +208,17 @@ class _Paths:
                 offset += list(np.asarray(f.h(0.0))[:, [0, 2]])
             else:
                 others.append((np.asarray(idx, dtype=np.int64), f))
-        moving = tuple(enumerate(pb.targets.motions))
+        line: list[int] = []
+        rows: list[tuple[float, float, float, float]] = []
+        moving: list[tuple[int, TargetMotion]] = []
+        for k, m in enumerate(pb.targets.motions):
+            form = compiled_motion(m)
+            if form is not None and form.kind == "line":
+                line.append(k)
+                rows.append(form.row)
+            else:
+                moving.append((k, m))
+        lines = np.asarray(rows, dtype=float).reshape(-1, 4)
         return cls(
             pb.network.M,
             _ints(ring),
@@ -213,7 +228,10 @@ class _Paths:
             _ints(still),
             _pairs(offset),
             tuple(others),
-            moving,
+            _ints(line),
+            lines[:, :2],
+            lines[:, 2:],
+            tuple(moving),
             pb.steady.S_csr,
         )
 
@@ -236,10 +254,13 @@ class _Paths:
         T = self.S.shape[1]
         if T:
             X = np.zeros((3, T, N, 2))
+            if self.line.size:
+                X[0, self.line] = self.p0[:, None, :] + ts[None, :, None] * self.v0[:, None, :]
+                X[1, self.line] = self.v0[:, None, :]
             for k, m in self.moving:  # each motion's own paths over all the times at once
                 X[0, k], X[1, k], X[2, k] = motion_paths(m, ts)
             for q, out in enumerate((pos, vel, acc)):
-                if q < 2 or X[2].any():
+                if q < 2 or self.moving:
                     out += np.asarray(self.S @ X[q].reshape(T, -1)).reshape(out.shape)
         return pos, vel, acc
 
