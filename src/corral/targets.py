@@ -17,6 +17,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
+from functools import lru_cache
 from typing import Any, Protocol
 
 import numpy as np
@@ -26,7 +27,14 @@ from .errors import CorralError
 
 
 class TargetMotion(Protocol):
-    """What a target motion must provide: its state, its input and their bound."""
+    """What a target motion must provide: its state, its input and their bound.
+
+    A motion may also give ``paths(ts)`` (its states over many times at once),
+    ``compiled()`` (its :class:`CompiledMotion`, or None), ``extent(horizon)``
+    and ``max_speed``; :func:`motion_paths`, :func:`compiled_motion`,
+    :func:`extent` and :func:`max_speed` use them, or fall back on ``state``
+    and ``accel`` (and no compiled form: the reference engine) without them.
+    """
 
     @property
     def sigma(self) -> float:
@@ -520,7 +528,7 @@ class Lissajous(_Sinusoidal):
     @property
     def sigma(self) -> float:
         """:func:`lissajous_sigma` of its amplitude, frequency and phase (m/s^2)."""
-        return _lissajous_sigma_cached(self.amplitude, self.frequency, self.phase)
+        return _lissajous_sigma_cached(tuple(self.amplitude), tuple(self.frequency), tuple(self.phase))
 
     def terms(self) -> tuple[float, float, float, float, float, float, float, float]:
         """``(x0, y0, ax, wx, px, ay, wy, py)``."""
@@ -528,16 +536,10 @@ class Lissajous(_Sinusoidal):
         return (float(x0), float(y0), float(ax), float(wx), float(px), float(ay), float(wy), float(py))
 
 
-_SIGMAS: dict[tuple[Any, ...], float] = {}
-
-
+@lru_cache(maxsize=1024)
 def _lissajous_sigma_cached(amplitude: Any, frequency: Any, phase: Any) -> float:
-    key = (tuple(amplitude), tuple(frequency), tuple(phase))
-    if key not in _SIGMAS:
-        if len(_SIGMAS) > 4096:
-            _SIGMAS.clear()
-        _SIGMAS[key] = lissajous_sigma(amplitude, frequency, phase)
-    return _SIGMAS[key]
+    """:func:`lissajous_sigma`, once for each (hashable) tuple of arguments."""
+    return lissajous_sigma(amplitude, frequency, phase)
 
 
 # ----------------------------------------------------------------------------- cubic splines
