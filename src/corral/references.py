@@ -48,7 +48,7 @@ from ._arrays import Array
 from .design import zoh
 from .formation import Offsets, Ring, team_reference
 from .model import B as B_HEAD
-from .targets import ConstantVelocity, TargetMotion, Waypoints
+from .targets import TargetMotion, compiled_motion, extent, motion_paths
 
 #: An assembled :class:`corral.problem.Problem` (this module sits below it, so it
 #: reads one without importing it).
@@ -154,36 +154,6 @@ class ReferenceCheck:
 # ----------------------------------------------------------------------------- paths over time
 
 
-def _target_path(m: TargetMotion, ts: Array) -> tuple[Array, Array, Array]:
-    """(N, 2) position, velocity and acceleration of one target at the times ts."""
-    N = len(ts)
-    if type(m) is ConstantVelocity:
-        p0, v0 = np.asarray(m.position, dtype=float), np.asarray(m.velocity, dtype=float)
-        return p0 + ts[:, None] * v0, np.broadcast_to(v0, (N, 2)), np.zeros((N, 2))
-    if type(m) is Waypoints:
-        pos = np.broadcast_to(np.asarray(m._end, dtype=float), (N, 2)).copy()
-        vel, acc = np.zeros((N, 2)), np.zeros((N, 2))
-        done = np.zeros(N, dtype=bool)
-        for seg in m._segments:
-            inside = ~done & (ts < seg.t0 + seg.duration)
-            tau = np.maximum(ts[inside] - seg.t0, 0.0)
-            a, ta, tc, vp = seg.accel, seg.t_acc, seg.t_cruise, seg.v_peak
-            s1 = 0.5 * a * ta * ta
-            r = np.clip(tau - ta - tc, 0.0, ta)
-            braking = s1 + vp * tc + vp * r - 0.5 * a * r * r
-            s = np.where(tau <= ta, 0.5 * a * tau * tau, np.where(tau <= ta + tc, s1 + vp * (tau - ta), braking))
-            v = np.where(tau <= ta, a * tau, np.where(tau <= ta + tc, vp, vp - a * r))
-            u = np.where(tau <= ta, a, np.where(tau <= ta + tc, 0.0, -a))
-            pos[inside] = seg.start + s[:, None] * seg.direction
-            vel[inside] = v[:, None] * seg.direction
-            acc[inside] = u[:, None] * seg.direction
-            done |= inside
-        return pos, vel, acc
-    xs = np.stack([m.state(float(t)) for t in ts])
-    us = np.stack([m.accel(float(t)) for t in ts])
-    return xs[:, [0, 2]], xs[:, [1, 3]], us
-
-
 def _ints(x: Any) -> Any:
     return np.asarray(x, dtype=np.int64)
 
@@ -197,8 +167,10 @@ class _Paths:
     """What the references are evaluated from, vectorised across followers and targets.
 
     Rings as per-follower columns (radius, rate, phase at 0), offsets as constant
-    positions, constant-velocity targets as arrays; other formations and target
-    motions one at a time.
+    positions, targets moving on a line (their compiled form says so: a static
+    or constant-velocity target) as arrays; other formations one at a time; other
+    target motions by their own ``paths`` over all the times at once
+    (:func:`corral.targets.motion_paths`).
     """
 
     M: int
@@ -209,7 +181,7 @@ class _Paths:
     still: Any  # (n,) int64 follower indices of constant offsets
     offset: Array  # (n, 2)
     others: tuple[tuple[Array, Any], ...]
-    cv: Any  # (n,) int64 target indices of constant-velocity motions
+    line: Any  # (n,) int64 target indices of motions on a line
     p0: Array
     v0: Array
     moving: tuple[tuple[int, TargetMotion], ...]
@@ -236,17 +208,17 @@ class _Paths:
                 offset += list(np.asarray(f.h(0.0))[:, [0, 2]])
             else:
                 others.append((np.asarray(idx, dtype=np.int64), f))
-        cv: list[int] = []
-        p0: list[tuple[float, float]] = []
-        v0: list[tuple[float, float]] = []
+        line: list[int] = []
+        rows: list[tuple[float, float, float, float]] = []
         moving: list[tuple[int, TargetMotion]] = []
         for k, m in enumerate(pb.targets.motions):
-            if type(m) is ConstantVelocity:
-                cv.append(k)
-                p0.append(m.position)
-                v0.append(m.velocity)
+            form = compiled_motion(m)
+            if form is not None and form.kind == "line":
+                line.append(k)
+                rows.append(form.row)
             else:
                 moving.append((k, m))
+        lines = np.asarray(rows, dtype=float).reshape(-1, 4)
         return cls(
             pb.network.M,
             _ints(ring),
@@ -256,9 +228,9 @@ class _Paths:
             _ints(still),
             _pairs(offset),
             tuple(others),
-            _ints(cv),
-            _pairs(p0),
-            _pairs(v0),
+            _ints(line),
+            lines[:, :2],
+            lines[:, 2:],
             tuple(moving),
             pb.steady.S_csr,
         )
@@ -282,11 +254,11 @@ class _Paths:
         T = self.S.shape[1]
         if T:
             X = np.zeros((3, T, N, 2))
-            if self.cv.size:
-                X[0, self.cv] = self.p0[:, None, :] + ts[None, :, None] * self.v0[:, None, :]
-                X[1, self.cv] = self.v0[:, None, :]
-            for k, m in self.moving:
-                X[0, k], X[1, k], X[2, k] = _target_path(m, ts)
+            if self.line.size:
+                X[0, self.line] = self.p0[:, None, :] + ts[None, :, None] * self.v0[:, None, :]
+                X[1, self.line] = self.v0[:, None, :]
+            for k, m in self.moving:  # each motion's own paths over all the times at once
+                X[0, k], X[1, k], X[2, k] = motion_paths(m, ts)
             for q, out in enumerate((pos, vel, acc)):
                 if q < 2 or self.moving:
                     out += np.asarray(self.S @ X[q].reshape(T, -1)).reshape(out.shape)
@@ -453,16 +425,14 @@ def s_amplification(S: Any) -> tuple[float, int]:
 def _region(pb: Problem, start: Array) -> tuple[Array, Array]:
     """The scenario's own region, as a box ``(lo, hi)``.
 
-    The box of the robots' starts, the targets' paths (start and end of a
-    constant velocity over the run, a waypoint path's corners) and the
+    The box of the robots' starts, the targets' paths (each motion's
+    :func:`~corral.targets.extent` over the run: a constant velocity's start
+    and end, a waypoint path's corners, a sinusoid's box, ...) and the
     formations' reach, grown by its own size (at least 1 m) on every side.
     """
     pts = [start]
     for m in pb.targets.motions:
-        if type(m) is Waypoints:
-            pts.append(np.asarray([m.position, *m.waypoints], dtype=float))
-        else:
-            pts.append(np.stack([m.state(0.0), m.state(float(pb.scenario.duration))])[:, [0, 2]])
+        pts.append(extent(m, float(pb.scenario.duration)))
     p = np.concatenate(pts)
     reach = 0.0
     for _, f in pb.formation.parts:
@@ -627,7 +597,7 @@ def check_references(pb: Problem) -> ReferenceCheck | None:
         notes.append(f"the run ends before the robots can reach their references: {slow_text}{more}")
     if amp > AMPLIFICATION_WARN:
         warnings.append(
-            f"S amplifies the targets by ||S||_inf = {amp:.3g} (the row of {names[ia]}; 1 for non-negative "
+            f"edges: S amplifies the targets by ||S||_inf = {amp:.3g} (the row of {names[ia]}; 1 for non-negative "
             "weights): references lie far from the targets, and errors upstream are amplified downstream"
         )
     accel[accel < 1e-12] = 0.0  # rounding (a turning ring needs no forward force), not an acceleration
