@@ -307,7 +307,7 @@ def test_callable_target_runs_on_the_reference_engine() -> None:
     sc = load("moving-targets", ["duration=1"])
     pb = assemble(sc, targets={"T3": corral.CallableTarget(spin, sigma=1.0)})
     m = pb.targets.motions[2]
-    assert isinstance(m, CallableTarget) and m.label == "target T3" and m.warning is None
+    assert isinstance(m, CallableTarget) and m.label == "targets[T3]" and m.warning is None
     assert m.max_speed == pytest.approx(1.0)
     assert pb.targets.sigma == 1.0 and pb.design is not None and pb.design.sigma == 1.0
     loop = build_loop(pb)
@@ -324,7 +324,7 @@ def test_callable_target_runs_on_the_reference_engine() -> None:
 def test_callable_target_faster_than_its_sigma_is_a_warning() -> None:
     sc = load("moving-targets", ["duration=10"])
     pb = assemble(sc, targets={"T1": CallableTarget(spin, sigma=0.5)})
-    (w,) = [w for w in pb.warnings if "target T1" in w]
+    (w,) = [w for w in pb.warnings if w.startswith("targets[T1]: ")]
     assert "reaches 1 m/s^2" in w and "above its sigma = 0.5 m/s^2" in w and "at t = " in w
 
 
@@ -340,11 +340,11 @@ def test_callable_target_arguments_are_checked() -> None:
     def boom(t: float) -> Any:
         raise RuntimeError("no")
 
-    with pytest.raises(CorralError, match=r"target T2: fn\(t = 0\) raised RuntimeError: no"):
+    with pytest.raises(CorralError, match=r"targets\[T2\]: fn\(t = 0\) raised RuntimeError: no"):
         assemble(sc, targets={"T2": CallableTarget(boom, sigma=1.0)})
-    with pytest.raises(CorralError, match=r"target T2: fn\(t = 0\) must return a pair .* got shapes \(3,\) and \(2,\)"):
+    with pytest.raises(CorralError, match=r"targets\[T2\]: fn\(t = 0\) must return a pair .* got shapes \(3,\) and \(2,\)"):
         assemble(sc, targets={"T2": CallableTarget(lambda t: ([0, 0, 0], [0, 0]), sigma=1.0)})
-    with pytest.raises(CorralError, match=r"target T2: fn\(t = 0\) gives a state that is not finite at entry 1"):
+    with pytest.raises(CorralError, match=r"targets\[T2\]: fn\(t = 0\) gives a state that is not finite at entry 1"):
         assemble(sc, targets={"T2": CallableTarget(lambda t: ([0, math.nan, 0, 0], [0, 0]), sigma=1.0)})
     with pytest.raises(CorralError, match=r"targets\['T9'\]: no target 'T9' in .*its targets are T1, T2, T3"):
         assemble(sc, targets={"T9": CallableTarget(spin, sigma=1.0)})

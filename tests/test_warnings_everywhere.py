@@ -106,4 +106,4 @@ def test_every_warning_names_its_field(name: str, overrides: list[str], field: s
     known = scenario_fields()
     for w in warned:
         head = w.split(":")[0].split(" = ")[0].split(" ")[0]
-        assert head.split(".")[0] in known, w
+        assert head.split(".")[0].split("[")[0] in known, w

@@ -431,7 +431,7 @@ def assemble(
     for t in sc.targets:
         m = moves.get(t.id) or target_motion(t)
         if isinstance(m, CallableTarget):
-            m = m.checked(f"target {t.id}", sc.duration)
+            m = m.checked(f"targets[{t.id}]", sc.duration)
         motions.append(m)
     tset = TargetSet(tuple(motions))
 
