@@ -342,7 +342,7 @@ def test_callable_target_arguments_are_checked() -> None:
 
     with pytest.raises(CorralError, match=r"targets\[T2\]: fn\(t = 0\) raised RuntimeError: no"):
         assemble(sc, targets={"T2": CallableTarget(boom, sigma=1.0)})
-    with pytest.raises(CorralError, match=r"targets\[T2\]: fn\(t = 0\) must return a pair .* got shapes \(3,\) and \(2,\)"):
+    with pytest.raises(CorralError, match=r"targets\[T2\]: fn\(t = 0\) must return a pair .* shapes \(3,\) and \(2,\)"):
         assemble(sc, targets={"T2": CallableTarget(lambda t: ([0, 0, 0], [0, 0]), sigma=1.0)})
     with pytest.raises(CorralError, match=r"targets\[T2\]: fn\(t = 0\) gives a state that is not finite at entry 1"):
         assemble(sc, targets={"T2": CallableTarget(lambda t: ([0, math.nan, 0, 0], [0, 0]), sigma=1.0)})
