@@ -396,8 +396,8 @@ def assemble(
     fgroup = tuple(f.subgroup for f in sc.followers)
     owners: dict[str, tuple[str, ...]] = {}
     for g in sc.subgroups:  # a target shared by subgroups has several (README, Scenario files)
-        for t in g.targets:
-            owners[t] = (*owners.get(t, ()), g.id)
+        for tid in g.targets:
+            owners[tid] = (*owners.get(tid, ()), g.id)
     target_ids = tuple(t.id for t in sc.targets)
     net = build_network(
         followers,
