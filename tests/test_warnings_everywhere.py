@@ -92,6 +92,7 @@ WARNED = [
     ("moving-targets", ["controller.mu=0"], "controller.mu"),
     ("obstacles", ["safety.method=none"], "safety.method"),
     ("transport", ["robot.max_force=0.05"], "robot.max_force"),
+    ("transport", ["controller.Q=[1,1,1,1]"], "controller.Q"),
     ("transport", ["transport.hold_ramp=0.1"], "controller.mu"),
     ("transport", ["world.substep=1e-5"], "world.substep"),
     ("enclosing", ["controller.c=0.5", "control_rate=5", "dt=0.2"], "control_rate"),

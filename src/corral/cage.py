@@ -160,9 +160,16 @@ def transport_check(pb: Problem) -> tuple[list[str], list[str]]:
             + (f"; one robot pushes the heaviest box with a lag of {_span(lags[can] * 1e3)} mm" if can.any() else "")
         )
         if f.max() < max(need):
+            fmax = np.array([fo.robot.max_force or np.inf for fo in sc.followers])
+            limited = bool(np.all(f >= fmax * (1 - 1e-9)))  # every robot at its force limit: the limit is at fault
+            field, fix = (
+                ("robot.max_force", "raise robot.max_force")
+                if limited
+                else ("controller.Q", "stiffen the cage: raise controller.Q's position weights (transport: 1600)")
+            )
             warnings.append(
-                f"robot.max_force: within the hold threshold no robot alone can push the heaviest box "
-                f"({max(need):.3g} N): the cage may stall against it and, with hold-back, wait for ever"
+                f"{field}: within the hold threshold no robot alone can push the heaviest box "
+                f"({max(need):.3g} N): the cage may stall against it and, with hold-back, wait for ever; {fix}"
             )
     if not tr.hold_back:
         notes.append("hold-back: off (the targets move as written, whatever the cage does)")
