@@ -13,6 +13,7 @@ import and enforces it)::
     viz                             pictures (matplotlib)
     records                         run records: MCAP logs written from the log blocks as a run goes, and read back
     report, sim                     the check report; the closed-loop simulator
+    cautions                        every warning about a problem, gathered once for check, run, sweep and a Result
     cage, avoidance_check           what a cage can push, hold-back and sigma; references through obstacles
     view                            one robot's slice of a problem
     problem                         a scenario assembled into maths
@@ -57,6 +58,7 @@ from typing import TYPE_CHECKING, Any
 _EXPORTS = {
     "AssumptionError": "errors",
     "CallableFormation": "formation",
+    "CallableTarget": "targets",
     "ControlLaw": "law",
     "CorralError": "errors",
     "Design": "design",
@@ -94,6 +96,7 @@ _EXPORTS = {
 __all__ = [
     "AssumptionError",
     "CallableFormation",
+    "CallableTarget",
     "ControlLaw",
     "CorralError",
     "Design",
@@ -141,6 +144,7 @@ if TYPE_CHECKING:
     from .sim.gcc import GroupController
     from .sim.result import Result
     from .sim.stages import Observation
+    from .targets import CallableTarget
     from .view import RobotController, RobotView, robot_view, robot_views, team_csr
 
 

@@ -38,6 +38,7 @@ LAYERS: tuple[Layer, ...] = (
     (("problem",), "a scenario assembled into maths"),
     (("view",), "one robot's slice of a problem"),
     (("cage", "avoidance_check"), "what a cage can push, hold-back and sigma; references through obstacles"),
+    (("cautions",), "every warning about a problem, gathered once for check, run, sweep and a Result"),
     (("report", "sim"), "the check report; the closed-loop simulator"),
     (("records",), "run records: MCAP logs written from the log blocks as a run goes, and read back"),
     (("viz",), "pictures (matplotlib)"),
@@ -68,8 +69,11 @@ PACKAGES: dict[str, tuple[Layer, ...]] = {
         (("engine",), "the reference loop; simulate and its batches"),
     ),
     "scenario": (
-        (("fields", "geometry", "spec"), "validation toolkit; plane geometry; the typed scenario"),
-        (("generate",), "[swarm] expanded before validation"),
+        (
+            ("fields", "geometry", "spec", "topology"),
+            "validation toolkit; plane geometry; the typed scenario; a subgroup's topology as edges",
+        ),
+        (("generate", "cages"), "[swarm] and cage formations expanded before validation"),
         (("sections",), "a reader and a writer per section"),
         (("overrides", "dump"), "--set; TOML out"),
         (("files",), "built-ins, paths and text"),

@@ -94,7 +94,8 @@ class GeometryCheck:
         One per finding: ``kind`` (``"spacing"``, ``"box"``, ``"obstacle"``,
         ``"cage-tight"``, ``"cage-loose"``, ``"cage-open"``, ``"goal-wall"``,
         ``"goal-room"``, ``"wall"``), ``severity`` (``"refusal"``, ``"warning"`` or
-        ``"note"``), ``text`` and the ids, distances and time it names.
+        ``"note"``), ``text``, ``field`` (the scenario field at fault: ``subgroups[G].formation``
+        or ``boxes[B].goal``) and the ids, distances and time it names.
     cages : tuple of dict
         Per caging subgroup: ``subgroup``, ``boxes``, ``slack`` (m), ``direction``
         (rad, where the slack is largest), ``rear_slack`` (m, against the travel).
@@ -108,8 +109,8 @@ class GeometryCheck:
 
     @property
     def warnings(self) -> tuple[str, ...]:
-        """The findings that are warnings (each one line)."""
-        return tuple(self._of("warning"))
+        """The findings that are warnings, each one line starting with its field (``subgroups[G].formation: ...``)."""
+        return tuple(f"{f['field']}: {f['text']}" for f in self.findings if f["severity"] == "warning")
 
     @property
     def refusal(self) -> str | None:
@@ -581,6 +582,13 @@ def check_geometry(pb: Problem) -> GeometryCheck | None:
             cage_info = _cage_slack(pb, start, cages, travel, findings)
     _slots_in_obstacles(pb, ts, pos[:, -1], findings)
     _goals(pb, cages, findings)
+    group = dict(zip(pb.network.followers, pb.network.follower_group, strict=True))
+    for f in findings:  # the scenario field each finding is about
+        if "box" in f and f["kind"].startswith("goal"):
+            f["field"] = f"boxes[{f['box']}].goal"
+        else:
+            g = f.get("subgroup") or group[f.get("follower") or f["followers"][0]]
+            f["field"] = f"subgroups[{g}].formation"
     return GeometryCheck(tuple(findings), tuple(cage_info))
 
 

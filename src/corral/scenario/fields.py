@@ -58,9 +58,15 @@ KNOWN_KEYS: dict[str, frozenset[str]] = {
         "robot": _ROBOT,
         "divergence": ("growth", "min_error"),
         "swarm": ("size", "subgroups", "radius", "angular_speed", "spacing", "start_radius", "link_weight"),
-        "targets": ("id", "motion", "position", "velocity", "waypoints", "speed", "max_accel"),
-        "subgroups": ("id", "targets", "formation"),
-        "subgroups.formation": ("shape", "radius", "angular_speed", "rotation", "offsets"),
+        "targets": (
+            "id", "motion", "position", "velocity", "waypoints", "speed", "max_accel", "center", "radius",
+            "angular_speed", "phase", "amplitude", "frequency", "closed",
+        ),
+        "subgroups": ("id", "targets", "formation", "topology", "informed", "weight"),
+        "subgroups.formation": (
+            "shape", "radius", "angular_speed", "rotation", "offsets", "box", "robots", "clearance", "speed",
+            "max_accel",
+        ),
         "followers": ("id", "subgroup", "pose", *_ROBOT),
         "edges": ("from", "to", "weight"),
         "world": ("size", "walls", "substep", "contact_friction"),
