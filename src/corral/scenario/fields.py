@@ -93,8 +93,8 @@ def known_keys(path: str) -> frozenset[str]:
 
     Examples
     --------
-    >>> sorted(known_keys("subgroups[G1].formation"))
-    ['angular_speed', 'offsets', 'radius', 'rotation', 'shape']
+    >>> sorted(known_keys("world"))
+    ['contact_friction', 'size', 'substep', 'walls']
     """
     return KNOWN_KEYS.get(re.sub(r"\[[^\]]*\]", "", path), frozenset())
 
