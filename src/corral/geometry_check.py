@@ -203,8 +203,6 @@ def _spacing_instants(pb: Problem, ts: Array) -> Array:
 
 def _spacing(pb: Problem, ts: Array, findings: list[dict[str, Any]]) -> None:
     """Pairs of slots closer than the bodies' radii, at the first instant each pair is closest."""
-    from scipy.spatial import cKDTree
-
     M = pb.network.M
     if M < 2:
         return
@@ -216,6 +214,27 @@ def _spacing(pb: Problem, ts: Array, findings: list[dict[str, Any]]) -> None:
     more = 0  # pair-instants closer than the bodies beyond the pairs kept
     rigid, first = True, None  # whether the slots only translate together, against the first instant's shape
     step = max(1, CHUNK // M)
+    every = np.nonzero(np.triu(np.ones((M, M), dtype=bool), 1)) if M <= 64 else None  # a small team: every pair
+
+    def keep(kk: Array, gg: Array, tk: Array) -> None:
+        """Fold pairs ``kk`` closer than their bodies, at ``gg`` and first seen at ``tk``, into the kept ones."""
+        nonlocal keys, gaps, times, more
+        at = np.searchsorted(keys, kk)
+        known = (at < len(keys)) & (keys[np.minimum(at, len(keys) - 1)] == kk) if len(keys) else at < 0
+        better = np.zeros(len(kk), dtype=bool)
+        better[known] = gg[known] < gaps[at[known]] - TOUCH
+        gaps[at[better]], times[at[better]] = gg[better], tk[better]
+        new = np.flatnonzero(~known)
+        room = PAIRS_KEPT - len(keys)
+        more += max(0, len(new) - room)
+        new = new[: max(room, 0)]
+        if len(new):
+            keys = np.concatenate([keys, kk[new]])
+            gaps = np.concatenate([gaps, gg[new]])
+            times = np.concatenate([times, tk[new]])
+            o = np.argsort(keys, kind="stable")
+            keys, gaps, times = keys[o], gaps[o], times[o]
+
     for lo in range(0, len(ts), step):
         tc = ts[lo : lo + step]
         pos = reference_path(pb, tc)[0]  # (M, n, 2)
@@ -223,33 +242,25 @@ def _spacing(pb: Problem, ts: Array, findings: list[dict[str, Any]]) -> None:
         first = rel[:, 0] if first is None else first
         scale = max(1.0, float(np.abs(pos).max(initial=0.0)))
         rigid = rigid and bool(np.abs(rel - first[:, None]).max(initial=0.0) <= 1e-12 * scale)
+        if every is not None:  # every pair at every instant of the chunk at once
+            ii, jj = every
+            dist = np.hypot(pos[ii, :, 0] - pos[jj, :, 0], pos[ii, :, 1] - pos[jj, :, 1])  # (P, n)
+            close = np.flatnonzero((dist < (r[ii] + r[jj] - TOUCH)[:, None]).any(axis=1))
+            if len(close):
+                g = dist[close]
+                k = np.argmax(g <= g.min(axis=1, keepdims=True) + TOUCH, axis=1)  # first instant at its closest
+                keep(ii[close] * M + jj[close], g[np.arange(len(close)), k], tc[k])
+            continue
+        from scipy.spatial import cKDTree  # a large team: the pairs within reach, an instant at a time
+
         for k in range(len(tc)):
             p = pos[:, k]
-            if M <= 64:
-                ii, jj = np.nonzero(np.triu(np.ones((M, M), dtype=bool), 1))  # every pair
-            else:
-                pr = cKDTree(p).query_pairs(reach, output_type="ndarray").astype(np.int64).reshape(-1, 2)
-                ii, jj = np.minimum(pr[:, 0], pr[:, 1]), np.maximum(pr[:, 0], pr[:, 1])
+            pr = cKDTree(p).query_pairs(reach, output_type="ndarray").astype(np.int64).reshape(-1, 2)
+            ii, jj = np.minimum(pr[:, 0], pr[:, 1]), np.maximum(pr[:, 0], pr[:, 1])
             gap = np.hypot(p[ii, 0] - p[jj, 0], p[ii, 1] - p[jj, 1])
             bad = gap < r[ii] + r[jj] - TOUCH
-            if not bad.any():
-                continue
-            kk, gg = ii[bad] * M + jj[bad], gap[bad]
-            at = np.searchsorted(keys, kk)
-            known = (at < len(keys)) & (keys[np.minimum(at, len(keys) - 1)] == kk) if len(keys) else at < 0
-            better = np.zeros(len(kk), dtype=bool)
-            better[known] = gg[known] < gaps[at[known]] - TOUCH
-            gaps[at[better]], times[at[better]] = gg[better], tc[k]
-            new = np.flatnonzero(~known)
-            room = PAIRS_KEPT - len(keys)
-            more += max(0, len(new) - room)
-            new = new[: max(room, 0)]
-            if len(new):
-                keys = np.concatenate([keys, kk[new]])
-                gaps = np.concatenate([gaps, gg[new]])
-                times = np.concatenate([times, np.full(len(new), tc[k])])
-                o = np.argsort(keys, kind="stable")
-                keys, gaps, times = keys[o], gaps[o], times[o]
+            if bad.any():
+                keep(ii[bad] * M + jj[bad], gap[bad], np.full(int(bad.sum()), tc[k]))
     worst = {(int(q // M), int(q % M)): (float(g), float(t)) for q, g, t in zip(keys, gaps, times, strict=True)}
     if not worst:
         return
