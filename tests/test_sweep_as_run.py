@@ -220,6 +220,7 @@ def test_a_stopped_process_pool_sweep_keeps_its_rows_and_leaves_no_process() -> 
     p = sweep.plan("transport", [], 12, TRANSPORT)
     assert not sweep._threaded(p, "auto")
     control = RunControl()
+    before = set(multiprocessing.active_children())  # another test's processes, not this sweep's
 
     def progress(done: int, total: int) -> None:
         if done:
@@ -229,7 +230,7 @@ def test_a_stopped_process_pool_sweep_keeps_its_rows_and_leaves_no_process() -> 
         sweep.run(p, workers=2, progress=progress, control=control)
     rows = e.value.rows
     assert 1 <= len(rows) < 12 and all(r["status"] == "complete" for r in rows)
-    assert multiprocessing.active_children() == []
+    assert set(multiprocessing.active_children()) - before == set()
 
 
 def _children(pid: int) -> list[Any]:

@@ -827,6 +827,7 @@ def _end_pool(pool: ProcessPoolExecutor) -> None:
     import time
 
     procs = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)  # it joins every worker it started, as it ends
     pool.shutdown(wait=False, cancel_futures=True)
     deadline = time.monotonic() + GRACE_S
     for p in procs:
@@ -839,6 +840,8 @@ def _end_pool(pool: ProcessPoolExecutor) -> None:
         if p.is_alive():
             p.kill()
             p.join()
+    if manager is not None:
+        manager.join(GRACE_S)
 
 
 def _here(work: Sequence[Task], total: int, progress: ProgressFn | None, control: RunControl | None) -> list[Row]:
