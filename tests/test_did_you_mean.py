@@ -126,3 +126,19 @@ def test_the_registry_holds_every_key_the_readers_ask_for(monkeypatch: pytest.Mo
     missing = sorted((p, k) for p, k in asked if k not in fields.known_keys(p))
     assert not missing, f"add these to corral.scenario.fields.KNOWN_KEYS: {missing}"
     assert set(KNOWN_KEYS) >= {re.sub(r"\[[^\]]*\]", "", p) for p, _ in asked}
+
+
+@pytest.mark.parametrize(
+    ("override", "want"),
+    [
+        ("subgroups.G1.formation.shape=Circle", "(did you mean 'circle'?)"),
+        ("controller.law=continous", "(did you mean 'continuous'?)"),
+        ("dynamics=unicylce", "(did you mean 'unicycle'?)"),
+        ("targets.T1.motion=waypoint", "(did you mean 'waypoints'?)"),
+    ],
+)
+def test_a_mistyped_choice_names_the_closest_one(override: str, want: str) -> None:
+    """A value of a choice (a shape, a law, the dynamics, a motion) gets the closest option too."""
+    with pytest.raises(ScenarioError) as e:
+        load("enclosing", [override])
+    assert str(e.value).endswith(want), str(e.value)

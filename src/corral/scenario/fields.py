@@ -490,7 +490,9 @@ def choice(options: Sequence[str]) -> Converter[str]:
     def conv(v: Any, _: str = "") -> str:
         s = string(v)
         if s not in options:
-            raise Bad(f"must be one of {', '.join(repr(o) for o in options)}, got {shown(s)}")
+            same = [o for o in options if o.lower() == s.lower()]  # "Ring" is 'ring'; "rng" is close to it
+            hint = f" (did you mean {same[0]!r}?)" if same else did_you_mean(s, options)
+            raise Bad(f"must be one of {', '.join(repr(o) for o in options)}, got {shown(s)}{hint}")
         return s
 
     return conv
