@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import signal
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -161,6 +162,19 @@ def write_scenario(tmp_path: Path, text: str, name: str = "scenario.toml") -> Pa
     p = tmp_path / name
     p.write_text(text)
     return p
+
+
+def line_with(stream: Any, needle: str, most: int = 5) -> str:
+    """The first of the next ``most`` lines of ``stream`` that holds ``needle`` ("" if none does).
+
+    A command's first line of progress may come after its warnings (``--seeds N`` of
+    a scenario that randomises nothing says so first).
+    """
+    for _ in range(most):
+        line = stream.readline()
+        if needle in line or not line:
+            return line
+    return ""
 
 
 def is_hurwitz(a: np.ndarray, margin: float = 1e-9) -> bool:

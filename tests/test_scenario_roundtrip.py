@@ -194,7 +194,8 @@ def targets(draw: st.DrawFn, tid: str, full: bool) -> dict[str, Any]:
         t["max_accel"] = draw(SIZE)
     if motion == "circle":  # its position is derived: none, or the derived one
         del t["position"]
-        t |= {"center": draw(point(2)), "radius": draw(SIZE), "angular_speed": draw(FLOAT)}
+        half = st.floats(-5e5, 5e5, allow_nan=False)  # the derived position stays within +-1e6
+        t |= {"center": draw(point(2, half)), "radius": draw(st.floats(1e-9, 5e5)), "angular_speed": draw(FLOAT)}
         maybe(draw, full, t, "phase", SMALL)
         if draw(st.booleans()):
             ph = t.get("phase", 0.0)
@@ -205,7 +206,10 @@ def targets(draw: st.DrawFn, tid: str, full: bool) -> dict[str, Any]:
     if motion == "spline":  # its position is the first waypoint: none, or that one
         del t["position"]
         closed = draw(st.booleans())
-        pts = draw(st.lists(point(2), min_size=3 if closed else 2, max_size=5, unique_by=tuple))
+        grid = st.tuples(st.integers(-1000, 1000), st.integers(-1000, 1000))  # distinct points 1e-9 m apart or more
+        scale = draw(st.sampled_from([1e-3, 0.1, 1.0, 37.5]))
+        cells = draw(st.lists(grid, min_size=3 if closed else 2, max_size=5, unique=True))
+        pts = [[i * scale, j * scale] for i, j in cells]
         t |= {"waypoints": pts, "speed": draw(SIZE)}
         if closed or draw(st.booleans()):
             t["closed"] = closed

@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 import corral
+from conftest import line_with
 from corral import sweep
 from corral.cli import main
 from corral.errors import CorralError, ScenarioError
@@ -247,7 +248,7 @@ def test_ctrl_c_stops_corral_sweep_and_writes_the_finished_runs(tmp_path: Path) 
     cmd = [str(corral_exe), "sweep", "enclosing", "--seeds", "2000", "--out", str(out)]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
-        assert proc.stderr is not None and "sweeping enclosing" in proc.stderr.readline()
+        assert proc.stderr is not None and line_with(proc.stderr, "sweeping enclosing")
         time.sleep(1.0)  # into the runs (not a measurement)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)

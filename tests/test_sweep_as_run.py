@@ -19,6 +19,7 @@ from typing import Any
 import pytest
 
 import corral
+from conftest import line_with
 from corral import io, sweep
 from corral.cli import main
 from corral.errors import ScenarioError
@@ -139,7 +140,7 @@ def test_warned_and_forced_rows_equal_corral_run(tmp_path: Path, capsys: pytest.
     args = ["--param", "controller.c=0.5,auto", "--param", "controller.kappa=0.01,0.0001", "--force"]
     assert main(["sweep", "rendezvous", *args, *sets, "--out", str(out), "--quiet"]) == 0
     err = capsys.readouterr().err
-    assert "warning at the sweep point controller.c=0.5, controller.kappa=0.01: c = 0.5 is below" in err
+    assert "warning at the sweep point controller.c=0.5, controller.kappa=0.01: controller.c = 0.5 is below" in err
     rows = _read(out / "runs.csv")
     assert [(r["controller.c"], r["controller.kappa"], r["forced"]) for r in rows] == [
         ("0.5", "0.01", "false"),
@@ -272,7 +273,7 @@ def test_a_signal_to_a_process_pool_sweep(signum: int, code: int, words: str, tm
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     workers: list[Any] = []
     try:
-        assert proc.stderr is not None and "sweeping transport: 200 runs" in proc.stderr.readline()
+        assert proc.stderr is not None and line_with(proc.stderr, "sweeping transport: 200 runs")
         for _ in range(300):  # the pool is up (a hang guard, not a measurement)
             workers = _children(proc.pid)
             if len(workers) >= 2:

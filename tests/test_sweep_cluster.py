@@ -18,6 +18,7 @@ from typing import Any
 
 import pytest
 
+from conftest import line_with
 from corral import cluster, sweep
 from corral.cli import main
 
@@ -206,7 +207,7 @@ def test_a_worker_lost_mid_sweep_keeps_the_finished_rows(tmp_path: Path) -> None
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
     every: list[Any] = []
     try:
-        assert proc.stderr is not None and "on the dask cluster local" in proc.stderr.readline()
+        assert proc.stderr is not None and line_with(proc.stderr, "on the dask cluster local")
         time.sleep(3.0)  # into the runs (not a measurement)
         every = psutil.Process(proc.pid).children(recursive=True)
         workers = [c for c in every if "spawn_main" in " ".join(c.cmdline())]
@@ -288,7 +289,7 @@ def test_a_scheduler_lost_mid_sweep_keeps_the_finished_rows(tmp_path: Path) -> N
         cmd = [str(exe), "sweep", "transport", "--seeds", "100", "--set", "duration=1", "--cluster", address]
         proc = subprocess.Popen([*cmd, "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         try:
-            assert proc.stderr is not None and f"on the dask cluster {address}" in proc.stderr.readline()
+            assert proc.stderr is not None and line_with(proc.stderr, f"on the dask cluster {address}")
             assert sched.stdout.readline().strip() == "a batch finished"
             _kill_but_the_tracker(sched.pid)
             _, err = proc.communicate(timeout=120)  # a hang guard
