@@ -576,22 +576,7 @@ def run_task(task: Task, stop: threading.Event | None = None, control: RunContro
 
 
 def run_warnings(pb: Problem) -> tuple[str, ...]:
-    """What ``corral run`` of ``pb`` warns about (its ``summary.json``'s ``warnings``).
-
-    :func:`corral.cautions.run_warnings`: ``corral check``'s warnings (the
-    problem's, the design's, the references', the obstacles' and the world's),
-    and, for a problem that check refuses (run with ``--force``), the line that
-    says so, which makes ``forced`` true.  Computed once per problem.
-
-    Parameters
-    ----------
-    pb : Problem
-        An assembled problem.
-
-    Returns
-    -------
-    tuple of str
-        One line each.
+    """What ``corral run`` of ``pb`` warns about, each row's ``warnings``: :func:`corral.cautions.run_warnings`.
 
     Examples
     --------
