@@ -157,16 +157,17 @@ def _unit(v: Array) -> Array | None:
 def _cages(pb: Problem) -> dict[str, list[int]]:
     """Subgroup id to the indices of the boxes its targets start on (a target at a box's centre)."""
     sc = pb.scenario
-    owner = {t: g.id for g in sc.subgroups for t in g.targets}
+    start = {t.id: t.position for t in sc.targets}
     out: dict[str, list[int]] = {}
-    for t in sc.targets:
-        for k, b in enumerate(sc.boxes):
-            if math.hypot(t.position[0] - b.position[0], t.position[1] - b.position[1]) <= 1e-9 * max(
-                1.0, abs(b.position[0]) + abs(b.position[1])
-            ):
-                out.setdefault(owner[t.id], [])
-                if k not in out[owner[t.id]]:
-                    out[owner[t.id]].append(k)
+    for g in sc.subgroups:  # every subgroup listing the target: a target may be shared
+        for tid in g.targets:
+            x, y = start[tid]
+            for k, b in enumerate(sc.boxes):
+                on = math.hypot(x - b.position[0], y - b.position[1]) <= 1e-9 * max(
+                    1.0, abs(b.position[0]) + abs(b.position[1])
+                )
+                if on and k not in out.setdefault(g.id, []):
+                    out[g.id].append(k)
     return out
 
 
